@@ -1,0 +1,192 @@
+"""The ``cnn-fct`` command line: synth, track, eval, overlay and demo.
+
+Every sub-command works without ROS; ``demo`` chains the others on a generated scene.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .core import config_io
+from .core.mot import MotFormatError, MotSequence, load_results, write_results
+from .core.synth import SCENARIOS, SynthConfig, generate
+from .core.tracker import TrackerConfig
+
+LOGGER = logging.getLogger("cnn_fct_tracker")
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "tracker.yaml"
+
+
+def _tracker_config(args: argparse.Namespace) -> TrackerConfig:
+    values: dict = {}
+    if args.config:
+        values.update(config_io.load_yaml_parameters(args.config, "tracker_node"))
+        values = {k: v for k, v in values.items() if k in config_io.flatten(TrackerConfig())}
+    for assignment in args.set or []:
+        if "=" not in assignment:
+            raise ValueError(f"--set expects NAME=VALUE, got {assignment!r}")
+        key, value = assignment.split("=", 1)
+        values[key] = value
+    return config_io.build(TrackerConfig, values)
+
+
+def _add_tracker_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", type=Path, default=None,
+                        help="ROS 2 params file; the tracker_node section is used (default: none)")
+    parser.add_argument("--set", action="append", metavar="NAME=VALUE",
+                        help="override one tracker parameter, e.g. --set max_age=60 (repeatable)")
+
+
+def cmd_synth(args: argparse.Namespace) -> int:
+    scenarios = tuple(s for s in args.scenarios.split(",") if s) if args.scenarios != "all" else SCENARIOS
+    config = SynthConfig(name=args.name, seed=args.seed, num_frames=args.frames, width=args.width,
+                         height=args.height, frame_rate=args.fps, num_walkers=args.walkers, scenarios=scenarios,
+                         det_position_noise=args.det_noise, det_miss_rate=args.det_miss_rate,
+                         det_false_positives=args.det_false_positives)
+    root = generate(config, args.out_dir)
+    print(root)
+    return 0
+
+
+def cmd_track(args: argparse.Namespace) -> int:
+    from .core.pipeline import track_sequence
+
+    sequence = MotSequence(args.sequence)
+    run = track_sequence(sequence, _tracker_config(args), max_frames=args.max_frames)
+    write_results(args.out, run.rows)
+    median = float(np.median(run.tracker_ms)) if len(run.tracker_ms) else 0.0
+    print(f"{args.out}: {len(run.rows)} frames, tracker median {median:.3f} ms/frame")
+    return 0
+
+
+def _result_files(sequences: list[MotSequence], results: list[Path]) -> list[Path]:
+    if len(results) == 1 and results[0].is_dir():
+        return [results[0] / f"{s.name}.txt" for s in sequences]
+    return results
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from .core.evaluation import evaluate, write_evaluation
+
+    sequences = [MotSequence(p) for p in args.sequences]
+    results = _result_files(sequences, args.results)
+    evaluation = evaluate([s.root for s in sequences], results)
+    if args.json:
+        write_evaluation(evaluation, args.json, args.markdown)
+    elif args.markdown:
+        raise ValueError("--markdown needs --json as well")
+    print(evaluation.to_markdown(), end="")
+    return 0
+
+
+def cmd_overlay(args: argparse.Namespace) -> int:
+    from .core.overlay import write_overlay_video
+
+    sequence = MotSequence(args.sequence)
+    frames, ids, boxes, _ = load_results(args.results)
+    by_frame = {int(f): (ids[frames == f], boxes[frames == f]) for f in np.unique(frames)}
+    last = sequence.available_frames() if args.max_frames is None else min(args.max_frames,
+                                                                            sequence.available_frames())
+    if last == 0:
+        raise MotFormatError(sequence.root, "sequence has no images to draw on")
+    path = write_overlay_video(args.out, sequence.frames(1, last), by_frame, sequence.info.frame_rate)
+    print(path)
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from .core.evaluation import evaluate, write_evaluation
+    from .core.overlay import write_overlay_video
+    from .core.pipeline import track_sequence
+
+    out = Path(args.out_dir)
+    started = time.perf_counter()
+    root = generate(SynthConfig(seed=args.seed), out / "data")
+    sequence = MotSequence(root)
+    config = _tracker_config(args)
+    run = track_sequence(sequence, config)
+    result_path = out / "results" / f"{sequence.name}.txt"
+    write_results(result_path, run.rows)
+    evaluation = evaluate([root], [result_path])
+    write_evaluation(evaluation, out / "metrics.json", out / "metrics.md")
+    by_frame = {f: (o.track_ids, o.boxes_tlwh) for f, o in run.rows}
+    video = write_overlay_video(out / "overlay.mp4", sequence.frames(), by_frame, sequence.info.frame_rate)
+    print(evaluation.to_markdown(), end="")
+    print(json.dumps({
+        "sequence": str(root), "tracks": str(result_path), "metrics_json": str(out / "metrics.json"),
+        "metrics_markdown": str(out / "metrics.md"), "overlay_video": str(video),
+        "tracker_median_ms_per_frame": round(float(np.median(run.tracker_ms)), 3),
+        "seconds": round(time.perf_counter() - started, 1)}, indent=2))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cnn-fct", description=__doc__)
+    parser.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    synth = sub.add_parser("synth", help="generate a synthetic MOTChallenge sequence")
+    synth.add_argument("out_dir", type=Path)
+    synth.add_argument("--name", default="SYNTH-01")
+    synth.add_argument("--seed", type=int, default=0)
+    synth.add_argument("--frames", type=int, default=150)
+    synth.add_argument("--width", type=int, default=640)
+    synth.add_argument("--height", type=int, default=480)
+    synth.add_argument("--fps", type=float, default=25.0)
+    synth.add_argument("--walkers", type=int, default=5)
+    synth.add_argument("--scenarios", default="all", help=f"comma list of {','.join(SCENARIOS)}, or all, or ''")
+    synth.add_argument("--det-noise", type=float, default=0.03)
+    synth.add_argument("--det-miss-rate", type=float, default=0.05)
+    synth.add_argument("--det-false-positives", type=float, default=0.3)
+    synth.set_defaults(func=cmd_synth)
+
+    track = sub.add_parser("track", help="track a sequence's detections, write MOTChallenge results")
+    track.add_argument("sequence", type=Path)
+    track.add_argument("--out", type=Path, required=True)
+    track.add_argument("--max-frames", type=int, default=None)
+    _add_tracker_options(track)
+    track.set_defaults(func=cmd_track)
+
+    evaluation = sub.add_parser("eval", help="HOTA/CLEAR/Identity metrics with TrackEval")
+    evaluation.add_argument("sequences", type=Path, nargs="+")
+    evaluation.add_argument("--results", type=Path, nargs="+", required=True,
+                            help="one result file per sequence, or a folder holding SEQNAME.txt files")
+    evaluation.add_argument("--json", type=Path, default=None)
+    evaluation.add_argument("--markdown", type=Path, default=None)
+    evaluation.set_defaults(func=cmd_eval)
+
+    overlay = sub.add_parser("overlay", help="draw a result file on the sequence's frames (mp4)")
+    overlay.add_argument("sequence", type=Path)
+    overlay.add_argument("results", type=Path)
+    overlay.add_argument("--out", type=Path, required=True)
+    overlay.add_argument("--max-frames", type=int, default=None)
+    overlay.set_defaults(func=cmd_overlay)
+
+    demo = sub.add_parser("demo", help="synth -> track -> eval -> overlay on the default synthetic scene")
+    demo.add_argument("--out-dir", type=Path, default=Path("demo_output"))
+    demo.add_argument("--seed", type=int, default=0)
+    _add_tracker_options(demo)
+    demo.set_defaults(func=cmd_demo, config=DEFAULT_CONFIG if DEFAULT_CONFIG.is_file() else None)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return args.func(args)
+    except (MotFormatError, ValueError, FileNotFoundError) as error:
+        print(f"cnn-fct {args.command}: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,146 @@
+"""MOTChallenge evaluation through TrackEval (HOTA, CLEAR, Identity), the official implementation.
+
+TrackEval wants a fixed folder layout; :func:`evaluate` builds it from links in a temporary
+folder, so any sequence folder and any result file can be scored. MOTChallenge preprocessing
+applies to 9-column (MOT16/17) ground truth: only pedestrians with consider=1 count, and
+predictions matched to distractor classes are removed. MOT15 ground truth (10 columns) has
+no classes; there only zero-marked rows are ignored, as in TrackEval's MOT15 benchmark.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import logging
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .mot import MotFormatError, MotSequence, atomic_write_text
+
+LOGGER = logging.getLogger(__name__)
+
+#: Metrics reported per sequence, in table order: (key, TrackEval metric family, TrackEval field).
+METRICS: tuple[tuple[str, str, str], ...] = (
+    ("HOTA", "HOTA", "HOTA"), ("DetA", "HOTA", "DetA"), ("AssA", "HOTA", "AssA"),
+    ("MOTA", "CLEAR", "MOTA"), ("MOTP", "CLEAR", "MOTP"), ("IDF1", "Identity", "IDF1"),
+    ("IDSW", "CLEAR", "IDSW"), ("FP", "CLEAR", "CLR_FP"), ("FN", "CLEAR", "CLR_FN"),
+    ("Frag", "CLEAR", "Frag"), ("MT", "CLEAR", "MT"), ("ML", "CLEAR", "ML"),
+    ("Recall", "CLEAR", "CLR_Re"), ("Precision", "CLEAR", "CLR_Pr"),
+)
+COUNT_METRICS = {"IDSW", "FP", "FN", "Frag", "MT", "ML"}
+COMBINED = "COMBINED"
+
+
+@dataclass(frozen=True)
+class EvaluationResult:
+    """Metrics per sequence plus the combined row (key :data:`COMBINED`).
+
+    ``metrics[seq][name]`` is a float; fractions in [0, 1] (HOTA, MOTA, ...) and counts as floats.
+    """
+
+    metrics: dict[str, dict[str, float]]
+
+    def to_json(self) -> str:
+        return json.dumps(self.metrics, indent=2, sort_keys=True)
+
+    def to_markdown(self) -> str:
+        """A table with one row per sequence; fractions as percentages with one decimal."""
+        names = [m[0] for m in METRICS]
+        lines = ["| sequence | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+        for seq, values in self.metrics.items():
+            cells = [f"{values[n]:.0f}" if n in COUNT_METRICS else f"{100 * values[n]:.1f}" for n in names]
+            lines.append(f"| {seq} | " + " | ".join(cells) + " |")
+        return "\n".join(lines) + "\n"
+
+
+def _benchmark_of(gt_file: Path) -> str:
+    with open(gt_file, encoding="utf-8") as handle:
+        for line in handle:
+            if line.strip():
+                return "MOT15" if len(line.split(",")) == 10 else "MOT17"
+    return "MOT17"
+
+
+def evaluate(sequence_dirs: list[os.PathLike | str], result_files: list[os.PathLike | str]) -> EvaluationResult:
+    """Score result files against the ground truth of their sequences.
+
+    Parameters
+    ----------
+    sequence_dirs : list of paths
+        MOTChallenge sequence folders (``seqinfo.ini`` and ``gt/gt.txt``).
+    result_files : list of paths
+        One MOTChallenge result file per sequence, in the same order.
+    """
+    if len(sequence_dirs) != len(result_files) or not sequence_dirs:
+        raise ValueError(f"evaluate: need one result file per sequence, got {len(sequence_dirs)} "
+                         f"sequences and {len(result_files)} result files")
+    import trackeval  # imported here: heavy, and only evaluation needs it
+
+    sequences = [MotSequence(d) for d in sequence_dirs]
+    benchmarks = {_benchmark_of(s.gt_path) for s in sequences if s.gt_path.is_file()}
+    for seq in sequences:
+        if not seq.gt_path.is_file():
+            raise MotFormatError(seq.gt_path, "ground truth not found")
+    if len(benchmarks) > 1:
+        raise ValueError("evaluate: cannot combine MOT15 (10-column) and MOT17 (9-column) ground truth in one call")
+    names = [s.name for s in sequences]
+    if len(set(names)) != len(names):
+        raise ValueError(f"evaluate: sequence names must be unique, got {names}")
+
+    with tempfile.TemporaryDirectory(prefix="cnn_fct_eval_") as work:
+        work_path = Path(work)
+        gt_root = work_path / "gt"
+        tracker_root = work_path / "trackers" / "cnn_fct" / "data"
+        tracker_root.mkdir(parents=True)
+        for seq, result in zip(sequences, result_files):
+            result = Path(result)
+            if not result.is_file():
+                raise MotFormatError(result, "result file not found")
+            (gt_root / seq.name / "gt").mkdir(parents=True)
+            os.symlink(seq.gt_path.resolve(), gt_root / seq.name / "gt" / "gt.txt")
+            os.symlink(result.resolve(), tracker_root / f"{seq.name}.txt")
+        dataset_config = {
+            "GT_FOLDER": str(gt_root), "TRACKERS_FOLDER": str(work_path / "trackers"),
+            "TRACKERS_TO_EVAL": ["cnn_fct"], "BENCHMARK": benchmarks.pop(), "SKIP_SPLIT_FOL": True,
+            "SEQ_INFO": {s.name: s.info.length for s in sequences}, "PRINT_CONFIG": False,
+            "OUTPUT_FOLDER": str(work_path / "out"),
+        }
+        eval_config = trackeval.Evaluator.get_default_eval_config()
+        eval_config.update({"USE_PARALLEL": False, "PRINT_RESULTS": False, "PRINT_ONLY_COMBINED": False,
+                            "PRINT_CONFIG": False, "TIME_PROGRESS": False, "DISPLAY_LESS_PROGRESS": True,
+                            "OUTPUT_SUMMARY": False, "OUTPUT_DETAILED": False, "PLOT_CURVES": False,
+                            "OUTPUT_EMPTY_CLASSES": False, "BREAK_ON_ERROR": True, "LOG_ON_ERROR": None})
+        # TrackEval prints progress to stdout; keep it in the log instead.
+        captured = io.StringIO()
+        with contextlib.redirect_stdout(captured):
+            evaluator = trackeval.Evaluator(eval_config)
+            dataset = trackeval.datasets.MotChallenge2DBox(dataset_config)
+            metric_objects = [trackeval.metrics.HOTA(), trackeval.metrics.CLEAR(),
+                              trackeval.metrics.Identity()]
+            raw, _ = evaluator.evaluate([dataset], metric_objects)
+        LOGGER.debug("TrackEval output:\n%s", captured.getvalue())
+
+    per_sequence = raw["MotChallenge2DBox"]["cnn_fct"]
+    metrics: dict[str, dict[str, float]] = {}
+    keys = names + ([COMBINED] if len(names) > 1 else [])
+    for key in keys:
+        source = per_sequence["COMBINED_SEQ" if key == COMBINED else key]["pedestrian"]
+        row = {}
+        for name, family, field in METRICS:
+            value = source[family][field]
+            row[name] = float(np.mean(value)) if np.ndim(value) else float(value)
+        metrics[key] = row
+    return EvaluationResult(metrics)
+
+
+def write_evaluation(result: EvaluationResult, json_path: os.PathLike | str,
+                     markdown_path: os.PathLike | str | None = None) -> None:
+    """Write the metrics as JSON (and optionally markdown), atomically."""
+    atomic_write_text(json_path, result.to_json() + "\n")
+    if markdown_path is not None:
+        atomic_write_text(markdown_path, result.to_markdown())

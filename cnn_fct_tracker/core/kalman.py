@@ -1,0 +1,189 @@
+"""Constant-velocity Kalman filter in (cx, cy, aspect, height) space, batched over tracks.
+
+Stateless in the deep_sort manner: the filter holds only its noise parameters; the means and
+covariances belong to the caller, stacked as (N, 8) and (N, 8, 8) arrays so that one call
+predicts or updates every track at once. The state is
+``[cx, cy, a, h, vcx, vcy, va, vh]``; process and measurement noise scale with box height,
+so that a far pedestrian and a near one are equally uncertain relative to their size.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: 0.95 quantile of the chi-square distribution with 4 degrees of freedom (gating threshold).
+CHI2_95_4DOF = 9.4877
+
+
+@dataclass(frozen=True)
+class KalmanConfig:
+    """Noise parameters of :class:`KalmanFilter`.
+
+    Attributes
+    ----------
+    position_std : float
+        Standard deviation of position, as a fraction of box height, per unit time.
+    velocity_std : float
+        Standard deviation of velocity, as a fraction of box height, per unit time.
+    aspect_std : float
+        Measurement standard deviation of the aspect ratio (absolute).
+    """
+
+    position_std: float = 1.0 / 20.0
+    velocity_std: float = 1.0 / 160.0
+    aspect_std: float = 1e-1
+
+    def __post_init__(self) -> None:
+        for name in ("position_std", "velocity_std", "aspect_std"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value <= 0:
+                raise ValueError(f"KalmanConfig.{name} must be a positive finite number, got {value!r}")
+
+
+class KalmanFilter:
+    """Batched constant-velocity Kalman filter (see module docstring)."""
+
+    state_dim = 8
+    measurement_dim = 4
+
+    def __init__(self, config: KalmanConfig | None = None) -> None:
+        self.config = config or KalmanConfig()
+        self._observation = np.eye(4, 8)
+
+    def initiate(self, measurements_xyah: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Start tracks from measurements.
+
+        Parameters
+        ----------
+        measurements_xyah : (N, 4) array
+
+        Returns
+        -------
+        means : (N, 8) array, velocities zero
+        covariances : (N, 8, 8) array
+        """
+        z = np.asarray(measurements_xyah, dtype=np.float64).reshape(-1, 4)
+        means = np.zeros((len(z), 8))
+        means[:, :4] = z
+        h = z[:, 3]
+        c = self.config
+        std = np.stack([
+            2 * c.position_std * h, 2 * c.position_std * h, np.full_like(h, 1e-2), 2 * c.position_std * h,
+            10 * c.velocity_std * h, 10 * c.velocity_std * h, np.full_like(h, 1e-5), 10 * c.velocity_std * h,
+        ], axis=1)
+        covariances = np.zeros((len(z), 8, 8))
+        idx = np.arange(8)
+        covariances[:, idx, idx] = std ** 2
+        return means, covariances
+
+    def predict(self, means: np.ndarray, covariances: np.ndarray,
+                dt: float | np.ndarray = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """Propagate states by ``dt`` frames (scalar or one per track).
+
+        Parameters
+        ----------
+        means : (N, 8) array
+        covariances : (N, 8, 8) array
+        dt : float or (N,) array
+            Elapsed time in frames; a forward gap coasts the track by the whole gap.
+        """
+        n = len(means)
+        if n == 0:
+            return means.copy(), covariances.copy()
+        dt_arr = np.broadcast_to(np.asarray(dt, dtype=np.float64), (n,))
+        motion = np.broadcast_to(np.eye(8), (n, 8, 8)).copy()
+        idx = np.arange(4)
+        motion[:, idx, idx + 4] = dt_arr[:, None]
+        h = means[:, 3]
+        c = self.config
+        std = np.stack([
+            c.position_std * h, c.position_std * h, np.full_like(h, 1e-2), c.position_std * h,
+            c.velocity_std * h, c.velocity_std * h, np.full_like(h, 1e-5), c.velocity_std * h,
+        ], axis=1)
+        noise = np.zeros((n, 8, 8))
+        d = np.arange(8)
+        noise[:, d, d] = std ** 2 * dt_arr[:, None]
+        new_means = np.einsum("nij,nj->ni", motion, means)
+        new_covariances = motion @ covariances @ motion.transpose(0, 2, 1) + noise
+        return new_means, new_covariances
+
+    def project(self, means: np.ndarray, covariances: np.ndarray,
+                scores: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Project states to measurement space.
+
+        Parameters
+        ----------
+        means : (N, 8) array
+        covariances : (N, 8, 8) array
+        scores : (N,) array, optional
+            Detection confidences in [0, 1]; when given, measurement noise shrinks for
+            confident detections (the NSA Kalman filter of GIAOTracker).
+
+        Returns
+        -------
+        projected_means : (N, 4) array
+        projected_covariances : (N, 4, 4) array
+        """
+        h = means[:, 3]
+        c = self.config
+        std = np.stack([c.position_std * h, c.position_std * h,
+                        np.full_like(h, c.aspect_std), c.position_std * h], axis=1)
+        variances = std ** 2
+        if scores is not None:
+            variances = variances * (1.0 - np.clip(np.asarray(scores, dtype=np.float64), 0.0, 0.99))[:, None]
+        projected_covariances = covariances[:, :4, :4].copy()
+        d = np.arange(4)
+        projected_covariances[:, d, d] += variances
+        return means[:, :4].copy(), projected_covariances
+
+    def update(self, means: np.ndarray, covariances: np.ndarray, measurements_xyah: np.ndarray,
+               scores: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Correct each state with its own measurement (row i with row i).
+
+        Parameters
+        ----------
+        means : (N, 8) array
+        covariances : (N, 8, 8) array
+        measurements_xyah : (N, 4) array
+        scores : (N,) array, optional
+            See :meth:`project`.
+        """
+        if len(means) == 0:
+            return means.copy(), covariances.copy()
+        projected_mean, projected_cov = self.project(means, covariances, scores)
+        # K = P H^T S^-1, solved rather than inverted for stability.
+        cross = covariances[:, :, :4]
+        gain = np.linalg.solve(projected_cov, cross.transpose(0, 2, 1)).transpose(0, 2, 1)
+        innovation = np.asarray(measurements_xyah, dtype=np.float64) - projected_mean
+        new_means = means + np.einsum("nij,nj->ni", gain, innovation)
+        new_covariances = covariances - gain @ projected_cov @ gain.transpose(0, 2, 1)
+        return new_means, new_covariances
+
+    def gating_distance(self, means: np.ndarray, covariances: np.ndarray,
+                        measurements_xyah: np.ndarray, only_position: bool = False) -> np.ndarray:
+        """Squared Mahalanobis distance of every measurement to every track.
+
+        Parameters
+        ----------
+        means : (N, 8) array
+        covariances : (N, 8, 8) array
+        measurements_xyah : (M, 4) array
+        only_position : bool
+            Use only the centre (2 degrees of freedom) instead of all four components.
+
+        Returns
+        -------
+        (N, M) array
+        """
+        z = np.asarray(measurements_xyah, dtype=np.float64).reshape(-1, 4)
+        if len(means) == 0 or len(z) == 0:
+            return np.zeros((len(means), len(z)))
+        projected_mean, projected_cov = self.project(means, covariances)
+        if only_position:
+            projected_mean, projected_cov, z = projected_mean[:, :2], projected_cov[:, :2, :2], z[:, :2]
+        lower = np.linalg.cholesky(projected_cov)
+        diff = z[None, :, :] - projected_mean[:, None, :]
+        solved = np.linalg.solve(lower, diff.transpose(0, 2, 1))
+        return np.sum(solved ** 2, axis=1)

@@ -1,0 +1,370 @@
+"""Deterministic synthetic pedestrian scenes in the MOTChallenge layout: the package's default data.
+
+Pedestrian-like articulated sprites (head, torso with a per-person pattern, swinging arms and
+legs) walk over a textured background. Switchable scenarios reproduce the paper's hard cases:
+
+``person_occlusion``  two people cross, one fully hiding the other for a while
+``occluder``          a static post hides everyone who walks behind it
+``appear_disappear``  a person pops up mid-frame and vanishes later, without entering or leaving
+``illumination``      global brightness drifts and flashes
+``shake``             camera shake: the whole frame (and the ground truth) jitters
+``scale_rotation``    a person walks towards the camera, growing, while leaning (rotating)
+
+Ground truth is exact (boxes of the full sprite, visibility from the rendered depth order); the
+detections (``det/det.txt``) are derived from it with configurable noise, misses and false
+positives. The same configuration and seed give the same bytes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .mot import SequenceInfo, atomic_write_text, write_seqinfo
+
+SCENARIOS = ("person_occlusion", "occluder", "appear_disappear", "illumination", "shake", "scale_rotation")
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """Parameters of a synthetic scene.
+
+    Attributes
+    ----------
+    name : str
+        Sequence name (folder name and ``seqinfo.ini`` name).
+    seed : int
+        Seed of every random choice; same seed, same bytes.
+    num_frames, width, height : int
+    frame_rate : float
+    num_walkers : int
+        People walking across the scene besides the scenario actors.
+    scenarios : tuple of str
+        Any of :data:`SCENARIOS`.
+    det_position_noise : float
+        Standard deviation of detection box jitter, as a fraction of box height.
+    det_miss_rate : float
+        Probability that a sufficiently visible person gets no detection in a frame.
+    det_false_positives : float
+        Mean number of false-positive detections per frame (Poisson).
+    det_min_visibility : float
+        People less visible than this are never detected; between it and 0.5 they get low scores.
+    jpeg_quality : int
+    """
+
+    name: str = "SYNTH-01"
+    seed: int = 0
+    num_frames: int = 150
+    width: int = 640
+    height: int = 480
+    frame_rate: float = 25.0
+    num_walkers: int = 5
+    scenarios: tuple[str, ...] = SCENARIOS
+    det_position_noise: float = 0.03
+    det_miss_rate: float = 0.05
+    det_false_positives: float = 0.3
+    det_min_visibility: float = 0.25
+    jpeg_quality: int = 90
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "scenarios", tuple(self.scenarios))
+        unknown = [s for s in self.scenarios if s not in SCENARIOS]
+        if unknown:
+            raise ValueError(f"SynthConfig.scenarios: unknown {unknown}; choose from {list(SCENARIOS)}")
+        for name in ("num_frames", "width", "height"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"SynthConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.width < 160 or self.height < 120:
+            raise ValueError(f"SynthConfig: frame {self.width}x{self.height} too small (min 160x120)")
+        if self.num_walkers < 0:
+            raise ValueError(f"SynthConfig.num_walkers must be >= 0, got {self.num_walkers}")
+        if not self.frame_rate > 0:
+            raise ValueError(f"SynthConfig.frame_rate must be > 0, got {self.frame_rate}")
+        for name in ("det_miss_rate", "det_min_visibility"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"SynthConfig.{name} must lie in [0, 1], got {getattr(self, name)}")
+        for name in ("det_position_noise", "det_false_positives"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"SynthConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(f"SynthConfig.jpeg_quality must lie in [1, 100], got {self.jpeg_quality}")
+
+
+@dataclass
+class _Actor:
+    """One person: appearance plus a trajectory sampled per frame."""
+
+    track_id: int
+    shirt: tuple[int, int, int]
+    trousers: tuple[int, int, int]
+    skin: tuple[int, int, int]
+    stripe: tuple[int, int, int]
+    stripe_count: int
+    first_frame: int
+    last_frame: int
+    foot_x0: float
+    foot_y0: float
+    velocity_x: float
+    velocity_y: float
+    height0: float
+    height_rate: float = 0.0
+    lean_amplitude_deg: float = 0.0
+    phase: float = 0.0
+    extras: dict = field(default_factory=dict)
+
+    def pose(self, frame: int) -> tuple[float, float, float, float]:
+        """Foot x, foot y, height, lean angle (degrees) at ``frame``."""
+        t = frame - self.first_frame
+        height = self.height0 * (1.0 + self.height_rate) ** t
+        lean = self.lean_amplitude_deg * math.sin(t / 12.0)
+        return self.foot_x0 + self.velocity_x * t, self.foot_y0 + self.velocity_y * t, height, lean
+
+
+def _random_color(rng: np.random.Generator) -> tuple[int, int, int]:
+    hue = int(rng.integers(0, 180))
+    saturation = int(rng.integers(120, 256))
+    value = int(rng.integers(90, 256))
+    bgr = cv2.cvtColor(np.uint8([[[hue, saturation, value]]]), cv2.COLOR_HSV2BGR)[0, 0]
+    return int(bgr[0]), int(bgr[1]), int(bgr[2])
+
+
+def _new_actor(rng: np.random.Generator, track_id: int, **trajectory) -> _Actor:
+    skin_tone = int(rng.integers(60, 200))
+    return _Actor(track_id=track_id, shirt=_random_color(rng), trousers=_random_color(rng),
+                  skin=(max(0, skin_tone - 40), max(0, skin_tone - 10), min(255, skin_tone + 40)),
+                  stripe=_random_color(rng), stripe_count=int(rng.integers(0, 4)),
+                  phase=float(rng.uniform(0, 2 * math.pi)), **trajectory)
+
+
+def _plan_actors(config: SynthConfig, rng: np.random.Generator) -> tuple[list[_Actor], dict]:
+    w, h, n = config.width, config.height, config.num_frames
+    actors: list[_Actor] = []
+    scene: dict = {}
+    next_id = 1
+    base_height = h * 0.3
+
+    def add(**trajectory) -> _Actor:
+        nonlocal next_id
+        actor = _new_actor(rng, next_id, **trajectory)
+        next_id += 1
+        actors.append(actor)
+        return actor
+
+    for _ in range(config.num_walkers):
+        height = base_height * rng.uniform(0.75, 1.25)
+        direction = 1 if rng.random() < 0.5 else -1
+        speed = rng.uniform(1.0, 3.0) * w / 640.0
+        first = int(rng.integers(1, max(2, n // 2)))
+        start_x = -0.2 * height if direction > 0 else w + 0.2 * height
+        foot_y = rng.uniform(0.55, 0.95) * h
+        add(first_frame=first, last_frame=n, foot_x0=start_x, foot_y0=foot_y,
+            velocity_x=direction * speed, velocity_y=rng.uniform(-0.2, 0.2), height0=height)
+
+    if "person_occlusion" in config.scenarios:
+        # Two people cross at mid-frame; the nearer (lower, larger) one fully hides the other.
+        meet_frame = n // 2
+        speed = 2.0 * w / 640.0
+        lane = 0.7 * h
+        for direction, dy, scale in ((1, 0.0, 0.85), (-1, 8.0, 1.2)):
+            x_meet = 0.5 * w
+            add(first_frame=1, last_frame=n, foot_x0=x_meet - direction * speed * (meet_frame - 1),
+                foot_y0=lane + dy, velocity_x=direction * speed, velocity_y=0.0, height0=base_height * scale)
+
+    if "occluder" in config.scenarios:
+        post_width = int(0.09 * w)
+        post_x = int(0.25 * w)
+        scene["post"] = (post_x, 0, post_width, h)
+        add(first_frame=1, last_frame=n, foot_x0=post_x - 0.6 * base_height, foot_y0=0.62 * h,
+            velocity_x=1.5 * w / 640.0, velocity_y=0.0, height0=base_height * 0.9)
+
+    if "appear_disappear" in config.scenarios:
+        add(first_frame=max(1, n // 4), last_frame=max(1, 3 * n // 4), foot_x0=0.78 * w, foot_y0=0.6 * h,
+            velocity_x=0.3, velocity_y=0.0, height0=base_height)
+
+    if "scale_rotation" in config.scenarios:
+        start_height = base_height * 0.6
+        end_height = min(base_height * 1.8, 0.85 * h)
+        rate = (end_height / start_height) ** (1.0 / max(1, n - 1)) - 1.0
+        add(first_frame=1, last_frame=n, foot_x0=0.62 * w, foot_y0=0.45 * h,
+            velocity_x=-0.2, velocity_y=(0.97 * h - 0.45 * h) / max(1, n - 1),
+            height0=start_height, height_rate=rate, lean_amplitude_deg=12.0)
+    return actors, scene
+
+
+def _background(config: SynthConfig, rng: np.random.Generator) -> np.ndarray:
+    w, h = config.width, config.height
+    low = rng.uniform(60, 200, size=(6, 8, 3)).astype(np.float32)
+    image = cv2.resize(low, (w, h), interpolation=cv2.INTER_CUBIC)
+    horizon = int(0.4 * h)
+    image[horizon:] *= np.linspace(0.8, 1.1, h - horizon, dtype=np.float32)[:, None, None]
+    for _ in range(10):  # buildings and benches: edges for the appearance models to see
+        x0, y0 = int(rng.integers(0, w)), int(rng.integers(0, horizon))
+        x1, y1 = x0 + int(rng.integers(20, w // 4)), y0 + int(rng.integers(20, horizon))
+        color = tuple(float(c) for c in rng.uniform(40, 220, size=3))
+        cv2.rectangle(image, (x0, y0), (x1, y1), color, thickness=-1)
+    image += rng.normal(0, 6, size=image.shape).astype(np.float32)
+    return np.clip(image, 0, 255).astype(np.uint8)
+
+
+def _render_sprite(actor: _Actor, height: float, lean_deg: float, walk_phase: float
+                   ) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
+    """Draw a person in a local patch: (bgr patch, mask, foot point in patch coordinates)."""
+    size = int(math.ceil(height * 1.3)) + 4
+    patch = np.zeros((size, size, 3), np.uint8)
+    mask = np.zeros((size, size), np.uint8)
+    cx, foot = size / 2.0, size / 2.0 + height / 2.0
+    top = foot - height
+    u = height / 100.0  # body unit: the sprite is 100 units tall
+
+    def pt(x: float, y: float) -> tuple[int, int]:
+        return int(round(cx + x * u)), int(round(top + y * u))
+
+    thick_leg = max(1, int(round(9 * u)))
+    thick_arm = max(1, int(round(6 * u)))
+    swing = math.sin(walk_phase)
+    for layer, color_of in ((patch, None), (mask, 255)):
+        def color(c):
+            return color_of if color_of is not None else c
+        # legs (trousers) from hip to feet, swinging
+        for side in (-1, 1):
+            foot_x = side * 3 + 14 * swing * side
+            cv2.line(layer, pt(side * 5, 52), pt(foot_x, 98), color(actor.trousers), thick_leg)
+        # torso
+        torso = np.array([pt(-12, 20), pt(12, 20), pt(10, 55), pt(-10, 55)], np.int32)
+        cv2.fillConvexPoly(layer, torso, color(actor.shirt))
+        # arms
+        for side in (-1, 1):
+            cv2.line(layer, pt(side * 12, 22), pt(side * 15 - 10 * swing * side, 52), color(actor.shirt),
+                     thick_arm)
+            cv2.circle(layer, pt(side * 15 - 10 * swing * side, 53), max(1, int(3 * u)), color(actor.skin), -1)
+        # head
+        cv2.circle(layer, pt(0, 10), max(1, int(round(9 * u))), color(actor.skin), -1)
+    for k in range(actor.stripe_count):  # the shirt pattern that tells people apart
+        y = 26 + k * 9
+        cv2.line(patch, pt(-11, y), pt(11, y), actor.stripe, max(1, int(round(3 * u))))
+    cv2.circle(patch, pt(0, 5), max(1, int(round(7 * u))), (30, 30, 40), -1)  # hair
+    if abs(lean_deg) > 1e-3:
+        rotation = cv2.getRotationMatrix2D((cx, foot), lean_deg, 1.0)
+        patch = cv2.warpAffine(patch, rotation, (size, size), flags=cv2.INTER_LINEAR)
+        mask = cv2.warpAffine(mask, rotation, (size, size), flags=cv2.INTER_NEAREST)
+    return patch, mask, (cx, foot)
+
+
+def _composite(frame: np.ndarray, owner: np.ndarray, patch: np.ndarray, mask: np.ndarray,
+               origin_x: int, origin_y: int, owner_id: int) -> None:
+    h, w = frame.shape[:2]
+    ph, pw = mask.shape
+    x0, y0 = max(0, origin_x), max(0, origin_y)
+    x1, y1 = min(w, origin_x + pw), min(h, origin_y + ph)
+    if x1 <= x0 or y1 <= y0:
+        return
+    local = mask[y0 - origin_y:y1 - origin_y, x0 - origin_x:x1 - origin_x] > 0
+    frame[y0:y1, x0:x1][local] = patch[y0 - origin_y:y1 - origin_y, x0 - origin_x:x1 - origin_x][local]
+    owner[y0:y1, x0:x1][local] = owner_id
+
+
+def generate(config: SynthConfig, out_dir: os.PathLike | str) -> Path:
+    """Write a synthetic sequence to ``out_dir/config.name`` and return that folder.
+
+    Writes ``seqinfo.ini``, ``img1/NNNNNN.jpg``, ``gt/gt.txt`` (9 columns, class 1, consider 1,
+    visibility), ``det/det.txt`` (7 columns) and ``synth.json`` (the configuration).
+    """
+    rng = np.random.default_rng(config.seed)
+    det_rng = np.random.default_rng([config.seed, 1])
+    root = Path(out_dir) / config.name
+    (root / "img1").mkdir(parents=True, exist_ok=True)
+    actors, scene = _plan_actors(config, rng)
+    background = _background(config, rng)
+    w, h = config.width, config.height
+    gt_lines: list[str] = []
+    det_lines: list[str] = []
+    shake_rng = np.random.default_rng([config.seed, 2])
+
+    for frame_index in range(1, config.num_frames + 1):
+        frame = background.copy()
+        owner = np.zeros((h, w), np.int32)
+        placed = []
+        visible_actors = [a for a in actors if a.first_frame <= frame_index <= a.last_frame]
+        poses = {a.track_id: a.pose(frame_index) for a in visible_actors}
+        for actor in sorted(visible_actors, key=lambda a: poses[a.track_id][1]):  # far (small y) first
+            foot_x, foot_y, height, lean = poses[actor.track_id]
+            walk_phase = actor.phase + 0.25 * (frame_index - actor.first_frame) * abs(actor.velocity_x) / 2.0
+            patch, mask, (px, py) = _render_sprite(actor, height, lean, walk_phase)
+            origin_x, origin_y = int(round(foot_x - px)), int(round(foot_y - py))
+            ys, xs = np.nonzero(mask)
+            if len(xs) == 0:
+                continue
+            box = (origin_x + xs.min(), origin_y + ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1)
+            _composite(frame, owner, patch, mask, origin_x, origin_y, actor.track_id)
+            placed.append((actor, box, int(len(xs))))
+        if "post" in scene:
+            x, y, pw, ph = scene["post"]
+            cv2.rectangle(frame, (x, y), (x + pw - 1, y + ph - 1), (70, 80, 90), -1)
+            cv2.rectangle(frame, (x + pw // 3, y), (x + pw // 3 + 2, y + ph - 1), (120, 130, 140), -1)
+            owner[y:y + ph, x:x + pw] = 0
+        if "illumination" in config.scenarios:
+            gain = 1.0 + 0.35 * math.sin(2 * math.pi * frame_index / max(2, config.num_frames))
+            if frame_index % 50 == 25:
+                gain *= 1.5  # a flash
+            frame = cv2.convertScaleAbs(frame, alpha=gain, beta=0)
+        shift_x = shift_y = 0
+        if "shake" in config.scenarios:
+            shift_x, shift_y = (int(v) for v in shake_rng.integers(-4, 5, size=2))
+            matrix = np.float32([[1, 0, shift_x], [0, 1, shift_y]])
+            frame = cv2.warpAffine(frame, matrix, (w, h), borderMode=cv2.BORDER_REFLECT)
+            owner = cv2.warpAffine(owner.astype(np.float32), matrix, (w, h), flags=cv2.INTER_NEAREST,
+                                   borderValue=0).astype(np.int32)
+        visible_counts = np.bincount(owner.ravel(), minlength=max((a.track_id for a in actors), default=0) + 1)
+        for actor, (bx, by, bw, bh), area in sorted(placed, key=lambda p: p[0].track_id):
+            bx, by = bx + shift_x, by + shift_y
+            if bx + bw <= 0 or by + bh <= 0 or bx >= w or by >= h:
+                continue
+            visibility = min(1.0, visible_counts[actor.track_id] / area)
+            gt_lines.append(f"{frame_index},{actor.track_id},{bx},{by},{bw},{bh},1,1,{visibility:.3f}\n")
+            det = _detect(det_rng, config, (bx, by, bw, bh), visibility)
+            if det is not None:
+                det_lines.append(f"{frame_index},-1,{det[0]:.1f},{det[1]:.1f},{det[2]:.1f},{det[3]:.1f},"
+                                 f"{det[4]:.3f}\n")
+        for _ in range(det_rng.poisson(config.det_false_positives)):
+            fh = float(det_rng.uniform(0.15, 0.4) * h)
+            fw = fh * float(det_rng.uniform(0.3, 0.5))
+            fx, fy = float(det_rng.uniform(0, w - fw)), float(det_rng.uniform(0, h - fh))
+            det_lines.append(f"{frame_index},-1,{fx:.1f},{fy:.1f},{fw:.1f},{fh:.1f},"
+                             f"{float(det_rng.uniform(0.05, 0.65)):.3f}\n")
+        path = root / "img1" / f"{frame_index:06d}.jpg"
+        ok, encoded = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, config.jpeg_quality])
+        if not ok:
+            raise RuntimeError(f"JPEG encoding failed for {path}")
+        path.write_bytes(encoded.tobytes())
+
+    atomic_write_text(root / "gt" / "gt.txt", "".join(gt_lines))
+    atomic_write_text(root / "det" / "det.txt", "".join(det_lines))
+    write_seqinfo(root / "seqinfo.ini", SequenceInfo(name=config.name, frame_rate=config.frame_rate,
+                                                     length=config.num_frames, width=w, height=h))
+    atomic_write_text(root / "synth.json", json.dumps(asdict(config), indent=2, sort_keys=True) + "\n")
+    return root
+
+
+def _detect(rng: np.random.Generator, config: SynthConfig, box: tuple[int, int, int, int],
+            visibility: float) -> tuple[float, float, float, float, float] | None:
+    # Draw every random number unconditionally so that one person's outcome never shifts another's.
+    miss, noise, score_noise = rng.random(), rng.normal(0, 1, size=4), rng.normal(0, 0.08)
+    if visibility < config.det_min_visibility or miss < config.det_miss_rate:
+        return None
+    bx, by, bw, bh = box
+    sigma = config.det_position_noise * bh
+    x = bx + noise[0] * sigma
+    y = by + noise[1] * sigma
+    width = max(2.0, bw * (1 + noise[2] * config.det_position_noise))
+    height = max(2.0, bh * (1 + noise[3] * config.det_position_noise))
+    if visibility < 0.5:
+        score = 0.15 + 0.6 * (visibility - config.det_min_visibility) + score_noise
+    else:
+        score = 0.7 + 0.3 * visibility + score_noise
+    return x, y, width, height, float(np.clip(score, 0.05, 1.0))

@@ -1,0 +1,46 @@
+"""ament_python package setup; also installs with plain pip into a venv."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "cnn_fct_tracker"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+    ],
+    python_requires=">=3.10",
+    install_requires=[
+        "setuptools",
+        "numpy>=1.24",
+        "scipy>=1.10",
+        "opencv-python-headless>=4.10,<5",
+        "PyYAML>=6",
+    ],
+    extras_require={
+        # trackeval declares a dependency on opencv-python (5.x, without HOG); `make setup`
+        # installs it with --no-deps beside opencv-python-headless<5. Install it the same way.
+        "eval": ["matplotlib", "pillow", "tabulate"],
+        "detect": ["torch", "scikit-learn", "onnxruntime"],
+        "bags": ["rosbags"],
+        "test": ["pytest", "hypothesis"],
+        "bench": ["boxmot==25.0.0", "trackers==2.6.1"],
+    },
+    zip_safe=True,
+    maintainer="cnn_fct_tracker developers",
+    maintainer_email="cnn-fct-tracker@example.invalid",
+    description="CNN-FCT multi-object tracking as ROS 2 Jazzy nodes",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "cnn-fct = cnn_fct_tracker.cli:main",
+        ],
+    },
+)

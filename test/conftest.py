@@ -1,0 +1,37 @@
+"""Test-wide setup: DDS on loopback with a domain of its own, and access to ../shared."""
+
+from __future__ import annotations
+
+import os
+import random
+from pathlib import Path
+
+import pytest
+
+# Set before anything can create a ROS 2 context: traffic never leaves loopback, and concurrent
+# runs on one machine never see each other's nodes.
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randint(1, 100)))
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def shared_root() -> Path:
+    """``$CNN_FCT_SHARED`` or ``../shared`` beside the checkout."""
+    return Path(os.environ.get("CNN_FCT_SHARED", REPO.parent / "shared"))
+
+
+@pytest.fixture(scope="session")
+def shared_dir() -> Path:
+    root = shared_root()
+    if not (root / "data").is_dir():
+        pytest.skip(f"shared data not found at {root} (set CNN_FCT_SHARED to its path)")
+    return root
+
+
+@pytest.fixture(scope="session")
+def synth_sequence(tmp_path_factory) -> Path:
+    """A small synthetic sequence with every scenario, generated once per test session."""
+    from cnn_fct_tracker.core.synth import SynthConfig, generate
+
+    return generate(SynthConfig(name="SYNTH-TEST", num_frames=60, seed=3), tmp_path_factory.mktemp("synth"))

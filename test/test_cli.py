@@ -1,0 +1,47 @@
+import json
+import subprocess
+import sys
+
+from cnn_fct_tracker.cli import main
+
+
+def test_track_then_eval_on_a_synthetic_sequence(synth_sequence, tmp_path, capsys):
+    result = tmp_path / "res" / "SYNTH-TEST.txt"
+    assert main(["track", str(synth_sequence), "--out", str(result), "--set", "max_age=40"]) == 0
+    assert result.is_file() and result.read_text().count("\n") > 100
+    assert main(["eval", str(synth_sequence), "--results", str(result.parent),
+                 "--json", str(tmp_path / "m.json"), "--markdown", str(tmp_path / "m.md")]) == 0
+    metrics = json.loads((tmp_path / "m.json").read_text())["SYNTH-TEST"]
+    assert metrics["MOTA"] > 0.5 and metrics["IDF1"] > 0.5
+    assert "| SYNTH-TEST |" in (tmp_path / "m.md").read_text()
+
+
+def test_overlay_writes_a_video(synth_sequence, tmp_path):
+    import cv2
+
+    result = tmp_path / "res.txt"
+    assert main(["track", str(synth_sequence), "--out", str(result)]) == 0
+    video = tmp_path / "o.mp4"
+    assert main(["overlay", str(synth_sequence), str(result), "--out", str(video), "--max-frames", "10"]) == 0
+    capture = cv2.VideoCapture(str(video))
+    frames = 0
+    while capture.read()[0]:
+        frames += 1
+    assert frames == 10
+
+
+def test_bad_input_gives_a_clear_error_and_exit_2(tmp_path, capsys):
+    (tmp_path / "SEQ").mkdir()
+    assert main(["track", str(tmp_path / "SEQ"), "--out", str(tmp_path / "r.txt")]) == 2
+    assert "seqinfo.ini not found" in capsys.readouterr().err
+
+
+def test_unknown_parameter_is_named(synth_sequence, tmp_path, capsys):
+    assert main(["track", str(synth_sequence), "--out", str(tmp_path / "r.txt"), "--set", "max_agee=3"]) == 2
+    assert "max_agee" in capsys.readouterr().err
+
+
+def test_console_script_runs():
+    completed = subprocess.run([sys.executable, "-m", "cnn_fct_tracker.cli", "--help"], capture_output=True,
+                               text=True, check=True)
+    assert "synth" in completed.stdout and "demo" in completed.stdout

@@ -1,0 +1,127 @@
+import cv2
+import numpy as np
+import pytest
+
+from cnn_fct_tracker.core.detections import TrackOutputs
+from cnn_fct_tracker.core.mot import (MotFormatError, MotSequence, SequenceInfo, load_detections,
+                                      load_ground_truth, load_results, read_seqinfo, write_results,
+                                      write_seqinfo)
+
+
+def write(path, text):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    return path
+
+
+def test_detections_unsorted_7_columns_are_sorted_by_frame(tmp_path):
+    path = write(tmp_path / "det.txt", "3,-1,1,2,3,4,0.5\n1,-1,5,6,7,8,0.9\n1,-1,9,9,9,9,0.1\n")
+    table = load_detections(path)
+    assert table.frames.tolist() == [1, 1, 3]
+    frame1 = table.frame(1)
+    assert frame1.boxes_tlwh.tolist() == [[5, 6, 7, 8], [9, 9, 9, 9]]
+    assert frame1.scores.tolist() == [0.9, 0.1]
+    assert len(table.frame(2)) == 0
+
+
+def test_detections_mot15_10_columns(tmp_path):
+    path = write(tmp_path / "det.txt", "1,-1,428,98,104,236,117.87,4.13,1.86,0\n")
+    table = load_detections(path)
+    assert table.scores.tolist() == [117.87]
+
+
+def test_ground_truth_9_and_10_columns(tmp_path):
+    gt17 = load_ground_truth(write(tmp_path / "a.txt", "2,5,1,2,3,4,0,7,0.25\n1,3,1,2,3,4,1,1,1\n"))
+    assert gt17.frames.tolist() == [1, 2]
+    assert gt17.ids.tolist() == [3, 5]
+    assert gt17.consider.tolist() == [True, False]
+    assert gt17.class_ids.tolist() == [1, 7]
+    assert gt17.visibility.tolist() == [1.0, 0.25]
+    gt15 = load_ground_truth(write(tmp_path / "b.txt", "1,1,88,99,61.08,218.56,1,4.48,5.50,0\n"))
+    assert gt15.class_ids.tolist() == [-1] and gt15.columns == 10
+
+
+@pytest.mark.parametrize("text, line, reason", [
+    ("1,-1,1,2,3,4,0.5\n1,-1,1,2,3\n", 2, "columns"),
+    ("1,-1,1,2,3,4,abc\n", 1, "'abc' is not a number"),
+    ("0,-1,1,2,3,4,0.5\n", 1, "positive integer"),
+    ("1.5,-1,1,2,3,4,0.5\n", 1, "positive integer"),
+    ("1,-1,1,2,-3,4,0.5\n", 1, "negative box size"),
+    ("1,-1,nan,2,3,4,0.5\n", 1, "NaN"),
+    ("1,-1,1,2,3,4,0.5\n1,-1,1,2,3,4,0.5,1,1,1\n", 2, "earlier lines"),
+])
+def test_malformed_detection_lines_name_file_line_and_reason(tmp_path, text, line, reason):
+    path = write(tmp_path / "det.txt", text)
+    with pytest.raises(MotFormatError) as info:
+        load_detections(path)
+    assert info.value.line_number == line
+    assert str(path) in str(info.value) and reason in str(info.value)
+
+
+def test_missing_file_is_an_error(tmp_path):
+    with pytest.raises(MotFormatError, match="not found"):
+        load_detections(tmp_path / "nope.txt")
+
+
+def test_seqinfo_round_trip_and_errors(tmp_path):
+    info = SequenceInfo(name="S", frame_rate=25, length=3, width=64, height=48)
+    write_seqinfo(tmp_path / "seqinfo.ini", info)
+    assert read_seqinfo(tmp_path / "seqinfo.ini") == info
+    write(tmp_path / "bad.ini", "[Sequence]\nname=S\nframeRate=25\n")
+    with pytest.raises(MotFormatError, match="seqLength"):
+        read_seqinfo(tmp_path / "bad.ini")
+    write(tmp_path / "bad2.ini", "[Sequence]\nname=S\nframeRate=x\nseqLength=1\nimWidth=1\nimHeight=1\n")
+    with pytest.raises(MotFormatError, match="frameRate"):
+        read_seqinfo(tmp_path / "bad2.ini")
+
+
+def _tiny_sequence(tmp_path, frames=3, video=False):
+    root = tmp_path / "SEQ"
+    root.mkdir()
+    write_seqinfo(root / "seqinfo.ini", SequenceInfo(name="SEQ", frame_rate=10, length=frames, width=64, height=48))
+    images = [np.full((48, 64, 3), 40 * (k + 1), np.uint8) for k in range(frames)]
+    if video:
+        writer = cv2.VideoWriter(str(root / "clip.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 10, (64, 48))
+        for image in images:
+            writer.write(image)
+        writer.release()
+    else:
+        (root / "img1").mkdir()
+        for k, image in enumerate(images, start=1):
+            cv2.imwrite(str(root / "img1" / f"{k:06d}.jpg"), image)
+    return root
+
+
+def test_frames_are_read_lazily_from_images(tmp_path):
+    sequence = MotSequence(_tiny_sequence(tmp_path))
+    frames = sequence.frames()
+    index, image = next(frames)
+    assert index == 1 and image.shape == (48, 64, 3) and abs(int(image.mean()) - 40) <= 2
+    assert [i for i, _ in frames] == [2, 3]
+    assert sequence.available_frames() == 3
+
+
+def test_missing_frame_is_an_error(tmp_path):
+    root = _tiny_sequence(tmp_path)
+    (root / "img1" / "000002.jpg").unlink()
+    with pytest.raises(MotFormatError, match="frame 2 missing"):
+        list(MotSequence(root).frames())
+
+
+def test_video_as_a_sequence(tmp_path):
+    sequence = MotSequence(_tiny_sequence(tmp_path, video=True))
+    assert sequence.video_path.name == "clip.avi"
+    frames = list(sequence.frames(2, 3))
+    assert [i for i, _ in frames] == [2, 3]
+    assert abs(int(frames[0][1].mean()) - 80) <= 4
+
+
+def test_results_written_atomically_and_read_back(tmp_path):
+    outputs = TrackOutputs(np.array([7, 9]), np.array([[1.0, 2.0, 3.0, 4.0], [5.0, 6.0, 7.0, 8.0]]),
+                           np.array([0.5, 1.0]), np.array([0, 0]))
+    path = tmp_path / "out" / "res.txt"
+    write_results(path, [(1, outputs), (2, outputs)])
+    frames, ids, boxes, scores = load_results(path)
+    assert frames.tolist() == [1, 1, 2, 2] and ids.tolist() == [7, 9, 7, 9]
+    np.testing.assert_allclose(boxes[1], [5, 6, 7, 8])
+    assert [p.name for p in path.parent.iterdir()] == ["res.txt"]  # no temporary left behind

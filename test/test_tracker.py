@@ -1,0 +1,132 @@
+import numpy as np
+import pytest
+
+from cnn_fct_tracker.core.detections import Detections
+from cnn_fct_tracker.core.tracker import IdCounter, Tracker, TrackerConfig, TrackState
+
+
+def dets(*boxes, score=0.9):
+    return Detections.from_tlwh(np.array(boxes, float).reshape(-1, 4), np.full(len(boxes), score))
+
+
+def ids_by_frame(tracker, frames):
+    return [dict(zip(o.track_ids.tolist(), o.boxes_tlwh.tolist())) for o in (tracker.update(f) for f in frames)]
+
+
+def test_constant_velocity_keeps_one_id_and_follows_the_box():
+    tracker = Tracker(TrackerConfig(min_hits=1))
+    frames = [dets([10 + 5 * t, 50, 20, 40]) for t in range(30)]
+    out = ids_by_frame(tracker, frames)
+    assert all(list(o) == [1] for o in out)
+    np.testing.assert_allclose(out[-1][1], [10 + 5 * 29, 50, 20, 40], atol=1.0)
+
+
+def test_crossing_pair_keeps_ids():
+    # Two people walk towards each other on the same row and pass; the Kalman velocity
+    # carries each one's ID through the frames where their boxes overlap.
+    tracker = Tracker(TrackerConfig(min_hits=1))
+    out = []
+    for t in range(40):
+        a = [20 + 6 * t, 100, 30, 80]
+        b = [260 - 6 * t, 104, 30, 80]
+        out.append(ids_by_frame(tracker, [dets(a, b)])[0])
+    assert sorted(out[0]) == sorted(out[39]) == [1, 2]
+    assert out[0][1][0] < out[0][2][0]  # person 1 starts on the left ...
+    assert out[39][1][0] > out[39][2][0]  # ... and ends on the right, still called 1
+
+
+def test_birth_delay_respects_min_hits():
+    tracker = Tracker(TrackerConfig(min_hits=3))
+    tracker.update(Detections.empty())  # frame 1 without objects: later births are tentative
+    counts = [len(tracker.update(dets([100, 100, 20, 40]))) for _ in range(4)]
+    assert counts == [0, 0, 1, 1]
+
+
+def test_objects_of_the_first_frame_are_reported_at_once():
+    tracker = Tracker(TrackerConfig(min_hits=3))
+    assert tracker.update(dets([100, 100, 20, 40])).track_ids.tolist() == [1]
+
+
+def test_death_after_max_age_and_recovery_within_it():
+    config = TrackerConfig(min_hits=1, max_age=5)
+    box = [100, 100, 20, 40]
+    tracker = Tracker(config)
+    tracker.update(dets(box))
+    for _ in range(5):
+        assert len(tracker.update(Detections.empty())) == 0
+    assert tracker.update(dets(box)).track_ids.tolist() == [1]  # back within max_age: same ID
+
+    tracker = Tracker(config)
+    tracker.update(dets(box))
+    for _ in range(6):
+        tracker.update(Detections.empty())
+    assert tracker.tracks == []
+    assert tracker.update(dets(box)).track_ids.tolist() == [2]  # gone longer: a new ID
+
+
+def test_low_score_detection_keeps_track_alive_but_does_not_start_one():
+    tracker = Tracker(TrackerConfig(min_hits=1))
+    tracker.update(dets([100, 100, 20, 40], score=0.9))
+    out = tracker.update(dets([101, 100, 20, 40], score=0.3))
+    assert out.track_ids.tolist() == [1]
+    fresh = Tracker(TrackerConfig(min_hits=1))
+    assert len(fresh.update(dets([100, 100, 20, 40], score=0.3))) == 0
+
+
+def test_gap_coasts_by_elapsed_time():
+    tracker = Tracker(TrackerConfig(min_hits=1, max_age=30))
+    for t in range(10):
+        tracker.update(dets([10 + 4 * t, 50, 20, 40]))
+    # 5 frames dropped: the prediction with dt=6 lands where the object really is.
+    out = tracker.update(dets([10 + 4 * 15, 50, 20, 40]), dt=6.0)
+    assert out.track_ids.tolist() == [1]
+
+
+def test_injected_id_counter_and_reset():
+    counter = IdCounter(start=100)
+    tracker = Tracker(TrackerConfig(min_hits=1), id_counter=counter)
+    assert tracker.update(dets([0, 0, 10, 10], [50, 50, 10, 10])).track_ids.tolist() == [100, 101]
+    tracker.reset()
+    assert tracker.update(dets([0, 0, 10, 10])).track_ids.tolist() == [100]
+
+
+def test_invalid_detections_are_ignored():
+    tracker = Tracker(TrackerConfig(min_hits=1))
+    detections = Detections.from_tlwh(np.array([[np.nan, 0, 10, 10], [0, 0, -5, 10], [0, 0, 10, 10]]),
+                                      np.array([0.9, 0.9, 0.9]))
+    out = tracker.update(detections)
+    assert len(out) == 1 and np.isfinite(out.boxes_tlwh).all()
+
+
+def test_track_count_is_bounded():
+    tracker = Tracker(TrackerConfig(min_hits=1, max_tracks=5))
+    boxes = [[40 * i, 0, 20, 20] for i in range(12)]
+    tracker.update(dets(*boxes))
+    assert len(tracker.tracks) == 5
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"min_hits": 10, "max_age": 5}, "min_hits"),
+    ({"low_score_threshold": 0.8, "high_score_threshold": 0.5}, "low_score_threshold"),
+    ({"first_match_iou": 1.5}, "first_match_iou"),
+    ({"max_age": 0}, "max_age"),
+])
+def test_config_errors_name_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        TrackerConfig(**kwargs)
+
+
+def test_dt_must_be_positive():
+    with pytest.raises(ValueError, match="dt"):
+        Tracker().update(Detections.empty(), dt=0.0)
+
+
+def test_states_progress():
+    tracker = Tracker(TrackerConfig(min_hits=2, max_age=3))
+    tracker.update(Detections.empty())
+    tracker.update(dets([0, 0, 10, 10]))
+    assert tracker.tracks[0].state == TrackState.TENTATIVE
+    tracker.update(dets([0, 0, 10, 10]))
+    assert tracker.tracks[0].state == TrackState.CONFIRMED
+    tracker.update(Detections.empty())
+    assert tracker.tracks[0].state == TrackState.LOST
