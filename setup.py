@@ -41,6 +41,11 @@ setup(
     entry_points={
         "console_scripts": [
             "cnn-fct = cnn_fct_tracker.cli:main",
+            "segmentation_node = cnn_fct_tracker.nodes.segmentation_node:main",
+            "detection_node = cnn_fct_tracker.nodes.detection_node:main",
+            "tracker_node = cnn_fct_tracker.nodes.tracker_node:main",
+            "bag_player = cnn_fct_tracker.nodes.bag_player:main",
+            "track_recorder = cnn_fct_tracker.nodes.track_recorder:main",
         ],
     },
 )

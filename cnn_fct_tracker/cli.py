@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .core import config_io
+from .core.detectors import BACKENDS, DetectorConfig, ModelLoadError
 from .core.mot import MotFormatError, MotSequence, load_results, write_results
 from .core.synth import SCENARIOS, SynthConfig, generate
 from .core.tracker import TrackerConfig
@@ -23,17 +24,27 @@ LOGGER = logging.getLogger("cnn_fct_tracker")
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "tracker.yaml"
 
 
-def _tracker_config(args: argparse.Namespace) -> TrackerConfig:
+def _stage_config(args: argparse.Namespace, config_type: type, node_name: str, overrides: list[str] | None):
     values: dict = {}
     if args.config:
-        values.update(config_io.load_yaml_parameters(args.config, "tracker_node"))
-        values = {k: v for k, v in values.items() if k in config_io.flatten(TrackerConfig())}
-    for assignment in args.set or []:
+        known = config_io.flatten(config_type())
+        values.update({k: v for k, v in config_io.load_yaml_parameters(args.config, node_name).items()
+                       if k in known})
+    for assignment in overrides or []:
         if "=" not in assignment:
-            raise ValueError(f"--set expects NAME=VALUE, got {assignment!r}")
+            raise ValueError(f"expected NAME=VALUE, got {assignment!r}")
         key, value = assignment.split("=", 1)
         values[key] = value
-    return config_io.build(TrackerConfig, values)
+    return config_io.build(config_type, values)
+
+
+def _tracker_config(args: argparse.Namespace) -> TrackerConfig:
+    return _stage_config(args, TrackerConfig, "tracker_node", args.set)
+
+
+def _detector_config(args: argparse.Namespace) -> DetectorConfig:
+    overrides = [f"backend={args.detector}"] + ([f"model_path={args.model}"] if args.model else [])
+    return _stage_config(args, DetectorConfig, "detection_node", overrides + (args.detector_set or []))
 
 
 def _add_tracker_options(parser: argparse.ArgumentParser) -> None:
@@ -41,6 +52,11 @@ def _add_tracker_options(parser: argparse.ArgumentParser) -> None:
                         help="ROS 2 params file; the tracker_node section is used (default: none)")
     parser.add_argument("--set", action="append", metavar="NAME=VALUE",
                         help="override one tracker parameter, e.g. --set max_age=60 (repeatable)")
+    parser.add_argument("--detector", default="public", choices=BACKENDS,
+                        help="detection backend (default: public, the sequence's det/det.txt)")
+    parser.add_argument("--model", default=None, help="model file for the onnx and darknet backends")
+    parser.add_argument("--detector-set", action="append", metavar="NAME=VALUE",
+                        help="override one detector parameter, e.g. --detector-set score_threshold=0.2")
 
 
 def cmd_synth(args: argparse.Namespace) -> int:
@@ -58,10 +74,12 @@ def cmd_track(args: argparse.Namespace) -> int:
     from .core.pipeline import track_sequence
 
     sequence = MotSequence(args.sequence)
-    run = track_sequence(sequence, _tracker_config(args), max_frames=args.max_frames)
+    run = track_sequence(sequence, _tracker_config(args), _detector_config(args), max_frames=args.max_frames)
     write_results(args.out, run.rows)
     median = float(np.median(run.tracker_ms)) if len(run.tracker_ms) else 0.0
-    print(f"{args.out}: {len(run.rows)} frames, tracker median {median:.3f} ms/frame")
+    detector = float(np.median(run.detector_ms)) if len(run.detector_ms) else 0.0
+    print(f"{args.out}: {len(run.rows)} frames, tracker median {median:.3f} ms/frame, "
+          f"detector median {detector:.3f} ms/frame")
     return 0
 
 
@@ -110,7 +128,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     root = generate(SynthConfig(seed=args.seed), out / "data")
     sequence = MotSequence(root)
     config = _tracker_config(args)
-    run = track_sequence(sequence, config)
+    run = track_sequence(sequence, config, _detector_config(args))
     result_path = out / "results" / f"{sequence.name}.txt"
     write_results(result_path, run.rows)
     evaluation = evaluate([root], [result_path])
@@ -183,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(levelname)s %(name)s: %(message)s")
     try:
         return args.func(args)
-    except (MotFormatError, ValueError, FileNotFoundError) as error:
+    except (MotFormatError, ModelLoadError, ValueError, FileNotFoundError) as error:
         print(f"cnn-fct {args.command}: error: {error}", file=sys.stderr)
         return 2
 

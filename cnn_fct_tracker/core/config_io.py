@@ -53,6 +53,16 @@ def field_docs(config_type: type) -> dict[str, str]:
     return docs
 
 
+def flat_field_docs(config_type: type, prefix: str = "") -> dict[str, str]:
+    """:func:`field_docs` of a dataclass and its nested dataclasses, keyed like :func:`flatten`."""
+    hints = typing.get_type_hints(config_type)
+    docs = {prefix + name: text for name, text in field_docs(config_type).items()}
+    for item in dataclasses.fields(config_type):
+        if dataclasses.is_dataclass(hints[item.name]):
+            docs.update(flat_field_docs(hints[item.name], f"{prefix}{item.name}."))
+    return docs
+
+
 def build(config_type: type, values: dict[str, Any], prefix: str = "") -> Any:
     """Instantiate ``config_type`` from a flat dict; unknown keys raise ``ValueError`` naming them."""
     hints = typing.get_type_hints(config_type)

@@ -1,4 +1,8 @@
-"""Offline tracking of a MOTChallenge sequence: detections in, per-frame tracks out, with timing."""
+"""Offline tracking of a MOTChallenge sequence: detections in, per-frame tracks out, with timing.
+
+The same core objects as the nodes, in the same order, so that a live graph over a bag of the
+sequence reproduces the offline IDs exactly.
+"""
 
 from __future__ import annotations
 
@@ -8,8 +12,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .detections import TrackOutputs
-from .mot import MotSequence
+from .detections import Detections, TrackOutputs
+from .detectors import DetectorConfig, RegionDetector, create_detector
+from .mot import MotFormatError, MotSequence
+from .segmentation import SegmentationConfig, Segmenter
 from .tracker import Tracker, TrackerConfig
 
 LOGGER = logging.getLogger(__name__)
@@ -24,35 +30,72 @@ class TrackingRun:
     rows : list of (frame_index, TrackOutputs)
     tracker_ms : (F,) array
         Wall time of ``Tracker.update`` per frame, in milliseconds.
+    detector_ms : (F,) array
+        Wall time of detection (and segmentation) per frame; zeros for public detections.
+    detections : list of Detections
+        What the tracker was given, per frame.
     """
 
     rows: list[tuple[int, TrackOutputs]] = field(default_factory=list)
     tracker_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    detector_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    detections: list[Detections] = field(default_factory=list)
+
+
+def segment_and_detect(segmenter: Segmenter, detector: RegionDetector, image_bgr: np.ndarray) -> Detections:
+    """Segmentation regions turned into detections (what segmentation_node + detection_node do)."""
+    result = segmenter.process(image_bgr)
+    fill = result.areas / np.maximum(result.boxes_tlwh[:, 2] * result.boxes_tlwh[:, 3], 1.0)
+    return detector.detect(image_bgr, result.boxes_tlwh, np.clip(fill, 0.0, 1.0))
 
 
 def track_sequence(sequence: MotSequence, config: TrackerConfig | None = None,
+                   detector_config: DetectorConfig | None = None,
+                   segmentation_config: SegmentationConfig | None = None,
                    max_frames: int | None = None) -> TrackingRun:
-    """Run the tracker over a sequence's public detections (``det/det.txt``).
+    """Run detection (or replay det.txt) and tracking over a sequence.
 
     Parameters
     ----------
     sequence : MotSequence
     config : TrackerConfig, optional
+    detector_config : DetectorConfig, optional
+        Default ``public``: the sequence's ``det/det.txt``. Image backends need frames.
+    segmentation_config : SegmentationConfig, optional
+        For the ``regions`` backend.
     max_frames : int, optional
         Stop after this many frames.
     """
-    table = sequence.detections()
+    detector_config = detector_config or DetectorConfig(backend="public")
     tracker = Tracker(config)
-    run = TrackingRun()
     last = sequence.info.length if max_frames is None else min(max_frames, sequence.info.length)
-    timings = []
-    for frame_index in range(1, last + 1):
-        detections = table.frame(frame_index)
+    run = TrackingRun()
+    tracker_ms, detector_ms = [], []
+    if detector_config.backend == "public":
+        table = sequence.detections()
+        source = ((index, None) for index in range(1, last + 1))
+    else:
+        if not sequence.has_images:
+            raise MotFormatError(sequence.root, f"backend {detector_config.backend!r} needs images; none found")
+        source = sequence.frames(1, last)
+        detector = create_detector(detector_config)
+        segmenter = Segmenter(segmentation_config) if detector_config.backend == "regions" else None
+    for frame_index, image in source:
+        start = time.perf_counter()
+        if detector_config.backend == "public":
+            detections = table.frame(frame_index)
+        elif segmenter is not None:
+            detections = segment_and_detect(segmenter, detector, image)
+        else:
+            detections = detector.detect(image)
+        detector_ms.append((time.perf_counter() - start) * 1e3)
         start = time.perf_counter()
         outputs = tracker.update(detections)
-        timings.append((time.perf_counter() - start) * 1e3)
+        tracker_ms.append((time.perf_counter() - start) * 1e3)
         run.rows.append((frame_index, outputs))
-    run.tracker_ms = np.asarray(timings)
-    LOGGER.info("%s: %d frames, tracker median %.3f ms/frame", sequence.name, last,
-                float(np.median(run.tracker_ms)) if timings else 0.0)
+        run.detections.append(detections)
+    run.tracker_ms, run.detector_ms = np.asarray(tracker_ms), np.asarray(detector_ms)
+    LOGGER.info("%s: %d frames, tracker median %.3f ms/frame, detector median %.3f ms/frame", sequence.name,
+                len(run.rows), float(np.median(run.tracker_ms)) if tracker_ms else 0.0,
+                float(np.median(run.detector_ms)) if detector_ms else 0.0)
     return run

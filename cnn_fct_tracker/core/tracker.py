@@ -158,6 +158,11 @@ class Tracker:
         self.tracks: list[Track] = []
         self.frame_count = 0
 
+    def reconfigure(self, config: TrackerConfig) -> None:
+        """Apply new parameters at run time; tracks and IDs are kept."""
+        self.config = config
+        self.kalman = KalmanFilter(config.kalman)
+
     def reset(self) -> None:
         """Forget every track and restart ID numbering (when the counter supports it)."""
         self.tracks = []

@@ -1,0 +1,160 @@
+"""Frame timing from message stamps, and pairing of detections with the image they came from.
+
+ROS-free: both work on integer nanosecond stamps, so they are tested without a ROS graph.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections import OrderedDict, deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+
+class StampEvent(enum.Enum):
+    """How a stamp relates to the previous one."""
+
+    FIRST = "first"
+    NEXT = "next"
+    GAP = "gap"              # frames were dropped: coast by the whole gap
+    DUPLICATE = "duplicate"  # same stamp again
+    BACKWARD = "backward"    # time went back (a looping bag): reset
+
+
+class FrameClock:
+    """Turns stamps into elapsed frames.
+
+    Parameters
+    ----------
+    frame_rate : float
+        Frames per second; 0 infers the period from the median of recent stamp differences.
+    gap_factor : float
+        A difference above ``gap_factor`` periods is reported as :attr:`StampEvent.GAP`.
+    """
+
+    def __init__(self, frame_rate: float = 0.0, gap_factor: float = 1.5) -> None:
+        if frame_rate < 0 or not np.isfinite(frame_rate):
+            raise ValueError(f"FrameClock: frame_rate must be >= 0 (0 = infer), got {frame_rate}")
+        self.frame_rate = frame_rate
+        self.gap_factor = gap_factor
+        self.reset()
+
+    def reset(self) -> None:
+        self.last_ns: int | None = None
+        self._deltas: deque[int] = deque(maxlen=15)
+
+    @property
+    def period_ns(self) -> float | None:
+        """Frame period in nanoseconds (given, or inferred; None before two stamps)."""
+        if self.frame_rate > 0:
+            return 1e9 / self.frame_rate
+        if not self._deltas:
+            return None
+        return float(np.median(self._deltas))
+
+    def step(self, stamp_ns: int) -> tuple[float, StampEvent]:
+        """Advance to ``stamp_ns``; returns ``(dt_frames, event)``.
+
+        ``dt`` is 1 for the first stamp, a duplicate and a backward jump; otherwise the elapsed
+        time in periods, rounded to 1e-3 so that jitter of a nanosecond changes nothing.
+        """
+        last = self.last_ns
+        if last is None:
+            self.last_ns = stamp_ns
+            return 1.0, StampEvent.FIRST
+        if stamp_ns == last:
+            return 1.0, StampEvent.DUPLICATE
+        if stamp_ns < last:
+            self.reset()
+            self.last_ns = stamp_ns
+            return 1.0, StampEvent.BACKWARD
+        delta = stamp_ns - last
+        self.last_ns = stamp_ns
+        period = self.period_ns
+        if self.frame_rate <= 0:
+            # Infer from the smallest recent differences too, so a dropped frame never becomes "the period".
+            self._deltas.append(delta)
+            period = float(np.median(self._deltas)) if period is None else min(period, float(np.median(self._deltas)))
+        dt = max(1e-3, round(delta / period, 3))
+        return dt, (StampEvent.GAP if dt > self.gap_factor else StampEvent.NEXT)
+
+
+@dataclass(frozen=True)
+class Paired:
+    """Detections ready for the tracker, with their image if it arrived (else ``None``)."""
+
+    stamp_ns: int
+    detections: Any
+    image: Any | None
+
+
+class StampPairer:
+    """Pairs detections with the image of exactly the same stamp, with bounded caches.
+
+    Both streams are assumed to arrive in stamp order (each on its own). Detections whose image
+    cannot come any more (a newer image arrived, or the pending queue is full) are released
+    without an image, so every detections message produces one output.
+
+    Parameters
+    ----------
+    max_images : int
+        Images kept waiting for their detections.
+    max_pending : int
+        Detections kept waiting for their image.
+    """
+
+    def __init__(self, max_images: int = 30, max_pending: int = 30) -> None:
+        if max_images < 1 or max_pending < 1:
+            raise ValueError("StampPairer: max_images and max_pending must be >= 1")
+        self.max_images = max_images
+        self.max_pending = max_pending
+        self.reset()
+
+    def reset(self) -> None:
+        self._images: OrderedDict[int, Any] = OrderedDict()
+        self._pending: OrderedDict[int, Any] = OrderedDict()
+        self._newest_image_ns: int | None = None
+        self.evicted_images = 0
+
+    def add_image(self, stamp_ns: int, image: Any) -> list[Paired]:
+        """Register an image; returns detections that are now ready, oldest first."""
+        if self._newest_image_ns is not None and stamp_ns < self._newest_image_ns:
+            self._images.clear()  # time went back: what is cached belongs to the old timeline
+        self._newest_image_ns = stamp_ns
+        ready = []
+        for pending_stamp in list(self._pending):
+            if pending_stamp < stamp_ns:
+                ready.append(Paired(pending_stamp, self._pending.pop(pending_stamp), self._images.pop(pending_stamp, None)))
+            elif pending_stamp == stamp_ns:
+                ready.append(Paired(pending_stamp, self._pending.pop(pending_stamp), image))
+                return ready
+        self._images[stamp_ns] = image
+        while len(self._images) > self.max_images:
+            self._images.popitem(last=False)
+            self.evicted_images += 1
+        return ready
+
+    def add_detections(self, stamp_ns: int, detections: Any) -> list[Paired]:
+        """Register detections; returns what is now ready, oldest first."""
+        if stamp_ns in self._images:
+            return self._flush_before(stamp_ns) + [Paired(stamp_ns, detections, self._images.pop(stamp_ns))]
+        if self._newest_image_ns is not None and stamp_ns < self._newest_image_ns:
+            return self._flush_before(stamp_ns) + [Paired(stamp_ns, detections, None)]  # its image was lost
+        if stamp_ns in self._pending:  # a duplicate stamp: release the earlier one first
+            ready = self._flush_before(stamp_ns + 1)
+        else:
+            ready = []
+        self._pending[stamp_ns] = detections
+        while len(self._pending) > self.max_pending:
+            stamp, old = self._pending.popitem(last=False)
+            ready.append(Paired(stamp, old, None))
+        return ready
+
+    def _flush_before(self, stamp_ns: int) -> list[Paired]:
+        ready = []
+        for pending_stamp in list(self._pending):
+            if pending_stamp < stamp_ns:
+                ready.append(Paired(pending_stamp, self._pending.pop(pending_stamp), None))
+        return ready

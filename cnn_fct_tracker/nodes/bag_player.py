@@ -1,0 +1,113 @@
+"""bag_player: plays a rosbag2 folder (for installs without rosbag2), publishing ``/clock``.
+
+Messages are published as the raw CDR bytes from the bag (no deserialisation) at the bag's
+timing divided by ``rate``, optionally looping and starting ``start_offset`` seconds in.
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from .. import ros_conversions as conv
+from ..bags import BagError, read_bag
+from .common import run
+
+
+def message_class(type_name: str):
+    """``pkg/msg/Name`` to its Python class."""
+    package, _, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
+class BagPlayer(Node):
+    """See the module docstring."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("bag_player", **kwargs)
+        describe = ParameterDescriptor
+        self.bag_path = self.declare_parameter("bag_path", "", describe(description="rosbag2 folder to play")).value
+        self.rate = self.declare_parameter("rate", 1.0, describe(description="playback speed factor (> 0)")).value
+        self.loop = self.declare_parameter("loop", False, describe(description="start again at the end")).value
+        self.start_offset = self.declare_parameter(
+            "start_offset", 0.0, describe(description="seconds into the bag to start from")).value
+        self.publish_clock = self.declare_parameter(
+            "publish_clock", True, describe(description="publish the bag time on /clock")).value
+        self.wait_for_subscribers = self.declare_parameter(
+            "wait_for_subscribers", 0, describe(description="wait (up to 30 s) until some topic has this "
+                                                "many subscribers before playing")).value
+        self.exit_when_done = self.declare_parameter(
+            "exit_when_done", False, describe(description="exit the process after the last message "
+                                              "(ignored with loop)")).value
+        depth = self.declare_parameter("qos_depth", 100, describe(description="publisher history depth")).value
+        if not self.bag_path:
+            raise ValueError("bag_player: parameter bag_path is required")
+        if not self.rate > 0:
+            raise ValueError(f"bag_player: rate must be > 0, got {self.rate}")
+        self.qos = QoSProfile(depth=int(depth), reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        self.publishers_by_topic = {}
+        self.clock_pub = self.create_publisher(Clock, "/clock", 10) if self.publish_clock else None
+        self.published = 0
+        self.finished = False
+        self._load()
+        self._waiting_since = time.monotonic()
+        self._start_wall = None
+        self.create_timer(0.002, self._tick)
+
+    def _load(self) -> None:
+        try:
+            messages = list(read_bag(self.bag_path))
+        except BagError as error:
+            raise ValueError(str(error)) from error
+        if not messages:
+            raise ValueError(f"bag_player: {self.bag_path} holds no messages")
+        self.bag_start = messages[0].timestamp_ns + int(self.start_offset * 1e9)
+        self.messages = [m for m in messages if m.timestamp_ns >= self.bag_start]
+        for m in self.messages:
+            if m.topic not in self.publishers_by_topic:
+                self.publishers_by_topic[m.topic] = self.create_publisher(message_class(m.msgtype), m.topic, self.qos)
+        self.index = 0
+        self.get_logger().info(f"playing {len(self.messages)} messages on {sorted(self.publishers_by_topic)} "
+                               f"at rate {self.rate}")
+
+    def _tick(self) -> None:
+        if self.finished:
+            return
+        if self._start_wall is None:
+            ready = max(p.get_subscription_count() for p in self.publishers_by_topic.values()) \
+                >= self.wait_for_subscribers
+            if not ready and time.monotonic() - self._waiting_since < 30.0:
+                return
+            self._start_wall = time.monotonic()
+        elapsed_bag_ns = (time.monotonic() - self._start_wall) * self.rate * 1e9
+        while self.index < len(self.messages):
+            message = self.messages[self.index]
+            if message.timestamp_ns - self.bag_start > elapsed_bag_ns:
+                break
+            if self.clock_pub is not None:
+                self.clock_pub.publish(Clock(clock=conv.ns_to_stamp(message.timestamp_ns)))
+            self.publishers_by_topic[message.topic].publish(message.data)
+            self.published += 1
+            self.index += 1
+        if self.index >= len(self.messages):
+            if self.loop:
+                self.index = 0
+                self._start_wall = time.monotonic()
+            else:
+                self.finished = True
+                self.get_logger().info(f"finished: {self.published} messages published")
+                if self.exit_when_done:
+                    raise SystemExit(0)
+
+
+def main(args: list[str] | None = None) -> None:
+    run(BagPlayer, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,123 @@
+"""What every node shares: parameters generated from config dataclasses, QoS, main()."""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data)
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+
+from ..core import config_io
+
+#: Outputs are reliable with a little history, so a slow subscriber still sees every frame.
+OUTPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+
+
+def _ros_value(value: Any) -> Any:
+    return list(value) if isinstance(value, tuple) else value
+
+
+class ConfigParameters:
+    """Declares every field of a config dataclass as a described ROS parameter and keeps them in sync.
+
+    Run-time changes (``ros2 param set``) are validated by building a new config; an invalid
+    value is refused with the config's own error message and the old value stays.
+
+    Parameters
+    ----------
+    node : rclpy Node
+    config_type : dataclass type
+    prefix : str
+        Parameter name prefix (``"tracker."``); empty for none.
+    on_change : callable(new_config), optional
+        Called after a change was accepted.
+    """
+
+    def __init__(self, node: Node, config_type: type, prefix: str = "",
+                 on_change: Callable[[Any], None] | None = None) -> None:
+        self.node = node
+        self.config_type = config_type
+        self.prefix = prefix
+        self.on_change = on_change
+        defaults = config_io.flatten(config_type())
+        docs = config_io.flat_field_docs(config_type)
+        for name, default in defaults.items():
+            descriptor = ParameterDescriptor(description=docs.get(name, name))
+            node.declare_parameter(prefix + name, _ros_value(default), descriptor)
+        self.names = list(defaults)
+        self.config = self._build({n: node.get_parameter(prefix + n).value for n in self.names})
+        node.add_on_set_parameters_callback(self._on_set)
+
+    def _build(self, values: dict[str, Any]) -> Any:
+        return config_io.build(self.config_type, values)
+
+    def _on_set(self, parameters) -> SetParametersResult:
+        mine = {p.name[len(self.prefix):]: p.value for p in parameters
+                if p.name.startswith(self.prefix) and p.name[len(self.prefix):] in self.names}
+        if not mine:
+            return SetParametersResult(successful=True)
+        values = config_io.flatten(self.config)
+        values.update(mine)
+        try:
+            new_config = self._build(values)
+        except (ValueError, TypeError) as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        self.config = new_config
+        if self.on_change is not None:
+            self.on_change(new_config)
+        return SetParametersResult(successful=True)
+
+
+def image_qos(node: Node) -> QoSProfile:
+    """Sensor-data QoS for image inputs, with ``image_reliability`` and ``image_depth`` parameters."""
+    reliability = node.declare_parameter(
+        "image_reliability", "best_effort",
+        ParameterDescriptor(description="QoS reliability of image subscriptions: best_effort or reliable")).value
+    depth = node.declare_parameter(
+        "image_depth", 1, ParameterDescriptor(description="QoS depth of image subscriptions (1 keeps the newest)")
+    ).value
+    if reliability not in ("best_effort", "reliable"):
+        raise ValueError(f"image_reliability must be best_effort or reliable, got {reliability!r}")
+    if int(depth) < 1:
+        raise ValueError(f"image_depth must be >= 1, got {depth}")
+    profile = QoSProfile(depth=int(depth), history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.BEST_EFFORT if reliability == "best_effort"
+                         else ReliabilityPolicy.RELIABLE, durability=qos_profile_sensor_data.durability)
+    return profile
+
+
+def subscription_events(node: Node, topic: str) -> SubscriptionEventCallbacks:
+    """QoS event callbacks that name the topic and the mismatch (the usual silent 'nothing arrives')."""
+    def incompatible(event) -> None:
+        node.get_logger().warning(
+            f"incompatible QoS on subscription '{topic}': last policy {event.last_policy_kind.name}, "
+            f"{event.total_count} publisher(s) cannot connect")
+    return SubscriptionEventCallbacks(incompatible_qos=incompatible)
+
+
+def publisher_events(node: Node, topic: str) -> PublisherEventCallbacks:
+    """Publisher-side counterpart of :func:`subscription_events`."""
+    def incompatible(event) -> None:
+        node.get_logger().warning(
+            f"incompatible QoS on publisher '{topic}': last policy {event.last_policy_kind.name}, "
+            f"{event.total_count} subscriber(s) cannot connect")
+    return PublisherEventCallbacks(incompatible_qos=incompatible)
+
+
+def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None:
+    """The ros2/examples main(): init, spin, always destroy the node and shut down."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = node_factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,114 @@
+"""detection_node: people detections from images (or from segmentation regions), as a lifecycle node.
+
+``configure`` loads the backend's model (a missing or corrupt model fails the transition with a
+message naming the file, instead of crash-looping); ``activate`` subscribes. With ``autostart``
+(default) both happen at start, so ``ros2 run`` just works.
+
+Subscribes ``image`` (backends ``onnx``, ``darknet``, ``hog``) or ``regions`` (backend
+``regions``); publishes ``~/detections`` (one ``Detection2DArray`` per input, class ``person``,
+score in [0, 1], empty ``id``, header copied) and ``~/label_info`` (transient local).
+"""
+
+from __future__ import annotations
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image
+from vision_msgs.msg import Detection2DArray, LabelInfo
+
+from .. import ros_conversions as conv
+from ..core.detectors import DetectorConfig, ModelLoadError, RegionDetector, create_detector
+from .common import OUTPUT_QOS, ConfigParameters, image_qos, run, subscription_events
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class DetectionNode(LifecycleNode):
+    """See the module docstring."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("detection_node", **kwargs)
+        self.params = ConfigParameters(self, DetectorConfig)
+        self.max_pixels = self.declare_parameter(
+            "max_image_pixels", conv.DEFAULT_MAX_PIXELS,
+            ParameterDescriptor(description="images with more pixels are refused (bounded memory)")).value
+        autostart = self.declare_parameter(
+            "autostart", True, ParameterDescriptor(description="configure and activate at start")).value
+        self._image_qos = image_qos(self)
+        self.detector = None
+        self.detections_pub = None
+        self.label_pub = None
+        self.subscription = None
+        self.frames_in = 0
+        self.undecodable = 0
+        if autostart:
+            if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
+                self.trigger_activate()
+
+    # -- lifecycle --------------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        config = self.params.config
+        try:
+            self.detector = create_detector(config)
+        except (ModelLoadError, ValueError, ImportError) as error:
+            self.get_logger().error(f"configure failed: {error}")
+            return TransitionCallbackReturn.FAILURE
+        self.detections_pub = self.create_lifecycle_publisher(Detection2DArray, "~/detections", OUTPUT_QOS)
+        self.label_pub = self.create_lifecycle_publisher(LabelInfo, "~/label_info", LATCHED)
+        self.get_logger().info(f"configured backend {config.backend!r}"
+                               + (f" with {config.model_path}" if config.model_path else ""))
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        result = super().on_activate(state)
+        if isinstance(self.detector, RegionDetector):
+            self.subscription = self.create_subscription(Detection2DArray, "regions", self._on_regions, OUTPUT_QOS,
+                                                         event_callbacks=subscription_events(self, "regions"))
+        else:
+            self.subscription = self.create_subscription(Image, "image", self._on_image, self._image_qos,
+                                                         event_callbacks=subscription_events(self, "image"))
+        header = Detection2DArray().header
+        header.stamp = self.get_clock().now().to_msg()
+        self.label_pub.publish(conv.label_info(header, self.params.config.score_threshold))
+        return result
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self.subscription is not None:
+            self.destroy_subscription(self.subscription)
+            self.subscription = None
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        for publisher in (self.detections_pub, self.label_pub):
+            if publisher is not None:
+                self.destroy_lifecycle_publisher(publisher)
+        self.detections_pub = self.label_pub = self.detector = None
+        return TransitionCallbackReturn.SUCCESS
+
+    # -- inputs -----------------------------------------------------------------------------
+    def _on_image(self, msg: Image) -> None:
+        self.frames_in += 1
+        try:
+            image = conv.image_to_bgr(msg, self.max_pixels)
+        except conv.ConversionError as error:
+            self.undecodable += 1
+            self.get_logger().warning(f"undecodable image ({self.undecodable} so far): {error}",
+                                      throttle_duration_sec=5.0)
+            self.detections_pub.publish(Detection2DArray(header=msg.header))
+            return
+        self.detections_pub.publish(conv.detections_to_msg(self.detector.detect(image), msg.header))
+
+    def _on_regions(self, msg: Detection2DArray) -> None:
+        self.frames_in += 1
+        regions = conv.msg_to_detections(msg, {"foreground": 0})
+        detections = self.detector.detect(None, regions.boxes_tlwh, region_fill=regions.scores)
+        self.detections_pub.publish(conv.detections_to_msg(detections, msg.header))
+
+
+def main(args: list[str] | None = None) -> None:
+    run(DetectionNode, args)
+
+
+if __name__ == "__main__":
+    main()

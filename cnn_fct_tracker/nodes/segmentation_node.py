@@ -1,0 +1,67 @@
+"""segmentation_node: image in; foreground mask and region proposals out (Otsu, paper Eq. 1).
+
+Subscribes ``image``; publishes ``~/mask`` (mono8, the source header) and ``~/regions``
+(``Detection2DArray``, class ``foreground``, score = fraction of the box that is foreground),
+one of each per input frame, also when the frame cannot be decoded (then empty).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from sensor_msgs.msg import Image
+from vision_msgs.msg import Detection2DArray
+
+from .. import ros_conversions as conv
+from ..core.detections import Detections
+from ..core.segmentation import SegmentationConfig, Segmenter
+from .common import OUTPUT_QOS, ConfigParameters, image_qos, run, subscription_events
+
+FOREGROUND = {0: "foreground"}
+
+
+class SegmentationNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("segmentation_node", **kwargs)
+        self.params = ConfigParameters(self, SegmentationConfig, on_change=self._reconfigure)
+        self.max_pixels = self.declare_parameter(
+            "max_image_pixels", conv.DEFAULT_MAX_PIXELS,
+            ParameterDescriptor(description="images with more pixels are refused (bounded memory)")).value
+        self.segmenter = Segmenter(self.params.config)
+        self.frames_in = 0
+        self.undecodable = 0
+        self.mask_pub = self.create_publisher(Image, "~/mask", OUTPUT_QOS)
+        self.regions_pub = self.create_publisher(Detection2DArray, "~/regions", OUTPUT_QOS)
+        self.create_subscription(Image, "image", self._on_image, image_qos(self),
+                                 event_callbacks=subscription_events(self, "image"))
+
+    def _reconfigure(self, config: SegmentationConfig) -> None:
+        self.segmenter.config = config
+
+    def _on_image(self, msg: Image) -> None:
+        self.frames_in += 1
+        try:
+            image = conv.image_to_bgr(msg, self.max_pixels)
+        except conv.ConversionError as error:
+            self.undecodable += 1
+            self.get_logger().warning(f"undecodable image ({self.undecodable} so far): {error}",
+                                      throttle_duration_sec=5.0)
+            self.mask_pub.publish(conv.numpy_to_image(np.zeros((1, 1), np.uint8), "mono8", msg.header))
+            self.regions_pub.publish(Detection2DArray(header=msg.header))
+            return
+        result = self.segmenter.process(image)
+        self.mask_pub.publish(conv.numpy_to_image(result.mask, "mono8", msg.header))
+        fill = result.areas / np.maximum(result.boxes_tlwh[:, 2] * result.boxes_tlwh[:, 3], 1.0)
+        regions = Detections.from_tlwh(result.boxes_tlwh, np.clip(fill, 0.0, 1.0))
+        self.regions_pub.publish(conv.detections_to_msg(regions, msg.header, FOREGROUND))
+
+
+def main(args: list[str] | None = None) -> None:
+    run(SegmentationNode, args)
+
+
+if __name__ == "__main__":
+    main()

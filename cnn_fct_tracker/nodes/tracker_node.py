@@ -1,0 +1,166 @@
+"""tracker_node: detections (+ the image they came from) in, stable track IDs out.
+
+Subscribes ``detections`` (``vision_msgs/Detection2DArray``) and ``image``
+(``sensor_msgs/Image``), pairs them by exact header stamp, runs the core tracker and publishes
+``~/tracks`` (one ``Detection2DArray`` per detections message, ``id`` = track ID), ``~/debug_image``
+(only while someone subscribes) and ``/diagnostics``. ``~/reset`` (std_srvs/Trigger) forgets
+every track; a backward jump in stamps (a looping bag) does the same, with a log line.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from sensor_msgs.msg import Image
+from std_srvs.srv import Trigger
+from vision_msgs.msg import Detection2DArray
+
+from .. import ros_conversions as conv
+from ..core.overlay import TrackPainter
+from ..core.timing import FrameClock, StampEvent, StampPairer
+from ..core.tracker import Tracker, TrackerConfig
+from .common import OUTPUT_QOS, ConfigParameters, image_qos, publisher_events, run, subscription_events
+
+
+class TrackerNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("tracker_node", **kwargs)
+        self.params = ConfigParameters(self, TrackerConfig, on_change=lambda c: self.tracker.reconfigure(c))
+        describe = ParameterDescriptor
+        self.use_image = self.declare_parameter(
+            "use_image", True, describe(description="pair detections with their image by stamp "
+                                        "(needed by appearance features and the debug image)")).value
+        frame_rate = self.declare_parameter(
+            "frame_rate", 0.0, describe(description="frames per second for converting stamp gaps "
+                                        "to frames; 0 infers it from the stamps")).value
+        cache = self.declare_parameter(
+            "pairing_cache_size", 30, describe(description="images and detections kept waiting for "
+                                               "their partner (bounded)")).value
+        self.max_pixels = self.declare_parameter(
+            "max_image_pixels", conv.DEFAULT_MAX_PIXELS,
+            describe(description="images with more pixels are refused (bounded memory)")).value
+        self.tracker = Tracker(self.params.config)
+        self.clock_model = FrameClock(frame_rate)
+        self.pairer = StampPairer(cache, cache)
+        self.painter = TrackPainter()
+        self.last_tracks = None
+        self.counters = {k: 0 for k in ("detections_in", "tracks_out", "images_in", "undecodable_images",
+                                        "unpaired_detections", "duplicate_stamps", "backward_jumps",
+                                        "gaps", "invalid_detections", "resets")}
+        self.processing_ms: list[float] = []
+        self.latency_ms: list[float] = []
+        self._window_start = time.monotonic()
+        self._window_frames = 0
+
+        self.tracks_pub = self.create_publisher(Detection2DArray, "~/tracks", OUTPUT_QOS,
+                                                event_callbacks=publisher_events(self, "~/tracks"))
+        self.debug_pub = self.create_publisher(Image, "~/debug_image", OUTPUT_QOS)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(Detection2DArray, "detections", self._on_detections, OUTPUT_QOS,
+                                 event_callbacks=subscription_events(self, "detections"))
+        if self.use_image:
+            self.create_subscription(Image, "image", self._on_image, image_qos(self),
+                                     event_callbacks=subscription_events(self, "image"))
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_timer(1.0, self._publish_diagnostics)
+
+    # -- inputs ---------------------------------------------------------------------------
+    def _on_image(self, msg: Image) -> None:
+        self.counters["images_in"] += 1
+        for item in self.pairer.add_image(conv.stamp_to_ns(msg.header.stamp), msg):
+            self._process(item.detections, item.image, time.perf_counter())
+
+    def _on_detections(self, msg: Detection2DArray) -> None:
+        self.counters["detections_in"] += 1
+        arrived = time.perf_counter()
+        if not self.use_image:
+            self._process(msg, None, arrived)
+            return
+        for item in self.pairer.add_detections(conv.stamp_to_ns(msg.header.stamp), msg):
+            self._process(item.detections, item.image, arrived)
+
+    def _on_reset(self, request, response):
+        self._reset("reset requested on ~/reset")
+        response.success, response.message = True, "tracker reset"
+        return response
+
+    def _reset(self, reason: str) -> None:
+        self.tracker.reset()
+        self.clock_model.reset()
+        self.painter = TrackPainter()
+        self.counters["resets"] += 1
+        self.get_logger().info(f"tracker reset: {reason}")
+
+    # -- one frame ------------------------------------------------------------------------
+    def _process(self, msg: Detection2DArray, image_msg: Image | None, arrived: float) -> None:
+        started = time.perf_counter()
+        stamp_ns = conv.stamp_to_ns(msg.header.stamp)
+        dt, event = self.clock_model.step(stamp_ns)
+        if event is StampEvent.BACKWARD:
+            self.counters["backward_jumps"] += 1
+            self._reset("stamps jumped backwards (looping bag?)")
+            self.clock_model.step(stamp_ns)
+        elif event is StampEvent.GAP:
+            self.counters["gaps"] += 1
+        if self.use_image and image_msg is None:
+            self.counters["unpaired_detections"] += 1
+        detections = conv.msg_to_detections(msg)
+        self.counters["invalid_detections"] += int(len(detections) - detections.valid_mask().sum())
+        if event is StampEvent.DUPLICATE and self.last_tracks is not None:
+            self.counters["duplicate_stamps"] += 1
+            tracks = self.last_tracks  # the same instant again: same answer, and no double prediction
+        else:
+            tracks = self.tracker.update(detections, dt)
+        self.last_tracks = tracks
+        self.tracks_pub.publish(conv.tracks_to_msg(tracks, msg.header))
+        self.counters["tracks_out"] += 1
+        if image_msg is not None and self.debug_pub.get_subscription_count() > 0:
+            self._publish_debug(image_msg, tracks)
+        done = time.perf_counter()
+        self.processing_ms.append((done - started) * 1e3)
+        self.latency_ms.append((done - arrived) * 1e3)
+        self._window_frames += 1
+
+    def _publish_debug(self, image_msg: Image, tracks) -> None:
+        try:
+            image = conv.image_to_bgr(image_msg, self.max_pixels)
+        except conv.ConversionError as error:
+            self.counters["undecodable_images"] += 1
+            self.get_logger().warning(f"debug image skipped: {error}", throttle_duration_sec=5.0)
+            return
+        drawn = self.painter.draw(image, tracks.track_ids, tracks.boxes_tlwh)
+        self.debug_pub.publish(conv.numpy_to_image(drawn, "bgr8", image_msg.header))
+
+    def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        rate = self._window_frames / max(now - self._window_start, 1e-9)
+        self._window_start, self._window_frames = now, 0
+        processing = np.asarray(self.processing_ms[-1000:]) if self.processing_ms else np.zeros(1)
+        latency = np.asarray(self.latency_ms[-1000:]) if self.latency_ms else np.zeros(1)
+        del self.processing_ms[:-1000], self.latency_ms[:-1000]  # bounded history
+        values = dict(self.counters)
+        values.update({"active_tracks": len(self.tracker.tracks), "input_rate_hz": round(rate, 2),
+                       "processing_ms_median": round(float(np.median(processing)), 3),
+                       "processing_ms_p95": round(float(np.percentile(processing, 95)), 3),
+                       "latency_ms_median": round(float(np.median(latency)), 3),
+                       "latency_ms_p95": round(float(np.percentile(latency, 95)), 3)})
+        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=f"{self.get_fully_qualified_name()}",
+                                  message="tracking", hardware_id="cnn_fct_tracker",
+                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics_pub.publish(array)
+
+
+def main(args: list[str] | None = None) -> None:
+    run(TrackerNode, args)
+
+
+if __name__ == "__main__":
+    main()
