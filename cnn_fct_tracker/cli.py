@@ -21,7 +21,7 @@ from .core.synth import SCENARIOS, SynthConfig, generate
 from .core.tracker import TrackerConfig
 
 LOGGER = logging.getLogger("cnn_fct_tracker")
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "tracker.yaml"
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "pipeline.yaml"
 
 
 def _stage_config(args: argparse.Namespace, config_type: type, node_name: str, overrides: list[str] | None):
@@ -118,29 +118,103 @@ def cmd_overlay(args: argparse.Namespace) -> int:
     return 0
 
 
+def latency_summary(player_log: Path, tracker_report: Path, image_topic: str) -> dict:
+    """Median and p95 of frame-in (player publishes the image) to tracks-published latency, in ms."""
+    published = {int(k): v for k, v in json.loads(player_log.read_text()).get(image_topic, {}).items()}
+    report = json.loads(tracker_report.read_text())
+    latencies = [(wall - published[stamp]) / 1e6 for stamp, wall, _ in report["frames"] if stamp in published]
+    processing = [ms for _, _, ms in report["frames"]]
+    if not latencies:
+        raise ValueError(f"no frame of {tracker_report} matches a published image in {player_log}")
+    return {"frames_published": len(published), "tracks_messages": len(report["frames"]),
+            "latency_ms_median": round(float(np.median(latencies)), 2),
+            "latency_ms_p95": round(float(np.percentile(latencies, 95)), 2),
+            "tracker_processing_ms_median": round(float(np.median(processing)), 3),
+            "tracker_processing_ms_p95": round(float(np.percentile(processing, 95)), 3),
+            "counters": report["counters"]}
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
+    """synth -> mot2bag -> live node graph (separate processes over DDS) -> eval -> overlay."""
+    from .bags import BagOptions, mot2bag
     from .core.evaluation import evaluate, write_evaluation
     from .core.overlay import write_overlay_video
-    from .core.pipeline import track_sequence
+    from .graph import Graph, GraphConfig, ros_environment
 
     out = Path(args.out_dir)
     started = time.perf_counter()
     root = generate(SynthConfig(seed=args.seed), out / "data")
     sequence = MotSequence(root)
-    config = _tracker_config(args)
-    run = track_sequence(sequence, config, _detector_config(args))
+    bag = out / "bag"
+    if bag.exists():
+        import shutil
+        shutil.rmtree(bag)
+    mot2bag(root, bag, BagOptions(start_time=1.0))
     result_path = out / "results" / f"{sequence.name}.txt"
-    write_results(result_path, run.rows)
+    player_log, tracker_report = out / "player_publish_times.json", out / "tracker_report.json"
+    config = GraphConfig(bag_path=bag, output_path=result_path, params_file=args.config,
+                         frame_rate=sequence.info.frame_rate, start_time=1.0, log_dir=out / "logs",
+                         node_parameters={"bag_player": {"publish_log_path": str(player_log)},
+                                          "tracker_node": {"report_path": str(tracker_report)}})
+    graph = Graph(config, ros_environment())
+    try:
+        graph.start()
+        graph.wait_for_player(timeout=300)
+        time.sleep(2.0)
+    finally:
+        codes = graph.stop()
+    if any(codes.values()):
+        raise ValueError(f"graph processes failed: {codes} (logs in {out / 'logs'})")
     evaluation = evaluate([root], [result_path])
     write_evaluation(evaluation, out / "metrics.json", out / "metrics.md")
-    by_frame = {f: (o.track_ids, o.boxes_tlwh) for f, o in run.rows}
+    frames, ids, boxes, _ = load_results(result_path)
+    by_frame = {int(f): (ids[frames == f], boxes[frames == f]) for f in np.unique(frames)}
     video = write_overlay_video(out / "overlay.mp4", sequence.frames(), by_frame, sequence.info.frame_rate)
+    latency = latency_summary(player_log, tracker_report, config.image_topic)
     print(evaluation.to_markdown(), end="")
     print(json.dumps({
-        "sequence": str(root), "tracks": str(result_path), "metrics_json": str(out / "metrics.json"),
-        "metrics_markdown": str(out / "metrics.md"), "overlay_video": str(video),
-        "tracker_median_ms_per_frame": round(float(np.median(run.tracker_ms)), 3),
+        "sequence": str(root), "bag": str(bag), "tracks": str(result_path),
+        "metrics_json": str(out / "metrics.json"), "metrics_markdown": str(out / "metrics.md"),
+        "overlay_video": str(video), "node_logs": str(out / "logs"), "live_graph": latency,
         "seconds": round(time.perf_counter() - started, 1)}, indent=2))
+    return 0
+
+
+def cmd_mot2bag(args: argparse.Namespace) -> int:
+    from .bags import BagOptions, mot2bag
+
+    options = BagOptions(storage=args.storage, start_time=args.start_time, frame_id=args.frame_id,
+                         image_topic=args.image_topic, max_frames=args.max_frames,
+                         include_images=not args.no_images)
+    print(mot2bag(args.sequence, args.out, options))
+    return 0
+
+
+def cmd_graph(args: argparse.Namespace) -> int:
+    """Play a bag through the live node graph and record the tracks (nodes as processes)."""
+    from .bags import BagError, bag_topics
+    from .graph import Graph, GraphConfig, ros_environment
+
+    try:
+        topics = bag_topics(args.bag)
+    except BagError as error:
+        raise ValueError(str(error)) from error
+    if args.image_topic not in topics:
+        raise ValueError(f"{args.bag} has no {args.image_topic} topic (has {sorted(topics)})")
+    config = GraphConfig(bag_path=args.bag, output_path=args.out, params_file=args.params_file,
+                         image_topic=args.image_topic, frame_rate=args.fps, start_time=args.start_time,
+                         rate=args.rate, log_dir=args.log_dir)
+    graph = Graph(config, ros_environment())
+    started = time.perf_counter()
+    try:
+        graph.start()
+        code = graph.wait_for_player(timeout=args.timeout)
+        time.sleep(args.drain)  # let the last frames through the graph
+    finally:
+        codes = graph.stop()
+    if code != 0 or any(codes.values()):
+        raise ValueError(f"graph processes failed: {codes} (logs in {args.log_dir})")
+    print(f"{args.out} written in {time.perf_counter() - started:.1f} s; logs in {args.log_dir}")
     return 0
 
 
@@ -186,11 +260,36 @@ def build_parser() -> argparse.ArgumentParser:
     overlay.add_argument("--max-frames", type=int, default=None)
     overlay.set_defaults(func=cmd_overlay)
 
+    bag = sub.add_parser("mot2bag", help="write a MOTChallenge sequence as a rosbag2 (images, detections, gt)")
+    bag.add_argument("sequence", type=Path)
+    bag.add_argument("out", type=Path)
+    bag.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
+    bag.add_argument("--start-time", type=float, default=1.0, help="stamp of frame 1 in seconds")
+    bag.add_argument("--frame-id", default="camera")
+    bag.add_argument("--image-topic", default="/camera/image_raw")
+    bag.add_argument("--max-frames", type=int, default=None)
+    bag.add_argument("--no-images", action="store_true", help="detections and ground truth only")
+    bag.set_defaults(func=cmd_mot2bag)
+
+    graph = sub.add_parser("graph", help="run the node graph on a bag as processes, record the tracks")
+    graph.add_argument("bag", type=Path)
+    graph.add_argument("--out", type=Path, required=True, help="MOTChallenge result file")
+    graph.add_argument("--params-file", type=Path, default=None)
+    graph.add_argument("--image-topic", default="/camera/image_raw")
+    graph.add_argument("--fps", type=float, required=True, help="frame rate of the bag's sequence")
+    graph.add_argument("--start-time", type=float, default=1.0)
+    graph.add_argument("--rate", type=float, default=1.0)
+    graph.add_argument("--timeout", type=float, default=600.0)
+    graph.add_argument("--drain", type=float, default=2.0, help="seconds to wait after the last message")
+    graph.add_argument("--log-dir", type=Path, default=Path("graph_logs"))
+    graph.set_defaults(func=cmd_graph)
+
     demo = sub.add_parser("demo", help="synth -> track -> eval -> overlay on the default synthetic scene")
     demo.add_argument("--out-dir", type=Path, default=Path("demo_output"))
     demo.add_argument("--seed", type=int, default=0)
-    _add_tracker_options(demo)
-    demo.set_defaults(func=cmd_demo, config=DEFAULT_CONFIG if DEFAULT_CONFIG.is_file() else None)
+    demo.add_argument("--config", type=Path, default=DEFAULT_CONFIG if DEFAULT_CONFIG.is_file() else None,
+                      help="ROS 2 params file for every node")
+    demo.set_defaults(func=cmd_demo)
     return parser
 
 

@@ -96,8 +96,13 @@ def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
                                       {"image": config.image_topic}, config.params_file),
         "bag_player": _command("bag_player", {"bag_path": str(config.bag_path), "rate": str(config.rate),
                                               "exit_when_done": "true", "wait_for_subscribers": "2",
+                                              "wait_for": ",".join(WAIT_FOR),
                                               **extra.get("bag_player", {})}, {}, config.params_file),
     }
+
+
+#: the player starts once every link of the chain has its subscriber
+WAIT_FOR = ("/segmentation_node/regions=1", "/detection_node/detections=1", "/tracker_node/tracks=1")
 
 
 class Graph:

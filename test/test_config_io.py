@@ -1,6 +1,8 @@
 import pytest
 
 from cnn_fct_tracker.core import config_io
+from cnn_fct_tracker.core.detectors import DetectorConfig
+from cnn_fct_tracker.core.segmentation import SegmentationConfig
 from cnn_fct_tracker.core.tracker import TrackerConfig
 from test.conftest import REPO
 
@@ -21,13 +23,19 @@ def test_build_converts_strings_and_rejects_unknown_keys():
         config_io.build(TrackerConfig, {"fuse_score": "maybe"})
 
 
-def test_default_yaml_matches_the_dataclass_defaults():
-    values = config_io.load_yaml_parameters(REPO / "config" / "tracker.yaml", "tracker_node")
-    assert config_io.build(TrackerConfig, values) == TrackerConfig()
-    assert set(values) == set(config_io.flatten(TrackerConfig()))
+STAGES = [("tracker_node", TrackerConfig), ("segmentation_node", SegmentationConfig),
+          ("detection_node", DetectorConfig)]
 
 
-def test_every_field_is_documented():
-    docs = config_io.field_docs(TrackerConfig)
-    missing = [name for name in config_io.flatten(TrackerConfig()) if "." not in name and not docs.get(name)]
+@pytest.mark.parametrize("node, config_type", STAGES)
+def test_default_yaml_matches_the_dataclass_defaults(node, config_type):
+    values = config_io.load_yaml_parameters(REPO / "config" / "pipeline.yaml", node)
+    assert config_io.build(config_type, values) == config_type()
+    assert set(values) == set(config_io.flatten(config_type()))
+
+
+@pytest.mark.parametrize("node, config_type", STAGES)
+def test_every_field_is_documented(node, config_type):
+    docs = config_io.flat_field_docs(config_type)
+    missing = [name for name in config_io.flatten(config_type()) if not docs.get(name)]
     assert missing == []

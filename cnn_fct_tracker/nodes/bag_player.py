@@ -7,6 +7,7 @@ timing divided by ``rate``, optionally looping and starting ``start_offset`` sec
 from __future__ import annotations
 
 import importlib
+import json
 import time
 
 from rcl_interfaces.msg import ParameterDescriptor
@@ -16,6 +17,7 @@ from rosgraph_msgs.msg import Clock
 
 from .. import ros_conversions as conv
 from ..bags import BagError, read_bag
+from ..core.mot import atomic_write_text
 from .common import run
 
 
@@ -41,9 +43,16 @@ class BagPlayer(Node):
         self.wait_for_subscribers = self.declare_parameter(
             "wait_for_subscribers", 0, describe(description="wait (up to 30 s) until some topic has this "
                                                 "many subscribers before playing")).value
+        wait_for = self.declare_parameter(
+            "wait_for", "", describe(description="comma list of TOPIC=N: before playing, wait (up to 30 s) "
+                                     "until each TOPIC has N subscribers, so a whole graph is connected")).value
+        self.wait_for = self._parse_wait_for(wait_for)
         self.exit_when_done = self.declare_parameter(
             "exit_when_done", False, describe(description="exit the process after the last message "
                                               "(ignored with loop)")).value
+        self.publish_log_path = self.declare_parameter(
+            "publish_log_path", "", describe(description="if set, write a JSON of wall-clock publish times "
+                                             "per message stamp at exit (for latency measurement)")).value
         depth = self.declare_parameter("qos_depth", 100, describe(description="publisher history depth")).value
         if not self.bag_path:
             raise ValueError("bag_player: parameter bag_path is required")
@@ -53,11 +62,29 @@ class BagPlayer(Node):
         self.publishers_by_topic = {}
         self.clock_pub = self.create_publisher(Clock, "/clock", 10) if self.publish_clock else None
         self.published = 0
+        self.publish_times: dict[str, dict[int, int]] = {}
         self.finished = False
         self._load()
         self._waiting_since = time.monotonic()
+        self._ready_since = None
         self._start_wall = None
         self.create_timer(0.002, self._tick)
+
+    @staticmethod
+    def _parse_wait_for(text: str) -> dict[str, int]:
+        conditions = {}
+        for item in filter(None, (part.strip() for part in text.split(","))):
+            topic, sep, count = item.rpartition("=")
+            if not sep or not topic or not count.isdigit():
+                raise ValueError(f"bag_player: wait_for entry {item!r} is not TOPIC=N")
+            conditions[topic] = int(count)
+        return conditions
+
+    def _graph_ready(self) -> bool:
+        if self.wait_for_subscribers and max(p.get_subscription_count() for p in self.publishers_by_topic.values()) \
+                < self.wait_for_subscribers:
+            return False
+        return all(self.count_subscribers(topic) >= n for topic, n in self.wait_for.items())
 
     def _load(self) -> None:
         try:
@@ -77,12 +104,22 @@ class BagPlayer(Node):
 
     def _tick(self) -> None:
         if self.finished:
+            # Linger before exiting: DDS sends reliable samples asynchronously, and a process that
+            # exits right after its last publish can take that sample with it.
+            if self.exit_when_done and time.monotonic() - self._finished_at > 1.0:
+                raise SystemExit(0)
             return
         if self._start_wall is None:
-            ready = max(p.get_subscription_count() for p in self.publishers_by_topic.values()) \
-                >= self.wait_for_subscribers
-            if not ready and time.monotonic() - self._waiting_since < 30.0:
+            waited = time.monotonic() - self._waiting_since
+            if not self._graph_ready() and waited < 30.0:
+                self._ready_since = None
                 return
+            if waited >= 30.0:
+                self.get_logger().warning("graph not connected after 30 s; playing anyway")
+            elif self._ready_since is None:
+                self._ready_since = time.monotonic()
+            if waited < 30.0 and time.monotonic() - self._ready_since < 0.5:
+                return  # the graph is seen; give endpoint matching a moment more
             self._start_wall = time.monotonic()
         elapsed_bag_ns = (time.monotonic() - self._start_wall) * self.rate * 1e9
         while self.index < len(self.messages):
@@ -92,6 +129,8 @@ class BagPlayer(Node):
             if self.clock_pub is not None:
                 self.clock_pub.publish(Clock(clock=conv.ns_to_stamp(message.timestamp_ns)))
             self.publishers_by_topic[message.topic].publish(message.data)
+            if self.publish_log_path:
+                self.publish_times.setdefault(message.topic, {})[message.timestamp_ns] = time.time_ns()
             self.published += 1
             self.index += 1
         if self.index >= len(self.messages):
@@ -100,9 +139,14 @@ class BagPlayer(Node):
                 self._start_wall = time.monotonic()
             else:
                 self.finished = True
+                self._finished_at = time.monotonic()
                 self.get_logger().info(f"finished: {self.published} messages published")
-                if self.exit_when_done:
-                    raise SystemExit(0)
+
+
+    def destroy_node(self) -> None:
+        if self.publish_log_path:
+            atomic_write_text(self.publish_log_path, json.dumps(self.publish_times))
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> None:

@@ -9,6 +9,7 @@ every track; a backward jump in stamps (a looping bag) does the same, with a log
 
 from __future__ import annotations
 
+import json
 import time
 
 import numpy as np
@@ -20,6 +21,7 @@ from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection2DArray
 
 from .. import ros_conversions as conv
+from ..core.mot import atomic_write_text
 from ..core.overlay import TrackPainter
 from ..core.timing import FrameClock, StampEvent, StampPairer
 from ..core.tracker import Tracker, TrackerConfig
@@ -45,6 +47,10 @@ class TrackerNode(Node):
         self.max_pixels = self.declare_parameter(
             "max_image_pixels", conv.DEFAULT_MAX_PIXELS,
             describe(description="images with more pixels are refused (bounded memory)")).value
+        self.report_path = self.declare_parameter(
+            "report_path", "", describe(description="if set, write per-frame timing (stamp, wall-clock "
+                                        "publish time, processing ms) and the counters as JSON at exit")).value
+        self.frame_log: list[tuple[int, int, float]] = []
         self.tracker = Tracker(self.params.config)
         self.clock_model = FrameClock(frame_rate)
         self.pairer = StampPairer(cache, cache)
@@ -123,6 +129,8 @@ class TrackerNode(Node):
         if image_msg is not None and self.debug_pub.get_subscription_count() > 0:
             self._publish_debug(image_msg, tracks)
         done = time.perf_counter()
+        if self.report_path:
+            self.frame_log.append((stamp_ns, time.time_ns(), (done - started) * 1e3))
         self.processing_ms.append((done - started) * 1e3)
         self.latency_ms.append((done - arrived) * 1e3)
         self._window_frames += 1
@@ -156,6 +164,13 @@ class TrackerNode(Node):
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_pub.publish(array)
+
+
+    def destroy_node(self) -> None:
+        if self.report_path:
+            report = {"counters": self.counters, "frames": [list(f) for f in self.frame_log]}
+            atomic_write_text(self.report_path, json.dumps(report))
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> None:

@@ -1,0 +1,49 @@
+import numpy as np
+import pytest
+
+pytest.importorskip("rosbags")
+
+from cnn_fct_tracker.bags import (DETECTIONS_TOPIC, GROUND_TRUTH_TOPIC, IMAGE_TOPIC, BagError, BagOptions,  # noqa: E402
+                                  bag_topics, frame_stamp_ns, mot2bag, read_bag, typestore)
+from cnn_fct_tracker.core.mot import MotSequence  # noqa: E402
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_mot2bag_round_trip(synth_sequence, tmp_path, storage):
+    bag = mot2bag(synth_sequence, tmp_path / "bag", BagOptions(storage=storage, max_frames=5, frame_id="cam7"))
+    assert bag_topics(bag) == {IMAGE_TOPIC: "sensor_msgs/msg/Image",
+                               DETECTIONS_TOPIC: "vision_msgs/msg/Detection2DArray",
+                               GROUND_TRUTH_TOPIC: "vision_msgs/msg/Detection2DArray"}
+    store = typestore()
+    sequence = MotSequence(synth_sequence)
+    gt = sequence.ground_truth()
+    messages = list(read_bag(bag))
+    assert len(messages) == 15
+    images = [m for m in messages if m.topic == IMAGE_TOPIC]
+    assert [m.timestamp_ns for m in images] == [frame_stamp_ns(k, 25.0, 1.0) for k in range(1, 6)]
+    image = store.deserialize_cdr(images[2].data, "sensor_msgs/msg/Image")
+    assert (image.encoding, image.width, image.height, image.header.frame_id) == ("bgr8", 640, 480, "cam7")
+    np.testing.assert_array_equal(image.data.reshape(480, 640, 3), sequence.read_frame(3))
+    truth = store.deserialize_cdr([m for m in messages if m.topic == GROUND_TRUTH_TOPIC][0].data,
+                                  "vision_msgs/msg/Detection2DArray")
+    assert sorted(int(d.id) for d in truth.detections) == sorted(gt.ids[gt.frames == 1].tolist())
+    assert (bag / "metadata.yaml").read_text().count("serialization_format: cdr") == 3
+
+
+def test_mot2bag_refuses_to_overwrite_and_leaves_nothing_on_failure(synth_sequence, tmp_path):
+    (tmp_path / "exists").mkdir()
+    with pytest.raises(BagError, match="exists"):
+        mot2bag(synth_sequence, tmp_path / "exists")
+    with pytest.raises(Exception):
+        mot2bag(tmp_path / "no-such-sequence", tmp_path / "bag2")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["exists"]
+
+
+def test_truncated_bag_is_a_clear_error(synth_sequence, tmp_path):
+    bag = mot2bag(synth_sequence, tmp_path / "bag", BagOptions(max_frames=3))
+    data = next(bag.glob("*.mcap"))
+    data.write_bytes(data.read_bytes()[: data.stat().st_size // 2])
+    with pytest.raises(BagError, match=str(bag)):
+        list(read_bag(bag))
+    with pytest.raises(BagError, match="metadata.yaml"):
+        list(read_bag(tmp_path))

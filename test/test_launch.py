@@ -1,0 +1,58 @@
+"""launch is not on PyPI: check what can be checked here. The launch file compiles, names only
+executables that setup.py installs, and every parameter of the params file is one the node declares."""
+
+import ast
+import py_compile
+import re
+
+import pytest
+
+from cnn_fct_tracker.core import config_io
+from test.conftest import REPO
+
+LAUNCH = REPO / "launch" / "pipeline.launch.py"
+
+
+def console_scripts():
+    text = (REPO / "setup.py").read_text()
+    return set(re.findall(r'"([\w-]+) = cnn_fct_tracker[\w.]*:main"', text))
+
+
+def test_launch_file_compiles_and_names_installed_executables():
+    py_compile.compile(str(LAUNCH), doraise=True)
+    tree = ast.parse(LAUNCH.read_text())
+    executables = {kw.value.value for node in ast.walk(tree) if isinstance(node, ast.Call)
+                   for kw in node.keywords if kw.arg == "executable" and isinstance(kw.value, ast.Constant)}
+    assert executables == {"segmentation_node", "detection_node", "tracker_node"}
+    assert executables <= console_scripts()
+    assert {"bag_player", "track_recorder", "cnn-fct"} <= console_scripts()
+
+
+def test_setup_installs_launch_and_config_files():
+    text = (REPO / "setup.py").read_text()
+    assert 'glob("launch/*.launch.py")' in text and 'glob("config/*.yaml")' in text
+    assert (REPO / "resource" / "cnn_fct_tracker").is_file()
+
+
+@pytest.mark.parametrize("section, module, cls", [
+    ("tracker_node", "cnn_fct_tracker.nodes.tracker_node", "TrackerNode"),
+    ("segmentation_node", "cnn_fct_tracker.nodes.segmentation_node", "SegmentationNode"),
+    ("detection_node", "cnn_fct_tracker.nodes.detection_node", "DetectionNode"),
+])
+def test_params_file_names_only_declared_parameters(section, module, cls):
+    rclpy = pytest.importorskip("rclpy")
+    pytest.importorskip("vision_msgs.msg")
+    import importlib
+
+    node_type = getattr(importlib.import_module(module), cls)
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    try:
+        node = node_type(context=context)
+        names = config_io.load_yaml_parameters(REPO / "config" / "pipeline.yaml", section)
+        assert names and all(node.has_parameter(name) for name in names), \
+            [n for n in names if not node.has_parameter(n)]
+        assert node.get_name() == section
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)

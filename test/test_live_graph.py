@@ -1,0 +1,51 @@
+"""End to end, live: synthetic sequence -> mot2bag -> bag_player -> segmentation -> detection -> tracker
+-> track_recorder, five processes over real DDS on loopback; the result equals the offline run."""
+
+import json
+import os
+import random
+import time
+
+import pytest
+
+pytest.importorskip("rclpy")
+pytest.importorskip("vision_msgs.msg")
+pytest.importorskip("rosbags")
+
+from cnn_fct_tracker.bags import BagOptions, mot2bag  # noqa: E402
+from cnn_fct_tracker.core.detectors import DetectorConfig  # noqa: E402
+from cnn_fct_tracker.core.mot import MotSequence, format_results  # noqa: E402
+from cnn_fct_tracker.core.pipeline import track_sequence  # noqa: E402
+from cnn_fct_tracker.core.synth import SynthConfig, generate  # noqa: E402
+from cnn_fct_tracker.graph import Graph, GraphConfig, ros_environment  # noqa: E402
+from test.conftest import REPO  # noqa: E402
+
+
+def test_live_graph_reproduces_the_offline_tracks_frame_for_frame(tmp_path):
+    root = generate(SynthConfig(name="LIVE", num_frames=50, seed=11, scenarios=("occluder", "person_occlusion")),
+                    tmp_path)
+    bag = mot2bag(root, tmp_path / "bag", BagOptions(start_time=1.0))
+    result, report = tmp_path / "live.txt", tmp_path / "tracker_report.json"
+    config = GraphConfig(bag_path=bag, output_path=result, params_file=REPO / "config" / "pipeline.yaml",
+                         frame_rate=25.0, start_time=1.0, log_dir=tmp_path / "logs",
+                         node_parameters={"tracker_node": {"report_path": str(report)}})
+    # A domain of its own, different from the in-process tests of this session.
+    env = ros_environment(domain_id=(int(os.environ.get("ROS_DOMAIN_ID", "0")) + random.randint(1, 50)) % 101 + 1)
+    graph = Graph(config, env)
+    try:
+        graph.start()
+        assert graph.wait_for_player(timeout=120) == 0
+        # The player lingers 1 s after its last message; the chain needs ~50 ms per frame.
+        time.sleep(1.0)
+    finally:
+        codes = graph.stop()
+    logs = {p.name: p.read_text()[-2000:] for p in (tmp_path / "logs").iterdir()}
+    assert all(code == 0 for code in codes.values()), (codes, logs)
+
+    frames = 50
+    counters = json.loads(report.read_text())["counters"]
+    assert counters["detections_in"] == frames and counters["tracks_out"] == frames, logs
+    assert counters["images_in"] == frames and counters["unpaired_detections"] == 0
+
+    offline = track_sequence(MotSequence(root), detector_config=DetectorConfig(backend="regions"))
+    assert result.read_text() == format_results(offline.rows)

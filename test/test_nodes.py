@@ -1,0 +1,199 @@
+"""The nodes in-process, exchanging real messages over Fast DDS (loopback, own domain)."""
+
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+pytest.importorskip("vision_msgs.msg")
+
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from sensor_msgs.msg import Image  # noqa: E402
+from std_msgs.msg import Header  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+from vision_msgs.msg import Detection2DArray  # noqa: E402
+
+from cnn_fct_tracker import ros_conversions as conv  # noqa: E402
+from cnn_fct_tracker.core.detections import Detections  # noqa: E402
+from cnn_fct_tracker.nodes.detection_node import DetectionNode  # noqa: E402
+from cnn_fct_tracker.nodes.segmentation_node import SegmentationNode  # noqa: E402
+from cnn_fct_tracker.nodes.tracker_node import TrackerNode  # noqa: E402
+
+RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+
+
+@pytest.fixture
+def ros():
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    nodes = []
+
+    class Harness:
+        def add(self, node):
+            nodes.append(node)
+            executor.add_node(node)
+            return node
+
+        def node(self, name):
+            return self.add(rclpy.create_node(name, context=context))
+
+        def spin_until(self, condition, timeout=10.0):
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline and not condition():
+                executor.spin_once(timeout_sec=0.05)
+            return condition()
+
+        def wait_connected(self, publisher, count=1):
+            assert self.spin_until(lambda: publisher.get_subscription_count() >= count), "no subscriber matched"
+
+    harness = Harness()
+    harness.context = context
+    yield harness
+    for node in nodes:
+        executor.remove_node(node)
+        node.destroy_node()
+    executor.shutdown()
+    rclpy.shutdown(context=context)
+
+
+def header(frame, fps=25.0):
+    return Header(stamp=conv.ns_to_stamp(1_000_000_000 + int(frame * 1e9 / fps)), frame_id="cam")
+
+
+def test_tracker_node_one_output_per_input_and_stable_ids(ros):
+    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
+        Parameter("use_image", value=False), Parameter("min_hits", value=1)]))
+    client = ros.node("client")
+    received = []
+    client.create_subscription(Detection2DArray, "/tracker_node/tracks", received.append, RELIABLE)
+    publisher = client.create_publisher(Detection2DArray, "detections", RELIABLE)
+    ros.wait_connected(publisher)
+    assert ros.spin_until(lambda: tracker.count_publishers("/tracker_node/tracks") >= 1)
+    time.sleep(0.3)
+    for frame in range(10):
+        boxes = np.array([[10.0 + 3 * frame, 10.0, 20.0, 40.0], [200.0 - 3 * frame, 10.0, 20.0, 40.0]])
+        if frame == 5:
+            boxes = boxes[:0]  # an empty frame still gets its (empty) tracks message
+        publisher.publish(conv.detections_to_msg(Detections.from_tlwh(boxes, np.full(len(boxes), 0.9)), header(frame)))
+    assert ros.spin_until(lambda: len(received) == 10)
+    assert [len(m.detections) for m in received] == [2, 2, 2, 2, 2, 0, 2, 2, 2, 2]
+    assert {d.id for m in received for d in m.detections} == {"1", "2"}
+    assert received[3].header.stamp == header(3).stamp
+
+
+def test_tracker_node_pairs_images_by_stamp_and_publishes_debug_image(ros):
+    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
+        Parameter("image_reliability", value="reliable"), Parameter("image_depth", value=10)]))
+    client = ros.node("client")
+    debug = []
+    client.create_subscription(Image, "/tracker_node/debug_image", debug.append, RELIABLE)
+    images = client.create_publisher(Image, "image", RELIABLE)
+    detections = client.create_publisher(Detection2DArray, "detections", RELIABLE)
+    ros.wait_connected(images)
+    ros.wait_connected(detections)
+    assert ros.spin_until(lambda: tracker.debug_pub.get_subscription_count() >= 1)
+    frame = np.zeros((48, 64, 3), np.uint8)
+    for k in range(3):
+        detections.publish(conv.detections_to_msg(Detections.from_tlwh([[5, 5, 10, 20]], [0.9]), header(k)))
+        images.publish(conv.numpy_to_image(frame, "bgr8", header(k)))
+    assert ros.spin_until(lambda: len(debug) == 3)
+    assert tracker.counters["unpaired_detections"] == 0
+    assert conv.image_to_bgr(debug[0]).shape == (48, 64, 3)
+    assert debug[0].header.stamp == header(0).stamp
+
+
+def test_tracker_parameters_refuse_invalid_values_and_keep_the_old_one(ros):
+    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[Parameter("use_image", value=False)]))
+    result = tracker.set_parameters([Parameter("min_hits", value=100)])[0]
+    assert not result.successful and "max_age" in result.reason
+    assert tracker.get_parameter("min_hits").value == 3 and tracker.tracker.config.min_hits == 3
+    assert tracker.set_parameters([Parameter("max_age", value=60)])[0].successful
+    assert tracker.tracker.config.max_age == 60
+    described = tracker.describe_parameter("high_score_threshold")
+    assert "first matching stage" in described.description
+
+
+def test_backward_jump_and_reset_service_reset_the_tracker(ros):
+    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
+        Parameter("use_image", value=False), Parameter("min_hits", value=1)]))
+    client = ros.node("client")
+    received = []
+    client.create_subscription(Detection2DArray, "/tracker_node/tracks", received.append, RELIABLE)
+    publisher = client.create_publisher(Detection2DArray, "detections", RELIABLE)
+    ros.wait_connected(publisher)
+    one = conv.detections_to_msg(Detections.from_tlwh([[5, 5, 10, 20]], [0.9]), header(0))
+    for frame in (10, 11, 0):  # a looping bag jumps back
+        one.header = header(frame)
+        publisher.publish(one)
+    assert ros.spin_until(lambda: len(received) == 3)
+    assert tracker.counters["backward_jumps"] == 1 and tracker.counters["resets"] == 1
+    assert received[2].detections[0].id == "1"  # numbering restarted
+    reset = client.create_client(Trigger, "/tracker_node/reset")
+    assert ros.spin_until(reset.service_is_ready)
+    future = reset.call_async(Trigger.Request())
+    assert ros.spin_until(future.done) and future.result().success
+    assert tracker.counters["resets"] == 2 and tracker.tracker.tracks == []
+
+
+def test_segmentation_node_publishes_mask_and_regions_with_the_source_header(ros):
+    ros.add(SegmentationNode(context=ros.context, parameter_overrides=[
+        Parameter("image_reliability", value="reliable"), Parameter("image_depth", value=20),
+        Parameter("warmup_frames", value=1)]))
+    client = ros.node("client")
+    masks, regions = [], []
+    client.create_subscription(Image, "/segmentation_node/mask", masks.append, RELIABLE)
+    client.create_subscription(Detection2DArray, "/segmentation_node/regions", regions.append, RELIABLE)
+    images = client.create_publisher(Image, "image", RELIABLE)
+    ros.wait_connected(images)
+    time.sleep(0.3)
+    for k in range(4):
+        frame = np.full((120, 160, 3), 90, np.uint8)
+        if k >= 2:
+            frame[30:90, 60:85] = 250  # a person-shaped bright blob appears
+        images.publish(conv.numpy_to_image(frame, "bgr8", header(k)))
+    bad = conv.numpy_to_image(frame, "bgr8", header(4))
+    bad.step = 3  # undecodable: still answered, with empty outputs
+    images.publish(bad)
+    assert ros.spin_until(lambda: len(masks) == 5 and len(regions) == 5)
+    assert masks[2].encoding == "mono8" and masks[2].header.stamp == header(2).stamp
+    assert len(regions[1].detections) == 0 and len(regions[2].detections) == 1
+    bbox = regions[2].detections[0].bbox
+    assert abs(bbox.size_x - 25) <= 3 and abs(bbox.size_y - 60) <= 3
+    assert len(regions[4].detections) == 0
+
+
+def test_detection_node_with_a_missing_model_fails_configure_cleanly(ros, tmp_path):
+    node = ros.add(DetectionNode(context=ros.context, parameter_overrides=[
+        Parameter("backend", value="onnx"), Parameter("model_path", value=str(tmp_path / "missing.onnx"))]))
+    assert node.detector is None and node.subscription is None
+    (tmp_path / "bad.onnx").write_bytes(b"not a model")
+    node.set_parameters([Parameter("model_path", value=str(tmp_path / "bad.onnx"))])
+    from rclpy.lifecycle import TransitionCallbackReturn
+    assert node.trigger_configure() == TransitionCallbackReturn.FAILURE
+
+
+def test_detection_node_regions_backend_and_label_info(ros):
+    ros.add(DetectionNode(context=ros.context))
+    client = ros.node("client")
+    received, labels = [], []
+    from rclpy.qos import DurabilityPolicy
+    from vision_msgs.msg import LabelInfo
+    client.create_subscription(Detection2DArray, "/detection_node/detections", received.append, RELIABLE)
+    client.create_subscription(LabelInfo, "/detection_node/label_info", labels.append,
+                               QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                          durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    regions = client.create_publisher(Detection2DArray, "regions", RELIABLE)
+    ros.wait_connected(regions)
+    time.sleep(0.3)
+    blob = conv.detections_to_msg(Detections.from_tlwh([[10, 10, 20, 50]], [0.6]), header(0), {0: "foreground"})
+    regions.publish(blob)
+    regions.publish(Detection2DArray(header=header(1)))
+    assert ros.spin_until(lambda: len(received) == 2 and len(labels) == 1)
+    hypothesis = received[0].detections[0].results[0].hypothesis
+    assert hypothesis.class_id == "person" and 0.0 <= hypothesis.score <= 1.0
+    assert len(received[1].detections) == 0
+    assert labels[0].class_map[0].class_name == "person"

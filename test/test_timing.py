@@ -1,0 +1,53 @@
+from cnn_fct_tracker.core.timing import FrameClock, StampEvent, StampPairer
+
+MS40 = 40_000_000
+
+
+def test_frame_clock_events_and_dt():
+    clock = FrameClock(frame_rate=25.0)
+    assert clock.step(1_000_000_000) == (1.0, StampEvent.FIRST)
+    assert clock.step(1_000_000_000 + MS40) == (1.0, StampEvent.NEXT)
+    assert clock.step(1_000_000_000 + 4 * MS40) == (3.0, StampEvent.GAP)
+    assert clock.step(1_000_000_000 + 4 * MS40) == (1.0, StampEvent.DUPLICATE)
+    assert clock.step(1_000_000_000)[1] == StampEvent.BACKWARD
+    assert clock.step(1_000_000_000 + MS40 + 1) == (1.0, StampEvent.NEXT)  # 1 ns of jitter changes nothing
+
+
+def test_frame_clock_infers_the_period_and_is_not_fooled_by_a_drop():
+    clock = FrameClock()
+    clock.step(0)
+    assert clock.step(MS40) == (1.0, StampEvent.NEXT)
+    assert clock.step(2 * MS40) == (1.0, StampEvent.NEXT)
+    assert clock.step(5 * MS40) == (3.0, StampEvent.GAP)
+    assert clock.step(6 * MS40) == (1.0, StampEvent.NEXT)
+
+
+def test_pairer_matches_exact_stamps_in_either_order():
+    pairer = StampPairer()
+    assert pairer.add_image(1, "i1") == []
+    [ready] = pairer.add_detections(1, "d1")
+    assert (ready.stamp_ns, ready.detections, ready.image) == (1, "d1", "i1")
+    assert pairer.add_detections(2, "d2") == []
+    [ready] = pairer.add_image(2, "i2")
+    assert (ready.detections, ready.image) == ("d2", "i2")
+
+
+def test_pairer_releases_detections_whose_image_was_lost():
+    pairer = StampPairer()
+    assert pairer.add_detections(1, "d1") == []
+    ready = pairer.add_image(2, "i2")  # image 1 never came
+    assert [(r.stamp_ns, r.image) for r in ready] == [(1, None)]
+    [late] = pairer.add_detections(1, "d1-late")  # older than the newest image: cannot be paired any more
+    assert late.image is None
+
+
+def test_pairer_is_bounded():
+    pairer = StampPairer(max_images=3, max_pending=2)
+    for stamp in range(10):
+        pairer.add_image(stamp, stamp)
+    assert pairer.evicted_images == 7
+    pairer = StampPairer(max_images=3, max_pending=2)
+    released = []
+    for stamp in range(100, 105):
+        released += pairer.add_detections(stamp, stamp)
+    assert [r.stamp_ns for r in released] == [100, 101, 102]
