@@ -38,8 +38,23 @@ def _stage_config(args: argparse.Namespace, config_type: type, node_name: str, o
     return config_io.build(config_type, values)
 
 
+COMPONENTS = ("kalman", "fct", "pso", "memory")
+
+
+def components_overrides(components: str | None) -> list[str]:
+    """``kalman,fct,pso,memory`` as tracker parameter overrides (kalman is always on)."""
+    if components is None:
+        return []
+    chosen = {c.strip() for c in components.split(",") if c.strip()}
+    unknown = chosen - set(COMPONENTS)
+    if unknown:
+        raise ValueError(f"--components: unknown {sorted(unknown)}; choose from {','.join(COMPONENTS)}")
+    return [f"use_{name}={name in chosen}" for name in ("fct", "pso", "memory")]
+
+
 def _tracker_config(args: argparse.Namespace) -> TrackerConfig:
-    return _stage_config(args, TrackerConfig, "tracker_node", args.set)
+    return _stage_config(args, TrackerConfig, "tracker_node",
+                         components_overrides(getattr(args, "components", None)) + (args.set or []))
 
 
 def _detector_config(args: argparse.Namespace) -> DetectorConfig:
@@ -52,6 +67,8 @@ def _add_tracker_options(parser: argparse.ArgumentParser) -> None:
                         help="ROS 2 params file; the tracker_node section is used (default: none)")
     parser.add_argument("--set", action="append", metavar="NAME=VALUE",
                         help="override one tracker parameter, e.g. --set max_age=60 (repeatable)")
+    parser.add_argument("--components", default=None,
+                        help="comma list of kalman,fct,pso,memory (default: as configured; kalman only)")
     parser.add_argument("--detector", default="public", choices=BACKENDS,
                         help="detection backend (default: public, the sequence's det/det.txt)")
     parser.add_argument("--model", default=None, help="model file for the onnx and darknet backends")
@@ -218,6 +235,29 @@ def cmd_graph(args: argparse.Namespace) -> int:
     return 0
 
 
+PARAMS_HEADER = ("# Defaults of every stage, one section per node, written by `cnn-fct params` from the config\n"
+                 "# dataclasses (a test checks they agree). Used by `ros2 launch`, `cnn-fct graph` and `make demo`.\n")
+
+
+def default_params_text() -> str:
+    """The default params file: every stage's defaults."""
+    from .core.segmentation import SegmentationConfig
+
+    return config_io.params_file_text({"segmentation_node": SegmentationConfig(),
+                                       "detection_node": DetectorConfig(),
+                                       "tracker_node": TrackerConfig()}, PARAMS_HEADER)
+
+
+def cmd_params(args: argparse.Namespace) -> int:
+    text = default_params_text()
+    if args.out:
+        from .core.mot import atomic_write_text
+        atomic_write_text(args.out, text)
+    else:
+        print(text, end="")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cnn-fct", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
@@ -283,6 +323,10 @@ def build_parser() -> argparse.ArgumentParser:
     graph.add_argument("--drain", type=float, default=2.0, help="seconds to wait after the last message")
     graph.add_argument("--log-dir", type=Path, default=Path("graph_logs"))
     graph.set_defaults(func=cmd_graph)
+
+    params = sub.add_parser("params", help="print (or write) the default ROS 2 params file of every node")
+    params.add_argument("--out", type=Path, default=None)
+    params.set_defaults(func=cmd_params)
 
     demo = sub.add_parser("demo", help="synth -> track -> eval -> overlay on the default synthetic scene")
     demo.add_argument("--out-dir", type=Path, default=Path("demo_output"))

@@ -1,5 +1,5 @@
-# Defaults of every stage, one section per node; generated from the config dataclasses
-# (test_config_io checks they agree). Used by `ros2 launch`, `cnn-fct graph --params-file` and `make demo`.
+# Defaults of every stage, one section per node, written by `cnn-fct params` from the config
+# dataclasses (a test checks they agree). Used by `ros2 launch`, `cnn-fct graph` and `make demo`.
 segmentation_node:
   ros__parameters:
     background_model: approx_median
@@ -35,7 +35,44 @@ tracker_node:
     max_age: 30
     gate_threshold: 9.4877
     max_tracks: 1000
+    use_fct: false
+    use_pso: false
+    use_memory: false
+    appearance_weight: 0.3
+    max_coast_frames: 5
+    min_recovery_score: 0.1
+    seed: 0
     kalman:
       position_std: 0.05
       velocity_std: 0.00625
       aspect_std: 0.1
+    fct:
+      num_features: 64
+      min_rects: 2
+      max_rects: 3
+      learning_rate: 0.85
+      positive_radius: 4.0
+      negative_inner_radius: 8.0
+      negative_outer_radius: 38.0
+      max_negatives: 40
+      coarse_radius: 25.0
+      coarse_step: 4.0
+      fine_radius: 10.0
+      fine_step: 1.0
+      min_box_side: 6
+    pso:
+      num_particles: 30
+      iterations: 10
+      inertia: 0.7298
+      cognitive: 1.49618
+      social: 1.49618
+      position_spread: 0.25
+      size_spread: 0.08
+      max_velocity: 0.2
+    memory:
+      max_entries: 200
+      max_age: 300
+      min_similarity: 0.75
+      max_speed: 0.15
+      position_margin: 1.0
+      max_scale_change: 1.6

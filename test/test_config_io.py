@@ -39,3 +39,10 @@ def test_every_field_is_documented(node, config_type):
     docs = config_io.flat_field_docs(config_type)
     missing = [name for name in config_io.flatten(config_type()) if not docs.get(name)]
     assert missing == []
+
+
+def test_params_file_is_the_generated_one():
+    from cnn_fct_tracker.cli import default_params_text
+
+    assert (REPO / "config" / "pipeline.yaml").read_text() == default_params_text(), \
+        "regenerate with: cnn-fct params --out config/pipeline.yaml"

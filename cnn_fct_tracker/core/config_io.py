@@ -123,3 +123,21 @@ def load_yaml_parameters(path: os.PathLike | str, node_name: str) -> dict[str, A
 
     walk(params, "")
     return flat
+
+
+def nest(flat: dict[str, Any]) -> dict[str, Any]:
+    """Inverse of the dotted flattening: ``{"a.b": 1}`` -> ``{"a": {"b": 1}}``."""
+    out: dict[str, Any] = {}
+    for key, value in flat.items():
+        level = out
+        *parents, leaf = key.split(".")
+        for parent in parents:
+            level = level.setdefault(parent, {})
+        level[leaf] = value
+    return out
+
+
+def params_file_text(stages: dict[str, Any], header: str = "") -> str:
+    """A ROS 2 params file with one ``<node>: ros__parameters:`` section per config instance."""
+    document = {node: {"ros__parameters": nest(flatten(config))} for node, config in stages.items()}
+    return header + yaml.safe_dump(document, sort_keys=False)

@@ -68,16 +68,17 @@ def track_sequence(sequence: MotSequence, config: TrackerConfig | None = None,
     """
     detector_config = detector_config or DetectorConfig(backend="public")
     tracker = Tracker(config)
+    needs_images = detector_config.backend != "public" or tracker.config.use_fct or tracker.config.use_memory
     last = sequence.info.length if max_frames is None else min(max_frames, sequence.info.length)
     run = TrackingRun()
     tracker_ms, detector_ms = [], []
+    if needs_images and not sequence.has_images:
+        raise MotFormatError(sequence.root, "images needed (image detector or appearance components); none found")
+    last = min(last, sequence.available_frames()) if needs_images else last
+    source = sequence.frames(1, last) if needs_images else ((index, None) for index in range(1, last + 1))
     if detector_config.backend == "public":
         table = sequence.detections()
-        source = ((index, None) for index in range(1, last + 1))
     else:
-        if not sequence.has_images:
-            raise MotFormatError(sequence.root, f"backend {detector_config.backend!r} needs images; none found")
-        source = sequence.frames(1, last)
         detector = create_detector(detector_config)
         segmenter = Segmenter(segmentation_config) if detector_config.backend == "regions" else None
     for frame_index, image in source:
@@ -90,7 +91,7 @@ def track_sequence(sequence: MotSequence, config: TrackerConfig | None = None,
             detections = detector.detect(image)
         detector_ms.append((time.perf_counter() - start) * 1e3)
         start = time.perf_counter()
-        outputs = tracker.update(detections)
+        outputs = tracker.update(detections, image=image)
         tracker_ms.append((time.perf_counter() - start) * 1e3)
         run.rows.append((frame_index, outputs))
         run.detections.append(detections)

@@ -18,7 +18,15 @@ import numpy as np
 from .association import linear_assignment
 from .boxes import iou_matrix, tlwh_to_xyah, tlwh_to_xyxy, xyah_to_tlwh
 from .detections import Detections, TrackOutputs
+from .fct import CompressiveAppearance, FctConfig, integral_image
 from .kalman import CHI2_95_4DOF, KalmanConfig, KalmanFilter
+from .memory import IdentityMemory, MemoryConfig, MemoryEntry, colour_histogram
+from .pso import PsoConfig, PsoResult, optimise_box
+
+
+def _logistic(x: np.ndarray | float) -> np.ndarray:
+    """1 / (1 + exp(-x)) without overflow warnings."""
+    return 1.0 / (1.0 + np.exp(-np.clip(x, -50.0, 50.0)))
 
 
 class IdCounter:
@@ -78,8 +86,30 @@ class TrackerConfig:
         ``inf`` disables the gate.
     max_tracks : int
         Upper bound on tracks kept at once; the oldest lost tracks are dropped beyond it.
+    use_fct : bool
+        Fast Compressive Tracking appearance: an appearance term in the first matching stage and
+        a grid search that holds a confirmed track through missed detections (needs images).
+    use_pso : bool
+        Refine the held box with Particle Swarm Optimisation instead of FCT's fine grid search.
+    use_memory : bool
+        Identity memory: a new track that looks like a lost one (colour histogram, FCT model)
+        and is where it could be gets the lost one's ID (needs images).
+    appearance_weight : float
+        Weight of the FCT appearance cost against the IoU cost in the first stage, in [0, 1].
+    max_coast_frames : int
+        Frames in a row a track may be held by FCT/PSO without a detection.
+    min_recovery_score : float
+        Smallest FCT log-likelihood ratio (per feature) at which a held box is accepted.
+    seed : int
+        Seed of the measurement matrices, negative sampling and swarms.
     kalman : KalmanConfig
         Noise parameters of the motion model.
+    fct : FctConfig
+        Compressive appearance parameters.
+    pso : PsoConfig
+        Swarm parameters.
+    memory : MemoryConfig
+        Identity memory parameters.
     """
 
     high_score_threshold: float = 0.6
@@ -93,7 +123,17 @@ class TrackerConfig:
     max_age: int = 30
     gate_threshold: float = CHI2_95_4DOF
     max_tracks: int = 1000
+    use_fct: bool = False
+    use_pso: bool = False
+    use_memory: bool = False
+    appearance_weight: float = 0.3
+    max_coast_frames: int = 5
+    min_recovery_score: float = 0.1
+    seed: int = 0
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
+    fct: FctConfig = field(default_factory=FctConfig)
+    pso: PsoConfig = field(default_factory=PsoConfig)
+    memory: MemoryConfig = field(default_factory=MemoryConfig)
 
     def __post_init__(self) -> None:
         for name in ("high_score_threshold", "low_score_threshold", "new_track_score_threshold"):
@@ -119,6 +159,14 @@ class TrackerConfig:
             raise ValueError(f"TrackerConfig.gate_threshold must be > 0, got {self.gate_threshold!r}")
         if int(self.max_tracks) != self.max_tracks or self.max_tracks < 1:
             raise ValueError(f"TrackerConfig.max_tracks must be an integer >= 1, got {self.max_tracks!r}")
+        if not 0.0 <= self.appearance_weight <= 1.0:
+            raise ValueError(f"TrackerConfig.appearance_weight must lie in [0, 1], got {self.appearance_weight!r}")
+        if int(self.max_coast_frames) != self.max_coast_frames or self.max_coast_frames < 0:
+            raise ValueError(f"TrackerConfig.max_coast_frames must be an integer >= 0, got {self.max_coast_frames!r}")
+        if not np.isfinite(self.min_recovery_score):
+            raise ValueError(f"TrackerConfig.min_recovery_score must be finite, got {self.min_recovery_score!r}")
+        if self.use_pso and not self.use_fct:
+            raise ValueError("TrackerConfig.use_pso needs use_fct (the swarm's fitness is the FCT classifier)")
 
 
 @dataclass
@@ -134,6 +182,9 @@ class Track:
     hits: int = 1
     age: int = 1
     time_since_update: float = 0.0
+    coasted: int = 0
+    appearance: CompressiveAppearance | None = None
+    histogram: np.ndarray | None = None
 
     @property
     def box_tlwh(self) -> np.ndarray:
@@ -155,24 +206,29 @@ class Tracker:
         self.config = config or TrackerConfig()
         self.kalman = KalmanFilter(self.config.kalman)
         self.id_counter = id_counter if id_counter is not None else IdCounter()
+        self.memory = IdentityMemory(self.config.memory)
         self.tracks: list[Track] = []
         self.frame_count = 0
+        self.pso_history: list[np.ndarray] = []  # fitness per iteration of recent swarms (bounded)
+        self.stats = {"recovered": 0, "recalled": 0}
 
     def reconfigure(self, config: TrackerConfig) -> None:
         """Apply new parameters at run time; tracks and IDs are kept."""
         self.config = config
         self.kalman = KalmanFilter(config.kalman)
+        self.memory.config = config.memory
 
     def reset(self) -> None:
         """Forget every track and restart ID numbering (when the counter supports it)."""
         self.tracks = []
         self.frame_count = 0
+        self.memory = IdentityMemory(self.config.memory)
         reset = getattr(self.id_counter, "reset", None)
         if callable(reset):
             reset()
 
     # -- one frame -------------------------------------------------------------------------
-    def update(self, detections: Detections, dt: float = 1.0) -> TrackOutputs:
+    def update(self, detections: Detections, dt: float = 1.0, image: np.ndarray | None = None) -> TrackOutputs:
         """Advance every track by ``dt`` frames and assimilate this frame's detections.
 
         Parameters
@@ -181,17 +237,20 @@ class Tracker:
             This frame's detections; invalid rows (NaN, non-positive size) are ignored.
         dt : float
             Frames elapsed since the previous call (> 0); a gap coasts tracks by the whole gap.
+        image : (H, W, 3) uint8 BGR array, optional
+            The frame the detections came from; the appearance components need it.
 
         Returns
         -------
         TrackOutputs
-            Confirmed tracks matched in this frame.
+            Confirmed tracks matched (or held by FCT/PSO) in this frame.
         """
         if not np.isfinite(dt) or dt <= 0:
             raise ValueError(f"Tracker.update: dt must be a positive finite number of frames, got {dt!r}")
         cfg = self.config
         self.frame_count += 1
         detections = detections.subset(detections.valid_mask())
+        integral = integral_image(image) if image is not None and cfg.use_fct else None
         self._predict(dt)
 
         high = np.flatnonzero(detections.scores >= cfg.high_score_threshold)
@@ -201,9 +260,9 @@ class Tracker:
         active = [i for i, t in enumerate(self.tracks) if t.state in (TrackState.CONFIRMED, TrackState.LOST)]
         tentative = [i for i, t in enumerate(self.tracks) if t.state == TrackState.TENTATIVE]
 
-        # Stage 1: confident detections vs confirmed and lost tracks.
+        # Stage 1: confident detections vs confirmed and lost tracks (IoU, plus appearance).
         pairs1, left_tracks, left_high = self._match(active, detections, high, cfg.first_match_iou,
-                                                     fuse_score=cfg.fuse_score)
+                                                     fuse_score=cfg.fuse_score, integral=integral)
         # Stage 2: low-score detections vs still-unmatched confirmed (not lost) tracks.
         still_confirmed = [i for i in left_tracks if self.tracks[i].state == TrackState.CONFIRMED]
         pairs2, _, _ = self._match(still_confirmed, detections, low, cfg.second_match_iou)
@@ -212,8 +271,11 @@ class Tracker:
 
         matched_tracks = set()
         for pairs in (pairs1, pairs2, pairs3):
-            self._assimilate(pairs, detections)
+            self._assimilate(pairs, detections, image, integral)
             matched_tracks.update(track_index for track_index, _ in pairs)
+        if integral is not None:
+            matched_boxes = detections.boxes_tlwh[[d for pairs in (pairs1, pairs2, pairs3) for _, d in pairs]]
+            matched_tracks.update(self._hold_by_appearance(matched_tracks, integral, matched_boxes))
 
         for index, track in enumerate(self.tracks):
             if index in matched_tracks:
@@ -222,12 +284,16 @@ class Tracker:
                 track.state = TrackState.REMOVED
             elif track.state == TrackState.CONFIRMED:
                 track.state = TrackState.LOST
+                if cfg.use_memory:
+                    self._remember(track)
             if track.state == TrackState.LOST and track.time_since_update > cfg.max_age:
                 track.state = TrackState.REMOVED
 
         births = [d for d in left_high if detections.scores[d] >= cfg.new_track_score_threshold]
-        self._start_tracks(detections, births)
+        self._start_tracks(detections, births, image, integral)
         self.tracks = [t for t in self.tracks if t.state != TrackState.REMOVED]
+        if cfg.use_memory:
+            self.memory.forget_older_than(self.frame_count)
         self._bound_track_count()
         return self._outputs()
 
@@ -246,8 +312,17 @@ class Tracker:
             track.age += 1
             track.time_since_update += dt
 
+    def _appearance_similarity(self, tracks: list[Track], boxes_tlwh: np.ndarray, integral: np.ndarray) -> np.ndarray:
+        """(T, D) similarity in (0, 1) from each track's FCT classifier; 0.5 where a track has no model."""
+        similarity = np.full((len(tracks), len(boxes_tlwh)), 0.5)
+        for row, track in enumerate(tracks):
+            if track.appearance is not None and track.appearance.classifier.trained:
+                per_feature = track.appearance.score(integral, boxes_tlwh) / self.config.fct.num_features
+                similarity[row] = _logistic(4.0 * per_feature)
+        return similarity
+
     def _match(self, track_indices: list[int], detections: Detections, detection_indices: np.ndarray,
-               min_iou: float, fuse_score: bool = False
+               min_iou: float, fuse_score: bool = False, integral: np.ndarray | None = None
                ) -> tuple[list[tuple[int, int]], list[int], np.ndarray]:
         detection_indices = np.asarray(detection_indices, dtype=np.int64)
         if not track_indices or len(detection_indices) == 0:
@@ -258,6 +333,10 @@ class Tracker:
         iou = iou_matrix(tlwh_to_xyxy(track_boxes), tlwh_to_xyxy(detection_boxes))
         similarity = iou * detections.scores[detection_indices][None, :] if fuse_score else iou
         cost = 1.0 - similarity
+        if integral is not None and self.config.appearance_weight > 0:
+            weight = self.config.appearance_weight
+            appearance = self._appearance_similarity(tracks, detection_boxes, integral)
+            cost = (1.0 - weight) * cost + weight * (1.0 - appearance)
         cost[iou < min_iou] = np.inf
         if np.isfinite(self.config.gate_threshold):
             means = np.stack([t.mean for t in tracks])
@@ -269,28 +348,115 @@ class Tracker:
         left_tracks = [track_indices[r] for r in matches.unmatched_tracks]
         return pairs, left_tracks, detection_indices[matches.unmatched_detections]
 
-    def _assimilate(self, pairs: list[tuple[int, int]], detections: Detections) -> None:
-        if not pairs:
-            return
-        track_indices = [p[0] for p in pairs]
-        detection_indices = np.array([p[1] for p in pairs])
-        tracks = [self.tracks[i] for i in track_indices]
+    def _kalman_update(self, tracks: list[Track], boxes_tlwh: np.ndarray) -> None:
         means = np.stack([t.mean for t in tracks])
         covariances = np.stack([t.covariance for t in tracks])
-        measurements = tlwh_to_xyah(detections.boxes_tlwh[detection_indices])
-        means, covariances = self.kalman.update(means, covariances, measurements)
-        for track, mean, covariance, d in zip(tracks, means, covariances, detection_indices):
+        means, covariances = self.kalman.update(means, covariances, tlwh_to_xyah(boxes_tlwh))
+        for track, mean, covariance in zip(tracks, means, covariances):
             track.mean, track.covariance = mean, covariance
+
+    def _assimilate(self, pairs: list[tuple[int, int]], detections: Detections, image: np.ndarray | None,
+                    integral: np.ndarray | None) -> None:
+        if not pairs:
+            return
+        tracks = [self.tracks[p[0]] for p in pairs]
+        detection_indices = np.array([p[1] for p in pairs])
+        boxes = detections.boxes_tlwh[detection_indices]
+        self._kalman_update(tracks, boxes)
+        for track, box, d in zip(tracks, boxes, detection_indices):
             track.score = float(detections.scores[d])
             track.class_id = int(detections.class_ids[d])
             track.time_since_update = 0.0
+            track.coasted = 0
             track.hits += 1
             if track.state == TrackState.LOST:
                 track.state = TrackState.CONFIRMED
+                self.memory.entries.pop(track.track_id, None)
             elif track.state == TrackState.TENTATIVE and track.hits >= self.config.min_hits:
                 track.state = TrackState.CONFIRMED
+            self._learn_appearance(track, box, image, integral)
 
-    def _start_tracks(self, detections: Detections, detection_indices: list[int]) -> None:
+    def _learn_appearance(self, track: Track, box: np.ndarray, image: np.ndarray | None,
+                          integral: np.ndarray | None) -> None:
+        cfg = self.config
+        if integral is not None:
+            if track.appearance is None:
+                track.appearance = CompressiveAppearance(cfg.fct, np.random.default_rng([cfg.seed, track.track_id]))
+            track.appearance.update(integral, box)
+        if cfg.use_memory and image is not None:
+            histogram = colour_histogram(image, box)
+            if histogram is not None:
+                track.histogram = histogram if track.histogram is None else 0.8 * track.histogram + 0.2 * histogram
+
+    def _hold_by_appearance(self, matched: set[int], integral: np.ndarray, matched_boxes: np.ndarray) -> list[int]:
+        """FCT search (or coarse FCT + PSO) for confirmed tracks that found no detection this frame."""
+        cfg = self.config
+        held = []
+        occupied = tlwh_to_xyxy(matched_boxes) if len(matched_boxes) else np.zeros((0, 4))
+        for index, track in enumerate(self.tracks):
+            if (index in matched or track.state != TrackState.CONFIRMED or track.coasted >= cfg.max_coast_frames
+                    or track.appearance is None or not track.appearance.classifier.trained):
+                continue
+            predicted = track.box_tlwh
+            if not track.appearance.usable(predicted):
+                continue
+            if cfg.use_pso:
+                box, score = self._pso_refine(track, integral, predicted)
+            else:
+                box, score = track.appearance.search(integral, predicted, fine=True)
+            if score / cfg.fct.num_features < cfg.min_recovery_score:
+                continue
+            # A box on top of someone who was detected is the occluder, not our target.
+            if len(occupied) and iou_matrix(tlwh_to_xyxy(box[None]), occupied).max() > 0.3:
+                continue
+            self._kalman_update([track], box[None])
+            track.time_since_update = 0.0
+            track.coasted += 1
+            held.append(index)
+            self.stats["recovered"] += 1
+        return held
+
+    def _pso_refine(self, track: Track, integral: np.ndarray, predicted: np.ndarray) -> tuple[np.ndarray, float]:
+        cfg = self.config
+        start, _ = track.appearance.search(integral, predicted, fine=False)
+        height = max(predicted[3], 1.0)
+        model = track.appearance
+
+        def fitness(boxes: np.ndarray) -> np.ndarray:
+            # Appearance plus a weak motion prior that keeps the swarm near the prediction.
+            offset = (boxes[:, :2] - predicted[:2]) / height
+            scale = np.log(np.maximum(boxes[:, 2:], 1.0) / np.maximum(predicted[2:], 1.0))
+            prior = np.sum(offset ** 2, axis=1) + 4.0 * np.sum(scale ** 2, axis=1)
+            return model.score(integral, boxes) - cfg.fct.num_features * prior
+
+        rng = np.random.default_rng([cfg.seed, track.track_id, self.frame_count])
+        result: PsoResult = optimise_box(fitness, start, cfg.pso, rng)
+        self.pso_history.append(result.fitness_history)
+        del self.pso_history[:-200]
+        return result.box_tlwh, float(model.score(integral, result.box_tlwh[None])[0])
+
+    def _remember(self, track: Track) -> None:
+        self.memory.remember(MemoryEntry(track_id=track.track_id, box_tlwh=track.box_tlwh,
+                                         velocity_xy=track.mean[4:6].copy(), histogram=track.histogram,
+                                         last_frame=self.frame_count - 1, appearance=track.appearance))
+
+    def _recall(self, box: np.ndarray, histogram: np.ndarray | None, integral: np.ndarray | None) -> int | None:
+        def fct_similarity(entry: MemoryEntry):
+            model = entry.appearance
+            if integral is None or model is None or not model.classifier.trained:
+                return None
+            per_feature = float(model.score(integral, box[None])[0]) / self.config.fct.num_features
+            return float(_logistic(4.0 * per_feature))
+
+        # Lost tracks still in the tracker count too: taking one over ends it.
+        recalled = self.memory.recall(box, histogram, self.frame_count, fct_similarity)
+        if recalled is not None:
+            self.tracks = [t for t in self.tracks if t.track_id != recalled]
+            self.stats["recalled"] += 1
+        return recalled
+
+    def _start_tracks(self, detections: Detections, detection_indices: list[int], image: np.ndarray | None,
+                      integral: np.ndarray | None) -> None:
         if not detection_indices:
             return
         index = np.asarray(detection_indices, dtype=np.int64)
@@ -300,9 +466,15 @@ class Tracker:
         state = TrackState.CONFIRMED if self.frame_count == 1 or self.config.min_hits <= 1 \
             else TrackState.TENTATIVE
         for mean, covariance, d in zip(means, covariances, index):
-            self.tracks.append(Track(track_id=int(self.id_counter()), mean=mean, covariance=covariance,
-                                     score=float(detections.scores[d]),
-                                     class_id=int(detections.class_ids[d]), state=state))
+            box = detections.boxes_tlwh[d]
+            histogram = colour_histogram(image, box) if self.config.use_memory and image is not None else None
+            recalled = self._recall(box, histogram, integral) if self.config.use_memory else None
+            track = Track(track_id=int(recalled) if recalled is not None else int(self.id_counter()), mean=mean,
+                          covariance=covariance, score=float(detections.scores[d]),
+                          class_id=int(detections.class_ids[d]),
+                          state=TrackState.CONFIRMED if recalled is not None else state, histogram=histogram)
+            self._learn_appearance(track, box, None, integral)
+            self.tracks.append(track)
 
     def _bound_track_count(self) -> None:
         excess = len(self.tracks) - self.config.max_tracks

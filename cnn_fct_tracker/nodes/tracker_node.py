@@ -118,16 +118,21 @@ class TrackerNode(Node):
             self.counters["unpaired_detections"] += 1
         detections = conv.msg_to_detections(msg)
         self.counters["invalid_detections"] += int(len(detections) - detections.valid_mask().sum())
+        config = self.tracker.config
+        wants_debug = image_msg is not None and self.debug_pub.get_subscription_count() > 0
+        image = self._decode(image_msg) if image_msg is not None and (
+            config.use_fct or config.use_memory or wants_debug) else None
         if event is StampEvent.DUPLICATE and self.last_tracks is not None:
             self.counters["duplicate_stamps"] += 1
             tracks = self.last_tracks  # the same instant again: same answer, and no double prediction
         else:
-            tracks = self.tracker.update(detections, dt)
+            tracks = self.tracker.update(detections, dt, image=image)
         self.last_tracks = tracks
         self.tracks_pub.publish(conv.tracks_to_msg(tracks, msg.header))
         self.counters["tracks_out"] += 1
-        if image_msg is not None and self.debug_pub.get_subscription_count() > 0:
-            self._publish_debug(image_msg, tracks)
+        if wants_debug and image is not None:
+            drawn = self.painter.draw(image, tracks.track_ids, tracks.boxes_tlwh)
+            self.debug_pub.publish(conv.numpy_to_image(drawn, "bgr8", image_msg.header))
         done = time.perf_counter()
         if self.report_path:
             self.frame_log.append((stamp_ns, time.time_ns(), (done - started) * 1e3))
@@ -135,15 +140,14 @@ class TrackerNode(Node):
         self.latency_ms.append((done - arrived) * 1e3)
         self._window_frames += 1
 
-    def _publish_debug(self, image_msg: Image, tracks) -> None:
+    def _decode(self, image_msg: Image):
         try:
-            image = conv.image_to_bgr(image_msg, self.max_pixels)
+            return conv.image_to_bgr(image_msg, self.max_pixels)
         except conv.ConversionError as error:
             self.counters["undecodable_images"] += 1
-            self.get_logger().warning(f"debug image skipped: {error}", throttle_duration_sec=5.0)
-            return
-        drawn = self.painter.draw(image, tracks.track_ids, tracks.boxes_tlwh)
-        self.debug_pub.publish(conv.numpy_to_image(drawn, "bgr8", image_msg.header))
+            self.get_logger().warning(f"undecodable image, tracking without pixels: {error}",
+                                      throttle_duration_sec=5.0)
+            return None
 
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()

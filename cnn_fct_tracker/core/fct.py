@@ -1,0 +1,241 @@
+"""Fast Compressive Tracking appearance (Zhang, Zhang & Yang, TPAMI 2014; the paper's Algorithm 1).
+
+Each track owns a very sparse random measurement matrix: ``num_features`` compressed features,
+each the weighted sum of 2-3 rectangle means inside the box (weights +-1/sqrt(count)), with
+rectangles given as fractions of the box so the same features apply at every scale
+(multi-scale Haar-like features). Rectangle sums come from one integral image per frame and are
+gathered for all candidate boxes at once. A naive Bayes classifier with Gaussian likelihoods,
+updated online with learning rate ``learning_rate``, scores candidates; positives are sampled
+within ``positive_radius`` of the target, negatives from the ring ``negative_inner_radius`` ..
+``negative_outer_radius``. Search is coarse-to-fine around a predicted box.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class FctConfig:
+    """Parameters of the compressive appearance model.
+
+    Attributes
+    ----------
+    num_features : int
+        Compressed features per track (rows of the measurement matrix).
+    min_rects, max_rects : int
+        Rectangles per feature.
+    learning_rate : float
+        Weight of the old classifier statistics in each update (the paper's lambda, ~0.85).
+    positive_radius : float
+        Positive samples lie within this many pixels of the target.
+    negative_inner_radius, negative_outer_radius : float
+        Negative samples lie in this ring, in pixels.
+    max_negatives : int
+        Negative samples drawn per update.
+    coarse_radius, coarse_step : float
+        First search stage: grid within this radius with this step, in pixels.
+    fine_radius, fine_step : float
+        Second search stage around the coarse optimum.
+    min_box_side : int
+        Boxes smaller than this (pixels) are not modelled.
+    """
+
+    num_features: int = 64
+    min_rects: int = 2
+    max_rects: int = 3
+    learning_rate: float = 0.85
+    positive_radius: float = 4.0
+    negative_inner_radius: float = 8.0
+    negative_outer_radius: float = 38.0
+    max_negatives: int = 40
+    coarse_radius: float = 25.0
+    coarse_step: float = 4.0
+    fine_radius: float = 10.0
+    fine_step: float = 1.0
+    min_box_side: int = 6
+
+    def __post_init__(self) -> None:
+        if self.num_features < 1:
+            raise ValueError(f"FctConfig.num_features must be >= 1, got {self.num_features}")
+        if not 1 <= self.min_rects <= self.max_rects:
+            raise ValueError(f"FctConfig.min_rects ({self.min_rects}) must be >= 1 and <= max_rects ({self.max_rects})")
+        if not 0.0 <= self.learning_rate < 1.0:
+            raise ValueError(f"FctConfig.learning_rate must lie in [0, 1), got {self.learning_rate}")
+        if not 0 < self.positive_radius < self.negative_inner_radius < self.negative_outer_radius:
+            raise ValueError("FctConfig: need 0 < positive_radius < negative_inner_radius < negative_outer_radius")
+        for name in ("coarse_step", "fine_step", "coarse_radius", "fine_radius"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"FctConfig.{name} must be > 0, got {getattr(self, name)}")
+        if self.max_negatives < 1 or self.min_box_side < 1:
+            raise ValueError("FctConfig.max_negatives and FctConfig.min_box_side must be >= 1")
+
+
+def integral_image(image_bgr: np.ndarray) -> np.ndarray:
+    """(H+1, W+1) float64 integral of the grey image, computed once per frame."""
+    grey = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2GRAY) if image_bgr.ndim == 3 else image_bgr
+    return cv2.integral(grey, sdepth=cv2.CV_64F)
+
+
+class MeasurementMatrix:
+    """The sparse random projection: rectangles (fractions of the box) and weights, per feature.
+
+    Attributes
+    ----------
+    rects : (F, K, 4) float array
+        ``(x, y, w, h)`` of each rectangle as fractions of the box; unused slots have zero size.
+    weights : (F, K) float array
+        +-1/sqrt(count) for used slots, 0 for unused ones.
+    """
+
+    def __init__(self, config: FctConfig, rng: np.random.Generator) -> None:
+        f, k = config.num_features, config.max_rects
+        self.rects = np.zeros((f, k, 4))
+        self.weights = np.zeros((f, k))
+        counts = rng.integers(config.min_rects, config.max_rects + 1, size=f)
+        for i, count in enumerate(counts):
+            x = rng.uniform(0.0, 0.9, size=count)
+            y = rng.uniform(0.0, 0.9, size=count)
+            w = rng.uniform(0.05, 1.0, size=count) * (1.0 - x)
+            h = rng.uniform(0.05, 1.0, size=count) * (1.0 - y)
+            self.rects[i, :count] = np.stack([x, y, np.maximum(w, 0.05), np.maximum(h, 0.05)], axis=1)
+            signs = np.where(rng.random(count) < 0.5, -1.0, 1.0)
+            self.weights[i, :count] = signs / np.sqrt(count)
+
+    def features(self, integral: np.ndarray, boxes_tlwh: np.ndarray) -> np.ndarray:
+        """Compressed features of every box.
+
+        Parameters
+        ----------
+        integral : (H+1, W+1) array from :func:`integral_image`
+        boxes_tlwh : (P, 4) array; parts outside the image count as empty.
+
+        Returns
+        -------
+        (P, F) array: per feature, the weighted sum of its rectangles' mean intensities.
+        """
+        boxes = np.asarray(boxes_tlwh, dtype=np.float64).reshape(-1, 4)
+        height, width = integral.shape[0] - 1, integral.shape[1] - 1
+        bx, by, bw, bh = (boxes[:, i][:, None, None] for i in range(4))
+        rx, ry, rw, rh = (self.rects[None, :, :, i] for i in range(4))
+        x0 = np.clip(np.round(bx + rx * bw), 0, width).astype(np.int64)
+        y0 = np.clip(np.round(by + ry * bh), 0, height).astype(np.int64)
+        x1 = np.clip(np.round(bx + (rx + rw) * bw), 0, width).astype(np.int64)
+        y1 = np.clip(np.round(by + (ry + rh) * bh), 0, height).astype(np.int64)
+        x1 = np.maximum(x1, x0)
+        y1 = np.maximum(y1, y0)
+        sums = integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
+        # Means rather than sums, so a feature's value does not depend on the box's scale;
+        # the nominal area keeps a rectangle half outside the image darker rather than undefined.
+        area = np.maximum(np.round(rw * bw) * np.round(rh * bh), 1.0)
+        return np.einsum("pfk,fk->pf", sums / area, self.weights)
+
+
+class NaiveBayes:
+    """Gaussian naive Bayes over compressed features, updated online (paper Eq. 6)."""
+
+    def __init__(self, num_features: int, learning_rate: float) -> None:
+        self.learning_rate = learning_rate
+        self.mu_pos = np.zeros(num_features)
+        self.sigma_pos = np.ones(num_features)
+        self.mu_neg = np.zeros(num_features)
+        self.sigma_neg = np.ones(num_features)
+        self.trained = False
+
+    @staticmethod
+    def _update(mu: np.ndarray, sigma: np.ndarray, samples: np.ndarray, rate: float) -> tuple[np.ndarray, np.ndarray]:
+        new_mu = samples.mean(axis=0)
+        new_sigma = samples.std(axis=0)
+        mu_out = rate * mu + (1 - rate) * new_mu
+        sigma_out = np.sqrt(rate * sigma ** 2 + (1 - rate) * new_sigma ** 2 + rate * (1 - rate) * (mu - new_mu) ** 2)
+        return mu_out, sigma_out
+
+    def update(self, positives: np.ndarray, negatives: np.ndarray) -> None:
+        """Blend in the statistics of (Np, F) positive and (Nn, F) negative feature vectors.
+
+        ``mu <- l*mu + (1-l)*mu_new``, ``sigma <- sqrt(l*sigma^2 + (1-l)*sigma_new^2 + l(1-l)(mu-mu_new)^2)``;
+        the first update takes the new statistics as they are.
+        """
+        rate = self.learning_rate if self.trained else 0.0
+        self.mu_pos, self.sigma_pos = self._update(self.mu_pos, self.sigma_pos, positives, rate)
+        self.mu_neg, self.sigma_neg = self._update(self.mu_neg, self.sigma_neg, negatives, rate)
+        self.trained = True
+
+    def score(self, features: np.ndarray) -> np.ndarray:
+        """(P,) log-likelihood ratio ``sum_i log p(v_i|y=1) - log p(v_i|y=0)`` of (P, F) features."""
+        eps = 1e-6
+        sp, sn = self.sigma_pos + eps, self.sigma_neg + eps
+        log_pos = -np.log(sp) - 0.5 * ((features - self.mu_pos) / sp) ** 2
+        log_neg = -np.log(sn) - 0.5 * ((features - self.mu_neg) / sn) ** 2
+        return np.sum(log_pos - log_neg, axis=1)
+
+
+def _offsets_in_disc(radius: float, step: float) -> np.ndarray:
+    r = np.arange(-np.floor(radius / step) * step, radius + 1e-9, step)
+    dx, dy = np.meshgrid(r, r)
+    keep = dx ** 2 + dy ** 2 <= radius ** 2 + 1e-9
+    return np.stack([dx[keep], dy[keep]], axis=1)
+
+
+class CompressiveAppearance:
+    """The FCT model of one track: measurement matrix + classifier, trained on its boxes.
+
+    Parameters
+    ----------
+    config : FctConfig
+    rng : numpy Generator
+        Draws the measurement matrix and the negative samples (seeded by the caller).
+    """
+
+    def __init__(self, config: FctConfig, rng: np.random.Generator) -> None:
+        self.config = config
+        self.rng = rng
+        self.matrix = MeasurementMatrix(config, rng)
+        self.classifier = NaiveBayes(config.num_features, config.learning_rate)
+        self._positive_offsets = _offsets_in_disc(config.positive_radius, 1.0)
+
+    def usable(self, box_tlwh: np.ndarray) -> bool:
+        return bool(min(box_tlwh[2], box_tlwh[3]) >= self.config.min_box_side)
+
+    def update(self, integral: np.ndarray, box_tlwh: np.ndarray) -> None:
+        """Train on positives around ``box_tlwh`` (4,) and negatives from the ring around it."""
+        box = np.asarray(box_tlwh, dtype=np.float64)
+        if not self.usable(box):
+            return
+        cfg = self.config
+        positives = np.tile(box, (len(self._positive_offsets), 1))
+        positives[:, :2] += self._positive_offsets
+        angle = self.rng.uniform(0, 2 * np.pi, cfg.max_negatives)
+        radius = np.sqrt(self.rng.uniform(cfg.negative_inner_radius ** 2, cfg.negative_outer_radius ** 2,
+                                          cfg.max_negatives))
+        negatives = np.tile(box, (cfg.max_negatives, 1))
+        negatives[:, 0] += radius * np.cos(angle)
+        negatives[:, 1] += radius * np.sin(angle)
+        self.classifier.update(self.matrix.features(integral, positives), self.matrix.features(integral, negatives))
+
+    def score(self, integral: np.ndarray, boxes_tlwh: np.ndarray) -> np.ndarray:
+        """(P,) classifier response of (P, 4) boxes; higher is more like the target."""
+        if not self.classifier.trained:
+            return np.zeros(len(np.asarray(boxes_tlwh).reshape(-1, 4)))
+        return self.classifier.score(self.matrix.features(integral, boxes_tlwh))
+
+    def search(self, integral: np.ndarray, predicted_tlwh: np.ndarray, fine: bool = True) -> tuple[np.ndarray, float]:
+        """Coarse-to-fine search around a predicted box (same size); returns ``(best_box, best_score)``.
+
+        ``fine=False`` stops after the coarse grid (PSO then replaces the fine stage).
+        """
+        cfg = self.config
+        centre = np.asarray(predicted_tlwh, dtype=np.float64)
+        best, best_score = centre, -np.inf
+        stages = [(cfg.coarse_radius, cfg.coarse_step)] + ([(cfg.fine_radius, cfg.fine_step)] if fine else [])
+        for radius, step in stages:
+            offsets = _offsets_in_disc(radius, step)
+            candidates = np.tile(best, (len(offsets), 1))
+            candidates[:, :2] += offsets
+            scores = self.score(integral, candidates)
+            index = int(np.argmax(scores))
+            best, best_score = candidates[index], float(scores[index])
+        return best, best_score

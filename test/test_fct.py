@@ -1,0 +1,81 @@
+import cv2
+import numpy as np
+import pytest
+
+from cnn_fct_tracker.core.fct import CompressiveAppearance, FctConfig, MeasurementMatrix, NaiveBayes, integral_image
+
+
+def brute_force_features(matrix, grey, box):
+    """The same features by explicit loops over rectangles and pixels."""
+    x, y, w, h = box
+    height, width = grey.shape
+    out = np.zeros(len(matrix.rects))
+    for f in range(len(matrix.rects)):
+        for (rx, ry, rw, rh), weight in zip(matrix.rects[f], matrix.weights[f]):
+            if weight == 0:
+                continue
+            x0 = int(np.clip(np.round(x + rx * w), 0, width))
+            y0 = int(np.clip(np.round(y + ry * h), 0, height))
+            x1 = max(x0, int(np.clip(np.round(x + (rx + rw) * w), 0, width)))
+            y1 = max(y0, int(np.clip(np.round(y + (ry + rh) * h), 0, height)))
+            total = float(grey[y0:y1, x0:x1].astype(np.float64).sum())
+            area = max(np.round(rw * w) * np.round(rh * h), 1.0)
+            out[f] += weight * total / area
+    return out
+
+
+def test_features_equal_brute_force_rectangle_sums():
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 256, size=(60, 80, 3), dtype=np.uint8)
+    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    matrix = MeasurementMatrix(FctConfig(num_features=20), np.random.default_rng(1))
+    boxes = np.array([[5.0, 7.0, 20.0, 30.0], [50.0, 30.0, 40.0, 40.0], [-5.0, -5.0, 15.0, 15.0]])
+    features = matrix.features(integral_image(image), boxes)
+    for box, row in zip(boxes, features):
+        np.testing.assert_allclose(row, brute_force_features(matrix, grey, box), rtol=1e-10, atol=1e-9)
+
+
+def test_measurement_matrix_is_sparse_with_unit_weights():
+    config = FctConfig(num_features=50, min_rects=2, max_rects=3)
+    matrix = MeasurementMatrix(config, np.random.default_rng(2))
+    counts = (matrix.weights != 0).sum(axis=1)
+    assert counts.min() >= 2 and counts.max() <= 3
+    for row, count in zip(matrix.weights, counts):
+        np.testing.assert_allclose(np.abs(row[row != 0]), 1 / np.sqrt(count))
+    assert (matrix.rects[..., 0] + matrix.rects[..., 2] <= 1.0 + 1e-9).all()
+
+
+def test_naive_bayes_update_follows_the_formula():
+    nb = NaiveBayes(2, learning_rate=0.85)
+    first_pos = np.array([[1.0, 2.0], [3.0, 4.0]])
+    nb.update(first_pos, np.array([[0.0, 0.0], [2.0, 2.0]]))
+    np.testing.assert_allclose(nb.mu_pos, [2.0, 3.0])
+    np.testing.assert_allclose(nb.sigma_pos, [1.0, 1.0])
+    nb.update(np.array([[5.0, 3.0], [7.0, 3.0]]), np.array([[0.0, 0.0], [2.0, 2.0]]))
+    lam, mu, sigma, new_mu, new_sigma = 0.85, 2.0, 1.0, 6.0, 1.0
+    expected_mu = lam * mu + (1 - lam) * new_mu
+    expected_sigma = np.sqrt(lam * sigma ** 2 + (1 - lam) * new_sigma ** 2 + lam * (1 - lam) * (mu - new_mu) ** 2)
+    assert nb.mu_pos[0] == pytest.approx(expected_mu)
+    assert nb.sigma_pos[0] == pytest.approx(expected_sigma)
+
+
+def test_search_finds_a_moved_target():
+    rng = np.random.default_rng(3)
+    background = rng.integers(60, 120, size=(200, 200, 3), dtype=np.uint8)
+    target = rng.integers(0, 256, size=(40, 20, 3), dtype=np.uint8)
+
+    def frame_with_target_at(x, y):
+        image = background.copy()
+        image[y:y + 40, x:x + 20] = target
+        return image
+
+    model = CompressiveAppearance(FctConfig(), np.random.default_rng(4))
+    model.update(integral_image(frame_with_target_at(80, 80)), np.array([80.0, 80.0, 20.0, 40.0]))
+    best, score = model.search(integral_image(frame_with_target_at(93, 72)), np.array([80.0, 80.0, 20.0, 40.0]))
+    assert np.abs(best[:2] - [93, 72]).max() <= 1.0
+    assert score > model.score(integral_image(frame_with_target_at(93, 72)), np.array([[80.0, 80.0, 20.0, 40.0]]))[0]
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="negative_inner_radius"):
+        FctConfig(positive_radius=10.0, negative_inner_radius=8.0)
