@@ -12,7 +12,11 @@ PIP := $(BIN)/python -m pip --disable-pip-version-check
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= $(shell $(PYTHON) -c 'import random; print(random.randint(1, 100))')
 
-.PHONY: setup demo test bench clean
+BENCH_VENV ?= .venv-bench
+BENCH_STAMP := $(BENCH_VENV)/.setup-$(shell cat requirements/bench.txt | sha256sum | cut -c1-16)
+BENCH_ARGS ?=
+
+.PHONY: setup demo test bench bench-setup clean
 
 setup: $(STAMP)
 
@@ -30,6 +34,18 @@ demo: setup
 
 test: setup
 	$(BIN)/python -m pytest -q test
+
+bench-setup: $(BENCH_STAMP)
+
+$(BENCH_STAMP):
+	@rm -f $(BENCH_VENV)/.setup-*
+	@test -x $(BENCH_VENV)/bin/python || $(PYTHON) -m venv $(BENCH_VENV)
+	$(BENCH_VENV)/bin/python -m pip --disable-pip-version-check install -q -r requirements/bench.txt
+	@touch $@
+
+# Our tracker and the peers on the same detections; writes bench_output/report.md and report.json.
+bench: setup bench-setup
+	$(BIN)/cnn-fct bench --out-dir bench_output --bench-python $(BENCH_VENV)/bin/python $(BENCH_ARGS)
 
 clean:
 	rm -rf demo_output bench_output build *.egg-info .pytest_cache

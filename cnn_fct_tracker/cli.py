@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 import time
 from pathlib import Path
@@ -323,6 +324,15 @@ def build_parser() -> argparse.ArgumentParser:
     graph.add_argument("--drain", type=float, default=2.0, help="seconds to wait after the last message")
     graph.add_argument("--log-dir", type=Path, default=Path("graph_logs"))
     graph.set_defaults(func=cmd_graph)
+
+    bench = sub.add_parser("bench", help="benchmark against ByteTrack, OC-SORT and SORT; writes report.md/json")
+    bench.add_argument("--shared", default=os.environ.get("CNN_FCT_SHARED", "../shared"))
+    bench.add_argument("--out-dir", type=Path, default=Path("bench_output"))
+    bench.add_argument("--bench-python", default=None, help="python of the environment with the peers installed")
+    bench.add_argument("--config", type=Path, default=DEFAULT_CONFIG if DEFAULT_CONFIG.is_file() else None)
+    bench.add_argument("--frames", type=int, default=None, help="only the first frames of the MOT17 sequences")
+    bench.add_argument("--image-frames", type=int, default=None, help="only the first frames of image sequences")
+    bench.set_defaults(func=lambda a: __import__("cnn_fct_tracker.benchmark", fromlist=["x"]).main_args(a))
 
     params = sub.add_parser("params", help="print (or write) the default ROS 2 params file of every node")
     params.add_argument("--out", type=Path, default=None)

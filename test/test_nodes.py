@@ -72,8 +72,7 @@ def test_tracker_node_one_output_per_input_and_stable_ids(ros):
     client.create_subscription(Detection2DArray, "/tracker_node/tracks", received.append, RELIABLE)
     publisher = client.create_publisher(Detection2DArray, "detections", RELIABLE)
     ros.wait_connected(publisher)
-    assert ros.spin_until(lambda: tracker.count_publishers("/tracker_node/tracks") >= 1)
-    time.sleep(0.3)
+    ros.wait_connected(tracker.tracks_pub)
     for frame in range(10):
         boxes = np.array([[10.0 + 3 * frame, 10.0, 20.0, 40.0], [200.0 - 3 * frame, 10.0, 20.0, 40.0]])
         if frame == 5:
@@ -125,6 +124,7 @@ def test_backward_jump_and_reset_service_reset_the_tracker(ros):
     client.create_subscription(Detection2DArray, "/tracker_node/tracks", received.append, RELIABLE)
     publisher = client.create_publisher(Detection2DArray, "detections", RELIABLE)
     ros.wait_connected(publisher)
+    ros.wait_connected(tracker.tracks_pub)
     one = conv.detections_to_msg(Detections.from_tlwh([[5, 5, 10, 20]], [0.9]), header(0))
     for frame in (10, 11, 0):  # a looping bag jumps back
         one.header = header(frame)
@@ -140,7 +140,7 @@ def test_backward_jump_and_reset_service_reset_the_tracker(ros):
 
 
 def test_segmentation_node_publishes_mask_and_regions_with_the_source_header(ros):
-    ros.add(SegmentationNode(context=ros.context, parameter_overrides=[
+    node = ros.add(SegmentationNode(context=ros.context, parameter_overrides=[
         Parameter("image_reliability", value="reliable"), Parameter("image_depth", value=20),
         Parameter("warmup_frames", value=1)]))
     client = ros.node("client")
@@ -149,7 +149,8 @@ def test_segmentation_node_publishes_mask_and_regions_with_the_source_header(ros
     client.create_subscription(Detection2DArray, "/segmentation_node/regions", regions.append, RELIABLE)
     images = client.create_publisher(Image, "image", RELIABLE)
     ros.wait_connected(images)
-    time.sleep(0.3)
+    ros.wait_connected(node.mask_pub)
+    ros.wait_connected(node.regions_pub)
     for k in range(4):
         frame = np.full((120, 160, 3), 90, np.uint8)
         if k >= 2:
@@ -177,7 +178,7 @@ def test_detection_node_with_a_missing_model_fails_configure_cleanly(ros, tmp_pa
 
 
 def test_detection_node_regions_backend_and_label_info(ros):
-    ros.add(DetectionNode(context=ros.context))
+    node = ros.add(DetectionNode(context=ros.context))
     client = ros.node("client")
     received, labels = [], []
     from rclpy.qos import DurabilityPolicy
@@ -188,7 +189,7 @@ def test_detection_node_regions_backend_and_label_info(ros):
                                           durability=DurabilityPolicy.TRANSIENT_LOCAL))
     regions = client.create_publisher(Detection2DArray, "regions", RELIABLE)
     ros.wait_connected(regions)
-    time.sleep(0.3)
+    ros.wait_connected(node.detections_pub)
     blob = conv.detections_to_msg(Detections.from_tlwh([[10, 10, 20, 50]], [0.6]), header(0), {0: "foreground"})
     regions.publish(blob)
     regions.publish(Detection2DArray(header=header(1)))

@@ -1,0 +1,311 @@
+"""``cnn-fct bench``: our tracker against ByteTrack, OC-SORT and SORT on the same detections,
+the component ablation, detector quality and speed; writes ``report.md`` and ``report.json``.
+
+Peers run in a separate Python environment (``make bench`` creates ``.venv-bench``) through
+``benchmarks/run_peers.py``, because they bring their own torch/torchvision/opencv. Every
+tracker reads the same detection files; evaluation is TrackEval for all.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .core import config_io
+from .core.detection_metrics import centre_rmse, detection_quality
+from .core.detections import Detections
+from .core.detectors import DetectorConfig, ModelLoadError, create_detector
+from .core.evaluation import COMBINED, evaluate
+from .core.mot import MotSequence, atomic_write_text, load_results, write_results
+from .core.pipeline import track_sequence
+from .core.segmentation import Segmenter
+from .core.tracker import Tracker, TrackerConfig
+
+LOGGER = logging.getLogger(__name__)
+REPO = Path(__file__).resolve().parent.parent
+MOT17 = ("MOT17-02-FRCNN", "MOT17-04-FRCNN", "MOT17-05-FRCNN", "MOT17-09-FRCNN", "MOT17-11-FRCNN")
+MOT15 = ("PETS09-S2L1", "TUD-Stadtmitte")
+PEERS = ("boxmot_bytetrack", "boxmot_ocsort", "trackers_sort", "trackers_bytetrack", "trackers_ocsort")
+ABLATION = {"skeleton": {}, "+fct": {"use_fct": True}, "+fct+pso": {"use_fct": True, "use_pso": True},
+            "+fct+pso+memory": {"use_fct": True, "use_pso": True, "use_memory": True}}
+TABLE_METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW", "FP", "FN")
+
+
+def machine() -> dict:
+    return {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count(),
+            "processor": platform.processor() or platform.machine()}
+
+
+def write_detections(path: Path, frames: list[tuple[int, Detections]]) -> Path:
+    """A det.txt (7 columns) of per-frame detections, so every tracker reads the same input."""
+    lines = [f"{f},-1,{b[0]:.2f},{b[1]:.2f},{b[2]:.2f},{b[3]:.2f},{s:.5f}\n"
+             for f, d in frames for b, s in zip(d.boxes_tlwh, d.scores)]
+    atomic_write_text(path, "".join(lines))
+    return path
+
+
+def normalised_public_detections(sequence: MotSequence, out: Path, frames: int) -> Path:
+    """The sequence's det.txt with scores min-max scaled to [0, 1] (MOT15 scores are unbounded)."""
+    table = sequence.detections()
+    low, high = float(table.scores.min()), float(table.scores.max())
+    scale = (high - low) or 1.0
+    rows = []
+    for frame in range(1, frames + 1):
+        d = table.frame(frame)
+        rows.append((frame, Detections.from_tlwh(d.boxes_tlwh, (d.scores - low) / scale)))
+    return write_detections(out, rows)
+
+
+class _DetFileSequence(MotSequence):
+    """A sequence whose detections come from another det.txt."""
+
+    def __init__(self, root: Path, det_path: Path) -> None:
+        super().__init__(root)
+        self._det = det_path
+
+    @property
+    def det_path(self) -> Path:
+        return self._det
+
+
+def run_ours(sequence: MotSequence, config: TrackerConfig, out_file: Path, frames: int | None) -> dict:
+    run = track_sequence(sequence, config, max_frames=frames)
+    write_results(out_file, run.rows)
+    return {"tracker_ms_median": float(np.median(run.tracker_ms)), "frames": len(run.rows)}
+
+
+def run_peers(bench_python: Path, sequence_dir: Path, out_dir: Path, det_path: Path, frames: int | None) -> dict:
+    command = [str(bench_python), str(REPO / "benchmarks" / "run_peers.py"), str(sequence_dir), str(out_dir),
+               "--detections", str(det_path)] + (["--max-frames", str(frames)] if frames else [])
+    completed = subprocess.run(command, capture_output=True, text=True)
+    if completed.returncode != 0:
+        raise RuntimeError(f"peers failed on {sequence_dir}: {completed.stderr[-2000:]}")
+    return json.loads(completed.stdout.strip().splitlines()[-1])["median_ms_per_frame"]
+
+
+def _truncated_gt(sequence: MotSequence, frames: int, out_root: Path) -> Path:
+    """A copy of a sequence's seqinfo + gt cut to the first ``frames`` frames (for partial image runs)."""
+    from .core.mot import SequenceInfo, write_seqinfo
+
+    root = out_root / sequence.name
+    (root / "gt").mkdir(parents=True, exist_ok=True)
+    lines = [line for line in sequence.gt_path.read_text().splitlines() if int(float(line.split(",")[0])) <= frames]
+    atomic_write_text(root / "gt" / "gt.txt", "\n".join(lines) + "\n")
+    info = dataclasses.replace(sequence.info, length=frames)
+    write_seqinfo(root / "seqinfo.ini", SequenceInfo(**dataclasses.asdict(info)))
+    return root
+
+
+def compare(sequence_dirs: list[Path], results: dict[str, Path]) -> dict[str, dict]:
+    """name -> per-sequence and combined metrics of every result folder."""
+    table = {}
+    for name, folder in results.items():
+        files = [folder / f"{MotSequence(d).name}.txt" for d in sequence_dirs]
+        table[name] = evaluate(sequence_dirs, files).metrics
+    return table
+
+
+def _row(name: str, metrics: dict, ms: float | None = None) -> str:
+    cells = [f"{metrics[m]:.0f}" if m in ("IDSW", "FP", "FN") else f"{100 * metrics[m]:.1f}" for m in TABLE_METRICS]
+    return f"| {name} | " + " | ".join(cells) + (f" | {ms:.2f} |" if ms is not None else " |")
+
+
+def _table(title: str, rows: dict[str, dict], key: str, timings: dict[str, float] | None = None) -> str:
+    head = "| tracker | " + " | ".join(TABLE_METRICS) + (" | ms/frame |" if timings else " |")
+    lines = [f"#### {title}", "", head, "|---" * (len(TABLE_METRICS) + 1 + bool(timings)) + "|"]
+    for name, metrics in rows.items():
+        if key in metrics:
+            lines.append(_row(name, metrics[key], timings.get(name) if timings else None))
+    return "\n".join(lines) + "\n"
+
+
+def detections_only(shared: Path, out: Path, config: TrackerConfig, bench_python: Path | None,
+                    frames: int | None) -> tuple[str, dict]:
+    """Full MOT17 sequences, public FRCNN detections, no images."""
+    sequence_dirs = [shared / "data" / "mot17" / "train" / s for s in MOT17]
+    results = {"cnn_fct (ours)": out / "mot17" / "ours"}
+    timings: dict[str, list[float]] = {"cnn_fct (ours)": []}
+    eval_dirs = []
+    for seq_dir in sequence_dirs:
+        sequence = MotSequence(seq_dir)
+        n = sequence.info.length if frames is None else min(frames, sequence.info.length)
+        eval_dirs.append(seq_dir if n == sequence.info.length else _truncated_gt(sequence, n, out / "mot17" / "gt"))
+        ours = run_ours(sequence, dataclasses.replace(config, use_fct=False, use_pso=False, use_memory=False),
+                        results["cnn_fct (ours)"] / f"{sequence.name}.txt", n)
+        timings["cnn_fct (ours)"].append(ours["tracker_ms_median"])
+        if bench_python is not None:
+            for peer, ms in run_peers(bench_python, seq_dir, out / "mot17" / "peers", sequence.det_path, n).items():
+                results.setdefault(peer, out / "mot17" / "peers" / peer)
+                timings.setdefault(peer, []).append(ms)
+    metrics = compare(eval_dirs, results)
+    medians = {k: float(np.median(v)) for k, v in timings.items()}
+    key = COMBINED if len(eval_dirs) > 1 else MotSequence(eval_dirs[0]).name
+    text = _table("MOT17 train (5 sequences), public FRCNN detections, combined", metrics, key, medians)
+    for seq in [MotSequence(d).name for d in eval_dirs]:
+        text += "\n" + _table(seq, metrics, seq)
+    return text, {"metrics": metrics, "tracker_ms_median": medians}
+
+
+def image_pipeline(shared: Path, out: Path, config: TrackerConfig, bench_python: Path | None,
+                   frames: int | None, yolox: Path | None) -> tuple[str, dict]:
+    """PETS09-S2L1 and TUD-Stadtmitte with images: public and YOLOX detections, peers and ablation."""
+    text, data = "", {}
+    for name in MOT15:
+        seq_dir = shared / "data" / "mot15" / "train" / name
+        sequence = MotSequence(seq_dir)
+        n = sequence.available_frames() if frames is None else min(frames, sequence.available_frames())
+        eval_dir = seq_dir if n == sequence.info.length else _truncated_gt(sequence, n, out / name / "gt")
+        sources = {"public": normalised_public_detections(sequence, out / name / "det_public.txt", n)}
+        if yolox is not None:
+            detector = create_detector(DetectorConfig(backend="onnx", model_path=str(yolox)))
+            rows = [(f, detector.detect(image)) for f, image in sequence.frames(1, n)]
+            sources["yolox_nano"] = write_detections(out / name / "det_yolox.txt", rows)
+        for source, det_path in sources.items():
+            results, timings = {}, {}
+            view = _DetFileSequence(seq_dir, det_path)
+            for variant, overrides in ABLATION.items():
+                label = f"cnn_fct {variant}"
+                folder = out / name / source / variant.replace("+", "plus_")
+                results[label] = folder
+                timings[label] = run_ours(view, dataclasses.replace(config, **overrides),
+                                          folder / f"{name}.txt", n)["tracker_ms_median"]
+            if bench_python is not None:
+                for peer, ms in run_peers(bench_python, seq_dir, out / name / source / "peers", det_path, n).items():
+                    results[peer] = out / name / source / "peers" / peer
+                    timings[peer] = ms
+            metrics = compare([eval_dir], results)
+            gt = sequence.ground_truth()
+            rmse = {}
+            for label, folder in results.items():
+                f_, ids, boxes, _ = load_results(folder / f"{name}.txt")
+                rmse[label] = centre_rmse([(boxes[f_ == k], gt.boxes_tlwh[gt.frames == k]) for k in range(1, n + 1)])[0]
+            text += "\n" + _table(f"{name} ({n} frames), {source} detections", metrics, name, timings)
+            text += "\nCentre RMSE (px, tracks matched to gt at IoU 0.5): " + ", ".join(
+                f"{k} {v:.2f}" for k, v in rmse.items()) + "\n"
+            data[f"{name}/{source}"] = {"metrics": metrics, "tracker_ms_median": timings, "centre_rmse_px": rmse}
+    return text, data
+
+
+def detector_quality(shared: Path, frames: int | None, yolox: Path | None, darknet: Path | None) -> tuple[str, dict]:
+    """Precision, recall, F1 (score >= 0.3) and AP@0.5 of every backend, with ms per frame."""
+    backends = {"hog": DetectorConfig(backend="hog"), "regions": DetectorConfig(backend="regions")}
+    if yolox is not None:
+        backends["onnx (yolox_nano)"] = DetectorConfig(backend="onnx", model_path=str(yolox))
+    if darknet is not None:
+        backends["darknet (yolo-fastest)"] = DetectorConfig(backend="darknet", model_path=str(darknet),
+                                                            input_size=320)
+    lines = ["| sequence | backend | precision | recall | F1 | AP@0.5 | ms/frame |", "|---|---|---|---|---|---|---|"]
+    data = {}
+    for name in MOT15:
+        sequence = MotSequence(shared / "data" / "mot15" / "train" / name)
+        gt = sequence.ground_truth()
+        n = sequence.available_frames() if frames is None else min(frames, sequence.available_frames())
+        table = sequence.detections()
+        public = [(table.frame(k).boxes_tlwh, table.frame(k).scores, gt.boxes_tlwh[gt.frames == k])
+                  for k in range(1, n + 1)]
+        low, high = float(table.scores.min()), float(table.scores.max())
+        public = [(b, (s - low) / ((high - low) or 1.0), g) for b, s, g in public]
+        results = {"public (det.txt)": (detection_quality(public), 0.0)}
+        for label, config in backends.items():
+            try:
+                detector = create_detector(config)
+            except ModelLoadError as error:
+                LOGGER.warning("%s skipped: %s", label, error)
+                continue
+            segmenter = Segmenter() if config.backend == "regions" else None
+            rows, ms = [], []
+            for k, image in sequence.frames(1, n):
+                start = time.perf_counter()
+                if segmenter is not None:
+                    from .core.pipeline import segment_and_detect
+                    d = segment_and_detect(segmenter, detector, image)
+                else:
+                    d = detector.detect(image)
+                ms.append((time.perf_counter() - start) * 1e3)
+                rows.append((d.boxes_tlwh, d.scores, gt.boxes_tlwh[gt.frames == k]))
+            results[label] = (detection_quality(rows), float(np.median(ms)))
+        for label, (q, ms) in results.items():
+            lines.append(f"| {name} | {label} | {q.precision:.3f} | {q.recall:.3f} | {q.f1:.3f} | "
+                         f"{q.average_precision:.3f} | {ms:.1f} |")
+            data[f"{name}/{label}"] = {**dataclasses.asdict(q), "ms_per_frame_median": ms}
+    return "#### Detector quality (IoU 0.5; P/R/F1 at score >= 0.3)\n\n" + "\n".join(lines) + "\n", data
+
+
+def speed(config: TrackerConfig, repeats: int = 200) -> tuple[str, dict]:
+    """Median ms per frame: association + Kalman with 50 objects; the full tracker with 20 at 640x480."""
+    from .core.synth import SynthConfig, generate
+    import tempfile
+
+    rng = np.random.default_rng(0)
+    starts = rng.uniform(0, 1800, size=(50, 2))
+    tracker = Tracker(dataclasses.replace(config, use_fct=False, use_pso=False, use_memory=False))
+    ms = []
+    for t in range(repeats):
+        boxes = np.concatenate([starts + t * 2.0, np.full((50, 2), [40.0, 100.0])], axis=1)
+        detections = Detections.from_tlwh(boxes + rng.normal(0, 1, boxes.shape), np.full(50, 0.9))
+        start = time.perf_counter()
+        tracker.update(detections)
+        ms.append((time.perf_counter() - start) * 1e3)
+    skeleton = float(np.median(ms[10:]))
+    with tempfile.TemporaryDirectory() as work:
+        root = generate(SynthConfig(name="SPEED", num_frames=60, num_walkers=20, scenarios=()), work)
+        sequence = MotSequence(root)
+        full = {}
+        for variant in ("+fct", "+fct+pso+memory"):
+            run = track_sequence(sequence, dataclasses.replace(config, **ABLATION[variant]))
+            full[variant] = float(np.median(run.tracker_ms[5:]))
+            counts = [len(o) for _, o in run.rows]
+    text = ("#### Speed (median ms per frame, tracker only; detector time is in the detector table)\n\n"
+            f"- association + Kalman, 50 objects: {skeleton:.3f} ms\n"
+            + "".join(f"- full tracker {k}, 640x480, ~{int(np.median(counts))} objects: {v:.2f} ms\n"
+                      for k, v in full.items()))
+    return text, {"association_kalman_50_objects_ms": skeleton, "full_tracker_ms": full,
+                  "objects_median": int(np.median(counts))}
+
+
+def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: TrackerConfig,
+                  frames: int | None = None, image_frames: int | None = None, command: str = "") -> Path:
+    """Run every part and write ``out/report.md`` and ``out/report.json``."""
+    out.mkdir(parents=True, exist_ok=True)
+    models = shared / "models"
+    yolox = models / "yolox_nano.onnx" if (models / "yolox_nano.onnx").is_file() else None
+    darknet = models / "yolo-fastest-1.1_body.cfg" if (models / "yolo-fastest-1.1_body.cfg").is_file() else None
+    started = time.time()
+    parts = [detections_only(shared, out, config, bench_python, frames),
+             image_pipeline(shared, out, config, bench_python, image_frames, yolox),
+             detector_quality(shared, image_frames, yolox, darknet),
+             speed(config)]
+    header = (f"# cnn_fct_tracker benchmark\n\nCommand: `{command}`\n\nMachine: {json.dumps(machine())}\n\n"
+              f"Tracker parameters: {json.dumps(config_io.flatten(config))}\n\n"
+              f"Peers: {'run with their documented defaults' if bench_python else 'not run (no bench environment)'}"
+              f"; wall time {time.time() - started:.0f} s.\n\n")
+    atomic_write_text(out / "report.md", header + "\n".join(p[0] for p in parts))
+    atomic_write_text(out / "report.json", json.dumps({
+        "command": command, "machine": machine(), "tracker_parameters": config_io.flatten(config),
+        "detections_only": parts[0][1], "image_pipeline": parts[1][1], "detectors": parts[2][1],
+        "speed": parts[3][1]}, indent=2, default=float))
+    return out / "report.md"
+
+
+def main_args(args) -> int:
+    shared = Path(args.shared)
+    if not (shared / "data").is_dir():
+        raise ValueError(f"shared data not found at {shared} (pass --shared or set CNN_FCT_SHARED)")
+    bench_python = Path(args.bench_python) if args.bench_python else None
+    if bench_python is not None and not bench_python.is_file():
+        raise ValueError(f"bench python {bench_python} not found (make bench creates .venv-bench)")
+    config = config_io.build(TrackerConfig, {k: v for k, v in config_io.load_yaml_parameters(
+        args.config, "tracker_node").items()}) if args.config else TrackerConfig()
+    report = run_benchmark(shared, Path(args.out_dir), bench_python, config, args.frames, args.image_frames,
+                           command=" ".join(["cnn-fct"] + sys.argv[1:]))
+    print(report)
+    return 0
