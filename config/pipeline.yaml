@@ -31,10 +31,11 @@ tracker_node:
     second_match_iou: 0.5
     tentative_match_iou: 0.3
     fuse_score: true
-    min_hits: 3
-    max_age: 30
-    gate_threshold: 9.4877
+    min_hits: 2
+    max_age: 60
+    gate_threshold: 6.0
     max_tracks: 1000
+    report_detection_box: true
     use_fct: false
     use_pso: false
     use_memory: false

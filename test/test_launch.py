@@ -44,11 +44,15 @@ def test_params_file_names_only_declared_parameters(section, module, cls):
     pytest.importorskip("vision_msgs.msg")
     import importlib
 
+    from rclpy.parameter import Parameter
+
     node_type = getattr(importlib.import_module(module), cls)
     context = rclpy.context.Context()
     rclpy.init(context=context)
     try:
-        node = node_type(context=context)
+        # Declaring is what matters here; a detection node need not load its model for that.
+        overrides = [Parameter("autostart", value=False)] if cls == "DetectionNode" else []
+        node = node_type(context=context, parameter_overrides=overrides)
         names = config_io.load_yaml_parameters(REPO / "config" / "pipeline.yaml", section)
         assert names and all(node.has_parameter(name) for name in names), \
             [n for n in names if not node.has_parameter(n)]

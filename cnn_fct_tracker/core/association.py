@@ -47,6 +47,8 @@ def linear_assignment(cost: np.ndarray, max_cost: float) -> Matches:
     keep = allowed[rows, cols]
     rows, cols = rows[keep], cols[keep]
     pairs = np.stack([rows, cols], axis=1).astype(np.int64) if len(rows) else np.empty((0, 2), dtype=np.int64)
-    unmatched_rows = np.setdiff1d(np.arange(n_rows), rows)
-    unmatched_cols = np.setdiff1d(np.arange(n_cols), cols)
-    return Matches(pairs, unmatched_rows, unmatched_cols)
+    free_rows = np.ones(n_rows, bool)
+    free_rows[rows] = False
+    free_cols = np.ones(n_cols, bool)
+    free_cols[cols] = False
+    return Matches(pairs, np.flatnonzero(free_rows), np.flatnonzero(free_cols))

@@ -93,9 +93,6 @@ class KalmanFilter:
         if n == 0:
             return means.copy(), covariances.copy()
         dt_arr = np.broadcast_to(np.asarray(dt, dtype=np.float64), (n,))
-        motion = np.broadcast_to(np.eye(8), (n, 8, 8)).copy()
-        idx = np.arange(4)
-        motion[:, idx, idx + 4] = dt_arr[:, None]
         h = means[:, 3]
         c = self.config
         std = np.stack([
@@ -105,8 +102,18 @@ class KalmanFilter:
         noise = np.zeros((n, 8, 8))
         d = np.arange(8)
         noise[:, d, d] = std ** 2 * dt_arr[:, None]
-        new_means = np.einsum("nij,nj->ni", motion, means)
-        new_covariances = motion @ covariances @ motion.transpose(0, 2, 1) + noise
+        # F = [[I, dt I], [0, I]], so F P F^T is done blockwise instead of by 8x8 products.
+        t = dt_arr[:, None, None]
+        new_means = means.copy()
+        new_means[:, :4] += dt_arr[:, None] * means[:, 4:]
+        a, b = covariances[:, :4, :4], covariances[:, :4, 4:]
+        c, d = covariances[:, 4:, :4], covariances[:, 4:, 4:]
+        new_covariances = np.empty_like(covariances)
+        new_covariances[:, :4, :4] = a + t * (b + c) + t * t * d
+        new_covariances[:, :4, 4:] = b + t * d
+        new_covariances[:, 4:, :4] = c + t * d
+        new_covariances[:, 4:, 4:] = d
+        new_covariances += noise
         return new_means, new_covariances
 
     def project(self, means: np.ndarray, covariances: np.ndarray,
@@ -161,6 +168,23 @@ class KalmanFilter:
         new_covariances = covariances - gain @ projected_cov @ gain.transpose(0, 2, 1)
         return new_means, new_covariances
 
+    def gating_distance_pairs(self, means: np.ndarray, covariances: np.ndarray, measurements_xyah: np.ndarray,
+                              rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Squared Mahalanobis distance for the pairs ``(rows[k], cols[k])`` only.
+
+        The association needs it only where the IoU gate passed, a handful of pairs per track.
+
+        Returns
+        -------
+        (K,) array
+        """
+        if len(rows) == 0:
+            return np.zeros(0)
+        projected_mean, projected_cov = self.project(means, covariances)
+        inverse = np.linalg.inv(projected_cov)
+        diff = np.asarray(measurements_xyah, dtype=np.float64)[cols] - projected_mean[rows]
+        return np.einsum("ki,kij,kj->k", diff, inverse[rows], diff)
+
     def gating_distance(self, means: np.ndarray, covariances: np.ndarray,
                         measurements_xyah: np.ndarray, only_position: bool = False) -> np.ndarray:
         """Squared Mahalanobis distance of every measurement to every track.
@@ -183,7 +207,7 @@ class KalmanFilter:
         projected_mean, projected_cov = self.project(means, covariances)
         if only_position:
             projected_mean, projected_cov, z = projected_mean[:, :2], projected_cov[:, :2, :2], z[:, :2]
-        lower = np.linalg.cholesky(projected_cov)
         diff = z[None, :, :] - projected_mean[:, None, :]
-        solved = np.linalg.solve(lower, diff.transpose(0, 2, 1))
-        return np.sum(solved ** 2, axis=1)
+        # d^T S^-1 d for every pair; S is 4x4 (or 2x2) and well conditioned, so the inverse is fine.
+        inverse = np.linalg.inv(projected_cov)
+        return np.einsum("nmi,nij,nmj->nm", diff, inverse, diff)

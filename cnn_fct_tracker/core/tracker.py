@@ -19,7 +19,7 @@ from .association import linear_assignment
 from .boxes import iou_matrix, tlwh_to_xyah, tlwh_to_xyxy, xyah_to_tlwh
 from .detections import Detections, TrackOutputs
 from .fct import CompressiveAppearance, FctConfig, integral_image
-from .kalman import CHI2_95_4DOF, KalmanConfig, KalmanFilter
+from .kalman import KalmanConfig, KalmanFilter
 from .memory import IdentityMemory, MemoryConfig, MemoryEntry, colour_histogram
 from .pso import PsoConfig, PsoResult, optimise_box
 
@@ -86,6 +86,9 @@ class TrackerConfig:
         ``inf`` disables the gate.
     max_tracks : int
         Upper bound on tracks kept at once; the oldest lost tracks are dropped beyond it.
+    report_detection_box : bool
+        Report the matched detection's box rather than the Kalman estimate (tighter boxes
+        for a precise detector; the estimate is still used for held and coasting tracks).
     use_fct : bool
         Fast Compressive Tracking appearance: an appearance term in the first matching stage and
         a grid search that holds a confirmed track through missed detections (needs images).
@@ -119,10 +122,11 @@ class TrackerConfig:
     second_match_iou: float = 0.5
     tentative_match_iou: float = 0.3
     fuse_score: bool = True
-    min_hits: int = 3
-    max_age: int = 30
-    gate_threshold: float = CHI2_95_4DOF
+    min_hits: int = 2
+    max_age: int = 60
+    gate_threshold: float = 6.0
     max_tracks: int = 1000
+    report_detection_box: bool = True
     use_fct: bool = False
     use_pso: bool = False
     use_memory: bool = False
@@ -183,6 +187,7 @@ class Track:
     age: int = 1
     time_since_update: float = 0.0
     coasted: int = 0
+    detection_box: np.ndarray | None = None
     appearance: CompressiveAppearance | None = None
     histogram: np.ndarray | None = None
 
@@ -269,12 +274,11 @@ class Tracker:
         # Tentative tracks only take confident detections.
         pairs3, _, left_high = self._match(tentative, detections, left_high, cfg.tentative_match_iou)
 
-        matched_tracks = set()
-        for pairs in (pairs1, pairs2, pairs3):
-            self._assimilate(pairs, detections, image, integral)
-            matched_tracks.update(track_index for track_index, _ in pairs)
+        pairs = pairs1 + pairs2 + pairs3
+        self._assimilate(pairs, detections, image, integral)  # one batched Kalman update for all stages
+        matched_tracks = {track_index for track_index, _ in pairs}
         if integral is not None:
-            matched_boxes = detections.boxes_tlwh[[d for pairs in (pairs1, pairs2, pairs3) for _, d in pairs]]
+            matched_boxes = detections.boxes_tlwh[[d for _, d in pairs]]
             matched_tracks.update(self._hold_by_appearance(matched_tracks, integral, matched_boxes))
 
         for index, track in enumerate(self.tracks):
@@ -299,7 +303,9 @@ class Tracker:
 
     # -- steps -----------------------------------------------------------------------------
     def _predict(self, dt: float) -> None:
+        """Predict every track at once; the stacked states stay in ``_means``/``_covariances`` for this frame."""
         if not self.tracks:
+            self._means, self._covariances = np.zeros((0, 8)), np.zeros((0, 8, 8))
             return
         means = np.stack([t.mean for t in self.tracks])
         covariances = np.stack([t.covariance for t in self.tracks])
@@ -311,6 +317,7 @@ class Tracker:
             track.mean, track.covariance = mean, covariance
             track.age += 1
             track.time_since_update += dt
+        self._means, self._covariances = means, covariances
 
     def _appearance_similarity(self, tracks: list[Track], boxes_tlwh: np.ndarray, integral: np.ndarray) -> np.ndarray:
         """(T, D) similarity in (0, 1) from each track's FCT classifier; 0.5 where a track has no model."""
@@ -328,7 +335,8 @@ class Tracker:
         if not track_indices or len(detection_indices) == 0:
             return [], list(track_indices), detection_indices
         tracks = [self.tracks[i] for i in track_indices]
-        track_boxes = xyah_to_tlwh(np.stack([t.mean[:4] for t in tracks]))
+        rows = np.asarray(track_indices)
+        track_boxes = xyah_to_tlwh(self._means[rows, :4])
         detection_boxes = detections.boxes_tlwh[detection_indices]
         iou = iou_matrix(tlwh_to_xyxy(track_boxes), tlwh_to_xyxy(detection_boxes))
         similarity = iou * detections.scores[detection_indices][None, :] if fuse_score else iou
@@ -339,18 +347,22 @@ class Tracker:
             cost = (1.0 - weight) * cost + weight * (1.0 - appearance)
         cost[iou < min_iou] = np.inf
         if np.isfinite(self.config.gate_threshold):
-            means = np.stack([t.mean for t in tracks])
-            covariances = np.stack([t.covariance for t in tracks])
-            gate = self.kalman.gating_distance(means, covariances, tlwh_to_xyah(detection_boxes))
-            cost[gate > self.config.gate_threshold] = np.inf
+            pair_rows, pair_cols = np.nonzero(np.isfinite(cost))
+            gate = self.kalman.gating_distance_pairs(self._means[rows], self._covariances[rows],
+                                                     tlwh_to_xyah(detection_boxes), pair_rows, pair_cols)
+            far = gate > self.config.gate_threshold
+            cost[pair_rows[far], pair_cols[far]] = np.inf
         matches = linear_assignment(cost, max_cost=1.0)
         pairs = [(track_indices[r], int(detection_indices[c])) for r, c in matches.pairs]
         left_tracks = [track_indices[r] for r in matches.unmatched_tracks]
         return pairs, left_tracks, detection_indices[matches.unmatched_detections]
 
     def _kalman_update(self, tracks: list[Track], boxes_tlwh: np.ndarray) -> None:
-        means = np.stack([t.mean for t in tracks])
-        covariances = np.stack([t.covariance for t in tracks])
+        if len(tracks) == 1:
+            means, covariances = tracks[0].mean[None], tracks[0].covariance[None]
+        else:
+            means = np.stack([t.mean for t in tracks])
+            covariances = np.stack([t.covariance for t in tracks])
         means, covariances = self.kalman.update(means, covariances, tlwh_to_xyah(boxes_tlwh))
         for track, mean, covariance in zip(tracks, means, covariances):
             track.mean, track.covariance = mean, covariance
@@ -364,6 +376,7 @@ class Tracker:
         boxes = detections.boxes_tlwh[detection_indices]
         self._kalman_update(tracks, boxes)
         for track, box, d in zip(tracks, boxes, detection_indices):
+            track.detection_box = box
             track.score = float(detections.scores[d])
             track.class_id = int(detections.class_ids[d])
             track.time_since_update = 0.0
@@ -411,6 +424,7 @@ class Tracker:
                 continue
             self._kalman_update([track], box[None])
             track.time_since_update = 0.0
+            track.detection_box = None
             track.coasted += 1
             held.append(index)
             self.stats["recovered"] += 1
@@ -494,9 +508,14 @@ class Tracker:
         if not shown:
             return TrackOutputs(np.zeros(0, dtype=np.int64), np.zeros((0, 4)), np.zeros(0),
                                 np.zeros(0, dtype=np.int64))
+        boxes = xyah_to_tlwh(np.stack([t.mean[:4] for t in shown]))
+        if self.config.report_detection_box:
+            for row, track in enumerate(shown):
+                if track.detection_box is not None:
+                    boxes[row] = track.detection_box
         return TrackOutputs(
             track_ids=np.array([t.track_id for t in shown], dtype=np.int64),
-            boxes_tlwh=xyah_to_tlwh(np.stack([t.mean[:4] for t in shown])),
+            boxes_tlwh=boxes,
             scores=np.array([t.score for t in shown]),
             class_ids=np.array([t.class_id for t in shown], dtype=np.int64),
         )
