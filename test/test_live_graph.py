@@ -28,15 +28,23 @@ def test_live_graph_reproduces_the_offline_tracks_frame_for_frame(tmp_path):
     result, report = tmp_path / "live.txt", tmp_path / "tracker_report.json"
     config = GraphConfig(bag_path=bag, output_path=result, params_file=REPO / "config" / "pipeline.yaml",
                          frame_rate=25.0, start_time=1.0, log_dir=tmp_path / "logs",
-                         node_parameters={"tracker_node": {"report_path": str(report)}})
+                         node_parameters={"tracker_node": {"report_path": str(report)},
+                                          "track_recorder": {"flush_period": "0.2"}})
+    offline = track_sequence(MotSequence(root), detector_config=DetectorConfig(backend="regions"))
+    last_frame = max(f for f, o in offline.rows if len(o))
     # A domain of its own, different from the in-process tests of this session.
     env = ros_environment(domain_id=(int(os.environ.get("ROS_DOMAIN_ID", "0")) + random.randint(1, 50)) % 101 + 1)
     graph = Graph(config, env)
     try:
         graph.start()
         assert graph.wait_for_player(timeout=120) == 0
-        # The player lingers 1 s after its last message; the chain needs ~50 ms per frame.
-        time.sleep(1.0)
+        # Until the recorder has the last frame with tracks (a loaded machine can lag seconds).
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not graph.failed():
+            if result.is_file() and f"\n{last_frame}," in "\n" + result.read_text():
+                break
+            time.sleep(0.2)
+        time.sleep(0.5)
     finally:
         codes = graph.stop()
     logs = {p.name: p.read_text()[-2000:] for p in (tmp_path / "logs").iterdir()}
@@ -47,5 +55,4 @@ def test_live_graph_reproduces_the_offline_tracks_frame_for_frame(tmp_path):
     assert counters["detections_in"] == frames and counters["tracks_out"] == frames, logs
     assert counters["images_in"] == frames and counters["unpaired_detections"] == 0
 
-    offline = track_sequence(MotSequence(root), detector_config=DetectorConfig(backend="regions"))
     assert result.read_text() == format_results(offline.rows)

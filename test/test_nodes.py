@@ -126,7 +126,7 @@ def test_backward_jump_and_reset_service_reset_the_tracker(ros):
     ros.wait_connected(publisher)
     ros.wait_connected(tracker.tracks_pub)
     one = conv.detections_to_msg(Detections.from_tlwh([[5, 5, 10, 20]], [0.9]), header(0))
-    for frame in (10, 11, 0):  # a looping bag jumps back
+    for frame in (50, 51, 0):  # a looping bag jumps back 2 s
         one.header = header(frame)
         publisher.publish(one)
     assert ros.spin_until(lambda: len(received) == 3)

@@ -9,8 +9,10 @@ def test_frame_clock_events_and_dt():
     assert clock.step(1_000_000_000 + MS40) == (1.0, StampEvent.NEXT)
     assert clock.step(1_000_000_000 + 4 * MS40) == (3.0, StampEvent.GAP)
     assert clock.step(1_000_000_000 + 4 * MS40) == (1.0, StampEvent.DUPLICATE)
-    assert clock.step(1_000_000_000)[1] == StampEvent.BACKWARD
-    assert clock.step(1_000_000_000 + MS40 + 1) == (1.0, StampEvent.NEXT)  # 1 ns of jitter changes nothing
+    assert clock.step(1_000_000_000 + 2 * MS40) == (1.0, StampEvent.STALE)  # out of order: the clock stays
+    assert clock.step(1_000_000_000 + 5 * MS40) == (1.0, StampEvent.NEXT)
+    assert clock.step(0)[1] == StampEvent.BACKWARD  # more than reset_jump (1 s) back: a looping bag
+    assert clock.step(MS40 + 1) == (1.0, StampEvent.NEXT)  # 1 ns of jitter changes nothing
 
 
 def test_frame_clock_infers_the_period_and_is_not_fooled_by_a_drop():

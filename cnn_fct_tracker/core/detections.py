@@ -88,3 +88,53 @@ class TrackOutputs:
 
     def __len__(self) -> int:
         return len(self.track_ids)
+
+
+@dataclass(frozen=True)
+class SanitizeReport:
+    """What :func:`sanitize` removed or changed (counts)."""
+
+    non_finite: int = 0
+    non_positive_size: int = 0
+    outside_image: int = 0
+    score_clipped: int = 0
+    over_limit: int = 0
+
+    @property
+    def dropped(self) -> int:
+        return self.non_finite + self.non_positive_size + self.outside_image + self.over_limit
+
+
+def sanitize(detections: Detections, image_size: tuple[int, int] | None = None,
+             max_count: int | None = None) -> tuple[Detections, SanitizeReport]:
+    """Drop unusable detections and bound the rest; returns the clean detections and the counts.
+
+    Parameters
+    ----------
+    detections : Detections
+    image_size : (width, height), optional
+        Boxes that do not overlap the image at all are dropped.
+    max_count : int, optional
+        Keep at most this many, the best-scoring first.
+    """
+    finite = np.isfinite(detections.boxes_tlwh).all(axis=1) & np.isfinite(detections.scores)
+    with np.errstate(invalid="ignore"):
+        positive = (detections.boxes_tlwh[:, 2] > 0) & (detections.boxes_tlwh[:, 3] > 0)
+    keep = finite & positive
+    outside = np.zeros(len(detections), bool)
+    if image_size is not None:
+        width, height = image_size
+        b = np.where(keep[:, None], detections.boxes_tlwh, 0.0)
+        outside = keep & ((b[:, 0] + b[:, 2] <= 0) | (b[:, 1] + b[:, 3] <= 0) | (b[:, 0] >= width) | (b[:, 1] >= height))
+        keep &= ~outside
+    clean = detections.subset(keep)
+    clipped_scores = np.clip(clean.scores, 0.0, 1.0)
+    clipped = int(np.sum(clipped_scores != clean.scores))
+    clean = Detections(clean.boxes_tlwh, clipped_scores, clean.class_ids)
+    over = 0
+    if max_count is not None and len(clean) > max_count:
+        order = np.argsort(-clean.scores, kind="stable")[:max_count]
+        over = len(clean) - max_count
+        clean = clean.subset(np.sort(order))
+    return clean, SanitizeReport(non_finite=int((~finite).sum()), non_positive_size=int((finite & ~positive).sum()),
+                                 outside_image=int(outside.sum()), score_clipped=clipped, over_limit=over)

@@ -20,7 +20,8 @@ class StampEvent(enum.Enum):
     NEXT = "next"
     GAP = "gap"              # frames were dropped: coast by the whole gap
     DUPLICATE = "duplicate"  # same stamp again
-    BACKWARD = "backward"    # time went back (a looping bag): reset
+    STALE = "stale"          # slightly older than the last one (out of order): not processed
+    BACKWARD = "backward"    # time went back far (a looping bag): reset
 
 
 class FrameClock:
@@ -32,13 +33,19 @@ class FrameClock:
         Frames per second; 0 infers the period from the median of recent stamp differences.
     gap_factor : float
         A difference above ``gap_factor`` periods is reported as :attr:`StampEvent.GAP`.
+    reset_jump : float
+        A step back in time of more than this many seconds is :attr:`StampEvent.BACKWARD` (reset);
+        a smaller one is :attr:`StampEvent.STALE` (an out-of-order message).
     """
 
-    def __init__(self, frame_rate: float = 0.0, gap_factor: float = 1.5) -> None:
+    def __init__(self, frame_rate: float = 0.0, gap_factor: float = 1.5, reset_jump: float = 1.0) -> None:
         if frame_rate < 0 or not np.isfinite(frame_rate):
             raise ValueError(f"FrameClock: frame_rate must be >= 0 (0 = infer), got {frame_rate}")
+        if not reset_jump >= 0:
+            raise ValueError(f"FrameClock: reset_jump must be >= 0 seconds, got {reset_jump}")
         self.frame_rate = frame_rate
         self.gap_factor = gap_factor
+        self.reset_jump_ns = int(reset_jump * 1e9)
         self.reset()
 
     def reset(self) -> None:
@@ -57,7 +64,7 @@ class FrameClock:
     def step(self, stamp_ns: int) -> tuple[float, StampEvent]:
         """Advance to ``stamp_ns``; returns ``(dt_frames, event)``.
 
-        ``dt`` is 1 for the first stamp, a duplicate and a backward jump; otherwise the elapsed
+        ``dt`` is 1 for the first stamp, a duplicate, a stale stamp and a backward jump; otherwise the elapsed
         time in periods, rounded to 1e-3 so that jitter of a nanosecond changes nothing.
         """
         last = self.last_ns
@@ -66,6 +73,8 @@ class FrameClock:
             return 1.0, StampEvent.FIRST
         if stamp_ns == last:
             return 1.0, StampEvent.DUPLICATE
+        if stamp_ns < last and last - stamp_ns <= self.reset_jump_ns:
+            return 1.0, StampEvent.STALE  # the clock stays where it was
         if stamp_ns < last:
             self.reset()
             self.last_ns = stamp_ns

@@ -21,11 +21,15 @@ from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection2DArray
 
 from .. import ros_conversions as conv
+from ..core.detections import Detections, TrackOutputs, sanitize
 from ..core.mot import atomic_write_text
 from ..core.overlay import TrackPainter
 from ..core.timing import FrameClock, StampEvent, StampPairer
 from ..core.tracker import Tracker, TrackerConfig
 from .common import OUTPUT_QOS, ConfigParameters, image_qos, publisher_events, run, subscription_events
+
+
+_EMPTY_TRACKS = TrackOutputs(np.zeros(0, np.int64), np.zeros((0, 4)), np.zeros(0), np.zeros(0, np.int64))
 
 
 class TrackerNode(Node):
@@ -44,6 +48,12 @@ class TrackerNode(Node):
         cache = self.declare_parameter(
             "pairing_cache_size", 30, describe(description="images and detections kept waiting for "
                                                "their partner (bounded)")).value
+        reset_jump = self.declare_parameter(
+            "reset_jump", 1.0, describe(description="seconds: a step back in stamps larger than this resets "
+                                        "the tracker (looping bag); a smaller one is an out-of-order frame")).value
+        self.max_detections = self.declare_parameter(
+            "max_detections", 500, describe(description="detections kept per frame, best first; the rest are "
+                                            "counted in diagnostics")).value
         self.max_pixels = self.declare_parameter(
             "max_image_pixels", conv.DEFAULT_MAX_PIXELS,
             describe(description="images with more pixels are refused (bounded memory)")).value
@@ -52,13 +62,15 @@ class TrackerNode(Node):
                                         "publish time, processing ms) and the counters as JSON at exit")).value
         self.frame_log: list[tuple[int, int, float]] = []
         self.tracker = Tracker(self.params.config)
-        self.clock_model = FrameClock(frame_rate)
+        self.clock_model = FrameClock(frame_rate, reset_jump=reset_jump)
+        self.image_size = None
         self.pairer = StampPairer(cache, cache)
         self.painter = TrackPainter()
         self.last_tracks = None
         self.counters = {k: 0 for k in ("detections_in", "tracks_out", "images_in", "undecodable_images",
                                         "unpaired_detections", "duplicate_stamps", "backward_jumps",
-                                        "gaps", "invalid_detections", "resets")}
+                                        "stale_stamps", "gaps", "invalid_detections", "detections_over_limit",
+                                        "scores_clipped", "resolution_changes", "resets")}
         self.processing_ms: list[float] = []
         self.latency_ms: list[float] = []
         self._window_start = time.monotonic()
@@ -116,18 +128,36 @@ class TrackerNode(Node):
             self.counters["gaps"] += 1
         if self.use_image and image_msg is None:
             self.counters["unpaired_detections"] += 1
-        detections = conv.msg_to_detections(msg)
-        self.counters["invalid_detections"] += int(len(detections) - detections.valid_mask().sum())
         config = self.tracker.config
         wants_debug = image_msg is not None and self.debug_pub.get_subscription_count() > 0
         image = self._decode(image_msg) if image_msg is not None and (
             config.use_fct or config.use_memory or wants_debug) else None
-        if event is StampEvent.DUPLICATE and self.last_tracks is not None:
+        size = (int(image_msg.width), int(image_msg.height)) if image_msg is not None else self.image_size
+        if size != self.image_size and self.image_size is not None and size is not None:
+            self.counters["resolution_changes"] += 1
+            self._reset(f"image size changed from {self.image_size[0]}x{self.image_size[1]} to {size[0]}x{size[1]}")
+        self.image_size = size
+        try:
+            raw = conv.msg_to_detections(msg)
+        except (ValueError, TypeError) as error:
+            self.get_logger().warning(f"detections message unusable: {error}", throttle_duration_sec=5.0)
+            raw = Detections.empty()
+        detections, report = sanitize(raw, self.image_size, self.max_detections)
+        self.counters["invalid_detections"] += report.non_finite + report.non_positive_size + report.outside_image
+        self.counters["detections_over_limit"] += report.over_limit
+        self.counters["scores_clipped"] += report.score_clipped
+        if report.dropped:
+            self.get_logger().warning(f"{report.dropped} detection(s) dropped at stamp {stamp_ns}: {report}",
+                                      throttle_duration_sec=5.0)
+        if event is StampEvent.STALE:
+            self.counters["stale_stamps"] += 1
+            tracks = _EMPTY_TRACKS  # out of order: answered (empty), never fed to the tracker
+        elif event is StampEvent.DUPLICATE and self.last_tracks is not None:
             self.counters["duplicate_stamps"] += 1
             tracks = self.last_tracks  # the same instant again: same answer, and no double prediction
         else:
             tracks = self.tracker.update(detections, dt, image=image)
-        self.last_tracks = tracks
+            self.last_tracks = tracks
         self.tracks_pub.publish(conv.tracks_to_msg(tracks, msg.header))
         self.counters["tracks_out"] += 1
         if wants_debug and image is not None:
