@@ -188,6 +188,7 @@ class Track:
     time_since_update: float = 0.0
     coasted: int = 0
     detection_box: np.ndarray | None = None
+    held_box: np.ndarray | None = None
     appearance: CompressiveAppearance | None = None
     histogram: np.ndarray | None = None
 
@@ -317,6 +318,7 @@ class Tracker:
             track.mean, track.covariance = mean, covariance
             track.age += 1
             track.time_since_update += dt
+            track.held_box = None
         self._means, self._covariances = means, covariances
 
     def _appearance_similarity(self, tracks: list[Track], boxes_tlwh: np.ndarray, integral: np.ndarray) -> np.ndarray:
@@ -358,11 +360,8 @@ class Tracker:
         return pairs, left_tracks, detection_indices[matches.unmatched_detections]
 
     def _kalman_update(self, tracks: list[Track], boxes_tlwh: np.ndarray) -> None:
-        if len(tracks) == 1:
-            means, covariances = tracks[0].mean[None], tracks[0].covariance[None]
-        else:
-            means = np.stack([t.mean for t in tracks])
-            covariances = np.stack([t.covariance for t in tracks])
+        means = np.stack([t.mean for t in tracks])
+        covariances = np.stack([t.covariance for t in tracks])
         means, covariances = self.kalman.update(means, covariances, tlwh_to_xyah(boxes_tlwh))
         for track, mean, covariance in zip(tracks, means, covariances):
             track.mean, track.covariance = mean, covariance
@@ -422,9 +421,9 @@ class Tracker:
             # A box on top of someone who was detected is the occluder, not our target.
             if len(occupied) and iou_matrix(tlwh_to_xyxy(box[None]), occupied).max() > 0.3:
                 continue
-            self._kalman_update([track], box[None])
-            track.time_since_update = 0.0
-            track.detection_box = None
+            # The held box is reported, but the Kalman state keeps coasting: a box found on a
+            # partly hidden person would otherwise slow the track down and lose it behind the occluder.
+            track.held_box = box
             track.coasted += 1
             held.append(index)
             self.stats["recovered"] += 1
@@ -504,15 +503,17 @@ class Tracker:
         self.tracks = [t for i, t in enumerate(self.tracks) if i not in drop]
 
     def _outputs(self) -> TrackOutputs:
-        shown = [t for t in self.tracks if t.state == TrackState.CONFIRMED and t.time_since_update == 0]
+        shown = [t for t in self.tracks if t.state == TrackState.CONFIRMED
+                 and (t.time_since_update == 0 or t.held_box is not None)]
         if not shown:
             return TrackOutputs(np.zeros(0, dtype=np.int64), np.zeros((0, 4)), np.zeros(0),
                                 np.zeros(0, dtype=np.int64))
         boxes = xyah_to_tlwh(np.stack([t.mean[:4] for t in shown]))
-        if self.config.report_detection_box:
-            for row, track in enumerate(shown):
-                if track.detection_box is not None:
-                    boxes[row] = track.detection_box
+        for row, track in enumerate(shown):
+            if track.held_box is not None:
+                boxes[row] = track.held_box
+            elif self.config.report_detection_box and track.detection_box is not None:
+                boxes[row] = track.detection_box
         return TrackOutputs(
             track_ids=np.array([t.track_id for t in shown], dtype=np.int64),
             boxes_tlwh=boxes,
