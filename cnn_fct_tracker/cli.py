@@ -259,6 +259,51 @@ def cmd_params(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train_detector(args: argparse.Namespace) -> int:
+    """Train the CNN + SVM detector on MOTChallenge sequences; report held-out quality."""
+    from .core import cnn_svm
+    from .core.detection_metrics import detection_quality
+
+    sequences = [MotSequence(p) for p in args.sequences] if args.sequences else \
+        [MotSequence(generate(SynthConfig(name=f"TRAIN-{k}", seed=100 + k, num_frames=80), args.work_dir))
+         for k in range(2)]
+    rng = np.random.default_rng(args.seed)
+    train_samples, held_out = [], []
+    for sequence in sequences:
+        gt = sequence.ground_truth()
+        frames = min(sequence.available_frames(), args.frames_per_sequence)
+        if frames == 0:
+            raise ValueError(f"{sequence.root}: no images to train on")
+        split = int(round(frames * (1 - args.holdout)))
+        for k, image in sequence.frames(1, frames):
+            rows = (gt.frames == k) & gt.consider & (gt.visibility >= 0.5)
+            rows &= (gt.class_ids == 1) | (gt.class_ids == -1)
+            boxes = gt.boxes_tlwh[rows]
+            if k <= split:
+                positives, negatives = cnn_svm.training_windows(image, boxes, rng)
+                train_samples.append((image, positives, negatives))
+            else:
+                held_out.append((sequence, k, image, boxes))
+    model = cnn_svm.train(train_samples, epochs=args.epochs, seed=args.seed)
+    path = model.save(args.out)
+    detector = cnn_svm.CnnSvmDetector(DetectorConfig(backend="cnn_svm", model_path=str(path)))
+    from .core.segmentation import Segmenter
+    segmenters = {}
+    rows = []
+    for sequence, k, image, boxes in held_out:
+        proposals = segmenters.setdefault(sequence.name, Segmenter()).process(image).boxes_tlwh
+        d = detector.detect(image, proposals if len(proposals) else None)
+        rows.append((d.boxes_tlwh, d.scores, boxes))
+    quality = detection_quality(rows) if rows else None
+    report = {"model": str(path), "training_windows": model.metadata["samples"],
+              "held_out_frames": len(rows)}
+    if quality is not None:
+        report.update(precision=round(quality.precision, 4), recall=round(quality.recall, 4),
+                      f1=round(quality.f1, 4), average_precision=round(quality.average_precision, 4))
+    print(json.dumps(report, indent=2))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cnn-fct", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
@@ -333,6 +378,16 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--frames", type=int, default=None, help="only the first frames of the MOT17 sequences")
     bench.add_argument("--image-frames", type=int, default=None, help="only the first frames of image sequences")
     bench.set_defaults(func=lambda a: __import__("cnn_fct_tracker.benchmark", fromlist=["x"]).main_args(a))
+
+    train = sub.add_parser("train-detector", help="train the CNN + SVM detector; writes one .npz model")
+    train.add_argument("sequences", type=Path, nargs="*", help="MOTChallenge sequences (default: synthetic)")
+    train.add_argument("--out", type=Path, required=True)
+    train.add_argument("--epochs", type=int, default=4)
+    train.add_argument("--frames-per-sequence", type=int, default=80)
+    train.add_argument("--holdout", type=float, default=0.2, help="fraction of frames kept for evaluation")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--work-dir", type=Path, default=Path("train_output"), help="where synthetic data goes")
+    train.set_defaults(func=cmd_train_detector)
 
     params = sub.add_parser("params", help="print (or write) the default ROS 2 params file of every node")
     params.add_argument("--out", type=Path, default=None)

@@ -4,6 +4,7 @@
 ``onnx``     YOLOX-style ONNX model through onnxruntime (``../shared/models/yolox_nano.onnx``)
 ``darknet``  Yolo-Fastest style Darknet model through OpenCV DNN (OpenCV 4.x)
 ``hog``      OpenCV's built-in HOG people detector
+``cnn_svm``  the paper's CNN features + SVM on candidate windows (:mod:`cnn_svm`; ``cnn-fct train-detector``)
 ``public``   not an image detector: replays ``det/det.txt`` (see :class:`cnn_fct_tracker.core.mot.DetectionTable`)
 
 All return :class:`Detections` in pixels of the input frame, class 0 = person, scores in [0, 1].
@@ -23,7 +24,7 @@ import numpy as np
 from .detections import Detections
 
 LOGGER = logging.getLogger(__name__)
-BACKENDS = ("regions", "onnx", "darknet", "hog", "public")
+BACKENDS = ("regions", "onnx", "darknet", "hog", "cnn_svm", "public")
 
 
 class ModelLoadError(RuntimeError):
@@ -44,9 +45,10 @@ class DetectorConfig:
     Attributes
     ----------
     backend : str
-        One of ``regions``, ``onnx``, ``darknet``, ``hog``, ``public``.
+        One of ``regions``, ``onnx``, ``darknet``, ``hog``, ``cnn_svm``, ``public``.
     model_path : str
-        Model file for ``onnx`` (``.onnx``) and ``darknet`` (``.cfg``; the ``.weights`` beside it).
+        Model file for ``onnx`` (``.onnx``), ``darknet`` (``.cfg``; the ``.weights`` beside it) and
+        ``cnn_svm`` (``.npz`` from ``cnn-fct train-detector``).
     input_size : int
         Network input side in pixels (square, letterboxed).
     score_threshold : float
@@ -70,7 +72,7 @@ class DetectorConfig:
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
             raise ValueError(f"DetectorConfig.backend must be one of {BACKENDS}, got {self.backend!r}")
-        if self.backend in ("onnx", "darknet") and not self.model_path:
+        if self.backend in ("onnx", "darknet", "cnn_svm") and not self.model_path:
             raise ValueError(f"DetectorConfig.model_path is required for backend {self.backend!r}")
         if self.input_size < 32 or self.input_size % 32:
             raise ValueError(f"DetectorConfig.input_size must be a multiple of 32 >= 32, got {self.input_size}")
@@ -248,5 +250,8 @@ def create_detector(config: DetectorConfig) -> Detector:
         return DarknetDetector(config)
     if config.backend == "hog":
         return HogDetector(config)
+    if config.backend == "cnn_svm":
+        from .cnn_svm import CnnSvmDetector
+        return CnnSvmDetector(config)
     raise ValueError(f"DetectorConfig.backend {config.backend!r} replays det.txt and has no image detector")
 

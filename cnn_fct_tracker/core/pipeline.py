@@ -80,13 +80,16 @@ def track_sequence(sequence: MotSequence, config: TrackerConfig | None = None,
         table = sequence.detections()
     else:
         detector = create_detector(detector_config)
-        segmenter = Segmenter(segmentation_config) if detector_config.backend == "regions" else None
+        segmenter = Segmenter(segmentation_config) if detector_config.backend in ("regions", "cnn_svm") else None
     for frame_index, image in source:
         start = time.perf_counter()
         if detector_config.backend == "public":
             detections = table.frame(frame_index)
-        elif segmenter is not None:
+        elif detector_config.backend == "regions":
             detections = segment_and_detect(segmenter, detector, image)
+        elif segmenter is not None:  # cnn_svm: windows around the proposals (a grid where there are none)
+            proposals = segmenter.process(image).boxes_tlwh
+            detections = detector.detect(image, proposals if len(proposals) else None)
         else:
             detections = detector.detect(image)
         detector_ms.append((time.perf_counter() - start) * 1e3)
