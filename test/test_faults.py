@@ -24,7 +24,7 @@ from test.test_nodes import RELIABLE, header, ros  # noqa: E402,F401  (the fixtu
 def test_sanitize_counts_every_kind_of_bad_detection():
     boxes = np.array([[np.nan, 0, 10, 10], [0, 0, -1, 10], [5000, 5000, 10, 10], [10, 10, 10, 20], [20, 20, 10, 20]])
     clean, report = sanitize(Detections.from_tlwh(boxes, np.array([0.5, 0.5, 0.5, 1.7, 0.4])), (640, 480), 1)
-    assert (report.non_finite, report.non_positive_size, report.outside_image, report.over_limit) == (1, 1, 1, 1)
+    assert (report.non_finite, report.too_small, report.outside_image, report.over_limit) == (1, 1, 1, 1)
     assert report.score_clipped == 1 and len(clean) == 1 and clean.scores.tolist() == [1.0]
 
 

@@ -7,6 +7,10 @@ from dataclasses import dataclass
 import numpy as np
 
 
+#: Boxes narrower or lower than this (pixels) are noise; they would also make the Kalman filter singular.
+MIN_BOX_SIDE = 1.0
+
+
 @dataclass(frozen=True)
 class Detections:
     """Detections of one frame.
@@ -60,11 +64,11 @@ class Detections:
         return Detections(self.boxes_tlwh[index], self.scores[index], self.class_ids[index])
 
     def valid_mask(self) -> np.ndarray:
-        """(N,) bool: finite boxes and scores with positive width and height."""
+        """(N,) bool: finite boxes and scores, at least :data:`MIN_BOX_SIDE` pixels wide and high."""
         finite = np.isfinite(self.boxes_tlwh).all(axis=1) & np.isfinite(self.scores)
         with np.errstate(invalid="ignore"):
-            positive = (self.boxes_tlwh[:, 2] > 0) & (self.boxes_tlwh[:, 3] > 0)
-        return finite & positive
+            sized = (self.boxes_tlwh[:, 2] >= MIN_BOX_SIDE) & (self.boxes_tlwh[:, 3] >= MIN_BOX_SIDE)
+        return finite & sized
 
 
 @dataclass(frozen=True)
@@ -95,14 +99,14 @@ class SanitizeReport:
     """What :func:`sanitize` removed or changed (counts)."""
 
     non_finite: int = 0
-    non_positive_size: int = 0
+    too_small: int = 0
     outside_image: int = 0
     score_clipped: int = 0
     over_limit: int = 0
 
     @property
     def dropped(self) -> int:
-        return self.non_finite + self.non_positive_size + self.outside_image + self.over_limit
+        return self.non_finite + self.too_small + self.outside_image + self.over_limit
 
 
 def sanitize(detections: Detections, image_size: tuple[int, int] | None = None,
@@ -119,8 +123,8 @@ def sanitize(detections: Detections, image_size: tuple[int, int] | None = None,
     """
     finite = np.isfinite(detections.boxes_tlwh).all(axis=1) & np.isfinite(detections.scores)
     with np.errstate(invalid="ignore"):
-        positive = (detections.boxes_tlwh[:, 2] > 0) & (detections.boxes_tlwh[:, 3] > 0)
-    keep = finite & positive
+        sized = (detections.boxes_tlwh[:, 2] >= MIN_BOX_SIDE) & (detections.boxes_tlwh[:, 3] >= MIN_BOX_SIDE)
+    keep = finite & sized
     outside = np.zeros(len(detections), bool)
     if image_size is not None:
         width, height = image_size
@@ -136,5 +140,5 @@ def sanitize(detections: Detections, image_size: tuple[int, int] | None = None,
         order = np.argsort(-clean.scores, kind="stable")[:max_count]
         over = len(clean) - max_count
         clean = clean.subset(np.sort(order))
-    return clean, SanitizeReport(non_finite=int((~finite).sum()), non_positive_size=int((finite & ~positive).sum()),
+    return clean, SanitizeReport(non_finite=int((~finite).sum()), too_small=int((finite & ~sized).sum()),
                                  outside_image=int(outside.sum()), score_clipped=clipped, over_limit=over)

@@ -67,7 +67,7 @@ class KalmanFilter:
         z = np.asarray(measurements_xyah, dtype=np.float64).reshape(-1, 4)
         means = np.zeros((len(z), 8))
         means[:, :4] = z
-        h = z[:, 3]
+        h = np.maximum(z[:, 3], 1.0)  # noise floor: a degenerate box must not make P singular
         c = self.config
         std = np.stack([
             2 * c.position_std * h, 2 * c.position_std * h, np.full_like(h, 1e-2), 2 * c.position_std * h,
@@ -93,7 +93,7 @@ class KalmanFilter:
         if n == 0:
             return means.copy(), covariances.copy()
         dt_arr = np.broadcast_to(np.asarray(dt, dtype=np.float64), (n,))
-        h = means[:, 3]
+        h = np.maximum(means[:, 3], 1.0)
         c = self.config
         std = np.stack([
             c.position_std * h, c.position_std * h, np.full_like(h, 1e-2), c.position_std * h,
@@ -133,7 +133,7 @@ class KalmanFilter:
         projected_means : (N, 4) array
         projected_covariances : (N, 4, 4) array
         """
-        h = means[:, 3]
+        h = np.maximum(means[:, 3], 1.0)
         c = self.config
         std = np.stack([c.position_std * h, c.position_std * h,
                         np.full_like(h, c.aspect_std), c.position_std * h], axis=1)

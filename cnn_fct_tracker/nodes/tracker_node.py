@@ -143,7 +143,7 @@ class TrackerNode(Node):
             self.get_logger().warning(f"detections message unusable: {error}", throttle_duration_sec=5.0)
             raw = Detections.empty()
         detections, report = sanitize(raw, self.image_size, self.max_detections)
-        self.counters["invalid_detections"] += report.non_finite + report.non_positive_size + report.outside_image
+        self.counters["invalid_detections"] += report.non_finite + report.too_small + report.outside_image
         self.counters["detections_over_limit"] += report.over_limit
         self.counters["scores_clipped"] += report.score_clipped
         if report.dropped:
