@@ -389,6 +389,12 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--work-dir", type=Path, default=Path("train_output"), help="where synthetic data goes")
     train.set_defaults(func=cmd_train_detector)
 
+    soak = sub.add_parser("soak", help="long runs: memory growth and latency drift (core and live graph)")
+    soak.add_argument("--out-dir", type=Path, default=Path("soak_output"))
+    soak.add_argument("--frames", type=int, default=10_000, help="frames through the core tracker")
+    soak.add_argument("--live-frames", type=int, default=0, help="frames through the live graph (0: skip)")
+    soak.set_defaults(func=lambda a: __import__("cnn_fct_tracker.soak", fromlist=["x"]).main_args(a))
+
     params = sub.add_parser("params", help="print (or write) the default ROS 2 params file of every node")
     params.add_argument("--out", type=Path, default=None)
     params.set_defaults(func=cmd_params)

@@ -315,7 +315,8 @@ class Tracker:
         means[lost, 7] = 0.0
         means, covariances = self.kalman.predict(means, covariances, dt)
         for track, mean, covariance in zip(self.tracks, means, covariances):
-            track.mean, track.covariance = mean, covariance
+            # Copies: a row view would keep the whole stacked array of this frame alive.
+            track.mean, track.covariance = mean.copy(), covariance.copy()
             track.age += 1
             track.time_since_update += dt
             track.held_box = None
@@ -364,7 +365,8 @@ class Tracker:
         covariances = np.stack([t.covariance for t in tracks])
         means, covariances = self.kalman.update(means, covariances, tlwh_to_xyah(boxes_tlwh))
         for track, mean, covariance in zip(tracks, means, covariances):
-            track.mean, track.covariance = mean, covariance
+            # Copies: a row view would keep the whole stacked array of this frame alive.
+            track.mean, track.covariance = mean.copy(), covariance.copy()
 
     def _assimilate(self, pairs: list[tuple[int, int]], detections: Detections, image: np.ndarray | None,
                     integral: np.ndarray | None) -> None:

@@ -1,0 +1,117 @@
+"""``cnn-fct soak``: long runs. Memory after warm-up and latency at the start and at the end, for the
+core tracker (a synthetic detection stream) and for the live node graph (a looping bag)."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .core.detections import Detections
+from .core.mot import atomic_write_text
+from .core.tracker import Tracker, TrackerConfig
+
+
+def detection_stream(frames: int, seed: int = 0, width: float = 1280.0, height: float = 720.0):
+    """People entering, crossing and leaving for ``frames`` frames, with noise, misses and false positives."""
+    rng = np.random.default_rng(seed)
+    people: list[list[float]] = []
+    for _ in range(frames):
+        while len(people) < 20:
+            h = rng.uniform(60, 200)
+            side = rng.random() < 0.5
+            people.append([-0.4 * h if side else width, rng.uniform(0, height - h), 0.4 * h, h,
+                           rng.uniform(1, 4) * (1 if side else -1)])
+        for p in people:
+            p[0] += p[4]
+        people = [p for p in people if -p[2] <= p[0] <= width]
+        boxes = np.array([p[:4] for p in people])
+        keep = rng.random(len(boxes)) > 0.05
+        boxes = boxes[keep] + rng.normal(0, 2, (int(keep.sum()), 4))
+        false = rng.uniform([0, 0, 20, 50], [width, height, 60, 150], (rng.poisson(1), 4))
+        all_boxes = np.concatenate([boxes, false])
+        scores = np.concatenate([rng.uniform(0.5, 1.0, len(boxes)), rng.uniform(0.1, 0.6, len(false))])
+        yield Detections.from_tlwh(all_boxes, scores)
+
+
+def core_soak(frames: int = 10_000, warmup: int = 1000, config: TrackerConfig | None = None) -> dict:
+    """Run the core tracker over a long stream; report resident memory and latency percentiles.
+
+    Memory is the process's resident set (tracemalloc would slow every allocation and make the
+    latency drift it is meant to detect).
+    """
+    tracker = Tracker(config)
+    ms, memory = [], {}
+    for index, detections in enumerate(detection_stream(frames), start=1):
+        start = time.perf_counter()
+        tracker.update(detections)
+        ms.append((time.perf_counter() - start) * 1e3)
+        if index == warmup:
+            memory["rss_kib_after_warmup"] = _rss_kib()
+    memory["rss_kib_end"] = _rss_kib()
+    first, last = np.asarray(ms[warmup:2 * warmup]), np.asarray(ms[-warmup:])
+    growth = (memory["rss_kib_end"] - memory["rss_kib_after_warmup"]) / max(memory["rss_kib_after_warmup"], 1)
+    return {"frames": frames, "warmup": warmup, **memory, "memory_growth_after_warmup": round(growth, 4),
+            "latency_ms_start": {"p50": round(float(np.median(first)), 3), "p95": round(float(np.percentile(first, 95)), 3)},
+            "latency_ms_end": {"p50": round(float(np.median(last)), 3), "p95": round(float(np.percentile(last, 95)), 3)},
+            "tracks_at_end": len(tracker.tracks)}
+
+
+def _rss_kib(pid: int | str = "self") -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    return 0
+
+
+def live_soak(out: Path, frames: int = 2000, fps: float = 25.0) -> dict:
+    """The node graph on a 200-frame synthetic bag looped until ``frames`` frames went through."""
+    from .bags import BagOptions, mot2bag
+    from .core.mot import MotSequence
+    from .core.synth import SynthConfig, generate
+    from .graph import Graph, GraphConfig, ros_environment
+
+    root = generate(SynthConfig(name="SOAK", num_frames=200, frame_rate=fps), out / "data")
+    bag = out / "bag"
+    if not bag.exists():
+        mot2bag(root, bag)
+    report = out / "tracker_report.json"
+    config = GraphConfig(bag_path=bag, output_path=out / "tracks.txt", frame_rate=fps, log_dir=out / "logs",
+                         node_parameters={"bag_player": {"loop": "true", "exit_when_done": "false"},
+                                          "tracker_node": {"report_path": str(report)}})
+    graph = Graph(config, ros_environment())
+    graph.start()
+    rss = []
+    started = time.monotonic()
+    try:
+        duration = frames / fps
+        while time.monotonic() - started < duration + 5:
+            time.sleep(1.0)
+            rss.append(_rss_kib(graph.processes["tracker_node"].pid))
+            if graph.failed():
+                break
+    finally:
+        codes = graph.stop()
+    data = json.loads(report.read_text())
+    stamps = np.array([f[0] for f in data["frames"]])
+    processing = np.array([f[2] for f in data["frames"]])
+    head, tail = processing[:200], processing[-200:]
+    warm = rss[min(5, len(rss) - 1)] if rss else 0
+    return {"frames_processed": int(len(stamps)), "exit_codes": codes, "counters": data["counters"],
+            "tracker_rss_kib_after_warmup": warm, "tracker_rss_kib_end": rss[-1] if rss else 0,
+            "rss_growth_after_warmup": round((rss[-1] - warm) / max(warm, 1), 4) if rss else None,
+            "processing_ms_start": {"p50": round(float(np.median(head)), 3), "p95": round(float(np.percentile(head, 95)), 3)},
+            "processing_ms_end": {"p50": round(float(np.median(tail)), 3), "p95": round(float(np.percentile(tail, 95)), 3)}}
+
+
+def main_args(args) -> int:
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    result = {"core": core_soak(args.frames)}
+    if args.live_frames:
+        result["live"] = live_soak(out, args.live_frames)
+    atomic_write_text(out / "soak.json", json.dumps(result, indent=2))
+    print(json.dumps(result, indent=2))
+    return 0
