@@ -257,19 +257,20 @@ def speed(config: TrackerConfig, repeats: int = 200) -> tuple[str, dict]:
         ms.append((time.perf_counter() - start) * 1e3)
     skeleton = float(np.median(ms[10:]))
     with tempfile.TemporaryDirectory() as work:
-        root = generate(SynthConfig(name="SPEED", num_frames=60, num_walkers=20, scenarios=()), work)
+        root = generate(SynthConfig(name="SPEED", num_frames=150, num_walkers=26, scenarios=()), work)
         sequence = MotSequence(root)
         full = {}
         for variant in ("+fct", "+fct+pso+memory"):
             run = track_sequence(sequence, dataclasses.replace(config, **ABLATION[variant]))
-            full[variant] = float(np.median(run.tracker_ms[5:]))
-            counts = [len(o) for _, o in run.rows]
+            counts = np.array([len(o) for _, o in run.rows])
+            busy = counts >= 15  # the frames with 15+ people on screen
+            full[variant] = float(np.median(run.tracker_ms[busy])) if busy.any() else float("nan")
+            objects = int(np.median(counts[busy])) if busy.any() else 0
     text = ("#### Speed (median ms per frame, tracker only; detector time is in the detector table)\n\n"
             f"- association + Kalman, 50 objects: {skeleton:.3f} ms\n"
-            + "".join(f"- full tracker {k}, 640x480, ~{int(np.median(counts))} objects: {v:.2f} ms\n"
+            + "".join(f"- full tracker {k}, 640x480, frames with 15+ people (median {objects}): {v:.2f} ms\n"
                       for k, v in full.items()))
-    return text, {"association_kalman_50_objects_ms": skeleton, "full_tracker_ms": full,
-                  "objects_median": int(np.median(counts))}
+    return text, {"association_kalman_50_objects_ms": skeleton, "full_tracker_ms": full, "objects_median": objects}
 
 
 def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: TrackerConfig,

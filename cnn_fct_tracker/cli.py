@@ -136,28 +136,12 @@ def cmd_overlay(args: argparse.Namespace) -> int:
     return 0
 
 
-def latency_summary(player_log: Path, tracker_report: Path, image_topic: str) -> dict:
-    """Median and p95 of frame-in (player publishes the image) to tracks-published latency, in ms."""
-    published = {int(k): v for k, v in json.loads(player_log.read_text()).get(image_topic, {}).items()}
-    report = json.loads(tracker_report.read_text())
-    latencies = [(wall - published[stamp]) / 1e6 for stamp, wall, _ in report["frames"] if stamp in published]
-    processing = [ms for _, _, ms in report["frames"]]
-    if not latencies:
-        raise ValueError(f"no frame of {tracker_report} matches a published image in {player_log}")
-    return {"frames_published": len(published), "tracks_messages": len(report["frames"]),
-            "latency_ms_median": round(float(np.median(latencies)), 2),
-            "latency_ms_p95": round(float(np.percentile(latencies, 95)), 2),
-            "tracker_processing_ms_median": round(float(np.median(processing)), 3),
-            "tracker_processing_ms_p95": round(float(np.percentile(processing, 95)), 3),
-            "counters": report["counters"]}
-
-
 def cmd_demo(args: argparse.Namespace) -> int:
     """synth -> mot2bag -> live node graph (separate processes over DDS) -> eval -> overlay."""
     from .bags import BagOptions, mot2bag
     from .core.evaluation import evaluate, write_evaluation
     from .core.overlay import write_overlay_video
-    from .graph import Graph, GraphConfig, ros_environment
+    from .graph import Graph, GraphConfig, latency_summary, ros_environment
 
     out = Path(args.out_dir)
     started = time.perf_counter()
@@ -393,6 +377,8 @@ def build_parser() -> argparse.ArgumentParser:
     soak.add_argument("--out-dir", type=Path, default=Path("soak_output"))
     soak.add_argument("--frames", type=int, default=10_000, help="frames through the core tracker")
     soak.add_argument("--live-frames", type=int, default=0, help="frames through the live graph (0: skip)")
+    soak.add_argument("--rate-test", action="store_true",
+                      help="also replay 300 frames of 640x480 at 30 FPS with 20 walkers through the live graph")
     soak.set_defaults(func=lambda a: __import__("cnn_fct_tracker.soak", fromlist=["x"]).main_args(a))
 
     params = sub.add_parser("params", help="print (or write) the default ROS 2 params file of every node")

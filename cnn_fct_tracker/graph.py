@@ -7,6 +7,7 @@ with SIGINT (each node's main() then destroys the node and shuts rclpy down).
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import signal
@@ -15,6 +16,8 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 LOGGER = logging.getLogger(__name__)
 
@@ -159,3 +162,19 @@ class Graph:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+def latency_summary(player_log: Path, tracker_report: Path, image_topic: str) -> dict:
+    """Median and p95 of frame-in (player publishes the image) to tracks-published latency, in ms."""
+    published = {int(k): v for k, v in json.loads(player_log.read_text()).get(image_topic, {}).items()}
+    report = json.loads(tracker_report.read_text())
+    latencies = [(wall - published[stamp]) / 1e6 for stamp, wall, _ in report["frames"] if stamp in published]
+    processing = [ms for _, _, ms in report["frames"]]
+    if not latencies:
+        raise ValueError(f"no frame of {tracker_report} matches a published image in {player_log}")
+    return {"frames_published": len(published), "tracks_messages": len(report["frames"]),
+            "latency_ms_median": round(float(np.median(latencies)), 2),
+            "latency_ms_p95": round(float(np.percentile(latencies, 95)), 2),
+            "tracker_processing_ms_median": round(float(np.median(processing)), 3),
+            "tracker_processing_ms_p95": round(float(np.percentile(processing, 95)), 3),
+            "counters": report["counters"]}

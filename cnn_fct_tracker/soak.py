@@ -66,44 +66,55 @@ def _rss_kib(pid: int | str = "self") -> int:
     return 0
 
 
-def live_soak(out: Path, frames: int = 2000, fps: float = 25.0) -> dict:
-    """The node graph on a 200-frame synthetic bag looped until ``frames`` frames went through."""
+def live_run(out: Path, frames: int, fps: float = 25.0, walkers: int = 5, loop_frames: int | None = None) -> dict:
+    """The node graph on a synthetic bag: ``frames`` frames at ``fps`` (looping a shorter bag if
+    ``loop_frames`` is given); frame accounting, latency (image published -> tracks published)
+    and the tracker process's resident memory over time."""
     from .bags import BagOptions, mot2bag
-    from .core.mot import MotSequence
     from .core.synth import SynthConfig, generate
-    from .graph import Graph, GraphConfig, ros_environment
+    from .graph import Graph, GraphConfig, latency_summary, ros_environment
 
-    root = generate(SynthConfig(name="SOAK", num_frames=200, frame_rate=fps), out / "data")
+    length = loop_frames or frames
+    root = generate(SynthConfig(name="LIVE", num_frames=length, frame_rate=fps, num_walkers=walkers), out / "data")
     bag = out / "bag"
     if not bag.exists():
-        mot2bag(root, bag)
-    report = out / "tracker_report.json"
+        mot2bag(root, bag, BagOptions(start_time=1.0))
+    report, player_log = out / "tracker_report.json", out / "player_publish_times.json"
+    player = {"publish_log_path": str(player_log)}
+    if loop_frames:
+        player.update(loop="true", exit_when_done="false")
     config = GraphConfig(bag_path=bag, output_path=out / "tracks.txt", frame_rate=fps, log_dir=out / "logs",
-                         node_parameters={"bag_player": {"loop": "true", "exit_when_done": "false"},
-                                          "tracker_node": {"report_path": str(report)}})
+                         node_parameters={"bag_player": player, "tracker_node": {"report_path": str(report)}})
     graph = Graph(config, ros_environment())
     graph.start()
-    rss = []
-    started = time.monotonic()
+    rss, started = [], time.monotonic()
     try:
-        duration = frames / fps
-        while time.monotonic() - started < duration + 5:
+        while not graph.failed():
             time.sleep(1.0)
             rss.append(_rss_kib(graph.processes["tracker_node"].pid))
-            if graph.failed():
+            if loop_frames is None and graph.processes["bag_player"].poll() is not None:
+                time.sleep(2.0)
+                break
+            if loop_frames is not None and time.monotonic() - started > frames / fps + 3:
                 break
     finally:
         codes = graph.stop()
     data = json.loads(report.read_text())
-    stamps = np.array([f[0] for f in data["frames"]])
     processing = np.array([f[2] for f in data["frames"]])
     head, tail = processing[:200], processing[-200:]
     warm = rss[min(5, len(rss) - 1)] if rss else 0
-    return {"frames_processed": int(len(stamps)), "exit_codes": codes, "counters": data["counters"],
-            "tracker_rss_kib_after_warmup": warm, "tracker_rss_kib_end": rss[-1] if rss else 0,
-            "rss_growth_after_warmup": round((rss[-1] - warm) / max(warm, 1), 4) if rss else None,
-            "processing_ms_start": {"p50": round(float(np.median(head)), 3), "p95": round(float(np.percentile(head, 95)), 3)},
-            "processing_ms_end": {"p50": round(float(np.median(tail)), 3), "p95": round(float(np.percentile(tail, 95)), 3)}}
+    result = {"frames_processed": int(len(processing)), "fps": fps, "walkers": walkers, "exit_codes": codes,
+              "tracker_rss_kib_after_warmup": warm, "tracker_rss_kib_end": rss[-1] if rss else 0,
+              "rss_growth_after_warmup": round((rss[-1] - warm) / max(warm, 1), 4) if rss else None,
+              "processing_ms_start": {"p50": round(float(np.median(head)), 3),
+                                      "p95": round(float(np.percentile(head, 95)), 3)},
+              "processing_ms_end": {"p50": round(float(np.median(tail)), 3),
+                                    "p95": round(float(np.percentile(tail, 95)), 3)}}
+    if loop_frames is None:
+        result["accounting_and_latency"] = latency_summary(player_log, report, config.image_topic)
+    else:
+        result["counters"] = data["counters"]
+    return result
 
 
 def main_args(args) -> int:
@@ -111,7 +122,9 @@ def main_args(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     result = {"core": core_soak(args.frames)}
     if args.live_frames:
-        result["live"] = live_soak(out, args.live_frames)
+        result["live"] = live_run(out / "live", args.live_frames, loop_frames=200)
+    if args.rate_test:
+        result["live_30fps_20_walkers"] = live_run(out / "rate", 300, fps=30.0, walkers=20)
     atomic_write_text(out / "soak.json", json.dumps(result, indent=2))
     print(json.dumps(result, indent=2))
     return 0

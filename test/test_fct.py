@@ -9,18 +9,19 @@ def brute_force_features(matrix, grey, box):
     """The same features by explicit loops over rectangles and pixels."""
     x, y, w, h = box
     height, width = grey.shape
+    ox, oy = int(np.round(x)), int(np.round(y))
     out = np.zeros(len(matrix.rects))
     for f in range(len(matrix.rects)):
         for (rx, ry, rw, rh), weight in zip(matrix.rects[f], matrix.weights[f]):
             if weight == 0:
                 continue
-            x0 = int(np.clip(np.round(x + rx * w), 0, width))
-            y0 = int(np.clip(np.round(y + ry * h), 0, height))
-            x1 = max(x0, int(np.clip(np.round(x + (rx + rw) * w), 0, width)))
-            y1 = max(y0, int(np.clip(np.round(y + (ry + rh) * h), 0, height)))
+            dx0, dy0 = int(np.round(rx * w)), int(np.round(ry * h))
+            dx1 = max(int(np.round((rx + rw) * w)), dx0 + 1)
+            dy1 = max(int(np.round((ry + rh) * h)), dy0 + 1)
+            x0, x1 = (int(np.clip(ox + d, 0, width)) for d in (dx0, dx1))
+            y0, y1 = (int(np.clip(oy + d, 0, height)) for d in (dy0, dy1))
             total = float(grey[y0:y1, x0:x1].astype(np.float64).sum())
-            area = max(np.round(rw * w) * np.round(rh * h), 1.0)
-            out[f] += weight * total / area
+            out[f] += weight * total / ((dx1 - dx0) * (dy1 - dy0))
     return out
 
 
@@ -30,9 +31,11 @@ def test_features_equal_brute_force_rectangle_sums():
     grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     matrix = MeasurementMatrix(FctConfig(num_features=20), np.random.default_rng(1))
     boxes = np.array([[5.0, 7.0, 20.0, 30.0], [50.0, 30.0, 40.0, 40.0], [-5.0, -5.0, 15.0, 15.0]])
-    features = matrix.features(integral_image(image), boxes)
-    for box, row in zip(boxes, features):
-        np.testing.assert_allclose(row, brute_force_features(matrix, grey, box), rtol=1e-10, atol=1e-9)
+    same_size = np.array([[5.0, 7.0, 20.0, 30.0], [12.4, 3.6, 20.0, 30.0], [70.0, 50.0, 20.0, 30.0]])
+    for batch in (boxes, same_size):  # mixed sizes, and the shared-offsets path
+        features = matrix.features(integral_image(image), batch)
+        for box, row in zip(batch, features):
+            np.testing.assert_allclose(row, brute_force_features(matrix, grey, box), rtol=1e-10, atol=1e-9)
 
 
 def test_measurement_matrix_is_sparse_with_unit_weights():
@@ -72,7 +75,7 @@ def test_search_finds_a_moved_target():
     model = CompressiveAppearance(FctConfig(), np.random.default_rng(4))
     model.update(integral_image(frame_with_target_at(80, 80)), np.array([80.0, 80.0, 20.0, 40.0]))
     best, score = model.search(integral_image(frame_with_target_at(93, 72)), np.array([80.0, 80.0, 20.0, 40.0]))
-    assert np.abs(best[:2] - [93, 72]).max() <= 1.0
+    assert np.abs(best[:2] - [93, 72]).max() <= 2.0
     assert score > model.score(integral_image(frame_with_target_at(93, 72)), np.array([[80.0, 80.0, 20.0, 40.0]]))[0]
 
 

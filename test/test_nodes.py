@@ -198,3 +198,11 @@ def test_detection_node_regions_backend_and_label_info(ros):
     assert hypothesis.class_id == "person" and 0.0 <= hypothesis.score <= 1.0
     assert len(received[1].detections) == 0
     assert labels[0].class_map[0].class_name == "person"
+
+
+def test_incompatible_qos_is_reported_with_the_topic(ros):
+    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[Parameter("use_image", value=False)]))
+    client = ros.node("client")
+    best_effort = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
+    client.create_publisher(Detection2DArray, "detections", best_effort)  # the node subscribes reliably
+    assert ros.spin_until(lambda: tracker.counters["incompatible_qos"] >= 1)

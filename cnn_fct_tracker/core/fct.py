@@ -108,6 +108,10 @@ class MeasurementMatrix:
     def features(self, integral: np.ndarray, boxes_tlwh: np.ndarray) -> np.ndarray:
         """Compressed features of every box.
 
+        A rectangle's pixels are ``round(box origin) + round(fraction * box size)``: the rounded
+        offsets are shared by every box of one size, which is the common case (candidates and
+        training samples are translated copies of one box).
+
         Parameters
         ----------
         integral : (H+1, W+1) array from :func:`integral_image`
@@ -119,18 +123,27 @@ class MeasurementMatrix:
         """
         boxes = np.asarray(boxes_tlwh, dtype=np.float64).reshape(-1, 4)
         height, width = integral.shape[0] - 1, integral.shape[1] - 1
-        bx, by, bw, bh = (boxes[:, i][:, None, None] for i in range(4))
+        origin_x = np.round(boxes[:, 0]).astype(np.int64)[:, None, None]
+        origin_y = np.round(boxes[:, 1]).astype(np.int64)[:, None, None]
+        same_size = bool(np.all(boxes[:, 2:] == boxes[0, 2:])) if len(boxes) else True
+        sizes = boxes[:1, 2:] if same_size else boxes[:, 2:]
+        bw, bh = sizes[:, 0][:, None, None], sizes[:, 1][:, None, None]
         rx, ry, rw, rh = (self.rects[None, :, :, i] for i in range(4))
-        x0 = np.clip(np.round(bx + rx * bw), 0, width).astype(np.int64)
-        y0 = np.clip(np.round(by + ry * bh), 0, height).astype(np.int64)
-        x1 = np.clip(np.round(bx + (rx + rw) * bw), 0, width).astype(np.int64)
-        y1 = np.clip(np.round(by + (ry + rh) * bh), 0, height).astype(np.int64)
-        x1 = np.maximum(x1, x0)
-        y1 = np.maximum(y1, y0)
-        sums = integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
+        dx0 = np.round(rx * bw).astype(np.int64)
+        dy0 = np.round(ry * bh).astype(np.int64)
+        dx1 = np.maximum(np.round((rx + rw) * bw).astype(np.int64), dx0 + 1)
+        dy1 = np.maximum(np.round((ry + rh) * bh).astype(np.int64), dy0 + 1)
         # Means rather than sums, so a feature's value does not depend on the box's scale;
         # the nominal area keeps a rectangle half outside the image darker rather than undefined.
-        area = np.maximum(np.round(rw * bw) * np.round(rh * bh), 1.0)
+        area = ((dx1 - dx0) * (dy1 - dy0)).astype(np.float64)
+        # Gathers from the flattened integral by linear index: several times faster than 2-D indexing.
+        stride = width + 1
+        x0 = np.minimum(np.maximum(origin_x + dx0, 0), width)
+        x1 = np.minimum(np.maximum(origin_x + dx1, 0), width)
+        y0 = np.minimum(np.maximum(origin_y + dy0, 0), height) * stride
+        y1 = np.minimum(np.maximum(origin_y + dy1, 0), height) * stride
+        flat = integral.ravel()
+        sums = flat[y1 + x1] - flat[y0 + x1] - flat[y1 + x0] + flat[y0 + x0]
         return np.einsum("pfk,fk->pf", sums / area, self.weights)
 
 
@@ -214,7 +227,8 @@ class CompressiveAppearance:
         negatives = np.tile(box, (cfg.max_negatives, 1))
         negatives[:, 0] += radius * np.cos(angle)
         negatives[:, 1] += radius * np.sin(angle)
-        self.classifier.update(self.matrix.features(integral, positives), self.matrix.features(integral, negatives))
+        features = self.matrix.features(integral, np.concatenate([positives, negatives]))  # one gather for both
+        self.classifier.update(features[:len(positives)], features[len(positives):])
 
     def score(self, integral: np.ndarray, boxes_tlwh: np.ndarray) -> np.ndarray:
         """(P,) classifier response of (P, 4) boxes; higher is more like the target."""

@@ -322,13 +322,16 @@ class Tracker:
             track.held_box = None
         self._means, self._covariances = means, covariances
 
-    def _appearance_similarity(self, tracks: list[Track], boxes_tlwh: np.ndarray, integral: np.ndarray) -> np.ndarray:
-        """(T, D) similarity in (0, 1) from each track's FCT classifier; 0.5 where a track has no model."""
+    def _appearance_similarity(self, tracks: list[Track], boxes_tlwh: np.ndarray, integral: np.ndarray,
+                               candidates: np.ndarray) -> np.ndarray:
+        """(T, D) similarity in (0, 1) from each track's FCT classifier, for the ``candidates`` (T, D) pairs
+        only (those the IoU gate let through); 0.5 elsewhere and where a track has no model."""
         similarity = np.full((len(tracks), len(boxes_tlwh)), 0.5)
         for row, track in enumerate(tracks):
-            if track.appearance is not None and track.appearance.classifier.trained:
-                per_feature = track.appearance.score(integral, boxes_tlwh) / self.config.fct.num_features
-                similarity[row] = _logistic(4.0 * per_feature)
+            cols = np.flatnonzero(candidates[row])
+            if len(cols) and track.appearance is not None and track.appearance.classifier.trained:
+                per_feature = track.appearance.score(integral, boxes_tlwh[cols]) / self.config.fct.num_features
+                similarity[row, cols] = _logistic(4.0 * per_feature)
         return similarity
 
     def _match(self, track_indices: list[int], detections: Detections, detection_indices: np.ndarray,
@@ -346,7 +349,7 @@ class Tracker:
         cost = 1.0 - similarity
         if integral is not None and self.config.appearance_weight > 0:
             weight = self.config.appearance_weight
-            appearance = self._appearance_similarity(tracks, detection_boxes, integral)
+            appearance = self._appearance_similarity(tracks, detection_boxes, integral, iou >= min_iou)
             cost = (1.0 - weight) * cost + weight * (1.0 - appearance)
         cost[iou < min_iou] = np.inf
         if np.isfinite(self.config.gate_threshold):

@@ -90,9 +90,14 @@ def image_qos(node: Node) -> QoSProfile:
     return profile
 
 
-def subscription_events(node: Node, topic: str) -> SubscriptionEventCallbacks:
-    """QoS event callbacks that name the topic and the mismatch (the usual silent 'nothing arrives')."""
+def subscription_events(node: Node, topic: str, counters: dict | None = None) -> SubscriptionEventCallbacks:
+    """QoS event callbacks that name the topic and the mismatch (the usual silent 'nothing arrives').
+
+    With ``counters``, ``counters["incompatible_qos"]`` counts the events (for diagnostics).
+    """
     def incompatible(event) -> None:
+        if counters is not None:
+            counters["incompatible_qos"] = counters.get("incompatible_qos", 0) + 1
         node.get_logger().warning(
             f"incompatible QoS on subscription '{topic}': last policy {event.last_policy_kind.name}, "
             f"{event.total_count} publisher(s) cannot connect")
@@ -106,6 +111,29 @@ def publisher_events(node: Node, topic: str) -> PublisherEventCallbacks:
             f"incompatible QoS on publisher '{topic}': last policy {event.last_policy_kind.name}, "
             f"{event.total_count} subscriber(s) cannot connect")
     return PublisherEventCallbacks(incompatible_qos=incompatible)
+
+
+class ImageDecoder:
+    """Image messages to BGR arrays for a node, counting and logging (throttled) what cannot be decoded."""
+
+    def __init__(self, node: Node, max_pixels: int) -> None:
+        self.node = node
+        self.max_pixels = max_pixels
+        self.frames_in = 0
+        self.undecodable = 0
+
+    def __call__(self, msg):
+        """The (H, W, 3) uint8 BGR pixels of ``msg``, or None (counted and logged) when it cannot be decoded."""
+        from .. import ros_conversions as conv
+
+        self.frames_in += 1
+        try:
+            return conv.image_to_bgr(msg, self.max_pixels)
+        except conv.ConversionError as error:
+            self.undecodable += 1
+            self.node.get_logger().warning(f"undecodable image ({self.undecodable} so far): {error}",
+                                           throttle_duration_sec=5.0)
+            return None
 
 
 def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None:

@@ -19,7 +19,7 @@ from vision_msgs.msg import Detection2DArray, LabelInfo
 
 from .. import ros_conversions as conv
 from ..core.detectors import DetectorConfig, ModelLoadError, RegionDetector, create_detector
-from .common import OUTPUT_QOS, ConfigParameters, image_qos, run, subscription_events
+from .common import OUTPUT_QOS, ConfigParameters, ImageDecoder, image_qos, run, subscription_events
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -40,8 +40,8 @@ class DetectionNode(LifecycleNode):
         self.detections_pub = None
         self.label_pub = None
         self.subscription = None
-        self.frames_in = 0
-        self.undecodable = 0
+        self.decode = ImageDecoder(self, self.max_pixels)
+        self.regions_in = 0
         if autostart:
             if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
                 self.trigger_activate()
@@ -88,19 +88,14 @@ class DetectionNode(LifecycleNode):
 
     # -- inputs -----------------------------------------------------------------------------
     def _on_image(self, msg: Image) -> None:
-        self.frames_in += 1
-        try:
-            image = conv.image_to_bgr(msg, self.max_pixels)
-        except conv.ConversionError as error:
-            self.undecodable += 1
-            self.get_logger().warning(f"undecodable image ({self.undecodable} so far): {error}",
-                                      throttle_duration_sec=5.0)
-            self.detections_pub.publish(Detection2DArray(header=msg.header))
+        image = self.decode(msg)
+        if image is None:
+            self.detections_pub.publish(Detection2DArray(header=msg.header))  # answered, empty
             return
         self.detections_pub.publish(conv.detections_to_msg(self.detector.detect(image), msg.header))
 
     def _on_regions(self, msg: Detection2DArray) -> None:
-        self.frames_in += 1
+        self.regions_in += 1
         regions = conv.msg_to_detections(msg, {"foreground": 0})
         detections = self.detector.detect(None, regions.boxes_tlwh, region_fill=regions.scores)
         self.detections_pub.publish(conv.detections_to_msg(detections, msg.header))

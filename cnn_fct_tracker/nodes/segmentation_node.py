@@ -16,7 +16,7 @@ from vision_msgs.msg import Detection2DArray
 from .. import ros_conversions as conv
 from ..core.detections import Detections
 from ..core.segmentation import SegmentationConfig, Segmenter
-from .common import OUTPUT_QOS, ConfigParameters, image_qos, run, subscription_events
+from .common import OUTPUT_QOS, ConfigParameters, ImageDecoder, image_qos, run, subscription_events
 
 FOREGROUND = {0: "foreground"}
 
@@ -31,8 +31,7 @@ class SegmentationNode(Node):
             "max_image_pixels", conv.DEFAULT_MAX_PIXELS,
             ParameterDescriptor(description="images with more pixels are refused (bounded memory)")).value
         self.segmenter = Segmenter(self.params.config)
-        self.frames_in = 0
-        self.undecodable = 0
+        self.decode = ImageDecoder(self, self.max_pixels)
         self.mask_pub = self.create_publisher(Image, "~/mask", OUTPUT_QOS)
         self.regions_pub = self.create_publisher(Detection2DArray, "~/regions", OUTPUT_QOS)
         self.create_subscription(Image, "image", self._on_image, image_qos(self),
@@ -42,13 +41,8 @@ class SegmentationNode(Node):
         self.segmenter.config = config
 
     def _on_image(self, msg: Image) -> None:
-        self.frames_in += 1
-        try:
-            image = conv.image_to_bgr(msg, self.max_pixels)
-        except conv.ConversionError as error:
-            self.undecodable += 1
-            self.get_logger().warning(f"undecodable image ({self.undecodable} so far): {error}",
-                                      throttle_duration_sec=5.0)
+        image = self.decode(msg)
+        if image is None:  # answered all the same, with an empty mask and no regions
             self.mask_pub.publish(conv.numpy_to_image(np.zeros((1, 1), np.uint8), "mono8", msg.header))
             self.regions_pub.publish(Detection2DArray(header=msg.header))
             return

@@ -70,7 +70,7 @@ class TrackerNode(Node):
         self.counters = {k: 0 for k in ("detections_in", "tracks_out", "images_in", "undecodable_images",
                                         "unpaired_detections", "duplicate_stamps", "backward_jumps",
                                         "stale_stamps", "gaps", "invalid_detections", "detections_over_limit",
-                                        "scores_clipped", "resolution_changes", "resets")}
+                                        "scores_clipped", "resolution_changes", "resets", "incompatible_qos")}
         self.processing_ms: list[float] = []
         self.latency_ms: list[float] = []
         self._window_start = time.monotonic()
@@ -81,10 +81,10 @@ class TrackerNode(Node):
         self.debug_pub = self.create_publisher(Image, "~/debug_image", OUTPUT_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(Detection2DArray, "detections", self._on_detections, OUTPUT_QOS,
-                                 event_callbacks=subscription_events(self, "detections"))
+                                 event_callbacks=subscription_events(self, "detections", self.counters))
         if self.use_image:
             self.create_subscription(Image, "image", self._on_image, image_qos(self),
-                                     event_callbacks=subscription_events(self, "image"))
+                                     event_callbacks=subscription_events(self, "image", self.counters))
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_timer(1.0, self._publish_diagnostics)
 
