@@ -273,6 +273,37 @@ def speed(config: TrackerConfig, repeats: int = 200) -> tuple[str, dict]:
     return text, {"association_kalman_50_objects_ms": skeleton, "full_tracker_ms": full, "objects_median": objects}
 
 
+def pso_fitness_plot(out: Path) -> tuple[str, dict]:
+    """The paper's "fitness over iterations": mean and spread of the swarm's best fitness per iteration."""
+    from .core.synth import SynthConfig, generate
+
+    root = generate(SynthConfig(name="PSO", num_frames=150), out / "pso_data")
+    run = track_sequence(MotSequence(root), TrackerConfig(use_fct=True, use_pso=True))
+    if not run.pso_fitness:
+        return "#### PSO fitness over iterations\n\nNo swarm ran.\n", {}
+    # Fitness is relative to the swarm's start, so swarms on different targets can be averaged.
+    curves = np.array([f - f[0] for f in run.pso_fitness])
+    mean, q25, q75 = curves.mean(axis=0), np.percentile(curves, 25, axis=0), np.percentile(curves, 75, axis=0)
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    figure, axis = plt.subplots(figsize=(5, 3.2), dpi=120)
+    iterations = np.arange(len(mean))
+    axis.plot(iterations, mean, marker="o", label=f"mean of {len(curves)} swarms")
+    axis.fill_between(iterations, q25, q75, alpha=0.3, label="25-75 %")
+    axis.set_xlabel("iteration")
+    axis.set_ylabel("best fitness gain")
+    axis.set_title("PSO refinement (synthetic scene)")
+    axis.legend()
+    figure.tight_layout()
+    figure.savefig(out / "pso_fitness.png")
+    plt.close(figure)
+    text = ("#### PSO fitness over iterations\n\n![PSO fitness](pso_fitness.png)\n\n"
+            f"{len(curves)} swarms; mean best-fitness gain per iteration: "
+            + ", ".join(f"{v:.1f}" for v in mean) + "\n")
+    return text, {"swarms": len(curves), "mean_gain_per_iteration": mean.tolist()}
+
+
 def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: TrackerConfig,
                   frames: int | None = None, image_frames: int | None = None, command: str = "") -> Path:
     """Run every part and write ``out/report.md`` and ``out/report.json``."""
@@ -284,7 +315,7 @@ def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: Tr
     parts = [detections_only(shared, out, config, bench_python, frames),
              image_pipeline(shared, out, config, bench_python, image_frames, yolox),
              detector_quality(shared, image_frames, yolox, darknet),
-             speed(config)]
+             speed(config), pso_fitness_plot(out)]
     header = (f"# cnn_fct_tracker benchmark\n\nCommand: `{command}`\n\nMachine: {json.dumps(machine())}\n\n"
               f"Tracker parameters: {json.dumps(config_io.flatten(config))}\n\n"
               f"Peers: {'run with their documented defaults' if bench_python else 'not run (no bench environment)'}"
@@ -293,7 +324,7 @@ def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: Tr
     atomic_write_text(out / "report.json", json.dumps({
         "command": command, "machine": machine(), "tracker_parameters": config_io.flatten(config),
         "detections_only": parts[0][1], "image_pipeline": parts[1][1], "detectors": parts[2][1],
-        "speed": parts[3][1]}, indent=2, default=float))
+        "speed": parts[3][1], "pso": parts[4][1]}, indent=2, default=float))
     return out / "report.md"
 
 

@@ -12,7 +12,7 @@ pytest.importorskip("rclpy")
 pytest.importorskip("vision_msgs.msg")
 pytest.importorskip("rosbags")
 
-from cnn_fct_tracker.bags import BagOptions, mot2bag  # noqa: E402
+from cnn_fct_tracker.bags import BagOptions, mot2bag, read_bag  # noqa: E402
 from cnn_fct_tracker.core.detectors import DetectorConfig  # noqa: E402
 from cnn_fct_tracker.core.mot import MotSequence, format_results  # noqa: E402
 from cnn_fct_tracker.core.pipeline import track_sequence  # noqa: E402
@@ -29,7 +29,8 @@ def test_live_graph_reproduces_the_offline_tracks_frame_for_frame(tmp_path):
     config = GraphConfig(bag_path=bag, output_path=result, params_file=REPO / "config" / "pipeline.yaml",
                          frame_rate=25.0, start_time=1.0, log_dir=tmp_path / "logs",
                          node_parameters={"tracker_node": {"report_path": str(report)},
-                                          "track_recorder": {"flush_period": "0.2"}})
+                                          "track_recorder": {"flush_period": "0.2",
+                                                             "bag_path": str(tmp_path / "tracks_bag")}})
     offline = track_sequence(MotSequence(root), detector_config=DetectorConfig(backend="regions"))
     last_frame = max(f for f, o in offline.rows if len(o))
     # A domain of its own, different from the in-process tests of this session.
@@ -56,3 +57,5 @@ def test_live_graph_reproduces_the_offline_tracks_frame_for_frame(tmp_path):
     assert counters["images_in"] == frames and counters["unpaired_detections"] == 0
 
     assert result.read_text() == format_results(offline.rows)
+    recorded = list(read_bag(tmp_path / "tracks_bag"))
+    assert len(recorded) == frames and {m.topic for m in recorded} == {"/tracks"}

@@ -34,12 +34,18 @@ class TrackingRun:
         Wall time of detection (and segmentation) per frame; zeros for public detections.
     detections : list of Detections
         What the tracker was given, per frame.
+    pso_fitness : list of (M+1,) arrays
+        The swarm's best fitness per iteration, for the last swarms run (PSO only).
+    stats : dict
+        The tracker's counters (tracks held by appearance, IDs recalled from memory).
     """
 
     rows: list[tuple[int, TrackOutputs]] = field(default_factory=list)
     tracker_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
     detector_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
     detections: list[Detections] = field(default_factory=list)
+    pso_fitness: list[np.ndarray] = field(default_factory=list)
+    stats: dict = field(default_factory=dict)
 
 
 def segment_and_detect(segmenter: Segmenter, detector: RegionDetector, image_bgr: np.ndarray) -> Detections:
@@ -99,6 +105,7 @@ def track_sequence(sequence: MotSequence, config: TrackerConfig | None = None,
         run.rows.append((frame_index, outputs))
         run.detections.append(detections)
     run.tracker_ms, run.detector_ms = np.asarray(tracker_ms), np.asarray(detector_ms)
+    run.pso_fitness, run.stats = list(tracker.pso_history), dict(tracker.stats)
     LOGGER.info("%s: %d frames, tracker median %.3f ms/frame, detector median %.3f ms/frame", sequence.name,
                 len(run.rows), float(np.median(run.tracker_ms)) if tracker_ms else 0.0,
                 float(np.median(run.detector_ms)) if detector_ms else 0.0)

@@ -2,13 +2,15 @@
 
 The frame index of a message is ``round((stamp - start_time) * frame_rate) + 1``, the inverse
 of ``cnn-fct mot2bag``'s stamps. The file is rewritten atomically every ``flush_period`` seconds
-and at shutdown, so a crash never leaves a truncated file.
+and at shutdown, so a crash never leaves a truncated file. With ``bag_path`` set, the tracks
+messages are also recorded (CDR, as received) into a rosbag2 folder, closed at shutdown.
 """
 
 from __future__ import annotations
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from vision_msgs.msg import Detection2DArray
 
 from .. import ros_conversions as conv
@@ -31,8 +33,25 @@ class TrackRecorder(Node):
             "start_time", 1.0, describe(description="stamp of frame 1, in seconds")).value
         flush = self.declare_parameter(
             "flush_period", 2.0, describe(description="seconds between rewrites of the file")).value
+        bag_path = self.declare_parameter(
+            "bag_path", "", describe(description="if set, also record the tracks into this new rosbag2 folder")).value
+        bag_storage = self.declare_parameter(
+            "bag_storage", "mcap", describe(description="storage of bag_path: mcap or sqlite3")).value
         if not self.output_path:
             raise ValueError("track_recorder: parameter output_path is required")
+        self.bag = None
+        if bag_path:
+            from rosbags.rosbag2 import StoragePlugin, Writer
+
+            from ..bags import typestore
+
+            if bag_storage not in ("mcap", "sqlite3"):
+                raise ValueError(f"track_recorder: bag_storage must be mcap or sqlite3, got {bag_storage!r}")
+            self.bag = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP if bag_storage == "mcap"
+                              else StoragePlugin.SQLITE3)
+            self.bag.open()
+            self.bag_connection = self.bag.add_connection("/tracks", "vision_msgs/msg/Detection2DArray",
+                                                          typestore=typestore())
         self.rows: dict[int, object] = {}
         self.messages = 0
         self._dirty = False
@@ -41,6 +60,8 @@ class TrackRecorder(Node):
 
     def _on_tracks(self, msg: Detection2DArray) -> None:
         self.messages += 1
+        if self.bag is not None:
+            self.bag.write(self.bag_connection, conv.stamp_to_ns(msg.header.stamp), serialize_message(msg))
         if self.frame_rate > 0:
             stamp = conv.stamp_to_ns(msg.header.stamp) / 1e9
             frame = int(round((stamp - self.start_time) * self.frame_rate)) + 1
@@ -61,6 +82,9 @@ class TrackRecorder(Node):
 
     def destroy_node(self) -> None:
         self.flush()
+        if self.bag is not None:
+            self.bag.close()
+            self.bag = None
         super().destroy_node()
 
 
