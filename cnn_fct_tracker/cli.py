@@ -154,10 +154,20 @@ def cmd_demo(args: argparse.Namespace) -> int:
     mot2bag(root, bag, BagOptions(start_time=1.0))
     result_path = out / "results" / f"{sequence.name}.txt"
     player_log, tracker_report = out / "player_publish_times.json", out / "tracker_report.json"
+    node_parameters = {"bag_player": {"publish_log_path": str(player_log)},
+                       "tracker_node": {"report_path": str(tracker_report)}}
+    if args.model:
+        backend = {".onnx": "onnx", ".cfg": "darknet", ".npz": "cnn_svm"}.get(Path(args.model).suffix.lower())
+        if backend is None:
+            raise ValueError(f"--model {args.model}: expected a .onnx, .cfg (Darknet) or .npz (cnn_svm) file")
+        node_parameters["detection_node"] = {"backend": backend, "model_path": str(Path(args.model).resolve())}
+    else:
+        node_parameters["detection_node"] = {"backend": args.detector}
+    components = components_overrides(args.components)
+    node_parameters["tracker_node"].update(dict(c.split("=", 1) for c in components))
     config = GraphConfig(bag_path=bag, output_path=result_path, params_file=args.config,
                          frame_rate=sequence.info.frame_rate, start_time=1.0, log_dir=out / "logs",
-                         node_parameters={"bag_player": {"publish_log_path": str(player_log)},
-                                          "tracker_node": {"report_path": str(tracker_report)}})
+                         node_parameters=node_parameters)
     graph = Graph(config, ros_environment())
     try:
         graph.start()
@@ -390,6 +400,13 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--config", type=Path, default=DEFAULT_CONFIG if DEFAULT_CONFIG.is_file() else None,
                       help="ROS 2 params file for every node")
+    demo.add_argument("--detector", default="public", choices=("public", "regions", "hog"),
+                      help="detection_node backend without a model file: public relays the scene's own "
+                           "detections from the bag (default), regions detects from the Otsu segmentation")
+    demo.add_argument("--model", default=None,
+                      help="detector model for detection_node instead (.onnx YOLOX, .cfg Darknet, .npz cnn_svm)")
+    demo.add_argument("--components", default="kalman,fct,pso,memory",
+                      help="tracker components, comma list of kalman,fct,pso,memory")
     demo.set_defaults(func=cmd_demo)
     return parser
 

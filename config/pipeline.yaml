@@ -39,7 +39,7 @@ tracker_node:
     use_fct: false
     use_pso: false
     use_memory: false
-    appearance_weight: 0.3
+    appearance_weight: 0.0
     max_coast_frames: 5
     min_recovery_score: 0.1
     seed: 0

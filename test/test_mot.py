@@ -1,3 +1,5 @@
+import os
+
 import cv2
 import numpy as np
 import pytest
@@ -125,3 +127,6 @@ def test_results_written_atomically_and_read_back(tmp_path):
     assert frames.tolist() == [1, 1, 2, 2] and ids.tolist() == [7, 9, 7, 9]
     np.testing.assert_allclose(boxes[1], [5, 6, 7, 8])
     assert [p.name for p in path.parent.iterdir()] == ["res.txt"]  # no temporary left behind
+    umask = os.umask(0)
+    os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask  # not the private 0600 of a temp file

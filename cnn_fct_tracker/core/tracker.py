@@ -99,6 +99,8 @@ class TrackerConfig:
         and is where it could be gets the lost one's ID (needs images).
     appearance_weight : float
         Weight of the FCT appearance cost against the IoU cost in the first stage, in [0, 1].
+        Off by default: on the synthetic scene it cost 7.8 HOTA, on PETS/TUD it moved HOTA by
+        at most 0.2 (README, Results).
     max_coast_frames : int
         Frames in a row a track may be held by FCT/PSO without a detection.
     min_recovery_score : float
@@ -130,7 +132,7 @@ class TrackerConfig:
     use_fct: bool = False
     use_pso: bool = False
     use_memory: bool = False
-    appearance_weight: float = 0.3
+    appearance_weight: float = 0.0
     max_coast_frames: int = 5
     min_recovery_score: float = 0.1
     seed: int = 0

@@ -4,8 +4,9 @@
 message naming the file, instead of crash-looping); ``activate`` subscribes. With ``autostart``
 (default) both happen at start, so ``ros2 run`` just works.
 
-Subscribes ``image`` (backends ``onnx``, ``darknet``, ``hog``) or ``regions`` (backend
-``regions``); publishes ``~/detections`` (one ``Detection2DArray`` per input, class ``person``,
+Subscribes ``image`` (backends ``onnx``, ``darknet``, ``hog``, ``cnn_svm``), ``regions`` (backend
+``regions``) or ``detections_in`` (backend ``public``: detections recorded with the sequence, e.g.
+``/mot/detections`` from ``cnn-fct mot2bag``, relayed after the same checks); publishes ``~/detections`` (one ``Detection2DArray`` per input, class ``person``,
 score in [0, 1], empty ``id``, header copied) and ``~/label_info`` (transient local).
 """
 
@@ -18,6 +19,7 @@ from sensor_msgs.msg import Image
 from vision_msgs.msg import Detection2DArray, LabelInfo
 
 from .. import ros_conversions as conv
+from ..core.detections import sanitize
 from ..core.detectors import DetectorConfig, ModelLoadError, RegionDetector, create_detector
 from .common import OUTPUT_QOS, ConfigParameters, ImageDecoder, image_qos, run, subscription_events
 
@@ -50,7 +52,7 @@ class DetectionNode(LifecycleNode):
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         config = self.params.config
         try:
-            self.detector = create_detector(config)
+            self.detector = None if config.backend == "public" else create_detector(config)
         except (ModelLoadError, ValueError, ImportError) as error:
             self.get_logger().error(f"configure failed: {error}")
             return TransitionCallbackReturn.FAILURE
@@ -62,7 +64,11 @@ class DetectionNode(LifecycleNode):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         result = super().on_activate(state)
-        if isinstance(self.detector, RegionDetector):
+        if self.params.config.backend == "public":
+            self.subscription = self.create_subscription(Detection2DArray, "detections_in", self._on_public,
+                                                         OUTPUT_QOS,
+                                                         event_callbacks=subscription_events(self, "detections_in"))
+        elif isinstance(self.detector, RegionDetector):
             self.subscription = self.create_subscription(Detection2DArray, "regions", self._on_regions, OUTPUT_QOS,
                                                          event_callbacks=subscription_events(self, "regions"))
         else:
@@ -93,6 +99,12 @@ class DetectionNode(LifecycleNode):
             self.detections_pub.publish(Detection2DArray(header=msg.header))  # answered, empty
             return
         self.detections_pub.publish(conv.detections_to_msg(self.detector.detect(image), msg.header))
+
+    def _on_public(self, msg: Detection2DArray) -> None:
+        self.regions_in += 1
+        detections, _ = sanitize(conv.msg_to_detections(msg), max_count=self.params.config.max_detections)
+        keep = detections.scores >= self.params.config.score_threshold
+        self.detections_pub.publish(conv.detections_to_msg(detections.subset(keep), msg.header))
 
     def _on_regions(self, msg: Detection2DArray) -> None:
         self.regions_in += 1
