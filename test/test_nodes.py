@@ -206,3 +206,18 @@ def test_incompatible_qos_is_reported_with_the_topic(ros):
     best_effort = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
     client.create_publisher(Detection2DArray, "detections", best_effort)  # the node subscribes reliably
     assert ros.spin_until(lambda: tracker.counters["incompatible_qos"] >= 1)
+
+
+def test_detection_node_public_backend_relays_recorded_detections(ros):
+    node = ros.add(DetectionNode(context=ros.context, parameter_overrides=[Parameter("backend", value="public")]))
+    client = ros.node("client")
+    received = []
+    client.create_subscription(Detection2DArray, "/detection_node/detections", received.append, RELIABLE)
+    recorded = client.create_publisher(Detection2DArray, "detections_in", RELIABLE)
+    ros.wait_connected(recorded)
+    ros.wait_connected(node.detections_pub)
+    boxes = np.array([[10.0, 10.0, 20.0, 50.0], [np.nan, 0.0, 5.0, 5.0], [40.0, 10.0, 20.0, 50.0]])
+    recorded.publish(conv.detections_to_msg(Detections.from_tlwh(boxes, np.array([0.9, 0.9, 0.05])), header(0)))
+    assert ros.spin_until(lambda: len(received) == 1)
+    # the NaN box is dropped, the one under score_threshold (0.1) too
+    assert len(received[0].detections) == 1 and received[0].header.stamp == header(0).stamp
