@@ -64,7 +64,8 @@ def header(frame, fps=25.0):
     return Header(stamp=conv.ns_to_stamp(1_000_000_000 + int(frame * 1e9 / fps)), frame_id="cam")
 
 
-def test_tracker_node_one_output_per_input_and_stable_ids(ros):
+def detections_only_tracker(ros):
+    """A tracker node on detections alone (min_hits 1), a client publishing detections and collecting tracks."""
     tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
         Parameter("use_image", value=False), Parameter("min_hits", value=1)]))
     client = ros.node("client")
@@ -73,6 +74,11 @@ def test_tracker_node_one_output_per_input_and_stable_ids(ros):
     publisher = client.create_publisher(Detection2DArray, "detections", RELIABLE)
     ros.wait_connected(publisher)
     ros.wait_connected(tracker.tracks_pub)
+    return tracker, client, publisher, received
+
+
+def test_tracker_node_one_output_per_input_and_stable_ids(ros):
+    tracker, client, publisher, received = detections_only_tracker(ros)
     for frame in range(10):
         boxes = np.array([[10.0 + 3 * frame, 10.0, 20.0, 40.0], [200.0 - 3 * frame, 10.0, 20.0, 40.0]])
         if frame == 5:
@@ -117,14 +123,7 @@ def test_tracker_parameters_refuse_invalid_values_and_keep_the_old_one(ros):
 
 
 def test_backward_jump_and_reset_service_reset_the_tracker(ros):
-    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
-        Parameter("use_image", value=False), Parameter("min_hits", value=1)]))
-    client = ros.node("client")
-    received = []
-    client.create_subscription(Detection2DArray, "/tracker_node/tracks", received.append, RELIABLE)
-    publisher = client.create_publisher(Detection2DArray, "detections", RELIABLE)
-    ros.wait_connected(publisher)
-    ros.wait_connected(tracker.tracks_pub)
+    tracker, client, publisher, received = detections_only_tracker(ros)
     one = conv.detections_to_msg(Detections.from_tlwh([[5, 5, 10, 20]], [0.9]), header(0))
     for frame in (50, 51, 0):  # a looping bag jumps back 2 s
         one.header = header(frame)
