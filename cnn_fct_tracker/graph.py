@@ -132,6 +132,18 @@ class Graph:
                 self._logs.append(stream)
             self.processes[name] = subprocess.Popen(command, env=self.env, stdout=stream, stderr=subprocess.STDOUT)
 
+    def restart(self, name: str) -> None:
+        """Kill one process (SIGKILL, as a crash would) and start it again with the same command."""
+        process = self.processes[name]
+        process.kill()
+        process.wait()
+        log_dir = self.config.log_dir
+        stream = open(Path(log_dir) / f"{name}.restarted.log", "w") if log_dir else subprocess.DEVNULL
+        if log_dir:
+            self._logs.append(stream)
+        self.processes[name] = subprocess.Popen(graph_commands(self.config)[name], env=self.env, stdout=stream,
+                                                stderr=subprocess.STDOUT)
+
     def wait_for_player(self, timeout: float) -> int:
         """Wait until the player has published everything and exited; returns its exit code."""
         return self.processes["bag_player"].wait(timeout=timeout)
