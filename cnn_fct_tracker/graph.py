@@ -79,10 +79,30 @@ def _command(executable: str, parameters: dict[str, str], remaps: dict[str, str]
     return command
 
 
+def _latched(topic: str, side: str, depth: int = 300) -> dict[str, str]:
+    """QoS overrides making one side of a frame link transient-local with a deep history.
+
+    A node that matches its peer a moment after the first frames (discovery is pairwise, and
+    no one process sees when the others have matched) then still receives them.
+    """
+    prefix = f"qos_overrides.{topic}.{side}"
+    return {f"{prefix}.durability": "transient_local", f"{prefix}.history": "keep_last", f"{prefix}.depth": str(depth)}
+
+
 def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
     """The command line of every process, keyed by executable name."""
     reliable = {"image_reliability": "reliable", "image_depth": "100"}
-    extra = config.node_parameters
+    regions, detections, tracks = "/segmentation_node/regions", "/detection_node/detections", "/tracker_node/tracks"
+    links = {
+        "segmentation_node": _latched(regions, "publisher"),
+        # /mot/detections comes from the player, which offers volatile QoS and waits for its own matches.
+        "detection_node": {**_latched(regions, "subscription"), **_latched(detections, "publisher")},
+        "tracker_node": {**_latched(detections, "subscription"), **_latched(tracks, "publisher")},
+        "track_recorder": _latched(tracks, "subscription"),
+    }
+    extra = {name: {**links.get(name, {}), **values} for name, values in config.node_parameters.items()}
+    for name, values in links.items():
+        extra.setdefault(name, values)
     return {
         "track_recorder": _command("track_recorder", {"output_path": str(config.output_path),
                                                       "frame_rate": str(config.frame_rate),

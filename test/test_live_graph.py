@@ -52,8 +52,10 @@ def test_live_graph_reproduces_the_offline_tracks_frame_for_frame(tmp_path):
     assert all(code == 0 for code in codes.values()), (codes, logs)
 
     frames = 50
-    counters = json.loads(report.read_text())["counters"]
-    assert counters["detections_in"] == frames and counters["tracks_out"] == frames, logs
+    data = json.loads(report.read_text())
+    counters = data["counters"]
+    seen = [round((stamp / 1e9 - 1.0) * 25) + 1 for stamp, _, _ in data["frames"]]
+    assert counters["detections_in"] == frames and counters["tracks_out"] == frames, (seen, logs)
     assert counters["images_in"] == frames and counters["unpaired_detections"] == 0
 
     assert result.read_text() == format_results(offline.rows)

@@ -220,3 +220,14 @@ def test_detection_node_public_backend_relays_recorded_detections(ros):
     assert ros.spin_until(lambda: len(received) == 1)
     # the NaN box is dropped, the one under score_threshold (0.1) too
     assert len(received[0].detections) == 1 and received[0].header.stamp == header(0).stamp
+
+
+def test_frame_links_take_qos_overrides(ros):
+    from rclpy.qos import DurabilityPolicy
+
+    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
+        Parameter("use_image", value=False),
+        Parameter("qos_overrides./tracker_node/tracks.publisher.durability", value="transient_local"),
+        Parameter("qos_overrides./tracker_node/tracks.publisher.depth", value=50)]))
+    assert tracker.tracks_pub.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert tracker.tracks_pub.qos_profile.depth == 50

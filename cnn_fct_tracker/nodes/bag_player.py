@@ -45,8 +45,12 @@ class BagPlayer(Node):
                                                 "many subscribers before playing")).value
         wait_for = self.declare_parameter(
             "wait_for", "", describe(description="comma list of TOPIC=N: before playing, wait (up to 30 s) "
-                                     "until each TOPIC has N subscribers, so a whole graph is connected")).value
+                                     "until each TOPIC has a publisher and N subscribers, so a whole graph "
+                                     "is connected")).value
         self.wait_for = self._parse_wait_for(wait_for)
+        self.settle = self.declare_parameter(
+            "settle", 1.5, describe(description="seconds to wait after the graph is seen complete, for the "
+                                    "other nodes' endpoints to match each other")).value
         self.exit_when_done = self.declare_parameter(
             "exit_when_done", False, describe(description="exit the process after the last message "
                                               "(ignored with loop)")).value
@@ -84,7 +88,8 @@ class BagPlayer(Node):
         if self.wait_for_subscribers and max(p.get_subscription_count() for p in self.publishers_by_topic.values()) \
                 < self.wait_for_subscribers:
             return False
-        return all(self.count_subscribers(topic) >= n for topic, n in self.wait_for.items())
+        return all(self.count_subscribers(topic) >= n and self.count_publishers(topic) >= 1
+                   for topic, n in self.wait_for.items())
 
     def _load(self) -> None:
         try:
@@ -118,8 +123,9 @@ class BagPlayer(Node):
                 self.get_logger().warning("graph not connected after 30 s; playing anyway")
             elif self._ready_since is None:
                 self._ready_since = time.monotonic()
-            if waited < 30.0 and time.monotonic() - self._ready_since < 0.5:
-                return  # the graph is seen; give endpoint matching a moment more
+            if waited < 30.0 and time.monotonic() - self._ready_since < self.settle:
+                # This process sees every endpoint; the others match theirs pairwise, a little later.
+                return
             self._start_wall = time.monotonic()
         elapsed_bag_ns = (time.monotonic() - self._start_wall) * self.rate * 1e9
         while self.index < len(self.messages):

@@ -8,13 +8,25 @@ import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data)
+from rclpy.qos import HistoryPolicy, QoSPolicyKind, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 
 from ..core import config_io
 
-#: Outputs are reliable with a little history, so a slow subscriber still sees every frame.
-OUTPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+def output_qos() -> QoSProfile:
+    """Outputs are reliable with a little history, so a slow subscriber still sees every frame.
+
+    A new profile per call: rclpy's QoS overrides write into the profile they are given, so a shared
+    one would carry one topic's overrides to the next.
+    """
+    return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+
+#: The frame links (regions, detections, tracks) accept ``qos_overrides.<topic>.<publisher|subscription>.*``
+#: parameters, the ROS 2 way to change QoS at start-up; ``cnn-fct graph`` makes them transient-local so
+#: that a node matching its peer a moment late still gets the first frames.
+LINK_OVERRIDES = QoSOverridingOptions(policy_kinds=(QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH,
+                                                    QoSPolicyKind.RELIABILITY, QoSPolicyKind.DURABILITY))
 
 
 def _ros_value(value: Any) -> Any:

@@ -21,7 +21,8 @@ from vision_msgs.msg import Detection2DArray, LabelInfo
 from .. import ros_conversions as conv
 from ..core.detections import sanitize
 from ..core.detectors import DetectorConfig, ModelLoadError, RegionDetector, create_detector
-from .common import OUTPUT_QOS, ConfigParameters, ImageDecoder, image_qos, run, subscription_events
+from .common import (LINK_OVERRIDES, ConfigParameters, ImageDecoder, image_qos, output_qos, run,
+                     subscription_events)
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -56,7 +57,8 @@ class DetectionNode(LifecycleNode):
         except (ModelLoadError, ValueError, ImportError) as error:
             self.get_logger().error(f"configure failed: {error}")
             return TransitionCallbackReturn.FAILURE
-        self.detections_pub = self.create_lifecycle_publisher(Detection2DArray, "~/detections", OUTPUT_QOS)
+        self.detections_pub = self.create_lifecycle_publisher(Detection2DArray, "~/detections", output_qos(),
+                                                              qos_overriding_options=LINK_OVERRIDES)
         self.label_pub = self.create_lifecycle_publisher(LabelInfo, "~/label_info", LATCHED)
         self.get_logger().info(f"configured backend {config.backend!r}"
                                + (f" with {config.model_path}" if config.model_path else ""))
@@ -66,10 +68,11 @@ class DetectionNode(LifecycleNode):
         result = super().on_activate(state)
         if self.params.config.backend == "public":
             self.subscription = self.create_subscription(Detection2DArray, "detections_in", self._on_public,
-                                                         OUTPUT_QOS,
+                                                         output_qos(), qos_overriding_options=LINK_OVERRIDES,
                                                          event_callbacks=subscription_events(self, "detections_in"))
         elif isinstance(self.detector, RegionDetector):
-            self.subscription = self.create_subscription(Detection2DArray, "regions", self._on_regions, OUTPUT_QOS,
+            self.subscription = self.create_subscription(Detection2DArray, "regions", self._on_regions, output_qos(),
+                                                         qos_overriding_options=LINK_OVERRIDES,
                                                          event_callbacks=subscription_events(self, "regions"))
         else:
             self.subscription = self.create_subscription(Image, "image", self._on_image, self._image_qos,

@@ -16,7 +16,8 @@ from vision_msgs.msg import Detection2DArray
 from .. import ros_conversions as conv
 from ..core.detections import Detections
 from ..core.segmentation import SegmentationConfig, Segmenter
-from .common import OUTPUT_QOS, ConfigParameters, ImageDecoder, image_qos, run, subscription_events
+from .common import (LINK_OVERRIDES, ConfigParameters, ImageDecoder, image_qos, output_qos, run,
+                     subscription_events)
 
 FOREGROUND = {0: "foreground"}
 
@@ -32,8 +33,9 @@ class SegmentationNode(Node):
             ParameterDescriptor(description="images with more pixels are refused (bounded memory)")).value
         self.segmenter = Segmenter(self.params.config)
         self.decode = ImageDecoder(self, self.max_pixels)
-        self.mask_pub = self.create_publisher(Image, "~/mask", OUTPUT_QOS)
-        self.regions_pub = self.create_publisher(Detection2DArray, "~/regions", OUTPUT_QOS)
+        self.mask_pub = self.create_publisher(Image, "~/mask", output_qos())
+        self.regions_pub = self.create_publisher(Detection2DArray, "~/regions", output_qos(),
+                                                 qos_overriding_options=LINK_OVERRIDES)
         self.create_subscription(Image, "image", self._on_image, image_qos(self),
                                  event_callbacks=subscription_events(self, "image"))
 

@@ -15,7 +15,7 @@ from vision_msgs.msg import Detection2DArray
 
 from .. import ros_conversions as conv
 from ..core.mot import write_results
-from .common import OUTPUT_QOS, run
+from .common import LINK_OVERRIDES, output_qos, run
 
 
 class TrackRecorder(Node):
@@ -55,7 +55,8 @@ class TrackRecorder(Node):
         self.rows: dict[int, object] = {}
         self.messages = 0
         self._dirty = False
-        self.create_subscription(Detection2DArray, "tracks", self._on_tracks, OUTPUT_QOS)
+        self.create_subscription(Detection2DArray, "tracks", self._on_tracks, output_qos(),
+                                 qos_overriding_options=LINK_OVERRIDES)
         self.create_timer(float(flush), self.flush)
 
     def _on_tracks(self, msg: Detection2DArray) -> None:

@@ -26,7 +26,8 @@ from ..core.mot import atomic_write_text
 from ..core.overlay import TrackPainter
 from ..core.timing import FrameClock, StampEvent, StampPairer
 from ..core.tracker import Tracker, TrackerConfig
-from .common import OUTPUT_QOS, ConfigParameters, image_qos, publisher_events, run, subscription_events
+from .common import (LINK_OVERRIDES, ConfigParameters, image_qos, output_qos, publisher_events, run,
+                     subscription_events)
 
 
 _EMPTY_TRACKS = TrackOutputs(np.zeros(0, np.int64), np.zeros((0, 4)), np.zeros(0), np.zeros(0, np.int64))
@@ -76,11 +77,13 @@ class TrackerNode(Node):
         self._window_start = time.monotonic()
         self._window_frames = 0
 
-        self.tracks_pub = self.create_publisher(Detection2DArray, "~/tracks", OUTPUT_QOS,
+        self.tracks_pub = self.create_publisher(Detection2DArray, "~/tracks", output_qos(),
+                                                qos_overriding_options=LINK_OVERRIDES,
                                                 event_callbacks=publisher_events(self, "~/tracks"))
-        self.debug_pub = self.create_publisher(Image, "~/debug_image", OUTPUT_QOS)
+        self.debug_pub = self.create_publisher(Image, "~/debug_image", output_qos())
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(Detection2DArray, "detections", self._on_detections, OUTPUT_QOS,
+        self.create_subscription(Detection2DArray, "detections", self._on_detections, output_qos(),
+                                 qos_overriding_options=LINK_OVERRIDES,
                                  event_callbacks=subscription_events(self, "detections", self.counters))
         if self.use_image:
             self.create_subscription(Image, "image", self._on_image, image_qos(self),
