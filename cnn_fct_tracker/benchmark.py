@@ -17,6 +17,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -53,15 +54,21 @@ def write_detections(path: Path, frames: list[tuple[int, Detections]]) -> Path:
     return path
 
 
-def normalised_public_detections(sequence: MotSequence, out: Path, frames: int) -> Path:
-    """The sequence's det.txt with scores min-max scaled to [0, 1] (MOT15 scores are unbounded)."""
-    table = sequence.detections()
+def unit_scores(table) -> Callable[[np.ndarray], np.ndarray]:
+    """Min-max scaling of a detection table's scores to [0, 1] (MOT15 scores are unbounded)."""
     low, high = float(table.scores.min()), float(table.scores.max())
     scale = (high - low) or 1.0
+    return lambda scores: (scores - low) / scale
+
+
+def normalised_public_detections(sequence: MotSequence, out: Path, frames: int) -> Path:
+    """The sequence's det.txt with scores scaled by :func:`unit_scores`, for every tracker alike."""
+    table = sequence.detections()
+    scaled = unit_scores(table)
     rows = []
     for frame in range(1, frames + 1):
         d = table.frame(frame)
-        rows.append((frame, Detections.from_tlwh(d.boxes_tlwh, (d.scores - low) / scale)))
+        rows.append((frame, Detections.from_tlwh(d.boxes_tlwh, scaled(d.scores))))
     return write_detections(out, rows)
 
 
@@ -210,10 +217,9 @@ def detector_quality(shared: Path, frames: int | None, yolox: Path | None, darkn
         gt = sequence.ground_truth()
         n = sequence.available_frames() if frames is None else min(frames, sequence.available_frames())
         table = sequence.detections()
-        public = [(table.frame(k).boxes_tlwh, table.frame(k).scores, gt.boxes_tlwh[gt.frames == k])
+        scaled = unit_scores(table)
+        public = [(table.frame(k).boxes_tlwh, scaled(table.frame(k).scores), gt.boxes_tlwh[gt.frames == k])
                   for k in range(1, n + 1)]
-        low, high = float(table.scores.min()), float(table.scores.max())
-        public = [(b, (s - low) / ((high - low) or 1.0), g) for b, s, g in public]
         results = {"public (det.txt)": (detection_quality(public), 0.0)}
         for label, config in backends.items():
             try:

@@ -121,12 +121,17 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def tracks_by_frame(result_path: Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """A result file as ``frame -> (track_ids, boxes_tlwh)``, what the overlay draws."""
+    frames, ids, boxes, _ = load_results(result_path)
+    return {int(f): (ids[frames == f], boxes[frames == f]) for f in np.unique(frames)}
+
+
 def cmd_overlay(args: argparse.Namespace) -> int:
     from .core.overlay import write_overlay_video
 
     sequence = MotSequence(args.sequence)
-    frames, ids, boxes, _ = load_results(args.results)
-    by_frame = {int(f): (ids[frames == f], boxes[frames == f]) for f in np.unique(frames)}
+    by_frame = tracks_by_frame(args.results)
     last = sequence.available_frames() if args.max_frames is None else min(args.max_frames,
                                                                             sequence.available_frames())
     if last == 0:
@@ -179,8 +184,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         raise ValueError(f"graph processes failed: {codes} (logs in {out / 'logs'})")
     evaluation = evaluate([root], [result_path])
     write_evaluation(evaluation, out / "metrics.json", out / "metrics.md")
-    frames, ids, boxes, _ = load_results(result_path)
-    by_frame = {int(f): (ids[frames == f], boxes[frames == f]) for f in np.unique(frames)}
+    by_frame = tracks_by_frame(result_path)
     video = write_overlay_video(out / "overlay.mp4", sequence.frames(), by_frame, sequence.info.frame_rate)
     latency = latency_summary(player_log, tracker_report, config.image_topic)
     print(evaluation.to_markdown(), end="")

@@ -331,10 +331,18 @@ class Tracker:
         similarity = np.full((len(tracks), len(boxes_tlwh)), 0.5)
         for row, track in enumerate(tracks):
             cols = np.flatnonzero(candidates[row])
-            if len(cols) and track.appearance is not None and track.appearance.classifier.trained:
-                per_feature = track.appearance.score(integral, boxes_tlwh[cols]) / self.config.fct.num_features
-                similarity[row, cols] = _logistic(4.0 * per_feature)
+            if len(cols):
+                scores = self._fct_similarity(track.appearance, integral, boxes_tlwh[cols])
+                if scores is not None:
+                    similarity[row, cols] = scores
         return similarity
+
+    def _fct_similarity(self, model: CompressiveAppearance | None, integral: np.ndarray | None,
+                        boxes_tlwh: np.ndarray) -> np.ndarray | None:
+        """(N,) FCT log-likelihood ratio per feature squashed to (0, 1); None without a trained model."""
+        if integral is None or model is None or not model.classifier.trained:
+            return None
+        return _logistic(4.0 * model.score(integral, boxes_tlwh) / self.config.fct.num_features)
 
     def _match(self, track_indices: list[int], detections: Detections, detection_indices: np.ndarray,
                min_iou: float, fuse_score: bool = False, integral: np.ndarray | None = None
@@ -462,11 +470,8 @@ class Tracker:
 
     def _recall(self, box: np.ndarray, histogram: np.ndarray | None, integral: np.ndarray | None) -> int | None:
         def fct_similarity(entry: MemoryEntry):
-            model = entry.appearance
-            if integral is None or model is None or not model.classifier.trained:
-                return None
-            per_feature = float(model.score(integral, box[None])[0]) / self.config.fct.num_features
-            return float(_logistic(4.0 * per_feature))
+            scores = self._fct_similarity(entry.appearance, integral, box[None])
+            return None if scores is None else float(scores[0])
 
         # Lost tracks still in the tracker count too: taking one over ends it.
         recalled = self.memory.recall(box, histogram, self.frame_count, fct_similarity)
