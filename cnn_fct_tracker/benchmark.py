@@ -36,9 +36,23 @@ REPO = Path(__file__).resolve().parent.parent
 MOT17 = ("MOT17-02-FRCNN", "MOT17-04-FRCNN", "MOT17-05-FRCNN", "MOT17-09-FRCNN", "MOT17-11-FRCNN")
 MOT15 = ("PETS09-S2L1", "TUD-Stadtmitte")
 PEERS = ("boxmot_bytetrack", "boxmot_ocsort", "trackers_sort", "trackers_bytetrack", "trackers_ocsort")
+FULL = {"use_fct": True, "use_pso": True, "use_memory": True, "use_cnn": True}
 ABLATION = {"skeleton": {}, "+fct": {"use_fct": True}, "+fct+pso": {"use_fct": True, "use_pso": True},
-            "+fct+pso+memory": {"use_fct": True, "use_pso": True, "use_memory": True}}
+            "+fct+pso+memory": {"use_fct": True, "use_pso": True, "use_memory": True},
+            "+cnn": {"use_cnn": True},
+            "+cnn, literal crop pair (momentum 0)": {"use_cnn": True, "embedding.momentum": 0.0},
+            "full (+fct+pso+memory+cnn)": FULL,
+            "full, CNN on every detection": {**FULL, "embedding.refresh_interval": 1}}
+MOTION_ONLY = {"use_fct": False, "use_pso": False, "use_memory": False, "use_cnn": False}
+NEEDS_CNN = {name for name, overrides in ABLATION.items() if overrides.get("use_cnn")}
 TABLE_METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW", "FP", "FN")
+
+
+def with_overrides(config: TrackerConfig, overrides: dict) -> TrackerConfig:
+    """``config`` with flat (dotted) overrides applied, e.g. ``{"embedding.momentum": 0.0}``."""
+    values = config_io.flatten(config)
+    values.update(overrides)
+    return config_io.build(TrackerConfig, values)
 
 
 def machine() -> dict:
@@ -146,7 +160,7 @@ def detections_only(shared: Path, out: Path, config: TrackerConfig, bench_python
         sequence = MotSequence(seq_dir)
         n = sequence.info.length if frames is None else min(frames, sequence.info.length)
         eval_dirs.append(seq_dir if n == sequence.info.length else _truncated_gt(sequence, n, out / "mot17" / "gt"))
-        ours = run_ours(sequence, dataclasses.replace(config, use_fct=False, use_pso=False, use_memory=False),
+        ours = run_ours(sequence, dataclasses.replace(config, **MOTION_ONLY),
                         results["cnn_fct (ours)"] / f"{sequence.name}.txt", n)
         timings["cnn_fct (ours)"].append(ours["tracker_ms_median"])
         if bench_python is not None:
@@ -163,8 +177,15 @@ def detections_only(shared: Path, out: Path, config: TrackerConfig, bench_python
 
 
 def image_pipeline(shared: Path, out: Path, config: TrackerConfig, bench_python: Path | None,
-                   frames: int | None, yolox: Path | None) -> tuple[str, dict]:
-    """PETS09-S2L1 and TUD-Stadtmitte with images: public and YOLOX detections, peers and ablation."""
+                   frames: int | None, yolox: Path | None, reid: Path | None,
+                   cnn_svm: Path | None = None) -> tuple[str, dict]:
+    """PETS09-S2L1 and TUD-Stadtmitte with images: public and YOLOX detections, peers and ablation.
+
+    The CNN variants use the re-ID network ``reid`` (left out without it); the detector-CNN
+    variant uses the features of the ``cnn_svm`` model.
+    """
+    if reid is not None:
+        config = with_overrides(config, {"embedding.backend": "onnx", "embedding.model_path": str(reid)})
     text, data = "", {}
     for name in MOT15:
         seq_dir = shared / "data" / "mot15" / "train" / name
@@ -179,11 +200,17 @@ def image_pipeline(shared: Path, out: Path, config: TrackerConfig, bench_python:
         for source, det_path in sources.items():
             results, timings = {}, {}
             view = _DetFileSequence(seq_dir, det_path)
-            for variant, overrides in ABLATION.items():
+            variants = dict(ABLATION)
+            if cnn_svm is not None:
+                variants["+cnn, detector CNN features"] = {"use_cnn": True, "embedding.backend": "cnn_svm",
+                                                           "embedding.model_path": str(cnn_svm)}
+            for variant, overrides in variants.items():
+                if variant in NEEDS_CNN and reid is None:
+                    continue
                 label = f"cnn_fct {variant}"
-                folder = out / name / source / variant.replace("+", "plus_")
+                folder = out / name / source / _folder_name(variant)
                 results[label] = folder
-                timings[label] = run_ours(view, dataclasses.replace(config, **overrides),
+                timings[label] = run_ours(view, with_overrides(config, overrides),
                                           folder / f"{name}.txt", n)["tracker_ms_median"]
             if bench_python is not None:
                 for peer, ms in run_peers(bench_python, seq_dir, out / name / source / "peers", det_path, n).items():
@@ -202,9 +229,27 @@ def image_pipeline(shared: Path, out: Path, config: TrackerConfig, bench_python:
     return text, data
 
 
-def detector_quality(shared: Path, frames: int | None, yolox: Path | None, darknet: Path | None) -> tuple[str, dict]:
+def _folder_name(variant: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in variant.replace("+", "plus_")).strip("_")
+
+
+def train_cnn_svm(out: Path) -> tuple[Path, dict]:
+    """The CNN+SVM detector trained as ``cnn-fct train-detector`` does by default (synthetic scenes)."""
+    from .core.cnn_svm import train_on_sequences
+    from .core.synth import SynthConfig, generate
+
+    sequences = [MotSequence(generate(SynthConfig(name=f"TRAIN-{k}", seed=100 + k, num_frames=80), out / "data"))
+                 for k in range(2)]
+    report = train_on_sequences(sequences, out / "cnn_svm.npz")
+    return Path(report["model"]), report
+
+
+def detector_quality(shared: Path, frames: int | None, yolox: Path | None, darknet: Path | None,
+                     cnn_svm: Path | None = None) -> tuple[str, dict]:
     """Precision, recall, F1 (score >= 0.3) and AP@0.5 of every backend, with ms per frame."""
     backends = {"hog": DetectorConfig(backend="hog"), "regions": DetectorConfig(backend="regions")}
+    if cnn_svm is not None:
+        backends["cnn_svm (trained on synthetic)"] = DetectorConfig(backend="cnn_svm", model_path=str(cnn_svm))
     if yolox is not None:
         backends["onnx (yolox_nano)"] = DetectorConfig(backend="onnx", model_path=str(yolox))
     if darknet is not None:
@@ -227,13 +272,16 @@ def detector_quality(shared: Path, frames: int | None, yolox: Path | None, darkn
             except ModelLoadError as error:
                 LOGGER.warning("%s skipped: %s", label, error)
                 continue
-            segmenter = Segmenter() if config.backend == "regions" else None
+            segmenter = Segmenter() if config.backend in ("regions", "cnn_svm") else None
             rows, ms = [], []
             for k, image in sequence.frames(1, n):
                 start = time.perf_counter()
-                if segmenter is not None:
+                if config.backend == "regions":
                     from .core.pipeline import segment_and_detect
                     d = segment_and_detect(segmenter, detector, image)
+                elif segmenter is not None:  # cnn_svm: windows around the proposals, a grid where there are none
+                    proposals = segmenter.process(image).boxes_tlwh
+                    d = detector.detect(image, proposals if len(proposals) else None)
                 else:
                     d = detector.detect(image)
                 ms.append((time.perf_counter() - start) * 1e3)
@@ -246,14 +294,14 @@ def detector_quality(shared: Path, frames: int | None, yolox: Path | None, darkn
     return "#### Detector quality (IoU 0.5; P/R/F1 at score >= 0.3)\n\n" + "\n".join(lines) + "\n", data
 
 
-def speed(config: TrackerConfig, repeats: int = 200) -> tuple[str, dict]:
+def speed(config: TrackerConfig, reid: Path | None = None, repeats: int = 200) -> tuple[str, dict]:
     """Median ms per frame: association + Kalman with 50 objects; the full tracker with 20 at 640x480."""
     from .core.synth import SynthConfig, generate
     import tempfile
 
     rng = np.random.default_rng(0)
     starts = rng.uniform(0, 1800, size=(50, 2))
-    tracker = Tracker(dataclasses.replace(config, use_fct=False, use_pso=False, use_memory=False))
+    tracker = Tracker(dataclasses.replace(config, **MOTION_ONLY))
     ms = []
     for t in range(repeats):
         boxes = np.concatenate([starts + t * 2.0, np.full((50, 2), [40.0, 100.0])], axis=1)
@@ -266,8 +314,12 @@ def speed(config: TrackerConfig, repeats: int = 200) -> tuple[str, dict]:
         root = generate(SynthConfig(name="SPEED", num_frames=150, num_walkers=26, scenarios=()), work)
         sequence = MotSequence(root)
         full = {}
-        for variant in ("+fct", "+fct+pso+memory"):
-            run = track_sequence(sequence, dataclasses.replace(config, **ABLATION[variant]))
+        variants = ["+fct", "+fct+pso+memory"]
+        if reid is not None:
+            config = with_overrides(config, {"embedding.backend": "onnx", "embedding.model_path": str(reid)})
+            variants += ["full (+fct+pso+memory+cnn)", "full, CNN on every detection"]
+        for variant in variants:
+            run = track_sequence(sequence, with_overrides(config, ABLATION[variant]))
             counts = np.array([len(o) for _, o in run.rows])
             busy = counts >= 15  # the frames with 15+ people on screen
             full[variant] = float(np.median(run.tracker_ms[busy])) if busy.any() else float("nan")
@@ -317,11 +369,17 @@ def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: Tr
     models = shared / "models"
     yolox = models / "yolox_nano.onnx" if (models / "yolox_nano.onnx").is_file() else None
     darknet = models / "yolo-fastest-1.1_body.cfg" if (models / "yolo-fastest-1.1_body.cfg").is_file() else None
+    reid = models / "osnet_x0_25_msmt17.onnx" if (models / "osnet_x0_25_msmt17.onnx").is_file() else None
     started = time.time()
+    cnn_svm, training = train_cnn_svm(out / "cnn_svm")
     parts = [detections_only(shared, out, config, bench_python, frames),
-             image_pipeline(shared, out, config, bench_python, image_frames, yolox),
-             detector_quality(shared, image_frames, yolox, darknet),
-             speed(config), pso_fitness_plot(out)]
+             image_pipeline(shared, out, config, bench_python, image_frames, yolox, reid, cnn_svm),
+             detector_quality(shared, image_frames, yolox, darknet, cnn_svm),
+             speed(config, reid), pso_fitness_plot(out)]
+    parts[2] = (parts[2][0] + "\nThe cnn_svm model: `cnn-fct train-detector` defaults (two synthetic scenes, 80 frames "
+                f"each); on its held-out synthetic frames precision {training.get('precision')}, recall "
+                f"{training.get('recall')}, AP@0.5 {training.get('average_precision')}.\n",
+                {**parts[2][1], "cnn_svm_training": training})
     header = (f"# cnn_fct_tracker benchmark\n\nCommand: `{command}`\n\nMachine: {json.dumps(machine())}\n\n"
               f"Tracker parameters: {json.dumps(config_io.flatten(config))}\n\n"
               f"Peers: {'run with their documented defaults' if bench_python else 'not run (no bench environment)'}"

@@ -39,23 +39,24 @@ def _stage_config(args: argparse.Namespace, config_type: type, node_name: str, o
     return config_io.build(config_type, values)
 
 
-COMPONENTS = ("kalman", "fct", "pso", "memory")
+COMPONENTS = ("kalman", "fct", "cnn", "pso", "memory")
 
 
 def components_overrides(components: str | None) -> list[str]:
-    """``kalman,fct,pso,memory`` as tracker parameter overrides (kalman is always on)."""
+    """``kalman,fct,cnn,pso,memory`` as tracker parameter overrides (kalman is always on)."""
     if components is None:
         return []
     chosen = {c.strip() for c in components.split(",") if c.strip()}
     unknown = chosen - set(COMPONENTS)
     if unknown:
         raise ValueError(f"--components: unknown {sorted(unknown)}; choose from {','.join(COMPONENTS)}")
-    return [f"use_{name}={name in chosen}" for name in ("fct", "pso", "memory")]
+    return [f"use_{name}={name in chosen}" for name in ("fct", "cnn", "pso", "memory")]
 
 
 def _tracker_config(args: argparse.Namespace) -> TrackerConfig:
+    reid = [f"embedding.model_path={args.reid_model}"] if getattr(args, "reid_model", None) else []
     return _stage_config(args, TrackerConfig, "tracker_node",
-                         components_overrides(getattr(args, "components", None)) + (args.set or []))
+                         components_overrides(getattr(args, "components", None)) + reid + (args.set or []))
 
 
 def _detector_config(args: argparse.Namespace) -> DetectorConfig:
@@ -69,7 +70,10 @@ def _add_tracker_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", action="append", metavar="NAME=VALUE",
                         help="override one tracker parameter, e.g. --set max_age=60 (repeatable)")
     parser.add_argument("--components", default=None,
-                        help="comma list of kalman,fct,pso,memory (default: as configured; kalman only)")
+                        help="comma list of kalman,fct,cnn,pso,memory (default: as configured; kalman only)")
+    parser.add_argument("--reid-model", default=None,
+                        help="appearance model for the cnn component: a re-ID .onnx (e.g. OSNet) or a "
+                             "train-detector .npz with --set embedding.backend=cnn_svm")
     parser.add_argument("--detector", default="public", choices=BACKENDS,
                         help="detection backend (default: public, the sequence's det/det.txt)")
     parser.add_argument("--model", default=None, help="model file for the onnx and darknet backends")
@@ -260,44 +264,12 @@ def cmd_params(args: argparse.Namespace) -> int:
 def cmd_train_detector(args: argparse.Namespace) -> int:
     """Train the CNN + SVM detector on MOTChallenge sequences; report held-out quality."""
     from .core import cnn_svm
-    from .core.detection_metrics import detection_quality
 
     sequences = [MotSequence(p) for p in args.sequences] if args.sequences else \
         [MotSequence(generate(SynthConfig(name=f"TRAIN-{k}", seed=100 + k, num_frames=80), args.work_dir))
          for k in range(2)]
-    rng = np.random.default_rng(args.seed)
-    train_samples, held_out = [], []
-    for sequence in sequences:
-        gt = sequence.ground_truth()
-        frames = min(sequence.available_frames(), args.frames_per_sequence)
-        if frames == 0:
-            raise ValueError(f"{sequence.root}: no images to train on")
-        split = int(round(frames * (1 - args.holdout)))
-        for k, image in sequence.frames(1, frames):
-            rows = (gt.frames == k) & gt.consider & (gt.visibility >= 0.5)
-            rows &= (gt.class_ids == 1) | (gt.class_ids == -1)
-            boxes = gt.boxes_tlwh[rows]
-            if k <= split:
-                positives, negatives = cnn_svm.training_windows(image, boxes, rng)
-                train_samples.append((image, positives, negatives))
-            else:
-                held_out.append((sequence, k, image, boxes))
-    model = cnn_svm.train(train_samples, epochs=args.epochs, seed=args.seed)
-    path = model.save(args.out)
-    detector = cnn_svm.CnnSvmDetector(DetectorConfig(backend="cnn_svm", model_path=str(path)))
-    from .core.segmentation import Segmenter
-    segmenters = {}
-    rows = []
-    for sequence, k, image, boxes in held_out:
-        proposals = segmenters.setdefault(sequence.name, Segmenter()).process(image).boxes_tlwh
-        d = detector.detect(image, proposals if len(proposals) else None)
-        rows.append((d.boxes_tlwh, d.scores, boxes))
-    quality = detection_quality(rows) if rows else None
-    report = {"model": str(path), "training_windows": model.metadata["samples"],
-              "held_out_frames": len(rows)}
-    if quality is not None:
-        report.update(precision=round(quality.precision, 4), recall=round(quality.recall, 4),
-                      f1=round(quality.f1, 4), average_precision=round(quality.average_precision, 4))
+    report = cnn_svm.train_on_sequences(sequences, args.out, frames_per_sequence=args.frames_per_sequence,
+                                        holdout=args.holdout, epochs=args.epochs, seed=args.seed)
     print(json.dumps(report, indent=2))
     return 0
 

@@ -39,6 +39,7 @@ tracker_node:
     use_fct: false
     use_pso: false
     use_memory: false
+    use_cnn: false
     appearance_weight: 0.0
     max_coast_frames: 5
     min_recovery_score: 0.1
@@ -77,3 +78,14 @@ tracker_node:
       max_speed: 0.15
       position_margin: 1.0
       max_scale_change: 1.6
+    embedding:
+      backend: onnx
+      model_path: ''
+      threads: 2
+      momentum: 0.9
+      max_distance: 0.4
+      weight: 0.7
+      gate_threshold: .inf
+      refresh_interval: 5
+      max_batch: 32
+      clean_iou: 0.3

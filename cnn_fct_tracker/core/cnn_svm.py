@@ -248,6 +248,57 @@ def train(samples: list[tuple[np.ndarray, np.ndarray, np.ndarray]], epochs: int 
                         "epochs": epochs, "seed": seed})
 
 
+def train_on_sequences(sequences: list, out: os.PathLike | str, frames_per_sequence: int = 80,
+                       holdout: float = 0.25, epochs: int = 4, seed: int = 0) -> dict:
+    """Train on MOTChallenge sequences (gt boxes as positives, mined background as negatives), write
+    the model to ``out`` and report its precision/recall/F1/AP on the held-out last frames.
+
+    Parameters
+    ----------
+    sequences : list of MotSequence, with images
+    out : path of the ``.npz`` model written
+    frames_per_sequence : first frames used of each sequence
+    holdout : fraction of those frames (the last ones) kept for evaluation, in [0, 1)
+    """
+    from .detection_metrics import detection_quality
+    from .detectors import DetectorConfig
+    from .segmentation import Segmenter
+
+    if not 0.0 <= holdout < 1.0:
+        raise ValueError(f"train_on_sequences: holdout must lie in [0, 1), got {holdout!r}")
+    rng = np.random.default_rng(seed)
+    train_samples, held_out = [], []
+    for sequence in sequences:
+        gt = sequence.ground_truth()
+        frames = min(sequence.available_frames(), frames_per_sequence)
+        if frames == 0:
+            raise ValueError(f"{sequence.root}: no images to train on")
+        split = int(round(frames * (1 - holdout)))
+        for k, image in sequence.frames(1, frames):
+            rows = (gt.frames == k) & gt.consider & (gt.visibility >= 0.5)
+            rows &= (gt.class_ids == 1) | (gt.class_ids == -1)
+            boxes = gt.boxes_tlwh[rows]
+            if k <= split:
+                positives, negatives = training_windows(image, boxes, rng)
+                train_samples.append((image, positives, negatives))
+            else:
+                held_out.append((sequence, k, image, boxes))
+    model = train(train_samples, epochs=epochs, seed=seed)
+    path = model.save(out)
+    detector = CnnSvmDetector(DetectorConfig(backend="cnn_svm", model_path=str(path)))
+    segmenters, rows = {}, []
+    for sequence, k, image, boxes in held_out:
+        proposals = segmenters.setdefault(sequence.name, Segmenter()).process(image).boxes_tlwh
+        d = detector.detect(image, proposals if len(proposals) else None)
+        rows.append((d.boxes_tlwh, d.scores, boxes))
+    report = {"model": str(path), "training_windows": model.metadata["samples"], "held_out_frames": len(rows)}
+    if rows:
+        quality = detection_quality(rows)
+        report.update(precision=round(quality.precision, 4), recall=round(quality.recall, 4),
+                      f1=round(quality.f1, 4), average_precision=round(quality.average_precision, 4))
+    return report
+
+
 class CnnSvmDetector:
     """The ``cnn_svm`` backend: candidate windows -> CNN features -> SVM -> Platt score -> NMS."""
 

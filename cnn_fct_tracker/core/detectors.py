@@ -131,7 +131,7 @@ def _letterbox(image_bgr: np.ndarray, size: int) -> tuple[np.ndarray, float]:
     return canvas, ratio
 
 
-def _readable_model(path: str, suffixes: tuple[str, ...]) -> Path:
+def readable_model(path: str, suffixes: tuple[str, ...]) -> Path:
     model = Path(path)
     if not model.is_file():
         raise ModelLoadError(f"model file not found: {model}")
@@ -142,22 +142,27 @@ def _readable_model(path: str, suffixes: tuple[str, ...]) -> Path:
     return model
 
 
+def open_onnx_session(model: Path, threads: int):
+    """An onnxruntime CPU session for ``model``; :class:`ModelLoadError` naming the file if it is not ONNX."""
+    import onnxruntime  # imported lazily: only the ONNX backends need it
+
+    options = onnxruntime.SessionOptions()
+    options.intra_op_num_threads = threads
+    options.inter_op_num_threads = 1
+    options.log_severity_level = 3
+    try:
+        return onnxruntime.InferenceSession(str(model), options, providers=["CPUExecutionProvider"])
+    except Exception as error:  # onnxruntime raises its own exception types for bad files
+        raise ModelLoadError(f"model file {model} is not a loadable ONNX model: {error}") from error
+
+
 class YoloxOnnxDetector:
     """YOLOX (COCO-80, person = class 0) through onnxruntime: letterbox, grid decode, NMS."""
 
     def __init__(self, config: DetectorConfig) -> None:
-        import onnxruntime
-
         self.config = config
-        model = _readable_model(config.model_path, (".onnx",))
-        options = onnxruntime.SessionOptions()
-        options.intra_op_num_threads = config.threads
-        options.inter_op_num_threads = 1
-        options.log_severity_level = 3
-        try:
-            self.session = onnxruntime.InferenceSession(str(model), options, providers=["CPUExecutionProvider"])
-        except Exception as error:  # onnxruntime raises its own exception types for bad files
-            raise ModelLoadError(f"model file {model} is not a loadable ONNX model: {error}") from error
+        model = readable_model(config.model_path, (".onnx",))
+        self.session = open_onnx_session(model, config.threads)
         self.input_name = self.session.get_inputs()[0].name
         shape = self.session.get_inputs()[0].shape
         if isinstance(shape[2], int) and shape[2] != config.input_size:
@@ -199,7 +204,7 @@ class DarknetDetector:
 
     def __init__(self, config: DetectorConfig) -> None:
         self.config = config
-        cfg = _readable_model(config.model_path, (".cfg",))
+        cfg = readable_model(config.model_path, (".cfg",))
         weights = cfg.with_suffix(".weights")
         if not weights.is_file():
             raise ModelLoadError(f"weights file not found beside {cfg}: {weights}")

@@ -86,6 +86,7 @@ class MemoryEntry:
     histogram: np.ndarray | None
     last_frame: int
     appearance: Any = None
+    embedding: np.ndarray | None = None
 
 
 class IdentityMemory:
@@ -120,7 +121,8 @@ class IdentityMemory:
         histogram : its colour histogram (None: no appearance, nothing is recalled)
         frame : the current frame number
         appearance_score : callable(entry) -> similarity in [0, 1] or None, optional
-            A stronger appearance cue (e.g. the entry's FCT model); averaged with the histogram.
+            Stronger appearance cues (the entry's FCT model, its CNN feature); averaged with the
+            histogram. A negative value vetoes the entry.
         """
         if histogram is None:
             return None
@@ -143,6 +145,8 @@ class IdentityMemory:
             similarity = histogram_similarity(histogram, entry.histogram)
             if appearance_score is not None:
                 extra = appearance_score(entry)
+                if extra is not None and extra < 0:
+                    continue
                 if extra is not None:
                     similarity = 0.5 * (similarity + extra)
             if similarity > best_similarity:

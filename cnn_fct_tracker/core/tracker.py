@@ -18,6 +18,7 @@ import numpy as np
 from .association import linear_assignment
 from .boxes import iou_matrix, tlwh_to_xyah, tlwh_to_xyxy, xyah_to_tlwh
 from .detections import Detections, TrackOutputs
+from .embedding import Embedder, EmbeddingConfig, cosine_distance, create_embedder, normalise_rows
 from .fct import CompressiveAppearance, FctConfig, integral_image
 from .kalman import KalmanConfig, KalmanFilter
 from .memory import IdentityMemory, MemoryConfig, MemoryEntry, colour_histogram
@@ -95,8 +96,12 @@ class TrackerConfig:
     use_pso : bool
         Refine the held box with Particle Swarm Optimisation instead of FCT's fine grid search.
     use_memory : bool
-        Identity memory: a new track that looks like a lost one (colour histogram, FCT model)
-        and is where it could be gets the lost one's ID (needs images).
+        Identity memory: a new track that looks like a lost one (colour histogram, FCT model,
+        CNN feature) and is where it could be gets the lost one's ID (needs images).
+    use_cnn : bool
+        CNN appearance on crop pairs: the cosine distance between a track's feature and each
+        confident detection's enters the first matching stage and the identity memory
+        (needs images and ``embedding.model_path``).
     appearance_weight : float
         Weight of the FCT appearance cost against the IoU cost in the first stage, in [0, 1].
         Off by default: on the synthetic scene it cost 7.8 HOTA, on PETS/TUD it moved HOTA by
@@ -115,6 +120,8 @@ class TrackerConfig:
         Swarm parameters.
     memory : MemoryConfig
         Identity memory parameters.
+    embedding : EmbeddingConfig
+        CNN appearance parameters.
     """
 
     high_score_threshold: float = 0.6
@@ -132,6 +139,7 @@ class TrackerConfig:
     use_fct: bool = False
     use_pso: bool = False
     use_memory: bool = False
+    use_cnn: bool = False
     appearance_weight: float = 0.0
     max_coast_frames: int = 5
     min_recovery_score: float = 0.1
@@ -140,6 +148,7 @@ class TrackerConfig:
     fct: FctConfig = field(default_factory=FctConfig)
     pso: PsoConfig = field(default_factory=PsoConfig)
     memory: MemoryConfig = field(default_factory=MemoryConfig)
+    embedding: EmbeddingConfig = field(default_factory=EmbeddingConfig)
 
     def __post_init__(self) -> None:
         for name in ("high_score_threshold", "low_score_threshold", "new_track_score_threshold"):
@@ -193,6 +202,8 @@ class Track:
     held_box: np.ndarray | None = None
     appearance: CompressiveAppearance | None = None
     histogram: np.ndarray | None = None
+    embedding: np.ndarray | None = None
+    embedded_frame: int = 0
 
     @property
     def box_tlwh(self) -> np.ndarray:
@@ -208,10 +219,20 @@ class Tracker:
     config : TrackerConfig, optional
     id_counter : callable returning int, optional
         Source of new track IDs; a fresh :class:`IdCounter` starting at 1 by default.
+    embedder : Embedder, optional
+        The CNN appearance model for ``use_cnn``; built from ``config.embedding`` when not given.
+
+    Raises
+    ------
+    ModelLoadError
+        ``use_cnn`` is set, no embedder is given and ``config.embedding`` names no usable model.
     """
 
-    def __init__(self, config: TrackerConfig | None = None, id_counter: IdCounter | None = None) -> None:
+    def __init__(self, config: TrackerConfig | None = None, id_counter: IdCounter | None = None,
+                 embedder: Embedder | None = None) -> None:
         self.config = config or TrackerConfig()
+        self.embedder = embedder if embedder is not None or not self.config.use_cnn \
+            else create_embedder(self.config.embedding)
         self.kalman = KalmanFilter(self.config.kalman)
         self.id_counter = id_counter if id_counter is not None else IdCounter()
         self.memory = IdentityMemory(self.config.memory)
@@ -219,9 +240,15 @@ class Tracker:
         self.frame_count = 0
         self.pso_history: list[np.ndarray] = []  # fitness per iteration of recent swarms (bounded)
         self.stats = {"recovered": 0, "recalled": 0}
+        self._features: dict[int, np.ndarray] | None = None  # this frame's CNN features, by detection index
 
     def reconfigure(self, config: TrackerConfig) -> None:
-        """Apply new parameters at run time; tracks and IDs are kept."""
+        """Apply new parameters at run time; tracks and IDs are kept.
+
+        The CNN model is (re)loaded first, so a bad ``embedding`` leaves the tracker as it was.
+        """
+        if config.use_cnn and (self.embedder is None or config.embedding != self.config.embedding):
+            self.embedder = create_embedder(config.embedding)
         self.config = config
         self.kalman = KalmanFilter(config.kalman)
         self.memory.config = config.memory
@@ -264,8 +291,12 @@ class Tracker:
         high = np.flatnonzero(detections.scores >= cfg.high_score_threshold)
         low = np.flatnonzero((detections.scores >= cfg.low_score_threshold)
                              & (detections.scores < cfg.high_score_threshold))
-
         active = [i for i, t in enumerate(self.tracks) if t.state in (TrackState.CONFIRMED, TrackState.LOST)]
+        # CNN features of the confident detections only (they are the ones matched on appearance and
+        # the only ones that start tracks), and of those only where the feature can change something.
+        self._features = None
+        if cfg.use_cnn and image is not None and self.embedder is not None:
+            self._features = self._embed(image, detections, self._worth_embedding(detections, high, active))
         tentative = [i for i, t in enumerate(self.tracks) if t.state == TrackState.TENTATIVE]
 
         # Stage 1: confident detections vs confirmed and lost tracks (IoU, plus appearance).
@@ -361,17 +392,91 @@ class Tracker:
             weight = self.config.appearance_weight
             appearance = self._appearance_similarity(tracks, detection_boxes, integral, iou >= min_iou)
             cost = (1.0 - weight) * cost + weight * (1.0 - appearance)
+        gate_threshold = np.full(cost.shape, self.config.gate_threshold)
+        if fuse_score and self._features is not None:
+            cost, compared = self._embedding_cost(tracks, detection_indices, cost)
+            gate_threshold[compared] = self.config.embedding.gate_threshold
         cost[iou < min_iou] = np.inf
-        if np.isfinite(self.config.gate_threshold):
-            pair_rows, pair_cols = np.nonzero(np.isfinite(cost))
+        if np.isfinite(gate_threshold).any():
+            pair_rows, pair_cols = np.nonzero(np.isfinite(cost) & np.isfinite(gate_threshold))
             gate = self.kalman.gating_distance_pairs(self._means[rows], self._covariances[rows],
                                                      tlwh_to_xyah(detection_boxes), pair_rows, pair_cols)
-            far = gate > self.config.gate_threshold
+            far = gate > gate_threshold[pair_rows, pair_cols]
             cost[pair_rows[far], pair_cols[far]] = np.inf
         matches = linear_assignment(cost, max_cost=1.0)
         pairs = [(track_indices[r], int(detection_indices[c])) for r, c in matches.pairs]
         left_tracks = [track_indices[r] for r in matches.unmatched_tracks]
         return pairs, left_tracks, detection_indices[matches.unmatched_detections]
+
+    def _worth_embedding(self, detections: Detections, high: np.ndarray, active: list[int]) -> np.ndarray:
+        """The confident detections whose CNN feature is needed this frame.
+
+        A detection that overlaps exactly one confirmed track, which overlaps no other detection and
+        refreshed its feature less than ``embedding.refresh_interval`` frames ago, is an unambiguous
+        pair: IoU alone decides it, and the network is not run on it. Every other one (no track: a
+        possible new track; several; a lost track) is embedded.
+        """
+        if not active or len(high) == 0:
+            return high
+        interval = self.config.embedding.refresh_interval
+        overlaps = iou_matrix(tlwh_to_xyxy(xyah_to_tlwh(self._means[active, :4])),
+                              tlwh_to_xyxy(detections.boxes_tlwh[high])) >= self.config.first_match_iou
+        tracks = [self.tracks[i] for i in active]
+        stale = np.array([t.embedding is None or t.state != TrackState.CONFIRMED
+                          or self.frame_count - t.embedded_frame >= interval for t in tracks])
+        ambiguous_track = stale | (overlaps.sum(axis=1) > 1)
+        needed = (overlaps.sum(axis=0) != 1) | (overlaps & ambiguous_track[:, None]).any(axis=0)
+        return high[needed]
+
+    def _embed(self, image: np.ndarray, detections: Detections, indices: np.ndarray) -> dict[int, np.ndarray]:
+        """Unit CNN feature of each detection in ``indices``, by detection index."""
+        if len(indices) == 0:
+            return {}
+        features = self.embedder.embed(image, detections.boxes_tlwh[indices])
+        return {int(d): f for d, f in zip(indices, features)}
+
+    def _embedding_cost(self, tracks: list[Track], detection_indices: np.ndarray,
+                        cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``cost`` mixed with the cosine distance where both sides have a feature, and the (T, D) mask
+        of pairs whose track has one (they take ``embedding.gate_threshold``); pairs farther apart
+        than ``embedding.max_distance`` are forbidden."""
+        cfg = self.config.embedding
+        compared = np.zeros(cost.shape, dtype=bool)
+        rows = [r for r, t in enumerate(tracks) if t.embedding is not None]
+        cols = [c for c, d in enumerate(detection_indices) if int(d) in self._features]
+        # A track with a feature is judged by appearance wherever that is ambiguous; the pairs
+        # left without a detection feature are unambiguous (see _worth_embedding) and get the same gate.
+        compared[rows] = True
+        if not rows or not cols:
+            return cost, compared
+        distance = cosine_distance(np.stack([tracks[r].embedding for r in rows]),
+                                   np.stack([self._features[int(detection_indices[c])] for c in cols]))
+        block = cost[np.ix_(rows, cols)]
+        block = (1.0 - cfg.weight) * block + cfg.weight * np.minimum(distance, 1.0)
+        block[distance > cfg.max_distance] = np.inf
+        cost = cost.copy()
+        cost[np.ix_(rows, cols)] = block
+        return cost, compared
+
+    def _learn_embedding(self, tracks: list[Track], detections: Detections, detection_indices: np.ndarray) -> None:
+        """Blend each matched detection's feature into its track, unless the crop shows two people."""
+        if self._features is None:
+            return
+        cfg = self.config.embedding
+        overlap = iou_matrix(tlwh_to_xyxy(detections.boxes_tlwh[detection_indices]),
+                             tlwh_to_xyxy(detections.boxes_tlwh))
+        overlap[np.arange(len(detection_indices)), detection_indices] = 0.0
+        crowded = overlap.max(axis=1) > cfg.clean_iou if overlap.shape[1] else np.zeros(len(detection_indices), bool)
+        for track, d, skip in zip(tracks, detection_indices, crowded):
+            feature = self._features.get(int(d))
+            if feature is None or skip:
+                continue
+            track.embedded_frame = self.frame_count
+            if track.embedding is None:
+                track.embedding = feature
+            else:
+                track.embedding = normalise_rows(
+                    (cfg.momentum * track.embedding + (1.0 - cfg.momentum) * feature)[None])[0]
 
     def _kalman_update(self, tracks: list[Track], boxes_tlwh: np.ndarray) -> None:
         means = np.stack([t.mean for t in tracks])
@@ -389,6 +494,7 @@ class Tracker:
         detection_indices = np.array([p[1] for p in pairs])
         boxes = detections.boxes_tlwh[detection_indices]
         self._kalman_update(tracks, boxes)
+        self._learn_embedding(tracks, detections, detection_indices)
         for track, box, d in zip(tracks, boxes, detection_indices):
             track.detection_box = box
             track.score = float(detections.scores[d])
@@ -466,12 +572,24 @@ class Tracker:
     def _remember(self, track: Track) -> None:
         self.memory.remember(MemoryEntry(track_id=track.track_id, box_tlwh=track.box_tlwh,
                                          velocity_xy=track.mean[4:6].copy(), histogram=track.histogram,
-                                         last_frame=self.frame_count - 1, appearance=track.appearance))
+                                         last_frame=self.frame_count - 1, appearance=track.appearance,
+                                         embedding=track.embedding))
 
-    def _recall(self, box: np.ndarray, histogram: np.ndarray | None, integral: np.ndarray | None) -> int | None:
+    def _recall(self, box: np.ndarray, histogram: np.ndarray | None, integral: np.ndarray | None,
+                feature: np.ndarray | None = None) -> int | None:
+        max_distance = self.config.embedding.max_distance
+
         def fct_similarity(entry: MemoryEntry):
+            cues = []
             scores = self._fct_similarity(entry.appearance, integral, box[None])
-            return None if scores is None else float(scores[0])
+            if scores is not None:
+                cues.append(float(scores[0]))
+            if feature is not None and entry.embedding is not None:
+                distance = float(cosine_distance(entry.embedding[None], feature[None])[0, 0])
+                if distance > max_distance:
+                    return -1.0  # a different person by the CNN: veto
+                cues.append(1.0 - min(distance, 1.0))
+            return float(np.mean(cues)) if cues else None
 
         # Lost tracks still in the tracker count too: taking one over ends it.
         recalled = self.memory.recall(box, histogram, self.frame_count, fct_similarity)
@@ -493,11 +611,13 @@ class Tracker:
         for mean, covariance, d in zip(means, covariances, index):
             box = detections.boxes_tlwh[d]
             histogram = colour_histogram(image, box) if self.config.use_memory and image is not None else None
-            recalled = self._recall(box, histogram, integral) if self.config.use_memory else None
+            feature = self._features.get(int(d)) if self._features is not None else None
+            recalled = self._recall(box, histogram, integral, feature) if self.config.use_memory else None
             track = Track(track_id=int(recalled) if recalled is not None else int(self.id_counter()), mean=mean,
                           covariance=covariance, score=float(detections.scores[d]),
                           class_id=int(detections.class_ids[d]),
-                          state=TrackState.CONFIRMED if recalled is not None else state, histogram=histogram)
+                          state=TrackState.CONFIRMED if recalled is not None else state, histogram=histogram,
+                          embedding=feature, embedded_frame=self.frame_count)
             self._learn_appearance(track, box, None, integral)
             self.tracks.append(track)
 

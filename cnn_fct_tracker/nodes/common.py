@@ -46,7 +46,8 @@ class ConfigParameters:
     prefix : str
         Parameter name prefix (``"tracker."``); empty for none.
     on_change : callable(new_config), optional
-        Called after a change was accepted.
+        Called with a validated change before it is accepted; raising ``ValueError`` or
+        ``RuntimeError`` refuses the change with that reason.
     """
 
     def __init__(self, node: Node, config_type: type, prefix: str = "",
@@ -78,9 +79,12 @@ class ConfigParameters:
             new_config = self._build(values)
         except (ValueError, TypeError) as error:
             return SetParametersResult(successful=False, reason=str(error))
-        self.config = new_config
         if self.on_change is not None:
-            self.on_change(new_config)
+            try:
+                self.on_change(new_config)
+            except (ValueError, RuntimeError) as error:  # e.g. a model file that does not load
+                return SetParametersResult(successful=False, reason=str(error))
+        self.config = new_config
         return SetParametersResult(successful=True)
 
 

@@ -134,7 +134,7 @@ class TrackerNode(Node):
         config = self.tracker.config
         wants_debug = image_msg is not None and self.debug_pub.get_subscription_count() > 0
         image = self._decode(image_msg) if image_msg is not None and (
-            config.use_fct or config.use_memory or wants_debug) else None
+            config.use_fct or config.use_memory or config.use_cnn or wants_debug) else None
         size = (int(image_msg.width), int(image_msg.height)) if image_msg is not None else self.image_size
         if size != self.image_size and self.image_size is not None and size is not None:
             self.counters["resolution_changes"] += 1

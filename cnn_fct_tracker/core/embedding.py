@@ -1,0 +1,203 @@
+"""CNN appearance of a target on crop pairs (the paper's Algorithm 2).
+
+Each detection crop is turned into an L2-normalised feature vector by a CNN; a track keeps the
+feature of its last matched crop (blended over time), so comparing it with a crop in the
+current frame is the paper's frame t-1 / frame t crop pair. The cosine distance between the two
+enters association and lets the identity memory hand an old ID back.
+
+Two backends:
+
+``onnx``
+    A person re-identification network in ONNX (``../shared/models/osnet_x0_25_msmt17.onnx``:
+    1x3x256x128 RGB/255 with ImageNet mean/std -> 512-d), run by onnxruntime. The input size is
+    read from the model.
+``cnn_svm``
+    The 128-d features of the detector's own small CNN (a ``cnn-fct train-detector`` model file).
+    It was trained to tell people from background, not one person from another, so it is the
+    weaker cue; it needs no second network.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Protocol
+
+import cv2
+import numpy as np
+
+from .detectors import ModelLoadError, open_onnx_session, readable_model
+
+LOGGER = logging.getLogger(__name__)
+EMBEDDING_BACKENDS = ("onnx", "cnn_svm")
+_IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
+_IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
+
+
+@dataclass(frozen=True)
+class EmbeddingConfig:
+    """Parameters of the CNN appearance cue.
+
+    Attributes
+    ----------
+    backend : str
+        ``onnx`` (a re-ID network) or ``cnn_svm`` (the detector CNN's features).
+    model_path : str
+        The ``.onnx`` network or the ``.npz`` detector model.
+    threads : int
+        Inference threads.
+    momentum : float
+        Weight of a track's previous feature when a new crop is blended in, in [0, 1);
+        0 compares literally the crops of frames t-1 and t.
+    max_distance : float
+        Cosine distance (1 - cos, in [0, 2]) above which a track and a detection are taken to be
+        different people: the pair is not matched in the first stage, and memory does not recall.
+    weight : float
+        Weight of the cosine distance against the IoU cost in the first matching stage, in [0, 1].
+    gate_threshold : float
+        Squared Mahalanobis gate for the pairs that have a feature on both sides, in place of the
+        tracker's ``gate_threshold`` (``inf``: none). The motion gate is there to stop wrong pairs
+        that overlap; the features do that better, and the tight motion gate broke tracks at low
+        frame rates (PETS09 at 7 FPS: HOTA 55.0 with 6.0, 58.5 without).
+    refresh_interval : int
+        A track in an unambiguous pair (one track, one detection, nobody else near) has its
+        feature refreshed every this many frames; in between the network is not run on that
+        detection. 1 embeds every confident detection in every frame.
+    max_batch : int
+        Crops per network call (bounds the memory of one call).
+    clean_iou : float
+        A matched crop overlapping another detection by more than this IoU is not learned
+        (it shows two people).
+    """
+
+    backend: str = "onnx"
+    model_path: str = ""
+    threads: int = 2
+    momentum: float = 0.9
+    max_distance: float = 0.4
+    weight: float = 0.7
+    gate_threshold: float = float("inf")
+    refresh_interval: int = 5
+    max_batch: int = 32
+    clean_iou: float = 0.3
+
+    def __post_init__(self) -> None:
+        if self.backend not in EMBEDDING_BACKENDS:
+            raise ValueError(f"EmbeddingConfig.backend must be one of {EMBEDDING_BACKENDS}, got {self.backend!r}")
+        if int(self.threads) != self.threads or self.threads < 1:
+            raise ValueError(f"EmbeddingConfig.threads must be an integer >= 1, got {self.threads!r}")
+        if not 0.0 <= self.momentum < 1.0:
+            raise ValueError(f"EmbeddingConfig.momentum must lie in [0, 1), got {self.momentum!r}")
+        if not 0.0 < self.max_distance <= 2.0:
+            raise ValueError(f"EmbeddingConfig.max_distance must lie in (0, 2], got {self.max_distance!r}")
+        if not 0.0 <= self.weight <= 1.0:
+            raise ValueError(f"EmbeddingConfig.weight must lie in [0, 1], got {self.weight!r}")
+        if not self.gate_threshold > 0:
+            raise ValueError(f"EmbeddingConfig.gate_threshold must be > 0, got {self.gate_threshold!r}")
+        if int(self.refresh_interval) != self.refresh_interval or self.refresh_interval < 1:
+            raise ValueError(f"EmbeddingConfig.refresh_interval must be an integer >= 1, got {self.refresh_interval!r}")
+        if int(self.max_batch) != self.max_batch or self.max_batch < 1:
+            raise ValueError(f"EmbeddingConfig.max_batch must be an integer >= 1, got {self.max_batch!r}")
+        if not 0.0 <= self.clean_iou <= 1.0:
+            raise ValueError(f"EmbeddingConfig.clean_iou must lie in [0, 1], got {self.clean_iou!r}")
+
+
+class Embedder(Protocol):
+    """Anything that maps crops of an image to L2-normalised features."""
+
+    def embed(self, image_bgr: np.ndarray, boxes_tlwh: np.ndarray) -> np.ndarray:
+        """(N, D) float32 unit vectors for (N, 4) boxes."""
+
+
+def crop_batch(image_bgr: np.ndarray, boxes_tlwh: np.ndarray, height: int, width: int) -> np.ndarray:
+    """(N, height, width, 3) uint8 BGR crops, resized; parts outside the image are the border pixels.
+
+    Boxes are clipped to the image (at least 2 px); a box entirely outside gives the nearest edge.
+    """
+    boxes = np.asarray(boxes_tlwh, dtype=np.float64).reshape(-1, 4)
+    image_height, image_width = image_bgr.shape[:2]
+    out = np.empty((len(boxes), height, width, 3), np.uint8)
+    x0 = np.clip(np.round(boxes[:, 0]), 0, image_width - 2).astype(int)
+    y0 = np.clip(np.round(boxes[:, 1]), 0, image_height - 2).astype(int)
+    x1 = np.clip(np.round(boxes[:, 0] + boxes[:, 2]), x0 + 2, image_width).astype(int)
+    y1 = np.clip(np.round(boxes[:, 1] + boxes[:, 3]), y0 + 2, image_height).astype(int)
+    for i in range(len(boxes)):
+        out[i] = cv2.resize(image_bgr[y0[i]:y1[i], x0[i]:x1[i]], (width, height), interpolation=cv2.INTER_LINEAR)
+    return out
+
+
+def normalise_rows(features: np.ndarray) -> np.ndarray:
+    """Rows scaled to unit length (zero rows stay zero)."""
+    features = np.asarray(features, dtype=np.float32)
+    norms = np.linalg.norm(features, axis=1, keepdims=True)
+    return features / np.maximum(norms, 1e-12)
+
+
+def cosine_distance(tracks: np.ndarray, detections: np.ndarray) -> np.ndarray:
+    """(T, D) 1 - cos between unit rows of ``tracks`` (T, K) and ``detections`` (D, K), in [0, 2]."""
+    if len(tracks) == 0 or len(detections) == 0:
+        return np.zeros((len(tracks), len(detections)))
+    return np.clip(1.0 - tracks.astype(np.float64) @ detections.astype(np.float64).T, 0.0, 2.0)
+
+
+class OnnxReidEmbedder:
+    """A re-identification network in ONNX (RGB/255, ImageNet mean/std, NCHW)."""
+
+    def __init__(self, config: EmbeddingConfig) -> None:
+        self.config = config
+        model = readable_model(config.model_path, (".onnx",))
+        self.session = open_onnx_session(model, config.threads)
+        inputs = self.session.get_inputs()
+        shape = inputs[0].shape
+        if len(shape) != 4 or not isinstance(shape[2], int) or not isinstance(shape[3], int) or shape[1] != 3:
+            raise ModelLoadError(f"model file {model}: expected an input of N x 3 x H x W with fixed H and W, "
+                                 f"got {shape}")
+        self.input_name = inputs[0].name
+        self.height, self.width = int(shape[2]), int(shape[3])
+        self.fixed_batch = shape[0] if isinstance(shape[0], int) else None
+
+    def embed(self, image_bgr: np.ndarray, boxes_tlwh: np.ndarray) -> np.ndarray:
+        boxes = np.asarray(boxes_tlwh, dtype=np.float64).reshape(-1, 4)
+        if len(boxes) == 0:
+            return np.zeros((0, 0), np.float32)
+        batch = self.fixed_batch or self.config.max_batch
+        features = []
+        for start in range(0, len(boxes), batch):
+            crops = crop_batch(image_bgr, boxes[start:start + batch], self.height, self.width)
+            blob = ((crops[..., ::-1].astype(np.float32) / 255.0 - _IMAGENET_MEAN) / _IMAGENET_STD)
+            blob = np.ascontiguousarray(blob.transpose(0, 3, 1, 2))
+            if self.fixed_batch and len(blob) < self.fixed_batch:
+                blob = np.concatenate([blob, np.zeros((self.fixed_batch - len(blob),) + blob.shape[1:], blob.dtype)])
+            output = self.session.run(None, {self.input_name: blob})[0]
+            features.append(np.asarray(output, np.float32).reshape(len(blob), -1)[:len(crops)])
+        return normalise_rows(np.concatenate(features))
+
+
+class CnnSvmEmbedder:
+    """The features of a trained CNN+SVM detector's CNN."""
+
+    def __init__(self, config: EmbeddingConfig) -> None:
+        from .cnn_svm import CnnSvmClassifier, CnnSvmModel, crops
+
+        path = readable_model(config.model_path, (".npz",))
+        try:
+            self.classifier = CnnSvmClassifier(CnnSvmModel.load(path), threads=config.threads)
+        except ValueError as error:
+            raise ModelLoadError(str(error)) from error
+        self._crops = crops
+
+    def embed(self, image_bgr: np.ndarray, boxes_tlwh: np.ndarray) -> np.ndarray:
+        boxes = np.asarray(boxes_tlwh, dtype=np.float64).reshape(-1, 4)
+        if len(boxes) == 0:
+            return np.zeros((0, 0), np.float32)
+        return normalise_rows(self.classifier.features(self._crops(image_bgr, boxes)))
+
+
+def create_embedder(config: EmbeddingConfig) -> Embedder:
+    """The embedder named by ``config.backend``; :class:`ModelLoadError` if its model cannot be used."""
+    if not config.model_path:
+        raise ModelLoadError(f"EmbeddingConfig.model_path is empty: the {config.backend!r} appearance backend "
+                             "needs a model file")
+    if config.backend == "onnx":
+        return OnnxReidEmbedder(config)
+    return CnnSvmEmbedder(config)

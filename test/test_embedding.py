@@ -1,0 +1,177 @@
+"""CNN appearance on crop pairs: crops, distances, the tracker's use of them, the OSNet backend."""
+
+import numpy as np
+import pytest
+
+from cnn_fct_tracker.core.detections import Detections
+from cnn_fct_tracker.core.detectors import ModelLoadError
+from cnn_fct_tracker.core.embedding import (EmbeddingConfig, OnnxReidEmbedder, cosine_distance, create_embedder,
+                                            crop_batch, normalise_rows)
+from cnn_fct_tracker.core.tracker import Tracker, TrackerConfig
+
+
+class MeanColourEmbedder:
+    """A stand-in CNN: the unit mean colour of the crop's centre (people here are flat colours)."""
+
+    def __init__(self):
+        self.calls = 0
+        self.crops = 0
+
+    def embed(self, image_bgr, boxes_tlwh):
+        self.calls += 1
+        self.crops += len(boxes_tlwh)
+        crops = crop_batch(image_bgr, boxes_tlwh, 8, 4).astype(np.float32)
+        return normalise_rows(crops[:, 2:6, 1:3].reshape(len(crops), -1, 3).mean(axis=1))
+
+
+def test_crop_batch_resizes_and_clips_boxes_to_the_image():
+    image = np.zeros((20, 30, 3), np.uint8)
+    image[:, 15:] = 200
+    crops = crop_batch(image, np.array([[15, 0, 10, 10], [-50, -50, 10, 10], [100, 100, 5, 5]]), 8, 4)
+    assert crops.shape == (3, 8, 4, 3) and crops.dtype == np.uint8
+    assert (crops[0] == 200).all()  # inside the bright half
+    assert (crops[1] == 0).all()  # clipped to the dark top-left corner
+    assert (crops[2] == 200).all()  # clipped to the bright bottom-right corner
+
+
+def test_cosine_distance_of_unit_rows():
+    a = normalise_rows(np.array([[1.0, 0.0], [0.0, 2.0]]))
+    b = normalise_rows(np.array([[1.0, 0.0], [-1.0, 0.0], [1.0, 1.0]]))
+    np.testing.assert_allclose(cosine_distance(a, b), [[0.0, 2.0, 1 - np.sqrt(0.5)], [1.0, 1.0, 1 - np.sqrt(0.5)]],
+                               atol=1e-6)
+    assert cosine_distance(a, b[:0]).shape == (2, 0)
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"backend": "resnet"}, "backend"), ({"momentum": 1.0}, "momentum"), ({"max_distance": 0.0}, "max_distance"),
+    ({"weight": 1.5}, "weight"), ({"refresh_interval": 0}, "refresh_interval"), ({"gate_threshold": 0.0},
+                                                                                "gate_threshold"),
+    ({"threads": 0}, "threads"), ({"max_batch": 0}, "max_batch"), ({"clean_iou": -0.1}, "clean_iou")])
+def test_config_errors_name_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=f"EmbeddingConfig.{field}"):
+        EmbeddingConfig(**kwargs)
+
+
+def test_missing_or_wrong_model_files_name_the_file(tmp_path):
+    with pytest.raises(ModelLoadError, match="model_path is empty"):
+        create_embedder(EmbeddingConfig())
+    with pytest.raises(ModelLoadError, match="not found"):
+        create_embedder(EmbeddingConfig(model_path=str(tmp_path / "nope.onnx")))
+    junk = tmp_path / "junk.onnx"
+    junk.write_bytes(b"not a network")
+    with pytest.raises(ModelLoadError, match="junk.onnx"):
+        create_embedder(EmbeddingConfig(model_path=str(junk)))
+    with pytest.raises(ModelLoadError, match="junk.onnx"):
+        Tracker(TrackerConfig(use_cnn=True, embedding=EmbeddingConfig(model_path=str(junk))))
+
+
+def test_reconfigure_with_a_bad_model_keeps_the_old_config(tmp_path):
+    tracker = Tracker(TrackerConfig())
+    with pytest.raises(ModelLoadError):
+        tracker.reconfigure(TrackerConfig(use_cnn=True, embedding=EmbeddingConfig(model_path=str(tmp_path / "x.onnx"))))
+    assert tracker.config == TrackerConfig()
+
+
+def _swap_scene():
+    """Red and blue stand side by side, overlapping; between two frames (a 7 FPS camera) they swap
+    places. Position and IoU say nobody moved, so IoU alone hands each one's ID to the other;
+    only appearance can tell them apart."""
+    frames = []
+    for t in range(30):
+        red_x, blue_x = (100, 115) if t < 10 else (115, 100)
+        image = np.full((200, 320, 3), 90, np.uint8)
+        # Bodies are the middle of their boxes, as a detector's boxes have margins.
+        image[60:140, blue_x + 9:blue_x + 21] = (220, 60, 40)
+        image[60:140, red_x + 9:red_x + 21] = (40, 40, 220)
+        frames.append((image, np.array([[red_x, 60, 30, 80], [blue_x, 60, 30, 80]], float)))
+    return frames
+
+
+def _red_ids(config, embedder=None):
+    """The ID reported on the red person's box in the first and the last frame."""
+    tracker = Tracker(config, embedder=embedder)
+    red_ids = []
+    for image, boxes in _swap_scene():
+        out = tracker.update(Detections.from_tlwh(boxes, np.full(2, 0.9)), image=image)
+        # The reported boxes are the matched detections, so red's is the one at red's x.
+        red_ids.extend(int(i) for i, box in zip(out.track_ids, out.boxes_tlwh) if box[0] == boxes[0, 0])
+    return red_ids[0], red_ids[-1]
+
+
+def test_appearance_keeps_ids_where_motion_alone_swaps_them():
+    first, last = _red_ids(TrackerConfig(gate_threshold=float("inf")))
+    assert first != last, "the scene must fool the IoU-only tracker, or this test proves nothing"
+    embedder = MeanColourEmbedder()
+    first, last = _red_ids(TrackerConfig(use_cnn=True, gate_threshold=float("inf")), embedder)
+    assert first == last
+    assert embedder.calls > 0
+
+
+def test_unambiguous_pairs_are_embedded_only_every_refresh_interval():
+    """One person alone: the network runs at the birth and then every ``refresh_interval`` frames."""
+    embedder = MeanColourEmbedder()
+    tracker = Tracker(TrackerConfig(use_cnn=True, embedding=EmbeddingConfig(refresh_interval=5)), embedder=embedder)
+    for t in range(21):
+        image = np.full((200, 320, 3), 90, np.uint8)
+        image[60:140, 50 + 2 * t:80 + 2 * t] = (40, 40, 220)
+        tracker.update(Detections.from_tlwh(np.array([[50.0 + 2 * t, 60, 30, 80]]), np.array([0.9])), image=image)
+    assert embedder.crops == 1 + 4  # frame 1, then frames 6, 11, 16, 21
+    every = MeanColourEmbedder()
+    tracker = Tracker(TrackerConfig(use_cnn=True, embedding=EmbeddingConfig(refresh_interval=1)), embedder=every)
+    for t in range(21):
+        tracker.update(Detections.from_tlwh(np.array([[50.0 + 2 * t, 60, 30, 80]]), np.array([0.9])),
+                       image=np.full((200, 320, 3), 90, np.uint8))
+    assert every.crops == 21
+
+
+def test_memory_refuses_an_old_id_to_someone_who_looks_different():
+    """A red person leaves; a blue one appears at the same place: the CNN feature vetoes the recall
+    that the (colour-blind here) position cues alone would allow."""
+    config = TrackerConfig(use_cnn=True, use_memory=True, max_age=5)
+
+    def run(colour_back):
+        tracker = Tracker(config, embedder=MeanColourEmbedder())
+        ids = []
+        for t in range(40):
+            image = np.full((200, 320, 3), 90, np.uint8)
+            if 10 <= t < 20:
+                boxes = np.zeros((0, 4))
+            else:
+                image[60:140, 100:130] = (40, 40, 220) if t < 10 else colour_back
+                boxes = np.array([[100.0, 60, 30, 80]])
+            out = tracker.update(Detections.from_tlwh(boxes, np.full(len(boxes), 0.9)), image=image)
+            ids.extend(int(i) for i in out.track_ids)
+        return ids
+
+    assert len(set(run((40, 40, 220)))) == 1  # the same person comes back: same ID
+    assert len(set(run((40, 220, 40)))) == 2  # someone else: a new ID
+
+
+@pytest.fixture(scope="module")
+def osnet(shared_dir):
+    path = shared_dir / "models" / "osnet_x0_25_msmt17.onnx"
+    if not path.is_file():
+        pytest.skip(f"{path} not found")
+    return OnnxReidEmbedder(EmbeddingConfig(model_path=str(path)))
+
+
+def test_osnet_tells_people_apart_on_real_frames(shared_dir, osnet):
+    """TUD-Stadtmitte: a person's crops 5 frames apart are nearer than crops of two different people."""
+    from cnn_fct_tracker.core.mot import MotSequence
+
+    sequence = MotSequence(shared_dir / "data" / "mot15" / "train" / "TUD-Stadtmitte")
+    gt = sequence.ground_truth()
+    images = dict(sequence.frames(1, 6))
+    features = {}
+    for frame in (1, 6):
+        rows = gt.frames == frame
+        embedded = osnet.embed(images[frame], gt.boxes_tlwh[rows])
+        assert embedded.shape == (rows.sum(), 512)
+        np.testing.assert_allclose(np.linalg.norm(embedded, axis=1), 1.0, atol=1e-5)
+        features[frame] = dict(zip(gt.ids[rows].astype(int), embedded))
+    common = sorted(set(features[1]) & set(features[6]))
+    assert len(common) >= 5
+    distance = cosine_distance(np.stack([features[1][i] for i in common]), np.stack([features[6][i] for i in common]))
+    same, other = np.diag(distance), distance[~np.eye(len(common), dtype=bool)]
+    assert np.median(same) < np.median(other)
+    assert np.mean(same < EmbeddingConfig().max_distance) > 0.6
