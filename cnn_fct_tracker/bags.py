@@ -109,7 +109,7 @@ def _header(store, stamp_ns: int, frame_id: str):
     return Header(stamp=Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000), frame_id=frame_id)
 
 
-def _detection_array(store, header, boxes_tlwh: np.ndarray, scores: np.ndarray, ids: list[str]):
+def detection_array(store, header, boxes_tlwh: np.ndarray, scores: np.ndarray, ids: list[str]):
     t = store.types
     pose = t["geometry_msgs/msg/PoseWithCovariance"](
         pose=t["geometry_msgs/msg/Pose"](position=t["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
@@ -173,11 +173,11 @@ def mot2bag(sequence_dir: os.PathLike | str, out_path: os.PathLike | str, option
                     writer.write(image_conn, stamp, store.serialize_cdr(msg, "sensor_msgs/msg/Image"))
                 if det_conn is not None:
                     frame = detections.frame(frame_index)
-                    msg = _detection_array(store, header, frame.boxes_tlwh, frame.scores, [""] * len(frame))
+                    msg = detection_array(store, header, frame.boxes_tlwh, frame.scores, [""] * len(frame))
                     writer.write(det_conn, stamp, store.serialize_cdr(msg, "vision_msgs/msg/Detection2DArray"))
                 if gt_conn is not None:
                     rows = ground_truth.frames == frame_index
-                    msg = _detection_array(store, header, ground_truth.boxes_tlwh[rows],
+                    msg = detection_array(store, header, ground_truth.boxes_tlwh[rows],
                                            ground_truth.visibility[rows],
                                            [str(i) for i in ground_truth.ids[rows]])
                     writer.write(gt_conn, stamp, store.serialize_cdr(msg, "vision_msgs/msg/Detection2DArray"))

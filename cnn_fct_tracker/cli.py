@@ -367,6 +367,13 @@ def build_parser() -> argparse.ArgumentParser:
                       help="also replay 300 frames of 640x480 at 30 FPS with 20 walkers through the live graph")
     soak.set_defaults(func=lambda a: __import__("cnn_fct_tracker.soak", fromlist=["x"]).main_args(a))
 
+    robust = sub.add_parser("robustness", help="faults injected into a bag through the live graph, plus a core "
+                                               "soak; writes robustness.md/json")
+    robust.add_argument("--out-dir", type=Path, default=Path("robustness_output"))
+    robust.add_argument("--soak-frames", type=int, default=10_000, help="frames through the core tracker (0: skip)")
+    robust.add_argument("--no-live", action="store_true", help="skip the live fault-bag run")
+    robust.set_defaults(func=lambda a: __import__("cnn_fct_tracker.robustness", fromlist=["x"]).main_args(a))
+
     params = sub.add_parser("params", help="print (or write) the default ROS 2 params file of every node")
     params.add_argument("--out", type=Path, default=None)
     params.set_defaults(func=cmd_params)

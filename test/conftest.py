@@ -16,6 +16,16 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randint(1, 100)
 REPO = Path(__file__).resolve().parent.parent
 
 
+def private_domain_environment() -> dict[str, str]:
+    """Environment for a process graph on a ROS domain of its own: not the session's (used by the
+    in-process node tests) and, drawn from the OS RNG, unlikely to be another graph test's."""
+    from cnn_fct_tracker.graph import ros_environment
+
+    session = int(os.environ.get("ROS_DOMAIN_ID", "0"))
+    choices = [d for d in range(1, 102) if d != session]
+    return ros_environment(domain_id=random.SystemRandom().choice(choices))
+
+
 def shared_root() -> Path:
     """``$CNN_FCT_SHARED`` or ``../shared`` beside the checkout."""
     return Path(os.environ.get("CNN_FCT_SHARED", REPO.parent / "shared"))

@@ -2,8 +2,6 @@
 -> track_recorder, five processes over real DDS on loopback; the result equals the offline run."""
 
 import json
-import os
-import random
 import time
 
 import pytest
@@ -17,8 +15,8 @@ from cnn_fct_tracker.core.detectors import DetectorConfig  # noqa: E402
 from cnn_fct_tracker.core.mot import MotSequence, format_results  # noqa: E402
 from cnn_fct_tracker.core.pipeline import track_sequence  # noqa: E402
 from cnn_fct_tracker.core.synth import SynthConfig, generate  # noqa: E402
-from cnn_fct_tracker.graph import Graph, GraphConfig, ros_environment  # noqa: E402
-from test.conftest import REPO  # noqa: E402
+from cnn_fct_tracker.graph import Graph, GraphConfig  # noqa: E402
+from test.conftest import REPO, private_domain_environment  # noqa: E402
 
 
 def test_live_graph_reproduces_the_offline_tracks_frame_for_frame(tmp_path):
@@ -33,8 +31,7 @@ def test_live_graph_reproduces_the_offline_tracks_frame_for_frame(tmp_path):
                                                              "bag_path": str(tmp_path / "tracks_bag")}})
     offline = track_sequence(MotSequence(root), detector_config=DetectorConfig(backend="regions"))
     last_frame = max(f for f, o in offline.rows if len(o))
-    # A domain of its own, different from the in-process tests of this session.
-    env = ros_environment(domain_id=(int(os.environ.get("ROS_DOMAIN_ID", "0")) + random.randint(1, 50)) % 101 + 1)
+    env = private_domain_environment()
     graph = Graph(config, env)
     try:
         graph.start()

@@ -3,8 +3,6 @@ frame from its first output on, back at the live rate within seconds (measured h
 2.2 s after the kill, latency under 0.2 s again 1.5 s later)."""
 
 import json
-import os
-import random
 import time
 
 import pytest
@@ -15,8 +13,8 @@ pytest.importorskip("rosbags")
 
 from cnn_fct_tracker.bags import BagOptions, mot2bag  # noqa: E402
 from cnn_fct_tracker.core.synth import SynthConfig, generate  # noqa: E402
-from cnn_fct_tracker.graph import Graph, GraphConfig, ros_environment  # noqa: E402
-from test.conftest import REPO  # noqa: E402
+from cnn_fct_tracker.graph import Graph, GraphConfig  # noqa: E402
+from test.conftest import REPO, private_domain_environment  # noqa: E402
 
 
 def test_killed_tracker_node_recovers_and_the_others_keep_running(tmp_path):
@@ -27,7 +25,7 @@ def test_killed_tracker_node_recovers_and_the_others_keep_running(tmp_path):
                          frame_rate=25.0, start_time=1.0, log_dir=tmp_path / "logs",
                          node_parameters={"tracker_node": {"report_path": str(report)},
                                           "bag_player": {"publish_log_path": str(player_log)}})
-    env = ros_environment(domain_id=(int(os.environ.get("ROS_DOMAIN_ID", "0")) + random.randint(51, 100)) % 101 + 1)
+    env = private_domain_environment()
     graph = Graph(config, env)
     try:
         graph.start()

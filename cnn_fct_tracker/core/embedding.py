@@ -32,6 +32,7 @@ LOGGER = logging.getLogger(__name__)
 EMBEDDING_BACKENDS = ("onnx", "cnn_svm")
 _IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 _IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
+_SCALE, _OFFSET = 1.0 / (255.0 * _IMAGENET_STD), _IMAGENET_MEAN / _IMAGENET_STD
 
 
 @dataclass(frozen=True)
@@ -164,8 +165,10 @@ class OnnxReidEmbedder:
         features = []
         for start in range(0, len(boxes), batch):
             crops = crop_batch(image_bgr, boxes[start:start + batch], self.height, self.width)
-            blob = ((crops[..., ::-1].astype(np.float32) / 255.0 - _IMAGENET_MEAN) / _IMAGENET_STD)
-            blob = np.ascontiguousarray(blob.transpose(0, 3, 1, 2))
+            # (x / 255 - mean) / std as one multiply and one subtract, in place, channels first.
+            blob = np.ascontiguousarray(crops[..., ::-1].transpose(0, 3, 1, 2), dtype=np.float32)
+            blob *= _SCALE[:, None, None]
+            blob -= _OFFSET[:, None, None]
             if self.fixed_batch and len(blob) < self.fixed_batch:
                 blob = np.concatenate([blob, np.zeros((self.fixed_batch - len(blob),) + blob.shape[1:], blob.dtype)])
             output = self.session.run(None, {self.input_name: blob})[0]

@@ -129,6 +129,18 @@ def publisher_events(node: Node, topic: str) -> PublisherEventCallbacks:
     return PublisherEventCallbacks(incompatible_qos=incompatible)
 
 
+def counters_status(node: Node, counters: dict[str, Any], message: str = "running"):
+    """A ``DiagnosticArray`` with one OK status named after ``node`` carrying ``counters`` as key/values."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    status = DiagnosticStatus(level=DiagnosticStatus.OK, name=node.get_fully_qualified_name(), message=message,
+                              hardware_id="cnn_fct_tracker",
+                              values=[KeyValue(key=k, value=str(v)) for k, v in counters.items()])
+    array = DiagnosticArray(status=[status])
+    array.header.stamp = node.get_clock().now().to_msg()
+    return array
+
+
 class ImageDecoder:
     """Image messages to BGR arrays for a node, counting and logging (throttled) what cannot be decoded."""
 

@@ -7,11 +7,16 @@ message naming the file, instead of crash-looping); ``activate`` subscribes. Wit
 Subscribes ``image`` (backends ``onnx``, ``darknet``, ``hog``, ``cnn_svm``), ``regions`` (backend
 ``regions``) or ``detections_in`` (backend ``public``: detections recorded with the sequence, e.g.
 ``/mot/detections`` from ``cnn-fct mot2bag``, relayed after the same checks); publishes ``~/detections`` (one ``Detection2DArray`` per input, class ``person``,
-score in [0, 1], empty ``id``, header copied) and ``~/label_info`` (transient local).
+score in [0, 1], empty ``id``, header copied), ``~/label_info`` (transient local) and, once a
+second, its counters on ``/diagnostics`` (inputs, undecodable images, detections dropped by the
+checks); with ``report_path`` set, the counters are written there as JSON when the node stops.
 """
 
 from __future__ import annotations
 
+import json
+
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -21,7 +26,8 @@ from vision_msgs.msg import Detection2DArray, LabelInfo
 from .. import ros_conversions as conv
 from ..core.detections import sanitize
 from ..core.detectors import DetectorConfig, ModelLoadError, RegionDetector, create_detector
-from .common import (LINK_OVERRIDES, ConfigParameters, ImageDecoder, image_qos, output_qos, run,
+from ..core.mot import atomic_write_text
+from .common import (LINK_OVERRIDES, ConfigParameters, ImageDecoder, counters_status, image_qos, output_qos, run,
                      subscription_events)
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -44,7 +50,13 @@ class DetectionNode(LifecycleNode):
         self.label_pub = None
         self.subscription = None
         self.decode = ImageDecoder(self, self.max_pixels)
-        self.regions_in = 0
+        self.report_path = self.declare_parameter(
+            "report_path", "", ParameterDescriptor(description="if set, write the counters there as JSON when "
+                                                               "the node stops")).value
+        self.counters = {"inputs": 0, "outputs": 0, "invalid_detections": 0, "detections_over_limit": 0,
+                         "scores_clipped": 0}
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(1.0, lambda: self.diagnostics_pub.publish(counters_status(self, self._all_counters())))
         if autostart:
             if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
                 self.trigger_activate()
@@ -96,24 +108,52 @@ class DetectionNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     # -- inputs -----------------------------------------------------------------------------
+    def _all_counters(self) -> dict[str, int]:
+        return {**self.counters, "images_in": self.decode.frames_in, "undecodable_images": self.decode.undecodable}
+
+    def _publish(self, msg: Detection2DArray) -> None:
+        self.detections_pub.publish(msg)
+        self.counters["outputs"] += 1
+
     def _on_image(self, msg: Image) -> None:
+        self.counters["inputs"] += 1
         image = self.decode(msg)
         if image is None:
-            self.detections_pub.publish(Detection2DArray(header=msg.header))  # answered, empty
+            self._publish(Detection2DArray(header=msg.header))  # answered, empty
             return
-        self.detections_pub.publish(conv.detections_to_msg(self.detector.detect(image), msg.header))
+        self._publish(conv.detections_to_msg(self.detector.detect(image), msg.header))
 
     def _on_public(self, msg: Detection2DArray) -> None:
-        self.regions_in += 1
-        detections, _ = sanitize(conv.msg_to_detections(msg), max_count=self.params.config.max_detections)
+        self.counters["inputs"] += 1
+        try:
+            raw = conv.msg_to_detections(msg)
+        except (ValueError, TypeError) as error:
+            self.counters["invalid_detections"] += len(msg.detections)
+            self.get_logger().warning(f"unreadable detections, relayed as none: {error}", throttle_duration_sec=5.0)
+            self._publish(Detection2DArray(header=msg.header))
+            return
+        detections, report = sanitize(raw, max_count=self.params.config.max_detections)
+        dropped = report.non_finite + report.too_small + report.outside_image
+        if dropped or report.over_limit:
+            self.counters["invalid_detections"] += dropped
+            self.counters["detections_over_limit"] += report.over_limit
+            self.get_logger().warning(f"dropped {dropped} invalid and {report.over_limit} over-limit detections "
+                                      f"(totals {self.counters['invalid_detections']}, "
+                                      f"{self.counters['detections_over_limit']})", throttle_duration_sec=5.0)
+        self.counters["scores_clipped"] += report.score_clipped
         keep = detections.scores >= self.params.config.score_threshold
-        self.detections_pub.publish(conv.detections_to_msg(detections.subset(keep), msg.header))
+        self._publish(conv.detections_to_msg(detections.subset(keep), msg.header))
 
     def _on_regions(self, msg: Detection2DArray) -> None:
-        self.regions_in += 1
+        self.counters["inputs"] += 1
         regions = conv.msg_to_detections(msg, {"foreground": 0})
         detections = self.detector.detect(None, regions.boxes_tlwh, region_fill=regions.scores)
-        self.detections_pub.publish(conv.detections_to_msg(detections, msg.header))
+        self._publish(conv.detections_to_msg(detections, msg.header))
+
+    def destroy_node(self) -> None:
+        if self.report_path:
+            atomic_write_text(self.report_path, json.dumps({"counters": self._all_counters()}))
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> None:

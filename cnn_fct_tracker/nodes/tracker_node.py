@@ -13,7 +13,7 @@ import json
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import Image
@@ -26,7 +26,7 @@ from ..core.mot import atomic_write_text
 from ..core.overlay import TrackPainter
 from ..core.timing import FrameClock, StampEvent, StampPairer
 from ..core.tracker import Tracker, TrackerConfig
-from .common import (LINK_OVERRIDES, ConfigParameters, image_qos, output_qos, publisher_events, run,
+from .common import (LINK_OVERRIDES, ConfigParameters, counters_status, image_qos, output_qos, publisher_events, run,
                      subscription_events)
 
 
@@ -195,12 +195,7 @@ class TrackerNode(Node):
                        "processing_ms_p95": round(float(np.percentile(processing, 95)), 3),
                        "latency_ms_median": round(float(np.median(latency)), 3),
                        "latency_ms_p95": round(float(np.percentile(latency, 95)), 3)})
-        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=f"{self.get_fully_qualified_name()}",
-                                  message="tracking", hardware_id="cnn_fct_tracker",
-                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(array)
+        self.diagnostics_pub.publish(counters_status(self, values, "tracking"))
 
 
     def destroy_node(self) -> None:

@@ -1,0 +1,42 @@
+"""Faults injected into a bag and played through the live five-node graph: every frame answered,
+every process alive, each fault counted once where it is handled."""
+
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+pytest.importorskip("vision_msgs.msg")
+pytest.importorskip("rosbags")
+
+from cnn_fct_tracker.bags import (DETECTIONS_TOPIC, IMAGE_TOPIC, BagOptions, mot2bag, read_bag,  # noqa: E402
+                                  typestore)
+from cnn_fct_tracker.core.synth import SynthConfig, generate  # noqa: E402
+from cnn_fct_tracker.robustness import FaultPlan, inject_faults, live_fault_run  # noqa: E402
+from test.conftest import private_domain_environment  # noqa: E402
+
+
+def test_inject_faults_writes_what_the_plan_says(tmp_path):
+    root = generate(SynthConfig(name="F", num_frames=30, num_walkers=2, scenarios=()), tmp_path)
+    bag = mot2bag(root, tmp_path / "bag", BagOptions(start_time=1.0))
+    plan = FaultPlan(corrupt_image_frame=3, duplicate_stamp_frame=5, gap_frames=(8, 9), nan_detection_frame=12,
+                     resize_from_frame=20, resize_scale=0.5)
+    expected = inject_faults(bag, tmp_path / "faulty", plan, frame_rate=25.0)
+    store = typestore()
+    images = [store.deserialize_cdr(m.data, m.msgtype) for m in read_bag(tmp_path / "faulty", [IMAGE_TOPIC])]
+    detections = [store.deserialize_cdr(m.data, m.msgtype) for m in read_bag(tmp_path / "faulty", [DETECTIONS_TOPIC])]
+    assert len(images) == len(detections) == expected["detection_messages"] == 30 - 2 + 1
+    frames = [round((i.header.stamp.sec + i.header.stamp.nanosec * 1e-9 - 1.0) * 25) + 1 for i in images]
+    assert frames[:12] == [1, 2, 3, 4, 5, 5, 6, 7, 10, 11, 12, 13]
+    assert images[2].step == 1 and images[0].step == images[0].width * 3
+    assert (images[-1].width, images[-1].height) == (images[0].width // 2, images[0].height // 2)
+    nan_message = detections[frames.index(12)]
+    assert np.isnan(nan_message.detections[-1].bbox.center.position.x)
+
+
+def test_fault_bag_through_the_live_graph_is_survived_and_accounted_for(tmp_path):
+    env = private_domain_environment()
+    result = live_fault_run(tmp_path, FaultPlan(), frames=80, env=env)
+    assert result["checks"] == {name: True for name in result["checks"]}, result
+    assert result["survived"], result
+    assert result["tracks_out"] == result["detection_messages_in_bag"] == 80 - 5 + 1
