@@ -48,6 +48,14 @@ class FaultPlan:
     resize_from_frame : int
         From this frame on, images are scaled by ``resize_scale`` (and detections with them).
     resize_scale : float
+    unsupported_encoding_frame : int
+        The image claims ``yuv422`` (not decodable here).
+    zero_size_frame : int
+        The image is 0 x 0 with no data.
+    out_of_order_frame : int
+        This frame's messages are sent after the next frame's (its stamp is then stale).
+    flood_frame : int
+        2000 extra detections (more than detection_node's ``max_detections``, 300 by default).
     """
 
     corrupt_image_frame: int = 20
@@ -56,6 +64,11 @@ class FaultPlan:
     nan_detection_frame: int = 50
     resize_from_frame: int = 70
     resize_scale: float = 0.5
+    unsupported_encoding_frame: int = 25
+    zero_size_frame: int = 35
+    out_of_order_frame: int = 60
+    flood_frame: int = 65
+    flood_count: int = 2000
 
     def cases(self) -> dict[str, str]:
         """Case name -> what was injected."""
@@ -64,7 +77,22 @@ class FaultPlan:
                 "duplicate stamp": f"frame {self.duplicate_stamp_frame} sent twice",
                 "gap": f"frames {first}-{last} dropped",
                 "NaN detection": f"frame {self.nan_detection_frame}: one detection with NaN coordinates",
-                "resolution change": f"frames {self.resize_from_frame}+ scaled by {self.resize_scale}"}
+                "resolution change": f"frames {self.resize_from_frame}+ scaled by {self.resize_scale}",
+                "unsupported encoding": f"frame {self.unsupported_encoding_frame}: encoding yuv422",
+                "zero-size image": f"frame {self.zero_size_frame}: 0 x 0 image",
+                "out-of-order stamp": f"frame {self.out_of_order_frame} sent after frame {self.out_of_order_frame + 1}",
+                "detection flood": f"frame {self.flood_frame}: {self.flood_count} extra detections"}
+
+    def expected_counters(self, flood_total: int, max_detections: int = 300) -> dict[str, int]:
+        """What the nodes should count for this plan (``detection_node.`` names detection_node's), given
+        the number of detections in the flooded frame."""
+        return {"undecodable_images": 3,  # corrupt step, unsupported encoding, zero size
+                "duplicate_stamps": 1,
+                # the dropped frames, and the frame sent late leaves a hole of one frame before it
+                "gaps": 2, "stale_stamps": 1,
+                "detection_node.invalid_detections": 1,
+                "detection_node.detections_over_limit": max(0, flood_total - max_detections),
+                "resolution_changes": 1}
 
 
 def _frame_of(stamp_ns: int, start_ns: int, period_ns: float) -> int:
@@ -84,7 +112,7 @@ def inject_faults(bag: Path, out: Path, plan: FaultPlan, frame_rate: float, star
     start_ns, period_ns = int(round(start_time * 1e9)), 1e9 / frame_rate
     first_gap, last_gap = plan.gap_frames
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    detection_messages = 0
+    detection_messages, flood_total = 0, 0
     try:
         with Writer(staging / out.name, version=9) as writer:
             connections = {}
@@ -101,22 +129,25 @@ def inject_faults(bag: Path, out: Path, plan: FaultPlan, frame_rate: float, star
                     msg = _fault_image(store, msg, frame, plan, scale)
                 elif message.topic == DETECTIONS_TOPIC:
                     msg = _fault_detections(store, msg, frame, plan, scale)
+                    if frame == plan.flood_frame:
+                        flood_total = len(msg.detections)
                 if message.topic not in connections:
                     connections[message.topic] = writer.add_connection(message.topic, message.msgtype,
                                                                        typestore=store)
+                log_time = message.timestamp_ns
+                if frame == plan.out_of_order_frame:  # sent between the next frame and the one after it
+                    log_time += int(round(1.5 * period_ns))
                 copies = 2 if frame == plan.duplicate_stamp_frame else 1
                 for copy_index in range(copies):
-                    writer.write(connections[message.topic], message.timestamp_ns + copy_index,
+                    writer.write(connections[message.topic], log_time + copy_index,
                                  store.serialize_cdr(msg, message.msgtype))
                 if message.topic == DETECTIONS_TOPIC:
                     detection_messages += copies
         os.replace(staging / out.name, out)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
-    # The NaN detection is dropped (and counted) by detection_node, which relays the bag's detections.
-    return {"detection_messages": detection_messages,
-            "expected_counters": {"undecodable_images": 1, "duplicate_stamps": 1, "gaps": 1,
-                                  "detection_node.invalid_detections": 1, "resolution_changes": 1}}
+    # The NaN detection and the flood are handled by detection_node, which relays the bag's detections.
+    return {"detection_messages": detection_messages, "expected_counters": plan.expected_counters(flood_total)}
 
 
 def _fault_image(store, msg, frame: int, plan: FaultPlan, scale: float):
@@ -127,6 +158,11 @@ def _fault_image(store, msg, frame: int, plan: FaultPlan, scale: float):
         msg.step, msg.data = msg.width * 3, np.ascontiguousarray(pixels).reshape(-1)
     if frame == plan.corrupt_image_frame:
         msg.step = 1
+    if frame == plan.unsupported_encoding_frame:
+        msg.encoding = "yuv422"
+    if frame == plan.zero_size_frame:
+        msg.height = msg.width = msg.step = 0
+        msg.data = np.zeros(0, np.uint8)
     return msg
 
 
@@ -138,6 +174,13 @@ def _fault_detections(store, msg, frame: int, plan: FaultPlan, scale: float):
     if frame == plan.nan_detection_frame:
         bad = detection_array(store, msg.header, np.array([[np.nan, 10.0, 20.0, 40.0]]), np.array([0.9]), [""])
         msg.detections = list(msg.detections) + list(bad.detections)
+    if frame == plan.flood_frame:
+        rng = np.random.default_rng(frame)
+        boxes = np.column_stack([rng.uniform(0, 600, plan.flood_count), rng.uniform(0, 400, plan.flood_count),
+                                 np.full(plan.flood_count, 20.0), np.full(plan.flood_count, 50.0)])
+        flood = detection_array(store, msg.header, boxes, rng.uniform(0.1, 0.5, plan.flood_count),
+                                [""] * plan.flood_count)
+        msg.detections = list(msg.detections) + list(flood.detections)
     return msg
 
 
@@ -167,8 +210,15 @@ def live_fault_run(out: Path, plan: FaultPlan | None = None, frames: int = 100, 
     graph.start()
     try:
         player_code = graph.wait_for_player(timeout=timeout)
-        # The tracker answers the last frames a moment after the player is done.
-        time.sleep(2.0)
+        # The tracker answers the last frames a moment after the player is done (seconds on a
+        # loaded machine); its report is rewritten once a second while it runs.
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and not graph.failed():
+            if report.is_file() and json.loads(report.read_text())["counters"].get("tracks_out", 0) \
+                    >= expected["detection_messages"]:
+                break
+            time.sleep(0.5)
+        time.sleep(1.0)  # and a moment more, to see that nothing extra comes out
         alive = {name: process.poll() is None for name, process in graph.processes.items() if name != "bag_player"}
     finally:
         codes = graph.stop()
@@ -193,12 +243,16 @@ def _report_markdown(result: dict, command: str) -> str:
         lines += ["## Faults injected into a bag, played through the live graph", "",
                   "| case | injected | counted (tracker_node unless named) | expected |", "|---|---|---|---|"]
         names = {"corrupt image": "undecodable_images", "duplicate stamp": "duplicate_stamps", "gap": "gaps",
-                 "NaN detection": "detection_node.invalid_detections", "resolution change": "resolution_changes"}
+                 "NaN detection": "detection_node.invalid_detections", "resolution change": "resolution_changes",
+                 "unsupported encoding": "undecodable_images", "zero-size image": "undecodable_images",
+                 "out-of-order stamp": "stale_stamps", "detection flood": "detection_node.detections_over_limit"}
         for case, what in live["cases"].items():
             counter = names[case]
             lines.append(f"| {case} | {what} | {counter} = {live['counters'].get(counter)} | "
                          f"{live['expected_counters'][counter]} |")
-        lines += ["", f"Frames: {live['detection_messages_in_bag']} detection messages in the bag, "
+        lines += ["", "Counters shared by several cases count them together: `undecodable_images` the three broken "
+                      "images, `gaps` the dropped frames and the one-frame hole the late frame leaves behind it.",
+                  "", f"Frames: {live['detection_messages_in_bag']} detection messages in the bag, "
                       f"{live['detections_in']} received, {live['tracks_out']} tracks messages out.",
                   f"Processes alive at the end: {live['nodes_alive_at_end']}; exit codes {live['exit_codes']}.",
                   f"**Survived: {'yes' if live['survived'] else 'NO'}** (checks: {live['checks']})", ""]

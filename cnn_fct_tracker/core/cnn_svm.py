@@ -249,7 +249,7 @@ def train(samples: list[tuple[np.ndarray, np.ndarray, np.ndarray]], epochs: int 
 
 
 def train_on_sequences(sequences: list, out: os.PathLike | str, frames_per_sequence: int = 80,
-                       holdout: float = 0.25, epochs: int = 4, seed: int = 0) -> dict:
+                       holdout: float = 0.2, epochs: int = 4, seed: int = 0) -> dict:
     """Train on MOTChallenge sequences (gt boxes as positives, mined background as negatives), write
     the model to ``out`` and report its precision/recall/F1/AP on the held-out last frames.
 

@@ -58,9 +58,11 @@ class TrackerNode(Node):
         self.max_pixels = self.declare_parameter(
             "max_image_pixels", conv.DEFAULT_MAX_PIXELS,
             describe(description="images with more pixels are refused (bounded memory)")).value
+        self._reported_frames = 0
         self.report_path = self.declare_parameter(
             "report_path", "", describe(description="if set, write per-frame timing (stamp, wall-clock "
-                                        "publish time, processing ms) and the counters as JSON at exit")).value
+                                        "publish time, processing ms) and the counters as JSON, once a "
+                                        "second and at exit")).value
         self.frame_log: list[tuple[int, int, float]] = []
         self.tracker = Tracker(self.params.config)
         self.clock_model = FrameClock(frame_rate, reset_jump=reset_jump)
@@ -135,7 +137,9 @@ class TrackerNode(Node):
         wants_debug = image_msg is not None and self.debug_pub.get_subscription_count() > 0
         image = self._decode(image_msg) if image_msg is not None and (
             config.use_fct or config.use_memory or config.use_cnn or wants_debug) else None
-        size = (int(image_msg.width), int(image_msg.height)) if image_msg is not None else self.image_size
+        # A zero-size image is a broken message (counted as undecodable), not a new resolution.
+        size = (int(image_msg.width), int(image_msg.height)) \
+            if image_msg is not None and image_msg.width > 0 and image_msg.height > 0 else self.image_size
         if size != self.image_size and self.image_size is not None and size is not None:
             self.counters["resolution_changes"] += 1
             self._reset(f"image size changed from {self.image_size[0]}x{self.image_size[1]} to {size[0]}x{size[1]}")
@@ -183,6 +187,8 @@ class TrackerNode(Node):
             return None
 
     def _publish_diagnostics(self) -> None:
+        if self.report_path and len(self.frame_log) != self._reported_frames:
+            self._write_report()  # also while running, so a test harness can wait for the last frame
         now = time.monotonic()
         rate = self._window_frames / max(now - self._window_start, 1e-9)
         self._window_start, self._window_frames = now, 0
@@ -198,10 +204,14 @@ class TrackerNode(Node):
         self.diagnostics_pub.publish(counters_status(self, values, "tracking"))
 
 
+    def _write_report(self) -> None:
+        report = {"counters": self.counters, "frames": [list(f) for f in self.frame_log]}
+        atomic_write_text(self.report_path, json.dumps(report))
+        self._reported_frames = len(self.frame_log)
+
     def destroy_node(self) -> None:
         if self.report_path:
-            report = {"counters": self.counters, "frames": [list(f) for f in self.frame_log]}
-            atomic_write_text(self.report_path, json.dumps(report))
+            self._write_report()
         super().destroy_node()
 
 
