@@ -122,6 +122,44 @@ def test_tracker_parameters_refuse_invalid_values_and_keep_the_old_one(ros):
     assert "first matching stage" in described.description
 
 
+def test_tracker_refuses_the_cnn_component_without_a_loadable_model(ros, tmp_path):
+    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[Parameter("use_image", value=False)]))
+    result = tracker.set_parameters([Parameter("use_cnn", value=True)])[0]
+    assert not result.successful and "model_path" in result.reason
+    junk = tmp_path / "reid.onnx"
+    junk.write_bytes(b"not a network")
+    result = tracker.set_parameters_atomically([Parameter("use_cnn", value=True),
+                                                Parameter("embedding.model_path", value=str(junk))])
+    assert not result.successful and "reid.onnx" in result.reason
+    assert tracker.get_parameter("use_cnn").value is False and not tracker.tracker.config.use_cnn
+
+
+def test_tracker_node_runs_the_cnn_component_on_paired_images(ros, shared_dir):
+    model = shared_dir / "models" / "osnet_x0_25_msmt17.onnx"
+    if not model.is_file():
+        pytest.skip(f"{model} not found")
+    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
+        Parameter("image_reliability", value="reliable"), Parameter("image_depth", value=10),
+        Parameter("min_hits", value=1), Parameter("use_cnn", value=True),
+        Parameter("embedding.model_path", value=str(model))]))
+    client = ros.node("client")
+    received = []
+    client.create_subscription(Detection2DArray, "/tracker_node/tracks", received.append, RELIABLE)
+    images = client.create_publisher(Image, "image", RELIABLE)
+    detections = client.create_publisher(Detection2DArray, "detections", RELIABLE)
+    for publisher in (images, detections, tracker.tracks_pub):
+        ros.wait_connected(publisher)
+    for k in range(4):
+        frame = np.full((120, 160, 3), 90, np.uint8)
+        frame[20:100, 30 + 2 * k:60 + 2 * k] = (40, 40, 220)
+        images.publish(conv.numpy_to_image(frame, "bgr8", header(k)))
+        detections.publish(conv.detections_to_msg(Detections.from_tlwh([[30.0 + 2 * k, 20, 30, 80]], [0.9]),
+                                                  header(k)))
+    assert ros.spin_until(lambda: len(received) == 4)
+    assert {d.id for m in received for d in m.detections} == {"1"}
+    assert tracker.tracker.tracks[0].embedding is not None and tracker.tracker.tracks[0].embedding.shape == (512,)
+
+
 def test_backward_jump_and_reset_service_reset_the_tracker(ros):
     tracker, client, publisher, received = detections_only_tracker(ros)
     one = conv.detections_to_msg(Detections.from_tlwh([[5, 5, 10, 20]], [0.9]), header(0))
