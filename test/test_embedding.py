@@ -107,6 +107,12 @@ def test_appearance_keeps_ids_where_motion_alone_swaps_them():
     assert embedder.calls > 0
 
 
+def test_appearance_works_without_score_fusion_too():
+    embedder = MeanColourEmbedder()
+    first, last = _red_ids(TrackerConfig(use_cnn=True, fuse_score=False, gate_threshold=float("inf")), embedder)
+    assert first == last
+
+
 def test_unambiguous_pairs_are_embedded_only_every_refresh_interval():
     """One person alone: the network runs at the birth and then every ``refresh_interval`` frames."""
     embedder = MeanColourEmbedder()

@@ -301,7 +301,8 @@ class Tracker:
 
         # Stage 1: confident detections vs confirmed and lost tracks (IoU, plus appearance).
         pairs1, left_tracks, left_high = self._match(active, detections, high, cfg.first_match_iou,
-                                                     fuse_score=cfg.fuse_score, integral=integral)
+                                                     fuse_score=cfg.fuse_score, integral=integral,
+                                                     with_features=True)
         # Stage 2: low-score detections vs still-unmatched confirmed (not lost) tracks.
         still_confirmed = [i for i in left_tracks if self.tracks[i].state == TrackState.CONFIRMED]
         pairs2, _, _ = self._match(still_confirmed, detections, low, cfg.second_match_iou)
@@ -376,8 +377,8 @@ class Tracker:
         return _logistic(4.0 * model.score(integral, boxes_tlwh) / self.config.fct.num_features)
 
     def _match(self, track_indices: list[int], detections: Detections, detection_indices: np.ndarray,
-               min_iou: float, fuse_score: bool = False, integral: np.ndarray | None = None
-               ) -> tuple[list[tuple[int, int]], list[int], np.ndarray]:
+               min_iou: float, fuse_score: bool = False, integral: np.ndarray | None = None,
+               with_features: bool = False) -> tuple[list[tuple[int, int]], list[int], np.ndarray]:
         detection_indices = np.asarray(detection_indices, dtype=np.int64)
         if not track_indices or len(detection_indices) == 0:
             return [], list(track_indices), detection_indices
@@ -393,7 +394,7 @@ class Tracker:
             appearance = self._appearance_similarity(tracks, detection_boxes, integral, iou >= min_iou)
             cost = (1.0 - weight) * cost + weight * (1.0 - appearance)
         gate_threshold = np.full(cost.shape, self.config.gate_threshold)
-        if fuse_score and self._features is not None:
+        if with_features and self._features is not None:
             cost, compared = self._embedding_cost(tracks, detection_indices, cost)
             gate_threshold[compared] = self.config.embedding.gate_threshold
         cost[iou < min_iou] = np.inf
