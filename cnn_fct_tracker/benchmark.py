@@ -42,7 +42,8 @@ ABLATION = {"skeleton": {}, "+fct": {"use_fct": True}, "+fct+pso": {"use_fct": T
             "+cnn": {"use_cnn": True},
             "+cnn, literal crop pair (momentum 0)": {"use_cnn": True, "embedding.momentum": 0.0},
             "full (+fct+pso+memory+cnn)": FULL,
-            "full, CNN on every detection": {**FULL, "embedding.refresh_interval": 1}}
+            "full, CNN on every detection": {**FULL, "embedding.refresh_interval": 1,
+                                             "embedding.max_crops_per_frame": 0}}
 MOTION_ONLY = {"use_fct": False, "use_pso": False, "use_memory": False, "use_cnn": False}
 NEEDS_CNN = {name for name, overrides in ABLATION.items() if overrides.get("use_cnn")}
 TABLE_METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW", "FP", "FN")

@@ -87,5 +87,6 @@ tracker_node:
       weight: 0.7
       gate_threshold: .inf
       refresh_interval: 5
+      max_crops_per_frame: 6
       max_batch: 32
       clean_iou: 0.3

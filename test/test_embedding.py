@@ -46,7 +46,8 @@ def test_cosine_distance_of_unit_rows():
     ({"backend": "resnet"}, "backend"), ({"momentum": 1.0}, "momentum"), ({"max_distance": 0.0}, "max_distance"),
     ({"weight": 1.5}, "weight"), ({"refresh_interval": 0}, "refresh_interval"), ({"gate_threshold": 0.0},
                                                                                 "gate_threshold"),
-    ({"threads": 0}, "threads"), ({"max_batch": 0}, "max_batch"), ({"clean_iou": -0.1}, "clean_iou")])
+    ({"threads": 0}, "threads"), ({"max_batch": 0}, "max_batch"), ({"clean_iou": -0.1}, "clean_iou"),
+    ({"max_crops_per_frame": -1}, "max_crops_per_frame")])
 def test_config_errors_name_the_field(kwargs, field):
     with pytest.raises(ValueError, match=f"EmbeddingConfig.{field}"):
         EmbeddingConfig(**kwargs)
@@ -128,6 +129,25 @@ def test_unambiguous_pairs_are_embedded_only_every_refresh_interval():
         tracker.update(Detections.from_tlwh(np.array([[50.0 + 2 * t, 60, 30, 80]]), np.array([0.9])),
                        image=np.full((200, 320, 3), 90, np.uint8))
     assert every.crops == 21
+
+
+def test_crop_budget_bounds_the_network_calls_and_serves_contested_detections_first():
+    image = np.full((200, 320, 3), 90, np.uint8)
+    embedder = MeanColourEmbedder()
+    tracker = Tracker(TrackerConfig(use_cnn=True, embedding=EmbeddingConfig(max_crops_per_frame=2)), embedder=embedder)
+    four = np.array([[10.0, 60, 30, 80], [40, 60, 30, 80], [150, 60, 30, 80], [220, 60, 30, 80]])
+    tracker.update(Detections.from_tlwh(four, np.array([0.7, 0.8, 0.9, 0.95])), image=image)
+    assert embedder.crops == 2  # four possible new tracks, the two best-scoring embedded
+    assert sorted(t.box_tlwh[0].round() for t in tracker.tracks if t.embedding is not None) == [150, 220]
+    # Next frame: a fifth person appears far away (a possible new track), and the first two step
+    # towards each other so that each detection overlaps both tracks (contested): those two are
+    # embedded, not the newcomer; the other two are unambiguous and fresh, so not embedded at all.
+    embedder.crops = 0
+    frame2 = np.array([[20.0, 60, 30, 80], [30, 60, 30, 80], [150, 60, 30, 80], [220, 60, 30, 80],
+                       [290, 10, 20, 40]])
+    tracker.update(Detections.from_tlwh(frame2, np.array([0.9, 0.9, 0.8, 0.95, 0.99])), image=image)
+    assert embedder.crops == 2
+    assert {int(d) for d in tracker._features} == {0, 1}
 
 
 def test_memory_refuses_an_old_id_to_someone_who_looks_different():

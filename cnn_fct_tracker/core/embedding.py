@@ -64,6 +64,11 @@ class EmbeddingConfig:
         A track in an unambiguous pair (one track, one detection, nobody else near) has its
         feature refreshed every this many frames; in between the network is not run on that
         detection. 1 embeds every confident detection in every frame.
+    max_crops_per_frame : int
+        At most this many crops through the network per frame (0: no limit), to bound latency in
+        crowds; see ``Tracker._worth_embedding`` for which go first. With 6, PETS09 and TUD (YOLOX)
+        score exactly as without a limit, and the crowded synthetic scene (17 people) takes 48 ms
+        a frame instead of 73.
     max_batch : int
         Crops per network call (bounds the memory of one call).
     clean_iou : float
@@ -79,6 +84,7 @@ class EmbeddingConfig:
     weight: float = 0.7
     gate_threshold: float = float("inf")
     refresh_interval: int = 5
+    max_crops_per_frame: int = 6
     max_batch: int = 32
     clean_iou: float = 0.3
 
@@ -97,6 +103,9 @@ class EmbeddingConfig:
             raise ValueError(f"EmbeddingConfig.gate_threshold must be > 0, got {self.gate_threshold!r}")
         if int(self.refresh_interval) != self.refresh_interval or self.refresh_interval < 1:
             raise ValueError(f"EmbeddingConfig.refresh_interval must be an integer >= 1, got {self.refresh_interval!r}")
+        if int(self.max_crops_per_frame) != self.max_crops_per_frame or self.max_crops_per_frame < 0:
+            raise ValueError("EmbeddingConfig.max_crops_per_frame must be an integer >= 0, "
+                             f"got {self.max_crops_per_frame!r}")
         if int(self.max_batch) != self.max_batch or self.max_batch < 1:
             raise ValueError(f"EmbeddingConfig.max_batch must be an integer >= 1, got {self.max_batch!r}")
         if not 0.0 <= self.clean_iou <= 1.0:

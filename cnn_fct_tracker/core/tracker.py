@@ -349,8 +349,9 @@ class Tracker:
         means[lost, 7] = 0.0
         means, covariances = self.kalman.predict(means, covariances, dt)
         for track, mean, covariance in zip(self.tracks, means, covariances):
-            # Copies: a row view would keep the whole stacked array of this frame alive.
-            track.mean, track.covariance = mean.copy(), covariance.copy()
+            # Row views, not copies: every track gets a view of the next frame's arrays in turn, so
+            # at most two frames' stacked arrays are alive, and nothing writes into a track's state.
+            track.mean, track.covariance = mean, covariance
             track.age += 1
             track.time_since_update += dt
             track.held_box = None
@@ -415,19 +416,28 @@ class Tracker:
         A detection that overlaps exactly one confirmed track, which overlaps no other detection and
         refreshed its feature less than ``embedding.refresh_interval`` frames ago, is an unambiguous
         pair: IoU alone decides it, and the network is not run on it. Every other one (no track: a
-        possible new track; several; a lost track) is embedded.
+        possible new track; several; a lost track) is embedded. Beyond ``embedding.max_crops_per_frame``
+        the ones that can change an assignment go first (near a lost track or near several tracks),
+        then possible new tracks, then refreshes, each by score.
         """
+        budget = self.config.embedding.max_crops_per_frame
         if not active or len(high) == 0:
-            return high
+            return high[np.argsort(-detections.scores[high], kind="stable")[:budget]] if budget else high
         interval = self.config.embedding.refresh_interval
         overlaps = iou_matrix(tlwh_to_xyxy(xyah_to_tlwh(self._means[active, :4])),
                               tlwh_to_xyxy(detections.boxes_tlwh[high])) >= self.config.first_match_iou
         tracks = [self.tracks[i] for i in active]
-        stale = np.array([t.embedding is None or t.state != TrackState.CONFIRMED
-                          or self.frame_count - t.embedded_frame >= interval for t in tracks])
-        ambiguous_track = stale | (overlaps.sum(axis=1) > 1)
-        needed = (overlaps.sum(axis=0) != 1) | (overlaps & ambiguous_track[:, None]).any(axis=0)
-        return high[needed]
+        lost = np.array([t.state != TrackState.CONFIRMED for t in tracks])
+        stale = lost | np.array([t.embedding is None or self.frame_count - t.embedded_frame >= interval
+                                 for t in tracks])
+        per_detection, per_track = overlaps.sum(axis=0), overlaps.sum(axis=1)
+        needed = (per_detection != 1) | (overlaps & (stale | (per_track > 1))[:, None]).any(axis=0)
+        if not budget or needed.sum() <= budget:
+            return high[needed]
+        contested = (per_detection > 1) | (overlaps & (lost | (per_track > 1))[:, None]).any(axis=0)
+        priority = np.where(contested, 0, np.where(per_detection == 0, 1, 2))
+        order = np.lexsort((-detections.scores[high], priority))
+        return high[[j for j in order if needed[j]][:budget]]
 
     def _embed(self, image: np.ndarray, detections: Detections, indices: np.ndarray) -> dict[int, np.ndarray]:
         """Unit CNN feature of each detection in ``indices``, by detection index."""
@@ -484,8 +494,7 @@ class Tracker:
         covariances = np.stack([t.covariance for t in tracks])
         means, covariances = self.kalman.update(means, covariances, tlwh_to_xyah(boxes_tlwh))
         for track, mean, covariance in zip(tracks, means, covariances):
-            # Copies: a row view would keep the whole stacked array of this frame alive.
-            track.mean, track.covariance = mean.copy(), covariance.copy()
+            track.mean, track.covariance = mean, covariance  # views, as in _predict
 
     def _assimilate(self, pairs: list[tuple[int, int]], detections: Detections, image: np.ndarray | None,
                     integral: np.ndarray | None) -> None:
