@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cnn_fct_tracker.core.detections import Detections
 from cnn_fct_tracker.core.detectors import ModelLoadError
@@ -201,3 +203,30 @@ def test_osnet_tells_people_apart_on_real_frames(shared_dir, osnet):
     same, other = np.diag(distance), distance[~np.eye(len(common), dtype=bool)]
     assert np.median(same) < np.median(other)
     assert np.mean(same < EmbeddingConfig().max_distance) > 0.6
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.lists(st.tuples(st.floats(-40, 330), st.floats(-40, 210), st.floats(-5, 80),
+                                   st.floats(-5, 120), st.floats(-0.2, 1.2)), max_size=12), min_size=1, max_size=15),
+       st.integers(0, 4), st.booleans())
+def test_tracker_with_cnn_on_random_streams_keeps_its_invariants(stream, budget, memory):
+    """Random boxes (also invalid, outside, overlapping) over a random image: unique IDs, finite outputs,
+    at most ``budget`` crops a frame, and the same output for the same input."""
+    config = TrackerConfig(use_cnn=True, use_memory=memory, max_tracks=30,
+                           embedding=EmbeddingConfig(max_crops_per_frame=budget, refresh_interval=2))
+    image = np.random.default_rng(0).integers(0, 255, (200, 320, 3), dtype=np.uint8)
+
+    def run():
+        embedder = MeanColourEmbedder()
+        tracker, outputs = Tracker(config, embedder=embedder), []
+        for frame in stream:
+            rows = np.array(frame, float).reshape(-1, 5)
+            before = embedder.crops
+            out = tracker.update(Detections.from_tlwh(rows[:, :4], rows[:, 4]), image=image)
+            assert budget == 0 or embedder.crops - before <= budget
+            assert len(set(out.track_ids.tolist())) == len(out)
+            assert np.isfinite(out.boxes_tlwh).all() and np.isfinite(out.scores).all()
+            outputs.append((out.track_ids.tolist(), out.boxes_tlwh.round(6).tolist()))
+        return outputs
+
+    assert run() == run()
