@@ -16,7 +16,7 @@ BENCH_VENV ?= .venv-bench
 BENCH_STAMP := $(BENCH_VENV)/.setup-$(shell cat requirements/bench.txt | sha256sum | cut -c1-16)
 BENCH_ARGS ?=
 
-.PHONY: setup demo test bench bench-setup clean
+.PHONY: setup demo test bench bench-setup robustness clean
 
 setup: $(STAMP)
 
@@ -34,6 +34,10 @@ demo: setup
 
 test: setup
 	$(BIN)/python -m pytest -q test
+
+# Faults injected into a bag through the live graph, plus a 10,000-frame core soak (about 1 minute).
+robustness: setup
+	$(BIN)/cnn-fct robustness --out-dir robustness_output
 
 bench-setup: $(BENCH_STAMP)
 
