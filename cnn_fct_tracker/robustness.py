@@ -126,7 +126,7 @@ def inject_faults(bag: Path, out: Path, plan: FaultPlan, frame_rate: float, star
                     continue
                 scale = plan.resize_scale if frame >= plan.resize_from_frame else 1.0
                 if message.topic == IMAGE_TOPIC:
-                    msg = _fault_image(store, msg, frame, plan, scale)
+                    msg = _fault_image(msg, frame, plan, scale)
                 elif message.topic == DETECTIONS_TOPIC:
                     msg = _fault_detections(store, msg, frame, plan, scale)
                     if frame == plan.flood_frame:
@@ -150,7 +150,7 @@ def inject_faults(bag: Path, out: Path, plan: FaultPlan, frame_rate: float, star
     return {"detection_messages": detection_messages, "expected_counters": plan.expected_counters(flood_total)}
 
 
-def _fault_image(store, msg, frame: int, plan: FaultPlan, scale: float):
+def _fault_image(msg, frame: int, plan: FaultPlan, scale: float):
     if scale != 1.0:
         pixels = np.asarray(msg.data, np.uint8).reshape(msg.height, msg.width, 3)
         pixels = cv2.resize(pixels, (int(msg.width * scale), int(msg.height * scale)), interpolation=cv2.INTER_AREA)

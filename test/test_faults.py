@@ -13,32 +13,24 @@ rclpy = pytest.importorskip("rclpy")
 pytest.importorskip("vision_msgs.msg")
 
 from rclpy.parameter import Parameter  # noqa: E402
-from sensor_msgs.msg import Image  # noqa: E402
 from vision_msgs.msg import Detection2DArray  # noqa: E402
 
 from cnn_fct_tracker import ros_conversions as conv  # noqa: E402
-from cnn_fct_tracker.nodes.tracker_node import TrackerNode  # noqa: E402
-from test.test_nodes import RELIABLE, header, ros  # noqa: E402,F401  (the fixture)
+from test.test_nodes import header, paired_tracker, ros  # noqa: E402,F401  (the fixture)
 
 
 def test_sanitize_counts_every_kind_of_bad_detection():
     boxes = np.array([[np.nan, 0, 10, 10], [0, 0, -1, 10], [5000, 5000, 10, 10], [10, 10, 10, 20], [20, 20, 10, 20]])
     clean, report = sanitize(Detections.from_tlwh(boxes, np.array([0.5, 0.5, 0.5, 1.7, 0.4])), (640, 480), 1)
     assert (report.non_finite, report.too_small, report.outside_image, report.over_limit) == (1, 1, 1, 1)
+    assert report.invalid == 3 and report.dropped == 4
     assert report.score_clipped == 1 and len(clean) == 1 and clean.scores.tolist() == [1.0]
 
 
 def test_tracker_node_survives_injected_faults_and_accounts_for_every_frame(ros):  # noqa: F811
-    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
-        Parameter("image_reliability", value="reliable"), Parameter("image_depth", value=50),
-        Parameter("max_detections", value=100), Parameter("min_hits", value=1)]))
-    client = ros.node("client")
-    received = []
-    client.create_subscription(Detection2DArray, "/tracker_node/tracks", received.append, RELIABLE)
-    images = client.create_publisher(Image, "image", RELIABLE)
-    detections = client.create_publisher(Detection2DArray, "detections", RELIABLE)
-    for publisher in (images, detections, tracker.tracks_pub):
-        ros.wait_connected(publisher)
+    tracker, images, detections, received = paired_tracker(
+        ros, Parameter("image_depth", value=50), Parameter("max_detections", value=100),
+        Parameter("min_hits", value=1))
 
     small, large = np.zeros((48, 64, 3), np.uint8), np.zeros((96, 128, 3), np.uint8)
     person = [[10.0, 10.0, 10.0, 20.0]]

@@ -77,6 +77,21 @@ def detections_only_tracker(ros):
     return tracker, client, publisher, received
 
 
+def paired_tracker(ros, *parameters):
+    """A tracker node on images and detections (reliable images, ``parameters`` added), a client
+    publishing both and collecting tracks; returns the node, both publishers and the received list."""
+    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
+        Parameter("image_reliability", value="reliable"), *parameters]))
+    client = ros.node("client")
+    received = []
+    client.create_subscription(Detection2DArray, "/tracker_node/tracks", received.append, RELIABLE)
+    images = client.create_publisher(Image, "image", RELIABLE)
+    detections = client.create_publisher(Detection2DArray, "detections", RELIABLE)
+    for publisher in (images, detections, tracker.tracks_pub):
+        ros.wait_connected(publisher)
+    return tracker, images, detections, received
+
+
 def test_tracker_node_one_output_per_input_and_stable_ids(ros):
     tracker, client, publisher, received = detections_only_tracker(ros)
     for frame in range(10):
@@ -138,17 +153,9 @@ def test_tracker_node_runs_the_cnn_component_on_paired_images(ros, shared_dir):
     model = shared_dir / "models" / "osnet_x0_25_msmt17.onnx"
     if not model.is_file():
         pytest.skip(f"{model} not found")
-    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
-        Parameter("image_reliability", value="reliable"), Parameter("image_depth", value=10),
-        Parameter("min_hits", value=1), Parameter("use_cnn", value=True),
-        Parameter("embedding.model_path", value=str(model))]))
-    client = ros.node("client")
-    received = []
-    client.create_subscription(Detection2DArray, "/tracker_node/tracks", received.append, RELIABLE)
-    images = client.create_publisher(Image, "image", RELIABLE)
-    detections = client.create_publisher(Detection2DArray, "detections", RELIABLE)
-    for publisher in (images, detections, tracker.tracks_pub):
-        ros.wait_connected(publisher)
+    tracker, images, detections, received = paired_tracker(
+        ros, Parameter("image_depth", value=10), Parameter("min_hits", value=1), Parameter("use_cnn", value=True),
+        Parameter("embedding.model_path", value=str(model)))
     for k in range(4):
         frame = np.full((120, 160, 3), 90, np.uint8)
         frame[20:100, 30 + 2 * k:60 + 2 * k] = (40, 40, 220)

@@ -299,19 +299,24 @@ def train_on_sequences(sequences: list, out: os.PathLike | str, frames_per_seque
     return report
 
 
+def load_classifier(path: os.PathLike | str, threads: int = 2) -> CnnSvmClassifier:
+    """A :class:`CnnSvmClassifier` for the model file ``path``; ``ModelLoadError`` naming it otherwise."""
+    from .detectors import ModelLoadError
+
+    try:
+        return CnnSvmClassifier(CnnSvmModel.load(path), threads)
+    except (FileNotFoundError, ValueError) as error:
+        raise ModelLoadError(str(error)) from error
+    except RuntimeError as error:  # torch: weights of the wrong shape
+        raise ModelLoadError(f"{path}: CNN weights do not fit ({error})") from error
+
+
 class CnnSvmDetector:
     """The ``cnn_svm`` backend: candidate windows -> CNN features -> SVM -> Platt score -> NMS."""
 
     def __init__(self, config) -> None:
-        from .detectors import ModelLoadError
-
         self.config = config
-        try:
-            self.classifier = CnnSvmClassifier(CnnSvmModel.load(config.model_path), config.threads)
-        except (FileNotFoundError, ValueError) as error:
-            raise ModelLoadError(str(error)) from error
-        except RuntimeError as error:  # torch: weights of the wrong shape
-            raise ModelLoadError(f"{config.model_path}: CNN weights do not fit ({error})") from error
+        self.classifier = load_classifier(config.model_path, config.threads)
 
     def detect(self, image_bgr: np.ndarray, regions_tlwh: np.ndarray | None = None) -> Detections:
         from .detectors import _finish

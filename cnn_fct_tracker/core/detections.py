@@ -105,8 +105,13 @@ class SanitizeReport:
     over_limit: int = 0
 
     @property
+    def invalid(self) -> int:
+        """Detections dropped as unusable (not finite, too small, outside the image)."""
+        return self.non_finite + self.too_small + self.outside_image
+
+    @property
     def dropped(self) -> int:
-        return self.non_finite + self.too_small + self.outside_image + self.over_limit
+        return self.invalid + self.over_limit
 
 
 def sanitize(detections: Detections, image_size: tuple[int, int] | None = None,

@@ -189,13 +189,9 @@ class CnnSvmEmbedder:
     """The features of a trained CNN+SVM detector's CNN."""
 
     def __init__(self, config: EmbeddingConfig) -> None:
-        from .cnn_svm import CnnSvmClassifier, CnnSvmModel, crops
+        from .cnn_svm import crops, load_classifier
 
-        path = readable_model(config.model_path, (".npz",))
-        try:
-            self.classifier = CnnSvmClassifier(CnnSvmModel.load(path), threads=config.threads)
-        except ValueError as error:
-            raise ModelLoadError(str(error)) from error
+        self.classifier = load_classifier(readable_model(config.model_path, (".npz",)), config.threads)
         self._crops = crops
 
     def embed(self, image_bgr: np.ndarray, boxes_tlwh: np.ndarray) -> np.ndarray:

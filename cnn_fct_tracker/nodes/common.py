@@ -141,6 +141,13 @@ def counters_status(node: Node, counters: dict[str, Any], message: str = "runnin
     return array
 
 
+def count_sanitized(counters: dict[str, int], report) -> None:
+    """Add a :class:`~cnn_fct_tracker.core.detections.SanitizeReport` to a node's counters."""
+    counters["invalid_detections"] += report.invalid
+    counters["detections_over_limit"] += report.over_limit
+    counters["scores_clipped"] += report.score_clipped
+
+
 class ImageDecoder:
     """Image messages to BGR arrays for a node, counting and logging (throttled) what cannot be decoded."""
 

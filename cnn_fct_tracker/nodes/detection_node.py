@@ -27,8 +27,8 @@ from .. import ros_conversions as conv
 from ..core.detections import sanitize
 from ..core.detectors import DetectorConfig, ModelLoadError, RegionDetector, create_detector
 from ..core.mot import atomic_write_text
-from .common import (LINK_OVERRIDES, ConfigParameters, ImageDecoder, counters_status, image_qos, output_qos, run,
-                     subscription_events)
+from .common import (LINK_OVERRIDES, ConfigParameters, ImageDecoder, count_sanitized, counters_status,
+                     image_qos, output_qos, run, subscription_events)
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -133,14 +133,11 @@ class DetectionNode(LifecycleNode):
             self._publish(Detection2DArray(header=msg.header))
             return
         detections, report = sanitize(raw, max_count=self.params.config.max_detections)
-        dropped = report.non_finite + report.too_small + report.outside_image
-        if dropped or report.over_limit:
-            self.counters["invalid_detections"] += dropped
-            self.counters["detections_over_limit"] += report.over_limit
-            self.get_logger().warning(f"dropped {dropped} invalid and {report.over_limit} over-limit detections "
-                                      f"(totals {self.counters['invalid_detections']}, "
+        count_sanitized(self.counters, report)
+        if report.dropped:
+            self.get_logger().warning(f"dropped {report.invalid} invalid and {report.over_limit} over-limit "
+                                      f"detections (totals {self.counters['invalid_detections']}, "
                                       f"{self.counters['detections_over_limit']})", throttle_duration_sec=5.0)
-        self.counters["scores_clipped"] += report.score_clipped
         keep = detections.scores >= self.params.config.score_threshold
         self._publish(conv.detections_to_msg(detections.subset(keep), msg.header))
 

@@ -26,7 +26,7 @@ from ..core.mot import atomic_write_text
 from ..core.overlay import TrackPainter
 from ..core.timing import FrameClock, StampEvent, StampPairer
 from ..core.tracker import Tracker, TrackerConfig
-from .common import (LINK_OVERRIDES, ConfigParameters, counters_status, image_qos, output_qos, publisher_events, run,
+from .common import (LINK_OVERRIDES, ConfigParameters, count_sanitized, counters_status, image_qos, output_qos, publisher_events, run,
                      subscription_events)
 
 
@@ -150,9 +150,7 @@ class TrackerNode(Node):
             self.get_logger().warning(f"detections message unusable: {error}", throttle_duration_sec=5.0)
             raw = Detections.empty()
         detections, report = sanitize(raw, self.image_size, self.max_detections)
-        self.counters["invalid_detections"] += report.non_finite + report.too_small + report.outside_image
-        self.counters["detections_over_limit"] += report.over_limit
-        self.counters["scores_clipped"] += report.score_clipped
+        count_sanitized(self.counters, report)
         if report.dropped:
             self.get_logger().warning(f"{report.dropped} detection(s) dropped at stamp {stamp_ns}: {report}",
                                       throttle_duration_sec=5.0)
