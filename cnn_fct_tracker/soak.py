@@ -53,14 +53,14 @@ def core_soak(frames: int = 10_000, warmup: int = 1000, config: TrackerConfig | 
         if index % warmup == 0:  # one row per window: memory and latency over time
             window = np.asarray(ms[-warmup:])
             series.append({"frame": index, "rss_kib": _rss_kib(), "p50_ms": round(float(np.median(window)), 3),
-                           "p95_ms": round(float(np.percentile(window, 95)), 3), "tracks": len(tracker.tracks)})
+                           "p95_ms": round(float(np.percentile(window, 95)), 3), "tracks": tracker.track_count})
     memory["rss_kib_end"] = _rss_kib()
     first, last = np.asarray(ms[warmup:2 * warmup]), np.asarray(ms[-warmup:])
     growth = (memory["rss_kib_end"] - memory["rss_kib_after_warmup"]) / max(memory["rss_kib_after_warmup"], 1)
     return {"frames": frames, "warmup": warmup, **memory, "memory_growth_after_warmup": round(growth, 4),
             "latency_ms_start": {"p50": round(float(np.median(first)), 3), "p95": round(float(np.percentile(first, 95)), 3)},
             "latency_ms_end": {"p50": round(float(np.median(last)), 3), "p95": round(float(np.percentile(last, 95)), 3)},
-            "tracks_at_end": len(tracker.tracks), "series": series}
+            "tracks_at_end": tracker.track_count, "series": series}
 
 
 def _rss_kib(pid: int | str = "self") -> int:

@@ -74,8 +74,7 @@ def track_sequence(sequence: MotSequence, config: TrackerConfig | None = None,
     """
     detector_config = detector_config or DetectorConfig(backend="public")
     tracker = Tracker(config)
-    needs_images = detector_config.backend != "public" or tracker.config.use_fct or tracker.config.use_memory \
-        or tracker.config.use_cnn
+    needs_images = detector_config.backend != "public" or tracker.needs_image
     last = sequence.info.length if max_frames is None else min(max_frames, sequence.info.length)
     run = TrackingRun()
     tracker_ms, detector_ms = [], []

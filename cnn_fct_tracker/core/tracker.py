@@ -242,6 +242,16 @@ class Tracker:
         self.stats = {"recovered": 0, "recalled": 0}
         self._features: dict[int, np.ndarray] | None = None  # this frame's CNN features, by detection index
 
+    @property
+    def needs_image(self) -> bool:
+        """True when this configuration uses the frame's pixels (an appearance stage is on)."""
+        return self.config.use_fct or self.config.use_memory or self.config.use_cnn
+
+    @property
+    def track_count(self) -> int:
+        """Tracks kept (tentative, confirmed and lost)."""
+        return len(self.tracks)
+
     def reconfigure(self, config: TrackerConfig) -> None:
         """Apply new parameters at run time; tracks and IDs are kept.
 

@@ -133,10 +133,9 @@ class TrackerNode(Node):
             self.counters["gaps"] += 1
         if self.use_image and image_msg is None:
             self.counters["unpaired_detections"] += 1
-        config = self.tracker.config
         wants_debug = image_msg is not None and self.debug_pub.get_subscription_count() > 0
         image = self._decode(image_msg) if image_msg is not None and (
-            config.use_fct or config.use_memory or config.use_cnn or wants_debug) else None
+            self.tracker.needs_image or wants_debug) else None
         # A zero-size image is a broken message (counted as undecodable), not a new resolution.
         size = (int(image_msg.width), int(image_msg.height)) \
             if image_msg is not None and image_msg.width > 0 and image_msg.height > 0 else self.image_size
@@ -194,7 +193,7 @@ class TrackerNode(Node):
         latency = np.asarray(self.latency_ms[-1000:]) if self.latency_ms else np.zeros(1)
         del self.processing_ms[:-1000], self.latency_ms[:-1000]  # bounded history
         values = dict(self.counters)
-        values.update({"active_tracks": len(self.tracker.tracks), "input_rate_hz": round(rate, 2),
+        values.update({"active_tracks": self.tracker.track_count, "input_rate_hz": round(rate, 2),
                        "processing_ms_median": round(float(np.median(processing)), 3),
                        "processing_ms_p95": round(float(np.percentile(processing, 95)), 3),
                        "latency_ms_median": round(float(np.median(latency)), 3),
