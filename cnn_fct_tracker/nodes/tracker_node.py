@@ -24,9 +24,10 @@ from .. import ros_conversions as conv
 from ..core.detections import Detections, TrackOutputs, sanitize
 from ..core.mot import atomic_write_text
 from ..core.overlay import TrackPainter
+from ..core.frame_stats import FrameStats
 from ..core.timing import FrameClock, StampEvent, StampPairer
 from ..core.tracker import Tracker, TrackerConfig
-from .common import (LINK_OVERRIDES, ConfigParameters, count_sanitized, counters_status, image_qos, output_qos, publisher_events, run,
+from .common import (LINK_OVERRIDES, ConfigParameters, counters_status, image_qos, output_qos, publisher_events, run,
                      subscription_events)
 
 
@@ -70,14 +71,11 @@ class TrackerNode(Node):
         self.pairer = StampPairer(cache, cache)
         self.painter = TrackPainter()
         self.last_tracks = None
-        self.counters = {k: 0 for k in ("detections_in", "tracks_out", "images_in", "undecodable_images",
-                                        "unpaired_detections", "duplicate_stamps", "backward_jumps",
-                                        "stale_stamps", "gaps", "invalid_detections", "detections_over_limit",
-                                        "scores_clipped", "resolution_changes", "resets", "incompatible_qos")}
-        self.processing_ms: list[float] = []
-        self.latency_ms: list[float] = []
-        self._window_start = time.monotonic()
-        self._window_frames = 0
+        self.stats = FrameStats(("detections_in", "tracks_out", "images_in", "undecodable_images",
+                                 "unpaired_detections", "duplicate_stamps", "backward_jumps",
+                                 "stale_stamps", "gaps", "invalid_detections", "detections_over_limit",
+                                 "scores_clipped", "resolution_changes", "resets", "incompatible_qos"))
+        self.counters = self.stats.counters
 
         self.tracks_pub = self.create_publisher(Detection2DArray, "~/tracks", output_qos(),
                                                 qos_overriding_options=LINK_OVERRIDES,
@@ -149,7 +147,7 @@ class TrackerNode(Node):
             self.get_logger().warning(f"detections message unusable: {error}", throttle_duration_sec=5.0)
             raw = Detections.empty()
         detections, report = sanitize(raw, self.image_size, self.max_detections)
-        count_sanitized(self.counters, report)
+        self.stats.count_sanitized(report)
         if report.dropped:
             self.get_logger().warning(f"{report.dropped} detection(s) dropped at stamp {stamp_ns}: {report}",
                                       throttle_duration_sec=5.0)
@@ -170,9 +168,7 @@ class TrackerNode(Node):
         done = time.perf_counter()
         if self.report_path:
             self.frame_log.append((stamp_ns, time.time_ns(), (done - started) * 1e3))
-        self.processing_ms.append((done - started) * 1e3)
-        self.latency_ms.append((done - arrived) * 1e3)
-        self._window_frames += 1
+        self.stats.record_frame((done - started) * 1e3, (done - arrived) * 1e3)
 
     def _decode(self, image_msg: Image):
         try:
@@ -186,18 +182,7 @@ class TrackerNode(Node):
     def _publish_diagnostics(self) -> None:
         if self.report_path and len(self.frame_log) != self._reported_frames:
             self._write_report()  # also while running, so a test harness can wait for the last frame
-        now = time.monotonic()
-        rate = self._window_frames / max(now - self._window_start, 1e-9)
-        self._window_start, self._window_frames = now, 0
-        processing = np.asarray(self.processing_ms[-1000:]) if self.processing_ms else np.zeros(1)
-        latency = np.asarray(self.latency_ms[-1000:]) if self.latency_ms else np.zeros(1)
-        del self.processing_ms[:-1000], self.latency_ms[:-1000]  # bounded history
-        values = dict(self.counters)
-        values.update({"active_tracks": self.tracker.track_count, "input_rate_hz": round(rate, 2),
-                       "processing_ms_median": round(float(np.median(processing)), 3),
-                       "processing_ms_p95": round(float(np.percentile(processing, 95)), 3),
-                       "latency_ms_median": round(float(np.median(latency)), 3),
-                       "latency_ms_p95": round(float(np.percentile(latency, 95)), 3)})
+        values = self.stats.summary({"active_tracks": self.tracker.track_count})
         self.diagnostics_pub.publish(counters_status(self, values, "tracking"))
 
 
