@@ -54,8 +54,8 @@ def _vision_msgs_dir() -> Path:
 
 
 def typestore():
-    """A Jazzy typestore with vision_msgs registered."""
-    from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+    """Return a Jazzy typestore with vision_msgs registered."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
     folder = _vision_msgs_dir()
@@ -199,8 +199,8 @@ class BagMessage:
 
 def read_bag(path: os.PathLike | str, topics: list[str] | None = None) -> Iterator[BagMessage]:
     """Raw messages of a rosbag2 folder in log-time order (optionally only ``topics``)."""
-    from rosbags.rosbag2 import Reader
     from rosbags.interfaces import ConnectionExtRosbag2  # noqa: F401  (import checks rosbags is whole)
+    from rosbags.rosbag2 import Reader
 
     path = Path(path)
     if not (path / "metadata.yaml").is_file():

@@ -126,7 +126,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 
 def tracks_by_frame(result_path: Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:
-    """A result file as ``frame -> (track_ids, boxes_tlwh)``, what the overlay draws."""
+    """Read a result file as ``frame -> (track_ids, boxes_tlwh)``, what the overlay draws."""
     frames, ids, boxes, _ = load_results(result_path)
     return {int(f): (ids[frames == f], boxes[frames == f]) for f in np.unique(frames)}
 
@@ -146,7 +146,7 @@ def cmd_overlay(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    """synth -> mot2bag -> live node graph (separate processes over DDS) -> eval -> overlay."""
+    """Synth -> mot2bag -> live node graph (separate processes over DDS) -> eval -> overlay."""
     from .bags import BagOptions, mot2bag
     from .core.evaluation import evaluate, write_evaluation
     from .core.overlay import write_overlay_video
@@ -243,7 +243,7 @@ PARAMS_HEADER = ("# Defaults of every stage, one section per node, written by `c
 
 
 def default_params_text() -> str:
-    """The default params file: every stage's defaults."""
+    """Return the default params file: every stage's defaults."""
     from .core.segmentation import SegmentationConfig
 
     return config_io.params_file_text({"segmentation_node": SegmentationConfig(),

@@ -1,5 +1,6 @@
-"""``cnn-fct robustness``: faults injected into a bag and played through the live node graph, plus
-a core soak; writes a report of the cases tried, which were survived, frames in vs out, and
+"""``cnn-fct robustness``: faults injected into a bag and played through the live node graph.
+
+Then a core soak. Writes a report of the cases tried, which were survived, frames in vs out, and
 memory and latency over time.
 
 A fault bag is a synthetic sequence written by :func:`~cnn_fct_tracker.bags.mot2bag` and then
@@ -24,8 +25,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .bags import (DETECTIONS_TOPIC, GROUND_TRUTH_TOPIC, IMAGE_TOPIC, BagOptions, detection_array, mot2bag,
-                   read_bag, typestore)
+from .bags import (
+    DETECTIONS_TOPIC,
+    GROUND_TRUTH_TOPIC,
+    IMAGE_TOPIC,
+    BagOptions,
+    detection_array,
+    mot2bag,
+    read_bag,
+    typestore,
+)
 from .core.mot import atomic_write_text
 
 LOGGER = logging.getLogger(__name__)
@@ -84,8 +93,10 @@ class FaultPlan:
                 "detection flood": f"frame {self.flood_frame}: {self.flood_count} extra detections"}
 
     def expected_counters(self, flood_total: int, max_detections: int = 300) -> dict[str, int]:
-        """What the nodes should count for this plan (``detection_node.`` names detection_node's), given
-        the number of detections in the flooded frame."""
+        """Return what the nodes should count for this plan, given the detections in the flooded frame.
+
+        Keys starting with ``detection_node.`` name detection_node's counters.
+        """
         return {"undecodable_images": 3,  # corrupt step, unsupported encoding, zero size
                 "duplicate_stamps": 1,
                 # the dropped frames, and the frame sent late leaves a hole of one frame before it

@@ -1,5 +1,8 @@
-"""``cnn-fct soak``: long runs. Memory after warm-up and latency at the start and at the end, for the
-core tracker (a synthetic detection stream) and for the live node graph (a looping bag)."""
+"""``cnn-fct soak``: long runs.
+
+Memory after warm-up and latency at the start and at the end, for the core tracker (a synthetic
+detection stream) and for the live node graph (a looping bag).
+"""
 
 from __future__ import annotations
 
@@ -58,9 +61,12 @@ def core_soak(frames: int = 10_000, warmup: int = 1000, config: TrackerConfig | 
     first, last = np.asarray(ms[warmup:2 * warmup]), np.asarray(ms[-warmup:])
     growth = (memory["rss_kib_end"] - memory["rss_kib_after_warmup"]) / max(memory["rss_kib_after_warmup"], 1)
     return {"frames": frames, "warmup": warmup, **memory, "memory_growth_after_warmup": round(growth, 4),
-            "latency_ms_start": {"p50": round(float(np.median(first)), 3), "p95": round(float(np.percentile(first, 95)), 3)},
-            "latency_ms_end": {"p50": round(float(np.median(last)), 3), "p95": round(float(np.percentile(last, 95)), 3)},
+            "latency_ms_start": _latency_summary(first), "latency_ms_end": _latency_summary(last),
             "tracks_at_end": tracker.track_count, "series": series}
+
+
+def _latency_summary(ms: np.ndarray) -> dict[str, float]:
+    return {"p50": round(float(np.median(ms)), 3), "p95": round(float(np.percentile(ms, 95)), 3)}
 
 
 def _rss_kib(pid: int | str = "self") -> int:
@@ -71,9 +77,11 @@ def _rss_kib(pid: int | str = "self") -> int:
 
 
 def live_run(out: Path, frames: int, fps: float = 25.0, walkers: int = 5, loop_frames: int | None = None) -> dict:
-    """The node graph on a synthetic bag: ``frames`` frames at ``fps`` (looping a shorter bag if
-    ``loop_frames`` is given); frame accounting, latency (image published -> tracks published)
-    and the tracker process's resident memory over time."""
+    """Run the node graph on a synthetic bag: ``frames`` frames at ``fps``.
+
+    A shorter bag is looped if ``loop_frames`` is given. Reports frame accounting, latency (image
+    published -> tracks published) and the tracker process's resident memory over time.
+    """
     from .bags import BagOptions, mot2bag
     from .core.synth import SynthConfig, generate
     from .graph import Graph, GraphConfig, latency_summary, ros_environment

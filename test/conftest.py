@@ -17,8 +17,11 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 def private_domain_environment() -> dict[str, str]:
-    """Environment for a process graph on a ROS domain of its own: not the session's (used by the
-    in-process node tests) and, drawn from the OS RNG, unlikely to be another graph test's."""
+    """Return the environment for a process graph on a ROS domain of its own.
+
+    Not the session's (used by the in-process node tests) and, drawn from the OS RNG, unlikely to be
+    another graph test's.
+    """
     from cnn_fct_tracker.graph import ros_environment
 
     session = int(os.environ.get("ROS_DOMAIN_ID", "0"))
@@ -41,7 +44,7 @@ def shared_dir() -> Path:
 
 @pytest.fixture(scope="session")
 def synth_sequence(tmp_path_factory) -> Path:
-    """A small synthetic sequence with every scenario, generated once per test session."""
+    """Generate a small synthetic sequence with every scenario, once per test session."""
     from cnn_fct_tracker.core.synth import SynthConfig, generate
 
     return generate(SynthConfig(name="SYNTH-TEST", num_frames=60, seed=3), tmp_path_factory.mktemp("synth"))

@@ -3,8 +3,18 @@ import pytest
 
 pytest.importorskip("rosbags")
 
-from cnn_fct_tracker.bags import (DETECTIONS_TOPIC, GROUND_TRUTH_TOPIC, IMAGE_TOPIC, BagError, BagOptions,  # noqa: E402
-                                  bag_topics, frame_stamp_ns, mot2bag, read_bag, typestore)
+from cnn_fct_tracker.bags import (  # noqa: E402
+    DETECTIONS_TOPIC,
+    GROUND_TRUTH_TOPIC,
+    IMAGE_TOPIC,
+    BagError,
+    BagOptions,
+    bag_topics,
+    frame_stamp_ns,
+    mot2bag,
+    read_bag,
+    typestore,
+)
 from cnn_fct_tracker.core.mot import MotSequence  # noqa: E402
 
 

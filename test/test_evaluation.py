@@ -1,5 +1,8 @@
-"""Tiny hand-computed cases (in the manner of TrackEval's and py-motmetrics' tests), plus parity
-with TrackEval's official numbers on the MOT17 reference outputs in ../shared."""
+"""Tiny hand-computed cases, plus parity with TrackEval's official numbers.
+
+The cases are in the manner of TrackEval's and py-motmetrics' tests; the parity is checked on the
+MOT17 reference outputs in ../shared.
+"""
 
 import csv
 import math

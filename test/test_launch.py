@@ -1,5 +1,8 @@
-"""launch is not on PyPI: check what can be checked here. The launch file compiles, names only
-executables that setup.py installs, and every parameter of the params file is one the node declares."""
+"""Launch is not on PyPI: check what can be checked here.
+
+The launch file compiles, names only executables that setup.py installs, and every parameter
+of the params file is one the node declares.
+"""
 
 import ast
 import py_compile

@@ -1,5 +1,8 @@
-"""End to end, live: synthetic sequence -> mot2bag -> bag_player -> segmentation -> detection -> tracker
--> track_recorder, five processes over real DDS on loopback; the result equals the offline run."""
+"""End to end, live: the result equals the offline run.
+
+Synthetic sequence -> mot2bag -> bag_player -> segmentation -> detection -> tracker -> track_recorder:
+five processes over real DDS on loopback.
+"""
 
 import json
 import time

@@ -5,9 +5,17 @@ import numpy as np
 import pytest
 
 from cnn_fct_tracker.core.detections import TrackOutputs
-from cnn_fct_tracker.core.mot import (MotFormatError, MotSequence, SequenceInfo, load_detections,
-                                      load_ground_truth, load_results, read_seqinfo, write_results,
-                                      write_seqinfo)
+from cnn_fct_tracker.core.mot import (
+    MotFormatError,
+    MotSequence,
+    SequenceInfo,
+    load_detections,
+    load_ground_truth,
+    load_results,
+    read_seqinfo,
+    write_results,
+    write_seqinfo,
+)
 
 
 def write(path, text):

@@ -1,5 +1,8 @@
-"""Regression on real sequences: the metrics stay at or above a stored baseline (within a tolerance
-for numerical differences between machines). A drop means a change made tracking worse."""
+"""Regression on real sequences: the metrics stay at or above a stored baseline.
+
+Within a tolerance for numerical differences between machines. A drop means a change made tracking
+worse.
+"""
 
 import json
 from pathlib import Path

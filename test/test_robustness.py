@@ -1,5 +1,7 @@
-"""Faults injected into a bag and played through the live five-node graph: every frame answered,
-every process alive, each fault counted once where it is handled."""
+"""Faults injected into a bag and played through the live five-node graph.
+
+Every frame answered, every process alive, each fault counted once where it is handled.
+"""
 
 
 import numpy as np
@@ -9,8 +11,7 @@ pytest.importorskip("rclpy")
 pytest.importorskip("vision_msgs.msg")
 pytest.importorskip("rosbags")
 
-from cnn_fct_tracker.bags import (DETECTIONS_TOPIC, IMAGE_TOPIC, BagOptions, mot2bag, read_bag,  # noqa: E402
-                                  typestore)
+from cnn_fct_tracker.bags import DETECTIONS_TOPIC, IMAGE_TOPIC, BagOptions, mot2bag, read_bag, typestore  # noqa: E402
 from cnn_fct_tracker.core.synth import SynthConfig, generate  # noqa: E402
 from cnn_fct_tracker.robustness import FaultPlan, inject_faults, live_fault_run  # noqa: E402
 from test.conftest import private_domain_environment  # noqa: E402

@@ -24,7 +24,7 @@ def random_pixels(encoding, height, width, seed=0):
 
 
 def padded_message(pixels, encoding, padding, big_endian):
-    """An Image with ``padding`` junk bytes after every row, built by hand."""
+    """Build by hand an Image with ``padding`` junk bytes after every row."""
     dtype, channels = conv.ENCODINGS[encoding]
     height, width = pixels.shape[:2]
     rows = pixels.astype(dtype.newbyteorder(">" if big_endian else "<")).reshape(height, -1).view(np.uint8)

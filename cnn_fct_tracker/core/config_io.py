@@ -101,7 +101,7 @@ def build(config_type: type, values: dict[str, Any], prefix: str = "") -> Any:
 
 
 def load_yaml_parameters(path: os.PathLike | str, node_name: str) -> dict[str, Any]:
-    """The ``ros__parameters`` of ``node_name`` in a ROS 2 params file, flattened with dots."""
+    """Read the ``ros__parameters`` of ``node_name`` in a ROS 2 params file, flattened with dots."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"parameters file not found: {path}")
@@ -138,6 +138,6 @@ def nest(flat: dict[str, Any]) -> dict[str, Any]:
 
 
 def params_file_text(stages: dict[str, Any], header: str = "") -> str:
-    """A ROS 2 params file with one ``<node>: ros__parameters:`` section per config instance."""
+    """Return a ROS 2 params file with one ``<node>: ros__parameters:`` section per config instance."""
     document = {node: {"ros__parameters": nest(flatten(config))} for node, config in stages.items()}
     return header + yaml.safe_dump(document, sort_keys=False)

@@ -1,5 +1,7 @@
-"""Detection quality against ground truth (the paper's Table II: precision, recall, F1, AP@0.5) and
-the centre error of matched tracks (Table III)."""
+"""Detection quality against ground truth, and the centre error of matched tracks.
+
+The paper's Table II (precision, recall, F1, AP@0.5) and Table III (centre error).
+"""
 
 from __future__ import annotations
 

@@ -49,7 +49,7 @@ class EvaluationResult:
         return json.dumps(self.metrics, indent=2, sort_keys=True)
 
     def to_markdown(self) -> str:
-        """A table with one row per sequence; fractions as percentages with one decimal."""
+        """Return a table with one row per sequence; fractions as percentages with one decimal."""
         names = [m[0] for m in METRICS]
         lines = ["| sequence | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
         for seq, values in self.metrics.items():

@@ -160,7 +160,7 @@ class DetectionTable:
     scores: np.ndarray
 
     def frame(self, frame_index: int) -> Detections:
-        """Detections of one frame (1-based); empty if it has none."""
+        """Return the detections of one frame (1-based); empty if it has none."""
         start, stop = np.searchsorted(self.frames, [frame_index, frame_index + 1])
         return Detections.from_tlwh(self.boxes_tlwh[start:stop], self.scores[start:stop])
 
@@ -256,11 +256,11 @@ class MotSequence:
         return self.root / "gt" / "gt.txt"
 
     def detections(self) -> DetectionTable:
-        """The public detections (``det/det.txt``)."""
+        """Load the public detections (``det/det.txt``)."""
         return load_detections(self.det_path)
 
     def ground_truth(self) -> GroundTruth:
-        """The ground truth (``gt/gt.txt``)."""
+        """Load the ground truth (``gt/gt.txt``)."""
         return load_ground_truth(self.gt_path)
 
     def image_path(self, frame_index: int) -> Path:

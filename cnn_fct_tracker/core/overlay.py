@@ -15,7 +15,7 @@ from .mot import MotFormatError
 
 
 def id_color(track_id: int) -> tuple[int, int, int]:
-    """A stable, well-spread BGR colour for a track ID (golden-ratio hue steps)."""
+    """Return a stable, well-spread BGR colour for a track ID (golden-ratio hue steps)."""
     hue = (int(track_id) * 0.618033988749895) % 1.0
     r, g, b = colorsys.hsv_to_rgb(hue, 0.85, 1.0)
     return int(255 * b), int(255 * g), int(255 * r)

@@ -135,7 +135,8 @@ class StampPairer:
         ready = []
         for pending_stamp in list(self._pending):
             if pending_stamp < stamp_ns:
-                ready.append(Paired(pending_stamp, self._pending.pop(pending_stamp), self._images.pop(pending_stamp, None)))
+                cached = self._images.pop(pending_stamp, None)
+                ready.append(Paired(pending_stamp, self._pending.pop(pending_stamp), cached))
             elif pending_stamp == stamp_ns:
                 ready.append(Paired(pending_stamp, self._pending.pop(pending_stamp), image))
                 return ready
