@@ -1,7 +1,16 @@
-"""Test-wide setup: DDS on loopback with a domain of its own, and access to ../shared."""
+# SPDX-License-Identifier: Apache-2.0
+"""Test-wide setup: DDS on loopback with a domain of its own, access to ../shared, and markers.
+
+Markers (registered in setup.cfg): ``slow`` for the live-graph, restart, robustness, regression,
+launch and soak-style tests; ``ros`` for the tests that need rclpy or ROS 2 message packages.
+``make test-quick`` runs ``-m "not slow and not ros"``. Test files mark themselves slow with
+``pytestmark``; the files listed in ``SLOW_FILES`` are marked here instead, and ``ros`` is applied
+here to every test of a module that imports ROS (found from its source, see :func:`needs_ros`).
+"""
 
 from __future__ import annotations
 
+import ast
 import os
 import random
 from pathlib import Path
@@ -48,3 +57,68 @@ def synth_sequence(tmp_path_factory) -> Path:
     from cnn_fct_tracker.core.synth import SynthConfig, generate
 
     return generate(SynthConfig(name="SYNTH-TEST", num_frames=60, seed=3), tmp_path_factory.mktemp("synth"))
+
+
+# Slow test files whose marker is applied here rather than in the file's own ``pytestmark``.
+SLOW_FILES = frozenset({"test_node_restart.py"})
+
+# What makes a test module need ROS: rclpy, launch, ament_index_python, a message or service
+# package, or a module of ours that imports them.
+ROS_TOP_LEVEL = frozenset({"rclpy", "launch", "launch_ros", "launch_testing", "ament_index_python",
+                           "rosidl_runtime_py"})
+ROS_OURS = ("cnn_fct_tracker.nodes", "cnn_fct_tracker.ros_conversions", "cnn_fct_tracker.graph")
+ROS_SUFFIXES = ("_msgs", "_srvs", "_interfaces")
+
+
+def is_ros_module(name: str) -> bool:
+    """Tell whether importing module ``name`` needs ROS 2 (rclpy or message packages)."""
+    top = name.split(".")[0]
+    return (top in ROS_TOP_LEVEL or top.endswith(ROS_SUFFIXES)
+            or any(name == ours or name.startswith(ours + ".") for ours in ROS_OURS))
+
+
+def imported_names(path: Path) -> set[str]:
+    """Return the modules a file imports anywhere, plus ``importorskip`` / ``import_module`` arguments.
+
+    String constants naming one of our ROS modules (a parametrised ``import_module``) count too.
+    """
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module)
+            names.update(f"{node.module}.{alias.name}" for alias in node.names)
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str) and node.value.startswith(ROS_OURS):
+            names.add(node.value)
+        elif isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant):
+            function = node.func.attr if isinstance(node.func, ast.Attribute) else getattr(node.func, "id", "")
+            if function in ("importorskip", "import_module") and isinstance(node.args[0].value, str):
+                names.add(node.args[0].value)
+    return names
+
+
+_NEEDS_ROS: dict[Path, bool] = {}
+
+
+def needs_ros(path: Path) -> bool:
+    """Tell whether a test module imports ROS, directly or through another module of ``test/``.
+
+    This conftest does not count: its graph helper is imported lazily, by tests that need ROS anyway.
+    """
+    if path not in _NEEDS_ROS:
+        _NEEDS_ROS[path] = False  # while looking: an import cycle back to this file adds nothing
+        helpers = [REPO / "test" / f"{name.split('.')[1]}.py" for name in imported_names(path)
+                   if name.startswith("test.") and name.count(".") == 1 and name != "test.conftest"]
+        _NEEDS_ROS[path] = (any(is_ros_module(name) for name in imported_names(path))
+                            or any(h.is_file() and needs_ros(h) for h in helpers))
+    return _NEEDS_ROS[path]
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        path = Path(item.path)
+        if path.name in SLOW_FILES:
+            item.add_marker(pytest.mark.slow)
+        if path.suffix == ".py" and needs_ros(path):
+            item.add_marker(pytest.mark.ros)

@@ -76,6 +76,7 @@ def test_combined_row_over_sequences(tmp_path):
     assert res[COMBINED]["MOTA"] == pytest.approx(1 - 3 / 12)
 
 
+@pytest.mark.slow
 def test_parity_with_official_trackeval_numbers(shared_dir):
     reference = shared_dir / "data" / "eval_reference" / "MOT17-train"
     rows = {r["seq"]: r for r in csv.DictReader(open(reference / "trackeval_detailed.csv"))}

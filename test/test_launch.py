@@ -13,6 +13,8 @@ import pytest
 from cnn_fct_tracker.core import config_io
 from test.conftest import REPO
 
+pytestmark = pytest.mark.slow
+
 LAUNCH = REPO / "launch" / "pipeline.launch.py"
 
 

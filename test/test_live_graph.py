@@ -21,6 +21,8 @@ from cnn_fct_tracker.core.synth import SynthConfig, generate  # noqa: E402
 from cnn_fct_tracker.graph import Graph, GraphConfig  # noqa: E402
 from test.conftest import REPO, private_domain_environment  # noqa: E402
 
+pytestmark = pytest.mark.slow
+
 
 def test_live_graph_reproduces_the_offline_tracks_frame_for_frame(tmp_path):
     root = generate(SynthConfig(name="LIVE", num_frames=50, seed=11, scenarios=("occluder", "person_occlusion")),

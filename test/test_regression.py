@@ -16,6 +16,8 @@ from cnn_fct_tracker.core.mot import MotSequence, write_results
 from cnn_fct_tracker.core.pipeline import track_sequence
 from cnn_fct_tracker.core.tracker import TrackerConfig
 
+pytestmark = pytest.mark.slow
+
 BASELINE = json.loads((Path(__file__).parent / "data" / "regression_baseline.json").read_text())
 TOLERANCE = 0.005  # on HOTA, IDF1 and MOTA (fractions); IDSW may grow by 2
 

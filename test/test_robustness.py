@@ -16,6 +16,8 @@ from cnn_fct_tracker.core.synth import SynthConfig, generate  # noqa: E402
 from cnn_fct_tracker.robustness import FaultPlan, inject_faults, live_fault_run  # noqa: E402
 from test.conftest import private_domain_environment  # noqa: E402
 
+pytestmark = pytest.mark.slow
+
 
 def test_inject_faults_writes_what_the_plan_says(tmp_path):
     root = generate(SynthConfig(name="F", num_frames=30, num_walkers=2, scenarios=()), tmp_path)
