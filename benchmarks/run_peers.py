@@ -5,6 +5,12 @@ which need their own torch/torchvision/opencv); imports only this repository's d
 Peers run with their documented defaults, fed exactly the detections our tracker gets.
 
     python benchmarks/run_peers.py SEQ_DIR OUT_DIR [--detections det.txt] [--peers a,b]
+    python benchmarks/run_peers.py --scale det_10.npz det_50.npz ... [--peers a,b] [--warmup 10]
+
+The second form is the scale curve of ``cnn-fct bench`` (``cnn_fct_tracker/scale_bench.py`` writes
+the ``.npz`` files): it times only each peer's update call, on inputs built before the clock
+starts, the first ``--warmup`` frames excluded, and prints one JSON line. A peer that fails to
+import or to run is reported with its error instead of timings.
 """
 
 from __future__ import annotations
@@ -61,15 +67,84 @@ def step(name: str, tracker, boxes_tlwh: np.ndarray, scores: np.ndarray, image: 
     return TrackOutputs(ids, tlwh, np.asarray(conf, np.float64), np.zeros(len(ids), np.int64))
 
 
+def _scale_inputs(name: str, boxes_tlwh: np.ndarray, scores: np.ndarray):
+    """A peer's native input for one frame, built outside the timed call."""
+    xyxy = np.concatenate([boxes_tlwh[:, :2], boxes_tlwh[:, :2] + boxes_tlwh[:, 2:]], axis=1)
+    if name.startswith("boxmot"):
+        return np.concatenate([xyxy, scores[:, None], np.zeros((len(scores), 1))], axis=1) \
+            if len(scores) else np.zeros((0, 6))
+    import supervision as sv
+    return sv.Detections(xyxy=xyxy.astype(np.float32), confidence=scores.astype(np.float32),
+                         class_id=np.zeros(len(scores), dtype=int))
+
+
+def _reported(name: str, out) -> int:
+    if name.startswith("boxmot"):
+        return int(np.asarray(out).reshape(-1, 8).shape[0])
+    return int(np.sum(out.tracker_id >= 0)) if out.tracker_id is not None else 0
+
+
+def time_scale(name: str, path: Path, warmup: int) -> dict:
+    """Median ms of one peer's update over a scale stream's frames after ``warmup``."""
+    with np.load(path) as data:
+        boxes, scores, offsets = data["boxes_tlwh"], data["scores"], data["offsets"]
+        frame_rate = float(data["frame_rate"])
+    inputs = [_scale_inputs(name, boxes[a:b], scores[a:b]) for a, b in zip(offsets[:-1], offsets[1:])]
+    tracker = make_peer(name, frame_rate)
+    boxmot = name.startswith("boxmot")
+    ms, reported = [], 0
+    for k, frame in enumerate(inputs):
+        start = time.perf_counter()
+        out = tracker.update(frame, None) if boxmot else tracker.update(frame)
+        elapsed = (time.perf_counter() - start) * 1e3
+        if k >= warmup:
+            ms.append(elapsed)
+        reported = _reported(name, out)
+    return {"ms_median": float(np.median(ms)), "frames_timed": len(ms), "tracks_last_frame": reported}
+
+
+def _environment() -> dict:
+    import platform
+    from importlib import metadata
+
+    packages = {}
+    for package in ("boxmot", "trackers", "supervision", "torch"):
+        try:
+            packages[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            packages[package] = "not installed"
+    return {"python": platform.python_version(), "numpy": np.__version__, "packages": packages}
+
+
+def main_scale(files: list[Path], peers: list[str], warmup: int) -> int:
+    """Time every peer on every file; one JSON line ``{"scale": {file: {peer: ...}}, "environment": ...}``."""
+    results: dict[str, dict] = {str(path): {} for path in files}
+    for name in peers:
+        for path in files:
+            try:
+                results[str(path)][name] = time_scale(name, path, warmup)
+            except Exception as error:  # noqa: BLE001 - a peer that cannot run is reported, not fatal
+                results[str(path)][name] = {"error": f"{type(error).__name__}: {error}"[:300]}
+    print(json.dumps({"scale": results, "environment": _environment()}))
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("sequence", type=Path)
-    parser.add_argument("out_dir", type=Path, help="writes OUT_DIR/<peer>/<sequence>.txt")
+    parser.add_argument("sequence", type=Path, nargs="?")
+    parser.add_argument("out_dir", type=Path, nargs="?", help="writes OUT_DIR/<peer>/<sequence>.txt")
     parser.add_argument("--detections", type=Path, default=None, help="det.txt to use (default: the sequence's)")
     parser.add_argument("--peers", default=",".join(PEERS))
     parser.add_argument("--max-frames", type=int, default=None)
+    parser.add_argument("--scale", type=Path, nargs="+", default=None, metavar="NPZ",
+                        help="time the peers on these scale-curve detection files instead")
+    parser.add_argument("--warmup", type=int, default=10, help="scale mode: frames not timed at the start")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
+    if args.scale:
+        return main_scale(args.scale, args.peers.split(","), args.warmup)
+    if args.sequence is None or args.out_dir is None:
+        parser.error("SEQ_DIR and OUT_DIR are required (or --scale)")
     sequence = MotSequence(args.sequence)
     table = load_detections(args.detections or sequence.det_path)
     last = sequence.info.length if args.max_frames is None else min(args.max_frames, sequence.info.length)

@@ -1,5 +1,7 @@
 """``cnn-fct bench``: our tracker against ByteTrack, OC-SORT and SORT on the same detections,
-the component ablation, detector quality and speed; writes ``report.md`` and ``report.json``.
+the component ablation, detector quality, speed and the tracker scale curve (10 to 1000 objects,
+:mod:`cnn_fct_tracker.scale_bench`); writes ``report.md`` and ``report.json``. ``--only`` runs a
+subset of :data:`SECTIONS`, e.g. ``cnn-fct bench --only scale`` for the scale curve alone.
 
 Peers run in a separate Python environment (``make bench`` creates ``.venv-bench``) through
 ``benchmarks/run_peers.py``, because they bring their own torch/torchvision/opencv. Every
@@ -30,6 +32,7 @@ from .core.mot import MotSequence, atomic_write_text, load_results, write_result
 from .core.pipeline import track_sequence
 from .core.segmentation import Segmenter
 from .core.tracker import Tracker, TrackerConfig
+from .scale_bench import machine_info, run_scale
 
 LOGGER = logging.getLogger(__name__)
 REPO = Path(__file__).resolve().parent.parent
@@ -47,6 +50,9 @@ ABLATION = {"skeleton": {}, "+fct": {"use_fct": True}, "+fct+pso": {"use_fct": T
 MOTION_ONLY = {"use_fct": False, "use_pso": False, "use_memory": False, "use_cnn": False}
 NEEDS_CNN = {name for name, overrides in ABLATION.items() if overrides.get("use_cnn")}
 TABLE_METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW", "FP", "FN")
+#: The parts of the report, in order (``cnn-fct bench --only scale,speed`` runs a subset).
+SECTIONS = ("mot17", "images", "detectors", "speed", "pso", "scale")
+NEEDS_SHARED = {"mot17", "images", "detectors"}
 
 
 def with_overrides(config: TrackerConfig, overrides: dict) -> TrackerConfig:
@@ -57,8 +63,10 @@ def with_overrides(config: TrackerConfig, overrides: dict) -> TrackerConfig:
 
 
 def machine() -> dict:
+    """OS, Python, numpy, core count and CPU model of this process."""
     return {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count(),
-            "processor": platform.processor() or platform.machine()}
+            "processor": platform.processor() or platform.machine(), "cpu_model": machine_info()["cpu_model"],
+            "numpy": np.__version__}
 
 
 def write_detections(path: Path, frames: list[tuple[int, Detections]]) -> Path:
@@ -364,38 +372,67 @@ def pso_fitness_plot(out: Path) -> tuple[str, dict]:
 
 
 def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: TrackerConfig,
-                  frames: int | None = None, image_frames: int | None = None, command: str = "") -> Path:
-    """Run every part and write ``out/report.md`` and ``out/report.json``."""
+                  frames: int | None = None, image_frames: int | None = None, command: str = "",
+                  sections: tuple[str, ...] = SECTIONS) -> Path:
+    """Run the chosen parts (default: all of :data:`SECTIONS`) and write ``out/report.md`` and ``out/report.json``."""
+    unknown = set(sections) - set(SECTIONS)
+    if unknown:
+        raise ValueError(f"unknown bench section(s) {sorted(unknown)}; choose from {', '.join(SECTIONS)}")
     out.mkdir(parents=True, exist_ok=True)
     models = shared / "models"
     yolox = models / "yolox_nano.onnx" if (models / "yolox_nano.onnx").is_file() else None
     darknet = models / "yolo-fastest-1.1_body.cfg" if (models / "yolo-fastest-1.1_body.cfg").is_file() else None
     reid = models / "osnet_x0_25_msmt17.onnx" if (models / "osnet_x0_25_msmt17.onnx").is_file() else None
     started = time.time()
-    cnn_svm, training = train_cnn_svm(out / "cnn_svm")
-    parts = [detections_only(shared, out, config, bench_python, frames),
-             image_pipeline(shared, out, config, bench_python, image_frames, yolox, reid, cnn_svm),
-             detector_quality(shared, image_frames, yolox, darknet, cnn_svm),
-             speed(config, reid), pso_fitness_plot(out)]
-    parts[2] = (parts[2][0] + "\nThe cnn_svm model: `cnn-fct train-detector` defaults (two synthetic scenes, 80 frames "
-                f"each); on its held-out synthetic frames precision {training.get('precision')}, recall "
-                f"{training.get('recall')}, AP@0.5 {training.get('average_precision')}.\n",
-                {**parts[2][1], "cnn_svm_training": training})
+    parts: dict[str, tuple[str, dict]] = {}
+    cnn_svm, training = train_cnn_svm(out / "cnn_svm") if {"images", "detectors"} & set(sections) else (None, {})
+    if "mot17" in sections:
+        parts["detections_only"] = detections_only(shared, out, config, bench_python, frames)
+    if "images" in sections:
+        parts["image_pipeline"] = image_pipeline(shared, out, config, bench_python, image_frames, yolox, reid,
+                                                 cnn_svm)
+    if "detectors" in sections:
+        text, data = detector_quality(shared, image_frames, yolox, darknet, cnn_svm)
+        parts["detectors"] = (
+            text + "\nThe cnn_svm model: `cnn-fct train-detector` defaults (two synthetic scenes, 80 frames "
+            f"each); on its held-out synthetic frames precision {training.get('precision')}, recall "
+            f"{training.get('recall')}, AP@0.5 {training.get('average_precision')}.\n",
+            {**data, "cnn_svm_training": training})
+    if "speed" in sections:
+        parts["speed"] = speed(config, reid)
+    if "pso" in sections:
+        parts["pso"] = pso_fitness_plot(out)
+    if "scale" in sections:
+        parts["scale"] = run_scale(out, dataclasses.replace(config, **MOTION_ONLY), bench_python,
+                                   command=command)
     header = (f"# cnn_fct_tracker benchmark\n\nCommand: `{command}`\n\nMachine: {json.dumps(machine())}\n\n"
               f"Tracker parameters: {json.dumps(config_io.flatten(config))}\n\n"
+              f"Sections: {', '.join(s for s in SECTIONS if s in sections)}. "
               f"Peers: {'run with their documented defaults' if bench_python else 'not run (no bench environment)'}"
               f"; wall time {time.time() - started:.0f} s.\n\n")
-    atomic_write_text(out / "report.md", header + "\n".join(p[0] for p in parts))
+    atomic_write_text(out / "report.md", header + "\n".join(p[0] for p in parts.values()))
     atomic_write_text(out / "report.json", json.dumps({
         "command": command, "machine": machine(), "tracker_parameters": config_io.flatten(config),
-        "detections_only": parts[0][1], "image_pipeline": parts[1][1], "detectors": parts[2][1],
-        "speed": parts[3][1], "pso": parts[4][1]}, indent=2, default=float))
+        "sections": [s for s in SECTIONS if s in sections], **{k: v[1] for k, v in parts.items()}},
+        indent=2, default=float))
     return out / "report.md"
+
+
+def parse_sections(value: str | None) -> tuple[str, ...]:
+    """``"scale,speed"`` -> ``("scale", "speed")``; None or empty -> every section."""
+    if not value:
+        return SECTIONS
+    chosen = tuple(s.strip() for s in value.split(",") if s.strip())
+    unknown = [s for s in chosen if s not in SECTIONS]
+    if unknown:
+        raise ValueError(f"--only: unknown section(s) {unknown}; choose from {', '.join(SECTIONS)}")
+    return chosen
 
 
 def main_args(args) -> int:
     shared = Path(args.shared)
-    if not (shared / "data").is_dir():
+    sections = parse_sections(getattr(args, "only", None))
+    if set(sections) & NEEDS_SHARED and not (shared / "data").is_dir():
         raise ValueError(f"shared data not found at {shared} (pass --shared or set CNN_FCT_SHARED)")
     bench_python = Path(args.bench_python) if args.bench_python else None
     if bench_python is not None and not bench_python.is_file():
@@ -403,6 +440,6 @@ def main_args(args) -> int:
     config = config_io.build(TrackerConfig, {k: v for k, v in config_io.load_yaml_parameters(
         args.config, "tracker_node").items()}) if args.config else TrackerConfig()
     report = run_benchmark(shared, Path(args.out_dir), bench_python, config, args.frames, args.image_frames,
-                           command=" ".join(["cnn-fct"] + sys.argv[1:]))
+                           command=" ".join(["cnn-fct"] + sys.argv[1:]), sections=sections)
     print(report)
     return 0

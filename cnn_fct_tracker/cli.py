@@ -347,6 +347,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--config", type=Path, default=DEFAULT_CONFIG if DEFAULT_CONFIG.is_file() else None)
     bench.add_argument("--frames", type=int, default=None, help="only the first frames of the MOT17 sequences")
     bench.add_argument("--image-frames", type=int, default=None, help="only the first frames of image sequences")
+    bench.add_argument("--only", default=None, metavar="SECTIONS",
+                       help="comma-separated subset of mot17,images,detectors,speed,pso,scale (default: all); "
+                            "e.g. --only scale for the tracker scale curve alone")
     bench.set_defaults(func=lambda a: __import__("cnn_fct_tracker.benchmark", fromlist=["x"]).main_args(a))
 
     train = sub.add_parser("train-detector", help="train the CNN + SVM detector; writes one .npz model")
