@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """ament_python package setup; also installs with plain pip into a venv."""
 
 from glob import glob

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """rosbag2 tooling without ROS (``rosbags``): MOTChallenge sequences as bags, and reading them back.
 
 ``mot2bag`` writes ``sensor_msgs/msg/Image`` (bgr8) frames at the sequence's frame rate, the

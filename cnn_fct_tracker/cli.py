@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The ``cnn-fct`` command line: synth, track, eval, overlay and demo.
 
 Every sub-command works without ROS; ``demo`` chains the others on a generated scene.

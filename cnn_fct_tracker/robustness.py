@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``cnn-fct robustness``: faults injected into a bag and played through the live node graph.
 
 Then a core soak. Writes a report of the cases tried, which were survived, frames in vs out, and

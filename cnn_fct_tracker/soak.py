@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``cnn-fct soak``: long runs.
 
 Memory after warm-up and latency at the start and at the end, for the core tracker (a synthetic

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Tiny hand-computed cases, plus parity with TrackEval's official numbers.
 
 The cases are in the manner of TrackEval's and py-motmetrics' tests; the parity is checked on the

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Launch is not on PyPI: check what can be checked here.
 
 The launch file compiles, names only executables that setup.py installs, and every parameter

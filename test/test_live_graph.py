@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """End to end, live: the result equals the offline run.
 
 Synthetic sequence -> mot2bag -> bag_player -> segmentation -> detection -> tracker -> track_recorder:

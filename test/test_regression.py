@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Regression on real sequences: the metrics stay at or above a stored baseline.
 
 Within a tolerance for numerical differences between machines. A drop means a change made tracking

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Faults injected into a bag and played through the live five-node graph.
 
 Every frame answered, every process alive, each fault counted once where it is handled.

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Round trips for every encoding, padding and byte order (cv_bridge's test style), and detections."""
 
 import numpy as np

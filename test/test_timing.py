@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 from cnn_fct_tracker.core.timing import FrameClock, StampEvent, StampPairer
 
 MS40 = 40_000_000

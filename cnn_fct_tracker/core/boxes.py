@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Bounding-box formats and overlap, vectorised over boxes.
 
 Formats are spelt out in names: ``tlwh`` is (left, top, width, height), ``xyxy`` is

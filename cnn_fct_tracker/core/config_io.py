@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Flat ``name -> value`` views of the per-stage config dataclasses, and YAML loading.
 
 Nested dataclasses flatten with dots (``kalman.position_std``), which is also how the nodes

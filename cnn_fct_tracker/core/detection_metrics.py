@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Detection quality against ground truth, and the centre error of matched tracks.
 
 The paper's Table II (precision, recall, F1, AP@0.5) and Table III (centre error).

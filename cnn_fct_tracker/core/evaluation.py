@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """MOTChallenge evaluation through TrackEval (HOTA, CLEAR, Identity), the official implementation.
 
 TrackEval wants a fixed folder layout; :func:`evaluate` builds it from links in a temporary

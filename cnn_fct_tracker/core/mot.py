@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """MOTChallenge data layer: sequence info, lazy frame reading, strict det/gt parsing, atomic result writing.
 
 Layout: ``SEQ/seqinfo.ini``, ``SEQ/img1/NNNNNN.jpg`` (or one video file in ``SEQ/``),

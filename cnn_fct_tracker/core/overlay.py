@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Drawing tracks on frames, and writing the overlay video a person can open."""
 
 from __future__ import annotations

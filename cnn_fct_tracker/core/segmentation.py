@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Foreground segmentation with Otsu's threshold (paper Eq. 1), morphology and connected components.
 
 A background model turns each frame into a foreground signal (absolute difference to the

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Deterministic synthetic pedestrian scenes in the MOTChallenge layout: the package's default data.
 
 Pedestrian-like articulated sprites (head, torso with a per-person pattern, swinging arms and

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Frame timing from message stamps, and pairing of detections with the image they came from.
 
 ROS-free: both work on integer nanosecond stamps, so they are tested without a ROS graph.
