@@ -16,7 +16,13 @@ BENCH_VENV ?= .venv-bench
 BENCH_STAMP := $(BENCH_VENV)/.setup-$(shell cat requirements/bench.txt | sha256sum | cut -c1-16)
 BENCH_ARGS ?=
 
-.PHONY: setup demo test bench bench-setup robustness clean
+# What `make lint` checks: the folders of test/test_lint.py's LINTED (keep the two the same).
+LINT_PATHS := cnn_fct_tracker test benchmarks scripts launch setup.py
+# Folders the commands write by default (cli.py's --out-dir/--work-dir/--log-dir, pytest, ruff, builds).
+OUTPUTS := demo_output bench_output robustness_output soak_output train_output graph_logs \
+	.pytest_cache .ruff_cache .hypothesis build install log *.egg-info
+
+.PHONY: setup demo test test-quick lint bench bench-setup robustness clean
 
 setup: $(STAMP)
 
@@ -32,8 +38,19 @@ $(STAMP):
 demo: setup
 	$(BIN)/cnn-fct demo --out-dir demo_output
 
+# Everything, lint included (what CI runs).
 test: setup
 	$(BIN)/python -m pytest -q test
+
+# The ROS-free tests without the slow ones: no rclpy, no DDS, no node graph (markers in test/conftest.py).
+test-quick: setup
+	$(BIN)/python -m pytest -q -m "not slow and not ros" test
+
+# ruff (ruff.toml: pycodestyle, pyflakes, pep257 docstrings, isort; line length 120) and the SPDX headers;
+# both also run as tests in `make test`. `$(BIN)/python -m ruff check --fix PATH` fixes what it can.
+lint: setup
+	@status=0; $(BIN)/python -m ruff check --no-cache $(LINT_PATHS) || status=1; \
+	$(BIN)/python -m pytest -q -p no:cacheprovider test/test_copyright.py || status=1; exit $$status
 
 # Faults injected into a bag through the live graph, plus a 10,000-frame core soak (about 1 minute).
 robustness: setup
@@ -51,5 +68,8 @@ $(BENCH_STAMP):
 bench: setup bench-setup
 	$(BIN)/cnn-fct bench --out-dir bench_output --bench-python $(BENCH_VENV)/bin/python $(BENCH_ARGS)
 
+# Every output folder the commands create; never the venvs.
 clean:
-	rm -rf demo_output bench_output build *.egg-info .pytest_cache
+	rm -rf $(OUTPUTS)
+	find . \( -path ./$(VENV) -o -path ./$(BENCH_VENV) -o -path ./.git \) -prune -o -name __pycache__ -type d -prune \
+		-exec rm -rf {} +
