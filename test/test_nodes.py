@@ -180,7 +180,7 @@ def test_backward_jump_and_reset_service_reset_the_tracker(ros):
     assert ros.spin_until(reset.service_is_ready)
     future = reset.call_async(Trigger.Request())
     assert ros.spin_until(future.done) and future.result().success
-    assert tracker.counters["resets"] == 2 and tracker.tracker.tracks == []
+    assert tracker.counters["resets"] == 2 and tracker.tracker.track_count == 0
 
 
 def test_segmentation_node_publishes_mask_and_regions_with_the_source_header(ros):

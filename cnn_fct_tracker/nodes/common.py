@@ -1,18 +1,28 @@
-"""What every node shares: parameters generated from config dataclasses, QoS, main()."""
+"""What every node shares: parameters generated from config dataclasses, QoS, reports, autostart, main()."""
 
 from __future__ import annotations
 
+import json
+import time
+from pathlib import Path
 from typing import Any, Callable
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSPolicyKind, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
-from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 
 from ..core import config_io
+from ..core.mot import atomic_write_text
+
+
+def declare(node: Node, name: str, default: Any, description: str) -> Any:
+    """Declare one described parameter and return its value (the override if one was given)."""
+    return node.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+
 
 def output_qos() -> QoSProfile:
     """Outputs are reliable with a little history, so a slow subscriber still sees every frame.
@@ -88,6 +98,23 @@ class ConfigParameters:
         return SetParametersResult(successful=True)
 
 
+def link_publisher(node, msg_type: type, topic: str, lifecycle: bool = False):
+    """A publisher of a frame link (reliable :func:`output_qos`, :data:`LINK_OVERRIDES`, QoS events logged).
+
+    With ``lifecycle``, a lifecycle publisher of ``node`` (an ``rclpy.lifecycle.LifecycleNode``): silent until active.
+    """
+    create = node.create_lifecycle_publisher if lifecycle else node.create_publisher
+    return create(msg_type, topic, output_qos(), qos_overriding_options=LINK_OVERRIDES,
+                  event_callbacks=publisher_events(node, topic))
+
+
+def link_subscription(node: Node, msg_type: type, topic: str, callback: Callable[[Any], None],
+                      counters: dict | None = None):
+    """A subscription to a frame link (reliable, overridable like :func:`link_publisher`; QoS events counted)."""
+    return node.create_subscription(msg_type, topic, callback, output_qos(), qos_overriding_options=LINK_OVERRIDES,
+                                    event_callbacks=subscription_events(node, topic, counters))
+
+
 def image_qos(node: Node) -> QoSProfile:
     """Sensor-data QoS for image inputs, with ``image_reliability`` and ``image_depth`` parameters."""
     reliability = node.declare_parameter(
@@ -148,12 +175,33 @@ def count_sanitized(counters: dict[str, int], report) -> None:
     counters["scores_clipped"] += report.score_clipped
 
 
+def read_detections(node: Node, msg, class_ids: dict[str, int] | None = None):
+    """The :class:`~cnn_fct_tracker.core.detections.Detections` of ``msg``; none (logged, throttled) if unreadable."""
+    from .. import ros_conversions as conv
+    from ..core.detections import Detections
+
+    try:
+        return conv.msg_to_detections(msg) if class_ids is None else conv.msg_to_detections(msg, class_ids)
+    except (ValueError, TypeError) as error:
+        node.get_logger().warning(f"detections message unusable, taken as none: {error}", throttle_duration_sec=5.0)
+        return Detections.empty()
+
+
+def log_dropped(node: Node, report, stamp_ns: int) -> None:
+    """Log (throttled) what :func:`~cnn_fct_tracker.core.detections.sanitize` dropped from one frame, if anything."""
+    if report.dropped:
+        node.get_logger().warning(f"{report.dropped} detection(s) dropped at stamp {stamp_ns}: {report}",
+                                  throttle_duration_sec=5.0)
+
+
 class ImageDecoder:
     """Image messages to BGR arrays for a node, counting and logging (throttled) what cannot be decoded."""
 
-    def __init__(self, node: Node, max_pixels: int) -> None:
+    def __init__(self, node: Node, max_pixels: int, counters: dict[str, int] | None = None) -> None:
+        """With ``counters``, ``counters["undecodable_images"]`` counts the failures too (for diagnostics)."""
         self.node = node
         self.max_pixels = max_pixels
+        self.counters = counters
         self.frames_in = 0
         self.undecodable = 0
 
@@ -166,9 +214,73 @@ class ImageDecoder:
             return conv.image_to_bgr(msg, self.max_pixels)
         except conv.ConversionError as error:
             self.undecodable += 1
+            if self.counters is not None:
+                self.counters["undecodable_images"] = self.counters.get("undecodable_images", 0) + 1
             self.node.get_logger().warning(f"undecodable image ({self.undecodable} so far): {error}",
                                            throttle_duration_sec=5.0)
             return None
+
+
+class JsonReport:
+    """A node's ``report_path`` JSON: its counters and, per frame it logs, ``[stamp_ns, wall_ns, processing_ms]``.
+
+    Rewritten atomically from timers and at shutdown, so a failed write (unwritable path) is logged
+    once and never raised: a report must not stop the node (nor its spin).
+
+    Parameters
+    ----------
+    node : rclpy Node
+        For the log line.
+    path : str or Path
+        Empty: no report (every method does nothing).
+    counters : dict or callable () -> dict
+        The counters to write (read at each write).
+    """
+
+    def __init__(self, node: Node, path: str | Path, counters: dict[str, int] | Callable[[], dict]) -> None:
+        self.node = node
+        self.path = str(path)
+        self._counters = counters if callable(counters) else (lambda: counters)
+        self.frames: list[tuple[int, int, float]] = []
+        self._written_frames = 0
+        self.failed = False
+
+    def __bool__(self) -> bool:
+        return bool(self.path)
+
+    def frame(self, stamp_ns: int, processing_ms: float) -> None:
+        """Log one answered frame with the wall-clock time now (kept in memory until written)."""
+        if self.path:
+            self.frames.append((int(stamp_ns), time.time_ns(), float(processing_ms)))
+
+    def write(self, only_if_new_frames: bool = False) -> bool:
+        """Write the report; returns whether it was written (False without a path or on failure)."""
+        if not self.path or (only_if_new_frames and len(self.frames) == self._written_frames):
+            return False
+        self._written_frames = len(self.frames)  # a failed write is retried only when frames arrive
+        data = {"counters": dict(self._counters()), "frames": [list(f) for f in self.frames]}
+        try:
+            atomic_write_text(self.path, json.dumps(data))
+        except (OSError, TypeError, ValueError) as error:
+            if not self.failed:
+                self.node.get_logger().error(f"cannot write report_path {self.path}: {error} "
+                                             "(further failures are not logged; the node keeps running)")
+            self.failed = True
+            return False
+        return True
+
+
+def autostart(node) -> None:
+    """Declare ``autostart`` (default true) on a lifecycle node and, if set, configure and activate it now.
+
+    A failed configure leaves the node unconfigured (its ``on_configure`` logs why), so ``ros2 run`` just
+    works when all is well and a broken model shows up as one clear log line instead of a crash loop.
+    """
+    from rclpy.lifecycle import TransitionCallbackReturn
+
+    if declare(node, "autostart", True, "configure and activate at start"):
+        if node.trigger_configure() == TransitionCallbackReturn.SUCCESS:
+            node.trigger_activate()
 
 
 def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None:
