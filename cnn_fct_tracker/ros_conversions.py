@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The one place where ROS messages meet the core: Image <-> numpy, Detection2DArray <-> detections.
 
 No cv_bridge: images are viewed through numpy with the row stride (``step``) and byte order the
@@ -8,14 +9,20 @@ message declares, without per-pixel Python loops. Anything unsupported or incons
 from __future__ import annotations
 
 import array
-import sys
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
-from vision_msgs.msg import (BoundingBox2D, Detection2D, Detection2DArray, LabelInfo, ObjectHypothesis,
-                             ObjectHypothesisWithPose, VisionClass)
+from vision_msgs.msg import (
+    BoundingBox2D,
+    Detection2D,
+    Detection2DArray,
+    LabelInfo,
+    ObjectHypothesis,
+    ObjectHypothesisWithPose,
+    VisionClass,
+)
 
 from .core.detections import Detections, TrackOutputs
 
@@ -31,7 +38,6 @@ ENCODINGS: dict[str, tuple[np.dtype, int]] = {
     "mono16": (np.dtype(np.uint16), 1),
     "16UC1": (np.dtype(np.uint16), 1),
 }
-NATIVE_BIG_ENDIAN = sys.byteorder == "big"
 DEFAULT_MAX_PIXELS = 4096 * 4096
 PERSON_CLASS = "person"
 
@@ -120,7 +126,7 @@ def numpy_to_image(pixels: np.ndarray, encoding: str, header: Header | None = No
 
 
 def stamp_to_ns(stamp: Time) -> int:
-    """A ``builtin_interfaces/Time`` as integer nanoseconds."""
+    """Return a ``builtin_interfaces/Time`` as integer nanoseconds."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
@@ -168,7 +174,7 @@ def tracks_to_msg(tracks: TrackOutputs, header: Header,
 
 
 def msg_to_detections(msg: Detection2DArray, class_ids: dict[str, int] | None = None) -> Detections:
-    """A ``Detection2DArray`` as core detections.
+    """Convert a ``Detection2DArray`` to core detections.
 
     The best-scoring hypothesis of each detection gives score and class; class names missing
     from ``class_ids`` (default ``{"person": 0}``) map to -1. Rows are kept as they are (NaN
@@ -193,7 +199,7 @@ def msg_to_detections(msg: Detection2DArray, class_ids: dict[str, int] | None = 
 
 
 def msg_to_tracks(msg: Detection2DArray) -> TrackOutputs:
-    """A tracks ``Detection2DArray`` (ids are integers as strings) back as :class:`TrackOutputs`."""
+    """Convert a tracks ``Detection2DArray`` (ids are integers as strings) back to :class:`TrackOutputs`."""
     detections = msg_to_detections(msg)
     try:
         ids = np.array([int(d.id) for d in msg.detections], dtype=np.int64)
@@ -203,7 +209,7 @@ def msg_to_tracks(msg: Detection2DArray) -> TrackOutputs:
 
 
 def label_info(header: Header, threshold: float, class_names: dict[int, str] | None = None) -> LabelInfo:
-    """A ``LabelInfo`` describing the detector's classes."""
+    """Build a ``LabelInfo`` describing the detector's classes."""
     names = class_names or {0: PERSON_CLASS}
     return LabelInfo(header=header, threshold=float(threshold),
                      class_map=[VisionClass(class_id=int(k), class_name=v) for k, v in sorted(names.items())])
