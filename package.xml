@@ -11,31 +11,49 @@
   <maintainer email="cnn-fct-tracker@example.invalid">cnn_fct_tracker developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- ROS 2: the nodes (rclpy, lifecycle nodes, parameters), their messages and services, the launch file. -->
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>vision_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>lifecycle_msgs</exec_depend>
-  <exec_depend>std_srvs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+
+  <!-- Python, required: the core and the nodes. rosbags (bag_player, track_recorder, cnn-fct bag) has
+       no system package: its rosdep key installs it with pip. -->
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-sklearn</exec_depend>
+  <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+
+  <!-- Python, optional (imported lazily, only by the feature that needs them; the rest runs without):
+       torch and scikit-learn train the CNN + SVM detector (cnn-fct train-detector), torch runs its
+       cnn_svm backend; onnxruntime runs the ONNX detector backends and the ONNX re-identification
+       embedder; matplotlib draws the plots of cnn-fct bench.
+       Not declarable: TrackEval (cnn-fct eval, the evaluation tests) has no rosdep key. Install it with
+       pip, without its dependencies (it pins an opencv-python that shadows python3-opencv), plus
+       tabulate; .github/workflows/ros.yml shows how. -->
+  <exec_depend>python3-sklearn</exec_depend>
   <exec_depend>python3-torch</exec_depend>
+  <exec_depend>python3-onnxruntime-pip</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
 
-  <test_depend>ament_flake8</test_depend>
-  <test_depend>ament_pep257</test_depend>
+  <!-- Tests: pytest with hypothesis; filterpy is the independent Kalman reference of test_kalman;
+       ruff is the linter of test_lint (pin: requirements/python.txt). -->
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-filterpy-pip</test_depend>
+  <test_depend>python3-ruff-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
