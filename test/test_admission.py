@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Frame admission and the node statistics helper, on scripted stamp sequences (no ROS)."""
 
 import subprocess
@@ -29,7 +30,7 @@ def tracks(track_id: int) -> TrackOutputs:
 
 
 def counters(admission: FrameAdmission) -> dict:
-    """The admission's non-zero counters."""
+    """Return the admission's non-zero counters."""
     return {k: v for k, v in admission.stats.counters.items() if v}
 
 

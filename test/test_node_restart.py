@@ -1,6 +1,9 @@
-"""Kill the tracker node mid-stream: the other nodes keep running, and the restarted one answers every
-frame from its first output on, back at the live rate within seconds (measured here: first output
-2.2 s after the kill, latency under 0.2 s again 1.5 s later)."""
+# SPDX-License-Identifier: Apache-2.0
+"""Kill the tracker node mid-stream: the other nodes keep running, and the restarted one answers every frame.
+
+From its first output on it answers every frame, back at the live rate within seconds (measured here: first
+output 2.2 s after the kill, latency under 0.2 s again 1.5 s later).
+"""
 
 import json
 import time

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The nodes in-process, exchanging real messages over Fast DDS (loopback, own domain)."""
 
 import time
@@ -65,7 +66,7 @@ def header(frame, fps=25.0):
 
 
 def detections_only_tracker(ros):
-    """A tracker node on detections alone (min_hits 1), a client publishing detections and collecting tracks."""
+    """Start a tracker node on detections alone (min_hits 1), a client publishing detections and collecting tracks."""
     tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
         Parameter("use_image", value=False), Parameter("min_hits", value=1)]))
     client = ros.node("client")
@@ -78,8 +79,10 @@ def detections_only_tracker(ros):
 
 
 def paired_tracker(ros, *parameters):
-    """A tracker node on images and detections (reliable images, ``parameters`` added), a client
-    publishing both and collecting tracks; returns the node, both publishers and the received list."""
+    """Start a tracker node on images and detections (reliable images, ``parameters`` added).
+
+    A client publishes both and collects tracks; returns the node, both publishers and the received list.
+    """
     tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
         Parameter("image_reliability", value="reliable"), *parameters]))
     client = ros.node("client")

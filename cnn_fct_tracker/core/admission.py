@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Frame admission: everything decided about an incoming frame before the tracker runs.
 
 ROS-free, so every rule is unit-tested on scripted stamp sequences (``test/test_admission.py``).

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Counters and timing windows of a node: what it publishes on ``/diagnostics`` and writes to its report.
 
 ROS-free (no rclpy): a node owns one :class:`FrameStats`, counts events into it, records each
@@ -75,7 +76,7 @@ class FrameStats:
         self._window_frames += 1
 
     def summary(self, extra: dict[str, Any] | None = None) -> dict[str, Any]:
-        """The counters, ``extra``, and the timing figures; starts a new input-rate window.
+        """Return the counters, ``extra`` and the timing figures; starts a new input-rate window.
 
         Returns
         -------

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """bag_player: plays a rosbag2 folder (for installs without rosbag2), publishing ``/clock``.
 
 Messages are published as the raw CDR bytes from the bag (no deserialisation) at the bag's
@@ -10,7 +11,6 @@ import importlib
 import json
 import time
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -18,7 +18,7 @@ from rosgraph_msgs.msg import Clock
 from .. import ros_conversions as conv
 from ..bags import BagError, read_bag
 from ..core.mot import atomic_write_text
-from .common import run
+from .common import declare, run
 
 
 def message_class(type_name: str):
@@ -32,32 +32,23 @@ class BagPlayer(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("bag_player", **kwargs)
-        describe = ParameterDescriptor
-        self.bag_path = self.declare_parameter("bag_path", "", describe(description="rosbag2 folder to play")).value
-        self.rate = self.declare_parameter("rate", 1.0, describe(description="playback speed factor (> 0)")).value
-        self.loop = self.declare_parameter("loop", False, describe(description="start again at the end")).value
-        self.start_offset = self.declare_parameter(
-            "start_offset", 0.0, describe(description="seconds into the bag to start from")).value
-        self.publish_clock = self.declare_parameter(
-            "publish_clock", True, describe(description="publish the bag time on /clock")).value
-        self.wait_for_subscribers = self.declare_parameter(
-            "wait_for_subscribers", 0, describe(description="wait (up to 30 s) until some topic has this "
-                                                "many subscribers before playing")).value
-        wait_for = self.declare_parameter(
-            "wait_for", "", describe(description="comma list of TOPIC=N: before playing, wait (up to 30 s) "
-                                     "until each TOPIC has a publisher and N subscribers, so a whole graph "
-                                     "is connected")).value
-        self.wait_for = self._parse_wait_for(wait_for)
-        self.settle = self.declare_parameter(
-            "settle", 1.5, describe(description="seconds to wait after the graph is seen complete, for the "
-                                    "other nodes' endpoints to match each other")).value
-        self.exit_when_done = self.declare_parameter(
-            "exit_when_done", False, describe(description="exit the process after the last message "
-                                              "(ignored with loop)")).value
-        self.publish_log_path = self.declare_parameter(
-            "publish_log_path", "", describe(description="if set, write a JSON of wall-clock publish times "
-                                             "per message stamp at exit (for latency measurement)")).value
-        depth = self.declare_parameter("qos_depth", 100, describe(description="publisher history depth")).value
+        self.bag_path = declare(self, "bag_path", "", "rosbag2 folder to play")
+        self.rate = declare(self, "rate", 1.0, "playback speed factor (> 0)")
+        self.loop = declare(self, "loop", False, "start again at the end")
+        self.start_offset = declare(self, "start_offset", 0.0, "seconds into the bag to start from")
+        self.publish_clock = declare(self, "publish_clock", True, "publish the bag time on /clock")
+        self.wait_for_subscribers = declare(self, "wait_for_subscribers", 0, "wait (up to 30 s) until some topic "
+                                            "has this many subscribers before playing")
+        self.wait_for = self._parse_wait_for(declare(
+            self, "wait_for", "", "comma list of TOPIC=N: before playing, wait (up to 30 s) until each TOPIC has a "
+            "publisher and N subscribers, so a whole graph is connected"))
+        self.settle = declare(self, "settle", 1.5, "seconds to wait after the graph is seen complete, for the "
+                              "other nodes' endpoints to match each other")
+        self.exit_when_done = declare(self, "exit_when_done", False, "exit the process after the last message "
+                                      "(ignored with loop)")
+        self.publish_log_path = declare(self, "publish_log_path", "", "if set, write a JSON of wall-clock publish "
+                                        "times per message stamp at exit (for latency measurement)")
+        depth = declare(self, "qos_depth", 100, "publisher history depth")
         if not self.bag_path:
             raise ValueError("bag_player: parameter bag_path is required")
         if not self.rate > 0:
@@ -65,13 +56,10 @@ class BagPlayer(Node):
         self.qos = QoSProfile(depth=int(depth), reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         self.publishers_by_topic = {}
         self.clock_pub = self.create_publisher(Clock, "/clock", 10) if self.publish_clock else None
-        self.published = 0
+        self.published, self.finished = 0, False
         self.publish_times: dict[str, dict[int, int]] = {}
-        self.finished = False
         self._load()
-        self._waiting_since = time.monotonic()
-        self._ready_since = None
-        self._start_wall = None
+        self._waiting_since, self._ready_since, self._start_wall = time.monotonic(), None, None
         self.create_timer(0.002, self._tick)
 
     @staticmethod
@@ -147,7 +135,6 @@ class BagPlayer(Node):
                 self.finished = True
                 self._finished_at = time.monotonic()
                 self.get_logger().info(f"finished: {self.published} messages published")
-
 
     def destroy_node(self) -> None:
         if self.publish_log_path:

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """What every node shares: parameters generated from config dataclasses, QoS, reports, autostart, main()."""
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ def declare(node: Node, name: str, default: Any, description: str) -> Any:
 
 
 def output_qos() -> QoSProfile:
-    """Outputs are reliable with a little history, so a slow subscriber still sees every frame.
+    """Return the QoS of outputs: reliable with a little history, so a slow subscriber still sees every frame.
 
     A new profile per call: rclpy's QoS overrides write into the profile they are given, so a shared
     one would carry one topic's overrides to the next.
@@ -99,7 +100,7 @@ class ConfigParameters:
 
 
 def link_publisher(node, msg_type: type, topic: str, lifecycle: bool = False):
-    """A publisher of a frame link (reliable :func:`output_qos`, :data:`LINK_OVERRIDES`, QoS events logged).
+    """Create a publisher of a frame link (reliable :func:`output_qos`, :data:`LINK_OVERRIDES`, QoS events logged).
 
     With ``lifecycle``, a lifecycle publisher of ``node`` (an ``rclpy.lifecycle.LifecycleNode``): silent until active.
     """
@@ -110,7 +111,7 @@ def link_publisher(node, msg_type: type, topic: str, lifecycle: bool = False):
 
 def link_subscription(node: Node, msg_type: type, topic: str, callback: Callable[[Any], None],
                       counters: dict | None = None):
-    """A subscription to a frame link (reliable, overridable like :func:`link_publisher`; QoS events counted)."""
+    """Create a subscription to a frame link (reliable, overridable like :func:`link_publisher`; QoS events counted)."""
     return node.create_subscription(msg_type, topic, callback, output_qos(), qos_overriding_options=LINK_OVERRIDES,
                                     event_callbacks=subscription_events(node, topic, counters))
 
@@ -157,7 +158,7 @@ def publisher_events(node: Node, topic: str) -> PublisherEventCallbacks:
 
 
 def counters_status(node: Node, counters: dict[str, Any], message: str = "running"):
-    """A ``DiagnosticArray`` with one OK status named after ``node`` carrying ``counters`` as key/values."""
+    """Build a ``DiagnosticArray`` with one OK status named after ``node`` carrying ``counters`` as key/values."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
     status = DiagnosticStatus(level=DiagnosticStatus.OK, name=node.get_fully_qualified_name(), message=message,
@@ -176,7 +177,7 @@ def count_sanitized(counters: dict[str, int], report) -> None:
 
 
 def read_detections(node: Node, msg, class_ids: dict[str, int] | None = None):
-    """The :class:`~cnn_fct_tracker.core.detections.Detections` of ``msg``; none (logged, throttled) if unreadable."""
+    """Read the :class:`~cnn_fct_tracker.core.detections.Detections` of ``msg``; none (logged) if unreadable."""
     from .. import ros_conversions as conv
     from ..core.detections import Detections
 
@@ -206,7 +207,7 @@ class ImageDecoder:
         self.undecodable = 0
 
     def __call__(self, msg):
-        """The (H, W, 3) uint8 BGR pixels of ``msg``, or None (counted and logged) when it cannot be decoded."""
+        """Decode ``msg`` to (H, W, 3) uint8 BGR pixels, or None (counted and logged) when it cannot be."""
         from .. import ros_conversions as conv
 
         self.frames_in += 1
@@ -284,7 +285,7 @@ def autostart(node) -> None:
 
 
 def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None:
-    """The ros2/examples main(): init, spin, always destroy the node and shut down."""
+    """Run a node the ros2/examples way: init, spin, always destroy the node and shut down."""
     rclpy.init(args=args)
     node = None
     try:

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """segmentation_node: image in; foreground mask and region proposals out (Otsu, paper Eq. 1).
 
 Subscribes ``image``; publishes ``~/mask`` (mono8, the source header) and ``~/regions``
@@ -8,7 +9,6 @@ one of each per input frame, also when the frame cannot be decoded (then empty).
 from __future__ import annotations
 
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 from vision_msgs.msg import Detection2DArray
@@ -16,8 +16,16 @@ from vision_msgs.msg import Detection2DArray
 from .. import ros_conversions as conv
 from ..core.detections import Detections
 from ..core.segmentation import SegmentationConfig, Segmenter
-from .common import (LINK_OVERRIDES, ConfigParameters, ImageDecoder, image_qos, output_qos, run,
-                     subscription_events)
+from .common import (
+    ConfigParameters,
+    ImageDecoder,
+    declare,
+    image_qos,
+    link_publisher,
+    output_qos,
+    run,
+    subscription_events,
+)
 
 FOREGROUND = {0: "foreground"}
 
@@ -28,14 +36,12 @@ class SegmentationNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("segmentation_node", **kwargs)
         self.params = ConfigParameters(self, SegmentationConfig, on_change=self._reconfigure)
-        self.max_pixels = self.declare_parameter(
-            "max_image_pixels", conv.DEFAULT_MAX_PIXELS,
-            ParameterDescriptor(description="images with more pixels are refused (bounded memory)")).value
+        self.max_pixels = declare(self, "max_image_pixels", conv.DEFAULT_MAX_PIXELS,
+                                  "images with more pixels are refused (bounded memory)")
         self.segmenter = Segmenter(self.params.config)
         self.decode = ImageDecoder(self, self.max_pixels)
         self.mask_pub = self.create_publisher(Image, "~/mask", output_qos())
-        self.regions_pub = self.create_publisher(Detection2DArray, "~/regions", output_qos(),
-                                                 qos_overriding_options=LINK_OVERRIDES)
+        self.regions_pub = link_publisher(self, Detection2DArray, "~/regions")
         self.create_subscription(Image, "image", self._on_image, image_qos(self),
                                  event_callbacks=subscription_events(self, "image"))
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """track_recorder: subscribes tracks and writes a MOTChallenge result file, safely, on shutdown.
 
 The frame index of a message is ``round((stamp - start_time) * frame_rate) + 1``, the inverse
@@ -8,14 +9,13 @@ messages are also recorded (CDR, as received) into a rosbag2 folder, closed at s
 
 from __future__ import annotations
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from vision_msgs.msg import Detection2DArray
 
 from .. import ros_conversions as conv
 from ..core.mot import write_results
-from .common import LINK_OVERRIDES, output_qos, run
+from .common import declare, link_subscription, run
 
 
 class TrackRecorder(Node):
@@ -23,20 +23,13 @@ class TrackRecorder(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("track_recorder", **kwargs)
-        describe = ParameterDescriptor
-        self.output_path = self.declare_parameter(
-            "output_path", "", describe(description="MOTChallenge result file to write")).value
-        self.frame_rate = self.declare_parameter(
-            "frame_rate", 0.0, describe(description="frames per second of the source; 0 numbers messages "
-                                        "in arrival order")).value
-        self.start_time = self.declare_parameter(
-            "start_time", 1.0, describe(description="stamp of frame 1, in seconds")).value
-        flush = self.declare_parameter(
-            "flush_period", 2.0, describe(description="seconds between rewrites of the file")).value
-        bag_path = self.declare_parameter(
-            "bag_path", "", describe(description="if set, also record the tracks into this new rosbag2 folder")).value
-        bag_storage = self.declare_parameter(
-            "bag_storage", "mcap", describe(description="storage of bag_path: mcap or sqlite3")).value
+        self.output_path = declare(self, "output_path", "", "MOTChallenge result file to write")
+        self.frame_rate = declare(self, "frame_rate", 0.0, "frames per second of the source; 0 numbers messages in "
+                                  "arrival order")
+        self.start_time = declare(self, "start_time", 1.0, "stamp of frame 1, in seconds")
+        flush = declare(self, "flush_period", 2.0, "seconds between rewrites of the file")
+        bag_path = declare(self, "bag_path", "", "if set, also record the tracks into this new rosbag2 folder")
+        bag_storage = declare(self, "bag_storage", "mcap", "storage of bag_path: mcap or sqlite3")
         if not self.output_path:
             raise ValueError("track_recorder: parameter output_path is required")
         self.bag = None
@@ -55,8 +48,7 @@ class TrackRecorder(Node):
         self.rows: dict[int, object] = {}
         self.messages = 0
         self._dirty = False
-        self.create_subscription(Detection2DArray, "tracks", self._on_tracks, output_qos(),
-                                 qos_overriding_options=LINK_OVERRIDES)
+        link_subscription(self, Detection2DArray, "tracks", self._on_tracks)
         self.create_timer(float(flush), self.flush)
 
     def _on_tracks(self, msg: Detection2DArray) -> None:

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """tracker_node: detections (+ the image they came from) in, stable track IDs out, as a lifecycle node.
 
 ``configure`` builds the tracker and loads its models (the CNN embedder with ``use_cnn``; a model that does not
