@@ -1,20 +1,33 @@
 # Build and test on a real ROS 2 Jazzy install (rosdep + colcon); .ci/run covers the PyPI venv.
+# rosdep installs package.xml's keys; what it cannot provide (TrackEval, no key) or would install unpinned
+# (the -pip keys: rosbags, onnxruntime, filterpy, ruff) is pip-installed first, pinned as in requirements/.
 name: ros-jazzy
 on: [push, pull_request]
 jobs:
   colcon:
     runs-on: ubuntu-24.04
+    env:
+      # rosdep's pip keys on Ubuntu 24.04 (PEP 668); DDS on loopback for every test.
+      PIP_BREAK_SYSTEM_PACKAGES: "1"
+      ROS_AUTOMATIC_DISCOVERY_RANGE: LOCALHOST
     steps:
       - uses: ros-tooling/setup-ros@v0.7
         with:
           required-ros-distributions: jazzy
-      - name: Python packages without a rosdep key
+      - uses: actions/checkout@v4
+        with:
+          path: pins
+      - name: Python packages rosdep cannot provide, or would not pin
         run: |
-          python3 -m pip install --break-system-packages rosbags==0.11.9 onnxruntime hypothesis tabulate
-          python3 -m pip install --break-system-packages --no-deps trackeval==1.3.0
+          pins=$(grep -E '^(rosbags|onnxruntime|ruff|tabulate|hypothesis)==' pins/requirements/python.txt)
+          python3 -m pip install --break-system-packages $pins
+          # Without their dependencies: trackeval declares opencv-python (5.x), which would shadow python3-opencv;
+          # filterpy's (numpy, scipy, matplotlib) are rosdep keys of package.xml.
+          python3 -m pip install --break-system-packages --no-deps $(grep -E '^trackeval==' pins/requirements/no-deps.txt) \
+            $(grep -E '^filterpy==' pins/requirements/python.txt)
+          python3 -m ruff --version
+          rm -rf pins
       - uses: ros-tooling/action-ros-ci@v0.4
         with:
           package-name: cnn_fct_tracker
           target-ros2-distro: jazzy
-        env:
-          ROS_AUTOMATIC_DISCOVERY_RANGE: LOCALHOST
