@@ -279,3 +279,65 @@ def test_frame_links_take_qos_overrides(ros):
         Parameter("qos_overrides./tracker_node/tracks.publisher.depth", value=50)]))
     assert tracker.tracks_pub.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert tracker.tracks_pub.qos_profile.depth == 50
+
+
+def test_tracker_node_with_a_model_that_does_not_load_stays_unconfigured_and_says_why(ros, tmp_path, capfd):
+    missing = tmp_path / "missing_reid.onnx"
+    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
+        Parameter("use_image", value=False), Parameter("use_cnn", value=True),
+        Parameter("embedding.model_path", value=str(missing))]))
+    assert tracker.tracker is None and not tracker.tracks_pub.is_activated
+    failure = [line for line in capfd.readouterr().err.splitlines() if "configure failed" in line]
+    assert len(failure) == 1 and str(missing) in failure[0], failure
+    # Unconfigured, a parameter change is only validated; the next configure loads the model it names.
+    assert tracker.set_parameters([Parameter("use_cnn", value=False)])[0].successful
+    from rclpy.lifecycle import TransitionCallbackReturn
+    assert tracker.trigger_configure() == TransitionCallbackReturn.SUCCESS
+    assert tracker.trigger_activate() == TransitionCallbackReturn.SUCCESS
+    assert tracker.tracker is not None and tracker.tracks_pub.is_activated
+
+
+def test_tracker_node_lifecycle_cycle_and_reset_while_unconfigured(ros):
+    from rclpy.lifecycle import TransitionCallbackReturn
+
+    tracker, client, publisher, received = detections_only_tracker(ros)
+    one = conv.detections_to_msg(Detections.from_tlwh([[5, 5, 10, 20]], [0.9]), header(0))
+    publisher.publish(one)
+    assert ros.spin_until(lambda: len(received) == 1)
+    assert tracker.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+    one.header = header(1)
+    publisher.publish(one)  # inactive: counted, not answered
+    assert ros.spin_until(lambda: tracker.counters["detections_in"] == 2)
+    assert tracker.trigger_cleanup() == TransitionCallbackReturn.SUCCESS and tracker.tracker is None
+    reset = client.create_client(Trigger, "/tracker_node/reset")
+    assert ros.spin_until(reset.service_is_ready)
+    future = reset.call_async(Trigger.Request())
+    assert ros.spin_until(future.done) and not future.result().success
+    assert "not configured" in future.result().message
+    # configure again (the QoS-override parameters are not declared twice), and it answers again
+    assert tracker.trigger_configure() == TransitionCallbackReturn.SUCCESS
+    assert tracker.trigger_activate() == TransitionCallbackReturn.SUCCESS
+    one.header = header(2)
+    publisher.publish(one)
+    assert ros.spin_until(lambda: len(received) == 2)
+    assert tracker.counters["tracks_out"] == 2 and received[1].detections[0].id == "1"
+
+
+def test_unwritable_report_path_is_logged_once_and_the_node_keeps_running(ros, tmp_path, capfd):
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("a file where the report's folder should be")
+    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
+        Parameter("use_image", value=False), Parameter("report_path", value=str(blocker / "report.json"))]))
+    client = ros.node("client")
+    received = []
+    client.create_subscription(Detection2DArray, "/tracker_node/tracks", received.append, RELIABLE)
+    publisher = client.create_publisher(Detection2DArray, "detections", RELIABLE)
+    ros.wait_connected(publisher)
+    for frame in range(3):
+        publisher.publish(conv.detections_to_msg(Detections.from_tlwh([[5, 5, 10, 20]], [0.9]), header(frame)))
+        assert ros.spin_until(lambda: len(received) == frame + 1)
+        tracker._publish_diagnostics()  # what the timer does: must not raise
+    tracker.destroy_node()  # writes at exit too: must not raise either
+    err = capfd.readouterr().err
+    assert err.count("cannot write report_path") == 1 and "not_a_folder" in err
+    assert tracker.report.failed
