@@ -140,7 +140,8 @@ def test_crop_budget_bounds_the_network_calls_and_serves_contested_detections_fi
     four = np.array([[10.0, 60, 30, 80], [40, 60, 30, 80], [150, 60, 30, 80], [220, 60, 30, 80]])
     tracker.update(Detections.from_tlwh(four, np.array([0.7, 0.8, 0.9, 0.95])), image=image)
     assert embedder.crops == 2  # four possible new tracks, the two best-scoring embedded
-    assert sorted(t.box_tlwh[0].round() for t in tracker.tracks if t.embedding is not None) == [150, 220]
+    table = tracker.table
+    assert sorted(table.boxes_tlwh(table.has_embedding)[:, 0].round()) == [150, 220]
     # Next frame: a fifth person appears far away (a possible new track), and the first two step
     # towards each other so that each detection overlaps both tracks (contested): those two are
     # embedded, not the newcomer; the other two are unambiguous and fresh, so not embedded at all.
@@ -149,7 +150,7 @@ def test_crop_budget_bounds_the_network_calls_and_serves_contested_detections_fi
                        [290, 10, 20, 40]])
     tracker.update(Detections.from_tlwh(frame2, np.array([0.9, 0.9, 0.8, 0.95, 0.99])), image=image)
     assert embedder.crops == 2
-    assert {int(d) for d in tracker._features} == {0, 1}
+    assert set(tracker.stage("cnn").features) == {0, 1}
 
 
 def test_memory_refuses_an_old_id_to_someone_who_looks_different():

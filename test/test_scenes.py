@@ -77,4 +77,4 @@ def test_memory_stays_bounded():
         box = np.array([[10.0 + 6 * (t % 50), 10.0, 24.0, 60.0]])
         tracker.update(Detections.from_tlwh(box, [0.9]) if t % 2 == 0 else Detections.empty(),
                        image=_frame([((int(box[0, 0]), 10), (40 + t, 80, 120))]))
-    assert len(tracker.memory) <= 5
+    assert len(tracker.stage("memory").store) <= 5

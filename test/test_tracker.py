@@ -60,7 +60,7 @@ def test_death_after_max_age_and_recovery_within_it():
     tracker.update(dets(box))
     for _ in range(6):
         tracker.update(Detections.empty())
-    assert tracker.tracks == []
+    assert tracker.track_count == 0
     assert tracker.update(dets(box)).track_ids.tolist() == [2]  # gone longer: a new ID
 
 
@@ -102,7 +102,7 @@ def test_track_count_is_bounded():
     tracker = Tracker(TrackerConfig(min_hits=1, max_tracks=5))
     boxes = [[40 * i, 0, 20, 20] for i in range(12)]
     tracker.update(dets(*boxes))
-    assert len(tracker.tracks) == 5
+    assert tracker.track_count == 5
 
 
 @pytest.mark.parametrize("kwargs, field", [
@@ -125,8 +125,8 @@ def test_states_progress():
     tracker = Tracker(TrackerConfig(min_hits=2, max_age=3))
     tracker.update(Detections.empty())
     tracker.update(dets([0, 0, 10, 10]))
-    assert tracker.tracks[0].state == TrackState.TENTATIVE
+    assert tracker.table.state[0] == TrackState.TENTATIVE
     tracker.update(dets([0, 0, 10, 10]))
-    assert tracker.tracks[0].state == TrackState.CONFIRMED
+    assert tracker.table.state[0] == TrackState.CONFIRMED
     tracker.update(Detections.empty())
-    assert tracker.tracks[0].state == TrackState.LOST
+    assert tracker.table.state[0] == TrackState.LOST

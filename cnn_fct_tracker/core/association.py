@@ -52,3 +52,69 @@ def linear_assignment(cost: np.ndarray, max_cost: float) -> Matches:
     free_cols = np.ones(n_cols, bool)
     free_cols[cols] = False
     return Matches(pairs, np.flatnonzero(free_rows), np.flatnonzero(free_cols))
+
+
+#: Pair lists on at most this many rows x columns are solved as one dense problem.
+DENSE_ASSIGNMENT_LIMIT = 10000
+
+
+def assign_pairs(pair_rows: np.ndarray, pair_cols: np.ndarray, cost: np.ndarray, n_rows: int, n_cols: int,
+                 max_cost: float) -> Matches:
+    """:func:`linear_assignment` of a sparse problem given as candidate pairs.
+
+    Parameters
+    ----------
+    pair_rows, pair_cols : (K,) int arrays
+        The candidate pairs; every other pair is forbidden.
+    cost : (K,) array
+        Their costs (``inf`` or NaN: forbidden).
+    n_rows, n_cols : int
+        Size of the full problem.
+    max_cost : float
+
+    Notes
+    -----
+    Small problems are solved densely, exactly as :func:`linear_assignment`. Large ones are split
+    into the connected components of the allowed pairs: an optimal assignment of the whole is an
+    optimal assignment of each component (most are one track and one detection, matched at once),
+    so the result has the same number of pairs and the same total cost.
+    """
+    pair_rows = np.asarray(pair_rows, dtype=np.int64)
+    pair_cols = np.asarray(pair_cols, dtype=np.int64)
+    cost = np.asarray(cost, dtype=np.float64)
+    if n_rows * n_cols <= DENSE_ASSIGNMENT_LIMIT:
+        dense = np.full((n_rows, n_cols), np.inf)
+        dense[pair_rows, pair_cols] = cost
+        return linear_assignment(dense, max_cost)
+    allowed = np.isfinite(cost) & (cost <= max_cost)
+    rows, cols, cost = pair_rows[allowed], pair_cols[allowed], cost[allowed]
+    row_degree = np.bincount(rows, minlength=n_rows)
+    col_degree = np.bincount(cols, minlength=n_cols)
+    lone = (row_degree[rows] == 1) & (col_degree[cols] == 1)
+    matched_rows, matched_cols = [rows[lone]], [cols[lone]]
+    rows, cols, cost = rows[~lone], cols[~lone], cost[~lone]
+    if len(rows):
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        graph = coo_matrix((np.ones(len(rows)), (rows, n_rows + cols)), shape=(n_rows + n_cols,) * 2)
+        _, labels = connected_components(graph, directed=False)
+        component = labels[rows]
+        order = np.argsort(component, kind="stable")
+        starts = np.flatnonzero(np.r_[True, component[order][1:] != component[order][:-1]])
+        for block in np.split(order, starts[1:]):
+            block_rows, row_index = np.unique(rows[block], return_inverse=True)
+            block_cols, col_index = np.unique(cols[block], return_inverse=True)
+            dense = np.full((len(block_rows), len(block_cols)), np.inf)
+            dense[row_index, col_index] = cost[block]
+            found = linear_assignment(dense, max_cost).pairs
+            matched_rows.append(block_rows[found[:, 0]])
+            matched_cols.append(block_cols[found[:, 1]])
+    matched_rows, matched_cols = np.concatenate(matched_rows), np.concatenate(matched_cols)
+    sort = np.argsort(matched_rows, kind="stable")
+    pairs = np.stack([matched_rows[sort], matched_cols[sort]], axis=1).astype(np.int64)
+    free_rows = np.ones(n_rows, bool)
+    free_rows[pairs[:, 0]] = False
+    free_cols = np.ones(n_cols, bool)
+    free_cols[pairs[:, 1]] = False
+    return Matches(pairs, np.flatnonzero(free_rows), np.flatnonzero(free_cols))

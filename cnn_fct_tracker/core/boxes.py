@@ -76,3 +76,55 @@ def iou_matrix(boxes_a_xyxy: np.ndarray, boxes_b_xyxy: np.ndarray) -> np.ndarray
     with np.errstate(divide="ignore", invalid="ignore"):
         iou = np.where(union > 0, intersection / union, 0.0)
     return iou
+
+
+#: Above this many track-detection pairs, :func:`iou_pairs` searches overlaps instead of testing every pair.
+DENSE_PAIR_LIMIT = 10000
+
+
+def _pair_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """IoU of row i of ``a`` with row i of ``b`` (both (K, 4) xyxy), with :func:`iou_matrix`'s arithmetic."""
+    intersection = (np.clip(np.minimum(a[:, 2], b[:, 2]) - np.maximum(a[:, 0], b[:, 0]), 0, None)
+                    * np.clip(np.minimum(a[:, 3], b[:, 3]) - np.maximum(a[:, 1], b[:, 1]), 0, None))
+    area_a = np.clip(a[:, 2] - a[:, 0], 0, None) * np.clip(a[:, 3] - a[:, 1], 0, None)
+    area_b = np.clip(b[:, 2] - b[:, 0], 0, None) * np.clip(b[:, 3] - b[:, 1], 0, None)
+    union = area_a + area_b - intersection
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(union > 0, intersection / union, 0.0)
+
+
+def iou_pairs(boxes_a_xyxy: np.ndarray, boxes_b_xyxy: np.ndarray,
+              min_iou: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs whose IoU is at least ``min_iou``, in row-major order.
+
+    The same values as :func:`iou_matrix`, without forming the (N, M) matrix when it is large:
+    boxes sorted by left edge, each box of ``a`` is tested only against the boxes of ``b`` whose
+    horizontal extent can reach it, so the cost grows with the pairs that overlap.
+
+    Returns
+    -------
+    rows : (K,) int array, cols : (K,) int array, iou : (K,) float array
+    """
+    a = np.asarray(boxes_a_xyxy, dtype=np.float64).reshape(-1, 4)
+    b = np.asarray(boxes_b_xyxy, dtype=np.float64).reshape(-1, 4)
+    if min_iou <= 0 or len(a) * len(b) <= DENSE_PAIR_LIMIT:
+        # With min_iou 0 every pair qualifies, even disjoint ones: only the full matrix says so.
+        iou = iou_matrix(a, b)
+        rows, cols = np.nonzero(iou >= min_iou)
+        return rows, cols, iou[rows, cols]
+    order = np.argsort(b[:, 0], kind="stable")
+    left = b[order, 0]
+    widest = float(np.max(b[:, 2] - b[:, 0]))
+    # b can overlap a only if b.x0 < a.x2 and b.x2 > a.x0, hence b.x0 > a.x0 - widest.
+    first = np.searchsorted(left, a[:, 0] - widest, side="right")
+    last = np.searchsorted(left, a[:, 2], side="left")
+    counts = np.maximum(last - first, 0)
+    total = int(counts.sum())
+    rows = np.repeat(np.arange(len(a)), counts)
+    offsets = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+    cols = order[np.repeat(first, counts) + offsets]
+    iou = _pair_iou(a[rows], b[cols])
+    keep = iou >= min_iou
+    rows, cols, iou = rows[keep], cols[keep], iou[keep]
+    sort = np.lexsort((cols, rows))
+    return rows[sort], cols[sort], iou[sort]

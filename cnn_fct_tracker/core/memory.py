@@ -1,8 +1,8 @@
 """Identity memory (the paper's "tracking-information linked list"): lost tracks remembered, so an
 object that comes back after a full occlusion gets its old ID.
 
-An entry keeps the last box, the velocity and an appearance descriptor (an HSV colour
-histogram, plus the track's FCT model when there is one). A new track is matched against the
+An entry keeps the last box and appearance descriptors (an HSV colour histogram, plus what
+the appearance stages keep: the track's FCT model, its CNN feature). A new track is matched against the
 entries that are young enough and spatially plausible; the best appearance match above
 ``min_similarity`` hands its ID over. Bounded in count and age, so memory stays flat on long runs.
 """
@@ -10,8 +10,8 @@ entries that are young enough and spatially plausible; the best appearance match
 from __future__ import annotations
 
 from collections import OrderedDict
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -80,13 +80,26 @@ def histogram_similarity(a: np.ndarray, b: np.ndarray) -> float:
 
 @dataclass
 class MemoryEntry:
+    """One remembered identity.
+
+    Attributes
+    ----------
+    track_id : int
+    box_tlwh : (4,) array
+        Where the track was last estimated to be.
+    histogram : (128,) array or None
+        Its colour histogram (None: nothing to compare, never recalled).
+    last_frame : int
+        The last frame it was seen in.
+    cues : dict
+        What each appearance stage kept of the track, by stage name (e.g. the FCT model, the CNN feature).
+    """
+
     track_id: int
     box_tlwh: np.ndarray
-    velocity_xy: np.ndarray
     histogram: np.ndarray | None
     last_frame: int
-    appearance: Any = None
-    embedding: np.ndarray | None = None
+    cues: dict[str, object] = field(default_factory=dict)
 
 
 class IdentityMemory:
@@ -94,35 +107,53 @@ class IdentityMemory:
 
     def __init__(self, config: MemoryConfig | None = None) -> None:
         self.config = config or MemoryConfig()
-        self.entries: OrderedDict[int, MemoryEntry] = OrderedDict()
+        self._entries: OrderedDict[int, MemoryEntry] = OrderedDict()
 
     def __len__(self) -> int:
-        return len(self.entries)
+        return len(self._entries)
+
+    def __contains__(self, track_id: int) -> bool:
+        return track_id in self._entries
+
+    def reconfigure(self, config: MemoryConfig) -> None:
+        """New parameters; the entries are kept (the count bound applies from the next :meth:`remember`)."""
+        self.config = config
+
+    def clear(self) -> None:
+        """Forget every identity."""
+        self._entries.clear()
 
     def remember(self, entry: MemoryEntry) -> None:
         """Store (or refresh) an identity; the oldest entries go beyond ``max_entries``."""
-        self.entries.pop(entry.track_id, None)
-        self.entries[entry.track_id] = entry
-        while len(self.entries) > self.config.max_entries:
-            self.entries.popitem(last=False)
+        self._entries.pop(entry.track_id, None)
+        self._entries[entry.track_id] = entry
+        while len(self._entries) > self.config.max_entries:
+            self._entries.popitem(last=False)
+
+    def forget(self, track_id: int) -> None:
+        """Drop one identity (its track came back by itself); unknown IDs are ignored."""
+        self._entries.pop(track_id, None)
 
     def forget_older_than(self, frame: int) -> None:
         """Drop entries not seen for more than ``max_age`` frames before ``frame``."""
-        for track_id in [k for k, e in self.entries.items() if frame - e.last_frame > self.config.max_age]:
-            del self.entries[track_id]
+        for track_id in [k for k, e in self._entries.items() if frame - e.last_frame > self.config.max_age]:
+            del self._entries[track_id]
 
     def recall(self, box_tlwh: np.ndarray, histogram: np.ndarray | None, frame: int,
-               appearance_score=None) -> int | None:
-        """The ID of the remembered identity that best explains a new box, or None.
+               cue: Callable[[MemoryEntry], float | None] | None = None,
+               veto: Callable[[MemoryEntry], bool] | None = None) -> int | None:
+        """The ID of the remembered identity that best explains a new box, or None; a recalled entry is removed.
 
         Parameters
         ----------
         box_tlwh : (4,) the new track's box
         histogram : its colour histogram (None: no appearance, nothing is recalled)
         frame : the current frame number
-        appearance_score : callable(entry) -> similarity in [0, 1] or None, optional
-            Stronger appearance cues (the entry's FCT model, its CNN feature); averaged with the
-            histogram. A negative value vetoes the entry.
+        cue : callable(entry) -> similarity in [0, 1] or None, optional
+            Stronger appearance evidence (the entry's FCT model, its CNN feature), averaged with the
+            histogram's similarity; None: no opinion.
+        veto : callable(entry) -> bool, optional
+            True rules the entry out (e.g. the CNN says it is someone else).
         """
         if histogram is None:
             return None
@@ -130,7 +161,7 @@ class IdentityMemory:
         box = np.asarray(box_tlwh, dtype=np.float64)
         centre = box[:2] + box[2:] / 2
         best_id, best_similarity = None, cfg.min_similarity
-        for entry in self.entries.values():
+        for entry in self._entries.values():
             elapsed = frame - entry.last_frame
             if elapsed <= 0 or elapsed > cfg.max_age or entry.histogram is None:
                 continue
@@ -142,15 +173,14 @@ class IdentityMemory:
             reach = (cfg.max_speed * elapsed + cfg.position_margin) * height
             if np.hypot(*(centre - predicted)) > reach:
                 continue
+            if veto is not None and veto(entry):
+                continue
             similarity = histogram_similarity(histogram, entry.histogram)
-            if appearance_score is not None:
-                extra = appearance_score(entry)
-                if extra is not None and extra < 0:
-                    continue
-                if extra is not None:
-                    similarity = 0.5 * (similarity + extra)
+            extra = cue(entry) if cue is not None else None
+            if extra is not None:
+                similarity = 0.5 * (similarity + extra)
             if similarity > best_similarity:
                 best_id, best_similarity = entry.track_id, similarity
         if best_id is not None:
-            del self.entries[best_id]
+            del self._entries[best_id]
         return best_id

@@ -1,0 +1,49 @@
+"""Builds the tracker's stages and association passes from its configuration.
+
+The only code that reads the ``use_*`` switches: the orchestrator (:mod:`.tracker`) runs whatever
+list it is given, so adding a cue is one stage here and one switch in :class:`TrackerConfig`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from .embedding import Embedder
+from .embedding_stage import EmbeddingStage
+from .fct_stage import FctStage, GridSearch, PsoSearch
+from .memory_stage import MemoryStage
+from .stages import Pass, Stage, default_passes
+from .tracker_config import TrackerConfig
+
+
+def build_stages(config: TrackerConfig, embedder: Embedder | None, stats: dict[str, int],
+                 previous: Sequence[Stage] = ()) -> list[Stage]:
+    """The stages ``config`` switches on, in the order their hooks run (FCT, CNN, memory).
+
+    Parameters
+    ----------
+    config : TrackerConfig
+    embedder : Embedder or None
+        The CNN for ``use_cnn``.
+    stats : dict
+        Counters the stages add to (``recovered``, ``recalled``).
+    previous : sequence of Stage
+        The stages of the configuration being replaced: the identity memory carries on.
+    """
+    stages: list[Stage] = []
+    if config.use_fct:
+        search = PsoSearch(config.pso, config.seed) if config.use_pso else GridSearch()
+        stages.append(FctStage(config.fct, search, config.seed, config.appearance_weight, config.max_coast_frames,
+                               config.min_recovery_score, stats))
+    if config.use_cnn:
+        stages.append(EmbeddingStage(config.embedding, embedder, config.first_match_iou))
+    if config.use_memory:
+        store = next((s.store for s in previous if isinstance(s, MemoryStage)), None)
+        stages.append(MemoryStage(config.memory, list(stages), stats, store))
+    return stages
+
+
+def build_passes(config: TrackerConfig) -> tuple[Pass, ...]:
+    """The association passes of ``config`` (see :func:`.stages.default_passes`)."""
+    return default_passes(config.first_match_iou, config.second_match_iou, config.tentative_match_iou,
+                          config.fuse_score)

@@ -1,0 +1,151 @@
+"""Track state as a table: one row per track, one array per field (a struct of arrays).
+
+The tracker's phases (predict, associate, update, prune, spawn) work on whole columns at once;
+stages add columns of their own (the CNN feature, the colour histogram, the FCT model) with
+:meth:`TrackTable.add_column`. Rows keep their order of birth, so "the oldest track" is a row index.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import Any
+
+import numpy as np
+
+from .boxes import xyah_to_tlwh
+
+
+class TrackState(enum.IntEnum):
+    """Lifecycle state of a track."""
+
+    TENTATIVE = 0
+    CONFIRMED = 1
+    LOST = 2
+    REMOVED = 3
+
+
+class IdCounter:
+    """Hands out track IDs; inject one to share an ID space or to restart numbering."""
+
+    def __init__(self, start: int = 1) -> None:
+        if start < 0:
+            raise ValueError(f"IdCounter start must be >= 0, got {start}")
+        self._start = start
+        self._next = start
+
+    def __call__(self) -> int:
+        value = self._next
+        self._next += 1
+        return value
+
+    def reset(self) -> None:
+        """Start again from the first ID."""
+        self._next = self._start
+
+
+#: The core columns: name -> (shape of one row, dtype, fill value of a new row).
+CORE_COLUMNS: dict[str, tuple[tuple[int, ...], Any, Any]] = {
+    "track_id": ((), np.int64, 0),
+    "state": ((), np.int8, int(TrackState.TENTATIVE)),
+    "mean": ((8,), np.float64, 0.0),
+    "covariance": ((8, 8), np.float64, 0.0),
+    "hits": ((), np.int64, 1),
+    "time_since_update": ((), np.float64, 0.0),
+    "score": ((), np.float64, 0.0),
+    "class_id": ((), np.int64, 0),
+    "detection_box": ((4,), np.float64, np.nan),  # NaN: never matched (a newborn)
+    "held_box": ((4,), np.float64, np.nan),  # NaN: not held by appearance this frame
+}
+
+
+class TrackTable:
+    """Columns of equal length, one row per track.
+
+    Array columns are numpy arrays of shape ``(N,) + row_shape``; object columns (for per-track
+    models that are objects, such as FCT) are lists of length ``N``.
+    """
+
+    def __init__(self) -> None:
+        self._specs: dict[str, tuple[tuple[int, ...], Any, Any]] = {}
+        self.arrays: dict[str, np.ndarray] = {}
+        self.objects: dict[str, list] = {}
+        for name, (shape, dtype, fill) in CORE_COLUMNS.items():
+            self.add_column(name, shape, dtype, fill)
+
+    def __len__(self) -> int:
+        return len(self.arrays["track_id"])
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        # Columns read as attributes (table.mean, table.state); only called when normal lookup fails.
+        arrays = self.__dict__.get("arrays", {})
+        if name in arrays:
+            return arrays[name]
+        raise AttributeError(f"TrackTable has no column {name!r}")
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        # ``table.mean = new_means`` replaces the column, never shadows it with an attribute.
+        if name in self.__dict__.get("arrays", {}):
+            self.set(name, value)
+        else:
+            object.__setattr__(self, name, value)
+
+    def has(self, name: str) -> bool:
+        """True when a column of that name exists."""
+        return name in self.arrays or name in self.objects
+
+    def add_column(self, name: str, row_shape: tuple[int, ...] = (), dtype: Any = np.float64,
+                   fill: Any = 0.0) -> None:
+        """Add an array column (existing rows get ``fill``); a column that exists is left as it is."""
+        if self.has(name):
+            return
+        self._specs[name] = (tuple(row_shape), dtype, fill)
+        self.arrays[name] = np.full((len(self) if "track_id" in self.arrays else 0,) + tuple(row_shape), fill,
+                                    dtype=dtype)
+
+    def add_object_column(self, name: str) -> None:
+        """Add a column of Python objects (existing rows get None)."""
+        if not self.has(name):
+            self.objects[name] = [None] * len(self)
+
+    def set(self, name: str, values: np.ndarray) -> None:
+        """Replace a whole array column (same length and row shape)."""
+        values = np.asarray(values, dtype=self._specs[name][1])
+        if values.shape != self.arrays[name].shape:
+            raise ValueError(f"TrackTable.set({name!r}): shape {values.shape}, expected {self.arrays[name].shape}")
+        self.arrays[name] = values
+
+    def append(self, count: int, **values: Any) -> np.ndarray:
+        """Add ``count`` rows; columns not given get their fill value. Returns the new rows' indices."""
+        start = len(self)
+        unknown = set(values) - set(self.arrays) - set(self.objects)
+        if unknown:
+            raise KeyError(f"TrackTable.append: unknown columns {sorted(unknown)}")
+        for name, (shape, dtype, fill) in self._specs.items():
+            if name in values:
+                block = np.asarray(values[name], dtype=dtype).reshape((count,) + shape)
+            else:
+                block = np.full((count,) + shape, fill, dtype=dtype)
+            self.arrays[name] = np.concatenate([self.arrays[name], block])
+        for name, column in self.objects.items():
+            column.extend(values.get(name, [None] * count))
+        return np.arange(start, start + count)
+
+    def keep(self, mask: np.ndarray) -> None:
+        """Keep only the rows where ``mask`` (N,) is true, in their order."""
+        mask = np.asarray(mask, dtype=bool)
+        for name in self.arrays:
+            self.arrays[name] = self.arrays[name][mask]
+        for name, column in self.objects.items():
+            self.objects[name] = [item for item, kept in zip(column, mask) if kept]
+
+    def clear(self) -> None:
+        """Remove every row (the columns stay)."""
+        self.keep(np.zeros(len(self), dtype=bool))
+
+    def boxes_tlwh(self, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """(K, 4) the Kalman box estimate of ``rows``."""
+        return xyah_to_tlwh(self.arrays["mean"][rows, :4])
+
+    def in_state(self, *states: TrackState) -> np.ndarray:
+        """(N,) bool: rows in any of ``states``."""
+        return np.isin(self.arrays["state"], [int(s) for s in states])

@@ -1,0 +1,138 @@
+"""Parameters of the tracker: one frozen dataclass, validated on construction, shared by the CLI and the nodes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .embedding import EmbeddingConfig
+from .fct import FctConfig
+from .kalman import KalmanConfig
+from .memory import MemoryConfig
+from .pso import PsoConfig
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Parameters of :class:`Tracker`.
+
+    Attributes
+    ----------
+    high_score_threshold : float
+        Detections scoring at least this enter the first matching stage.
+    low_score_threshold : float
+        Detections below this are ignored; those between the two thresholds enter the second stage.
+    new_track_score_threshold : float
+        An unmatched detection starts a track only if it scores at least this.
+    first_match_iou : float
+        Minimum IoU for a first-stage match (confident detections vs confirmed and lost tracks).
+    second_match_iou : float
+        Minimum IoU for a second-stage match (low-score detections vs confirmed tracks).
+    tentative_match_iou : float
+        Minimum IoU for matching a tentative track.
+    fuse_score : bool
+        Multiply IoU by the detection score in the first stage, so that confident detections win ties.
+    min_hits : int
+        Consecutive matches after which a tentative track is confirmed (and reported).
+    max_age : int
+        Frames a lost track is kept without a match before it is removed.
+    gate_threshold : float
+        Squared Mahalanobis distance above which a track-detection pair is forbidden;
+        ``inf`` disables the gate.
+    max_tracks : int
+        Upper bound on tracks kept at once; the oldest lost tracks are dropped beyond it.
+    report_detection_box : bool
+        Report the matched detection's box rather than the Kalman estimate (tighter boxes
+        for a precise detector; the estimate is still used for held and coasting tracks).
+    use_fct : bool
+        Fast Compressive Tracking appearance: an appearance term in the first matching stage and
+        a grid search that holds a confirmed track through missed detections (needs images).
+    use_pso : bool
+        Refine the held box with Particle Swarm Optimisation instead of FCT's fine grid search.
+    use_memory : bool
+        Identity memory: a new track that looks like a lost one (colour histogram, FCT model,
+        CNN feature) and is where it could be gets the lost one's ID (needs images).
+    use_cnn : bool
+        CNN appearance on crop pairs: the cosine distance between a track's feature and each
+        confident detection's enters the first matching stage and the identity memory
+        (needs images and ``embedding.model_path``).
+    appearance_weight : float
+        Weight of the FCT appearance cost against the IoU cost in the first stage, in [0, 1].
+        Off by default: the ablation in docs/benchmark_report.md found it did not help.
+    max_coast_frames : int
+        Frames in a row a track may be held by FCT/PSO without a detection.
+    min_recovery_score : float
+        Smallest FCT log-likelihood ratio (per feature) at which a held box is accepted.
+    seed : int
+        Seed of the measurement matrices, negative sampling and swarms.
+    kalman : KalmanConfig
+        Noise parameters of the motion model.
+    fct : FctConfig
+        Compressive appearance parameters.
+    pso : PsoConfig
+        Swarm parameters.
+    memory : MemoryConfig
+        Identity memory parameters.
+    embedding : EmbeddingConfig
+        CNN appearance parameters.
+    """
+
+    high_score_threshold: float = 0.6
+    low_score_threshold: float = 0.1
+    new_track_score_threshold: float = 0.7
+    first_match_iou: float = 0.2
+    second_match_iou: float = 0.5
+    tentative_match_iou: float = 0.3
+    fuse_score: bool = True
+    min_hits: int = 2
+    max_age: int = 60
+    gate_threshold: float = 6.0
+    max_tracks: int = 1000
+    report_detection_box: bool = True
+    use_fct: bool = False
+    use_pso: bool = False
+    use_memory: bool = False
+    use_cnn: bool = False
+    appearance_weight: float = 0.0
+    max_coast_frames: int = 5
+    min_recovery_score: float = 0.1
+    seed: int = 0
+    kalman: KalmanConfig = field(default_factory=KalmanConfig)
+    fct: FctConfig = field(default_factory=FctConfig)
+    pso: PsoConfig = field(default_factory=PsoConfig)
+    memory: MemoryConfig = field(default_factory=MemoryConfig)
+    embedding: EmbeddingConfig = field(default_factory=EmbeddingConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("high_score_threshold", "low_score_threshold", "new_track_score_threshold"):
+            value = getattr(self, name)
+            if not np.isfinite(value):
+                raise ValueError(f"TrackerConfig.{name} must be finite, got {value!r}")
+        if self.low_score_threshold > self.high_score_threshold:
+            raise ValueError(
+                f"TrackerConfig.low_score_threshold ({self.low_score_threshold}) must not exceed "
+                f"high_score_threshold ({self.high_score_threshold})")
+        for name in ("first_match_iou", "second_match_iou", "tentative_match_iou"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"TrackerConfig.{name} must lie in [0, 1], got {value!r}")
+        if int(self.min_hits) != self.min_hits or self.min_hits < 1:
+            raise ValueError(f"TrackerConfig.min_hits must be an integer >= 1, got {self.min_hits!r}")
+        if int(self.max_age) != self.max_age or self.max_age < 1:
+            raise ValueError(f"TrackerConfig.max_age must be an integer >= 1, got {self.max_age!r}")
+        if self.min_hits > self.max_age:
+            raise ValueError(
+                f"TrackerConfig.min_hits ({self.min_hits}) must not exceed max_age ({self.max_age})")
+        if not self.gate_threshold > 0:
+            raise ValueError(f"TrackerConfig.gate_threshold must be > 0, got {self.gate_threshold!r}")
+        if int(self.max_tracks) != self.max_tracks or self.max_tracks < 1:
+            raise ValueError(f"TrackerConfig.max_tracks must be an integer >= 1, got {self.max_tracks!r}")
+        if not 0.0 <= self.appearance_weight <= 1.0:
+            raise ValueError(f"TrackerConfig.appearance_weight must lie in [0, 1], got {self.appearance_weight!r}")
+        if int(self.max_coast_frames) != self.max_coast_frames or self.max_coast_frames < 0:
+            raise ValueError(f"TrackerConfig.max_coast_frames must be an integer >= 0, got {self.max_coast_frames!r}")
+        if not np.isfinite(self.min_recovery_score):
+            raise ValueError(f"TrackerConfig.min_recovery_score must be finite, got {self.min_recovery_score!r}")
+        if self.use_pso and not self.use_fct:
+            raise ValueError("TrackerConfig.use_pso needs use_fct (the swarm's fitness is the FCT classifier)")
