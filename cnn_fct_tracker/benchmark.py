@@ -244,7 +244,7 @@ def _folder_name(variant: str) -> str:
 
 def train_cnn_svm(out: Path) -> tuple[Path, dict]:
     """The CNN+SVM detector trained as ``cnn-fct train-detector`` does by default (synthetic scenes)."""
-    from .core.cnn_svm import train_on_sequences
+    from .core.detector_training import train_on_sequences
     from .core.synth import SynthConfig, generate
 
     sequences = [MotSequence(generate(SynthConfig(name=f"TRAIN-{k}", seed=100 + k, num_frames=80), out / "data"))

@@ -264,7 +264,7 @@ def cmd_params(args: argparse.Namespace) -> int:
 
 def cmd_train_detector(args: argparse.Namespace) -> int:
     """Train the CNN + SVM detector on MOTChallenge sequences; report held-out quality."""
-    from .core import cnn_svm
+    from .core import detector_training as cnn_svm  # training moved out of the model module
 
     sequences = [MotSequence(p) for p in args.sequences] if args.sequences else \
         [MotSequence(generate(SynthConfig(name=f"TRAIN-{k}", seed=100 + k, num_frames=80), args.work_dir))

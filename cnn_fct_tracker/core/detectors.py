@@ -1,4 +1,5 @@
-"""Detector backends behind one interface, chosen by name.
+# SPDX-License-Identifier: Apache-2.0
+"""Detector backends behind one interface, chosen by name from :data:`DETECTOR_FACTORIES`.
 
 ``regions``  foreground regions from :mod:`segmentation` scored by how well they fill their box
 ``onnx``     YOLOX-style ONNX model through onnxruntime (``../shared/models/yolox_nano.onnx``)
@@ -8,27 +9,34 @@
 ``public``   not an image detector: replays ``det/det.txt`` (see :class:`cnn_fct_tracker.core.mot.DetectionTable`)
 
 All return :class:`Detections` in pixels of the input frame, class 0 = person, scores in [0, 1].
+Every image backend checks its frame first: a frame too small to hold a detection (smaller than
+the backend's window) is answered with no detections, and frames of any aspect are resized
+without a zero-sized side. Every model is checked when it is loaded (:mod:`model_files`): a file
+of the wrong kind raises :class:`ModelLoadError` naming the file, never later on a frame. What
+each backend is given for a frame (proposals or not) is decided in :mod:`detection_routing`.
 """
 
 from __future__ import annotations
 
 import logging
-import os
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Protocol
+from typing import Callable, Protocol
 
 import cv2
 import numpy as np
 
+from .cnn_svm import CnnSvmDetector
 from .detections import Detections
+from .model_files import ModelLoadError, onnx_shape, open_onnx_session, readable_model
+from .postprocess import finish_detections, frame_holds, non_max_suppression
+
+__all__ = ["BACKENDS", "DETECTOR_FACTORIES", "DarknetDetector", "Detector", "DetectorConfig", "HogDetector",
+           "ModelLoadError", "RegionDetector", "YoloxOnnxDetector", "create_detector", "non_max_suppression"]
 
 LOGGER = logging.getLogger(__name__)
-BACKENDS = ("regions", "onnx", "darknet", "hog", "cnn_svm", "public")
-
-
-class ModelLoadError(RuntimeError):
-    """A model file is missing, unreadable or of the wrong kind; the message names the file."""
+#: Network backends answer frames smaller than this many pixels on a side with no detections: the
+#: finest YOLO grid cell is 8 px, so nothing smaller can be told apart.
+MIN_NETWORK_SIDE = 8
 
 
 class Detector(Protocol):
@@ -72,7 +80,7 @@ class DetectorConfig:
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
             raise ValueError(f"DetectorConfig.backend must be one of {BACKENDS}, got {self.backend!r}")
-        if self.backend in ("onnx", "darknet", "cnn_svm") and not self.model_path:
+        if self.backend in MODEL_BACKENDS and not self.model_path:
             raise ValueError(f"DetectorConfig.model_path is required for backend {self.backend!r}")
         if self.input_size < 32 or self.input_size % 32:
             raise ValueError(f"DetectorConfig.input_size must be a multiple of 32 >= 32, got {self.input_size}")
@@ -84,21 +92,8 @@ class DetectorConfig:
             raise ValueError("DetectorConfig.max_detections and DetectorConfig.threads must be >= 1")
 
 
-def non_max_suppression(boxes_tlwh: np.ndarray, scores: np.ndarray, iou_threshold: float,
-                        max_keep: int) -> np.ndarray:
-    """Indices of the boxes kept by greedy NMS, best first (at most ``max_keep``)."""
-    if len(boxes_tlwh) == 0:
-        return np.zeros(0, np.int64)
-    keep = cv2.dnn.NMSBoxes(boxes_tlwh.tolist(), scores.astype(float).tolist(), 0.0, float(iou_threshold))
-    keep = np.asarray(keep, dtype=np.int64).reshape(-1)
-    return keep[np.argsort(-scores[keep], kind="stable")][:max_keep]
-
-
 def _finish(config: DetectorConfig, boxes_tlwh: np.ndarray, scores: np.ndarray) -> Detections:
-    keep = scores >= config.score_threshold
-    boxes_tlwh, scores = boxes_tlwh[keep], scores[keep]
-    index = non_max_suppression(boxes_tlwh, scores, config.nms_iou, config.max_detections)
-    return Detections.from_tlwh(boxes_tlwh[index], scores[index])
+    return finish_detections(boxes_tlwh, scores, config.score_threshold, config.nms_iou, config.max_detections)
 
 
 class RegionDetector:
@@ -124,54 +119,59 @@ class RegionDetector:
 def _letterbox(image_bgr: np.ndarray, size: int) -> tuple[np.ndarray, float]:
     height, width = image_bgr.shape[:2]
     ratio = min(size / height, size / width)
-    resized = cv2.resize(image_bgr, (int(round(width * ratio)), int(round(height * ratio))),
+    # At least one pixel on each side: a 1 x 4000 frame must not ask OpenCV for a zero-height resize.
+    resized = cv2.resize(image_bgr, (max(1, int(round(width * ratio))), max(1, int(round(height * ratio)))),
                          interpolation=cv2.INTER_LINEAR)
     canvas = np.full((size, size, 3), 114, np.uint8)
     canvas[:resized.shape[0], :resized.shape[1]] = resized
     return canvas, ratio
 
 
-def readable_model(path: str, suffixes: tuple[str, ...]) -> Path:
-    model = Path(path)
-    if not model.is_file():
-        raise ModelLoadError(f"model file not found: {model}")
-    if model.suffix.lower() not in suffixes:
-        raise ModelLoadError(f"model file {model} is not a {' or '.join(suffixes)} file")
-    if not os.access(model, os.R_OK):
-        raise ModelLoadError(f"model file {model} is not readable")
-    return model
-
-
-def open_onnx_session(model: Path, threads: int):
-    """An onnxruntime CPU session for ``model``; :class:`ModelLoadError` naming the file if it is not ONNX."""
-    import onnxruntime  # imported lazily: only the ONNX backends need it
-
-    options = onnxruntime.SessionOptions()
-    options.intra_op_num_threads = threads
-    options.inter_op_num_threads = 1
-    options.log_severity_level = 3
-    try:
-        return onnxruntime.InferenceSession(str(model), options, providers=["CPUExecutionProvider"])
-    except Exception as error:  # onnxruntime raises its own exception types for bad files
-        raise ModelLoadError(f"model file {model} is not a loadable ONNX model: {error}") from error
-
-
 class YoloxOnnxDetector:
-    """YOLOX (COCO-80, person = class 0) through onnxruntime: letterbox, grid decode, NMS."""
+    """YOLOX (COCO-80, person = class 0) through onnxruntime: letterbox, grid decode, NMS.
+
+    The model must take one N x 3 x S x S float input (S fixed or symbolic) and give N x R x C with
+    R the grid cells at S (strides 8, 16, 32) and C >= 6 (box, objectness, person); a one-frame
+    trial run at load checks this, so a network of another kind fails at load with the file named.
+    """
 
     def __init__(self, config: DetectorConfig) -> None:
         self.config = config
         model = readable_model(config.model_path, (".onnx",))
         self.session = open_onnx_session(model, config.threads)
+        shape = onnx_shape(model, self.session, "input")
         self.input_name = self.session.get_inputs()[0].name
-        shape = self.session.get_inputs()[0].shape
-        if isinstance(shape[2], int) and shape[2] != config.input_size:
-            LOGGER.info("%s has a fixed input of %s; using it instead of input_size=%d", model, shape[2],
+        element = self.session.get_inputs()[0].type
+        if len(shape) != 4 or (isinstance(shape[1], int) and shape[1] != 3) or element != "tensor(float)":
+            raise ModelLoadError(f"model file {model}: not a YOLOX detector: expected one float input of "
+                                 f"N x 3 x S x S, got {element} {shape}")
+        fixed = [s for s in shape[2:] if isinstance(s, int)]
+        if len(fixed) == 2 and (fixed[0] != fixed[1] or fixed[0] < 32 or fixed[0] % 32):
+            raise ModelLoadError(f"model file {model}: not a YOLOX detector: expected a square input whose side "
+                                 f"is a multiple of 32, got {shape}")
+        self.input_size = fixed[0] if fixed else config.input_size
+        if self.input_size != config.input_size:
+            LOGGER.info("%s has a fixed input of %s; using it instead of input_size=%d", model, self.input_size,
                         config.input_size)
-            self.input_size = int(shape[2])
-        else:
-            self.input_size = config.input_size
         self._grid = self._make_grid(self.input_size)
+        self._check_output(model, onnx_shape(model, self.session, "output"))
+
+    def _check_output(self, model, declared: list) -> None:
+        """Check that the declared output shape and one trial run agree with the grid decode."""
+        rows = len(self._grid[0])
+        if len(declared) != 3 or (isinstance(declared[1], int) and declared[1] != rows) \
+                or (isinstance(declared[2], int) and declared[2] < 6):
+            raise ModelLoadError(f"model file {model}: not a YOLOX detector: expected an output of N x {rows} x C "
+                                 f"(C >= 6) at input {self.input_size}, got {declared}")
+        blob = np.full((1, 3, self.input_size, self.input_size), 114, np.float32)
+        try:
+            output = np.asarray(self.session.run(None, {self.input_name: blob})[0])
+        except Exception as error:  # onnxruntime's own exception types: the network does not run on a frame
+            raise ModelLoadError(f"model file {model}: does not run on a {self.input_size} x {self.input_size} "
+                                 f"frame: {error}") from error
+        if output.ndim != 3 or output.shape[1] != rows or output.shape[2] < 6 or output.dtype.kind != "f":
+            raise ModelLoadError(f"model file {model}: not a YOLOX detector: a trial frame gave an output of "
+                                 f"{output.dtype} {output.shape}, expected 1 x {rows} x C (C >= 6)")
 
     @staticmethod
     def _make_grid(size: int) -> tuple[np.ndarray, np.ndarray]:
@@ -184,13 +184,13 @@ class YoloxOnnxDetector:
         return np.concatenate(grids).astype(np.float32), np.concatenate(strides).astype(np.float32)
 
     def detect(self, image_bgr: np.ndarray, regions_tlwh: np.ndarray | None = None) -> Detections:
+        """Letterbox, run, decode; frames under :data:`MIN_NETWORK_SIDE` px on a side give none."""
+        if not frame_holds(image_bgr, MIN_NETWORK_SIDE, MIN_NETWORK_SIDE, "onnx"):
+            return Detections.empty()
         canvas, ratio = _letterbox(image_bgr, self.input_size)
         blob = canvas.transpose(2, 0, 1)[None].astype(np.float32)
         output = self.session.run(None, {self.input_name: blob})[0][0]
         grid, stride = self._grid
-        if len(output) != len(grid):
-            raise ModelLoadError(f"{self.config.model_path}: output has {len(output)} rows, expected {len(grid)} "
-                                 "for a YOLOX grid decode")
         centres = (output[:, :2] + grid) * stride
         sizes = np.exp(output[:, 2:4]) * stride
         scores = output[:, 4] * output[:, 5]  # objectness x person
@@ -210,16 +210,33 @@ class DarknetDetector:
             raise ModelLoadError(f"weights file not found beside {cfg}: {weights}")
         try:
             self.net = cv2.dnn.readNetFromDarknet(str(cfg), str(weights))
+            self.output_names = self.net.getUnconnectedOutLayersNames()
+            rows = self._forward(np.full((self.size, self.size, 3), 114, np.uint8))
         except cv2.error as error:
             raise ModelLoadError(f"{cfg} / {weights} is not a loadable Darknet model: {error}") from error
-        self.output_names = self.net.getUnconnectedOutLayersNames()
+        if rows.ndim != 2 or rows.shape[1] < 6:
+            raise ModelLoadError(f"{cfg}: not a YOLO detector: a trial frame gave outputs of {rows.shape[1:]} "
+                                 "columns, expected at least 6 (box, objectness, person)")
+
+    @property
+    def size(self) -> int:
+        return self.config.input_size if self.config.input_size <= 416 else 320
+
+    def _forward(self, image_bgr: np.ndarray) -> np.ndarray:
+        blob = cv2.dnn.blobFromImage(image_bgr, 1 / 255.0, (self.size, self.size), swapRB=True, crop=False)
+        self.net.setInput(blob)
+        outputs = self.net.forward(self.output_names)
+        widths = {o.shape[-1] for o in outputs}
+        if len(widths) != 1:
+            return np.zeros((0, 0))
+        return np.concatenate([o.reshape(-1, o.shape[-1]) for o in outputs])
 
     def detect(self, image_bgr: np.ndarray, regions_tlwh: np.ndarray | None = None) -> Detections:
+        """Run and decode; frames under :data:`MIN_NETWORK_SIDE` px on a side give none."""
+        if not frame_holds(image_bgr, MIN_NETWORK_SIDE, MIN_NETWORK_SIDE, "darknet"):
+            return Detections.empty()
         height, width = image_bgr.shape[:2]
-        size = self.config.input_size if self.config.input_size <= 416 else 320
-        blob = cv2.dnn.blobFromImage(image_bgr, 1 / 255.0, (size, size), swapRB=True, crop=False)
-        self.net.setInput(blob)
-        rows = np.concatenate([o.reshape(-1, o.shape[-1]) for o in self.net.forward(self.output_names)])
+        rows = self._forward(image_bgr)
         scores = rows[:, 4] * rows[:, 5]
         keep = scores >= self.config.score_threshold
         rows, scores = rows[keep], scores[keep]
@@ -230,14 +247,22 @@ class DarknetDetector:
 
 
 class HogDetector:
-    """OpenCV's default HOG + linear SVM people detector (poor localisation; a baseline)."""
+    """OpenCV's default HOG + linear SVM people detector (poor localisation; a baseline).
+
+    Frames smaller than its 64 x 128 window are answered with no detections: OpenCV's
+    ``detectMultiScale`` corrupts the heap on them.
+    """
 
     def __init__(self, config: DetectorConfig) -> None:
         self.config = config
         self.hog = cv2.HOGDescriptor()
         self.hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
+        self.window_width, self.window_height = self.hog.winSize
 
     def detect(self, image_bgr: np.ndarray, regions_tlwh: np.ndarray | None = None) -> Detections:
+        """Multi-scale sliding HOG windows; none on frames smaller than the window."""
+        if not frame_holds(image_bgr, self.window_height, self.window_width, "hog"):
+            return Detections.empty()
         rects, weights = self.hog.detectMultiScale(image_bgr, winStride=(8, 8), padding=(8, 8), scale=1.05)
         if len(rects) == 0:
             return Detections.empty()
@@ -245,18 +270,21 @@ class HogDetector:
         return _finish(self.config, np.asarray(rects, float).reshape(-1, 4), scores)
 
 
-def create_detector(config: DetectorConfig) -> Detector:
-    """The backend named by ``config.backend`` (``public`` has no image detector)."""
-    if config.backend == "regions":
-        return RegionDetector(config)
-    if config.backend == "onnx":
-        return YoloxOnnxDetector(config)
-    if config.backend == "darknet":
-        return DarknetDetector(config)
-    if config.backend == "hog":
-        return HogDetector(config)
-    if config.backend == "cnn_svm":
-        from .cnn_svm import CnnSvmDetector
-        return CnnSvmDetector(config)
-    raise ValueError(f"DetectorConfig.backend {config.backend!r} replays det.txt and has no image detector")
+#: Backend name -> constructor taking a :class:`DetectorConfig` (``public`` replays det.txt: none).
+DETECTOR_FACTORIES: dict[str, Callable[[DetectorConfig], Detector]] = {
+    "regions": RegionDetector,
+    "onnx": YoloxOnnxDetector,
+    "darknet": DarknetDetector,
+    "hog": HogDetector,
+    "cnn_svm": CnnSvmDetector,
+}
+BACKENDS = (*DETECTOR_FACTORIES, "public")
+MODEL_BACKENDS = frozenset({"onnx", "darknet", "cnn_svm"})
 
+
+def create_detector(config: DetectorConfig) -> Detector:
+    """Build the backend named by ``config.backend``; :class:`ModelLoadError` naming the file if its model is bad."""
+    factory = DETECTOR_FACTORIES.get(config.backend)
+    if factory is None:
+        raise ValueError(f"DetectorConfig.backend {config.backend!r} replays det.txt and has no image detector")
+    return factory(config)

@@ -23,10 +23,10 @@ import logging
 from dataclasses import dataclass
 from typing import Protocol
 
-import cv2
 import numpy as np
 
-from .detectors import ModelLoadError, open_onnx_session, readable_model
+from .crops import crop_boxes
+from .model_files import ModelLoadError, open_onnx_session, readable_model
 
 LOGGER = logging.getLogger(__name__)
 EMBEDDING_BACKENDS = ("onnx", "cnn_svm")
@@ -124,16 +124,7 @@ def crop_batch(image_bgr: np.ndarray, boxes_tlwh: np.ndarray, height: int, width
 
     Boxes are clipped to the image (at least 2 px); a box entirely outside gives the nearest edge.
     """
-    boxes = np.asarray(boxes_tlwh, dtype=np.float64).reshape(-1, 4)
-    image_height, image_width = image_bgr.shape[:2]
-    out = np.empty((len(boxes), height, width, 3), np.uint8)
-    x0 = np.clip(np.round(boxes[:, 0]), 0, image_width - 2).astype(int)
-    y0 = np.clip(np.round(boxes[:, 1]), 0, image_height - 2).astype(int)
-    x1 = np.clip(np.round(boxes[:, 0] + boxes[:, 2]), x0 + 2, image_width).astype(int)
-    y1 = np.clip(np.round(boxes[:, 1] + boxes[:, 3]), y0 + 2, image_height).astype(int)
-    for i in range(len(boxes)):
-        out[i] = cv2.resize(image_bgr[y0[i]:y1[i], x0[i]:x1[i]], (width, height), interpolation=cv2.INTER_LINEAR)
-    return out
+    return crop_boxes(image_bgr, boxes_tlwh, height, width)
 
 
 def normalise_rows(features: np.ndarray) -> np.ndarray:

@@ -12,8 +12,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .detection_routing import FrameDetector, Proposals, route_detections
 from .detections import Detections, TrackOutputs
-from .detectors import DetectorConfig, RegionDetector, create_detector
+from .detectors import DetectorConfig, RegionDetector
 from .mot import MotFormatError, MotSequence
 from .segmentation import SegmentationConfig, Segmenter
 from .tracker import Tracker, TrackerConfig
@@ -50,9 +51,7 @@ class TrackingRun:
 
 def segment_and_detect(segmenter: Segmenter, detector: RegionDetector, image_bgr: np.ndarray) -> Detections:
     """Segmentation regions turned into detections (what segmentation_node + detection_node do)."""
-    result = segmenter.process(image_bgr)
-    fill = result.areas / np.maximum(result.boxes_tlwh[:, 2] * result.boxes_tlwh[:, 3], 1.0)
-    return detector.detect(image_bgr, result.boxes_tlwh, np.clip(fill, 0.0, 1.0))
+    return route_detections("regions", detector, image_bgr, Proposals.from_segmentation(segmenter.process(image_bgr)))
 
 
 def track_sequence(sequence: MotSequence, config: TrackerConfig | None = None,
@@ -82,22 +81,15 @@ def track_sequence(sequence: MotSequence, config: TrackerConfig | None = None,
         raise MotFormatError(sequence.root, "images needed (image detector or appearance components); none found")
     last = min(last, sequence.available_frames()) if needs_images else last
     source = sequence.frames(1, last) if needs_images else ((index, None) for index in range(1, last + 1))
+    # The same routing as detection_node (proposals for regions/cnn_svm, a grid where there are none).
+    frame_detector = None
     if detector_config.backend == "public":
         table = sequence.detections()
     else:
-        detector = create_detector(detector_config)
-        segmenter = Segmenter(segmentation_config) if detector_config.backend in ("regions", "cnn_svm") else None
+        frame_detector = FrameDetector(detector_config, segmentation_config)
     for frame_index, image in source:
         start = time.perf_counter()
-        if detector_config.backend == "public":
-            detections = table.frame(frame_index)
-        elif detector_config.backend == "regions":
-            detections = segment_and_detect(segmenter, detector, image)
-        elif segmenter is not None:  # cnn_svm: windows around the proposals (a grid where there are none)
-            proposals = segmenter.process(image).boxes_tlwh
-            detections = detector.detect(image, proposals if len(proposals) else None)
-        else:
-            detections = detector.detect(image)
+        detections = table.frame(frame_index) if frame_detector is None else frame_detector(image)
         detector_ms.append((time.perf_counter() - start) * 1e3)
         start = time.perf_counter()
         outputs = tracker.update(detections, image=image)

@@ -1,0 +1,139 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Model files: finding them, opening them and checking that what is inside is what a backend expects.
+
+Every loader in the package goes through here, so that a file that is missing, unreadable, of the
+wrong format or well-formed but of the wrong kind (an ``.npz`` whose header is a list, a bias that
+is an array, string weights; an ONNX network with other inputs or outputs) fails in one way: a
+:class:`ModelLoadError` naming the file and the field. ``.npz`` files are read with
+``allow_pickle=False``: nothing in a model file can execute code.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+class ModelLoadError(RuntimeError):
+    """A model file is missing, unreadable or of the wrong kind; the message names the file (and the field)."""
+
+
+def readable_model(path: os.PathLike | str, suffixes: tuple[str, ...]) -> Path:
+    """Return ``path`` as a :class:`Path` if it is a readable file ending in one of ``suffixes``.
+
+    Raises
+    ------
+    ModelLoadError
+        Naming the file: not found, wrong suffix or not readable.
+    """
+    model = Path(path)
+    if not model.is_file():
+        raise ModelLoadError(f"model file not found: {model}")
+    if model.suffix.lower() not in suffixes:
+        raise ModelLoadError(f"model file {model} is not a {' or '.join(suffixes)} file")
+    if not os.access(model, os.R_OK):
+        raise ModelLoadError(f"model file {model} is not readable")
+    return model
+
+
+def open_onnx_session(model: Path, threads: int):
+    """Open an onnxruntime CPU session for ``model``; :class:`ModelLoadError` naming the file if it is not ONNX."""
+    import onnxruntime  # imported lazily: only the ONNX backends need it
+
+    options = onnxruntime.SessionOptions()
+    options.intra_op_num_threads = threads
+    options.inter_op_num_threads = 1
+    options.log_severity_level = 3
+    try:
+        return onnxruntime.InferenceSession(str(model), options, providers=["CPUExecutionProvider"])
+    except Exception as error:  # onnxruntime raises its own exception types for bad files
+        raise ModelLoadError(f"model file {model} is not a loadable ONNX model: {error}") from error
+
+
+def onnx_shape(model: Path, session, which: str) -> list[Any]:
+    """Return the shape of the single input or first output (``which``: ``input`` or ``output``) of a session.
+
+    Dimensions are ints where fixed and strings or None where symbolic, as onnxruntime reports them.
+    """
+    nodes = session.get_inputs() if which == "input" else session.get_outputs()
+    if not nodes:
+        raise ModelLoadError(f"model file {model}: the network has no {which}")
+    if which == "input" and len(nodes) != 1:
+        raise ModelLoadError(f"model file {model}: expected one input, the network has {len(nodes)} "
+                             f"({', '.join(n.name for n in nodes)})")
+    return list(nodes[0].shape)
+
+
+def load_npz(path: os.PathLike | str) -> dict[str, np.ndarray]:
+    """Read every array of an ``.npz`` file, without pickles.
+
+    Raises
+    ------
+    ModelLoadError
+        The file is missing, not an ``.npz`` archive, or holds object arrays (pickles).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ModelLoadError(f"model file not found: {path}")
+    try:
+        data = np.load(path, allow_pickle=False)
+        if not hasattr(data, "files"):  # a bare .npy array, not an archive of named fields
+            raise ModelLoadError(f"{path}: not an .npz archive of named arrays (a single {data.dtype} array)")
+        with data:
+            return {name: data[name] for name in data.files}
+    except ModelLoadError:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as error:
+        # ValueError is also what numpy raises for an object array when pickles are refused.
+        raise ModelLoadError(f"{path}: not a readable .npz model ({error})") from error
+
+
+def npz_field(path: os.PathLike | str, arrays: dict[str, np.ndarray], name: str,
+              shape: tuple[int | None, ...] | None = None, kind: str = "f", finite: bool = True) -> np.ndarray:
+    """Return the array ``name`` of a loaded ``.npz``, checked.
+
+    Parameters
+    ----------
+    path : the file, for the message
+    arrays : what :func:`load_npz` returned
+    name : the field
+    shape : expected shape, None for any length on that axis; None to accept any shape
+    kind : accepted numpy dtype kinds (``"f"`` float, ``"fiu"`` any number, ``"U"`` text)
+    finite : numeric values must all be finite
+
+    Raises
+    ------
+    ModelLoadError
+        Naming the file and the field: missing, of the wrong dtype or shape, or not finite.
+    """
+    if name not in arrays:
+        raise ModelLoadError(f"{path}: field {name!r} is missing")
+    value = arrays[name]
+    if value.dtype.kind not in kind:
+        raise ModelLoadError(f"{path}: field {name!r} has dtype {value.dtype}, expected "
+                             + " or ".join({"f": "float", "i": "int", "u": "unsigned int", "U": "text",
+                                            "b": "bool"}.get(k, k) for k in kind))
+    if shape is not None and (value.ndim != len(shape)
+                              or any(s is not None and s != v for s, v in zip(shape, value.shape))):
+        expected = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+        raise ModelLoadError(f"{path}: field {name!r} has shape {value.shape}, expected {expected}")
+    if finite and value.dtype.kind in "fc" and not np.isfinite(value).all():
+        raise ModelLoadError(f"{path}: field {name!r} holds NaN or infinite values")
+    return value
+
+
+def npz_json_header(path: os.PathLike | str, arrays: dict[str, np.ndarray], name: str = "header") -> dict:
+    """Return the JSON object stored as a 0-d text array ``name``; :class:`ModelLoadError` naming file and field."""
+    text = npz_field(path, arrays, name, shape=(), kind="U")
+    try:
+        header = json.loads(str(text))
+    except json.JSONDecodeError as error:
+        raise ModelLoadError(f"{path}: field {name!r} is not JSON ({error})") from error
+    if not isinstance(header, dict):
+        raise ModelLoadError(f"{path}: field {name!r} is a JSON {type(header).__name__}, expected an object")
+    return header
