@@ -262,7 +262,7 @@ class JsonReport:
         data = {"counters": dict(self._counters()), "frames": [list(f) for f in self.frames]}
         try:
             atomic_write_text(self.path, json.dumps(data))
-        except (OSError, TypeError, ValueError) as error:
+        except OSError as error:  # unwritable folder, full disk: the node keeps running
             if not self.failed:
                 self.node.get_logger().error(f"cannot write report_path {self.path}: {error} "
                                              "(further failures are not logged; the node keeps running)")
