@@ -7,8 +7,14 @@ from hypothesis import strategies as st
 
 from cnn_fct_tracker.core.detections import Detections
 from cnn_fct_tracker.core.detectors import ModelLoadError
-from cnn_fct_tracker.core.embedding import (EmbeddingConfig, OnnxReidEmbedder, cosine_distance, create_embedder,
-                                            crop_batch, normalise_rows)
+from cnn_fct_tracker.core.embedding import (
+    EmbeddingConfig,
+    OnnxReidEmbedder,
+    cosine_distance,
+    create_embedder,
+    crop_batch,
+    normalise_rows,
+)
 from cnn_fct_tracker.core.tracker import Tracker, TrackerConfig
 
 
@@ -76,9 +82,11 @@ def test_reconfigure_with_a_bad_model_keeps_the_old_config(tmp_path):
 
 
 def _swap_scene():
-    """Red and blue stand side by side, overlapping; between two frames (a 7 FPS camera) they swap
-    places. Position and IoU say nobody moved, so IoU alone hands each one's ID to the other;
-    only appearance can tell them apart."""
+    """Red and blue stand side by side, overlapping; between two frames (a 7 FPS camera) they swap places.
+
+    Position and IoU say nobody moved, so IoU alone hands each one's ID to the other;
+    only appearance can tell them apart.
+    """
     frames = []
     for t in range(30):
         red_x, blue_x = (100, 115) if t < 10 else (115, 100)
@@ -91,7 +99,7 @@ def _swap_scene():
 
 
 def _red_ids(config, embedder=None):
-    """The ID reported on the red person's box in the first and the last frame."""
+    """Return the ID reported on the red person's box in the first and the last frame."""
     tracker = Tracker(config, embedder=embedder)
     red_ids = []
     for image, boxes in _swap_scene():
@@ -154,8 +162,10 @@ def test_crop_budget_bounds_the_network_calls_and_serves_contested_detections_fi
 
 
 def test_memory_refuses_an_old_id_to_someone_who_looks_different():
-    """A red person leaves; a blue one appears at the same place: the CNN feature vetoes the recall
-    that the (colour-blind here) position cues alone would allow."""
+    """A red person leaves; a blue one appears at the same place: the CNN vetoes the recall.
+
+    The CNN feature vetoes the recall that the (colour-blind here) position cues alone would allow.
+    """
     config = TrackerConfig(use_cnn=True, use_memory=True, max_age=5)
 
     def run(colour_back):
@@ -211,8 +221,10 @@ def test_osnet_tells_people_apart_on_real_frames(shared_dir, osnet):
                                    st.floats(-5, 120), st.floats(-0.2, 1.2)), max_size=12), min_size=1, max_size=15),
        st.integers(0, 4), st.booleans())
 def test_tracker_with_cnn_on_random_streams_keeps_its_invariants(stream, budget, memory):
-    """Random boxes (also invalid, outside, overlapping) over a random image: unique IDs, finite outputs,
-    at most ``budget`` crops a frame, and the same output for the same input."""
+    """Random boxes (also invalid, outside, overlapping) over a random image keep the invariants.
+
+    Unique IDs, finite outputs, at most ``budget`` crops a frame, and the same output for the same input.
+    """
     config = TrackerConfig(use_cnn=True, use_memory=memory, max_tracks=30,
                            embedding=EmbeddingConfig(max_crops_per_frame=budget, refresh_interval=2))
     image = np.random.default_rng(0).integers(0, 255, (200, 320, 3), dtype=np.uint8)

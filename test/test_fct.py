@@ -6,7 +6,7 @@ from cnn_fct_tracker.core.fct import CompressiveAppearance, FctConfig, Measureme
 
 
 def brute_force_features(matrix, grey, box):
-    """The same features by explicit loops over rectangles and pixels."""
+    """Compute the same features by explicit loops over rectangles and pixels."""
     x, y, w, h = box
     height, width = grey.shape
     ox, oy = int(np.round(x)), int(np.round(y))

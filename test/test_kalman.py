@@ -6,7 +6,7 @@ from cnn_fct_tracker.core.kalman import KalmanConfig, KalmanFilter
 
 
 def _filterpy_reference(kf: KalmanFilter, mean, covariance, dt):
-    """The same model written out for filterpy's (independent) implementation."""
+    """Write the same model out for filterpy's (independent) implementation."""
     ref = FilterpyKalman(dim_x=8, dim_z=4)
     ref.x = mean.copy()
     ref.P = covariance.copy()
@@ -55,10 +55,11 @@ def test_gating_distance_hand_computed():
     means, covs = kf.initiate(np.array([[0.0, 0.0, 1.0, 10.0]]))
     _, projected_cov = kf.project(means, covs)
     variance_x = projected_cov[0, 0, 0]
-    d = kf.gating_distance(means, covs, np.array([[3.0, 0.0, 1.0, 10.0], [0.0, 0.0, 1.0, 10.0]]))
-    assert d.shape == (1, 2)
-    assert d[0, 0] == pytest.approx(9.0 / variance_x)
-    assert d[0, 1] == pytest.approx(0.0)
+    d = kf.gating_distance_pairs(means, covs, np.array([[3.0, 0.0, 1.0, 10.0], [0.0, 0.0, 1.0, 10.0]]),
+                                 np.array([0, 0]), np.array([0, 1]))
+    assert d.shape == (2,)
+    assert d[0] == pytest.approx(9.0 / variance_x)
+    assert d[1] == pytest.approx(0.0)
 
 
 def test_config_validation_names_field():

@@ -1,11 +1,20 @@
-"""Gated linear assignment between tracks and detections."""
+"""Gated linear assignment between tracks and detections, and one association pass of the tracker."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+
+from .boxes import iou_pairs, tlwh_to_xyah, tlwh_to_xyxy
+
+if TYPE_CHECKING:  # annotations only: the stages module needs nothing from here
+    from .kalman import KalmanFilter
+    from .stages import Frame, Pass, Stage
+    from .track_table import TrackTable
 
 
 @dataclass(frozen=True)
@@ -118,3 +127,45 @@ def assign_pairs(pair_rows: np.ndarray, pair_cols: np.ndarray, cost: np.ndarray,
     free_cols = np.ones(n_cols, bool)
     free_cols[pairs[:, 1]] = False
     return Matches(pairs, np.flatnonzero(free_rows), np.flatnonzero(free_cols))
+
+
+def match_pass(frame: Frame, table: TrackTable, association: Pass, rows: np.ndarray, candidates: np.ndarray,
+               kalman: KalmanFilter, gate_threshold: float, stages: Sequence[Stage]) -> np.ndarray:
+    """One association pass: IoU candidates, the stages' costs, the Mahalanobis gate, the assignment.
+
+    Parameters
+    ----------
+    frame, table : the tracker's frame and track table
+    association : Pass
+    rows : (T,) int array
+        Table rows taking part.
+    candidates : (D,) int array
+        Detection indices taking part.
+    kalman : KalmanFilter
+        For the gate, on the predicted states.
+    gate_threshold : float
+        Squared Mahalanobis distance above which a pair is forbidden (stages may relax it).
+    stages : sequence of Stage
+        Asked for their costs when ``association.stage_costs``.
+
+    Returns
+    -------
+    (K, 2) int array of matched ``(row, detection index)``, by row.
+    """
+    from .stages import PairCosts
+
+    boxes = frame.detections.boxes_tlwh[candidates]
+    pair_rows, pair_cols, iou = iou_pairs(tlwh_to_xyxy(table.boxes_tlwh(rows)), tlwh_to_xyxy(boxes),
+                                          association.min_iou)
+    similarity = iou * frame.detections.scores[candidates][pair_cols] if association.fuse_score else iou
+    pairs = PairCosts(rows, candidates, pair_rows, pair_cols, iou, 1.0 - similarity, np.full(len(iou), gate_threshold))
+    if association.stage_costs:
+        for stage in stages:
+            stage.pair_costs(frame, table, pairs)
+    gated = np.flatnonzero(np.isfinite(pairs.cost) & np.isfinite(pairs.gate))
+    if len(gated):
+        distance = kalman.gating_distance_pairs(table.mean[rows], table.covariance[rows], tlwh_to_xyah(boxes),
+                                                pair_rows[gated], pair_cols[gated])
+        pairs.cost[gated[distance > pairs.gate[gated]]] = np.inf
+    matches = assign_pairs(pair_rows, pair_cols, pairs.cost, len(rows), len(candidates), max_cost=1.0)
+    return np.stack([rows[matches.pairs[:, 0]], candidates[matches.pairs[:, 1]]], axis=1)

@@ -95,7 +95,7 @@ def _pair_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def iou_pairs(boxes_a_xyxy: np.ndarray, boxes_b_xyxy: np.ndarray,
               min_iou: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The pairs whose IoU is at least ``min_iou``, in row-major order.
+    """Return the pairs whose IoU is at least ``min_iou``, in row-major order.
 
     The same values as :func:`iou_matrix`, without forming the (N, M) matrix when it is large:
     boxes sorted by left edge, each box of ``a`` is tested only against the boxes of ``b`` whose

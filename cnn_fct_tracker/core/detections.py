@@ -6,7 +6,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
 #: Boxes narrower or lower than this (pixels) are noise; they would also make the Kalman filter singular.
 MIN_BOX_SIDE = 1.0
 
@@ -60,14 +59,19 @@ class Detections:
         return len(self.scores)
 
     def subset(self, index: np.ndarray) -> "Detections":
-        """Detections selected by a boolean mask or an index array."""
+        """Select detections by a boolean mask or an index array."""
         return Detections(self.boxes_tlwh[index], self.scores[index], self.class_ids[index])
 
-    def valid_mask(self) -> np.ndarray:
-        """(N,) bool: finite boxes and scores, at least :data:`MIN_BOX_SIDE` pixels wide and high."""
+    def validity(self) -> tuple[np.ndarray, np.ndarray]:
+        """Return two (N,) bool masks: finite boxes and scores; at least :data:`MIN_BOX_SIDE` px wide and high."""
         finite = np.isfinite(self.boxes_tlwh).all(axis=1) & np.isfinite(self.scores)
         with np.errstate(invalid="ignore"):
             sized = (self.boxes_tlwh[:, 2] >= MIN_BOX_SIDE) & (self.boxes_tlwh[:, 3] >= MIN_BOX_SIDE)
+        return finite, sized
+
+    def valid_mask(self) -> np.ndarray:
+        """Return the (N,) bool mask of usable rows (see :meth:`validity`)."""
+        finite, sized = self.validity()
         return finite & sized
 
 
@@ -126,15 +130,14 @@ def sanitize(detections: Detections, image_size: tuple[int, int] | None = None,
     max_count : int, optional
         Keep at most this many, the best-scoring first.
     """
-    finite = np.isfinite(detections.boxes_tlwh).all(axis=1) & np.isfinite(detections.scores)
-    with np.errstate(invalid="ignore"):
-        sized = (detections.boxes_tlwh[:, 2] >= MIN_BOX_SIDE) & (detections.boxes_tlwh[:, 3] >= MIN_BOX_SIDE)
+    finite, sized = detections.validity()
     keep = finite & sized
     outside = np.zeros(len(detections), bool)
     if image_size is not None:
         width, height = image_size
         b = np.where(keep[:, None], detections.boxes_tlwh, 0.0)
-        outside = keep & ((b[:, 0] + b[:, 2] <= 0) | (b[:, 1] + b[:, 3] <= 0) | (b[:, 0] >= width) | (b[:, 1] >= height))
+        outside = keep & ((b[:, 0] + b[:, 2] <= 0) | (b[:, 1] + b[:, 3] <= 0)
+                          | (b[:, 0] >= width) | (b[:, 1] >= height))
         keep &= ~outside
     clean = detections.subset(keep)
     clipped_scores = np.clip(clean.scores, 0.0, 1.0)

@@ -193,7 +193,7 @@ class CnnSvmEmbedder:
 
 
 def create_embedder(config: EmbeddingConfig) -> Embedder:
-    """The embedder named by ``config.backend``; :class:`ModelLoadError` if its model cannot be used."""
+    """Build the embedder named by ``config.backend``; :class:`ModelLoadError` if its model cannot be used."""
     if not config.model_path:
         raise ModelLoadError(f"EmbeddingConfig.model_path is empty: the {config.backend!r} appearance backend "
                              "needs a model file")

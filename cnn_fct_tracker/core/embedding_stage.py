@@ -52,7 +52,7 @@ class EmbeddingStage(Stage):
         table.has_embedding[rows] = True
 
     def worth_embedding(self, frame: Frame, table: TrackTable) -> np.ndarray:
-        """The confident detections whose CNN feature is needed this frame.
+        """Return the confident detections whose CNN feature is needed this frame.
 
         A detection that overlaps exactly one confirmed track, which overlaps no other detection and
         refreshed its feature less than ``refresh_interval`` frames ago, is an unambiguous pair: IoU

@@ -1,5 +1,7 @@
-"""Fast Compressive Tracking as a tracker stage: per-track FCT models, an appearance cost, and the
-hold that keeps a confirmed track through missed detections by searching for it (grid or PSO).
+"""Fast Compressive Tracking as a tracker stage.
+
+Per-track FCT models, an appearance cost, and the hold that keeps a confirmed track through
+missed detections by searching for it (grid or PSO).
 
 PSO is this stage's search strategy (:class:`PsoSearch`), so "PSO needs FCT" is structure.
 """

@@ -13,10 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: 0.95 quantile of the chi-square distribution with 4 degrees of freedom (gating threshold).
-CHI2_95_4DOF = 9.4877
-
-
 @dataclass(frozen=True)
 class KalmanConfig:
     """Noise parameters of :class:`KalmanFilter`.
@@ -116,17 +112,13 @@ class KalmanFilter:
         new_covariances += noise
         return new_means, new_covariances
 
-    def project(self, means: np.ndarray, covariances: np.ndarray,
-                scores: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def project(self, means: np.ndarray, covariances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Project states to measurement space.
 
         Parameters
         ----------
         means : (N, 8) array
         covariances : (N, 8, 8) array
-        scores : (N,) array, optional
-            Detection confidences in [0, 1]; when given, measurement noise shrinks for
-            confident detections (the NSA Kalman filter of GIAOTracker).
 
         Returns
         -------
@@ -138,15 +130,13 @@ class KalmanFilter:
         std = np.stack([c.position_std * h, c.position_std * h,
                         np.full_like(h, c.aspect_std), c.position_std * h], axis=1)
         variances = std ** 2
-        if scores is not None:
-            variances = variances * (1.0 - np.clip(np.asarray(scores, dtype=np.float64), 0.0, 0.99))[:, None]
         projected_covariances = covariances[:, :4, :4].copy()
         d = np.arange(4)
         projected_covariances[:, d, d] += variances
         return means[:, :4].copy(), projected_covariances
 
-    def update(self, means: np.ndarray, covariances: np.ndarray, measurements_xyah: np.ndarray,
-               scores: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def update(self, means: np.ndarray, covariances: np.ndarray,
+               measurements_xyah: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Correct each state with its own measurement (row i with row i).
 
         Parameters
@@ -154,12 +144,10 @@ class KalmanFilter:
         means : (N, 8) array
         covariances : (N, 8, 8) array
         measurements_xyah : (N, 4) array
-        scores : (N,) array, optional
-            See :meth:`project`.
         """
         if len(means) == 0:
             return means.copy(), covariances.copy()
-        projected_mean, projected_cov = self.project(means, covariances, scores)
+        projected_mean, projected_cov = self.project(means, covariances)
         # K = P H^T S^-1, solved rather than inverted for stability.
         cross = covariances[:, :, :4]
         gain = np.linalg.solve(projected_cov, cross.transpose(0, 2, 1)).transpose(0, 2, 1)
@@ -184,30 +172,3 @@ class KalmanFilter:
         inverse = np.linalg.inv(projected_cov)
         diff = np.asarray(measurements_xyah, dtype=np.float64)[cols] - projected_mean[rows]
         return np.einsum("ki,kij,kj->k", diff, inverse[rows], diff)
-
-    def gating_distance(self, means: np.ndarray, covariances: np.ndarray,
-                        measurements_xyah: np.ndarray, only_position: bool = False) -> np.ndarray:
-        """Squared Mahalanobis distance of every measurement to every track.
-
-        Parameters
-        ----------
-        means : (N, 8) array
-        covariances : (N, 8, 8) array
-        measurements_xyah : (M, 4) array
-        only_position : bool
-            Use only the centre (2 degrees of freedom) instead of all four components.
-
-        Returns
-        -------
-        (N, M) array
-        """
-        z = np.asarray(measurements_xyah, dtype=np.float64).reshape(-1, 4)
-        if len(means) == 0 or len(z) == 0:
-            return np.zeros((len(means), len(z)))
-        projected_mean, projected_cov = self.project(means, covariances)
-        if only_position:
-            projected_mean, projected_cov, z = projected_mean[:, :2], projected_cov[:, :2, :2], z[:, :2]
-        diff = z[None, :, :] - projected_mean[:, None, :]
-        # d^T S^-1 d for every pair; S is 4x4 (or 2x2) and well conditioned, so the inverse is fine.
-        inverse = np.linalg.inv(projected_cov)
-        return np.einsum("nmi,nij,nmj->nm", diff, inverse, diff)

@@ -1,5 +1,6 @@
-"""Identity memory (the paper's "tracking-information linked list"): lost tracks remembered, so an
-object that comes back after a full occlusion gets its old ID.
+"""Identity memory (the paper's "tracking-information linked list").
+
+Lost tracks are remembered, so an object that comes back after a full occlusion gets its old ID.
 
 An entry keeps the last box and appearance descriptors (an HSV colour histogram, plus what
 the appearance stages keep: the track's FCT model, its CNN feature). A new track is matched against the
@@ -116,7 +117,7 @@ class IdentityMemory:
         return track_id in self._entries
 
     def reconfigure(self, config: MemoryConfig) -> None:
-        """New parameters; the entries are kept (the count bound applies from the next :meth:`remember`)."""
+        """Apply new parameters; the entries are kept (the count bound applies from the next :meth:`remember`)."""
         self.config = config
 
     def clear(self) -> None:
@@ -142,7 +143,9 @@ class IdentityMemory:
     def recall(self, box_tlwh: np.ndarray, histogram: np.ndarray | None, frame: int,
                cue: Callable[[MemoryEntry], float | None] | None = None,
                veto: Callable[[MemoryEntry], bool] | None = None) -> int | None:
-        """The ID of the remembered identity that best explains a new box, or None; a recalled entry is removed.
+        """Return the ID of the remembered identity that best explains a new box, or None.
+
+        A recalled entry is removed.
 
         Parameters
         ----------

@@ -1,6 +1,8 @@
-"""The identity memory as a tracker stage: confirmed tracks that turn lost are remembered, and a
-newborn that looks like one of them (colour histogram, plus the cues of the other appearance
-stages) and is where it could be gets the old ID back.
+"""The identity memory as a tracker stage.
+
+Confirmed tracks that turn lost are remembered, and a newborn that looks like one of them
+(colour histogram, plus the cues of the other appearance stages) and is where it could be gets
+the old ID back.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from .embedding import Embedder
+from .embedding import Embedder, create_embedder
 from .embedding_stage import EmbeddingStage
 from .fct_stage import FctStage, GridSearch, PsoSearch
 from .memory_stage import MemoryStage
@@ -18,7 +18,7 @@ from .tracker_config import TrackerConfig
 
 def build_stages(config: TrackerConfig, embedder: Embedder | None, stats: dict[str, int],
                  previous: Sequence[Stage] = ()) -> list[Stage]:
-    """The stages ``config`` switches on, in the order their hooks run (FCT, CNN, memory).
+    """Build the stages ``config`` switches on, in the order their hooks run (FCT, CNN, memory).
 
     Parameters
     ----------
@@ -43,7 +43,21 @@ def build_stages(config: TrackerConfig, embedder: Embedder | None, stats: dict[s
     return stages
 
 
+def load_embedder(config: TrackerConfig, current: Embedder | None = None,
+                  current_config: TrackerConfig | None = None) -> Embedder | None:
+    """Return the CNN for ``config``.
+
+    ``current`` while its settings stand, a new one when they change, None without ``use_cnn``;
+    :class:`ModelLoadError` (before anything changes) when the model cannot be used.
+    """
+    if not config.use_cnn:
+        return current
+    if current is None or current_config is None or config.embedding != current_config.embedding:
+        return create_embedder(config.embedding)
+    return current
+
+
 def build_passes(config: TrackerConfig) -> tuple[Pass, ...]:
-    """The association passes of ``config`` (see :func:`.stages.default_passes`)."""
+    """Build the association passes of ``config`` (see :func:`.stages.default_passes`)."""
     return default_passes(config.first_match_iou, config.second_match_iou, config.tentative_match_iou,
                           config.fuse_score)

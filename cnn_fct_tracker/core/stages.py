@@ -40,6 +40,14 @@ class Frame:
     high: np.ndarray
     low: np.ndarray
 
+    @classmethod
+    def of(cls, index: int, detections: Detections, image: np.ndarray | None, dt: float, high_score_threshold: float,
+           low_score_threshold: float) -> "Frame":
+        """Build a frame whose detections are split at the two score thresholds."""
+        scores = detections.scores
+        return cls(index, detections, image, dt, np.flatnonzero(scores >= high_score_threshold),
+                   np.flatnonzero((scores >= low_score_threshold) & (scores < high_score_threshold)))
+
 
 @dataclass(frozen=True)
 class Pass:
@@ -101,8 +109,11 @@ class PairCosts:
 
 @dataclass(frozen=True)
 class Matched:
-    """The pairs every pass matched this frame: table ``rows`` (K,) with ``detection_indices`` (K,);
-    ``revived`` (K,) marks the rows that were lost before this match."""
+    """The pairs every pass matched this frame.
+
+    Table ``rows`` (K,) with ``detection_indices`` (K,); ``revived`` (K,) marks the rows that were
+    lost before this match.
+    """
 
     rows: np.ndarray
     detection_indices: np.ndarray
@@ -137,7 +148,7 @@ class Stage:
 
     def recover(self, frame: Frame, table: TrackTable, unmatched: np.ndarray,
                 occupied_xyxy: np.ndarray) -> np.ndarray:
-        """Rows among the ``unmatched`` (N,) bool mask this stage holds without a detection.
+        """Return the rows among the ``unmatched`` (N,) bool mask this stage holds without a detection.
 
         ``occupied_xyxy`` (K, 4) are the matched detections' boxes. A held row sets ``held_box``.
         """
@@ -147,19 +158,19 @@ class Stage:
         """``rows`` are confirmed tracks turning lost in this frame."""
 
     def keep(self, table: TrackTable, row: int) -> object | None:
-        """What a remembered identity keeps of this stage's view of ``row`` (None: nothing)."""
+        """Return what a remembered identity keeps of this stage's view of ``row`` (None: nothing)."""
         return None
 
     def reid_score(self, kept: object | None, frame: Frame, detection_index: int) -> float | None:
-        """Similarity in [0, 1] of a kept identity to a newborn's detection; None: no opinion."""
+        """Return the similarity in [0, 1] of a kept identity to a newborn's detection; None: no opinion."""
         return None
 
     def reid_veto(self, kept: object | None, frame: Frame, detection_index: int) -> bool:
-        """True when this stage is sure the newborn is not the kept identity."""
+        """Say whether this stage is sure the newborn is not the kept identity."""
         return False
 
     def identify(self, frame: Frame, table: TrackTable, detection_indices: np.ndarray) -> list[int | None]:
-        """The kept identity (track ID) each newborn detection is, or None; one per detection."""
+        """Return the kept identity (track ID) each newborn detection is, or None; one per detection."""
         return [None] * len(detection_indices)
 
     def on_birth(self, frame: Frame, table: TrackTable, rows: np.ndarray, detection_indices: np.ndarray) -> None:

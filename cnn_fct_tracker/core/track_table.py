@@ -13,6 +13,8 @@ from typing import Any
 import numpy as np
 
 from .boxes import xyah_to_tlwh
+from .detections import TrackOutputs
+from .kalman import KalmanFilter
 
 
 class TrackState(enum.IntEnum):
@@ -90,7 +92,7 @@ class TrackTable:
             object.__setattr__(self, name, value)
 
     def has(self, name: str) -> bool:
-        """True when a column of that name exists."""
+        """Say whether a column of that name exists."""
         return name in self.arrays or name in self.objects
 
     def add_column(self, name: str, row_shape: tuple[int, ...] = (), dtype: Any = np.float64,
@@ -143,9 +145,63 @@ class TrackTable:
         self.keep(np.zeros(len(self), dtype=bool))
 
     def boxes_tlwh(self, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
-        """(K, 4) the Kalman box estimate of ``rows``."""
+        """Return the (K, 4) Kalman box estimates of ``rows``."""
         return xyah_to_tlwh(self.arrays["mean"][rows, :4])
 
     def in_state(self, *states: TrackState) -> np.ndarray:
-        """(N,) bool: rows in any of ``states``."""
+        """Return the (N,) bool mask of the rows in any of ``states``."""
         return np.isin(self.arrays["state"], [int(s) for s in states])
+
+    def predict(self, kalman: KalmanFilter, dt: float) -> None:
+        """Every row's Kalman state moved ``dt`` frames ahead; held boxes belong to the frame they were found in."""
+        mean = self.mean.copy()
+        mean[self.state != TrackState.CONFIRMED, 7] = 0.0  # a lost track's height velocity is unreliable
+        self.mean, self.covariance = kalman.predict(mean, self.covariance, dt)
+        self.time_since_update = self.time_since_update + dt
+        self.held_box[:] = np.nan
+
+    def assimilate(self, rows: np.ndarray, boxes_tlwh: np.ndarray, scores: np.ndarray, class_ids: np.ndarray,
+                   min_hits: int) -> np.ndarray:
+        """Lifecycle counters of rows matched to detections (the Kalman state is updated apart).
+
+        A lost row is confirmed again; a tentative one after ``min_hits`` matches. Returns the (K,)
+        mask of the rows that were lost.
+        """
+        revived = self.state[rows] == TrackState.LOST
+        self.detection_box[rows] = boxes_tlwh
+        self.score[rows] = scores
+        self.class_id[rows] = class_ids
+        self.time_since_update[rows] = 0.0
+        self.hits[rows] += 1
+        confirm = revived | ((self.state[rows] == TrackState.TENTATIVE) & (self.hits[rows] >= min_hits))
+        self.state[rows[confirm]] = TrackState.CONFIRMED
+        return revived
+
+    def drop_excess(self, max_rows: int) -> None:
+        """Keep at most ``max_rows`` rows: the lost ones unseen longest go first, then the fewest hits."""
+        excess = len(self) - max_rows
+        if excess <= 0:
+            return
+        lost = np.flatnonzero(self.state == TrackState.LOST)
+        drop = lost[np.argsort(-self.time_since_update[lost], kind="stable")][:excess]
+        if len(drop) < excess:
+            rest = np.setdiff1d(np.arange(len(self)), drop)
+            drop = np.concatenate([drop, rest[np.argsort(self.hits[rest], kind="stable")][:excess - len(drop)]])
+        keep = np.ones(len(self), dtype=bool)
+        keep[drop] = False
+        self.keep(keep)
+
+    def outputs(self, report_detection_box: bool) -> TrackOutputs:
+        """Report the confirmed rows matched or held in this frame.
+
+        Their box is the held box, else the matched detection's (``report_detection_box``), else
+        the Kalman estimate.
+        """
+        held = np.isfinite(self.held_box[:, 0])
+        shown = (self.state == TrackState.CONFIRMED) & ((self.time_since_update == 0) | held)
+        boxes = self.boxes_tlwh(shown)
+        detection_box = self.detection_box[shown]
+        if report_detection_box:
+            boxes = np.where(np.isfinite(detection_box[:, :1]), detection_box, boxes)
+        boxes = np.where(held[shown][:, None], self.held_box[shown], boxes)
+        return TrackOutputs(self.track_id[shown].copy(), boxes, self.score[shown].copy(), self.class_id[shown].copy())

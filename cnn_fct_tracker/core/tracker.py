@@ -1,25 +1,22 @@
-"""Tracking by detection: five phases over a track table, with the method's parts as stages.
+"""Tracking by detection in five phases over a track table.
 
-Every frame runs predict (Kalman, all tracks at once), associate (the passes of
-:func:`.stage_factory.build_passes`, gated Hungarian matching), update (one batched Kalman
-update, lifecycle counters, what the stages learn, what they hold without a detection), prune
-(tentative tracks die at their first miss, confirmed ones turn lost and are removed after
-``max_age`` frames) and spawn (confident leftovers become tracks, or get a kept identity back).
-A track is born *tentative* and confirmed after ``min_hits`` matches. The stages (FCT, CNN
-appearance, identity memory) are built by :mod:`.stage_factory`; this module names none of them.
+Predict (Kalman, all tracks at once), associate (the passes of :func:`.stage_factory.build_passes`),
+update (batched Kalman update, lifecycle, what stages learn or hold), prune (tentative tracks die
+at their first miss, lost ones after ``max_age``) and spawn (leftover confident detections start
+tracks, or get a kept identity back). Stages come from :mod:`.stage_factory`; none is named here.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .association import assign_pairs
-from .boxes import iou_pairs, tlwh_to_xyah, tlwh_to_xyxy
+from .association import match_pass
+from .boxes import tlwh_to_xyah, tlwh_to_xyxy
 from .detections import Detections, TrackOutputs
-from .embedding import Embedder, create_embedder
+from .embedding import Embedder
 from .kalman import KalmanFilter
-from .stage_factory import build_passes, build_stages
-from .stages import Frame, Matched, PairCosts, Pass, Stage
+from .stage_factory import build_passes, build_stages, load_embedder
+from .stages import Frame, Matched, Pass, Stage
 from .track_table import IdCounter, TrackState, TrackTable
 from .tracker_config import TrackerConfig
 
@@ -46,8 +43,7 @@ class Tracker:
     def __init__(self, config: TrackerConfig | None = None, id_counter: IdCounter | None = None,
                  embedder: Embedder | None = None) -> None:
         self.config = config or TrackerConfig()
-        self.embedder = embedder if embedder is not None or not self.config.use_cnn \
-            else create_embedder(self.config.embedding)
+        self.embedder = embedder if embedder is not None else load_embedder(self.config)
         self.id_counter = id_counter if id_counter is not None else IdCounter()
         self.table = TrackTable()
         self.frame_count = 0
@@ -78,7 +74,7 @@ class Tracker:
         return [h for stage in self.stages for h in getattr(getattr(stage, "search", None), "history", ())]
 
     def stage(self, name: str) -> Stage | None:
-        """The stage called ``name``, or None when it is switched off."""
+        """Return the stage called ``name``, or None when it is switched off."""
         return next((s for s in self.stages if s.name == name), None)
 
     def reconfigure(self, config: TrackerConfig) -> None:
@@ -86,11 +82,10 @@ class Tracker:
 
         The CNN model is (re)loaded first, so a bad ``embedding`` leaves the tracker as it was.
         """
-        if config.use_cnn and (self.embedder is None or config.embedding != self.config.embedding):
-            self.embedder = create_embedder(config.embedding)
-            if self.table.has("has_embedding"):  # another network's features do not compare
-                self.table.has_embedding[:] = False
-        self.config = config
+        embedder = load_embedder(config, self.embedder, self.config)
+        if embedder is not self.embedder and self.table.has("has_embedding"):
+            self.table.has_embedding[:] = False  # another network's features do not compare
+        self.config, self.embedder = config, embedder
         self._build()
 
     def reset(self) -> None:
@@ -99,9 +94,7 @@ class Tracker:
         self.frame_count = 0
         for stage in self.stages:
             stage.reset()
-        reset = getattr(self.id_counter, "reset", None)
-        if callable(reset):
-            reset()
+        getattr(self.id_counter, "reset", lambda: None)()
 
     def update(self, detections: Detections, dt: float = 1.0, image: np.ndarray | None = None) -> TrackOutputs:
         """Advance every track by ``dt`` frames and assimilate this frame's detections.
@@ -122,13 +115,10 @@ class Tracker:
         """
         if not np.isfinite(dt) or dt <= 0:
             raise ValueError(f"Tracker.update: dt must be a positive finite number of frames, got {dt!r}")
-        cfg = self.config
         self.frame_count += 1
-        detections = detections.subset(detections.valid_mask())
-        scores = detections.scores
-        frame = Frame(self.frame_count, detections, image, dt, np.flatnonzero(scores >= cfg.high_score_threshold),
-                      np.flatnonzero((scores >= cfg.low_score_threshold) & (scores < cfg.high_score_threshold)))
-        self._predict(dt)
+        frame = Frame.of(self.frame_count, detections.subset(detections.valid_mask()), image, dt,
+                         self.config.high_score_threshold, self.config.low_score_threshold)
+        self.table.predict(self.kalman, dt)
         for stage in self.stages:
             stage.prepare(frame, self.table)
         rows, detection_indices = self._associate(frame)
@@ -137,73 +127,37 @@ class Tracker:
         self._spawn(frame, births)
         for stage in self.stages:
             stage.end_frame(frame)
-        self._bound_track_count()
-        return self._outputs()
-
-    # -- the phases ------------------------------------------------------------------------
-    def _predict(self, dt: float) -> None:
-        table = self.table
-        mean = table.mean.copy()
-        mean[table.state != TrackState.CONFIRMED, 7] = 0.0  # a lost track's height velocity is unreliable
-        table.mean, table.covariance = self.kalman.predict(mean, table.covariance, dt)
-        table.time_since_update = table.time_since_update + dt
-        table.held_box[:] = np.nan
+        self.table.drop_excess(self.config.max_tracks)
+        return self.table.outputs(self.config.report_detection_box)
 
     def _associate(self, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
         """Every pass in turn on what the earlier ones left; the (K,) matched rows and detections."""
         free_tracks = np.ones(len(self.table), dtype=bool)
         free_detections = np.ones(len(frame.detections), dtype=bool)
-        found_rows, found_detections = [], []
+        found = [np.zeros((0, 2), dtype=np.int64)]
         for association in self.passes:
             rows = np.flatnonzero(free_tracks & self.table.in_state(*association.track_states))
             pool = frame.high if association.detections == "high" else frame.low
             candidates = pool[free_detections[pool]]
             if not len(rows) or not len(candidates):
                 continue
-            pairs = self._match(frame, association, rows, candidates)
+            pairs = match_pass(frame, self.table, association, rows, candidates, self.kalman,
+                               self.config.gate_threshold, self.stages)
             free_tracks[pairs[:, 0]] = free_detections[pairs[:, 1]] = False
-            found_rows.append(pairs[:, 0])
-            found_detections.append(pairs[:, 1])
-        if not found_rows:
-            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-        return np.concatenate(found_rows), np.concatenate(found_detections)
-
-    def _match(self, frame: Frame, association: Pass, rows: np.ndarray, candidates: np.ndarray) -> np.ndarray:
-        """(K, 2) matched (row, detection index) of one pass."""
-        boxes = frame.detections.boxes_tlwh[candidates]
-        pair_rows, pair_cols, iou = iou_pairs(tlwh_to_xyxy(self.table.boxes_tlwh(rows)), tlwh_to_xyxy(boxes),
-                                              association.min_iou)
-        similarity = iou * frame.detections.scores[candidates][pair_cols] if association.fuse_score else iou
-        pairs = PairCosts(rows, candidates, pair_rows, pair_cols, iou, 1.0 - similarity,
-                          np.full(len(iou), self.config.gate_threshold))
-        if association.stage_costs:
-            for stage in self.stages:
-                stage.pair_costs(frame, self.table, pairs)
-        gated = np.flatnonzero(np.isfinite(pairs.cost) & np.isfinite(pairs.gate))
-        if len(gated):
-            distance = self.kalman.gating_distance_pairs(self.table.mean[rows], self.table.covariance[rows],
-                                                         tlwh_to_xyah(boxes), pair_rows[gated], pair_cols[gated])
-            pairs.cost[gated[distance > pairs.gate[gated]]] = np.inf
-        matches = assign_pairs(pair_rows, pair_cols, pairs.cost, len(rows), len(candidates), max_cost=1.0)
-        return np.stack([rows[matches.pairs[:, 0]], candidates[matches.pairs[:, 1]]], axis=1)
+            found.append(pairs)
+        pairs = np.concatenate(found)
+        return pairs[:, 0], pairs[:, 1]
 
     def _update(self, frame: Frame, rows: np.ndarray, detection_indices: np.ndarray) -> np.ndarray:
         """Kalman update and counters of the matched rows, the stages' learning and holds; (N,) matched mask."""
         table, detections = self.table, frame.detections
-        matched = np.zeros(len(table), dtype=bool)
-        matched[rows] = True
+        matched = np.isin(np.arange(len(table)), rows)
         boxes = detections.boxes_tlwh[detection_indices]
         if len(rows):
             table.mean[rows], table.covariance[rows] = self.kalman.update(table.mean[rows], table.covariance[rows],
                                                                           tlwh_to_xyah(boxes))
-            revived = table.state[rows] == TrackState.LOST
-            table.detection_box[rows] = boxes
-            table.score[rows] = detections.scores[detection_indices]
-            table.class_id[rows] = detections.class_ids[detection_indices]
-            table.time_since_update[rows] = 0.0
-            table.hits[rows] += 1
-            confirm = revived | ((table.state[rows] == TrackState.TENTATIVE) & (table.hits[rows] >= self.config.min_hits))
-            table.state[rows[confirm]] = TrackState.CONFIRMED
+            revived = table.assimilate(rows, boxes, detections.scores[detection_indices],
+                                       detections.class_ids[detection_indices], self.config.min_hits)
             for stage in self.stages:
                 stage.learn(frame, table, Matched(rows, detection_indices, revived))
         occupied = tlwh_to_xyxy(boxes)
@@ -227,46 +181,20 @@ class Tracker:
     def _spawn(self, frame: Frame, births: np.ndarray) -> None:
         table = self.table
         identities: list[int | None] = [None] * len(births)
-        for stage in self.stages:
+        for stage in self.stages:  # the first stage to name a kept identity wins
             identities = [a if a is not None else b for a, b in zip(identities, stage.identify(frame, table, births))]
-        recalled = np.array([i is not None for i in identities], dtype=bool)
+        recalled = [i for i in identities if i is not None]
         # A kept identity may still be a lost track here: taking it over ends that track.
-        table.keep((table.state != TrackState.REMOVED) & ~np.isin(table.track_id, [i for i in identities if i is not None]))
+        table.keep((table.state != TrackState.REMOVED) & ~np.isin(table.track_id, recalled))
         if not len(births):
             return
         boxes = frame.detections.boxes_tlwh[births]
         means, covariances = self.kalman.initiate(tlwh_to_xyah(boxes))
-        # Objects present in the very first frame are confirmed at once (ByteTrack does the
-        # same); otherwise every sequence would start with min_hits frames of misses.
+        # The first frame's objects are confirmed at once (as in ByteTrack), or every sequence would start with misses.
         first = TrackState.CONFIRMED if self.frame_count == 1 or self.config.min_hits <= 1 else TrackState.TENTATIVE
         rows = table.append(len(births), mean=means, covariance=covariances,
                             track_id=[i if i is not None else self.id_counter() for i in identities],
-                            state=np.where(recalled, TrackState.CONFIRMED, first),
+                            state=[TrackState.CONFIRMED if i is not None else first for i in identities],
                             score=frame.detections.scores[births], class_id=frame.detections.class_ids[births])
         for stage in self.stages:
             stage.on_birth(frame, table, rows, births)
-
-    def _bound_track_count(self) -> None:
-        table = self.table
-        excess = len(table) - self.config.max_tracks
-        if excess <= 0:
-            return
-        lost = np.flatnonzero(table.state == TrackState.LOST)
-        drop = lost[np.argsort(-table.time_since_update[lost], kind="stable")][:excess]  # longest unseen first
-        if len(drop) < excess:
-            rest = np.setdiff1d(np.arange(len(table)), drop)
-            drop = np.concatenate([drop, rest[np.argsort(table.hits[rest], kind="stable")][:excess - len(drop)]])
-        keep = np.ones(len(table), dtype=bool)
-        keep[drop] = False
-        table.keep(keep)
-
-    def _outputs(self) -> TrackOutputs:
-        table = self.table
-        held = np.isfinite(table.held_box[:, 0])
-        shown = (table.state == TrackState.CONFIRMED) & ((table.time_since_update == 0) | held)
-        boxes = table.boxes_tlwh(shown)
-        detection_box = table.detection_box[shown]
-        if self.config.report_detection_box:
-            boxes = np.where(np.isfinite(detection_box[:, :1]), detection_box, boxes)
-        boxes = np.where(held[shown][:, None], table.held_box[shown], boxes)
-        return TrackOutputs(table.track_id[shown].copy(), boxes, table.score[shown].copy(), table.class_id[shown].copy())

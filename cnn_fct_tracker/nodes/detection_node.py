@@ -1,36 +1,37 @@
+# SPDX-License-Identifier: Apache-2.0
 """detection_node: people detections from images (or from segmentation regions), as a lifecycle node.
 
-``configure`` loads the backend's model (a missing or corrupt model fails the transition with a
-message naming the file, instead of crash-looping); ``activate`` subscribes. With ``autostart``
-(default) both happen at start, so ``ros2 run`` just works.
-
-Subscribes ``image`` (backends ``onnx``, ``darknet``, ``hog``, ``cnn_svm``), ``regions`` (backend
-``regions``) or ``detections_in`` (backend ``public``: detections recorded with the sequence, e.g.
-``/mot/detections`` from ``cnn-fct mot2bag``, relayed after the same checks); publishes ``~/detections`` (one ``Detection2DArray`` per input, class ``person``,
-score in [0, 1], empty ``id``, header copied), ``~/label_info`` (transient local) and, once a
-second, its counters on ``/diagnostics`` (inputs, undecodable images, detections dropped by the
-checks); with ``report_path`` set, the counters are written there as JSON when the node stops.
+``configure`` loads the backend's model (one that does not load fails the transition with a log line naming the
+file), ``activate`` subscribes, ``autostart`` (default) does both. Input: ``image``, ``regions`` (backend
+``regions``) or ``detections_in`` (``public``: recorded detections, relayed after the same checks). Each frame is
+routed as offline (``core.detection_routing``: ``cnn_svm`` segments frames itself, ``segmentation.*``, and
+classifies windows around the proposals, a grid where there are none). Publishes ``~/detections`` (one
+``Detection2DArray`` per input, header copied; empty, and counted, for a frame that could not be decoded or
+detected on), ``~/label_info`` (latched), counters on ``/diagnostics``, and ``report_path`` JSON at exit.
 """
 
 from __future__ import annotations
 
-import json
+import time
+from typing import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 from vision_msgs.msg import Detection2DArray, LabelInfo
 
 from .. import ros_conversions as conv
-from ..core.detections import sanitize
-from ..core.detectors import DetectorConfig, ModelLoadError, RegionDetector, create_detector
-from ..core.mot import atomic_write_text
-from .common import (LINK_OVERRIDES, ConfigParameters, ImageDecoder, count_sanitized, counters_status,
-                     image_qos, output_qos, run, subscription_events)
+from ..core.detection_routing import FrameDetector, Proposals
+from ..core.detections import Detections, sanitize
+from ..core.detectors import DetectorConfig, ModelLoadError
+from ..core.frame_stats import FrameStats
+from ..core.segmentation import SegmentationConfig
+from . import common
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+COUNTERS = ("inputs", "outputs", "failed_frames", "invalid_detections", "detections_over_limit", "scores_clipped",
+            "images_in", "undecodable_images")
 
 
 class DetectionNode(LifecycleNode):
@@ -38,57 +39,45 @@ class DetectionNode(LifecycleNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("detection_node", **kwargs)
-        self.params = ConfigParameters(self, DetectorConfig)
-        self.max_pixels = self.declare_parameter(
-            "max_image_pixels", conv.DEFAULT_MAX_PIXELS,
-            ParameterDescriptor(description="images with more pixels are refused (bounded memory)")).value
-        autostart = self.declare_parameter(
-            "autostart", True, ParameterDescriptor(description="configure and activate at start")).value
-        self._image_qos = image_qos(self)
-        self.detector = None
-        self.detections_pub = None
-        self.label_pub = None
-        self.subscription = None
-        self.decode = ImageDecoder(self, self.max_pixels)
-        self.report_path = self.declare_parameter(
-            "report_path", "", ParameterDescriptor(description="if set, write the counters there as JSON when "
-                                                               "the node stops")).value
-        self.counters = {"inputs": 0, "outputs": 0, "invalid_detections": 0, "detections_over_limit": 0,
-                         "scores_clipped": 0}
+        self.params = common.ConfigParameters(self, DetectorConfig)
+        self.segmentation = common.ConfigParameters(self, SegmentationConfig, prefix="segmentation.")
+        max_pixels = common.declare(self, "max_image_pixels", conv.DEFAULT_MAX_PIXELS,
+                                    "images with more pixels are refused (bounded memory)")
+        self.stats = FrameStats(COUNTERS)
+        self.counters = self.stats.counters
+        self.report = common.JsonReport(self, common.declare(
+            self, "report_path", "", "if set, write the counters there as JSON when the node stops"), self.counters)
+        self._image_qos = common.image_qos(self)
+        self.decode = common.ImageDecoder(self, max_pixels, self.counters)
+        self.detector: FrameDetector | None = None  # with the backend and the subscription, set by the lifecycle
+        self.backend = self.subscription = None
+        self.detections_pub = common.link_publisher(self, Detection2DArray, "~/detections", lifecycle=True)
+        self.label_pub = self.create_lifecycle_publisher(LabelInfo, "~/label_info", LATCHED)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(1.0, lambda: self.diagnostics_pub.publish(counters_status(self, self._all_counters())))
-        if autostart:
-            if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
-                self.trigger_activate()
+        self.create_timer(1.0, lambda: self.diagnostics_pub.publish(common.counters_status(self, self.stats.summary())))
+        common.autostart(self)
 
-    # -- lifecycle --------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         config = self.params.config
         try:
-            self.detector = None if config.backend == "public" else create_detector(config)
-        except (ModelLoadError, ValueError, ImportError) as error:
-            self.get_logger().error(f"configure failed: {error}")
+            self.detector = None if config.backend == "public" else FrameDetector(config, self.segmentation.config)
+        except Exception as error:  # anything a loader raises: rclpy would swallow it and log nothing
+            reason = error if isinstance(error, (ModelLoadError, ValueError)) else f"{type(error).__name__}: {error}"
+            self.get_logger().error(f"configure failed, backend {config.backend!r} not loaded: {reason}")
             return TransitionCallbackReturn.FAILURE
-        self.detections_pub = self.create_lifecycle_publisher(Detection2DArray, "~/detections", output_qos(),
-                                                              qos_overriding_options=LINK_OVERRIDES)
-        self.label_pub = self.create_lifecycle_publisher(LabelInfo, "~/label_info", LATCHED)
-        self.get_logger().info(f"configured backend {config.backend!r}"
-                               + (f" with {config.model_path}" if config.model_path else ""))
+        self.backend = config.backend
+        self.get_logger().info(f"configured backend {config.backend!r} {config.model_path}".rstrip())
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         result = super().on_activate(state)
-        if self.params.config.backend == "public":
-            self.subscription = self.create_subscription(Detection2DArray, "detections_in", self._on_public,
-                                                         output_qos(), qos_overriding_options=LINK_OVERRIDES,
-                                                         event_callbacks=subscription_events(self, "detections_in"))
-        elif isinstance(self.detector, RegionDetector):
-            self.subscription = self.create_subscription(Detection2DArray, "regions", self._on_regions, output_qos(),
-                                                         qos_overriding_options=LINK_OVERRIDES,
-                                                         event_callbacks=subscription_events(self, "regions"))
+        links = {"public": ("detections_in", self._on_public), "regions": ("regions", self._on_regions)}
+        if self.backend in links:
+            self.subscription = common.link_subscription(self, Detection2DArray, *links[self.backend], self.counters)
         else:
-            self.subscription = self.create_subscription(Image, "image", self._on_image, self._image_qos,
-                                                         event_callbacks=subscription_events(self, "image"))
+            self.subscription = self.create_subscription(
+                Image, "image", self._on_image, self._image_qos,
+                event_callbacks=common.subscription_events(self, "image", self.counters))
         header = Detection2DArray().header
         header.stamp = self.get_clock().now().to_msg()
         self.label_pub.publish(conv.label_info(header, self.params.config.score_threshold))
@@ -101,60 +90,60 @@ class DetectionNode(LifecycleNode):
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        for publisher in (self.detections_pub, self.label_pub):
-            if publisher is not None:
-                self.destroy_lifecycle_publisher(publisher)
-        self.detections_pub = self.label_pub = self.detector = None
+        self.detector = self.backend = None
         return TransitionCallbackReturn.SUCCESS
 
-    # -- inputs -----------------------------------------------------------------------------
-    def _all_counters(self) -> dict[str, int]:
-        return {**self.counters, "images_in": self.decode.frames_in, "undecodable_images": self.decode.undecodable}
-
-    def _publish(self, msg: Detection2DArray) -> None:
-        self.detections_pub.publish(msg)
+    def _answer(self, header, detect: Callable[[], Detections | None]) -> None:
+        """Publish what ``detect`` finds for one input; an input it fails on is counted and answered empty."""
+        self.counters["inputs"] += 1
+        started = time.perf_counter()
+        try:
+            detections = detect()
+        except Exception as error:  # one bad frame must not end the spin (and the node with it)
+            self.counters["failed_frames"] += 1
+            self.get_logger().warning(f"no detections for a frame ({self.counters['failed_frames']} so far), "
+                                      f"{type(error).__name__}: {error}", throttle_duration_sec=5.0)
+            detections = None
+        self.detections_pub.publish(Detection2DArray(header=header) if detections is None
+                                    else conv.detections_to_msg(detections, header))
         self.counters["outputs"] += 1
+        self.stats.record_frame((time.perf_counter() - started) * 1e3)
+
+    def _checked(self, msg: Detection2DArray, class_ids: dict[str, int] | None = None,
+                 max_count: int | None = None) -> Detections:
+        """Read the boxes of ``msg``, dropping (and counting) what is unusable: NaN, negative sizes."""
+        raw = common.read_detections(self, msg, class_ids)
+        if len(raw) == 0 and len(msg.detections):
+            self.counters["invalid_detections"] += len(msg.detections)  # unreadable as a whole
+        detections, report = sanitize(raw, max_count=max_count)
+        self.stats.count_sanitized(report)
+        common.log_dropped(self, report, conv.stamp_to_ns(msg.header.stamp))
+        return detections
 
     def _on_image(self, msg: Image) -> None:
-        self.counters["inputs"] += 1
-        image = self.decode(msg)
-        if image is None:
-            self._publish(Detection2DArray(header=msg.header))  # answered, empty
-            return
-        self._publish(conv.detections_to_msg(self.detector.detect(image), msg.header))
+        self.counters["images_in"] += 1
+        image = self.decode(msg)  # None: undecodable, counted by the decoder and answered empty
+        self._answer(msg.header, lambda: None if image is None else self.detector(image))
 
     def _on_public(self, msg: Detection2DArray) -> None:
-        self.counters["inputs"] += 1
-        try:
-            raw = conv.msg_to_detections(msg)
-        except (ValueError, TypeError) as error:
-            self.counters["invalid_detections"] += len(msg.detections)
-            self.get_logger().warning(f"unreadable detections, relayed as none: {error}", throttle_duration_sec=5.0)
-            self._publish(Detection2DArray(header=msg.header))
-            return
-        detections, report = sanitize(raw, max_count=self.params.config.max_detections)
-        count_sanitized(self.counters, report)
-        if report.dropped:
-            self.get_logger().warning(f"dropped {report.invalid} invalid and {report.over_limit} over-limit "
-                                      f"detections (totals {self.counters['invalid_detections']}, "
-                                      f"{self.counters['detections_over_limit']})", throttle_duration_sec=5.0)
-        keep = detections.scores >= self.params.config.score_threshold
-        self._publish(conv.detections_to_msg(detections.subset(keep), msg.header))
+        def relay() -> Detections:
+            detections = self._checked(msg, max_count=self.params.config.max_detections)
+            return detections.subset(detections.scores >= self.params.config.score_threshold)
+        self._answer(msg.header, relay)
 
     def _on_regions(self, msg: Detection2DArray) -> None:
-        self.counters["inputs"] += 1
-        regions = conv.msg_to_detections(msg, {"foreground": 0})
-        detections = self.detector.detect(None, regions.boxes_tlwh, region_fill=regions.scores)
-        self._publish(conv.detections_to_msg(detections, msg.header))
+        def score() -> Detections:
+            regions = self._checked(msg, {"foreground": 0})
+            return self.detector.from_proposals(Proposals(regions.boxes_tlwh, regions.scores))
+        self._answer(msg.header, score)
 
     def destroy_node(self) -> None:
-        if self.report_path:
-            atomic_write_text(self.report_path, json.dumps({"counters": self._all_counters()}))
+        self.report.write()
         super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> None:
-    run(DetectionNode, args)
+    common.run(DetectionNode, args)
 
 
 if __name__ == "__main__":
