@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Run the peer trackers on a sequence's detections and write MOTChallenge result files.
 
 Runs in the bench environment (``make bench`` creates ``.venv-bench`` with boxmot and trackers,
@@ -68,7 +69,7 @@ def step(name: str, tracker, boxes_tlwh: np.ndarray, scores: np.ndarray, image: 
 
 
 def _scale_inputs(name: str, boxes_tlwh: np.ndarray, scores: np.ndarray):
-    """A peer's native input for one frame, built outside the timed call."""
+    """Build a peer's native input for one frame (outside the timed call)."""
     xyxy = np.concatenate([boxes_tlwh[:, :2], boxes_tlwh[:, :2] + boxes_tlwh[:, 2:]], axis=1)
     if name.startswith("boxmot"):
         return np.concatenate([xyxy, scores[:, None], np.zeros((len(scores), 1))], axis=1) \

@@ -1,7 +1,9 @@
-"""``cnn-fct bench``: our tracker against ByteTrack, OC-SORT and SORT on the same detections,
-the component ablation, detector quality, speed and the tracker scale curve (10 to 1000 objects,
-:mod:`cnn_fct_tracker.scale_bench`); writes ``report.md`` and ``report.json``. ``--only`` runs a
-subset of :data:`SECTIONS`, e.g. ``cnn-fct bench --only scale`` for the scale curve alone.
+# SPDX-License-Identifier: Apache-2.0
+"""``cnn-fct bench``: our tracker against ByteTrack, OC-SORT and SORT on the same detections.
+
+Also the component ablation, detector quality, speed and the tracker scale curve (10 to 1000
+objects, :mod:`cnn_fct_tracker.scale_bench`); writes ``report.md`` and ``report.json``. ``--only``
+runs a subset of :data:`SECTIONS`, e.g. ``cnn-fct bench --only scale`` for the scale curve alone.
 
 Peers run in a separate Python environment (``make bench`` creates ``.venv-bench``) through
 ``benchmarks/run_peers.py``, because they bring their own torch/torchvision/opencv. Every
@@ -70,7 +72,7 @@ def machine() -> dict:
 
 
 def write_detections(path: Path, frames: list[tuple[int, Detections]]) -> Path:
-    """A det.txt (7 columns) of per-frame detections, so every tracker reads the same input."""
+    """Write a det.txt (7 columns) of per-frame detections, so every tracker reads the same input."""
     lines = [f"{f},-1,{b[0]:.2f},{b[1]:.2f},{b[2]:.2f},{b[3]:.2f},{s:.5f}\n"
              for f, d in frames for b, s in zip(d.boxes_tlwh, d.scores)]
     atomic_write_text(path, "".join(lines))
@@ -85,7 +87,7 @@ def unit_scores(table) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def normalised_public_detections(sequence: MotSequence, out: Path, frames: int) -> Path:
-    """The sequence's det.txt with scores scaled by :func:`unit_scores`, for every tracker alike."""
+    """Write the sequence's det.txt with scores scaled by :func:`unit_scores`, for every tracker alike."""
     table = sequence.detections()
     scaled = unit_scores(table)
     rows = []
@@ -123,7 +125,7 @@ def run_peers(bench_python: Path, sequence_dir: Path, out_dir: Path, det_path: P
 
 
 def _truncated_gt(sequence: MotSequence, frames: int, out_root: Path) -> Path:
-    """A copy of a sequence's seqinfo + gt cut to the first ``frames`` frames (for partial image runs)."""
+    """Copy a sequence's seqinfo + gt cut to the first ``frames`` frames (for partial image runs)."""
     from .core.mot import SequenceInfo, write_seqinfo
 
     root = out_root / sequence.name
@@ -136,7 +138,7 @@ def _truncated_gt(sequence: MotSequence, frames: int, out_root: Path) -> Path:
 
 
 def compare(sequence_dirs: list[Path], results: dict[str, Path]) -> dict[str, dict]:
-    """name -> per-sequence and combined metrics of every result folder."""
+    """Return name -> per-sequence and combined metrics of every result folder."""
     table = {}
     for name, folder in results.items():
         files = [folder / f"{MotSequence(d).name}.txt" for d in sequence_dirs]
@@ -243,7 +245,7 @@ def _folder_name(variant: str) -> str:
 
 
 def train_cnn_svm(out: Path) -> tuple[Path, dict]:
-    """The CNN+SVM detector trained as ``cnn-fct train-detector`` does by default (synthetic scenes)."""
+    """Train the CNN+SVM detector as ``cnn-fct train-detector`` does by default (synthetic scenes)."""
     from .core.detector_training import train_on_sequences
     from .core.synth import SynthConfig, generate
 
@@ -305,8 +307,9 @@ def detector_quality(shared: Path, frames: int | None, yolox: Path | None, darkn
 
 def speed(config: TrackerConfig, reid: Path | None = None, repeats: int = 200) -> tuple[str, dict]:
     """Median ms per frame: association + Kalman with 50 objects; the full tracker with 20 at 640x480."""
-    from .core.synth import SynthConfig, generate
     import tempfile
+
+    from .core.synth import SynthConfig, generate
 
     rng = np.random.default_rng(0)
     starts = rng.uniform(0, 1800, size=(50, 2))
@@ -341,7 +344,7 @@ def speed(config: TrackerConfig, reid: Path | None = None, repeats: int = 200) -
 
 
 def pso_fitness_plot(out: Path) -> tuple[str, dict]:
-    """The paper's "fitness over iterations": mean and spread of the swarm's best fitness per iteration."""
+    """Plot the paper's "fitness over iterations": mean and spread of the swarms' best fitness per iteration."""
     from .core.synth import SynthConfig, generate
 
     root = generate(SynthConfig(name="PSO", num_frames=150), out / "pso_data")
@@ -419,7 +422,7 @@ def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: Tr
 
 
 def parse_sections(value: str | None) -> tuple[str, ...]:
-    """``"scale,speed"`` -> ``("scale", "speed")``; None or empty -> every section."""
+    """Split ``"scale,speed"`` into ``("scale", "speed")``; None or empty gives every section."""
     if not value:
         return SECTIONS
     chosen = tuple(s.strip() for s in value.split(",") if s.strip())

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Tracker scale curve for ``cnn-fct bench``: median ms/frame of the tracker core at 10 to 1000 objects.
 
 Our tracker (detections only) and the peers (Roboflow ``trackers`` ByteTrack and SORT, boxmot
@@ -277,7 +278,7 @@ def _cell(value: float | None, digits: int = 2) -> str:
 
 
 def scale_report(data: dict, out: Path) -> str:
-    """The markdown section for ``data`` (as :func:`run_scale` returns it); writes ``out/scale.png``.
+    """Return the markdown section for ``data`` (as :func:`run_scale` returns it); write ``out/scale.png``.
 
     ``data`` needs ``ms_per_frame`` ({tracker: {objects: ms}}), ``frames`` ({objects: frames});
     optional keys: ``unavailable``, ``tracks_last_frame``, ``machine``, ``peer_environment``,

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The scale curve's detection generator and report writer (no timing is asserted)."""
 
 from __future__ import annotations
@@ -8,8 +9,7 @@ import numpy as np
 import pytest
 
 from cnn_fct_tracker import benchmark
-from cnn_fct_tracker.scale_bench import (OURS, ScaleDetections, ScaleScene, generate_detections, scale_report,
-                                         world_size)
+from cnn_fct_tracker.scale_bench import OURS, ScaleDetections, ScaleScene, generate_detections, scale_report, world_size
 
 
 def test_generator_is_deterministic_for_a_seed():
