@@ -31,7 +31,7 @@ setup(
         "eval": ["matplotlib", "pillow", "tabulate"],
         "detect": ["torch", "scikit-learn", "onnxruntime"],
         "bags": ["rosbags"],
-        "test": ["pytest", "hypothesis"],
+        "test": ["pytest", "hypothesis", "filterpy", "ruff==0.8.6"],
         "bench": ["boxmot==25.0.0", "trackers==2.6.1"],
     },
     zip_safe=True,
