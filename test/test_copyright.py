@@ -11,6 +11,8 @@ name the same license.
 import re
 import xml.etree.ElementTree as ElementTree
 
+import pytest
+
 from test.conftest import REPO
 from test.test_lint import LINTED
 
@@ -38,7 +40,8 @@ def test_every_python_file_starts_with_the_spdx_line():
     license_id = package_license()
     missing = [str(f.relative_to(REPO)) for f in python_files() if not has_spdx_header(f.read_text(), license_id)]
     header = f"# SPDX-License-Identifier: {license_id}"
-    assert not missing, f"{len(missing)} files without {header!r}:\n" + "\n".join(missing)
+    if missing:
+        pytest.fail(f"{len(missing)} files without {header!r}:\n" + "\n".join(missing), pytrace=False)
 
 
 def test_setup_py_and_license_file_name_the_package_xml_license():
