@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 import numpy as np
 
 from cnn_fct_tracker.core.association import linear_assignment

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """CNN appearance on crop pairs: crops, distances, the tracker's use of them, the OSNet backend."""
 
 import numpy as np

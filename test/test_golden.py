@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Golden results: the tracker's exact output on fixed synthetic scenes, held across refactors.
 
 The hashes were recorded before the tracker became a pipeline of stages over a track table; a

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Scripted scenes: occlusion then reappearance, a crossing pair, re-entry after a long absence."""
 
 import numpy as np

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Gated linear assignment between tracks and detections, and one association pass of the tracker."""
 
 from __future__ import annotations
@@ -10,9 +11,9 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from .boxes import iou_pairs, tlwh_to_xyah, tlwh_to_xyxy
+from .kalman import KalmanFilter, mahalanobis_pairs
 
 if TYPE_CHECKING:  # annotations only: the stages module needs nothing from here
-    from .kalman import KalmanFilter
     from .stages import Frame, Pass, Stage
     from .track_table import TrackTable
 
@@ -55,12 +56,13 @@ def linear_assignment(cost: np.ndarray, max_cost: float) -> Matches:
     rows, cols = linear_sum_assignment(bounded)
     keep = allowed[rows, cols]
     rows, cols = rows[keep], cols[keep]
-    pairs = np.stack([rows, cols], axis=1).astype(np.int64) if len(rows) else np.empty((0, 2), dtype=np.int64)
+    pairs = np.empty((len(rows), 2), dtype=np.int64)
+    pairs[:, 0], pairs[:, 1] = rows, cols
     free_rows = np.ones(n_rows, bool)
     free_rows[rows] = False
     free_cols = np.ones(n_cols, bool)
     free_cols[cols] = False
-    return Matches(pairs, np.flatnonzero(free_rows), np.flatnonzero(free_cols))
+    return Matches(pairs, free_rows.nonzero()[0], free_cols.nonzero()[0])
 
 
 #: Pair lists on at most this many rows x columns are solved as one dense problem.
@@ -110,7 +112,7 @@ def assign_pairs(pair_rows: np.ndarray, pair_cols: np.ndarray, cost: np.ndarray,
         _, labels = connected_components(graph, directed=False)
         component = labels[rows]
         order = np.argsort(component, kind="stable")
-        starts = np.flatnonzero(np.r_[True, component[order][1:] != component[order][:-1]])
+        starts = (np.r_[True, component[order][1:] != component[order][:-1]]).nonzero()[0]
         for block in np.split(order, starts[1:]):
             block_rows, row_index = np.unique(rows[block], return_inverse=True)
             block_cols, col_index = np.unique(cols[block], return_inverse=True)
@@ -126,11 +128,34 @@ def assign_pairs(pair_rows: np.ndarray, pair_cols: np.ndarray, cost: np.ndarray,
     free_rows[pairs[:, 0]] = False
     free_cols = np.ones(n_cols, bool)
     free_cols[pairs[:, 1]] = False
-    return Matches(pairs, np.flatnonzero(free_rows), np.flatnonzero(free_cols))
+    return Matches(pairs, free_rows.nonzero()[0], free_cols.nonzero()[0])
+
+
+class PredictedTracks:
+    """Every track's predicted box and measurement-space Gaussian, worked out once a frame for all passes.
+
+    Parameters
+    ----------
+    table : TrackTable
+        After prediction.
+    kalman : KalmanFilter
+    """
+
+    def __init__(self, table: TrackTable, kalman: KalmanFilter) -> None:
+        self.boxes_xyxy = tlwh_to_xyxy(table.boxes_tlwh())
+        self._table, self._kalman = table, kalman
+        self._projection: tuple[np.ndarray, np.ndarray] | None = None
+
+    def gating_distance(self, rows: np.ndarray, measurements_xyah: np.ndarray, pair_rows: np.ndarray,
+                        pair_cols: np.ndarray) -> np.ndarray:
+        """Return the (K,) squared Mahalanobis distances of pairs ``(rows[pair_rows], pair_cols)``."""
+        if self._projection is None:  # only when some pair is gated
+            self._projection = self._kalman.project_inverse(self._table.mean, self._table.covariance)
+        return mahalanobis_pairs(*self._projection, measurements_xyah, rows[pair_rows], pair_cols)
 
 
 def match_pass(frame: Frame, table: TrackTable, association: Pass, rows: np.ndarray, candidates: np.ndarray,
-               kalman: KalmanFilter, gate_threshold: float, stages: Sequence[Stage]) -> np.ndarray:
+               predicted: PredictedTracks, gate_threshold: float, stages: Sequence[Stage]) -> np.ndarray:
     """One association pass: IoU candidates, the stages' costs, the Mahalanobis gate, the assignment.
 
     Parameters
@@ -141,8 +166,8 @@ def match_pass(frame: Frame, table: TrackTable, association: Pass, rows: np.ndar
         Table rows taking part.
     candidates : (D,) int array
         Detection indices taking part.
-    kalman : KalmanFilter
-        For the gate, on the predicted states.
+    predicted : PredictedTracks
+        The table's predicted boxes and gate.
     gate_threshold : float
         Squared Mahalanobis distance above which a pair is forbidden (stages may relax it).
     stages : sequence of Stage
@@ -155,17 +180,17 @@ def match_pass(frame: Frame, table: TrackTable, association: Pass, rows: np.ndar
     from .stages import PairCosts
 
     boxes = frame.detections.boxes_tlwh[candidates]
-    pair_rows, pair_cols, iou = iou_pairs(tlwh_to_xyxy(table.boxes_tlwh(rows)), tlwh_to_xyxy(boxes),
-                                          association.min_iou)
+    pair_rows, pair_cols, iou = iou_pairs(predicted.boxes_xyxy[rows], tlwh_to_xyxy(boxes), association.min_iou)
     similarity = iou * frame.detections.scores[candidates][pair_cols] if association.fuse_score else iou
     pairs = PairCosts(rows, candidates, pair_rows, pair_cols, iou, 1.0 - similarity, np.full(len(iou), gate_threshold))
     if association.stage_costs:
         for stage in stages:
             stage.pair_costs(frame, table, pairs)
-    gated = np.flatnonzero(np.isfinite(pairs.cost) & np.isfinite(pairs.gate))
+    gated = (np.isfinite(pairs.cost) & np.isfinite(pairs.gate)).nonzero()[0]
     if len(gated):
-        distance = kalman.gating_distance_pairs(table.mean[rows], table.covariance[rows], tlwh_to_xyah(boxes),
-                                                pair_rows[gated], pair_cols[gated])
+        distance = predicted.gating_distance(rows, tlwh_to_xyah(boxes), pair_rows[gated], pair_cols[gated])
         pairs.cost[gated[distance > pairs.gate[gated]]] = np.inf
     matches = assign_pairs(pair_rows, pair_cols, pairs.cost, len(rows), len(candidates), max_cost=1.0)
-    return np.stack([rows[matches.pairs[:, 0]], candidates[matches.pairs[:, 1]]], axis=1)
+    found = np.empty_like(matches.pairs)
+    found[:, 0], found[:, 1] = rows[matches.pairs[:, 0]], candidates[matches.pairs[:, 1]]
+    return found

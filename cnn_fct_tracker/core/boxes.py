@@ -69,13 +69,12 @@ def iou_matrix(boxes_a_xyxy: np.ndarray, boxes_b_xyxy: np.ndarray) -> np.ndarray
     top = np.maximum(a[:, None, 1], b[None, :, 1])
     right = np.minimum(a[:, None, 2], b[None, :, 2])
     bottom = np.minimum(a[:, None, 3], b[None, :, 3])
-    intersection = np.clip(right - left, 0, None) * np.clip(bottom - top, 0, None)
-    area_a = np.clip(a[:, 2] - a[:, 0], 0, None) * np.clip(a[:, 3] - a[:, 1], 0, None)
-    area_b = np.clip(b[:, 2] - b[:, 0], 0, None) * np.clip(b[:, 3] - b[:, 1], 0, None)
+    # np.maximum(x, 0) rather than np.clip: the same values at a fraction of the call overhead.
+    intersection = np.maximum(right - left, 0.0) * np.maximum(bottom - top, 0.0)
+    area_a = np.maximum(a[:, 2] - a[:, 0], 0.0) * np.maximum(a[:, 3] - a[:, 1], 0.0)
+    area_b = np.maximum(b[:, 2] - b[:, 0], 0.0) * np.maximum(b[:, 3] - b[:, 1], 0.0)
     union = area_a[:, None] + area_b[None, :] - intersection
-    with np.errstate(divide="ignore", invalid="ignore"):
-        iou = np.where(union > 0, intersection / union, 0.0)
-    return iou
+    return np.divide(intersection, union, out=np.zeros_like(intersection), where=union > 0)
 
 
 #: Above this many track-detection pairs, :func:`iou_pairs` searches overlaps instead of testing every pair.
@@ -84,13 +83,12 @@ DENSE_PAIR_LIMIT = 10000
 
 def _pair_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """IoU of row i of ``a`` with row i of ``b`` (both (K, 4) xyxy), with :func:`iou_matrix`'s arithmetic."""
-    intersection = (np.clip(np.minimum(a[:, 2], b[:, 2]) - np.maximum(a[:, 0], b[:, 0]), 0, None)
-                    * np.clip(np.minimum(a[:, 3], b[:, 3]) - np.maximum(a[:, 1], b[:, 1]), 0, None))
-    area_a = np.clip(a[:, 2] - a[:, 0], 0, None) * np.clip(a[:, 3] - a[:, 1], 0, None)
-    area_b = np.clip(b[:, 2] - b[:, 0], 0, None) * np.clip(b[:, 3] - b[:, 1], 0, None)
+    intersection = (np.maximum(np.minimum(a[:, 2], b[:, 2]) - np.maximum(a[:, 0], b[:, 0]), 0.0)
+                    * np.maximum(np.minimum(a[:, 3], b[:, 3]) - np.maximum(a[:, 1], b[:, 1]), 0.0))
+    area_a = np.maximum(a[:, 2] - a[:, 0], 0.0) * np.maximum(a[:, 3] - a[:, 1], 0.0)
+    area_b = np.maximum(b[:, 2] - b[:, 0], 0.0) * np.maximum(b[:, 3] - b[:, 1], 0.0)
     union = area_a + area_b - intersection
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(union > 0, intersection / union, 0.0)
+    return np.divide(intersection, union, out=np.zeros_like(intersection), where=union > 0)
 
 
 def iou_pairs(boxes_a_xyxy: np.ndarray, boxes_b_xyxy: np.ndarray,
@@ -110,7 +108,7 @@ def iou_pairs(boxes_a_xyxy: np.ndarray, boxes_b_xyxy: np.ndarray,
     if min_iou <= 0 or len(a) * len(b) <= DENSE_PAIR_LIMIT:
         # With min_iou 0 every pair qualifies, even disjoint ones: only the full matrix says so.
         iou = iou_matrix(a, b)
-        rows, cols = np.nonzero(iou >= min_iou)
+        rows, cols = (iou >= min_iou).nonzero()
         return rows, cols, iou[rows, cols]
     order = np.argsort(b[:, 0], kind="stable")
     left = b[order, 0]

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Detections and track outputs: the typed arrays the core passes between stages."""
 
 from __future__ import annotations
@@ -65,8 +66,7 @@ class Detections:
     def validity(self) -> tuple[np.ndarray, np.ndarray]:
         """Return two (N,) bool masks: finite boxes and scores; at least :data:`MIN_BOX_SIDE` px wide and high."""
         finite = np.isfinite(self.boxes_tlwh).all(axis=1) & np.isfinite(self.scores)
-        with np.errstate(invalid="ignore"):
-            sized = (self.boxes_tlwh[:, 2] >= MIN_BOX_SIDE) & (self.boxes_tlwh[:, 3] >= MIN_BOX_SIDE)
+        sized = (self.boxes_tlwh[:, 2] >= MIN_BOX_SIDE) & (self.boxes_tlwh[:, 3] >= MIN_BOX_SIDE)  # NaN: False
         return finite, sized
 
     def valid_mask(self) -> np.ndarray:

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """CNN appearance of a target on crop pairs (the paper's Algorithm 2).
 
 Each detection crop is turned into an L2-normalised feature vector by a CNN; a track keeps the

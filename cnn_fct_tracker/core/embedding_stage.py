@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The CNN appearance on crop pairs (the paper's Algorithm 2) as a tracker stage.
 
 Each track keeps a unit feature, a blend of its clean crops; the cosine distance to each

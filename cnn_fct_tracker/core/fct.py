@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Fast Compressive Tracking appearance (Zhang, Zhang & Yang, TPAMI 2014; the paper's Algorithm 1).
 
 Each track owns a very sparse random measurement matrix: ``num_features`` compressed features,

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Fast Compressive Tracking as a tracker stage.
 
 Per-track FCT models, an appearance cost, and the hold that keeps a confirmed track through

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Constant-velocity Kalman filter in (cx, cy, aspect, height) space, batched over tracks.
 
 Stateless in the deep_sort manner: the filter holds only its noise parameters; the means and
@@ -12,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 
 @dataclass(frozen=True)
 class KalmanConfig:
@@ -38,6 +40,9 @@ class KalmanConfig:
                 raise ValueError(f"KalmanConfig.{name} must be a positive finite number, got {value!r}")
 
 
+_DIAG4, _DIAG8 = np.arange(4), np.arange(8)
+
+
 class KalmanFilter:
     """Batched constant-velocity Kalman filter (see module docstring)."""
 
@@ -46,7 +51,9 @@ class KalmanFilter:
 
     def __init__(self, config: KalmanConfig | None = None) -> None:
         self.config = config or KalmanConfig()
-        self._observation = np.eye(4, 8)
+        c = self.config
+        self._process_factors = np.array([c.position_std] * 2 + [0.0, c.position_std] + [c.velocity_std] * 2
+                                         + [0.0, c.velocity_std])
 
     def initiate(self, measurements_xyah: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Start tracks from measurements.
@@ -90,14 +97,12 @@ class KalmanFilter:
             return means.copy(), covariances.copy()
         dt_arr = np.broadcast_to(np.asarray(dt, dtype=np.float64), (n,))
         h = np.maximum(means[:, 3], 1.0)
-        c = self.config
-        std = np.stack([
-            c.position_std * h, c.position_std * h, np.full_like(h, 1e-2), c.position_std * h,
-            c.velocity_std * h, c.velocity_std * h, np.full_like(h, 1e-5), c.velocity_std * h,
-        ], axis=1)
+        # Per-component factors times height, with the aspect's constant noise set apart: the same
+        # numbers as stacking the eight columns, with one multiply instead of eight.
+        std = h[:, None] * self._process_factors
+        std[:, 2], std[:, 6] = 1e-2, 1e-5
         noise = np.zeros((n, 8, 8))
-        d = np.arange(8)
-        noise[:, d, d] = std ** 2 * dt_arr[:, None]
+        noise[:, _DIAG8, _DIAG8] = std ** 2 * dt_arr[:, None]
         # F = [[I, dt I], [0, I]], so F P F^T is done blockwise instead of by 8x8 products.
         t = dt_arr[:, None, None]
         new_means = means.copy()
@@ -126,13 +131,11 @@ class KalmanFilter:
         projected_covariances : (N, 4, 4) array
         """
         h = np.maximum(means[:, 3], 1.0)
-        c = self.config
-        std = np.stack([c.position_std * h, c.position_std * h,
-                        np.full_like(h, c.aspect_std), c.position_std * h], axis=1)
-        variances = std ** 2
+        std = h[:, None] * self.config.position_std
+        std = np.repeat(std, 4, axis=1)
+        std[:, 2] = self.config.aspect_std
         projected_covariances = covariances[:, :4, :4].copy()
-        d = np.arange(4)
-        projected_covariances[:, d, d] += variances
+        projected_covariances[:, _DIAG4, _DIAG4] += std ** 2
         return means[:, :4].copy(), projected_covariances
 
     def update(self, means: np.ndarray, covariances: np.ndarray,
@@ -168,7 +171,17 @@ class KalmanFilter:
         """
         if len(rows) == 0:
             return np.zeros(0)
+        projected_mean, inverse = self.project_inverse(means, covariances)
+        return mahalanobis_pairs(projected_mean, inverse, measurements_xyah, rows, cols)
+
+    def project_inverse(self, means: np.ndarray, covariances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return the (N, 4) projected means and the (N, 4, 4) inverses of the projected covariances."""
         projected_mean, projected_cov = self.project(means, covariances)
-        inverse = np.linalg.inv(projected_cov)
-        diff = np.asarray(measurements_xyah, dtype=np.float64)[cols] - projected_mean[rows]
-        return np.einsum("ki,kij,kj->k", diff, inverse[rows], diff)
+        return projected_mean, np.linalg.inv(projected_cov)
+
+
+def mahalanobis_pairs(projected_mean: np.ndarray, inverse: np.ndarray, measurements_xyah: np.ndarray,
+                      rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Return the (K,) squared Mahalanobis distances of measurement ``cols[k]`` to projection ``rows[k]``."""
+    diff = np.asarray(measurements_xyah, dtype=np.float64)[cols] - projected_mean[rows]
+    return np.einsum("ki,kij,kj->k", diff, inverse[rows], diff)

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Identity memory (the paper's "tracking-information linked list").
 
 Lost tracks are remembered, so an object that comes back after a full occlusion gets its old ID.

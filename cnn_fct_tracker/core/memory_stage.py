@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The identity memory as a tracker stage.
 
 Confirmed tracks that turn lost are remembered, and a newborn that looks like one of them

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Particle Swarm Optimisation over boxes (the paper's Algorithm 3), vectorised over particles.
 
 Particles are boxes ``[x, y, w, h]`` scattered around a predicted box; each iteration moves them

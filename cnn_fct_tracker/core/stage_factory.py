@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Builds the tracker's stages and association passes from its configuration.
 
 The only code that reads the ``use_*`` switches: the orchestrator (:mod:`.tracker`) runs whatever

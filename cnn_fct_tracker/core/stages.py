@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The interface between the tracker's orchestration and the parts of the method it can switch on.
 
 A :class:`Stage` is one cue or component (FCT, the CNN appearance, the identity memory); every
@@ -45,8 +46,8 @@ class Frame:
            low_score_threshold: float) -> "Frame":
         """Build a frame whose detections are split at the two score thresholds."""
         scores = detections.scores
-        return cls(index, detections, image, dt, np.flatnonzero(scores >= high_score_threshold),
-                   np.flatnonzero((scores >= low_score_threshold) & (scores < high_score_threshold)))
+        return cls(index, detections, image, dt, (scores >= high_score_threshold).nonzero()[0],
+                   ((scores >= low_score_threshold) & (scores < high_score_threshold)).nonzero()[0])
 
 
 @dataclass(frozen=True)

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Track state as a table: one row per track, one array per field (a struct of arrays).
 
 The tracker's phases (predict, associate, update, prune, spawn) work on whole columns at once;
@@ -45,6 +46,9 @@ class IdCounter:
         self._next = self._start
 
 
+# Plain ints for comparisons on the hot path (an IntEnum member lookup is a Python call each time).
+TENTATIVE, CONFIRMED, LOST, REMOVED = (int(s) for s in TrackState)
+
 #: The core columns: name -> (shape of one row, dtype, fill value of a new row).
 CORE_COLUMNS: dict[str, tuple[tuple[int, ...], Any, Any]] = {
     "track_id": ((), np.int64, 0),
@@ -69,40 +73,35 @@ class TrackTable:
 
     def __init__(self) -> None:
         self._specs: dict[str, tuple[tuple[int, ...], Any, Any]] = {}
-        self.arrays: dict[str, np.ndarray] = {}
         self.objects: dict[str, list] = {}
         for name, (shape, dtype, fill) in CORE_COLUMNS.items():
             self.add_column(name, shape, dtype, fill)
 
+    # Array columns are plain attributes (``table.mean``), so reading one costs no call on the hot path;
+    # replacing one (``table.mean = new``) must keep its length and row shape.
+
     def __len__(self) -> int:
-        return len(self.arrays["track_id"])
+        return len(self.track_id)
 
-    def __getattr__(self, name: str) -> np.ndarray:
-        # Columns read as attributes (table.mean, table.state); only called when normal lookup fails.
-        arrays = self.__dict__.get("arrays", {})
-        if name in arrays:
-            return arrays[name]
-        raise AttributeError(f"TrackTable has no column {name!r}")
-
-    def __setattr__(self, name: str, value: Any) -> None:
-        # ``table.mean = new_means`` replaces the column, never shadows it with an attribute.
-        if name in self.__dict__.get("arrays", {}):
-            self.set(name, value)
-        else:
-            object.__setattr__(self, name, value)
+    @property
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every array column, by name."""
+        return {name: self.__dict__[name] for name in self._specs}
 
     def has(self, name: str) -> bool:
         """Say whether a column of that name exists."""
-        return name in self.arrays or name in self.objects
+        return name in self._specs or name in self.objects
 
     def add_column(self, name: str, row_shape: tuple[int, ...] = (), dtype: Any = np.float64,
                    fill: Any = 0.0) -> None:
         """Add an array column (existing rows get ``fill``); a column that exists is left as it is."""
         if self.has(name):
             return
+        if hasattr(self, name):
+            raise ValueError(f"TrackTable.add_column: {name!r} is a method or attribute, not a column name")
+        rows = len(self) if "track_id" in self._specs else 0
         self._specs[name] = (tuple(row_shape), dtype, fill)
-        self.arrays[name] = np.full((len(self) if "track_id" in self.arrays else 0,) + tuple(row_shape), fill,
-                                    dtype=dtype)
+        setattr(self, name, np.full((rows,) + tuple(row_shape), fill, dtype=dtype))
 
     def add_object_column(self, name: str) -> None:
         """Add a column of Python objects (existing rows get None)."""
@@ -112,14 +111,15 @@ class TrackTable:
     def set(self, name: str, values: np.ndarray) -> None:
         """Replace a whole array column (same length and row shape)."""
         values = np.asarray(values, dtype=self._specs[name][1])
-        if values.shape != self.arrays[name].shape:
-            raise ValueError(f"TrackTable.set({name!r}): shape {values.shape}, expected {self.arrays[name].shape}")
-        self.arrays[name] = values
+        current = self.__dict__[name]
+        if values.shape != current.shape:
+            raise ValueError(f"TrackTable.set({name!r}): shape {values.shape}, expected {current.shape}")
+        self.__dict__[name] = values
 
     def append(self, count: int, **values: Any) -> np.ndarray:
         """Add ``count`` rows; columns not given get their fill value. Returns the new rows' indices."""
         start = len(self)
-        unknown = set(values) - set(self.arrays) - set(self.objects)
+        unknown = set(values) - set(self._specs) - set(self.objects)
         if unknown:
             raise KeyError(f"TrackTable.append: unknown columns {sorted(unknown)}")
         for name, (shape, dtype, fill) in self._specs.items():
@@ -127,7 +127,7 @@ class TrackTable:
                 block = np.asarray(values[name], dtype=dtype).reshape((count,) + shape)
             else:
                 block = np.full((count,) + shape, fill, dtype=dtype)
-            self.arrays[name] = np.concatenate([self.arrays[name], block])
+            self.__dict__[name] = np.concatenate([self.__dict__[name], block])
         for name, column in self.objects.items():
             column.extend(values.get(name, [None] * count))
         return np.arange(start, start + count)
@@ -135,8 +135,10 @@ class TrackTable:
     def keep(self, mask: np.ndarray) -> None:
         """Keep only the rows where ``mask`` (N,) is true, in their order."""
         mask = np.asarray(mask, dtype=bool)
-        for name in self.arrays:
-            self.arrays[name] = self.arrays[name][mask]
+        if mask.all():
+            return
+        for name in self._specs:
+            self.__dict__[name] = self.__dict__[name][mask]
         for name, column in self.objects.items():
             self.objects[name] = [item for item, kept in zip(column, mask) if kept]
 
@@ -146,16 +148,19 @@ class TrackTable:
 
     def boxes_tlwh(self, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
         """Return the (K, 4) Kalman box estimates of ``rows``."""
-        return xyah_to_tlwh(self.arrays["mean"][rows, :4])
+        return xyah_to_tlwh(self.mean[rows, :4])
 
     def in_state(self, *states: TrackState) -> np.ndarray:
         """Return the (N,) bool mask of the rows in any of ``states``."""
-        return np.isin(self.arrays["state"], [int(s) for s in states])
+        mask = self.state == int(states[0])
+        for other in states[1:]:
+            mask |= self.state == int(other)
+        return mask
 
     def predict(self, kalman: KalmanFilter, dt: float) -> None:
         """Every row's Kalman state moved ``dt`` frames ahead; held boxes belong to the frame they were found in."""
         mean = self.mean.copy()
-        mean[self.state != TrackState.CONFIRMED, 7] = 0.0  # a lost track's height velocity is unreliable
+        mean[self.state != CONFIRMED, 7] = 0.0  # a lost track's height velocity is unreliable
         self.mean, self.covariance = kalman.predict(mean, self.covariance, dt)
         self.time_since_update = self.time_since_update + dt
         self.held_box[:] = np.nan
@@ -167,14 +172,14 @@ class TrackTable:
         A lost row is confirmed again; a tentative one after ``min_hits`` matches. Returns the (K,)
         mask of the rows that were lost.
         """
-        revived = self.state[rows] == TrackState.LOST
+        revived = self.state[rows] == LOST
         self.detection_box[rows] = boxes_tlwh
         self.score[rows] = scores
         self.class_id[rows] = class_ids
         self.time_since_update[rows] = 0.0
         self.hits[rows] += 1
-        confirm = revived | ((self.state[rows] == TrackState.TENTATIVE) & (self.hits[rows] >= min_hits))
-        self.state[rows[confirm]] = TrackState.CONFIRMED
+        confirm = revived | ((self.state[rows] == TENTATIVE) & (self.hits[rows] >= min_hits))
+        self.state[rows[confirm]] = CONFIRMED
         return revived
 
     def drop_excess(self, max_rows: int) -> None:
@@ -182,7 +187,7 @@ class TrackTable:
         excess = len(self) - max_rows
         if excess <= 0:
             return
-        lost = np.flatnonzero(self.state == TrackState.LOST)
+        lost = (self.state == LOST).nonzero()[0]
         drop = lost[np.argsort(-self.time_since_update[lost], kind="stable")][:excess]
         if len(drop) < excess:
             rest = np.setdiff1d(np.arange(len(self)), drop)
@@ -198,7 +203,7 @@ class TrackTable:
         the Kalman estimate.
         """
         held = np.isfinite(self.held_box[:, 0])
-        shown = (self.state == TrackState.CONFIRMED) & ((self.time_since_update == 0) | held)
+        shown = (self.state == CONFIRMED) & ((self.time_since_update == 0) | held)
         boxes = self.boxes_tlwh(shown)
         detection_box = self.detection_box[shown]
         if report_detection_box:

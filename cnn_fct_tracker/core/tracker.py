@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Tracking by detection in five phases over a track table.
 
 Predict (Kalman, all tracks at once), associate (the passes of :func:`.stage_factory.build_passes`),
@@ -10,14 +11,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from .association import match_pass
+from .association import PredictedTracks, match_pass
 from .boxes import tlwh_to_xyah, tlwh_to_xyxy
 from .detections import Detections, TrackOutputs
 from .embedding import Embedder
 from .kalman import KalmanFilter
 from .stage_factory import build_passes, build_stages, load_embedder
 from .stages import Frame, Matched, Pass, Stage
-from .track_table import IdCounter, TrackState, TrackTable
+from .track_table import CONFIRMED, LOST, REMOVED, TENTATIVE, IdCounter, TrackState, TrackTable
 from .tracker_config import TrackerConfig
 
 __all__ = ["IdCounter", "Tracker", "TrackerConfig", "TrackState"]
@@ -121,37 +122,37 @@ class Tracker:
         self.table.predict(self.kalman, dt)
         for stage in self.stages:
             stage.prepare(frame, self.table)
-        rows, detection_indices = self._associate(frame)
-        matched = self._update(frame, rows, detection_indices)
-        births = self._prune(frame, matched, detection_indices)
+        pairs, free_tracks, free_detections = self._associate(frame)
+        matched = self._update(frame, pairs, free_tracks)
+        births = self._prune(frame, matched, free_detections)
         self._spawn(frame, births)
         for stage in self.stages:
             stage.end_frame(frame)
         self.table.drop_excess(self.config.max_tracks)
         return self.table.outputs(self.config.report_detection_box)
 
-    def _associate(self, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
-        """Every pass in turn on what the earlier ones left; the (K,) matched rows and detections."""
+    def _associate(self, frame: Frame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Run every pass on what the earlier ones left: (K, 2) pairs, unmatched track and detection masks."""
         free_tracks = np.ones(len(self.table), dtype=bool)
         free_detections = np.ones(len(frame.detections), dtype=bool)
         found = [np.zeros((0, 2), dtype=np.int64)]
+        predicted = PredictedTracks(self.table, self.kalman)
         for association in self.passes:
-            rows = np.flatnonzero(free_tracks & self.table.in_state(*association.track_states))
+            rows = (free_tracks & self.table.in_state(*association.track_states)).nonzero()[0]
             pool = frame.high if association.detections == "high" else frame.low
             candidates = pool[free_detections[pool]]
             if not len(rows) or not len(candidates):
                 continue
-            pairs = match_pass(frame, self.table, association, rows, candidates, self.kalman,
+            pairs = match_pass(frame, self.table, association, rows, candidates, predicted,
                                self.config.gate_threshold, self.stages)
             free_tracks[pairs[:, 0]] = free_detections[pairs[:, 1]] = False
             found.append(pairs)
-        pairs = np.concatenate(found)
-        return pairs[:, 0], pairs[:, 1]
+        return np.concatenate(found), free_tracks, free_detections
 
-    def _update(self, frame: Frame, rows: np.ndarray, detection_indices: np.ndarray) -> np.ndarray:
+    def _update(self, frame: Frame, pairs: np.ndarray, unmatched: np.ndarray) -> np.ndarray:
         """Kalman update and counters of the matched rows, the stages' learning and holds; (N,) matched mask."""
-        table, detections = self.table, frame.detections
-        matched = np.isin(np.arange(len(table)), rows)
+        table, detections, matched = self.table, frame.detections, ~unmatched
+        rows, detection_indices = pairs[:, 0], pairs[:, 1]
         boxes = detections.boxes_tlwh[detection_indices]
         if len(rows):
             table.mean[rows], table.covariance[rows] = self.kalman.update(table.mean[rows], table.covariance[rows],
@@ -165,17 +166,17 @@ class Tracker:
             matched[stage.recover(frame, table, ~matched, occupied)] = True
         return matched
 
-    def _prune(self, frame: Frame, matched: np.ndarray, detection_indices: np.ndarray) -> np.ndarray:
+    def _prune(self, frame: Frame, matched: np.ndarray, free_detections: np.ndarray) -> np.ndarray:
         """Lifecycle of the unmatched rows; returns the detections that start tracks."""
         table = self.table
-        lost = ~matched & (table.state == TrackState.CONFIRMED)
+        lost = ~matched & (table.state == CONFIRMED)
         for stage in self.stages:
-            stage.on_lost(frame, table, np.flatnonzero(lost))
-        table.state[lost] = TrackState.LOST
-        removed = ~matched & ((table.state == TrackState.TENTATIVE) | (
-            (table.state == TrackState.LOST) & (table.time_since_update > self.config.max_age)))
-        table.state[removed] = TrackState.REMOVED
-        left = frame.high[~np.isin(frame.high, detection_indices)]
+            stage.on_lost(frame, table, lost.nonzero()[0])
+        table.state[lost] = LOST
+        removed = ~matched & ((table.state == TENTATIVE) | (
+            (table.state == LOST) & (table.time_since_update > self.config.max_age)))
+        table.state[removed] = REMOVED
+        left = frame.high[free_detections[frame.high]]
         return left[frame.detections.scores[left] >= self.config.new_track_score_threshold]
 
     def _spawn(self, frame: Frame, births: np.ndarray) -> None:
@@ -185,16 +186,15 @@ class Tracker:
             identities = [a if a is not None else b for a, b in zip(identities, stage.identify(frame, table, births))]
         recalled = [i for i in identities if i is not None]
         # A kept identity may still be a lost track here: taking it over ends that track.
-        table.keep((table.state != TrackState.REMOVED) & ~np.isin(table.track_id, recalled))
+        table.keep((table.state != REMOVED) & (~np.isin(table.track_id, recalled) if recalled else True))
         if not len(births):
             return
-        boxes = frame.detections.boxes_tlwh[births]
-        means, covariances = self.kalman.initiate(tlwh_to_xyah(boxes))
+        means, covariances = self.kalman.initiate(tlwh_to_xyah(frame.detections.boxes_tlwh[births]))
         # The first frame's objects are confirmed at once (as in ByteTrack), or every sequence would start with misses.
-        first = TrackState.CONFIRMED if self.frame_count == 1 or self.config.min_hits <= 1 else TrackState.TENTATIVE
+        first = CONFIRMED if self.frame_count == 1 or self.config.min_hits <= 1 else TENTATIVE
         rows = table.append(len(births), mean=means, covariance=covariances,
                             track_id=[i if i is not None else self.id_counter() for i in identities],
-                            state=[TrackState.CONFIRMED if i is not None else first for i in identities],
+                            state=[CONFIRMED if i is not None else first for i in identities],
                             score=frame.detections.scores[births], class_id=frame.detections.class_ids[births])
         for stage in self.stages:
             stage.on_birth(frame, table, rows, births)

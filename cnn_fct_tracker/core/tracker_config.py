@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Parameters of the tracker: one frozen dataclass, validated on construction, shared by the CLI and the nodes."""
 
 from __future__ import annotations
