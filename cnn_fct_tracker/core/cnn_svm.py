@@ -35,6 +35,10 @@ FEATURE_DIM = 128
 FORMAT = "cnn_fct_tracker.cnn_svm.v1"
 #: Frames smaller than this (height, width) hold no window worth classifying: answered empty.
 MIN_FRAME = (8, 4)
+#: Grid windows shorter than this many pixels are not classified (a 64 x 32 crop of noise).
+MIN_WINDOW_HEIGHT = 16.0
+#: At most this many grid windows a frame (1920 x 1080 has about 3100).
+MAX_GRID_WINDOWS = 4000
 
 
 def _torch():
@@ -181,7 +185,12 @@ def load_classifier(path: os.PathLike | str, threads: int = 2) -> CnnSvmClassifi
 
 def candidate_windows(image_shape: tuple[int, ...], regions_tlwh: np.ndarray | None,
                       heights: tuple[float, ...] = (0.22, 0.3, 0.4), stride: float = 0.25) -> np.ndarray:
-    """Windows to classify: around each region (person aspect 0.4, jittered), else a multi-scale grid."""
+    """Windows to classify: around each region (person aspect 0.4, jittered), else a multi-scale grid.
+
+    The grid skips window heights under :data:`MIN_WINDOW_HEIGHT` px and is thinned (a wider stride)
+    to at most :data:`MAX_GRID_WINDOWS` windows, so that a frame of a degenerate aspect (8 x 4000)
+    costs no more than an ordinary one; ordinary frames (up to 1920 x 1080) are not affected.
+    """
     height, width = image_shape[:2]
     if regions_tlwh is not None and len(regions_tlwh):
         out = []
@@ -193,15 +202,18 @@ def candidate_windows(image_shape: tuple[int, ...], regions_tlwh: np.ndarray | N
                 for dx in (-0.15, 0.0, 0.15):
                     out.append([cx - ww / 2 + dx * ww, cy - hh / 2, ww, hh])
         return np.asarray(out)
-    out = []
-    for fraction in heights:
-        hh = fraction * height
-        ww = 0.4 * hh
-        step = max(4.0, stride * ww)
-        for y in np.arange(0, height - hh + 1, step * 1.5):
-            for x in np.arange(0, width - ww + 1, step):
-                out.append([x, y, ww, hh])
-    return np.asarray(out).reshape(-1, 4)
+    scales = [(hh, 0.4 * hh) for hh in (fraction * height for fraction in heights) if hh >= MIN_WINDOW_HEIGHT]
+    steps = [max(4.0, stride * ww) for _, ww in scales]
+
+    def grid(thinning: float) -> list[tuple[np.ndarray, np.ndarray, float, float]]:
+        return [(np.arange(0, height - hh + 1, step * thinning * 1.5), np.arange(0, width - ww + 1, step * thinning),
+                 ww, hh) for (hh, ww), step in zip(scales, steps)]
+
+    thinning = 1.0
+    while sum(len(ys) * len(xs) for ys, xs, _, _ in grid(thinning)) > MAX_GRID_WINDOWS:
+        thinning *= 1.25
+    out = [[x, y, ww, hh] for ys, xs, ww, hh in grid(thinning) for y in ys for x in xs]
+    return np.asarray(out, dtype=np.float64).reshape(-1, 4)
 
 
 class CnnSvmDetector:

@@ -1,0 +1,244 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Detector backends: no import cycle in the core, frames of every size, model files of the wrong kind."""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import cnn_fct_tracker.core as core
+from cnn_fct_tracker.core.detection_routing import FrameDetector
+from cnn_fct_tracker.core.detectors import DETECTOR_FACTORIES, DetectorConfig, ModelLoadError, create_detector
+from cnn_fct_tracker.core.segmentation import SegmentationConfig
+from test.conftest import shared_root
+
+MODELS = shared_root() / "models"
+YOLOX, DARKNET, OSNET = MODELS / "yolox_nano.onnx", MODELS / "yolo-fastest-1.1_body.cfg", \
+    MODELS / "osnet_x0_25_msmt17.onnx"
+
+
+# -- import graph -------------------------------------------------------------------------------
+def core_import_graph() -> dict[str, set[str]]:
+    """Map each module of ``cnn_fct_tracker.core`` (any depth) to the core modules it imports.
+
+    Imports anywhere in the source count: module level, inside functions (lazy imports) and under
+    ``TYPE_CHECKING`` alike.
+    """
+    root = Path(core.__file__).parent
+    modules = {}
+    for path in root.rglob("*.py"):
+        parts = list(path.relative_to(root).with_suffix("").parts)
+        is_package = parts[-1] == "__init__"
+        name = ".".join([core.__name__, *(parts[:-1] if is_package else parts)])
+        modules[name] = (path, is_package)
+    graph = {}
+    for name, (path, is_package) in modules.items():
+        package = name if is_package else name.rsplit(".", 1)[0]
+        targets = set()
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                targets.update(alias.name for alias in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    anchor = package.split(".")
+                    anchor = anchor[:len(anchor) - (node.level - 1)]
+                    base = ".".join(anchor + ([node.module] if node.module else []))
+                targets.add(base)
+                targets.update(f"{base}.{alias.name}" for alias in node.names)  # "from . import x"
+        graph[name] = {t for t in targets if t in modules and t != name}
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """Return one cycle of ``graph`` as a path whose first and last module are the same, or None."""
+    state, stack = {}, []
+
+    def visit(module: str) -> list[str] | None:
+        state[module] = "open"
+        stack.append(module)
+        for target in sorted(graph[module]):
+            if state.get(target) == "open":
+                return stack[stack.index(target):] + [target]
+            if target not in state and (cycle := visit(target)):
+                return cycle
+        state[module] = "done"
+        stack.pop()
+        return None
+
+    for module in sorted(graph):
+        if module not in state and (cycle := visit(module)):
+            return cycle
+    return None
+
+
+def test_the_core_has_no_import_cycle():
+    graph = core_import_graph()
+    assert "cnn_fct_tracker.core.detectors" in graph and "cnn_fct_tracker.core.cnn_svm" in graph
+    assert "cnn_fct_tracker.core.detectors" not in graph["cnn_fct_tracker.core.cnn_svm"]
+    cycle = find_cycle(graph)
+    assert cycle is None, "import cycle in the core: " + " -> ".join(m.rsplit(".", 1)[-1] for m in cycle)
+
+
+def test_the_cycle_finder_finds_cycles():
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b", "c"}, "b": {"c"}, "c": set()}) is None
+
+
+def test_every_detector_module_imports_on_its_own():
+    # Each module alone, in a fresh interpreter: an import cycle hidden by import order shows up here.
+    for module in ("cnn_svm", "detectors", "detection_routing", "detector_training", "model_files", "postprocess",
+                   "crops", "embedding", "pipeline"):
+        subprocess.run([sys.executable, "-c", f"import cnn_fct_tracker.core.{module}"], check=True)
+
+
+# -- frames of every size -----------------------------------------------------------------------
+def random_cnn_svm_model(path: Path) -> Path:
+    """Write a cnn_svm model with random weights (what the frame-size tests need: any working model)."""
+    torch = pytest.importorskip("torch")
+    from cnn_fct_tracker.core.cnn_svm import CnnSvmModel, build_cnn
+
+    torch.manual_seed(0)
+    state = {k: v.numpy().copy() for k, v in build_cnn().state_dict().items()}
+    weights = np.random.default_rng(0).normal(0, 0.1, 128).astype(np.float32)
+    return CnnSvmModel(state, weights, 0.0, -1.0, 0.0, {}).save(path)
+
+
+def backend_config(backend: str, tmp_path: Path) -> DetectorConfig:
+    if backend == "cnn_svm":
+        return DetectorConfig(backend="cnn_svm", model_path=str(random_cnn_svm_model(tmp_path / "m.npz")))
+    if backend in ("onnx", "darknet"):
+        model = YOLOX if backend == "onnx" else DARKNET
+        if not model.is_file():
+            pytest.skip(f"{model} not found (../shared/models)")
+        return DetectorConfig(backend=backend, model_path=str(model), input_size=416 if backend == "onnx" else 320)
+    return DetectorConfig(backend=backend)
+
+
+SIZES = [(1, 1), (2, 2), (31, 63), (63, 31), (127, 64), (128, 64), (1, 4000), (4000, 1), (8, 4000), (4000, 8),
+         (480, 640)]
+
+
+@pytest.mark.parametrize("backend", sorted(DETECTOR_FACTORIES))
+def test_every_backend_answers_frames_of_every_size(backend, tmp_path):
+    """Answer frames of any size and aspect with well-formed detections, and none where no person fits.
+
+    Frames smaller than a backend's window (HOG: 64 x 128) give no detections instead of a heap
+    corruption, degenerate aspects (1 x 4000) no zero-sized resize. ``regions`` sees no pixels: its
+    smallest region is the segmentation's ``min_area`` (1 here, so that small frames get proposals).
+    """
+    config = backend_config(backend, tmp_path)
+    rng = np.random.default_rng(1)
+    detector = create_detector(config)  # one model for every size; a fresh segmenter per size
+    for height, width in SIZES:
+        if backend == "cnn_svm" and height * width > 200_000:
+            continue  # thousands of grid windows through the CNN: seconds, and nothing new to learn
+        route = FrameDetector(config, SegmentationConfig(warmup_frames=0, min_area=1), detector=detector)
+        for _ in range(2):  # the second frame differs from the first: the segmenter proposes regions
+            detections = route(rng.integers(0, 256, (height, width, 3), dtype=np.uint8))
+            assert np.isfinite(detections.boxes_tlwh).all() and len(detections) <= config.max_detections
+            assert ((detections.scores >= 0) & (detections.scores <= 1)).all()
+        if (backend != "regions" and min(height, width) < 8) or (backend == "hog" and (height < 128 or width < 64)):
+            assert len(detections) == 0, f"{backend} found people in a {height} x {width} frame"
+
+
+@pytest.mark.parametrize("backend", ["hog", "cnn_svm", "onnx", "darknet"])
+def test_what_is_not_a_bgr_frame_is_refused_with_the_backend_named(backend, tmp_path):
+    detector = create_detector(backend_config(backend, tmp_path))
+    for frame in (np.zeros((64, 64), np.uint8), np.zeros((200, 100, 3), np.float32), np.zeros((200, 100, 4), np.uint8)):
+        with pytest.raises(ValueError, match=backend):
+            detector.detect(frame)
+
+
+# -- ONNX models of another kind ----------------------------------------------------------------
+def _varint(value: int) -> bytes:
+    out = bytearray()
+    while True:
+        byte, value = value & 0x7F, value >> 7
+        out.append(byte | (0x80 if value else 0))
+        if not value:
+            return bytes(out)
+
+
+def _field(number: int, value) -> bytes:
+    """One protobuf field: an int as a varint, str/bytes (and nested messages as bytes) length-delimited."""
+    if isinstance(value, int):
+        return _varint(number << 3) + _varint(value)
+    data = value.encode() if isinstance(value, str) else value
+    return _varint(number << 3 | 2) + _varint(len(data)) + data
+
+
+def _value_info(name: str, shape: list) -> bytes:
+    dims = b"".join(_field(1, _field(1, d) if isinstance(d, int) else _field(2, d)) for d in shape)
+    tensor = _field(1, 1) + _field(2, dims)  # elem_type FLOAT, shape
+    return _field(1, name) + _field(2, _field(1, tensor))
+
+
+def onnx_model(path: Path, input_shape: list, output_shape: list, op: str = "Identity",
+               attributes: bytes = b"") -> Path:
+    """Write a one-node ONNX model (``onnx`` and ``torch.onnx`` are not needed: the protobuf is written here).
+
+    Dimensions are ints (fixed) or strings (symbolic); ``attributes`` are encoded AttributeProto fields.
+    """
+    node = _field(1, "x") + _field(2, "y") + _field(3, "n") + _field(4, op) + attributes
+    graph = _field(1, node) + _field(2, "g") + _field(11, _value_info("x", input_shape)) \
+        + _field(12, _value_info("y", output_shape))
+    opset = _field(1, "") + _field(2, 13)  # the default domain, opset 13
+    model = _field(1, 8) + _field(2, "cnn_fct_tracker tests") + _field(7, graph) + _field(8, opset)
+    path.write_bytes(model)
+    return path
+
+
+def _reduce_mean_last_axis() -> bytes:
+    axes = _field(1, "axes") + _field(8, 3) + _field(20, 7)  # ints [3], type INTS
+    keepdims = _field(1, "keepdims") + _field(3, 0) + _field(20, 2)  # i 0, type INT
+    return _field(5, axes) + _field(5, keepdims)
+
+
+WRONG_ONNX = {
+    "a vector model": ([1, 10], [1, 10], "Identity", b""),
+    "a grey-image model": ([1, 1, 64, 64], [1, 1, 64, 64], "Identity", b""),
+    "a non-square input (re-ID size)": ([1, 3, 256, 128], [1, 3, 256, 128], "Identity", b""),
+    "an image-to-image model": ([1, 3, 64, 64], [1, 3, 64, 64], "Identity", b""),
+    # Symbolic sizes pass the declared-shape checks; the trial run finds 3 rows where YOLOX has 3549.
+    "a dynamic model of rank-3 output": (["n", 3, "h", "w"], ["a", "b", "c"], "ReduceMean", _reduce_mean_last_axis()),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(WRONG_ONNX))
+def test_an_onnx_model_of_another_kind_is_refused_with_the_file_named(tmp_path, kind):
+    pytest.importorskip("onnxruntime")
+    path = onnx_model(tmp_path / "other.onnx", *WRONG_ONNX[kind])
+    with pytest.raises(ModelLoadError, match="not a YOLOX detector") as info:
+        create_detector(DetectorConfig(backend="onnx", model_path=str(path)))
+    assert str(path) in str(info.value)
+
+
+def test_the_hand_written_onnx_model_is_a_valid_one(tmp_path):
+    onnxruntime = pytest.importorskip("onnxruntime")
+    path = onnx_model(tmp_path / "m.onnx", ["n", 3, "h", "w"], ["a", "b", "c"], "ReduceMean", _reduce_mean_last_axis())
+    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    assert session.run(None, {"x": np.ones((1, 3, 4, 5), np.float32)})[0].shape == (1, 3, 4)
+
+
+def test_the_reid_network_is_refused_as_a_detector():
+    if not OSNET.is_file():
+        pytest.skip(f"{OSNET} not found (../shared/models)")
+    with pytest.raises(ModelLoadError, match="not a YOLOX detector") as info:
+        create_detector(DetectorConfig(backend="onnx", model_path=str(OSNET)))
+    assert str(OSNET) in str(info.value)
+
+
+def test_a_cli_run_with_a_wrong_model_exits_2_naming_file_and_field(synth_sequence, tmp_path):
+    bad = tmp_path / "list_header.npz"
+    np.savez(bad, header=np.array('["cnn_fct_tracker.cnn_svm.v1"]'), svm_weights=np.zeros(128, np.float32))
+    completed = subprocess.run([sys.executable, "-m", "cnn_fct_tracker.cli", "track", str(synth_sequence),
+                                "--out", str(tmp_path / "r.txt"), "--detector", "cnn_svm", "--model", str(bad)],
+                               capture_output=True, text=True)
+    assert completed.returncode == 2, completed.stderr
+    assert "Traceback" not in completed.stderr
+    assert str(bad) in completed.stderr and "header" in completed.stderr
+    assert not (tmp_path / "r.txt").exists()
