@@ -167,7 +167,8 @@ def test_tracker_node_runs_the_cnn_component_on_paired_images(ros, shared_dir):
                                                   header(k)))
     assert ros.spin_until(lambda: len(received) == 4)
     assert {d.id for m in received for d in m.detections} == {"1"}
-    assert tracker.tracker.tracks[0].embedding is not None and tracker.tracker.tracks[0].embedding.shape == (512,)
+    table = tracker.tracker.table
+    assert table.has_embedding[0] and table.embedding[0].shape == (512,)
 
 
 def test_backward_jump_and_reset_service_reset_the_tracker(ros):
