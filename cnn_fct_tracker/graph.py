@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Start the node graph as processes (what launch/pipeline.launch.py does, for installs without ros2launch).
 
 bag_player -> segmentation_node -> detection_node -> tracker_node -> track_recorder, each a
@@ -32,7 +33,7 @@ NODES = {
 
 
 def ros_environment(domain_id: int | None = None) -> dict[str, str]:
-    """This process's environment with DDS confined to loopback (and a domain, when given)."""
+    """Return this process's environment with DDS confined to loopback (and a domain, when given)."""
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     if domain_id is not None:
@@ -68,7 +69,8 @@ class GraphConfig:
     log_dir: Path | None = None
 
 
-def _command(executable: str, parameters: dict[str, str], remaps: dict[str, str], params_file: Path | None) -> list[str]:
+def _command(executable: str, parameters: dict[str, str], remaps: dict[str, str],
+             params_file: Path | None) -> list[str]:
     command = [sys.executable, "-m", NODES[executable], "--ros-args"]
     if params_file is not None:
         command += ["--params-file", str(params_file)]
@@ -90,7 +92,7 @@ def _latched(topic: str, side: str, depth: int = 300) -> dict[str, str]:
 
 
 def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
-    """The command line of every process, keyed by executable name."""
+    """Return the command line of every process, keyed by executable name."""
     reliable = {"image_reliability": "reliable", "image_depth": "100"}
     regions, detections, tracks = "/segmentation_node/regions", "/detection_node/detections", "/tracker_node/tracks"
     links = {
@@ -101,6 +103,10 @@ def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
         "track_recorder": _latched(tracks, "subscription"),
     }
     extra = {name: {**links.get(name, {}), **values} for name, values in config.node_parameters.items()}
+    # Only the regions backend subscribes to the regions: waiting for a subscriber that never comes
+    # would hold the player for its whole 30 s timeout.
+    backend = config.node_parameters.get("detection_node", {}).get("backend", "regions")
+    wait_for = WAIT_FOR if backend == "regions" else tuple(w for w in WAIT_FOR if not w.startswith(regions))
     for name, values in links.items():
         extra.setdefault(name, values)
     return {
@@ -120,7 +126,7 @@ def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
                                       {"image": config.image_topic}, config.params_file),
         "bag_player": _command("bag_player", {"bag_path": str(config.bag_path), "rate": str(config.rate),
                                               "exit_when_done": "true", "wait_for_subscribers": "2",
-                                              "wait_for": ",".join(WAIT_FOR),
+                                              "wait_for": ",".join(wait_for),
                                               **extra.get("bag_player", {})}, {}, config.params_file),
     }
 
@@ -169,7 +175,7 @@ class Graph:
         return self.processes["bag_player"].wait(timeout=timeout)
 
     def failed(self) -> dict[str, int]:
-        """Processes that already exited with an error code."""
+        """Return the processes that already exited with an error code."""
         return {n: p.returncode for n, p in self.processes.items() if p.poll() not in (None, 0)}
 
     def stop(self, timeout: float = 10.0) -> dict[str, int]:

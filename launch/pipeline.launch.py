@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """segmentation_node -> detection_node -> tracker_node on a camera topic or a bag.
 
     ros2 launch cnn_fct_tracker pipeline.launch.py image:=/camera/image_raw namespace:=cam0

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Offline tracking of a MOTChallenge sequence: detections in, per-frame tracks out, with timing.
 
 The same core objects as the nodes, in the same order, so that a live graph over a bag of the
