@@ -242,3 +242,25 @@ def test_a_cli_run_with_a_wrong_model_exits_2_naming_file_and_field(synth_sequen
     assert "Traceback" not in completed.stderr
     assert str(bad) in completed.stderr and "header" in completed.stderr
     assert not (tmp_path / "r.txt").exists()
+
+
+DARKNET_CONV = ("[net]\nwidth=32\nheight=32\nchannels=3\n\n"
+                "[convolutional]\nfilters=4\nsize=3\nstride=1\npad=1\nactivation=leaky\n")
+
+
+@pytest.mark.parametrize("kind, message", [("a convolution, no YOLO layer", "not a YOLO detector"),
+                                           ("not a network", "not a loadable Darknet model"),
+                                           ("no weights", "weights file not found")])
+def test_a_darknet_model_of_another_kind_is_refused_with_the_file_named(tmp_path, kind, message):
+    cfg = tmp_path / "other.cfg"
+    if kind == "not a network":
+        cfg.write_text("[net]\nwidth=32\n")
+        cfg.with_suffix(".weights").write_bytes(b"")
+    else:
+        cfg.write_text(DARKNET_CONV)
+        if kind != "no weights":  # header (major 0, minor 2, revision 0, seen), then biases and weights
+            header = np.array([0, 2, 0], np.int32).tobytes() + np.zeros(1, np.uint64).tobytes()
+            cfg.with_suffix(".weights").write_bytes(header + np.zeros(4 + 4 * 3 * 3 * 3, np.float32).tobytes())
+    with pytest.raises(ModelLoadError, match=message) as info:
+        create_detector(DetectorConfig(backend="darknet", model_path=str(cfg), input_size=32))
+    assert str(cfg) in str(info.value)

@@ -211,32 +211,29 @@ class DarknetDetector:
         try:
             self.net = cv2.dnn.readNetFromDarknet(str(cfg), str(weights))
             self.output_names = self.net.getUnconnectedOutLayersNames()
-            rows = self._forward(np.full((self.size, self.size, 3), 114, np.uint8))
+            outputs = self._forward(np.full((self.size, self.size, 3), 114, np.uint8))
         except cv2.error as error:
             raise ModelLoadError(f"{cfg} / {weights} is not a loadable Darknet model: {error}") from error
-        if rows.ndim != 2 or rows.shape[1] < 6:
-            raise ModelLoadError(f"{cfg}: not a YOLO detector: a trial frame gave outputs of {rows.shape[1:]} "
-                                 "columns, expected at least 6 (box, objectness, person)")
+        if not outputs or any(o.ndim != 2 or o.shape[1] < 6 or o.shape[1] != outputs[0].shape[1] for o in outputs):
+            raise ModelLoadError(f"{cfg}: not a YOLO detector: a trial frame gave outputs of shapes "
+                                 f"{[o.shape for o in outputs]}, expected rows of one width >= 6 (box, objectness, "
+                                 "person) per YOLO layer")
 
     @property
     def size(self) -> int:
         return self.config.input_size if self.config.input_size <= 416 else 320
 
-    def _forward(self, image_bgr: np.ndarray) -> np.ndarray:
+    def _forward(self, image_bgr: np.ndarray) -> list[np.ndarray]:
         blob = cv2.dnn.blobFromImage(image_bgr, 1 / 255.0, (self.size, self.size), swapRB=True, crop=False)
         self.net.setInput(blob)
-        outputs = self.net.forward(self.output_names)
-        widths = {o.shape[-1] for o in outputs}
-        if len(widths) != 1:
-            return np.zeros((0, 0))
-        return np.concatenate([o.reshape(-1, o.shape[-1]) for o in outputs])
+        return list(self.net.forward(self.output_names))
 
     def detect(self, image_bgr: np.ndarray, regions_tlwh: np.ndarray | None = None) -> Detections:
         """Run and decode; frames under :data:`MIN_NETWORK_SIDE` px on a side give none."""
         if not frame_holds(image_bgr, MIN_NETWORK_SIDE, MIN_NETWORK_SIDE, "darknet"):
             return Detections.empty()
         height, width = image_bgr.shape[:2]
-        rows = self._forward(image_bgr)
+        rows = np.concatenate(self._forward(image_bgr))
         scores = rows[:, 4] * rows[:, 5]
         keep = scores >= self.config.score_threshold
         rows, scores = rows[keep], scores[keep]
