@@ -264,3 +264,11 @@ def test_a_darknet_model_of_another_kind_is_refused_with_the_file_named(tmp_path
     with pytest.raises(ModelLoadError, match=message) as info:
         create_detector(DetectorConfig(backend="darknet", model_path=str(cfg), input_size=32))
     assert str(cfg) in str(info.value)
+
+
+@pytest.mark.parametrize("field, value", [("input_size", 100_000), ("input_size", 0), ("input_size", 100),
+                                          ("max_detections", -1), ("max_detections", 10**9), ("threads", 0),
+                                          ("threads", 10**6), ("nms_iou", 0.0), ("score_threshold", 1.5)])
+def test_detector_settings_out_of_bounds_are_refused_by_name(field, value):
+    with pytest.raises(ValueError, match=field):
+        DetectorConfig(**{field: value})

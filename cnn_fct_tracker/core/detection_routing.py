@@ -5,10 +5,9 @@
 ``cnn_svm``  the frame, with windows around the segmentation's proposals, a sliding grid where there are none
 others       the frame alone
 
-The offline pipeline (:func:`cnn_fct_tracker.core.pipeline.track_sequence`), the benchmark's
-detector table, ``train-detector``'s held-out evaluation and ``detection_node`` all go through
-:func:`route_detections` (mostly via :class:`FrameDetector`), so the same frames give the same
-detections on every path.
+The offline pipeline (:func:`cnn_fct_tracker.core.pipeline.track_sequence`), ``train-detector``'s
+held-out evaluation and ``detection_node`` all go through :func:`route_detections` (mostly via
+:class:`FrameDetector`), so the same frames give the same detections on every path.
 """
 
 from __future__ import annotations

@@ -37,6 +37,8 @@ LOGGER = logging.getLogger(__name__)
 #: Network backends answer frames smaller than this many pixels on a side with no detections: the
 #: finest YOLO grid cell is 8 px, so nothing smaller can be told apart.
 MIN_NETWORK_SIDE = 8
+#: Upper bounds of the size parameters (a network input of 10^5 px a side would allocate 30 GB).
+MAX_INPUT_SIZE, MAX_DETECTIONS, MAX_THREADS = 2048, 100_000, 64
 
 
 class Detector(Protocol):
@@ -82,14 +84,18 @@ class DetectorConfig:
             raise ValueError(f"DetectorConfig.backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.backend in MODEL_BACKENDS and not self.model_path:
             raise ValueError(f"DetectorConfig.model_path is required for backend {self.backend!r}")
-        if self.input_size < 32 or self.input_size % 32:
-            raise ValueError(f"DetectorConfig.input_size must be a multiple of 32 >= 32, got {self.input_size}")
+        if not 32 <= self.input_size <= MAX_INPUT_SIZE or self.input_size % 32:
+            raise ValueError(f"DetectorConfig.input_size must be a multiple of 32 in [32, {MAX_INPUT_SIZE}], "
+                             f"got {self.input_size}")
         if not 0.0 <= self.score_threshold <= 1.0:
             raise ValueError(f"DetectorConfig.score_threshold must lie in [0, 1], got {self.score_threshold}")
         if not 0.0 < self.nms_iou <= 1.0:
             raise ValueError(f"DetectorConfig.nms_iou must lie in (0, 1], got {self.nms_iou}")
-        if self.max_detections < 1 or self.threads < 1:
-            raise ValueError("DetectorConfig.max_detections and DetectorConfig.threads must be >= 1")
+        if not 1 <= self.max_detections <= MAX_DETECTIONS:
+            raise ValueError(f"DetectorConfig.max_detections must lie in [1, {MAX_DETECTIONS}], "
+                             f"got {self.max_detections}")
+        if not 1 <= self.threads <= MAX_THREADS:
+            raise ValueError(f"DetectorConfig.threads must lie in [1, {MAX_THREADS}], got {self.threads}")
 
 
 def _finish(config: DetectorConfig, boxes_tlwh: np.ndarray, scores: np.ndarray) -> Detections:
