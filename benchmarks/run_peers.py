@@ -7,6 +7,7 @@ Peers run with their documented defaults, fed exactly the detections our tracker
 
     python benchmarks/run_peers.py SEQ_DIR OUT_DIR [--detections det.txt] [--peers a,b]
     python benchmarks/run_peers.py --scale det_10.npz det_50.npz ... [--peers a,b] [--warmup 10]
+    python benchmarks/run_peers.py --scale-serve [--peers a,b]   # paths on stdin, JSON lines on stdout
 
 The second form is the scale curve of ``cnn-fct bench`` (``cnn_fct_tracker/scale_bench.py`` writes
 the ``.npz`` files): it times only each peer's update call, on inputs built before the clock
@@ -117,8 +118,7 @@ def _environment() -> dict:
     return {"python": platform.python_version(), "numpy": np.__version__, "packages": packages}
 
 
-def main_scale(files: list[Path], peers: list[str], warmup: int) -> int:
-    """Time every peer on every file; one JSON line ``{"scale": {file: {peer: ...}}, "environment": ...}``."""
+def _time_all(files: list[Path], peers: list[str], warmup: int) -> dict[str, dict]:
     results: dict[str, dict] = {str(path): {} for path in files}
     for name in peers:
         for path in files:
@@ -126,7 +126,27 @@ def main_scale(files: list[Path], peers: list[str], warmup: int) -> int:
                 results[str(path)][name] = time_scale(name, path, warmup)
             except Exception as error:  # noqa: BLE001 - a peer that cannot run is reported, not fatal
                 results[str(path)][name] = {"error": f"{type(error).__name__}: {error}"[:300]}
-    print(json.dumps({"scale": results, "environment": _environment()}))
+    return results
+
+
+def main_scale(files: list[Path], peers: list[str], warmup: int) -> int:
+    """Time every peer on every file; one JSON line ``{"scale": {file: {peer: ...}}, "environment": ...}``."""
+    print(json.dumps({"scale": _time_all(files, peers, warmup), "environment": _environment()}))
+    return 0
+
+
+def serve_scale(peers: list[str], warmup: int) -> int:
+    """Answer each ``.npz`` path read from stdin with one JSON line as :func:`main_scale` prints; stop at EOF.
+
+    One process for a whole alternating run, so the imports (torch) are paid once and the peers can
+    be timed right after ours on each object count.
+    """
+    environment = _environment()
+    for line in sys.stdin:
+        path = line.strip()
+        if path:
+            print(json.dumps({"scale": _time_all([Path(path)], peers, warmup), "environment": environment}),
+                  flush=True)
     return 0
 
 
@@ -139,9 +159,13 @@ def main() -> int:
     parser.add_argument("--max-frames", type=int, default=None)
     parser.add_argument("--scale", type=Path, nargs="+", default=None, metavar="NPZ",
                         help="time the peers on these scale-curve detection files instead")
+    parser.add_argument("--scale-serve", action="store_true",
+                        help="scale mode, one file path per stdin line, one JSON line per answer")
     parser.add_argument("--warmup", type=int, default=10, help="scale mode: frames not timed at the start")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
+    if args.scale_serve:
+        return serve_scale(args.peers.split(","), args.warmup)
     if args.scale:
         return main_scale(args.scale, args.peers.split(","), args.warmup)
     if args.sequence is None or args.out_dir is None:

@@ -7,8 +7,8 @@ fixed density in a virtual image sized for the object count, 5 % missed detectio
 jitter, scores in [0.5, 1.0]. The detections are generated once here and written to ``.npz``
 files; ``benchmarks/run_peers.py --scale`` times the peers on exactly those arrays in the bench
 environment, and ours is timed in this process the same way: only the tracker's update call, the
-first frames excluded. Runs alternate (ours, peers, ours, peers, ...) so load drift hits both, and
-each figure is the best of the repeats' medians.
+first frames excluded. Runs alternate on each object count (ours, peers, ours, peers, ...) so load
+drift hits both, and each figure is the best of the repeats' medians.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import json
 import os
 import platform
 import subprocess
+import tempfile
 import time
 from pathlib import Path
 
@@ -177,32 +178,70 @@ def time_ours(detections: ScaleDetections, config: TrackerConfig, warmup: int = 
     return {"ms_median": float(np.median(ms)), "frames_timed": len(ms), "tracks_last_frame": reported}
 
 
-def run_peer_scale(bench_python: Path | None, files: dict[int, Path], peers: tuple[str, ...] = SCALE_PEERS,
-                   warmup: int = WARMUP_FRAMES) -> dict:
-    """Time the peers on the files in the bench environment; never raises.
+class PeerWorker:
+    """``benchmarks/run_peers.py --scale-serve`` in the bench environment, timing the peers on request.
 
-    Returns
-    -------
-    dict
-        ``{"results": {count: {peer: {...}}}, "environment": {...}}``; a peer that could not run
-        has ``{"error": reason}`` instead of timings.
+    One process for the whole run (torch is imported once); :meth:`time` never raises: a peer
+    that could not run, or a worker that could not start or died, gives ``{"error": reason}``.
+
+    Parameters
+    ----------
+    bench_python : Path, optional
+        Python of the environment with the peers; None reports every peer as not available.
+    peers : tuple of str
+    warmup : int
+        Frames at the start of each stream that are not timed.
     """
-    if bench_python is None:
-        reason = "no bench environment (pass --bench-python; make bench-setup creates .venv-bench)"
-        return {"results": {n: {p: {"error": reason} for p in peers} for n in files}, "environment": {}}
-    command = [str(bench_python), str(REPO / "benchmarks" / "run_peers.py"), "--peers", ",".join(peers),
-               "--warmup", str(warmup), "--scale"] + [str(files[n]) for n in sorted(files)]
-    try:
-        completed = subprocess.run(command, capture_output=True, text=True)
-        if completed.returncode != 0:
-            raise RuntimeError(f"exit {completed.returncode}: {completed.stderr.strip()[-600:]}")
-        payload = json.loads(completed.stdout.strip().splitlines()[-1])
-        by_file = payload["scale"]
-        results = {n: by_file.get(str(files[n]), {p: {"error": "no result"} for p in peers}) for n in files}
-        return {"results": results, "environment": payload.get("environment", {})}
-    except (OSError, RuntimeError, ValueError, KeyError, IndexError) as error:
-        reason = f"run_peers.py failed: {error}"
-        return {"results": {n: {p: {"error": reason} for p in peers} for n in files}, "environment": {}}
+
+    def __init__(self, bench_python: Path | None, peers: tuple[str, ...] = SCALE_PEERS,
+                 warmup: int = WARMUP_FRAMES) -> None:
+        self.peers = peers
+        self.environment: dict = {}
+        self._stderr = tempfile.TemporaryFile(mode="w+")
+        self._process: subprocess.Popen | None = None
+        self._failure: str | None = None
+        if bench_python is None:
+            self._failure = "no bench environment (pass --bench-python; make bench-setup creates .venv-bench)"
+            return
+        command = [str(bench_python), str(REPO / "benchmarks" / "run_peers.py"), "--scale-serve",
+                   "--peers", ",".join(peers), "--warmup", str(warmup)]
+        try:
+            self._process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                             stderr=self._stderr, text=True, bufsize=1)
+        except OSError as error:
+            self._failure = f"run_peers.py did not start: {error}"
+
+    def _stderr_tail(self) -> str:
+        self._stderr.seek(0)
+        return self._stderr.read().strip()[-600:]
+
+    def time(self, path: Path) -> dict[str, dict]:
+        """Return {peer: {"ms_median", "frames_timed", "tracks_last_frame"} or {"error"}} for one file."""
+        if self._failure is None and self._process is not None:
+            try:
+                self._process.stdin.write(f"{path}\n")
+                self._process.stdin.flush()
+                for line in self._process.stdout:
+                    if line.startswith('{"scale"'):
+                        payload = json.loads(line)
+                        self.environment = payload.get("environment", self.environment)
+                        return payload["scale"][str(path)]
+                self._failure = f"run_peers.py exited ({self._process.wait()}): {self._stderr_tail()}"
+            except (OSError, ValueError, KeyError) as error:
+                self._failure = f"run_peers.py failed: {error}: {self._stderr_tail()}"
+        return {peer: {"error": self._failure} for peer in self.peers}
+
+    def close(self) -> None:
+        """End the worker (it exits at the end of its input)."""
+        if self._process is not None:
+            try:
+                self._process.stdin.close()
+                self._process.wait(timeout=30)
+            except (OSError, subprocess.TimeoutExpired):
+                self._process.kill()
+                self._process.wait()
+            self._process = None
+        self._stderr.close()
 
 
 def machine_info() -> dict:
@@ -248,22 +287,22 @@ def run_scale(out: Path, config: TrackerConfig, bench_python: Path | None, repea
     runs: dict[str, dict[int, list[float]]] = {name: {n: [] for n in counts} for name in (OURS, *peers)}
     tracks: dict[str, dict[int, int]] = {name: {} for name in (OURS, *peers)}
     errors: dict[str, str] = {}
-    environment: dict = {}
-    for _ in range(repeats):
-        for n in counts:
-            result = time_ours(streams[n], config)
-            runs[OURS][n].append(result["ms_median"])
-            tracks[OURS][n] = result["tracks_last_frame"]
-        peer_run = run_peer_scale(bench_python, files, peers)
-        environment = peer_run["environment"] or environment
-        for n, by_peer in peer_run["results"].items():
-            for peer in peers:
-                entry = by_peer.get(peer, {"error": "no result"})
-                if "error" in entry:
-                    errors.setdefault(peer, entry["error"])
-                else:
-                    runs[peer][n].append(entry["ms_median"])
-                    tracks[peer][n] = entry["tracks_last_frame"]
+    worker = PeerWorker(bench_python, peers)
+    try:
+        for _ in range(repeats):
+            for n in counts:  # ours then the peers on each count, so load drift hits both
+                result = time_ours(streams[n], config)
+                runs[OURS][n].append(result["ms_median"])
+                tracks[OURS][n] = result["tracks_last_frame"]
+                for peer, entry in worker.time(files[n]).items():
+                    if "error" in entry:
+                        errors.setdefault(peer, entry["error"])
+                    else:
+                        runs[peer][n].append(entry["ms_median"])
+                        tracks[peer][n] = entry["tracks_last_frame"]
+    finally:
+        worker.close()
+    environment = worker.environment
     best = {name: {n: min(v) for n, v in by_n.items() if v} for name, by_n in runs.items()}
     unavailable = {peer: reason for peer, reason in errors.items() if not any(runs[peer].values())}
     data = {"ms_per_frame": best, "runs": runs, "tracks_last_frame": tracks, "unavailable": unavailable,
@@ -311,7 +350,8 @@ def scale_report(data: dict, out: Path) -> str:
             "sized for 50 people per 1920x1080), 5 % missed detections, 2 % box jitter, scores uniform in "
             f"0.5-1.0, seed {data.get('seed', 0)}; generated once and read from the same `scale/det_N.npz` by "
             f"every tracker. Only the update call is timed, the first {warmup} frames excluded; best of "
-            f"{data.get('repeats', 1)} alternating runs (ours, peers, ours, ...). Compare only within one run.\n\n"
+            f"{data.get('repeats', 1)} runs alternating on each object count (ours, peers, ours, ...). "
+            "Compare only within one run.\n\n"
             + "\n".join(lines) + "\n")
     if unavailable:
         text += "\nNot available: " + "; ".join(f"{peer} ({reason})" for peer, reason in unavailable.items()) + "\n"

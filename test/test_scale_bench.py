@@ -9,7 +9,15 @@ import numpy as np
 import pytest
 
 from cnn_fct_tracker import benchmark
-from cnn_fct_tracker.scale_bench import OURS, ScaleDetections, ScaleScene, generate_detections, scale_report, world_size
+from cnn_fct_tracker.scale_bench import (
+    OURS,
+    PeerWorker,
+    ScaleDetections,
+    ScaleScene,
+    generate_detections,
+    scale_report,
+    world_size,
+)
 
 
 def test_generator_is_deterministic_for_a_seed():
@@ -107,3 +115,15 @@ def test_parse_sections():
     assert benchmark.parse_sections("scale, speed") == ("scale", "speed")
     with pytest.raises(ValueError, match="unknown section"):
         benchmark.parse_sections("scale,nope")
+
+
+def test_peers_without_an_environment_are_reported_not_raised(tmp_path):
+    path = generate_detections(ScaleScene(10, 3)).save(tmp_path / "det_10.npz")
+    for python in (None, tmp_path / "no-such-python"):
+        worker = PeerWorker(python, peers=("trackers_bytetrack", "boxmot_bytetrack"))
+        try:
+            result = worker.time(path)
+        finally:
+            worker.close()
+        assert set(result) == {"trackers_bytetrack", "boxmot_bytetrack"}
+        assert all("error" in entry for entry in result.values())
