@@ -118,7 +118,8 @@ def backend_config(backend: str, tmp_path: Path) -> DetectorConfig:
     return DetectorConfig(backend=backend)
 
 
-SIZES = [(1, 1), (2, 2), (31, 63), (63, 31), (127, 64), (128, 64), (1, 4000), (4000, 1), (8, 4000), (4000, 8),
+# (8, 8000): the letterbox would resize to 0 x 416 without its one-pixel floor.
+SIZES = [(1, 1), (2, 2), (31, 63), (63, 31), (127, 64), (128, 64), (1, 4000), (4000, 1), (8, 8000), (8000, 8),
          (480, 640)]
 
 
