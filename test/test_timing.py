@@ -54,3 +54,27 @@ def test_pairer_is_bounded():
     for stamp in range(100, 105):
         released += pairer.add_detections(stamp, stamp)
     assert [r.stamp_ns for r in released] == [100, 101, 102]
+
+
+def _interleavings(first: list, second: list):
+    """Every merge of two sequences that keeps each one's order."""
+    if not first or not second:
+        yield first + second
+        return
+    for rest in _interleavings(first[1:], second):
+        yield [first[0]] + rest
+    for rest in _interleavings(first, second[1:]):
+        yield [second[0]] + rest
+
+
+def test_pairer_answers_every_detections_message_of_a_stamp_sent_twice_in_any_order():
+    orders = list(_interleavings([("image", "i1"), ("image", "i1-again")], [("dets", "d1"), ("dets", "d1-again")]))
+    assert len(orders) == 6
+    for order in orders:
+        pairer = StampPairer()
+        pairer.add_image(0, "i0")
+        released = pairer.add_detections(0, "d0")
+        for kind, value in order:
+            released += pairer.add_image(1, value) if kind == "image" else pairer.add_detections(1, value)
+        assert [r.detections for r in released] == ["d0", "d1", "d1-again"], order
+        assert all(r.image is not None for r in released), order  # no detections lost their image

@@ -105,14 +105,16 @@ class StampPairer:
 
     Both streams are assumed to arrive in stamp order (each on its own). Detections whose image
     cannot come any more (a newer image arrived, or the pending queue is full) are released
-    without an image, so every detections message produces one output.
+    without an image, so every detections message produces exactly one output. A stamp that
+    arrives twice (a driver re-sending a frame) is one frame: every detections message of it is
+    released with its image, however the four messages interleave, and none waits for a later frame.
 
     Parameters
     ----------
     max_images : int
         Images kept waiting for their detections.
     max_pending : int
-        Detections kept waiting for their image.
+        Detections kept waiting for their image (messages, counting repeats of a stamp).
     """
 
     def __init__(self, max_images: int = 30, max_pending: int = 30) -> None:
@@ -123,23 +125,26 @@ class StampPairer:
         self.reset()
 
     def reset(self) -> None:
+        """Forget every cached image and release nothing (the caller starts a new timeline)."""
         self._images: OrderedDict[int, Any] = OrderedDict()
-        self._pending: OrderedDict[int, Any] = OrderedDict()
+        self._pending: OrderedDict[int, list[Any]] = OrderedDict()
+        self._pending_count = 0
         self._newest_image_ns: int | None = None
+        self._last_paired: tuple[int, Any] | None = None  # the newest stamp paired, with its image
         self.evicted_images = 0
 
     def add_image(self, stamp_ns: int, image: Any) -> list[Paired]:
         """Register an image; returns detections that are now ready, oldest first."""
         if self._newest_image_ns is not None and stamp_ns < self._newest_image_ns:
             self._images.clear()  # time went back: what is cached belongs to the old timeline
+            self._last_paired = None
         self._newest_image_ns = stamp_ns
         ready = []
         for pending_stamp in list(self._pending):
             if pending_stamp < stamp_ns:
-                cached = self._images.pop(pending_stamp, None)
-                ready.append(Paired(pending_stamp, self._pending.pop(pending_stamp), cached))
+                ready += self._release(pending_stamp, self._images.pop(pending_stamp, None))
             elif pending_stamp == stamp_ns:
-                ready.append(Paired(pending_stamp, self._pending.pop(pending_stamp), image))
+                ready += self._release(pending_stamp, image)
                 return ready
         self._images[stamp_ns] = image
         while len(self._images) > self.max_images:
@@ -150,22 +155,31 @@ class StampPairer:
     def add_detections(self, stamp_ns: int, detections: Any) -> list[Paired]:
         """Register detections; returns what is now ready, oldest first."""
         if stamp_ns in self._images:
-            return self._flush_before(stamp_ns) + [Paired(stamp_ns, detections, self._images.pop(stamp_ns))]
+            image = self._images.pop(stamp_ns)
+            self._last_paired = (stamp_ns, image)
+            return self._flush_before(stamp_ns) + [Paired(stamp_ns, detections, image)]
+        if self._last_paired is not None and self._last_paired[0] == stamp_ns:
+            # The same frame again after its image was used: it will not come a second time.
+            return self._flush_before(stamp_ns) + [Paired(stamp_ns, detections, self._last_paired[1])]
         if self._newest_image_ns is not None and stamp_ns < self._newest_image_ns:
             return self._flush_before(stamp_ns) + [Paired(stamp_ns, detections, None)]  # its image was lost
-        if stamp_ns in self._pending:  # a duplicate stamp: release the earlier one first
-            ready = self._flush_before(stamp_ns + 1)
-        else:
-            ready = []
-        self._pending[stamp_ns] = detections
-        while len(self._pending) > self.max_pending:
-            stamp, old = self._pending.popitem(last=False)
-            ready.append(Paired(stamp, old, None))
+        self._pending.setdefault(stamp_ns, []).append(detections)
+        self._pending_count += 1
+        ready = []
+        while self._pending_count > self.max_pending:
+            ready += self._release(next(iter(self._pending)), None)
         return ready
+
+    def _release(self, stamp_ns: int, image: Any) -> list[Paired]:
+        waiting = self._pending.pop(stamp_ns)
+        self._pending_count -= len(waiting)
+        if image is not None:
+            self._last_paired = (stamp_ns, image)
+        return [Paired(stamp_ns, detections, image) for detections in waiting]
 
     def _flush_before(self, stamp_ns: int) -> list[Paired]:
         ready = []
         for pending_stamp in list(self._pending):
             if pending_stamp < stamp_ns:
-                ready.append(Paired(pending_stamp, self._pending.pop(pending_stamp), None))
+                ready += self._release(pending_stamp, None)
         return ready
