@@ -169,3 +169,20 @@ def test_detection_node_logs_why_it_did_not_configure(context, tmp_path, capfd, 
         assert "configure failed" in log and str(path) in log and field in log, log
     finally:
         node.destroy_node()
+
+
+def test_parameters_read_at_configure_are_refused_while_configured(context):
+    node = make_node(context, backend="regions")
+    try:
+        for name, value in (("score_threshold", 0.5), ("segmentation.min_area", 10)):
+            result = node.set_parameters([Parameter(name, value=value)])[0]
+            assert not result.successful and "configure" in result.reason
+        assert node.params.config.score_threshold == 0.1
+        node.trigger_deactivate()
+        node.trigger_cleanup()
+        assert node.set_parameters([Parameter("score_threshold", value=0.5)])[0].successful
+        node.trigger_configure()
+        node.trigger_activate()
+        assert node.params.config.score_threshold == 0.5 and node.subscription is not None
+    finally:
+        node.destroy_node()

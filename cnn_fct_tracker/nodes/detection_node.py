@@ -1,13 +1,12 @@
 # SPDX-License-Identifier: Apache-2.0
-"""detection_node: people detections from images (or from segmentation regions), as a lifecycle node.
+"""detection_node: people detections from images (or segmentation regions), as a lifecycle node.
 
-``configure`` loads the backend's model (one that does not load fails the transition with a log line naming the
-file), ``activate`` subscribes, ``autostart`` (default) does both. Input: ``image``, ``regions`` (backend
-``regions``) or ``detections_in`` (``public``: recorded detections, relayed after the same checks). Each frame is
-routed as offline (``core.detection_routing``: ``cnn_svm`` segments frames itself, ``segmentation.*``, and
-classifies windows around the proposals, a grid where there are none). Publishes ``~/detections`` (one
-``Detection2DArray`` per input, header copied; empty, and counted, for a frame that could not be decoded or
-detected on), ``~/label_info`` (latched), counters on ``/diagnostics``, and ``report_path`` JSON at exit.
+``configure`` loads the model (one that does not load fails it with a log line naming the file; parameters are
+read there, changes while configured are refused), ``activate`` subscribes ``image``, ``regions`` (backend
+``regions``) or ``detections_in`` (``public``: recorded detections, checked and relayed); ``autostart`` does both.
+Frames are routed as offline (``core.detection_routing``; ``cnn_svm`` segments them itself, ``segmentation.*``).
+Publishes ``~/detections`` (one per input, header copied; empty, and counted, for a frame that could not be
+decoded or detected on), ``~/label_info`` (latched), counters on ``/diagnostics``, ``report_path`` JSON at exit.
 """
 
 from __future__ import annotations
@@ -39,18 +38,16 @@ class DetectionNode(LifecycleNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("detection_node", **kwargs)
-        self.params = common.ConfigParameters(self, DetectorConfig)
-        self.segmentation = common.ConfigParameters(self, SegmentationConfig, prefix="segmentation.")
-        max_pixels = common.declare(self, "max_image_pixels", conv.DEFAULT_MAX_PIXELS,
-                                    "images with more pixels are refused (bounded memory)")
+        self.params = common.ConfigParameters(self, DetectorConfig, on_change=self._unconfigured)
+        self.segmentation = common.ConfigParameters(self, SegmentationConfig, "segmentation.", self._unconfigured)
+        max_pixels = common.declare(self, "max_image_pixels", conv.DEFAULT_MAX_PIXELS, "images above this are refused")
         self.stats = FrameStats(COUNTERS)
         self.counters = self.stats.counters
         self.report = common.JsonReport(self, common.declare(
             self, "report_path", "", "if set, write the counters there as JSON when the node stops"), self.counters)
         self._image_qos = common.image_qos(self)
         self.decode = common.ImageDecoder(self, max_pixels, self.counters)
-        self.detector: FrameDetector | None = None  # with the backend and the subscription, set by the lifecycle
-        self.backend = self.subscription = None
+        self.detector = self.backend = self.subscription = None  # set by the lifecycle
         self.detections_pub = common.link_publisher(self, Detection2DArray, "~/detections", lifecycle=True)
         self.label_pub = self.create_lifecycle_publisher(LabelInfo, "~/label_info", LATCHED)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -93,6 +90,10 @@ class DetectionNode(LifecycleNode):
         self.detector = self.backend = None
         return TransitionCallbackReturn.SUCCESS
 
+    def _unconfigured(self, config) -> None:
+        if self.backend is not None:  # the backend was built from the old values: a change would do nothing
+            raise RuntimeError("read at configure: deactivate and clean up detection_node, set it, configure again")
+
     def _answer(self, header, detect: Callable[[], Detections | None]) -> None:
         """Publish what ``detect`` finds for one input; an input it fails on is counted and answered empty."""
         self.counters["inputs"] += 1
@@ -109,8 +110,7 @@ class DetectionNode(LifecycleNode):
         self.counters["outputs"] += 1
         self.stats.record_frame((time.perf_counter() - started) * 1e3)
 
-    def _checked(self, msg: Detection2DArray, class_ids: dict[str, int] | None = None,
-                 max_count: int | None = None) -> Detections:
+    def _checked(self, msg: Detection2DArray, class_ids: dict | None = None, max_count: int | None = None):
         """Read the boxes of ``msg``, dropping (and counting) what is unusable: NaN, negative sizes."""
         raw = common.read_detections(self, msg, class_ids)
         if len(raw) == 0 and len(msg.detections):
