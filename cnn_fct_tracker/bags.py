@@ -11,6 +11,7 @@ serialisation, so ``ros2 bag play`` on Jazzy accepts the result. Frame k (1-base
 from __future__ import annotations
 
 import logging
+import math
 import os
 import shutil
 import sys
@@ -21,12 +22,14 @@ from typing import Iterator
 
 import numpy as np
 
-from .core.mot import MotFormatError, MotSequence
+from .core.mot import MotSequence
 
 LOGGER = logging.getLogger(__name__)
 IMAGE_TOPIC = "/camera/image_raw"
 DETECTIONS_TOPIC = "/mot/detections"
 GROUND_TRUTH_TOPIC = "/mot/ground_truth"
+#: ``builtin_interfaces/msg/Time.sec`` is an int32: no stamp may lie beyond it (2038-01-19).
+MAX_STAMP_SECONDS = 2 ** 31 - 1
 VISION_MSGS = ("Point2D", "Pose2D", "BoundingBox2D", "ObjectHypothesis", "ObjectHypothesisWithPose",
                "Detection2D", "Detection2DArray", "VisionClass", "LabelInfo")
 
@@ -95,8 +98,11 @@ class BagOptions:
     def __post_init__(self) -> None:
         if self.storage not in ("mcap", "sqlite3"):
             raise ValueError(f"BagOptions.storage must be mcap or sqlite3, got {self.storage!r}")
-        if self.start_time < 0:
-            raise ValueError(f"BagOptions.start_time must be >= 0, got {self.start_time}")
+        if not (math.isfinite(self.start_time) and 0 <= self.start_time <= MAX_STAMP_SECONDS):
+            raise ValueError(f"BagOptions.start_time must lie in [0, {MAX_STAMP_SECONDS}] seconds (a 32-bit "
+                             f"stamp), got {self.start_time}")
+        if self.max_frames is not None and self.max_frames < 1:
+            raise ValueError(f"BagOptions.max_frames must be >= 1, got {self.max_frames}")
 
 
 def frame_stamp_ns(frame_index: int, frame_rate: float, start_time: float) -> int:
@@ -142,11 +148,14 @@ def mot2bag(sequence_dir: os.PathLike | str, out_path: os.PathLike | str, option
         raise BagError(f"{out_path} exists already; not overwriting")
     info = sequence.info
     include_images = options.include_images and sequence.has_images
-    last = sequence.available_frames() if include_images else info.length
-    if options.max_frames is not None:
-        last = min(last, options.max_frames)
-    if last < 1:
-        raise MotFormatError(sequence.root, "no frames to write")
+    last = info.length if options.max_frames is None else min(info.length, options.max_frames)
+    if include_images:
+        sequence.check_frames(last)  # a missing frame is an error, never a bag cut short at it
+    last_stamp = frame_stamp_ns(last, info.frame_rate, options.start_time) / 1e9
+    if last_stamp > MAX_STAMP_SECONDS:
+        raise BagError(f"{out_path}: frame {last} would be stamped {last_stamp:.0f} s, beyond the 32-bit "
+                       f"seconds of builtin_interfaces/Time ({MAX_STAMP_SECONDS}); lower --start-time "
+                       f"({options.start_time:g}) or check frameRate ({info.frame_rate:g}) in seqinfo.ini")
     detections = sequence.detections() if sequence.det_path.is_file() else None
     ground_truth = sequence.ground_truth() if sequence.gt_path.is_file() else None
     store = typestore()

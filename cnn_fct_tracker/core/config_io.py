@@ -9,6 +9,8 @@ both the command line and the nodes.
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import math
 import os
 import typing
 from pathlib import Path
@@ -64,40 +66,90 @@ def flat_field_docs(config_type: type, prefix: str = "") -> dict[str, str]:
     return docs
 
 
-def build(config_type: type, values: dict[str, Any], prefix: str = "") -> Any:
-    """Instantiate ``config_type`` from a flat dict; unknown keys raise ``ValueError`` naming them."""
+def unknown_keys_message(owner: str, unknown: list[str], known: list[str]) -> str:
+    """Return ``owner: unknown parameter(s) [...]`` with the close matches of each (difflib)."""
+    hints = []
+    for key in unknown:
+        close = difflib.get_close_matches(key, known, n=3, cutoff=0.6)
+        hints.append(f"{key!r} (did you mean {', '.join(close)}?)" if close else repr(key))
+    return f"{owner}: unknown parameter(s) {', '.join(hints)}"
+
+
+def coerce(owner: str, key: str, field_type: Any, value: Any, default: Any = None) -> Any:
+    """Convert ``value`` (YAML, a ``--set`` string or a ROS parameter) to ``field_type``, or say why not.
+
+    A list, null, a boolean where a number belongs, a non-integer where an integer belongs, NaN, and an
+    infinity (where the default is finite: ``1e400`` in YAML is one) are refused with a ``ValueError`` naming
+    ``owner.key``.
+    """
+    where = f"{owner}.{key}"
+    origin = typing.get_origin(field_type)
+    if origin is tuple or field_type is tuple:
+        if isinstance(value, str):
+            return tuple(v for v in value.split(",") if v)
+        if isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value):
+            return tuple(value)
+        raise ValueError(f"{where}: expected a list of strings, got {value!r}")
+    if field_type is bool:
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, int) and value in (0, 1):
+            return bool(value)
+        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0"):
+            return value.lower() in ("true", "1")
+        raise ValueError(f"{where}: {value!r} is not a boolean")
+    if field_type is str:
+        if isinstance(value, str):
+            return value
+        raise ValueError(f"{where}: expected a string, got {value!r}")
+    if field_type in (int, float):
+        number = value
+        if isinstance(value, str):
+            try:
+                number = float(value) if field_type is float else int(value.strip())
+            except ValueError:
+                try:
+                    number = float(value)  # "1e3" for an integer: judged below
+                except ValueError:
+                    raise ValueError(f"{where}: {value!r} is not a number") from None
+        if isinstance(number, bool) or not isinstance(number, (int, float)):
+            raise ValueError(f"{where}: expected a number, got {value!r}")
+        if math.isnan(number):
+            raise ValueError(f"{where}: NaN is not a valid value")
+        if math.isinf(number) and not (isinstance(default, float) and math.isinf(default)):
+            raise ValueError(f"{where}: {value!r} is not a finite number")
+        if field_type is int:
+            if isinstance(number, float) and not number.is_integer():
+                raise ValueError(f"{where}: {value!r} is not an integer")
+            return int(number)
+        return float(number)
+    return value
+
+
+def build(config_type: type, values: dict[str, Any], prefix: str = "", owner: str | None = None) -> Any:
+    """Instantiate ``config_type`` from a flat dict.
+
+    Values are converted with :func:`coerce`; unknown keys (top-level or nested, ``fct.num_featurs``)
+    raise ``ValueError`` naming them and their close matches. Errors name the dotted key under ``owner``
+    (default: the top-level class), e.g. ``TrackerConfig.fct.num_features``.
+    """
+    owner = owner or config_type.__name__
+    if not prefix:
+        known = list(flatten(config_type()))
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise ValueError(unknown_keys_message(config_type.__name__, unknown, known))
     hints = typing.get_type_hints(config_type)
     kwargs: dict[str, Any] = {}
-    consumed = set()
     for item in dataclasses.fields(config_type):
         key = prefix + item.name
         field_type = hints[item.name]
         if dataclasses.is_dataclass(field_type):
             nested = {k: v for k, v in values.items() if k.startswith(key + ".")}
-            consumed.update(nested)
-            kwargs[item.name] = build(field_type, nested, key + ".")
+            kwargs[item.name] = build(field_type, nested, key + ".", owner)
         elif key in values:
-            consumed.add(key)
-            value = values[key]
-            origin = typing.get_origin(field_type)
-            if origin is tuple or field_type is tuple:
-                value = tuple(value) if not isinstance(value, str) else tuple(
-                    v for v in value.split(",") if v)
-            elif field_type is float and isinstance(value, int) and not isinstance(value, bool):
-                value = float(value)
-            elif field_type is float and isinstance(value, str):
-                value = float(value)
-            elif field_type is int and isinstance(value, str):
-                value = int(value)
-            elif field_type is bool and isinstance(value, str):
-                if value.lower() not in ("true", "false", "1", "0"):
-                    raise ValueError(f"{config_type.__name__}.{item.name}: {value!r} is not a boolean")
-                value = value.lower() in ("true", "1")
-            kwargs[item.name] = value
-    if not prefix:
-        unknown = sorted(set(values) - consumed)
-        if unknown:
-            raise ValueError(f"{config_type.__name__}: unknown parameter(s) {unknown}")
+            default = item.default if item.default is not dataclasses.MISSING else None
+            kwargs[item.name] = coerce(owner, key, field_type, values[key], default)
     return config_type(**kwargs)
 
 

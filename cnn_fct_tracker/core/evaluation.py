@@ -1,8 +1,13 @@
 # SPDX-License-Identifier: Apache-2.0
 """MOTChallenge evaluation through TrackEval (HOTA, CLEAR, Identity), the official implementation.
 
-TrackEval wants a fixed folder layout; :func:`evaluate` builds it from links in a temporary
-folder, so any sequence folder and any result file can be scored. MOTChallenge preprocessing
+TrackEval wants a fixed folder layout; :func:`evaluate` builds it in a temporary folder, so any
+sequence folder and any result file can be scored. Every file is first read with the package's
+strict parser (:mod:`.mot`: numbers only, frames in 1..seqLength, integer IDs unique within a
+frame), so a malformed file is an error naming its file and line, never a TrackEval traceback.
+TrackEval gets clean copies: IDs renumbered densely (it allocates arrays by the largest ID; the
+metrics do not depend on the numbering), every result with 10 columns, and folders named by
+position, not by the seqinfo ``name``. MOTChallenge preprocessing
 applies to 9-column (MOT16/17) ground truth: only pedestrians with consider=1 count, and
 predictions matched to distractor classes are removed. MOT15 ground truth (10 columns) has
 no classes; there only zero-marked rows are ignored, as in TrackEval's MOT15 benchmark.
@@ -21,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .mot import MotFormatError, MotSequence, atomic_write_text
+from .mot import MotFormatError, MotSequence, _check_ids, _parse_table, atomic_write_text
 
 LOGGER = logging.getLogger(__name__)
 
@@ -59,12 +64,27 @@ class EvaluationResult:
         return "\n".join(lines) + "\n"
 
 
-def _benchmark_of(gt_file: Path) -> str:
-    with open(gt_file, encoding="utf-8") as handle:
-        for line in handle:
-            if line.strip():
-                return "MOT15" if len(line.split(",")) == 10 else "MOT17"
-    return "MOT17"
+def _clean_copy(source: Path, destination: Path, columns: tuple[int, ...], max_frame: int) -> int:
+    """Parse ``source`` strictly and write it for TrackEval with dense IDs; return its column count."""
+    table, line_numbers = _parse_table(source, columns, max_frame)
+    _check_ids(source, table, line_numbers)
+    width = table.shape[1] if len(table) else columns[0]
+    if len(table):
+        table = table.copy()
+        table[:, 1] = np.unique(table[:, 1], return_inverse=True)[1] + 1
+        if columns[0] == 6 and width < 10:  # results of 6, 7 or 9 columns: score 1, 3D columns -1
+            padded = np.full((len(table), 10), -1.0)
+            padded[:, 6] = 1.0
+            padded[:, :width] = table
+            table, width = padded, 10
+
+    def cell(value: float) -> str:
+        # Integers as integers (TrackEval casts ID and class columns with int()), other values exactly.
+        return str(int(value)) if value.is_integer() else repr(value)
+
+    text = "".join(",".join(cell(v) for v in row) + "\n" for row in table.tolist())
+    destination.write_text(text, encoding="utf-8")
+    return width
 
 
 def evaluate(sequence_dirs: list[os.PathLike | str], result_files: list[os.PathLike | str]) -> EvaluationResult:
@@ -83,32 +103,36 @@ def evaluate(sequence_dirs: list[os.PathLike | str], result_files: list[os.PathL
     import trackeval  # imported here: heavy, and only evaluation needs it
 
     sequences = [MotSequence(d) for d in sequence_dirs]
-    benchmarks = {_benchmark_of(s.gt_path) for s in sequences if s.gt_path.is_file()}
     for seq in sequences:
         if not seq.gt_path.is_file():
             raise MotFormatError(seq.gt_path, "ground truth not found")
-    if len(benchmarks) > 1:
-        raise ValueError("evaluate: cannot combine MOT15 (10-column) and MOT17 (9-column) ground truth in one call")
     names = [s.name for s in sequences]
     if len(set(names)) != len(names):
         raise ValueError(f"evaluate: sequence names must be unique, got {names}")
+    # TrackEval's folders are named by position: a seqinfo name is never used as a path.
+    keys = [f"seq{k:04d}" for k in range(len(sequences))]
 
     with tempfile.TemporaryDirectory(prefix="cnn_fct_eval_") as work:
         work_path = Path(work)
         gt_root = work_path / "gt"
         tracker_root = work_path / "trackers" / "cnn_fct" / "data"
         tracker_root.mkdir(parents=True)
-        for seq, result in zip(sequences, result_files):
+        benchmarks = set()
+        for key, seq, result in zip(keys, sequences, result_files):
             result = Path(result)
             if not result.is_file():
                 raise MotFormatError(result, "result file not found")
-            (gt_root / seq.name / "gt").mkdir(parents=True)
-            os.symlink(seq.gt_path.resolve(), gt_root / seq.name / "gt" / "gt.txt")
-            os.symlink(result.resolve(), tracker_root / f"{seq.name}.txt")
+            (gt_root / key / "gt").mkdir(parents=True)
+            gt_columns = _clean_copy(seq.gt_path, gt_root / key / "gt" / "gt.txt", (9, 10), seq.info.length)
+            benchmarks.add("MOT15" if gt_columns == 10 else "MOT17")
+            _clean_copy(result, tracker_root / f"{key}.txt", (6, 7, 9, 10), seq.info.length)
+        if len(benchmarks) > 1:
+            raise ValueError("evaluate: cannot combine MOT15 (10-column) and MOT17 (9-column) ground truth in "
+                             "one call")
         dataset_config = {
             "GT_FOLDER": str(gt_root), "TRACKERS_FOLDER": str(work_path / "trackers"),
             "TRACKERS_TO_EVAL": ["cnn_fct"], "BENCHMARK": benchmarks.pop(), "SKIP_SPLIT_FOL": True,
-            "SEQ_INFO": {s.name: s.info.length for s in sequences}, "PRINT_CONFIG": False,
+            "SEQ_INFO": {key: s.info.length for key, s in zip(keys, sequences)}, "PRINT_CONFIG": False,
             "OUTPUT_FOLDER": str(work_path / "out"),
         }
         eval_config = trackeval.Evaluator.get_default_eval_config()
@@ -128,14 +152,14 @@ def evaluate(sequence_dirs: list[os.PathLike | str], result_files: list[os.PathL
 
     per_sequence = raw["MotChallenge2DBox"]["cnn_fct"]
     metrics: dict[str, dict[str, float]] = {}
-    keys = names + ([COMBINED] if len(names) > 1 else [])
-    for key in keys:
-        source = per_sequence["COMBINED_SEQ" if key == COMBINED else key]["pedestrian"]
+    rows = list(zip(names, keys)) + ([(COMBINED, "COMBINED_SEQ")] if len(names) > 1 else [])
+    for name_of_row, key in rows:
+        source = per_sequence[key]["pedestrian"]
         row = {}
         for name, family, field in METRICS:
             value = source[family][field]
             row[name] = float(np.mean(value)) if np.ndim(value) else float(value)
-        metrics[key] = row
+        metrics[name_of_row] = row
     return EvaluationResult(metrics)
 
 

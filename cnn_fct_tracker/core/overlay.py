@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import colorsys
 import os
+import tempfile
 from collections import defaultdict, deque
 from pathlib import Path
 from typing import Iterable
@@ -12,7 +13,7 @@ from typing import Iterable
 import cv2
 import numpy as np
 
-from .mot import MotFormatError
+from .mot import MotFormatError, file_mode_for
 
 
 def id_color(track_id: int) -> tuple[int, int, int]:
@@ -72,27 +73,45 @@ def write_overlay_video(path: os.PathLike | str, frames: Iterable[tuple[int, np.
     frames : iterable of ``(frame_index, bgr_image)``
     tracks_by_frame : dict frame_index -> ``(track_ids (K,), boxes_tlwh (K, 4))``
     frame_rate : float
+
+    The video is written to a unique temporary file in the destination folder (``mkstemp``: never a fixed
+    name that a planted symlink could redirect) and renamed over ``path`` at the end; the temporary file is
+    removed on every other exit (an error, a frame of another size, KeyboardInterrupt, SystemExit). An
+    existing ``path`` keeps its mode.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.stem}.partial{path.suffix}")
+    mode = file_mode_for(path)
+    handle, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".partial{path.suffix}", dir=path.parent)
+    os.close(handle)
+    temporary = Path(name)
     painter = TrackPainter()
     writer = None
+    size = None
     empty = (np.zeros(0, np.int64), np.zeros((0, 4)))
     try:
-        for frame_index, image in frames:
-            if writer is None:
-                height, width = image.shape[:2]
-                writer = cv2.VideoWriter(str(temporary), cv2.VideoWriter_fourcc(*"mp4v"), float(frame_rate),
-                                         (width, height))
-                if not writer.isOpened():
-                    raise MotFormatError(path, "cannot open an MPEG-4 video writer")
-            ids, boxes = tracks_by_frame.get(frame_index, empty)
-            writer.write(painter.draw(image, ids, boxes, caption=f"frame {frame_index}"))
-    finally:
-        if writer is not None:
-            writer.release()
-    if writer is None:
-        raise MotFormatError(path, "no frames to write")
-    os.replace(temporary, path)
+        try:
+            for frame_index, image in frames:
+                if writer is None:
+                    size = image.shape[:2]
+                    writer = cv2.VideoWriter(str(temporary), cv2.VideoWriter_fourcc(*"mp4v"), float(frame_rate),
+                                             (size[1], size[0]))
+                    if not writer.isOpened():
+                        raise MotFormatError(path, "cannot open an MPEG-4 video writer")
+                elif image.shape[:2] != size:
+                    # VideoWriter drops such a frame without a word; the video would be silently short.
+                    raise MotFormatError(path, f"frame {frame_index} is {image.shape[1]}x{image.shape[0]}, the "
+                                               f"first frame {size[1]}x{size[0]}")
+                ids, boxes = tracks_by_frame.get(frame_index, empty)
+                writer.write(painter.draw(image, ids, boxes, caption=f"frame {frame_index}"))
+        finally:
+            if writer is not None:
+                writer.release()
+        if writer is None:
+            raise MotFormatError(path, "no frames to write")
+        os.chmod(temporary, mode)
+        os.replace(temporary, path)
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
     return path

@@ -80,7 +80,8 @@ def track_sequence(sequence: MotSequence, config: TrackerConfig | None = None,
     tracker_ms, detector_ms = [], []
     if needs_images and not sequence.has_images:
         raise MotFormatError(sequence.root, "images needed (image detector or appearance components); none found")
-    last = min(last, sequence.available_frames()) if needs_images else last
+    # Every frame up to ``last`` must be there: a missing one is an error naming it, never a shorter run.
+    last = sequence.check_frames(last) if needs_images else last
     source = sequence.frames(1, last) if needs_images else ((index, None) for index in range(1, last + 1))
     # The same routing as detection_node (proposals for regions/cnn_svm, a grid where there are none).
     frame_detector = None

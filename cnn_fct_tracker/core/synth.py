@@ -10,6 +10,9 @@ legs) walk over a textured background. Switchable scenarios reproduce the paper'
 ``illumination``      global brightness drifts and flashes
 ``shake``             camera shake: the whole frame (and the ground truth) jitters
 ``scale_rotation``    a person walks towards the camera, growing, while leaning (rotating)
+``moving_camera``     opt-in (not in the defaults): the camera is a walking robot's, a moving window over
+                      a wider world that pans fast, zooms and bounces with its steps; ground truth and
+                      detections are in the moving camera's pixels
 
 Ground truth is exact (boxes of the full sprite, visibility from the rendered depth order); the
 detections (``det/det.txt``) are derived from it with configurable noise, misses and false
@@ -21,15 +24,24 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import asdict, dataclass, field
+import shutil
+import tempfile
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from .mot import SequenceInfo, atomic_write_text, write_seqinfo
+from .mot import _NAME, SequenceInfo, atomic_write_text, write_seqinfo
 
 SCENARIOS = ("person_occlusion", "occluder", "appear_disappear", "illumination", "shake", "scale_rotation")
+#: Upper bounds of the size parameters: a scene stays something a laptop renders in minutes.
+MAX_FRAMES = 100_000
+MAX_SIDE = 4096
+MAX_WALKERS = 500
+MAX_FALSE_POSITIVES = 100.0
+#: Scenarios only generated when named (the default scenes, and their bytes, do not include them).
+OPT_IN_SCENARIOS = ("moving_camera",)
 
 
 @dataclass(frozen=True)
@@ -47,7 +59,7 @@ class SynthConfig:
     num_walkers : int
         People walking across the scene besides the scenario actors.
     scenarios : tuple of str
-        Any of :data:`SCENARIOS`.
+        Any of :data:`SCENARIOS` (the default: all of them) and :data:`OPT_IN_SCENARIOS`.
     det_position_noise : float
         Standard deviation of detection box jitter, as a fraction of box height.
     det_miss_rate : float
@@ -75,9 +87,22 @@ class SynthConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scenarios", tuple(self.scenarios))
-        unknown = [s for s in self.scenarios if s not in SCENARIOS]
+        if not isinstance(self.name, str) or not _NAME.match(self.name):
+            raise ValueError(f"SynthConfig.name must be a plain folder name (letters, digits, '._+-'), "
+                             f"got {self.name!r}")
+        for name, bound in (("num_frames", MAX_FRAMES), ("width", MAX_SIDE), ("height", MAX_SIDE),
+                            ("num_walkers", MAX_WALKERS)):
+            if getattr(self, name) > bound:
+                raise ValueError(f"SynthConfig.{name} must be <= {bound}, got {getattr(self, name)}")
+        if not self.det_false_positives <= MAX_FALSE_POSITIVES:
+            raise ValueError(f"SynthConfig.det_false_positives must be <= {MAX_FALSE_POSITIVES}, "
+                             f"got {self.det_false_positives}")
+        if not 0 <= self.seed < 2 ** 63:
+            raise ValueError(f"SynthConfig.seed must lie in [0, 2**63), got {self.seed}")
+        unknown = [s for s in self.scenarios if s not in SCENARIOS + OPT_IN_SCENARIOS]
         if unknown:
-            raise ValueError(f"SynthConfig.scenarios: unknown {unknown}; choose from {list(SCENARIOS)}")
+            raise ValueError(f"SynthConfig.scenarios: unknown {unknown}; "
+                             f"choose from {list(SCENARIOS + OPT_IN_SCENARIOS)}")
         for name in ("num_frames", "width", "height"):
             if getattr(self, name) < 1:
                 raise ValueError(f"SynthConfig.{name} must be >= 1, got {getattr(self, name)}")
@@ -85,8 +110,8 @@ class SynthConfig:
             raise ValueError(f"SynthConfig: frame {self.width}x{self.height} too small (min 160x120)")
         if self.num_walkers < 0:
             raise ValueError(f"SynthConfig.num_walkers must be >= 0, got {self.num_walkers}")
-        if not self.frame_rate > 0:
-            raise ValueError(f"SynthConfig.frame_rate must be > 0, got {self.frame_rate}")
+        if not 0.01 <= self.frame_rate <= 1000:
+            raise ValueError(f"SynthConfig.frame_rate must lie in [0.01, 1000], got {self.frame_rate}")
         for name in ("det_miss_rate", "det_min_visibility"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"SynthConfig.{name} must lie in [0, 1], got {getattr(self, name)}")
@@ -270,18 +295,163 @@ def _composite(frame: np.ndarray, owner: np.ndarray, patch: np.ndarray, mask: np
     owner[y0:y1, x0:x1][local] = owner_id
 
 
+#: The moving camera's world, in frame widths and heights.
+WORLD_SIZE = (2.5, 1.25)
+
+
+def _world(config: SynthConfig) -> SynthConfig:
+    """Return the scene the camera films: ``config`` itself for a still camera, a wider one for ``moving_camera``."""
+    if "moving_camera" not in config.scenarios:
+        return config
+    return replace(config, width=int(round(WORLD_SIZE[0] * config.width)),
+                   height=int(round(WORLD_SIZE[1] * config.height)), num_walkers=0)
+
+
+def _world_walkers(config: SynthConfig, world: SynthConfig, first_id: int) -> list[_Actor]:
+    """Place ``config.num_walkers`` people somewhere in the wider world at the first frame, walking either way."""
+    rng = np.random.default_rng([config.seed, 5])
+    actors = []
+    for k in range(config.num_walkers):
+        height = 0.3 * world.height * rng.uniform(0.75, 1.25)
+        direction = 1 if rng.random() < 0.5 else -1
+        actors.append(_new_actor(rng, first_id + k, first_frame=1, last_frame=config.num_frames,
+                                 foot_x0=rng.uniform(0.05, 0.95) * world.width,
+                                 foot_y0=rng.uniform(0.6, 0.95) * world.height,
+                                 velocity_x=direction * rng.uniform(0.8, 2.5), velocity_y=rng.uniform(-0.2, 0.2),
+                                 height0=height))
+    return actors
+
+
+def _textured(background: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Add facades, windows and paving to a world background: corners everywhere, as in a street."""
+    image = background.copy()
+    h, w = image.shape[:2]
+    for _ in range(int(w * h / 4000)):
+        x0, y0 = int(rng.integers(0, w)), int(rng.integers(0, h))
+        side = int(rng.integers(6, 40))
+        x1, y1 = x0 + side, y0 + int(side * rng.uniform(0.4, 2.5))
+        color = tuple(int(c) for c in rng.integers(20, 236, size=3))
+        cv2.rectangle(image, (x0, y0), (x1, y1), color, thickness=-1 if rng.random() < 0.7 else 2)
+    return image
+
+
+def _camera_path(config: SynthConfig, world: SynthConfig) -> list[np.ndarray]:
+    """Per frame, the (2, 3) world-to-image affine of a walking robot's camera.
+
+    The robot looks around: it holds its view, then turns fast to another part of the world
+    (an eased pan of 15-30 world pixels per frame at its peak); it zooms slowly in and out; each
+    step bounces the view up and down and rolls it by up to a degree. The view never leaves the world.
+    """
+    rng = np.random.default_rng([config.seed, 3])
+    n, w, h, ww, wh = config.num_frames, config.width, config.height, world.width, world.height
+    t = np.arange(n, dtype=np.float64)
+    zoom_base = h / (0.9 * wh)
+    zoom = zoom_base * (1.08 + 0.08 * np.sin(2 * math.pi * t / 100.0 + rng.uniform(0, 2 * math.pi)))
+    step = 12.0  # frames per step
+    roll = np.deg2rad(1.0) * np.sin(math.pi * t / step)
+    margin = 0.5 * h / zoom * np.sin(np.abs(roll)) + 0.5 * w / zoom * np.sin(np.abs(roll)) + 2.0
+    half_w, half_h = 0.5 * w / zoom + margin, 0.5 * h / zoom + margin
+    low, high = float(half_w.max()), float(ww - half_w.max())
+    x = float(rng.uniform(low, high))
+    pan: list[float] = []
+    while len(pan) < n:
+        pan += [x] * int(rng.integers(8, 25))
+        side = high if x - low < high - x else low
+        target = x + float(rng.uniform(0.5, 1.0)) * (side - x)
+        duration = max(4, int(math.ceil(0.5 * math.pi * abs(target - x) / rng.uniform(15.0, 30.0))))
+        pan += [x + (target - x) * 0.5 * (1 - math.cos(math.pi * k / duration)) for k in range(1, duration + 1)]
+        x = target
+    centre_x = np.clip(np.array(pan[:n]), half_w, ww - half_w)
+    centre_y = np.clip(0.5 * wh + 8.0 * (np.abs(np.sin(math.pi * t / step)) - 0.5), half_h, wh - half_h)
+    cameras = []
+    for k in range(n):
+        c, s = math.cos(roll[k]), math.sin(roll[k])
+        linear = zoom[k] * np.array([[c, -s], [s, c]])
+        offset = np.array([(w - 1) / 2.0, (h - 1) / 2.0]) - linear @ np.array([centre_x[k], centre_y[k]])
+        cameras.append(np.hstack([linear, offset[:, None]]))
+    return cameras
+
+
+def _filmed_box(xs: np.ndarray, ys: np.ndarray, camera: np.ndarray) -> tuple[tuple[int, int, int, int], float]:
+    """Return the image box (tlwh, whole pixels) of world pixels ``xs, ys`` through ``camera``, and their image area."""
+    scale = math.sqrt(abs(np.linalg.det(camera[:, :2])))
+    u = camera[0, 0] * xs + camera[0, 1] * ys + camera[0, 2]
+    v = camera[1, 0] * xs + camera[1, 1] * ys + camera[1, 2]
+    grow = 0.5 * scale - 0.5  # a world pixel covers scale x scale image pixels around its image
+    left, top = int(round(u.min() - grow)), int(round(v.min() - grow))
+    right, bottom = int(round(u.max() + grow)), int(round(v.max() + grow))
+    return (left, top, right - left + 1, bottom - top + 1), float(len(xs)) * scale * scale
+
+
 def generate(config: SynthConfig, out_dir: os.PathLike | str) -> Path:
     """Write a synthetic sequence to ``out_dir/config.name`` and return that folder.
 
     Writes ``seqinfo.ini``, ``img1/NNNNNN.jpg``, ``gt/gt.txt`` (9 columns, class 1, consider 1,
     visibility), ``det/det.txt`` (7 columns) and ``synth.json`` (the configuration).
+
+    The sequence is written to a fresh folder beside ``out_dir/config.name`` and swapped in at the end, so an
+    earlier output is replaced whole (never old and new frames mixed) and an interrupted run leaves the old
+    one. A non-empty folder that is not an earlier synth output of the same name is refused (``ValueError``).
     """
+    root = Path(out_dir) / config.name
+    _check_replaceable(root, config.name)
+    root.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{config.name}.", suffix=".partial", dir=root.parent))
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(staging, 0o777 & ~umask)  # mkdtemp's folder is private; the sequence gets mkdir's mode
+        _render(config, staging)
+        _swap_in(staging, root, config.name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return root
+
+
+def _is_synth_output(root: Path, name: str) -> bool:
+    try:
+        return json.loads((root / "synth.json").read_text(encoding="utf-8")).get("name") == name
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def _check_replaceable(root: Path, name: str) -> None:
+    if root.is_symlink() or (root.exists() and not root.is_dir()):
+        raise ValueError(f"synth output {root}: exists and is not a folder")
+    if root.is_dir() and any(root.iterdir()) and not _is_synth_output(root, name):
+        raise ValueError(f"synth output {root}: folder is not empty and is not an earlier synth output of "
+                         f"{name!r} (no synth.json naming it); choose another folder")
+
+
+def _swap_in(staging: Path, root: Path, name: str) -> None:
+    _check_replaceable(root, name)  # again: the folder may have changed during the render
+    if root.exists():
+        trash = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=".old", dir=root.parent))
+        os.replace(root, trash / name)
+        try:
+            os.replace(staging, root)
+        except BaseException:
+            os.replace(trash / name, root)
+            raise
+        finally:
+            shutil.rmtree(trash, ignore_errors=True)
+    else:
+        os.replace(staging, root)
+
+
+def _render(config: SynthConfig, root: Path) -> None:
+    """Write the scene of ``config`` into the (empty) folder ``root``."""
     rng = np.random.default_rng(config.seed)
     det_rng = np.random.default_rng([config.seed, 1])
-    root = Path(out_dir) / config.name
     (root / "img1").mkdir(parents=True, exist_ok=True)
-    actors, scene = _plan_actors(config, rng)
-    background = _background(config, rng)
+    world = _world(config)  # the scene the camera films: the frame itself unless the camera moves
+    actors, scene = _plan_actors(world, rng)
+    background = _background(world, rng)
+    cameras = None
+    if world is not config:
+        actors += _world_walkers(config, world, len(actors) + 1)
+        background = _textured(background, np.random.default_rng([config.seed, 4]))
+        cameras = _camera_path(config, world)
     w, h = config.width, config.height
     gt_lines: list[str] = []
     det_lines: list[str] = []
@@ -289,7 +459,7 @@ def generate(config: SynthConfig, out_dir: os.PathLike | str) -> Path:
 
     for frame_index in range(1, config.num_frames + 1):
         frame = background.copy()
-        owner = np.zeros((h, w), np.int32)
+        owner = np.zeros(background.shape[:2], np.int32)
         placed = []
         visible_actors = [a for a in actors if a.first_frame <= frame_index <= a.last_frame]
         poses = {a.track_id: a.pose(frame_index) for a in visible_actors}
@@ -302,8 +472,11 @@ def generate(config: SynthConfig, out_dir: os.PathLike | str) -> Path:
             if len(xs) == 0:
                 continue
             box = (origin_x + xs.min(), origin_y + ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1)
+            area = int(len(xs))
+            if cameras is not None:
+                box, area = _filmed_box(xs + origin_x, ys + origin_y, cameras[frame_index - 1])
             _composite(frame, owner, patch, mask, origin_x, origin_y, actor.track_id)
-            placed.append((actor, box, int(len(xs))))
+            placed.append((actor, box, area))
         if "post" in scene:
             x, y, pw, ph = scene["post"]
             cv2.rectangle(frame, (x, y), (x + pw - 1, y + ph - 1), (70, 80, 90), -1)
@@ -314,6 +487,11 @@ def generate(config: SynthConfig, out_dir: os.PathLike | str) -> Path:
             if frame_index % 50 == 25:
                 gain *= 1.5  # a flash
             frame = cv2.convertScaleAbs(frame, alpha=gain, beta=0)
+        if cameras is not None:
+            frame = cv2.warpAffine(frame, cameras[frame_index - 1], (w, h), flags=cv2.INTER_LINEAR,
+                                   borderMode=cv2.BORDER_REFLECT)
+            owner = cv2.warpAffine(owner.astype(np.float32), cameras[frame_index - 1], (w, h),
+                                   flags=cv2.INTER_NEAREST, borderValue=0).astype(np.int32)
         shift_x = shift_y = 0
         if "shake" in config.scenarios:
             shift_x, shift_y = (int(v) for v in shake_rng.integers(-4, 5, size=2))
@@ -349,7 +527,6 @@ def generate(config: SynthConfig, out_dir: os.PathLike | str) -> Path:
     write_seqinfo(root / "seqinfo.ini", SequenceInfo(name=config.name, frame_rate=config.frame_rate,
                                                      length=config.num_frames, width=w, height=h))
     atomic_write_text(root / "synth.json", json.dumps(asdict(config), indent=2, sort_keys=True) + "\n")
-    return root
 
 
 def _detect(rng: np.random.Generator, config: SynthConfig, box: tuple[int, int, int, int],
