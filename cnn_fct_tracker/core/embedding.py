@@ -111,6 +111,10 @@ class EmbeddingConfig:
             raise ValueError(f"EmbeddingConfig.max_batch must be an integer >= 1, got {self.max_batch!r}")
         if not 0.0 <= self.clean_iou <= 1.0:
             raise ValueError(f"EmbeddingConfig.clean_iou must lie in [0, 1], got {self.clean_iou!r}")
+        for name, bound in (("threads", 256), ("refresh_interval", 1_000_000), ("max_crops_per_frame", 10_000),
+                            ("max_batch", 4096)):
+            if getattr(self, name) > bound:  # threads and batches are allocated up front; crops per frame
+                raise ValueError(f"EmbeddingConfig.{name} must be <= {bound}, got {getattr(self, name)!r}")
 
 
 class Embedder(Protocol):

@@ -18,6 +18,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+#: Upper bounds of the size parameters (``num_features = 1e8`` would allocate and loop for hours).
+MAX_FEATURES = 4096
+MAX_SEARCH_CANDIDATES = 100_000
+
 
 @dataclass(frozen=True)
 class FctConfig:
@@ -73,6 +77,17 @@ class FctConfig:
                 raise ValueError(f"FctConfig.{name} must be > 0, got {getattr(self, name)}")
         if self.max_negatives < 1 or self.min_box_side < 1:
             raise ValueError("FctConfig.max_negatives and FctConfig.min_box_side must be >= 1")
+        # Upper bounds: every one of these sizes a per-track, per-frame array (features x samples or candidates).
+        for name, bound in (("num_features", MAX_FEATURES), ("max_rects", 64), ("max_negatives", 10_000),
+                            ("min_box_side", 10_000), ("positive_radius", 50.0), ("negative_outer_radius", 1000.0),
+                            ("coarse_radius", 1000.0), ("fine_radius", 1000.0)):
+            if not getattr(self, name) <= bound:
+                raise ValueError(f"FctConfig.{name} must be <= {bound}, got {getattr(self, name)}")
+        for radius, step in (("coarse_radius", "coarse_step"), ("fine_radius", "fine_step")):
+            side = 2 * getattr(self, radius) / getattr(self, step) + 1
+            if side * side > MAX_SEARCH_CANDIDATES:
+                raise ValueError(f"FctConfig.{step} = {getattr(self, step)} with {radius} = {getattr(self, radius)} "
+                                 f"makes ~{side * side:.0f} search candidates (at most {MAX_SEARCH_CANDIDATES})")
 
 
 def integral_image(image_bgr: np.ndarray) -> np.ndarray:

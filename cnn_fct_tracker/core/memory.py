@@ -49,6 +49,9 @@ class MemoryConfig:
     def __post_init__(self) -> None:
         if self.max_entries < 1 or self.max_age < 1:
             raise ValueError("MemoryConfig.max_entries and MemoryConfig.max_age must be >= 1")
+        for name, bound in (("max_entries", 100_000), ("max_age", 10_000_000)):
+            if getattr(self, name) > bound:  # every entry is compared with every new track
+                raise ValueError(f"MemoryConfig.{name} must be <= {bound}, got {getattr(self, name)}")
         if not 0.0 <= self.min_similarity <= 1.0:
             raise ValueError(f"MemoryConfig.min_similarity must lie in [0, 1], got {self.min_similarity}")
         if self.max_speed < 0 or self.position_margin < 0 or self.max_scale_change < 1:

@@ -50,6 +50,9 @@ class PsoConfig:
         if self.num_particles < 2 or self.iterations < 1:
             raise ValueError(f"PsoConfig: num_particles must be >= 2 and iterations >= 1, got "
                              f"{self.num_particles}, {self.iterations}")
+        for name, bound in (("num_particles", 10_000), ("iterations", 10_000)):
+            if getattr(self, name) > bound:  # each is a loop or an array dimension, per track and frame
+                raise ValueError(f"PsoConfig.{name} must be <= {bound}, got {getattr(self, name)}")
         for name in ("inertia", "cognitive", "social", "position_spread", "size_spread", "max_velocity"):
             value = getattr(self, name)
             if not np.isfinite(value) or value < 0:

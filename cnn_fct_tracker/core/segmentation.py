@@ -108,6 +108,10 @@ class SegmentationConfig:
         for name in ("blur_kernel", "open_kernel", "close_kernel", "min_area", "warmup_frames"):
             if getattr(self, name) < 0:
                 raise ValueError(f"SegmentationConfig.{name} must be >= 0, got {getattr(self, name)}")
+        for name, bound in (("blur_kernel", 255), ("open_kernel", 255), ("close_kernel", 255),
+                            ("min_area", 100_000_000), ("warmup_frames", 1_000_000)):
+            if getattr(self, name) > bound:  # kernels cost side^2 per pixel
+                raise ValueError(f"SegmentationConfig.{name} must be <= {bound}, got {getattr(self, name)}")
         if self.blur_kernel > 1 and self.blur_kernel % 2 == 0:
             raise ValueError(f"SegmentationConfig.blur_kernel must be odd, got {self.blur_kernel}")
         if not 0.0 < self.max_area_fraction <= 1.0:
