@@ -40,18 +40,18 @@ def _stage_config(args: argparse.Namespace, config_type: type, node_name: str, o
     return config_io.build(config_type, values)
 
 
-COMPONENTS = ("kalman", "fct", "cnn", "pso", "memory")
+COMPONENTS = ("kalman", "fct", "cnn", "pso", "memory", "cmc")
 
 
 def components_overrides(components: str | None) -> list[str]:
-    """``kalman,fct,cnn,pso,memory`` as tracker parameter overrides (kalman is always on)."""
+    """``kalman,fct,cnn,pso,memory,cmc`` as tracker parameter overrides (kalman is always on)."""
     if components is None:
         return []
     chosen = {c.strip() for c in components.split(",") if c.strip()}
     unknown = chosen - set(COMPONENTS)
     if unknown:
         raise ValueError(f"--components: unknown {sorted(unknown)}; choose from {','.join(COMPONENTS)}")
-    return [f"use_{name}={name in chosen}" for name in ("fct", "cnn", "pso", "memory")]
+    return [f"use_{name}={name in chosen}" for name in ("fct", "cnn", "pso", "memory", "cmc")]
 
 
 def _tracker_config(args: argparse.Namespace) -> TrackerConfig:
@@ -71,7 +71,7 @@ def _add_tracker_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", action="append", metavar="NAME=VALUE",
                         help="override one tracker parameter, e.g. --set max_age=60 (repeatable)")
     parser.add_argument("--components", default=None,
-                        help="comma list of kalman,fct,cnn,pso,memory (default: as configured; kalman only)")
+                        help="comma list of kalman,fct,cnn,pso,memory,cmc (default: as configured; kalman only)")
     parser.add_argument("--reid-model", default=None,
                         help="appearance model for the cnn component: a re-ID .onnx (e.g. OSNet) or a "
                              "train-detector .npz with --set embedding.backend=cnn_svm")

@@ -40,6 +40,7 @@ tracker_node:
     use_pso: false
     use_memory: false
     use_cnn: false
+    use_cmc: false
     appearance_weight: 0.0
     max_coast_frames: 5
     min_recovery_score: 0.1
@@ -90,3 +91,15 @@ tracker_node:
       max_crops_per_frame: 6
       max_batch: 32
       clean_iou: 0.3
+    cmc:
+      downscale: 4.0
+      max_corners: 300
+      quality_level: 0.01
+      min_distance: 3.0
+      flow_window: 15
+      flow_levels: 3
+      ransac_threshold: 2.0
+      min_inliers: 12
+      max_scale_change: 0.3
+      mask_detections: true
+      border: 0.02

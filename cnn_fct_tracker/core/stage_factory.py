@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from .camera_motion_stage import CameraMotionStage
 from .embedding import Embedder, create_embedder
 from .embedding_stage import EmbeddingStage
 from .fct_stage import FctStage, GridSearch, PsoSearch
@@ -19,7 +20,10 @@ from .tracker_config import TrackerConfig
 
 def build_stages(config: TrackerConfig, embedder: Embedder | None, stats: dict[str, int],
                  previous: Sequence[Stage] = ()) -> list[Stage]:
-    """Build the stages ``config`` switches on, in the order their hooks run (FCT, CNN, memory).
+    """Build the stages ``config`` switches on, in the order their hooks run (camera motion, FCT, CNN, memory).
+
+    Camera-motion compensation comes first: the other stages' ``prepare`` see the tracks moved
+    into the current frame.
 
     Parameters
     ----------
@@ -29,9 +33,16 @@ def build_stages(config: TrackerConfig, embedder: Embedder | None, stats: dict[s
     stats : dict
         Counters the stages add to (``recovered``, ``recalled``).
     previous : sequence of Stage
-        The stages of the configuration being replaced: the identity memory carries on.
+        The stages of the configuration being replaced: the identity memory carries on, and so
+        does the camera-motion estimator (its previous frame) while its settings stand.
     """
     stages: list[Stage] = []
+    if config.use_cmc:
+        stage = CameraMotionStage(config.cmc, stats)
+        kept = next((s.estimator for s in previous if isinstance(s, CameraMotionStage)), None)
+        if kept is not None and kept.config == config.cmc:
+            stage.estimator = kept
+        stages.append(stage)
     if config.use_fct:
         search = PsoSearch(config.pso, config.seed) if config.use_pso else GridSearch()
         stages.append(FctStage(config.fct, search, config.seed, config.appearance_weight, config.max_coast_frames,

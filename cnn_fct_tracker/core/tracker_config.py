@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .camera_motion import CameraMotionConfig
 from .embedding import EmbeddingConfig
 from .fct import FctConfig
 from .kalman import KalmanConfig
@@ -58,6 +59,10 @@ class TrackerConfig:
         CNN appearance on crop pairs: the cosine distance between a track's feature and each
         confident detection's enters the first matching stage and the identity memory
         (needs images and ``embedding.model_path``).
+    use_cmc : bool
+        Camera-motion compensation: the frame-to-frame camera motion, estimated from the images
+        (sparse corners, optical flow, a RANSAC affine), moves every track's Kalman state before
+        association, for moving cameras such as a robot's (needs images).
     appearance_weight : float
         Weight of the FCT appearance cost against the IoU cost in the first stage, in [0, 1].
         Off by default: the ablation in docs/benchmark_report.md found it did not help.
@@ -77,6 +82,8 @@ class TrackerConfig:
         Identity memory parameters.
     embedding : EmbeddingConfig
         CNN appearance parameters.
+    cmc : CameraMotionConfig
+        Camera-motion estimate parameters.
     """
 
     high_score_threshold: float = 0.6
@@ -95,6 +102,7 @@ class TrackerConfig:
     use_pso: bool = False
     use_memory: bool = False
     use_cnn: bool = False
+    use_cmc: bool = False
     appearance_weight: float = 0.0
     max_coast_frames: int = 5
     min_recovery_score: float = 0.1
@@ -104,6 +112,7 @@ class TrackerConfig:
     pso: PsoConfig = field(default_factory=PsoConfig)
     memory: MemoryConfig = field(default_factory=MemoryConfig)
     embedding: EmbeddingConfig = field(default_factory=EmbeddingConfig)
+    cmc: CameraMotionConfig = field(default_factory=CameraMotionConfig)
 
     def __post_init__(self) -> None:
         for name in ("high_score_threshold", "low_score_threshold", "new_track_score_threshold"):
