@@ -179,7 +179,7 @@ def test_backward_jump_and_reset_service_reset_the_tracker(ros):
         publisher.publish(one)
     assert ros.spin_until(lambda: len(received) == 3)
     assert tracker.counters["backward_jumps"] == 1 and tracker.counters["resets"] == 1
-    assert received[2].detections[0].id == "1"  # numbering restarted
+    assert received[2].detections[0].id == "2"  # a new ID: the old one is never handed to someone else
     reset = client.create_client(Trigger, "/tracker_node/reset")
     assert ros.spin_until(reset.service_is_ready)
     future = reset.call_async(Trigger.Request())
@@ -321,7 +321,8 @@ def test_tracker_node_lifecycle_cycle_and_reset_while_unconfigured(ros):
     one.header = header(2)
     publisher.publish(one)
     assert ros.spin_until(lambda: len(received) == 2)
-    assert tracker.counters["tracks_out"] == 2 and received[1].detections[0].id == "1"
+    # IDs count on over cleanup and configure: one ID is one person for the node's whole life
+    assert tracker.counters["tracks_out"] == 2 and received[1].detections[0].id == "2"
 
 
 def test_unwritable_report_path_is_logged_once_and_the_node_keeps_running(ros, tmp_path, capfd):

@@ -9,7 +9,8 @@ For each detections message (with the size of the image it was paired with, if a
   resets, a gap is counted (the tracker coasts by the whole gap), a duplicate stamp repeats the last
   answer (no double prediction), a stale (out-of-order) stamp is answered with no tracks and never
   reaches the tracker;
-- a change of image resolution resets (a 0 x 0 image is a broken message, not a new resolution);
+- a change of image resolution resets, judged on images that decode only (a 0 x 0 image, or one whose header
+  disagrees with its data, is a broken message, not a new resolution);
 - detections are sanitised (:func:`~cnn_fct_tracker.core.detections.sanitize`, at most
   ``max_detections``) and what was dropped is counted;
 - whether the image must be decoded at all (the tracker uses pixels, or someone watches the debug image).
@@ -116,7 +117,7 @@ class FrameAdmission:
         self.stats.count("resets")
 
     def admit(self, stamp_ns: int, detections: Detections, image_size: tuple[int, int] | None = None,
-              needs_image: bool = False, wants_debug: bool = False) -> Admission:
+              needs_image: bool = False, wants_debug: bool = False, image_paired: bool | None = None) -> Admission:
         """Decide about one frame.
 
         Parameters
@@ -126,11 +127,14 @@ class FrameAdmission:
         detections : Detections
             As received (unreadable messages are passed as ``Detections.empty()``).
         image_size : (width, height), optional
-            From the paired image message's header fields; None when no image came with the detections.
+            Of the paired image, checked to decode (its header agrees with its data); None when no image came
+            with the detections or the one that came cannot be decoded (then the size stays as it was).
         needs_image : bool
             The tracker's configuration uses pixels (``Tracker.needs_image``).
         wants_debug : bool
             Someone subscribes to the debug image.
+        image_paired : bool, optional
+            An image came with the detections (decodable or not); by default, whether ``image_size`` is given.
         """
         resets: list[str] = []
         dt, event = self.clock.step(stamp_ns)
@@ -139,7 +143,7 @@ class FrameAdmission:
             resets.append(self._reset_and_restart("stamps jumped backwards (looping bag?)", stamp_ns))
         elif event is StampEvent.GAP:
             self.stats.count("gaps")
-        if self.expects_image and image_size is None:
+        if self.expects_image and not (image_size is not None if image_paired is None else image_paired):
             self.stats.count("unpaired_detections")
         size = self._usable_size(image_size)
         if size != self.image_size and self.image_size is not None and size is not None:

@@ -94,3 +94,35 @@ class FrameStats:
             values[f"{name}_median"] = round(float(np.median(data)), 3)
             values[f"{name}_p95"] = round(float(np.percentile(data, 95)), 3)
         return values
+
+
+class SequenceGaps:
+    """Messages lost between a publisher and a subscriber, from the publisher's sequence numbers.
+
+    A subscription whose history is full (a burst while the node was busy) drops the oldest messages
+    before the callback sees them; the sequence numbers of what does arrive then jump. The first
+    number seen is the baseline (a subscriber that joins late has lost nothing), and a number that
+    goes back is a new publisher (a restarted node), a new baseline too.
+
+    Example
+    -------
+    >>> gaps = SequenceGaps()
+    >>> [gaps.add(n) for n in (5, 6, 9, 1, 2)], gaps.lost
+    ([0, 0, 2, 0, 0], 2)
+    """
+
+    def __init__(self) -> None:
+        self.last: int | None = None
+        self.lost = 0
+
+    def add(self, sequence_number: int | None) -> int:
+        """Record one received message; returns how many were lost just before it (0 without a number)."""
+        if sequence_number is None or int(sequence_number) <= 0:
+            return 0  # the middleware gives none
+        number, last = int(sequence_number), self.last
+        self.last = number
+        if last is None or number <= last:
+            return 0
+        lost = number - last - 1
+        self.lost += lost
+        return lost

@@ -33,26 +33,24 @@ class BagPlayer(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("bag_player", **kwargs)
         self.bag_path = declare(self, "bag_path", "", "rosbag2 folder to play")
-        self.rate = declare(self, "rate", 1.0, "playback speed factor (> 0)")
+        self.rate = declare(self, "rate", 1.0, "playback speed factor", 1e-3, 1e3)
         self.loop = declare(self, "loop", False, "start again at the end")
-        self.start_offset = declare(self, "start_offset", 0.0, "seconds into the bag to start from")
+        self.start_offset = declare(self, "start_offset", 0.0, "seconds into the bag to start from", 0.0, 1e9)
         self.publish_clock = declare(self, "publish_clock", True, "publish the bag time on /clock")
         self.wait_for_subscribers = declare(self, "wait_for_subscribers", 0, "wait (up to 30 s) until some topic "
-                                            "has this many subscribers before playing")
+                                            "has this many subscribers before playing", 0, 1000)
         self.wait_for = self._parse_wait_for(declare(
             self, "wait_for", "", "comma list of TOPIC=N: before playing, wait (up to 30 s) until each TOPIC has a "
             "publisher and N subscribers, so a whole graph is connected"))
         self.settle = declare(self, "settle", 1.5, "seconds to wait after the graph is seen complete, for the "
-                              "other nodes' endpoints to match each other")
+                              "other nodes' endpoints to match each other", 0.0, 60.0)
         self.exit_when_done = declare(self, "exit_when_done", False, "exit the process after the last message "
                                       "(ignored with loop)")
         self.publish_log_path = declare(self, "publish_log_path", "", "if set, write a JSON of wall-clock publish "
                                         "times per message stamp at exit (for latency measurement)")
-        depth = declare(self, "qos_depth", 100, "publisher history depth")
+        depth = declare(self, "qos_depth", 100, "publisher history depth", 1, 100_000)
         if not self.bag_path:
             raise ValueError("bag_player: parameter bag_path is required")
-        if not self.rate > 0:
-            raise ValueError(f"bag_player: rate must be > 0, got {self.rate}")
         self.qos = QoSProfile(depth=int(depth), reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         self.publishers_by_topic = {}
         self.clock_pub = self.create_publisher(Clock, "/clock", 10) if self.publish_clock else None

@@ -3,7 +3,10 @@
 
 from __future__ import annotations
 
+import difflib
 import json
+import math
+import sys
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -17,12 +20,43 @@ from rclpy.qos import HistoryPolicy, QoSPolicyKind, QoSProfile, ReliabilityPolic
 from rclpy.qos_overriding_options import QoSOverridingOptions
 
 from ..core import config_io
+from ..core.frame_stats import SequenceGaps
 from ..core.mot import atomic_write_text
 
 
-def declare(node: Node, name: str, default: Any, description: str) -> Any:
-    """Declare one described parameter and return its value (the override if one was given)."""
-    return node.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+def declare(node: Node, name: str, default: Any, description: str, minimum: float | None = None,
+            maximum: float | None = None, choices: tuple[str, ...] | None = None) -> Any:
+    """Declare one described, read-only parameter, check its value and return it (the override if one was given).
+
+    Read-only because the nodes read these only at start: ``ros2 param set`` is then refused with
+    the reason instead of accepted and ignored. Numbers must be finite and within
+    ``[minimum, maximum]``, strings one of ``choices`` (when given).
+
+    Raises
+    ------
+    ValueError
+        Naming the node, the parameter, the bounds and the value given.
+    """
+    bounds = [f">= {minimum}"] if minimum is not None else []
+    bounds += [f"<= {maximum}"] if maximum is not None else []
+    text = description + (f" ({', '.join(bounds)})" if bounds else "") + " [read at start]"
+    value = node.declare_parameter(name, default, ParameterDescriptor(description=text, read_only=True)).value
+    where = f"{node.get_name()}: parameter {name}"
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"{where} must be a finite number, got {value}")
+    if (minimum is not None and value < minimum) or (maximum is not None and value > maximum):
+        raise ValueError(f"{where} must be {' and '.join(bounds)}, got {value}")
+    if choices is not None and value not in choices:
+        raise ValueError(f"{where} must be one of {', '.join(choices)}, got {value!r}")
+    return value
+
+
+def max_image_pixels(node: Node) -> int:
+    """Declare ``max_image_pixels``: an image with more is refused before its pixels are copied (bounded memory)."""
+    from ..ros_conversions import DEFAULT_MAX_PIXELS
+
+    return declare(node, "max_image_pixels", DEFAULT_MAX_PIXELS, "images with more pixels are refused (bounded memory)",
+                   1, 1 << 30)
 
 
 def output_qos() -> QoSProfile:
@@ -111,27 +145,36 @@ def link_publisher(node, msg_type: type, topic: str, lifecycle: bool = False):
 
 def link_subscription(node: Node, msg_type: type, topic: str, callback: Callable[[Any], None],
                       counters: dict | None = None):
-    """Create a subscription to a frame link (reliable, overridable like :func:`link_publisher`; QoS events counted)."""
-    return node.create_subscription(msg_type, topic, callback, output_qos(), qos_overriding_options=LINK_OVERRIDES,
+    """Create a subscription to a frame link (reliable, overridable like :func:`link_publisher`; QoS events counted).
+
+    With ``counters``, messages that never reached the callback (a burst beyond the history depth, lost
+    in transport) are counted in ``counters["lost_messages"]``, from gaps in each publisher's sequence numbers.
+    """
+    if counters is None:
+        receive = callback
+    else:
+        counters.setdefault("lost_messages", 0)
+        gaps = SequenceGaps()
+
+        def receive(msg, info) -> None:
+            lost = gaps.add(info.get("publication_sequence_number"))
+            if lost:
+                counters["lost_messages"] += lost
+                node.get_logger().warning(f"{lost} message(s) on '{topic}' lost before they reached the node "
+                                          f"({counters['lost_messages']} so far)", throttle_duration_sec=5.0)
+            callback(msg)
+    return node.create_subscription(msg_type, topic, receive, output_qos(), qos_overriding_options=LINK_OVERRIDES,
                                     event_callbacks=subscription_events(node, topic, counters))
 
 
 def image_qos(node: Node) -> QoSProfile:
     """Sensor-data QoS for image inputs, with ``image_reliability`` and ``image_depth`` parameters."""
-    reliability = node.declare_parameter(
-        "image_reliability", "best_effort",
-        ParameterDescriptor(description="QoS reliability of image subscriptions: best_effort or reliable")).value
-    depth = node.declare_parameter(
-        "image_depth", 1, ParameterDescriptor(description="QoS depth of image subscriptions (1 keeps the newest)")
-    ).value
-    if reliability not in ("best_effort", "reliable"):
-        raise ValueError(f"image_reliability must be best_effort or reliable, got {reliability!r}")
-    if int(depth) < 1:
-        raise ValueError(f"image_depth must be >= 1, got {depth}")
-    profile = QoSProfile(depth=int(depth), history=HistoryPolicy.KEEP_LAST,
-                         reliability=ReliabilityPolicy.BEST_EFFORT if reliability == "best_effort"
-                         else ReliabilityPolicy.RELIABLE, durability=qos_profile_sensor_data.durability)
-    return profile
+    reliability = declare(node, "image_reliability", "best_effort", "QoS reliability of image subscriptions",
+                          choices=("best_effort", "reliable"))
+    depth = declare(node, "image_depth", 1, "QoS depth of image subscriptions (1 keeps the newest)", 1, 10_000)
+    return QoSProfile(depth=int(depth), history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.BEST_EFFORT if reliability == "best_effort"
+                      else ReliabilityPolicy.RELIABLE, durability=qos_profile_sensor_data.durability)
 
 
 def subscription_events(node: Node, topic: str, counters: dict | None = None) -> SubscriptionEventCallbacks:
@@ -214,12 +257,34 @@ class ImageDecoder:
         try:
             return conv.image_to_bgr(msg, self.max_pixels)
         except conv.ConversionError as error:
-            self.undecodable += 1
-            if self.counters is not None:
-                self.counters["undecodable_images"] = self.counters.get("undecodable_images", 0) + 1
-            self.node.get_logger().warning(f"undecodable image ({self.undecodable} so far): {error}",
-                                           throttle_duration_sec=5.0)
+            self._failed(error)
             return None
+
+    def size(self, msg) -> tuple[int, int] | None:
+        """Return ``(width, height)`` of an image that will decode, or None (counted and logged) if it will not.
+
+        Checks every field :func:`~cnn_fct_tracker.ros_conversions.image_to_numpy` checks, without copying
+        the pixels: a header that lies about the size is an undecodable image, never a new resolution.
+        """
+        from .. import ros_conversions as conv
+
+        self.frames_in += 1
+        height, width, step = int(msg.height), int(msg.width), int(msg.step)
+        if msg.encoding not in conv.ENCODINGS:
+            return self._failed(f"unsupported encoding {msg.encoding!r}")
+        dtype, channels = conv.ENCODINGS[msg.encoding]
+        if height <= 0 or width <= 0 or height * width > self.max_pixels:
+            return self._failed(f"image of {width}x{height} (zero, or more than {self.max_pixels} pixels)")
+        if step < width * channels * dtype.itemsize or len(msg.data) != height * step:
+            return self._failed(f"step {step} and {len(msg.data)} bytes do not fit {width}x{height} {msg.encoding}")
+        return width, height
+
+    def _failed(self, error) -> None:
+        self.undecodable += 1
+        if self.counters is not None:
+            self.counters["undecodable_images"] = self.counters.get("undecodable_images", 0) + 1
+        self.node.get_logger().warning(f"undecodable image ({self.undecodable} so far): {error}",
+                                       throttle_duration_sec=5.0)
 
 
 class JsonReport:
@@ -271,29 +336,74 @@ class JsonReport:
         return True
 
 
+class ConfigureFailed(RuntimeError):
+    """A lifecycle node told to exit when it cannot configure (``exit_on_configure_failure``) could not."""
+
+
 def autostart(node) -> None:
     """Declare ``autostart`` (default true) on a lifecycle node and, if set, configure and activate it now.
 
     A failed configure leaves the node unconfigured (its ``on_configure`` logs why), so ``ros2 run`` just
     works when all is well and a broken model shows up as one clear log line instead of a crash loop.
+    With ``exit_on_configure_failure`` (what ``cnn-fct graph`` sets) the process exits with code 2 instead,
+    so that a graph that cannot track fails at once rather than answering nothing.
     """
     from rclpy.lifecycle import TransitionCallbackReturn
 
+    exit_on_failure = declare(node, "exit_on_configure_failure", False,
+                              "exit (code 2) when the autostart configure fails, instead of waiting unconfigured")
     if declare(node, "autostart", True, "configure and activate at start"):
         if node.trigger_configure() == TransitionCallbackReturn.SUCCESS:
             node.trigger_activate()
+        elif exit_on_failure:
+            raise ConfigureFailed(f"{node.get_name()} did not configure (the reason is logged above)")
+
+
+#: Parameters every node has without declaring them itself.
+IMPLICIT_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
+
+
+def warn_unknown_parameters(node: Node) -> list[str]:
+    """Warn about every parameter override (params file, ``-p``) that ``node`` does not declare; return their names.
+
+    A typo in a params file (``max_agee: 60``) is otherwise ignored without a word. Each warning names
+    the parameter and the declared names closest to it. QoS overrides are skipped: a node declares those
+    only for the endpoints it creates, which may depend on its state.
+    """
+    declared = set(node._parameters)
+    unknown = sorted(name for name in node._parameter_overrides if name not in declared
+                     and name not in IMPLICIT_PARAMETERS and not name.startswith("qos_overrides."))
+    for name in unknown:
+        close = difflib.get_close_matches(name, declared, n=3, cutoff=0.6)
+        hint = f"; did you mean {' or '.join(close)}?" if close else ""
+        node.get_logger().warning(f"parameter {name!r} is set but {node.get_name()} declares no such parameter; "
+                                  f"it is ignored{hint}")
+    return unknown
 
 
 def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None:
-    """Run a node the ros2/examples way: init, spin, always destroy the node and shut down."""
+    """Run a node the ros2/examples way: init, spin, always destroy the node and shut down.
+
+    A node that cannot start (a parameter out of bounds, of the wrong type, a required one missing, a
+    configure that fails with ``exit_on_configure_failure``) logs one error line and the process exits
+    with code 2, without a traceback.
+    """
+    from rclpy.exceptions import ParameterException
+
     rclpy.init(args=args)
-    node = None
+    node, code = None, 0
     try:
         node = node_factory()
+        warn_unknown_parameters(node)
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except (ValueError, ParameterException, ConfigureFailed) as error:
+        rclpy.logging.get_logger(getattr(node_factory, "__name__", "node")).fatal(f"cannot start: {error}")
+        code = 2
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    if code:
+        sys.exit(code)

@@ -40,7 +40,7 @@ class DetectionNode(LifecycleNode):
         super().__init__("detection_node", **kwargs)
         self.params = common.ConfigParameters(self, DetectorConfig, on_change=self._unconfigured)
         self.segmentation = common.ConfigParameters(self, SegmentationConfig, "segmentation.", self._unconfigured)
-        max_pixels = common.declare(self, "max_image_pixels", conv.DEFAULT_MAX_PIXELS, "images above this are refused")
+        max_pixels = common.max_image_pixels(self)
         self.stats = FrameStats(COUNTERS)
         self.counters = self.stats.counters
         self.report = common.JsonReport(self, common.declare(

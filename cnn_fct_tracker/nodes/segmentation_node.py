@@ -19,9 +19,9 @@ from ..core.segmentation import SegmentationConfig, Segmenter
 from .common import (
     ConfigParameters,
     ImageDecoder,
-    declare,
     image_qos,
     link_publisher,
+    max_image_pixels,
     output_qos,
     run,
     subscription_events,
@@ -36,8 +36,7 @@ class SegmentationNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("segmentation_node", **kwargs)
         self.params = ConfigParameters(self, SegmentationConfig, on_change=self._reconfigure)
-        self.max_pixels = declare(self, "max_image_pixels", conv.DEFAULT_MAX_PIXELS,
-                                  "images with more pixels are refused (bounded memory)")
+        self.max_pixels = max_image_pixels(self)
         self.segmenter = Segmenter(self.params.config)
         self.decode = ImageDecoder(self, self.max_pixels)
         self.mask_pub = self.create_publisher(Image, "~/mask", output_qos())

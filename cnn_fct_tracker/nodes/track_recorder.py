@@ -15,7 +15,7 @@ from vision_msgs.msg import Detection2DArray
 
 from .. import ros_conversions as conv
 from ..core.mot import write_results
-from .common import declare, link_subscription, run
+from .common import JsonReport, declare, link_subscription, run
 
 
 class TrackRecorder(Node):
@@ -25,11 +25,15 @@ class TrackRecorder(Node):
         super().__init__("track_recorder", **kwargs)
         self.output_path = declare(self, "output_path", "", "MOTChallenge result file to write")
         self.frame_rate = declare(self, "frame_rate", 0.0, "frames per second of the source; 0 numbers messages in "
-                                  "arrival order")
-        self.start_time = declare(self, "start_time", 1.0, "stamp of frame 1, in seconds")
-        flush = declare(self, "flush_period", 2.0, "seconds between rewrites of the file")
+                                  "arrival order", 0.0, 1e3)
+        self.start_time = declare(self, "start_time", 1.0, "stamp of frame 1, in seconds", 0.0, 2.0 ** 32)
+        # Bounded below: a period of 0 would make an idle recorder spin a core.
+        flush = declare(self, "flush_period", 2.0, "seconds between rewrites of the file", 0.05, 3600.0)
         bag_path = declare(self, "bag_path", "", "if set, also record the tracks into this new rosbag2 folder")
-        bag_storage = declare(self, "bag_storage", "mcap", "storage of bag_path: mcap or sqlite3")
+        bag_storage = declare(self, "bag_storage", "mcap", "storage of bag_path", choices=("mcap", "sqlite3"))
+        self.report = JsonReport(self, declare(self, "report_path", "", "if set, write the stamps of every tracks "
+                                               "message received there as JSON (frames), at each flush and at exit"),
+                                 lambda: {"messages": self.messages})
         if not self.output_path:
             raise ValueError("track_recorder: parameter output_path is required")
         self.bag = None
@@ -38,8 +42,6 @@ class TrackRecorder(Node):
 
             from ..bags import typestore
 
-            if bag_storage not in ("mcap", "sqlite3"):
-                raise ValueError(f"track_recorder: bag_storage must be mcap or sqlite3, got {bag_storage!r}")
             self.bag = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP if bag_storage == "mcap"
                               else StoragePlugin.SQLITE3)
             self.bag.open()
@@ -53,6 +55,7 @@ class TrackRecorder(Node):
 
     def _on_tracks(self, msg: Detection2DArray) -> None:
         self.messages += 1
+        self.report.frame(conv.stamp_to_ns(msg.header.stamp), 0.0)
         if self.bag is not None:
             self.bag.write(self.bag_connection, conv.stamp_to_ns(msg.header.stamp), serialize_message(msg))
         if self.frame_rate > 0:
@@ -72,6 +75,7 @@ class TrackRecorder(Node):
         if self._dirty:
             write_results(self.output_path, sorted(self.rows.items()))
             self._dirty = False
+        self.report.write(only_if_new_frames=True)  # after the results: it vouches for what is in the file
 
     def destroy_node(self) -> None:
         self.flush()

@@ -1,15 +1,14 @@
 # SPDX-License-Identifier: Apache-2.0
 """tracker_node: detections (+ the image they came from) in, stable track IDs out, as a lifecycle node.
 
-``configure`` builds the tracker and loads its models (the CNN embedder with ``use_cnn``; a model that does not
-load fails the transition with a log line naming the file), ``activate`` starts answering, ``autostart`` does both.
-Pairs ``detections`` with ``image`` by exact stamp; publishes ``~/tracks`` (one ``Detection2DArray`` per detections
-message, ``id`` = track ID), ``~/debug_image`` (only while watched) and ``/diagnostics``; ``~/reset`` forgets every
-track. What happens to a frame before the tracker runs is decided by ``core.admission.FrameAdmission``.
+``configure`` builds the tracker and loads its models (a failure is logged naming the file), ``activate`` answers.
+Pairs ``detections`` with ``image`` by stamp (``core.admission``); publishes ``~/tracks`` (one per detections message,
+``id`` = track ID, never reused), ``~/debug_image``, ``/diagnostics``; ``~/reset`` forgets every track.
 """
 
 from __future__ import annotations
 
+import itertools
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -26,13 +25,12 @@ from ..core.timing import Paired, StampPairer
 from ..core.tracker import Tracker, TrackerConfig
 from . import common
 
-PARAMETERS = {  # name: (default, description); the tracker's own are generated from TrackerConfig
+PARAMETERS = {  # name: (default, description, min, max), read at start; the tracker's own are from TrackerConfig
     "use_image": (True, "pair detections with their image by stamp (for appearance features and the debug image)"),
-    "frame_rate": (0.0, "frames per second for converting stamp gaps to frames; 0 infers it from the stamps"),
-    "pairing_cache_size": (30, "images and detections kept waiting for their partner (bounded)"),
-    "reset_jump": (1.0, "seconds: a larger step back in stamps resets the tracker, a smaller one is out of order"),
-    "max_detections": (500, "detections kept per frame, best first; the rest are counted in diagnostics"),
-    "max_image_pixels": (conv.DEFAULT_MAX_PIXELS, "images with more pixels are refused (bounded memory)"),
+    "frame_rate": (0.0, "frames per second, to turn stamp gaps into frames; 0 infers it from the stamps", 0.0, 1e3),
+    "pairing_cache_size": (30, "images and detections kept waiting for their partner (bounded)", 1, 10_000),
+    "reset_jump": (1.0, "seconds: a larger step back in stamps resets the tracker, a smaller is stale", 0.0, 1e5),
+    "max_detections": (500, "detections kept per frame, best first; the rest are counted in diagnostics", 0, 100_000),
     "report_path": ("", "if set, write per-frame timing and the counters there as JSON, once a second and at exit"),
 }
 
@@ -43,7 +41,9 @@ class TrackerNode(LifecycleNode):
     def __init__(self, **kwargs) -> None:
         super().__init__("tracker_node", **kwargs)
         self.params = common.ConfigParameters(self, TrackerConfig, on_change=self._reconfigure)
-        self.p = {name: common.declare(self, name, default, text) for name, (default, text) in PARAMETERS.items()}
+        self.p = {name: common.declare(self, name, *spec) for name, spec in PARAMETERS.items()}
+        self.p["max_image_pixels"] = common.max_image_pixels(self)
+        self.new_id = itertools.count(1).__next__  # no reset(): IDs keep counting over resets, never handed on
         self.stats = FrameStats(("detections_in", "tracks_out", "images_in", "undecodable_images", "incompatible_qos"))
         self.counters = self.stats.counters
         self.report = common.JsonReport(self, self.p["report_path"], self.counters)
@@ -64,7 +64,7 @@ class TrackerNode(LifecycleNode):
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         config, p = self.params.config, self.p
         try:
-            tracker = Tracker(config)  # loads the embedder's model with use_cnn
+            tracker = Tracker(config, id_counter=self.new_id)  # loads the embedder's model with use_cnn
             self.admission = FrameAdmission(p["frame_rate"], p["reset_jump"], p["max_detections"], self.p["use_image"],
                                             self.stats)
             self.pairer = StampPairer(p["pairing_cache_size"], p["pairing_cache_size"])
@@ -76,7 +76,7 @@ class TrackerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.tracker = self.admission = self.pairer = self.painter = None
+        self.tracker = self.admission = self.pairer = self.painter = None  # new_id keeps counting: IDs stay unique
         return TransitionCallbackReturn.SUCCESS
 
     def _reconfigure(self, config: TrackerConfig) -> None:
@@ -113,13 +113,13 @@ class TrackerNode(LifecycleNode):
     def _process(self, item: Paired, arrived: float) -> None:
         started, stamp_ns, msg, image_msg = time.perf_counter(), item.stamp_ns, item.detections, item.image
         wants_debug = image_msg is not None and self.debug_pub.get_subscription_count() > 0
-        size = None if image_msg is None else (int(image_msg.width), int(image_msg.height))
+        size = None if image_msg is None else self.decode.size(image_msg)  # None: undecodable (counted)
         decision = self.admission.admit(stamp_ns, common.read_detections(self, msg), size, self.tracker.needs_image,
-                                        wants_debug)
+                                        wants_debug, image_msg is not None)
         for reason in decision.resets:
             self._forget(reason)
         common.log_dropped(self, decision.report, stamp_ns)
-        image = self.decode(image_msg) if decision.decode_image else None
+        image = conv.image_to_bgr(image_msg, self.p["max_image_pixels"]) if decision.decode_image else None
         tracks = decision.answer if decision.action is not Action.TRACK else \
             self.admission.tracked(self.tracker.update(decision.detections, decision.dt, image=image))
         self.tracks_pub.publish(conv.tracks_to_msg(tracks, msg.header))
@@ -134,8 +134,8 @@ class TrackerNode(LifecycleNode):
     def _publish_diagnostics(self) -> None:
         self.report.write(only_if_new_frames=True)  # also while running, so a test harness can wait for frames
         values = self.stats.summary({"active_tracks": self.tracker.track_count if self.tracker is not None else 0})
-        state = "tracking" if self.tracks_pub.is_activated else "inactive"
-        self.diagnostics_pub.publish(common.counters_status(self, values, state))
+        self.diagnostics_pub.publish(common.counters_status(self, values, "tracking" if self.tracks_pub.is_activated
+                                                            else "inactive"))
 
     def destroy_node(self) -> None:
         self.report.write()
