@@ -158,6 +158,13 @@ class OnnxReidEmbedder:
         if len(shape) != 4 or not isinstance(shape[2], int) or not isinstance(shape[3], int) or shape[1] != 3:
             raise ModelLoadError(f"model file {model}: expected an input of N x 3 x H x W with fixed H and W, "
                                  f"got {shape}")
+        outputs = self.session.get_outputs()
+        out_shape = list(outputs[0].shape) if outputs else []
+        # Features are (N, D) (or N x D x 1 x 1); a detector's output is (N, anchors, 5 + classes): refused here,
+        # because its rows would "embed" every crop alike and the appearance cue would silently do nothing.
+        if len(out_shape) not in (2, 4) or (len(out_shape) == 4 and out_shape[2:] != [1, 1]):
+            raise ModelLoadError(f"model file {model}: expected a re-ID network with an output of N x D features, "
+                                 f"got an output of shape {out_shape} (a detector, e.g. YOLOX, is not a re-ID model)")
         self.input_name = inputs[0].name
         self.height, self.width = int(shape[2]), int(shape[3])
         self.fixed_batch = shape[0] if isinstance(shape[0], int) else None
