@@ -7,9 +7,11 @@ Every sub-command works without ROS; ``demo`` chains the others on a generated s
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -18,7 +20,7 @@ import numpy as np
 
 from .core import config_io
 from .core.detectors import BACKENDS, DetectorConfig, ModelLoadError
-from .core.mot import MotFormatError, MotSequence, load_results, write_results
+from .core.mot import MotFormatError, MotSequence, check_output, load_results, write_results
 from .core.synth import SCENARIOS, SynthConfig, generate
 from .core.tracker import TrackerConfig
 
@@ -26,12 +28,39 @@ LOGGER = logging.getLogger("cnn_fct_tracker")
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "pipeline.yaml"
 
 
+#: Parameters a node section of a params file may hold besides its config dataclass's fields: the node's own
+#: (read by the node, not by the command line) and rclpy's. Anything else in ``--config`` is a typo to report.
+NODE_ONLY_PARAMETERS = {
+    "tracker_node": {"use_image", "frame_rate", "pairing_cache_size", "reset_jump", "max_detections",
+                     "max_image_pixels", "report_path"},
+    "detection_node": {"max_image_pixels", "report_path"},
+}
+COMMON_NODE_PARAMETERS = {"use_sim_time", "autostart", "image_reliability", "image_depth"}
+NODE_PARAMETER_PREFIXES = {"tracker_node": ("qos_overrides.",),
+                           "detection_node": ("qos_overrides.", "segmentation.")}
+
+
+def _config_file_values(path: Path, config_type: type, node_name: str) -> dict:
+    """Return the ``node_name`` section of a params file; unknown keys are an error naming them."""
+    values = config_io.load_yaml_parameters(path, node_name)
+    known = set(config_io.flatten(config_type()))
+    allowed = known | NODE_ONLY_PARAMETERS.get(node_name, set()) | COMMON_NODE_PARAMETERS
+    prefixes = NODE_PARAMETER_PREFIXES.get(node_name, ())
+    if node_name == "detection_node":
+        from .core.segmentation import SegmentationConfig
+
+        allowed |= {f"segmentation.{k}" for k in config_io.flatten(SegmentationConfig())}
+        prefixes = ("qos_overrides.",)
+    unknown = sorted(k for k in values if k not in allowed and not k.startswith(prefixes))
+    if unknown:
+        raise ValueError(config_io.unknown_keys_message(f"{path} [{node_name}]", unknown, sorted(allowed)))
+    return {k: v for k, v in values.items() if k in known}
+
+
 def _stage_config(args: argparse.Namespace, config_type: type, node_name: str, overrides: list[str] | None):
     values: dict = {}
     if args.config:
-        known = config_io.flatten(config_type())
-        values.update({k: v for k, v in config_io.load_yaml_parameters(args.config, node_name).items()
-                       if k in known})
+        values.update(_config_file_values(args.config, config_type, node_name))
     for assignment in overrides or []:
         if "=" not in assignment:
             raise ValueError(f"expected NAME=VALUE, got {assignment!r}")
@@ -82,13 +111,38 @@ def _add_tracker_options(parser: argparse.ArgumentParser) -> None:
                         help="override one detector parameter, e.g. --detector-set score_threshold=0.2")
 
 
+def _sequence_inputs(sequence: MotSequence) -> list[Path]:
+    """Return the files and folders a command reads from a sequence (an output must be none of them)."""
+    return [sequence.root / "seqinfo.ini", sequence.det_path, sequence.gt_path, sequence.image_dir,
+            sequence.video_path]
+
+
+@contextlib.contextmanager
+def _terminate_as_exit():
+    """Turn SIGTERM into ``SystemExit`` while the block runs, so that its ``finally`` clean-ups run."""
+    def handler(signum, frame):
+        raise SystemExit(128 + signum)
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def cmd_synth(args: argparse.Namespace) -> int:
     scenarios = tuple(s for s in args.scenarios.split(",") if s) if args.scenarios != "all" else SCENARIOS
     config = SynthConfig(name=args.name, seed=args.seed, num_frames=args.frames, width=args.width,
                          height=args.height, frame_rate=args.fps, num_walkers=args.walkers, scenarios=scenarios,
                          det_position_noise=args.det_noise, det_miss_rate=args.det_miss_rate,
                          det_false_positives=args.det_false_positives)
-    root = generate(config, args.out_dir)
+    check_output(Path(args.out_dir) / config.name, folder=True, what="synth output")
+    with _terminate_as_exit():
+        root = generate(config, args.out_dir)
     print(root)
     return 0
 
@@ -97,6 +151,7 @@ def cmd_track(args: argparse.Namespace) -> int:
     from .core.pipeline import track_sequence
 
     sequence = MotSequence(args.sequence)
+    check_output(args.out, _sequence_inputs(sequence) + [args.config, args.model, args.reid_model])
     run = track_sequence(sequence, _tracker_config(args), _detector_config(args), max_frames=args.max_frames)
     write_results(args.out, run.rows)
     median = float(np.median(run.tracker_ms)) if len(run.tracker_ms) else 0.0
@@ -117,18 +172,24 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     sequences = [MotSequence(p) for p in args.sequences]
     results = _result_files(sequences, args.results)
+    if args.markdown and not args.json:
+        raise ValueError("--markdown needs --json as well")
+    inputs = [path for s in sequences for path in _sequence_inputs(s)] + list(results)
+    for option, path in (("--json", args.json), ("--markdown", args.markdown)):
+        if path is not None:
+            check_output(path, inputs, what=option)
+    if args.json and args.markdown and Path(args.json).resolve() == Path(args.markdown).resolve():
+        raise ValueError(f"--json and --markdown are the same file {args.json}")
     evaluation = evaluate([s.root for s in sequences], results)
     if args.json:
         write_evaluation(evaluation, args.json, args.markdown)
-    elif args.markdown:
-        raise ValueError("--markdown needs --json as well")
     print(evaluation.to_markdown(), end="")
     return 0
 
 
 def tracks_by_frame(result_path: Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """Read a result file as ``frame -> (track_ids, boxes_tlwh)``, what the overlay draws."""
-    frames, ids, boxes, _ = load_results(result_path)
+    frames, ids, boxes, _ = load_results(result_path)  # strict: integer IDs, unique in a frame
     return {int(f): (ids[frames == f], boxes[frames == f]) for f in np.unique(frames)}
 
 
@@ -136,12 +197,17 @@ def cmd_overlay(args: argparse.Namespace) -> int:
     from .core.overlay import write_overlay_video
 
     sequence = MotSequence(args.sequence)
+    check_output(args.out, _sequence_inputs(sequence) + [args.results])
+    if Path(args.out).suffix.lower() not in (".mp4", ".avi"):
+        raise ValueError(f"--out {args.out}: expected a .mp4 or .avi file name")
     by_frame = tracks_by_frame(args.results)
-    last = sequence.available_frames() if args.max_frames is None else min(args.max_frames,
-                                                                            sequence.available_frames())
-    if last == 0:
+    if not sequence.has_images:
         raise MotFormatError(sequence.root, "sequence has no images to draw on")
-    path = write_overlay_video(args.out, sequence.frames(1, last), by_frame, sequence.info.frame_rate)
+    if args.max_frames is not None and args.max_frames < 1:
+        raise ValueError(f"--max-frames must be >= 1, got {args.max_frames}")
+    last = sequence.check_frames(args.max_frames)  # a missing frame is an error, never a shorter video
+    with _terminate_as_exit():
+        path = write_overlay_video(args.out, sequence.frames(1, last), by_frame, sequence.info.frame_rate)
     print(path)
     return 0
 
@@ -207,7 +273,9 @@ def cmd_mot2bag(args: argparse.Namespace) -> int:
     options = BagOptions(storage=args.storage, start_time=args.start_time, frame_id=args.frame_id,
                          image_topic=args.image_topic, max_frames=args.max_frames,
                          include_images=not args.no_images)
-    print(mot2bag(args.sequence, args.out, options))
+    check_output(args.out, _sequence_inputs(MotSequence(args.sequence)), folder=True, what="OUT_BAG")
+    with _terminate_as_exit():
+        print(mot2bag(args.sequence, args.out, options))
     return 0
 
 
@@ -255,6 +323,7 @@ def default_params_text() -> str:
 def cmd_params(args: argparse.Namespace) -> int:
     text = default_params_text()
     if args.out:
+        check_output(args.out)
         from .core.mot import atomic_write_text
         atomic_write_text(args.out, text)
     else:
@@ -266,7 +335,11 @@ def cmd_train_detector(args: argparse.Namespace) -> int:
     """Train the CNN + SVM detector on MOTChallenge sequences; report held-out quality."""
     from .core import detector_training as cnn_svm  # training moved out of the model module
 
-    sequences = [MotSequence(p) for p in args.sequences] if args.sequences else \
+    given = [MotSequence(p) for p in args.sequences]
+    check_output(args.out, [path for s in given for path in _sequence_inputs(s)])
+    if not given:
+        check_output(args.work_dir / "TRAIN-0", folder=True, what="--work-dir")
+    sequences = given or \
         [MotSequence(generate(SynthConfig(name=f"TRAIN-{k}", seed=100 + k, num_frames=80), args.work_dir))
          for k in range(2)]
     report = cnn_svm.train_on_sequences(sequences, args.out, frames_per_sequence=args.frames_per_sequence,
@@ -403,11 +476,17 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    from .bags import BagError
+
     try:
         return args.func(args)
-    except (MotFormatError, ModelLoadError, ValueError, FileNotFoundError) as error:
+    except (MotFormatError, ModelLoadError, ValueError, BagError, OSError) as error:
+        # OSError: a file that cannot be read or written (permissions, read-only filesystem, disk full).
         print(f"cnn-fct {args.command}: error: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"cnn-fct {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

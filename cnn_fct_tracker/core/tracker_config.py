@@ -138,6 +138,10 @@ class TrackerConfig:
             raise ValueError(f"TrackerConfig.gate_threshold must be > 0, got {self.gate_threshold!r}")
         if int(self.max_tracks) != self.max_tracks or self.max_tracks < 1:
             raise ValueError(f"TrackerConfig.max_tracks must be an integer >= 1, got {self.max_tracks!r}")
+        for name, bound in (("min_hits", 10_000), ("max_age", 10_000_000), ("max_tracks", 100_000),
+                            ("max_coast_frames", 10_000)):
+            if getattr(self, name) > bound:  # the track table and the association are sized by them
+                raise ValueError(f"TrackerConfig.{name} must be <= {bound}, got {getattr(self, name)!r}")
         if not 0.0 <= self.appearance_weight <= 1.0:
             raise ValueError(f"TrackerConfig.appearance_weight must lie in [0, 1], got {self.appearance_weight!r}")
         if int(self.max_coast_frames) != self.max_coast_frames or self.max_coast_frames < 0:
