@@ -1,8 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
 """``cnn-fct bench``: our tracker against ByteTrack, OC-SORT and SORT on the same detections.
 
-Also the component ablation, detector quality, speed and the tracker scale curve (10 to 1000
-objects, :mod:`cnn_fct_tracker.scale_bench`); writes ``report.md`` and ``report.json``. ``--only``
+Also the component ablation, detector quality, speed, the tracker scale curve (10 to 1000
+objects, :mod:`cnn_fct_tracker.scale_bench`) and camera-motion compensation on synthetic
+moving-camera scenes; writes ``report.md`` and ``report.json``. ``--only``
 runs a subset of :data:`SECTIONS`, e.g. ``cnn-fct bench --only scale`` for the scale curve alone.
 
 Peers run in a separate Python environment (``make bench`` creates ``.venv-bench``) through
@@ -26,6 +27,7 @@ from typing import Callable
 import numpy as np
 
 from .core import config_io
+from .core.camera_motion import CameraMotionConfig, CameraMotionEstimator
 from .core.detection_metrics import centre_rmse, detection_quality
 from .core.detections import Detections
 from .core.detectors import DetectorConfig, ModelLoadError, create_detector
@@ -53,7 +55,13 @@ MOTION_ONLY = {"use_fct": False, "use_pso": False, "use_memory": False, "use_cnn
 NEEDS_CNN = {name for name, overrides in ABLATION.items() if overrides.get("use_cnn")}
 TABLE_METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW", "FP", "FN")
 #: The parts of the report, in order (``cnn-fct bench --only scale,speed`` runs a subset).
-SECTIONS = ("mot17", "images", "detectors", "speed", "pso", "scale")
+SECTIONS = ("mot17", "images", "detectors", "speed", "pso", "scale", "cmc")
+#: The ``cmc`` section: each variant without and with camera-motion compensation, on moving-camera scenes.
+CMC_ABLATION = {"skeleton": {}, "+cmc": {"use_cmc": True},
+                "+fct+pso+memory": ABLATION["+fct+pso+memory"],
+                "+fct+pso+memory+cmc": {**ABLATION["+fct+pso+memory"], "use_cmc": True}}
+#: Seeds of the synthetic moving-camera scenes (``cnn-fct synth --scenarios moving_camera --walkers 10``).
+MOVING_CAMERA_SEEDS = (1, 2, 3)
 NEEDS_SHARED = {"mot17", "images", "detectors"}
 
 
@@ -343,6 +351,58 @@ def speed(config: TrackerConfig, reid: Path | None = None, repeats: int = 200) -
     return text, {"association_kalman_50_objects_ms": skeleton, "full_tracker_ms": full, "objects_median": objects}
 
 
+def camera_motion_ms(sequence_dirs: list[Path], config: CameraMotionConfig) -> dict:
+    """Time the camera-motion estimate alone on every frame of ``sequence_dirs`` (median and 95th percentile, ms)."""
+    ms: list[float] = []
+    counts: dict[str, int] = {}
+    for seq_dir in sequence_dirs:
+        sequence = MotSequence(seq_dir)
+        table, estimator = sequence.detections(), CameraMotionEstimator(config)
+        for index, image in sequence.frames(1, sequence.info.length):
+            boxes = table.frame(index).boxes_tlwh
+            start = time.perf_counter()
+            estimator.estimate(image, boxes)
+            ms.append((time.perf_counter() - start) * 1e3)
+        for reason, count in estimator.counts.items():
+            counts[reason] = counts.get(reason, 0) + count
+    return {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)), "frames": len(ms),
+            "counts": counts}
+
+
+def moving_camera(out: Path, config: TrackerConfig, frames: int | None) -> tuple[str, dict]:
+    """Synthetic moving-camera scenes (a walking robot's camera: fast pans, zoom, bounce), with and without cmc.
+
+    Three 640x480 scenes of ``frames`` frames (200 by default), ten walkers each; every variant of
+    :data:`CMC_ABLATION` on the scenes' detections and images, then the estimate's own time.
+    """
+    from .core.synth import SynthConfig, generate
+
+    n = frames or 200
+    data_dir = out / "moving_camera" / "data"
+    sequence_dirs = [generate(SynthConfig(name=f"MOVING-{seed}", seed=seed, num_frames=n, num_walkers=10,
+                                          scenarios=("moving_camera",)), data_dir) for seed in MOVING_CAMERA_SEEDS]
+    base = dataclasses.replace(config, **MOTION_ONLY, use_cmc=False)
+    results, timings = {}, {}
+    for variant, overrides in CMC_ABLATION.items():
+        label = f"cnn_fct {variant}"
+        folder = out / "moving_camera" / _folder_name(variant)
+        ms = [run_ours(MotSequence(d), with_overrides(base, overrides), folder / f"{MotSequence(d).name}.txt",
+                       None)["tracker_ms_median"] for d in sequence_dirs]
+        results[label], timings[label] = folder, float(np.median(ms))
+    metrics = compare(sequence_dirs, results)
+    estimate = camera_motion_ms(sequence_dirs, config.cmc)
+    names = [MotSequence(d).name for d in sequence_dirs]
+    text = _table(f"Moving camera, synthetic ({len(names)} scenes x {n} frames, 10 walkers), combined",
+                  metrics, COMBINED, timings)
+    text += "\nID switches per scene: " + "; ".join(
+        f"{label}: " + ", ".join(f"{metrics[label][k]['IDSW']:.0f}" for k in names) for label in results) + "\n"
+    text += (f"\nCamera-motion estimate alone (640x480, downscale {config.cmc.downscale:g}): median "
+             f"{estimate['median_ms']:.2f} ms, 95th percentile {estimate['p95_ms']:.2f} ms per frame over "
+             f"{estimate['frames']} frames; identity on {estimate['frames'] - estimate['counts']['estimated']} "
+             f"({', '.join(f'{k} {v}' for k, v in estimate['counts'].items() if v and k != 'estimated')}).\n")
+    return text, {"metrics": metrics, "tracker_ms_median": timings, "estimate": estimate, "scenes": names}
+
+
 def pso_fitness_plot(out: Path) -> tuple[str, dict]:
     """Plot the paper's "fitness over iterations": mean and spread of the swarms' best fitness per iteration."""
     from .core.synth import SynthConfig, generate
@@ -405,6 +465,8 @@ def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: Tr
         parts["speed"] = speed(config, reid)
     if "pso" in sections:
         parts["pso"] = pso_fitness_plot(out)
+    if "cmc" in sections:
+        parts["moving_camera"] = moving_camera(out, config, image_frames)
     if "scale" in sections:
         parts["scale"] = run_scale(out, dataclasses.replace(config, **MOTION_ONLY), bench_python,
                                    command=command)
