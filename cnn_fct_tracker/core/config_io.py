@@ -150,7 +150,13 @@ def build(config_type: type, values: dict[str, Any], prefix: str = "", owner: st
         elif key in values:
             default = item.default if item.default is not dataclasses.MISSING else None
             kwargs[item.name] = coerce(owner, key, field_type, values[key], default)
-    return config_type(**kwargs)
+    try:
+        return config_type(**kwargs)
+    except ValueError as error:
+        if not prefix:
+            raise
+        # A nested config names itself (FctConfig.num_features); the user wrote the dotted key.
+        raise ValueError(str(error).replace(f"{config_type.__name__}.", f"{owner}.{prefix}")) from None
 
 
 def load_yaml_parameters(path: os.PathLike | str, node_name: str) -> dict[str, Any]:
