@@ -217,16 +217,17 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from .bags import BagOptions, mot2bag
     from .core.evaluation import evaluate, write_evaluation
     from .core.overlay import write_overlay_video
-    from .graph import Graph, GraphConfig, latency_summary, ros_environment
+    from .graph import GraphConfig, claim_output_dir, latency_summary, remove_earlier_output, ros_environment, run_graph
 
-    out = Path(args.out_dir)
+    # A folder this command did not write is refused whole; in its own, it replaces its earlier outputs.
+    out = claim_output_dir(Path(args.out_dir), "demo")
+    env = ros_environment(args.domain_id)
     started = time.perf_counter()
     root = generate(SynthConfig(seed=args.seed), out / "data")
     sequence = MotSequence(root)
     bag = out / "bag"
-    if bag.exists():
-        import shutil
-        shutil.rmtree(bag)
+    if bag.exists() or bag.is_symlink():
+        remove_earlier_output(bag, out, "demo")
     mot2bag(root, bag, BagOptions(start_time=1.0))
     result_path = out / "results" / f"{sequence.name}.txt"
     player_log, tracker_report = out / "player_publish_times.json", out / "tracker_report.json"
@@ -244,15 +245,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     config = GraphConfig(bag_path=bag, output_path=result_path, params_file=args.config,
                          frame_rate=sequence.info.frame_rate, start_time=1.0, log_dir=out / "logs",
                          node_parameters=node_parameters)
-    graph = Graph(config, ros_environment())
-    try:
-        graph.start()
-        graph.wait_for_player(timeout=300)
-        time.sleep(2.0)
-    finally:
-        codes = graph.stop()
-    if any(codes.values()):
-        raise ValueError(f"graph processes failed: {codes} (logs in {out / 'logs'})")
+    result_path.parent.mkdir(exist_ok=True)
+    with _terminate_as_exit():
+        run_graph(config, env, timeout=300)  # every frame answered, or an error naming what was not
     evaluation = evaluate([root], [result_path])
     write_evaluation(evaluation, out / "metrics.json", out / "metrics.md")
     by_frame = tracks_by_frame(result_path)
@@ -282,7 +277,7 @@ def cmd_mot2bag(args: argparse.Namespace) -> int:
 def cmd_graph(args: argparse.Namespace) -> int:
     """Play a bag through the live node graph and record the tracks (nodes as processes)."""
     from .bags import BagError, bag_topics
-    from .graph import Graph, GraphConfig, ros_environment
+    from .graph import GraphConfig, ros_environment, run_graph
 
     try:
         topics = bag_topics(args.bag)
@@ -293,17 +288,11 @@ def cmd_graph(args: argparse.Namespace) -> int:
     config = GraphConfig(bag_path=args.bag, output_path=args.out, params_file=args.params_file,
                          image_topic=args.image_topic, frame_rate=args.fps, start_time=args.start_time,
                          rate=args.rate, log_dir=args.log_dir)
-    graph = Graph(config, ros_environment())
-    started = time.perf_counter()
-    try:
-        graph.start()
-        code = graph.wait_for_player(timeout=args.timeout)
-        time.sleep(args.drain)  # let the last frames through the graph
-    finally:
-        codes = graph.stop()
-    if code != 0 or any(codes.values()):
-        raise ValueError(f"graph processes failed: {codes} (logs in {args.log_dir})")
-    print(f"{args.out} written in {time.perf_counter() - started:.1f} s; logs in {args.log_dir}")
+    # Succeeds only if every frame of the bag was answered; the result is renamed into place only then.
+    with _terminate_as_exit():
+        run = run_graph(config, ros_environment(args.domain_id), timeout=args.timeout, drain=args.drain)
+    print(f"{run.output_path} written: all {run.frames} frames answered in {run.seconds:.1f} s; "
+          f"logs in {args.log_dir}")
     return 0
 
 
@@ -346,6 +335,13 @@ def cmd_train_detector(args: argparse.Namespace) -> int:
                                         holdout=args.holdout, epochs=args.epochs, seed=args.seed)
     print(json.dumps(report, indent=2))
     return 0
+
+
+def _add_domain_option(parser: argparse.ArgumentParser) -> None:
+    """Add ``--domain-id`` to a command that starts a node graph."""
+    parser.add_argument("--domain-id", type=int, default=None,
+                        help="ROS_DOMAIN_ID of the graph (default: ROS_DOMAIN_ID if set, else a free random one, so "
+                             "that concurrent runs never cross-talk); DDS stays on loopback either way")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -410,8 +406,10 @@ def build_parser() -> argparse.ArgumentParser:
     graph.add_argument("--start-time", type=float, default=1.0)
     graph.add_argument("--rate", type=float, default=1.0)
     graph.add_argument("--timeout", type=float, default=600.0)
-    graph.add_argument("--drain", type=float, default=2.0, help="seconds to wait after the last message")
+    graph.add_argument("--drain", type=float, default=10.0,
+                       help="at most this many seconds to wait, after the last message, for the last frames")
     graph.add_argument("--log-dir", type=Path, default=Path("graph_logs"))
+    _add_domain_option(graph)
     graph.set_defaults(func=cmd_graph)
 
     bench = sub.add_parser("bench", help="benchmark against ByteTrack, OC-SORT and SORT; writes report.md/json")
@@ -442,6 +440,7 @@ def build_parser() -> argparse.ArgumentParser:
     soak.add_argument("--live-frames", type=int, default=0, help="frames through the live graph (0: skip)")
     soak.add_argument("--rate-test", action="store_true",
                       help="also replay 300 frames of 640x480 at 30 FPS with 20 walkers through the live graph")
+    _add_domain_option(soak)
     soak.set_defaults(func=lambda a: __import__("cnn_fct_tracker.soak", fromlist=["x"]).main_args(a))
 
     robust = sub.add_parser("robustness", help="faults injected into a bag through the live graph, plus a core "
@@ -449,6 +448,7 @@ def build_parser() -> argparse.ArgumentParser:
     robust.add_argument("--out-dir", type=Path, default=Path("robustness_output"))
     robust.add_argument("--soak-frames", type=int, default=10_000, help="frames through the core tracker (0: skip)")
     robust.add_argument("--no-live", action="store_true", help="skip the live fault-bag run")
+    _add_domain_option(robust)
     robust.set_defaults(func=lambda a: __import__("cnn_fct_tracker.robustness", fromlist=["x"]).main_args(a))
 
     params = sub.add_parser("params", help="print (or write) the default ROS 2 params file of every node")
@@ -467,6 +467,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="detector model for detection_node instead (.onnx YOLOX, .cfg Darknet, .npz cnn_svm)")
     demo.add_argument("--components", default="kalman,fct,pso,memory",
                       help="tracker components, comma list of kalman,fct,pso,memory")
+    _add_domain_option(demo)
     demo.set_defaults(func=cmd_demo)
     return parser
 

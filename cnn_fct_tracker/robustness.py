@@ -198,18 +198,21 @@ def _fault_detections(store, msg, frame: int, plan: FaultPlan, scale: float):
 
 def live_fault_run(out: Path, plan: FaultPlan | None = None, frames: int = 100, fps: float = 25.0,
                    env: dict[str, str] | None = None, timeout: float = 120.0) -> dict:
-    """Play a fault bag through the five-node graph; frames in/out, counters, exit codes."""
+    """Play a fault bag through the five-node graph; frames in/out, counters, exit codes.
+
+    ``out`` must be empty or an earlier output of this function (see :func:`~cnn_fct_tracker.graph.claim_output_dir`).
+    """
     from .core.synth import SynthConfig, generate
-    from .graph import Graph, GraphConfig, ros_environment
+    from .graph import Graph, GraphConfig, claim_output_dir, remove_earlier_output, ros_environment
 
     plan = plan or FaultPlan()
-    out.mkdir(parents=True, exist_ok=True)
+    out = claim_output_dir(out, "robustness")
     root = generate(SynthConfig(name="FAULTS", num_frames=frames, frame_rate=fps, num_walkers=4, scenarios=()),
                     out / "data")
     clean = mot2bag(root, Path(tempfile.mkdtemp(dir=out)) / "bag", BagOptions(start_time=1.0))
     faulty = out / "fault_bag"
-    if faulty.exists():
-        shutil.rmtree(faulty)
+    if faulty.exists() or faulty.is_symlink():  # only ever an earlier run's: the folder carries the marker
+        remove_earlier_output(faulty, out, "robustness")
     expected = inject_faults(clean, faulty, plan, fps)
     shutil.rmtree(clean.parent, ignore_errors=True)
     report, detection_report = out / "tracker_report.json", out / "detection_report.json"
@@ -279,13 +282,13 @@ def _report_markdown(result: dict, command: str) -> str:
 
 
 def main_args(args) -> int:
+    from .graph import claim_output_dir, ros_environment
     from .soak import core_soak
 
-    out = Path(args.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = claim_output_dir(Path(args.out_dir), "robustness")
     result: dict = {"plan": asdict(FaultPlan())}
     if not args.no_live:
-        result["fault_bag"] = live_fault_run(out / "fault_bag_run")
+        result["fault_bag"] = live_fault_run(out / "fault_bag_run", env=ros_environment(args.domain_id))
     if args.soak_frames:
         result["core_soak"] = core_soak(args.soak_frames)
     command = "cnn-fct robustness " + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items()

@@ -77,28 +77,32 @@ def _rss_kib(pid: int | str = "self") -> int:
     return 0
 
 
-def live_run(out: Path, frames: int, fps: float = 25.0, walkers: int = 5, loop_frames: int | None = None) -> dict:
+def live_run(out: Path, frames: int, fps: float = 25.0, walkers: int = 5, loop_frames: int | None = None,
+             env: dict[str, str] | None = None) -> dict:
     """Run the node graph on a synthetic bag: ``frames`` frames at ``fps``.
 
     A shorter bag is looped if ``loop_frames`` is given. Reports frame accounting, latency (image
-    published -> tracks published) and the tracker process's resident memory over time.
+    published -> tracks published) and the tracker process's resident memory over time. ``out`` must be
+    empty or an earlier output of this function (see :func:`~cnn_fct_tracker.graph.claim_output_dir`).
     """
     from .bags import BagOptions, mot2bag
     from .core.synth import SynthConfig, generate
-    from .graph import Graph, GraphConfig, latency_summary, ros_environment
+    from .graph import Graph, GraphConfig, claim_output_dir, latency_summary, remove_earlier_output, ros_environment
 
+    out = claim_output_dir(out, "soak")
     length = loop_frames or frames
     root = generate(SynthConfig(name="LIVE", num_frames=length, frame_rate=fps, num_walkers=walkers), out / "data")
     bag = out / "bag"
-    if not bag.exists():
-        mot2bag(root, bag, BagOptions(start_time=1.0))
+    if bag.exists() or bag.is_symlink():  # an earlier run's, perhaps of another length: never reused
+        remove_earlier_output(bag, out, "soak")
+    mot2bag(root, bag, BagOptions(start_time=1.0))
     report, player_log = out / "tracker_report.json", out / "player_publish_times.json"
     player = {"publish_log_path": str(player_log)}
     if loop_frames:
         player.update(loop="true", exit_when_done="false")
     config = GraphConfig(bag_path=bag, output_path=out / "tracks.txt", frame_rate=fps, log_dir=out / "logs",
                          node_parameters={"bag_player": player, "tracker_node": {"report_path": str(report)}})
-    graph = Graph(config, ros_environment())
+    graph = Graph(config, env or ros_environment())
     graph.start()
     rss, started = [], time.monotonic()
     try:
@@ -131,13 +135,15 @@ def live_run(out: Path, frames: int, fps: float = 25.0, walkers: int = 5, loop_f
 
 
 def main_args(args) -> int:
-    out = Path(args.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    from .graph import claim_output_dir, ros_environment
+
+    out = claim_output_dir(Path(args.out_dir), "soak")
+    env = ros_environment(args.domain_id) if args.live_frames or args.rate_test else None
     result = {"core": core_soak(args.frames)}
     if args.live_frames:
-        result["live"] = live_run(out / "live", args.live_frames, loop_frames=200)
+        result["live"] = live_run(out / "live", args.live_frames, loop_frames=200, env=env)
     if args.rate_test:
-        result["live_30fps_20_walkers"] = live_run(out / "rate", 300, fps=30.0, walkers=20)
+        result["live_30fps_20_walkers"] = live_run(out / "rate", 300, fps=30.0, walkers=20, env=env)
     atomic_write_text(out / "soak.json", json.dumps(result, indent=2))
     print(json.dumps(result, indent=2))
     return 0
