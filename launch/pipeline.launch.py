@@ -3,15 +3,18 @@
 
     ros2 launch cnn_fct_tracker pipeline.launch.py image:=/camera/image_raw namespace:=cam0
     ros2 launch cnn_fct_tracker pipeline.launch.py bag:=/path/to/bag use_sim_time:=true
+    ros2 launch cnn_fct_tracker pipeline.launch.py localhost_only:=false domain_id:=7   # visible on the subnet
 
-With ``bag`` set, ``ros2 bag play`` replays it (looping off, publishing /clock).
+With ``bag`` set, ``ros2 bag play`` replays it (looping off, publishing /clock). By default DDS discovery stays on
+this machine (``localhost_only:=true`` sets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST for every launched process);
+``domain_id`` sets ROS_DOMAIN_ID for them (default: the environment's, 0 if unset).
 """
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, ExecuteProcess
+from launch.actions import DeclareLaunchArgument, ExecuteProcess, SetEnvironmentVariable
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
@@ -26,6 +29,8 @@ def generate_launch_description():
     params_file = LaunchConfiguration("params_file")
     use_sim_time = LaunchConfiguration("use_sim_time")
     bag = LaunchConfiguration("bag")
+    localhost_only = LaunchConfiguration("localhost_only")
+    domain_id = LaunchConfiguration("domain_id")
     common = [params_file, {"use_sim_time": use_sim_time}]
     return LaunchDescription([
         DeclareLaunchArgument("image", default_value="/camera/image_raw", description="camera image topic"),
@@ -33,6 +38,15 @@ def generate_launch_description():
         DeclareLaunchArgument("params_file", default_value=default_params, description="ROS 2 params file"),
         DeclareLaunchArgument("use_sim_time", default_value="false", description="use /clock (bags)"),
         DeclareLaunchArgument("bag", default_value="", description="rosbag2 folder to play (optional)"),
+        DeclareLaunchArgument("localhost_only", default_value="true",
+                              description="keep DDS discovery on this machine (false: as the environment says, the "
+                                          "subnet by default)"),
+        DeclareLaunchArgument("domain_id", default_value="",
+                              description="ROS_DOMAIN_ID of the launched processes (empty: the environment's)"),
+        # Set before any process starts: every process launched below inherits them.
+        SetEnvironmentVariable("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST", condition=IfCondition(localhost_only)),
+        SetEnvironmentVariable("ROS_DOMAIN_ID", domain_id,
+                               condition=IfCondition(PythonExpression(["'", domain_id, "' != ''"]))),
         ExecuteProcess(cmd=["ros2", "bag", "play", bag, "--clock"], output="screen",
                        condition=IfCondition(PythonExpression(["'", bag, "' != ''"]))),
         Node(package=PACKAGE, executable="segmentation_node", name="segmentation_node", namespace=namespace,

@@ -66,3 +66,28 @@ def test_params_file_names_only_declared_parameters(section, module, cls):
         node.destroy_node()
     finally:
         rclpy.shutdown(context=context)
+
+
+def _launch_arguments() -> dict[str, str]:
+    tree = ast.parse(LAUNCH.read_text())
+    calls = [node for node in ast.walk(tree) if isinstance(node, ast.Call)
+             and getattr(node.func, "id", "") == "DeclareLaunchArgument"]
+    return {call.args[0].value: getattr(next(kw.value for kw in call.keywords if kw.arg == "default_value"),
+                                        "value", None) for call in calls}
+
+
+def test_launch_file_keeps_dds_on_this_machine_by_default_and_takes_a_domain():
+    arguments = _launch_arguments()
+    assert arguments["localhost_only"] == "true" and arguments["domain_id"] == ""
+    tree = ast.parse(LAUNCH.read_text())
+    variables = [node.args[0].value for node in ast.walk(tree) if isinstance(node, ast.Call)
+                 and getattr(node.func, "id", "") == "SetEnvironmentVariable"]
+    assert variables == ["ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID"]
+    # Set before the processes they are meant for: launch passes the environment on to what it starts later.
+    text = LAUNCH.read_text()
+    assert text.index("SetEnvironmentVariable(") < text.index("ExecuteProcess(") < text.index("Node(")
+
+
+def test_readme_states_the_network_exposure():
+    text = (REPO / "README.md").read_text()
+    assert "**Network exposure.**" in text and "localhost_only:=false" in text and "--domain-id" in text
