@@ -364,3 +364,33 @@ def test_changes_ignores_the_runs_own_folder(tmp_path):
     before = snapshot(tmp_path)
     (tmp_path / "own").mkdir()
     assert changes(before, snapshot(tmp_path), (tmp_path / "own",)) == []
+
+
+@pytest.fixture(params=["read-only bind mount", "immutable folder"])
+def locked_folder(request, tmp_path):
+    """Yield a real folder nothing can be written in (root included); skip where this system cannot make one."""
+    folder = tmp_path / "locked"
+    folder.mkdir()
+    if request.param == "read-only bind mount":
+        commands = [["mount", "--bind", str(folder), str(folder)], ["mount", "-o", "remount,bind,ro", str(folder)]]
+        undo = ["umount", str(folder)]
+    else:
+        commands, undo = [["chattr", "+i", str(folder)]], ["chattr", "-i", str(folder)]
+    done = []
+    try:
+        for command in commands:
+            if subprocess.run(command, capture_output=True).returncode != 0:
+                pytest.skip(f"{request.param} not possible here ({' '.join(command)} failed)")
+            done.append(command)
+        yield folder
+    finally:
+        if done:
+            subprocess.run(undo, capture_output=True, check=True)
+
+
+@pytest.mark.parametrize("command", ["track", "eval", "overlay", "mot2bag", "synth", "params"])
+def test_a_really_unwritable_folder_is_refused_before_the_work(seq, result, tmp_path, capsys, monkeypatch,
+                                                               locked_folder, command):
+    suffix = {"overlay": ".mp4", "eval": ".json", "params": ".yaml"}.get(command, ".txt")
+    argv = _command(command, seq, result, locked_folder / f"out{suffix}", monkeypatch)
+    refused(capsys, argv, locked_folder, "not writable", trees=(tmp_path,))
