@@ -47,3 +47,23 @@ def test_params_file_is_the_generated_one():
 
     assert (REPO / "config" / "pipeline.yaml").read_text() == default_params_text(), \
         "regenerate with: cnn-fct params --out config/pipeline.yaml"
+
+
+@pytest.mark.parametrize("values, named", [
+    ({"max_age": [3]}, "TrackerConfig.max_age: expected a number"),
+    ({"max_age": None}, "TrackerConfig.max_age: expected a number"),
+    ({"gate_threshold": float("inf")}, "TrackerConfig.gate_threshold: inf is not a finite number"),
+    ({"kalman.aspect_std": float("nan")}, "TrackerConfig.kalman.aspect_std: NaN"),
+    ({"fct.num_featurs": 8}, "'fct.num_featurs' (did you mean fct.num_features"),
+    ({"fct.num_features": 10 ** 8}, "TrackerConfig.fct.num_features must be <= 4096"),
+    ({"embedding.model_path": 3}, "TrackerConfig.embedding.model_path: expected a string"),
+])
+def test_build_names_the_key_of_a_wrong_value_or_an_unknown_nested_key(values, named):
+    with pytest.raises(ValueError) as error:
+        config_io.build(TrackerConfig, values)
+    assert named in str(error.value)
+
+
+def test_build_keeps_an_infinite_default_and_integral_floats():
+    config = config_io.build(TrackerConfig, {"embedding.gate_threshold": float("inf"), "max_age": 12.0})
+    assert config.embedding.gate_threshold == float("inf") and config.max_age == 12 and type(config.max_age) is int

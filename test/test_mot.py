@@ -139,3 +139,57 @@ def test_results_written_atomically_and_read_back(tmp_path):
     umask = os.umask(0)
     os.umask(umask)
     assert path.stat().st_mode & 0o777 == 0o666 & ~umask  # not the private 0600 of a temp file
+
+
+def test_an_existing_file_keeps_its_mode_and_a_failed_write_leaves_it(tmp_path, monkeypatch):
+    from cnn_fct_tracker.core.mot import atomic_write_text
+
+    path = tmp_path / "res.txt"
+    path.write_text("old")
+    path.chmod(0o600)
+    atomic_write_text(path, "new")
+    assert path.read_text() == "new" and path.stat().st_mode & 0o777 == 0o600
+    monkeypatch.setattr(os, "replace", lambda *a: (_ for _ in ()).throw(KeyboardInterrupt()))
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write_text(path, "newer")
+    assert path.read_text() == "new" and [p.name for p in tmp_path.iterdir()] == ["res.txt"]
+
+
+def test_check_output_refuses_what_cannot_or_must_not_be_written(tmp_path):
+    from cnn_fct_tracker.core.mot import check_output
+
+    (tmp_path / "file").write_text("x")
+    (tmp_path / "folder").mkdir()
+    for path, reason in ((tmp_path / "file" / "out.txt", "is a file"), (tmp_path / "file" / "a" / "b.txt", "is a file"),
+                         (tmp_path / "folder", "is a directory"), (tmp_path / "file", "inputs")):
+        with pytest.raises(ValueError, match=reason) as error:
+            check_output(path, [tmp_path / "file"])
+        assert str(path) in str(error.value)
+    with pytest.raises(ValueError, match="inputs"):
+        check_output(tmp_path / "folder" / "x.jpg", [tmp_path / "folder"])
+    fresh = tmp_path / "new" / "deeper" / "r.txt"
+    assert check_output(fresh, [tmp_path / "file"]) == fresh
+    assert not (tmp_path / "new").exists()  # checking creates nothing
+
+
+def test_frames_are_checked_before_use(tmp_path):
+    root = _tiny_sequence(tmp_path, frames=4)
+    sequence = MotSequence(root)
+    assert sequence.check_frames() == 4 and sequence.check_frames(2) == 2
+    (root / "img1" / "000003.jpg").unlink()
+    with pytest.raises(MotFormatError, match="only frames 1-2 are there"):
+        sequence.check_frames()
+    assert sequence.check_frames(2) == 2
+    (root / "img1" / "000002.jpg").write_bytes((root / "img1" / "000001.jpg").read_bytes()[:-200])
+    with pytest.raises(MotFormatError, match="000002.jpg: frame 2 is truncated"):
+        sequence.read_frame(2)
+
+
+def test_detections_and_ground_truth_beyond_seqlength_or_with_duplicate_ids(tmp_path):
+    det = write(tmp_path / "det.txt", "1,-1,1,2,3,4,0.5\n1,-1,1,2,3,4,0.5\n4,-1,1,2,3,4,0.5\n")
+    assert load_detections(det).frames.tolist() == [1, 4]  # the exact duplicate is dropped
+    with pytest.raises(MotFormatError, match=r"det.txt:3: frame 4 is beyond seqLength=3"):
+        load_detections(det, max_frame=3)
+    gt = write(tmp_path / "gt.txt", "1,5,1,2,3,4,1,1,1\n2,5,1,2,3,4,1,1,1\n1,5,9,9,3,4,1,1,1\n")
+    with pytest.raises(MotFormatError, match=r"gt.txt:3: ID 5 appears twice in frame 1 \(also on line 1\)"):
+        load_ground_truth(gt)
