@@ -58,3 +58,24 @@ def test_truncated_bag_is_a_clear_error(synth_sequence, tmp_path):
         list(read_bag(bag))
     with pytest.raises(BagError, match="metadata.yaml"):
         list(read_bag(tmp_path))
+
+
+@pytest.mark.parametrize("options", [dict(start_time=3e9), dict(start_time=float("nan")), dict(start_time=-1.0),
+                                     dict(max_frames=0)])
+def test_bag_options_are_bounded(options):
+    with pytest.raises(ValueError, match="BagOptions"):
+        BagOptions(**options)
+
+
+def test_mot2bag_refuses_stamps_beyond_32_bit_seconds_and_missing_frames(synth_sequence, tmp_path):
+    import shutil
+
+    with pytest.raises(BagError, match="32-bit"):
+        mot2bag(synth_sequence, tmp_path / "bag", BagOptions(start_time=2 ** 31 - 1.5))
+    copy = tmp_path / "SEQ"
+    shutil.copytree(synth_sequence, copy)
+    (copy / "img1" / "000010.jpg").unlink()
+    with pytest.raises(ValueError, match="000010.jpg"):
+        mot2bag(copy, tmp_path / "bag")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["SEQ"]
+    assert mot2bag(copy, tmp_path / "bag", BagOptions(max_frames=9)).is_dir()
