@@ -294,3 +294,15 @@ def test_frame_stats_counts_new_names_and_sanitize_reports():
 def test_frame_stats_refuses_an_empty_history():
     with pytest.raises(ValueError, match="history"):
         FrameStats(history=0)
+
+
+def test_an_image_that_does_not_decode_changes_no_resolution_and_is_not_unpaired():
+    """The node passes the size of decodable images only; an undecodable one came, with no usable size."""
+    admission = FrameAdmission()
+    run(admission, [0, 1], size=(640, 480))
+    broken = admission.admit(stamp(2), dets(), None, needs_image=True, image_paired=True)
+    after = admission.admit(stamp(3), dets(), (640, 480))
+    assert broken.resets == () and after.resets == () and not broken.decode_image
+    assert admission.image_size == (640, 480) and counters(admission) == {}
+    admission.admit(stamp(4), dets(), None)  # none came at all: unpaired, as before
+    assert counters(admission) == {"unpaired_detections": 1}
