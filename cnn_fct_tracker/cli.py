@@ -152,6 +152,8 @@ def cmd_track(args: argparse.Namespace) -> int:
 
     sequence = MotSequence(args.sequence)
     check_output(args.out, _sequence_inputs(sequence) + [args.config, args.model, args.reid_model])
+    if args.max_frames is not None and args.max_frames < 1:
+        raise ValueError(f"--max-frames must be >= 1, got {args.max_frames}")
     run = track_sequence(sequence, _tracker_config(args), _detector_config(args), max_frames=args.max_frames)
     write_results(args.out, run.rows)
     median = float(np.median(run.tracker_ms)) if len(run.tracker_ms) else 0.0
@@ -187,9 +189,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def tracks_by_frame(result_path: Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:
-    """Read a result file as ``frame -> (track_ids, boxes_tlwh)``, what the overlay draws."""
-    frames, ids, boxes, _ = load_results(result_path)  # strict: integer IDs, unique in a frame
+def tracks_by_frame(result_path: Path, max_frame: int | None = None) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Read a result file as ``frame -> (track_ids, boxes_tlwh)``, what the overlay draws.
+
+    Strict: integer IDs unique in a frame; with ``max_frame`` (the sequence's seqLength) a later frame is an error.
+    """
+    frames, ids, boxes, _ = load_results(result_path, max_frame)
     return {int(f): (ids[frames == f], boxes[frames == f]) for f in np.unique(frames)}
 
 
@@ -200,7 +205,7 @@ def cmd_overlay(args: argparse.Namespace) -> int:
     check_output(args.out, _sequence_inputs(sequence) + [args.results])
     if Path(args.out).suffix.lower() not in (".mp4", ".avi"):
         raise ValueError(f"--out {args.out}: expected a .mp4 or .avi file name")
-    by_frame = tracks_by_frame(args.results)
+    by_frame = tracks_by_frame(args.results, sequence.info.length)
     if not sequence.has_images:
         raise MotFormatError(sequence.root, "sequence has no images to draw on")
     if args.max_frames is not None and args.max_frames < 1:
@@ -423,6 +428,17 @@ def build_parser() -> argparse.ArgumentParser:
                        help="comma-separated subset of mot17,images,detectors,speed,pso,scale (default: all); "
                             "e.g. --only scale for the tracker scale curve alone")
     bench.set_defaults(func=lambda a: __import__("cnn_fct_tracker.benchmark", fromlist=["x"]).main_args(a))
+
+    tune = sub.add_parser("tune", help="choose tracker parameters leave-one-sequence-out; writes report.md/json")
+    tune.add_argument("sequences", nargs="+", help="MOTChallenge sequence folders with det/det.txt and gt")
+    tune.add_argument("--out-dir", type=Path, default=Path("tune_output"))
+    tune.add_argument("--config", type=Path, default=DEFAULT_CONFIG if DEFAULT_CONFIG.is_file() else None,
+                      help="parameters the candidates start from")
+    tune.add_argument("--grid", default=None, help="YAML mapping of parameter -> values (default: the built-in one)")
+    tune.add_argument("--budget", type=int, default=40, help="grid points tried besides the defaults (0: all)")
+    tune.add_argument("--seed", type=int, default=0)
+    tune.add_argument("--objective", choices=("HOTA", "IDF1"), default="HOTA")
+    tune.set_defaults(func=lambda a: __import__("cnn_fct_tracker.tuning", fromlist=["x"]).main_args(a))
 
     train = sub.add_parser("train-detector", help="train the CNN + SVM detector; writes one .npz model")
     train.add_argument("sequences", type=Path, nargs="*", help="MOTChallenge sequences (default: synthetic)")

@@ -21,7 +21,7 @@ import json
 import logging
 import os
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -50,6 +50,8 @@ class EvaluationResult:
     """
 
     metrics: dict[str, dict[str, float]]
+    #: TrackEval's per-sequence results (``raw[seq][family]``), for :func:`combine`; not serialised.
+    raw: dict[str, dict[str, dict]] = field(default_factory=dict, repr=False, compare=False)
 
     def to_json(self) -> str:
         return json.dumps(self.metrics, indent=2, sort_keys=True)
@@ -100,7 +102,8 @@ def evaluate(sequence_dirs: list[os.PathLike | str], result_files: list[os.PathL
     if len(sequence_dirs) != len(result_files) or not sequence_dirs:
         raise ValueError(f"evaluate: need one result file per sequence, got {len(sequence_dirs)} "
                          f"sequences and {len(result_files)} result files")
-    import trackeval  # imported here: heavy, and only evaluation needs it
+    with contextlib.redirect_stdout(io.StringIO()):  # its import prints about optional datasets to stdout
+        import trackeval  # imported here: heavy, and only evaluation needs it
 
     sequences = [MotSequence(d) for d in sequence_dirs]
     for seq in sequences:
@@ -142,25 +145,55 @@ def evaluate(sequence_dirs: list[os.PathLike | str], result_files: list[os.PathL
                             "OUTPUT_EMPTY_CLASSES": False, "BREAK_ON_ERROR": True, "LOG_ON_ERROR": None})
         # TrackEval prints progress to stdout; keep it in the log instead.
         captured = io.StringIO()
-        with contextlib.redirect_stdout(captured):
-            evaluator = trackeval.Evaluator(eval_config)
-            dataset = trackeval.datasets.MotChallenge2DBox(dataset_config)
-            metric_objects = [trackeval.metrics.HOTA(), trackeval.metrics.CLEAR(),
-                              trackeval.metrics.Identity()]
-            raw, _ = evaluator.evaluate([dataset], metric_objects)
+        try:
+            with contextlib.redirect_stdout(captured):
+                evaluator = trackeval.Evaluator(eval_config)
+                dataset = trackeval.datasets.MotChallenge2DBox(dataset_config)
+                metric_objects = [trackeval.metrics.HOTA(), trackeval.metrics.CLEAR(),
+                                  trackeval.metrics.Identity()]
+                raw, _ = evaluator.evaluate([dataset], metric_objects)
+        except trackeval.utils.TrackEvalException as error:
+            # The files were checked above; should TrackEval still refuse one, say so in one line.
+            raise ValueError(f"evaluate: TrackEval refused {[str(r) for r in result_files]}: {error}") from None
         LOGGER.debug("TrackEval output:\n%s", captured.getvalue())
 
     per_sequence = raw["MotChallenge2DBox"]["cnn_fct"]
-    metrics: dict[str, dict[str, float]] = {}
     rows = list(zip(names, keys)) + ([(COMBINED, "COMBINED_SEQ")] if len(names) > 1 else [])
-    for name_of_row, key in rows:
-        source = per_sequence[key]["pedestrian"]
-        row = {}
-        for name, family, field in METRICS:
-            value = source[family][field]
-            row[name] = float(np.mean(value)) if np.ndim(value) else float(value)
-        metrics[name_of_row] = row
-    return EvaluationResult(metrics)
+    metrics = {name_of_row: _row(per_sequence[key]["pedestrian"]) for name_of_row, key in rows}
+    sequence_raw = {name: {family: per_sequence[key]["pedestrian"][family] for family in _FAMILIES}
+                    for name, key in zip(names, keys)}
+    return EvaluationResult(metrics, sequence_raw)
+
+
+_FAMILIES = ("HOTA", "CLEAR", "Identity")
+
+
+def _row(source: dict[str, dict]) -> dict[str, float]:
+    row = {}
+    for name, family, key in METRICS:
+        value = source[family][key]
+        row[name] = float(np.mean(value)) if np.ndim(value) else float(value)
+    return row
+
+
+def combine(sequence_results: list[dict[str, dict]]) -> dict[str, float]:
+    """Return the combined metrics of per-sequence results, as TrackEval combines a benchmark's sequences.
+
+    Parameters
+    ----------
+    sequence_results : list of ``EvaluationResult.raw[seq]``
+        From any calls to :func:`evaluate` (e.g. each held-out sequence scored with the parameters
+        its fold chose): HOTA sums its counts and weights AssA by true positives, CLEAR and Identity sum.
+    """
+    if not sequence_results:
+        raise ValueError("combine: no sequence results given")
+    import trackeval
+
+    quiet = {"PRINT_CONFIG": False}
+    metric_objects = {"HOTA": trackeval.metrics.HOTA(quiet), "CLEAR": trackeval.metrics.CLEAR(quiet),
+                      "Identity": trackeval.metrics.Identity(quiet)}
+    return _row({family: metric.combine_sequences({f"seq{k}": r[family] for k, r in enumerate(sequence_results)})
+                 for family, metric in metric_objects.items()})
 
 
 def write_evaluation(result: EvaluationResult, json_path: os.PathLike | str,
