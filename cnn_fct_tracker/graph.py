@@ -457,7 +457,7 @@ def remove_earlier_output(path: Path, folder: Path, command: str) -> None:
     Only a path inside a folder that carries the command's marker is ever deleted, and never through a symlink.
     """
     path, folder = Path(path), Path(folder)
-    if not (folder / f".cnn-fct-{command}").is_file() or path.resolve().parent != folder.resolve():
+    if not (folder / f".cnn-fct-{command}").is_file() or path.parent.resolve() != folder.resolve():
         raise ValueError(f"{path}: not an output of cnn-fct {command} in {folder}; not deleting it")
     if path.is_symlink() or path.is_file():
         path.unlink()
