@@ -352,21 +352,27 @@ def speed(config: TrackerConfig, reid: Path | None = None, repeats: int = 200) -
 
 
 def camera_motion_ms(sequence_dirs: list[Path], config: CameraMotionConfig) -> dict:
-    """Time the camera-motion estimate alone on every frame of ``sequence_dirs`` (median and 95th percentile, ms)."""
+    """Time the camera-motion estimate alone on every frame of ``sequence_dirs`` (median and 95th percentile, ms).
+
+    Wall-clock and process CPU time: on a shared machine the first includes waiting for a core.
+    """
     ms: list[float] = []
+    cpu_ms: list[float] = []
     counts: dict[str, int] = {}
     for seq_dir in sequence_dirs:
         sequence = MotSequence(seq_dir)
         table, estimator = sequence.detections(), CameraMotionEstimator(config)
         for index, image in sequence.frames(1, sequence.info.length):
             boxes = table.frame(index).boxes_tlwh
-            start = time.perf_counter()
+            start, cpu_start = time.perf_counter(), time.process_time()
             estimator.estimate(image, boxes)
             ms.append((time.perf_counter() - start) * 1e3)
+            cpu_ms.append((time.process_time() - cpu_start) * 1e3)
         for reason, count in estimator.counts.items():
             counts[reason] = counts.get(reason, 0) + count
-    return {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)), "frames": len(ms),
-            "counts": counts}
+    return {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
+            "cpu_median_ms": float(np.median(cpu_ms)), "cpu_p95_ms": float(np.percentile(cpu_ms, 95)),
+            "frames": len(ms), "counts": counts}
 
 
 def moving_camera(out: Path, config: TrackerConfig, frames: int | None) -> tuple[str, dict]:
@@ -397,7 +403,8 @@ def moving_camera(out: Path, config: TrackerConfig, frames: int | None) -> tuple
     text += "\nID switches per scene: " + "; ".join(
         f"{label}: " + ", ".join(f"{metrics[label][k]['IDSW']:.0f}" for k in names) for label in results) + "\n"
     text += (f"\nCamera-motion estimate alone (640x480, downscale {config.cmc.downscale:g}): median "
-             f"{estimate['median_ms']:.2f} ms, 95th percentile {estimate['p95_ms']:.2f} ms per frame over "
+             f"{estimate['median_ms']:.2f} ms, 95th percentile {estimate['p95_ms']:.2f} ms per frame (CPU "
+             f"{estimate['cpu_median_ms']:.2f} / {estimate['cpu_p95_ms']:.2f} ms) over "
              f"{estimate['frames']} frames; identity on {estimate['frames'] - estimate['counts']['estimated']} "
              f"({', '.join(f'{k} {v}' for k, v in estimate['counts'].items() if v and k != 'estimated')}).\n")
     return text, {"metrics": metrics, "tracker_ms_median": timings, "estimate": estimate, "scenes": names}

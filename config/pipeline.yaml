@@ -93,11 +93,11 @@ tracker_node:
       clean_iou: 0.3
     cmc:
       downscale: 4.0
-      max_corners: 300
+      max_corners: 200
       quality_level: 0.01
       min_distance: 3.0
-      flow_window: 15
-      flow_levels: 3
+      flow_window: 11
+      flow_levels: 2
       ransac_threshold: 2.0
       min_inliers: 12
       max_scale_change: 0.3

@@ -222,3 +222,18 @@ def test_affine_of_a_pure_rotation_keeps_the_aspect_and_height():
     new_mean, _ = apply_affine(mean, np.eye(8)[None], matrix)
     assert new_mean[0, 2] == 0.45 and new_mean[0, 3] == pytest.approx(120.0) and new_mean[0, 7] == pytest.approx(0.5)
     assert np.hypot(*new_mean[0, :2]) == pytest.approx(10.0)
+
+
+def test_a_moving_camera_world_too_large_is_refused_naming_the_fields(tmp_path):
+    with pytest.raises(ValueError, match="SynthConfig.width/height"):
+        generate(SynthConfig(name="BIG", num_frames=2, width=2000, scenarios=("moving_camera",)), tmp_path)
+
+
+def test_the_bench_section_measures_with_and_without_compensation(tmp_path):
+    from cnn_fct_tracker import benchmark
+
+    assert "cmc" in benchmark.SECTIONS and benchmark.parse_sections("cmc") == ("cmc",)
+    text, data = benchmark.moving_camera(tmp_path, TrackerConfig(), 12)
+    assert "cnn_fct +cmc" in text and "cnn_fct skeleton" in text and "Camera-motion estimate alone" in text
+    assert set(data["metrics"]) == {f"cnn_fct {v}" for v in benchmark.CMC_ABLATION}
+    assert data["estimate"]["frames"] == 36 and data["estimate"]["counts"]["first_frame"] == 3

@@ -58,11 +58,11 @@ class CameraMotionConfig:
     """
 
     downscale: float = 4.0
-    max_corners: int = 300
+    max_corners: int = 200
     quality_level: float = 0.01
     min_distance: float = 3.0
-    flow_window: int = 15
-    flow_levels: int = 3
+    flow_window: int = 11
+    flow_levels: int = 2
     ransac_threshold: float = 2.0
     min_inliers: int = 12
     max_scale_change: float = 0.3

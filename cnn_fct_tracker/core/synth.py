@@ -303,6 +303,10 @@ def _world(config: SynthConfig) -> SynthConfig:
     """Return the scene the camera films: ``config`` itself for a still camera, a wider one for ``moving_camera``."""
     if "moving_camera" not in config.scenarios:
         return config
+    if WORLD_SIZE[0] * config.width > MAX_SIDE or WORLD_SIZE[1] * config.height > MAX_SIDE:
+        raise ValueError(f"SynthConfig.width/height: moving_camera films a world {WORLD_SIZE[0]:g} x "
+                         f"{WORLD_SIZE[1]:g} frames large, at most {MAX_SIDE} pixels a side; "
+                         f"{config.width}x{config.height} is too large for it")
     return replace(config, width=int(round(WORLD_SIZE[0] * config.width)),
                    height=int(round(WORLD_SIZE[1] * config.height)), num_walkers=0)
 
