@@ -237,3 +237,26 @@ def test_the_bench_section_measures_with_and_without_compensation(tmp_path):
     assert "cnn_fct +cmc" in text and "cnn_fct skeleton" in text and "Camera-motion estimate alone" in text
     assert set(data["metrics"]) == {f"cnn_fct {v}" for v in benchmark.CMC_ABLATION}
     assert data["estimate"]["frames"] == 36 and data["estimate"]["counts"]["first_frame"] == 3
+
+
+def test_the_stage_applies_a_known_motion_to_a_hand_built_table_by_hand():
+    """A zoom by 1.5 about the origin plus a shift of (10, -4), given to the stage as its estimate."""
+    from cnn_fct_tracker.core.camera_motion import MotionEstimate
+
+    matrix = np.array([[1.5, 0.0, 10.0], [0.0, 1.5, -4.0]])
+    stage = CameraMotionStage(CameraMotionConfig())
+    stage.estimator.estimate = lambda image, boxes: MotionEstimate(matrix, True, "estimated", 40)
+    table = hand_table()
+    stage.prepare(frame_of(textured()), table)
+    np.testing.assert_allclose(table.mean, [[160.0, 71.0, 0.4, 120.0, 3.0, 0.0, 0.0, 1.5],
+                                            [460.0, 296.0, 0.5, 150.0, -1.5, 1.5, 0.0, 0.0]])
+    scale = np.diag([1.5, 1.5, 1.0, 1.5, 1.5, 1.5, 1.0, 1.5])
+    np.testing.assert_allclose(table.covariance, [scale @ scale, 2 * scale @ scale])
+    assert table.track_id.tolist() == [1, 2] and stage.stats["cmc_estimated"] == 1
+
+
+def test_the_cli_components_switch_cmc():
+    from cnn_fct_tracker.cli import components_overrides
+
+    assert "use_cmc=True" in components_overrides("kalman,cmc")
+    assert "use_cmc=False" in components_overrides("kalman,fct")
