@@ -160,10 +160,10 @@ def mot2bag(sequence_dir: os.PathLike | str, out_path: os.PathLike | str, option
     ground_truth = sequence.ground_truth() if sequence.gt_path.is_file() else None
     store = typestore()
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out_path.name}.", dir=out_path.parent))
-    bag_dir = staging / out_path.name
     plugin = StoragePlugin.MCAP if options.storage == "mcap" else StoragePlugin.SQLITE3
-    try:
+    staging = Path(tempfile.mkdtemp(prefix=f".{out_path.name}.", dir=out_path.parent))
+    try:  # straight after mkdtemp: a SIGTERM (SystemExit) from here on removes the staging folder
+        bag_dir = staging / out_path.name
         with Writer(bag_dir, version=9, storage_plugin=plugin) as writer:
             image_conn = writer.add_connection(options.image_topic, "sensor_msgs/msg/Image", typestore=store) \
                 if include_images else None

@@ -218,8 +218,11 @@ def test_sigterm_leaves_no_temporary(synth_sequence, tmp_path, command):
         pytest.skip("the run finished before it could be interrupted")
     process.send_signal(signal.SIGTERM)
     _, err = process.communicate(timeout=60)
-    assert process.returncode != 0 and "Traceback" not in err
-    assert list(out_dir.iterdir()) == []
+    assert "Traceback" not in err
+    if process.returncode == 0:  # it finished between the poll and the signal: then only the result is there
+        assert [p.name for p in out_dir.iterdir()] == [Path(argv[-1]).name]
+    else:
+        assert list(out_dir.iterdir()) == []
 
 
 # -- synth over an existing folder -------------------------------------------------------------

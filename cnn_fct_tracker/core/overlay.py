@@ -82,14 +82,14 @@ def write_overlay_video(path: os.PathLike | str, frames: Iterable[tuple[int, np.
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     mode = file_mode_for(path)
-    handle, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".partial{path.suffix}", dir=path.parent)
-    os.close(handle)
-    temporary = Path(name)
     painter = TrackPainter()
     writer = None
     size = None
     empty = (np.zeros(0, np.int64), np.zeros((0, 4)))
-    try:
+    handle, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".partial{path.suffix}", dir=path.parent)
+    temporary = Path(name)
+    try:  # straight after mkstemp: a SIGTERM (SystemExit) from here on removes the temporary file
+        os.close(handle)
         try:
             for frame_index, image in frames:
                 if writer is None:
