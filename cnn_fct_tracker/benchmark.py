@@ -475,7 +475,7 @@ def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: Tr
     if "cmc" in sections:
         parts["moving_camera"] = moving_camera(out, config, image_frames)
     if "scale" in sections:
-        parts["scale"] = run_scale(out, dataclasses.replace(config, **MOTION_ONLY), bench_python,
+        parts["scale"] = run_scale(out, dataclasses.replace(config, **MOTION_ONLY, use_cmc=False), bench_python,
                                    command=command)
     header = (f"# cnn_fct_tracker benchmark\n\nCommand: `{command}`\n\nMachine: {json.dumps(machine())}\n\n"
               f"Tracker parameters: {json.dumps(config_io.flatten(config))}\n\n"
