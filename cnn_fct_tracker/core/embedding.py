@@ -60,16 +60,15 @@ class EmbeddingConfig:
         Squared Mahalanobis gate for the pairs that have a feature on both sides, in place of the
         tracker's ``gate_threshold`` (``inf``: none). The motion gate is there to stop wrong pairs
         that overlap; the features do that better, and the tight motion gate broke tracks at low
-        frame rates (PETS09 at 7 FPS: HOTA 55.0 with 6.0, 58.5 without).
+        frame rates (the ablation is in docs/benchmark_report.md).
     refresh_interval : int
         A track in an unambiguous pair (one track, one detection, nobody else near) has its
         feature refreshed every this many frames; in between the network is not run on that
         detection. 1 embeds every confident detection in every frame.
     max_crops_per_frame : int
         At most this many crops through the network per frame (0: no limit), to bound latency in
-        crowds; see ``Tracker._worth_embedding`` for which go first. With 6, PETS09 and TUD (YOLOX)
-        score exactly as without a limit, and the crowded synthetic scene (17 people) takes 48 ms
-        a frame instead of 73.
+        crowds; see ``EmbeddingStage.worth_embedding`` for which go first. A small budget trades
+        accuracy in crowds for a bounded cost per frame (measured in docs/benchmark_report.md).
     max_batch : int
         Crops per network call (bounds the memory of one call).
     clean_iou : float
