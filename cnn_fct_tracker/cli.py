@@ -61,6 +61,10 @@ def _stage_config(args: argparse.Namespace, config_type: type, node_name: str, o
     values: dict = {}
     if args.config:
         values.update(_config_file_values(args.config, config_type, node_name))
+        try:  # the file alone first, so that its errors name it (the nodes read it alone too)
+            config_io.build(config_type, values)
+        except ValueError as error:
+            raise ValueError(f"{args.config} [{node_name}]: {error}") from None
     for assignment in overrides or []:
         if "=" not in assignment:
             raise ValueError(f"expected NAME=VALUE, got {assignment!r}")

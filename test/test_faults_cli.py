@@ -271,7 +271,8 @@ def test_config_file_values_and_keys_are_checked(seq, tmp_path, capsys, document
     config = tmp_path / "params.yaml"
     config.write_text(yaml.safe_dump({"tracker_node": {"ros__parameters": document}}))
     out = tmp_path / "r.txt"
-    refused(capsys, ["track", seq, "--out", out, "--config", config], *named, trees=(tmp_path,), outputs=(out,))
+    refused(capsys, ["track", seq, "--out", out, "--config", config], config, *named, trees=(tmp_path,),
+            outputs=(out,))
 
 
 @pytest.mark.parametrize("assignment, named", [
