@@ -271,3 +271,13 @@ def test_snapshot_sees_a_change(tmp_path):
     before = snapshot(tmp_path)
     (tmp_path / "a").write_text("2")
     assert snapshot(tmp_path) != before
+
+
+def test_the_overlay_writer_refuses_a_frame_of_another_size_and_leaves_nothing(tmp_path):
+    from cnn_fct_tracker.core.overlay import write_overlay_video
+
+    frames = [(1, np.zeros((48, 64, 3), np.uint8)), (2, np.zeros((48, 64, 3), np.uint8)),
+              (3, np.zeros((40, 64, 3), np.uint8))]
+    with pytest.raises(MotFormatError, match="frame 3 is 64x40, the first frame 64x48"):
+        write_overlay_video(tmp_path / "o.mp4", iter(frames), {}, 10.0)
+    assert list(tmp_path.iterdir()) == []
