@@ -164,8 +164,11 @@ def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
     regions, detections, tracks = "/segmentation_node/regions", "/detection_node/detections", "/tracker_node/tracks"
     links = {
         "segmentation_node": _latched(regions, "publisher"),
-        # /mot/detections comes from the player, which offers volatile QoS and waits for its own matches.
-        "detection_node": {**_latched(regions, "subscription"), **_latched(detections, "publisher")},
+        # /mot/detections comes from the player, which offers volatile QoS and waits for its own matches; a deep
+        # history all the same, or a burst while the node is busy (a loaded machine) overflows it.
+        "detection_node": {**_latched(regions, "subscription"), **_latched(detections, "publisher"),
+                           "qos_overrides./mot/detections.subscription.history": "keep_last",
+                           "qos_overrides./mot/detections.subscription.depth": "300"},
         "tracker_node": {**_latched(detections, "subscription"), **_latched(tracks, "publisher")},
         "track_recorder": _latched(tracks, "subscription"),
     }
