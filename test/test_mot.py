@@ -167,6 +167,11 @@ def test_check_output_refuses_what_cannot_or_must_not_be_written(tmp_path):
         assert str(path) in str(error.value)
     with pytest.raises(ValueError, match="inputs"):
         check_output(tmp_path / "folder" / "x.jpg", [tmp_path / "folder"])
+    os.link(tmp_path / "file", tmp_path / "hard")
+    (tmp_path / "soft").symlink_to(tmp_path / "file")
+    for alias in ("hard", "soft"):
+        with pytest.raises(ValueError, match="inputs"):
+            check_output(tmp_path / alias, [tmp_path / "file"])
     fresh = tmp_path / "new" / "deeper" / "r.txt"
     assert check_output(fresh, [tmp_path / "file"]) == fresh
     assert not (tmp_path / "new").exists()  # checking creates nothing

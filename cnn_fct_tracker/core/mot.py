@@ -490,7 +490,8 @@ def check_output(path: os.PathLike | str, inputs: list[os.PathLike | str | None]
         if source is None:
             continue
         source = Path(source).resolve()
-        if target == source or source in target.parents or (folder and target in source.parents):
+        same_file = path.is_file() and source.is_file() and os.path.samefile(path, source)  # a hard link too
+        if same_file or target == source or source in target.parents or (folder and target in source.parents):
             raise ValueError(f"{what} {path}: is one of the command's inputs ({source}); write elsewhere")
     return path
 
