@@ -33,7 +33,8 @@ class TrackRecorder(Node):
         bag_storage = declare(self, "bag_storage", "mcap", "storage of bag_path", choices=("mcap", "sqlite3"))
         self.report = JsonReport(self, declare(self, "report_path", "", "if set, write the stamps of every tracks "
                                                "message received there as JSON (frames), at each flush and at exit"),
-                                 lambda: {"messages": self.messages})
+                                 lambda: {"messages": self.messages, **self.counters})
+        self.counters: dict[str, int] = {}  # lost_messages: tracks that never reached the recorder
         if not self.output_path:
             raise ValueError("track_recorder: parameter output_path is required")
         self.bag = None
@@ -50,7 +51,7 @@ class TrackRecorder(Node):
         self.rows: dict[int, object] = {}
         self.messages = 0
         self._dirty = False
-        link_subscription(self, Detection2DArray, "tracks", self._on_tracks)
+        link_subscription(self, Detection2DArray, "tracks", self._on_tracks, self.counters)
         self.create_timer(float(flush), self.flush)
 
     def _on_tracks(self, msg: Detection2DArray) -> None:
