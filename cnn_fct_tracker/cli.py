@@ -330,18 +330,39 @@ def cmd_params(args: argparse.Namespace) -> int:
 
 
 def cmd_train_detector(args: argparse.Namespace) -> int:
-    """Train the CNN + SVM detector on MOTChallenge sequences; report held-out quality."""
+    """Train a CNN + SVM detector; report its quality on frames (or, with --hold-out, a sequence) it never saw."""
     from .core import detector_training as cnn_svm  # training moved out of the model module
 
     given = [MotSequence(p) for p in args.sequences]
     check_output(args.out, [path for s in given for path in _sequence_inputs(s)])
+    if args.hold_out is not None:
+        return _train_dense_detector(args, cnn_svm, given)
     if not given:
         check_output(args.work_dir / "TRAIN-0", folder=True, what="--work-dir")
     sequences = given or \
         [MotSequence(generate(SynthConfig(name=f"TRAIN-{k}", seed=100 + k, num_frames=80), args.work_dir))
          for k in range(2)]
-    report = cnn_svm.train_on_sequences(sequences, args.out, frames_per_sequence=args.frames_per_sequence,
-                                        holdout=args.holdout, epochs=args.epochs, seed=args.seed)
+    frames = 80 if args.frames_per_sequence is None else args.frames_per_sequence
+    report = cnn_svm.train_on_sequences(sequences, args.out, frames_per_sequence=frames, holdout=args.holdout,
+                                        epochs=4 if args.epochs is None else args.epochs, seed=args.seed)
+    print(json.dumps(report, indent=2))
+    return 0
+
+
+def _train_dense_detector(args: argparse.Namespace, training, given: list[MotSequence]) -> int:
+    """``train-detector --hold-out SEQ``: the dense detector trained on every labelled sequence but SEQ."""
+    found = training.labelled_sequences(args.shared) if args.shared else []
+    paths = {Path(p).name: Path(p) for p in found}
+    paths.update({s.name: Path(s.root) for s in given})  # sequences named on the command line win
+    if not paths:
+        raise ValueError(f"--hold-out: no labelled sequences found under --shared {args.shared} and none given")
+    defaults = training.DenseTrainingConfig()
+    config = training.DenseTrainingConfig(
+        frames_per_sequence=defaults.frames_per_sequence if args.frames_per_sequence is None
+        else args.frames_per_sequence, epochs=defaults.epochs if args.epochs is None else args.epochs,
+        mining_rounds=args.mining_rounds, seed=args.seed, threads=args.threads)
+    report = training.train_cross_dataset(list(paths.values()), args.hold_out, args.out, config,
+                                          eval_frames=args.eval_frames)
     print(json.dumps(report, indent=2))
     return 0
 
@@ -442,14 +463,27 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--budget", type=int, default=40, help="grid points tried besides the defaults (0: all)")
     tune.add_argument("--seed", type=int, default=0)
     tune.add_argument("--objective", choices=("HOTA", "IDF1"), default="HOTA")
+    tune.add_argument("--preset-out", type=Path, default=None,
+                      help="write the shipped choice as a params file (tracker_node section)")
     tune.set_defaults(func=lambda a: __import__("cnn_fct_tracker.tuning", fromlist=["x"]).main_args(a))
 
     train = sub.add_parser("train-detector", help="train the CNN + SVM detector; writes one .npz model")
-    train.add_argument("sequences", type=Path, nargs="*", help="MOTChallenge sequences (default: synthetic)")
+    train.add_argument("sequences", type=Path, nargs="*",
+                       help="MOTChallenge sequences (default: synthetic; with --hold-out: added to those of --shared)")
     train.add_argument("--out", type=Path, required=True)
-    train.add_argument("--epochs", type=int, default=4)
-    train.add_argument("--frames-per-sequence", type=int, default=80)
-    train.add_argument("--holdout", type=float, default=0.2, help="fraction of frames kept for evaluation")
+    train.add_argument("--hold-out", default=None, metavar="SEQ",
+                       help="train the dense detector (backend cnn_svm_dense) on every labelled sequence but SEQ "
+                            "(a name such as PETS09-S2L1, or MOT17 for all MOT17 ones) and score it on SEQ")
+    train.add_argument("--shared", default=os.environ.get("CNN_FCT_SHARED", "../shared"),
+                       help="where the labelled sequences are found for --hold-out (data/mot15, data/mot17)")
+    train.add_argument("--eval-frames", type=int, default=None, help="with --hold-out: score only the first frames")
+    train.add_argument("--mining-rounds", type=int, default=2, help="with --hold-out: hard-negative mining rounds")
+    train.add_argument("--threads", type=int, default=1, help="with --hold-out: torch threads")
+    train.add_argument("--epochs", type=int, default=None, help="CNN epochs (default: 4; 12 with --hold-out)")
+    train.add_argument("--frames-per-sequence", type=int, default=None,
+                       help="frames used of each sequence (default: the first 80; 120 evenly spaced with --hold-out)")
+    train.add_argument("--holdout", type=float, default=0.2,
+                       help="without --hold-out: fraction of frames kept for evaluation")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--work-dir", type=Path, default=Path("train_output"), help="where synthetic data goes")
     train.set_defaults(func=cmd_train_detector)

@@ -107,7 +107,21 @@ def random_cnn_svm_model(path: Path) -> Path:
     return CnnSvmModel(state, weights, 0.0, -1.0, 0.0, {}).save(path)
 
 
+def random_dense_model(path: Path) -> Path:
+    """Write a cnn_svm_dense model with random weights (any working model)."""
+    torch = pytest.importorskip("torch")
+    from cnn_fct_tracker.core.dense_detector import FEATURE_DIM, DenseModel, build_dense_cnn
+
+    torch.manual_seed(0)
+    state = {k: v.numpy().copy() for k, v in build_dense_cnn().state_dict().items()}
+    rng = np.random.default_rng(0)
+    return DenseModel(state, rng.normal(0, 0.1, FEATURE_DIM).astype(np.float32), 0.0, np.array([-1.0, 0.0]),
+                      np.zeros((4, FEATURE_DIM + 1), np.float32)).save(path)
+
+
 def backend_config(backend: str, tmp_path: Path) -> DetectorConfig:
+    if backend.startswith("cnn_svm_dense"):
+        return DetectorConfig(backend=backend, model_path=str(random_dense_model(tmp_path / "d.npz")), threads=1)
     if backend == "cnn_svm":
         return DetectorConfig(backend="cnn_svm", model_path=str(random_cnn_svm_model(tmp_path / "m.npz")))
     if backend in ("onnx", "darknet"):

@@ -3,6 +3,7 @@
 
 ``regions``  the segmentation's region proposals, scored by their fill (no pixels needed)
 ``cnn_svm``  the frame, with windows around the segmentation's proposals, a sliding grid where there are none
+``cnn_svm_dense_fg``  the frame, with the segmentation's proposals as a prior (``cnn_svm_dense``: the frame alone)
 others       the frame alone
 
 The offline pipeline (:func:`cnn_fct_tracker.core.pipeline.track_sequence`), ``train-detector``'s
@@ -61,6 +62,7 @@ def _frame_only(detector, image_bgr: np.ndarray, proposals: Proposals | None) ->
 ROUTES: dict[str, Callable[[Detector, np.ndarray | None, Proposals | None], Detections]] = {
     "regions": _regions,
     "cnn_svm": _windows_or_grid,
+    "cnn_svm_dense_fg": _windows_or_grid,
 }
 
 
@@ -86,7 +88,7 @@ def route_detections(backend: str, detector: Detector, image_bgr: np.ndarray | N
 
 
 class FrameDetector:
-    """A backend with what it needs per frame: its detector and, for ``regions``/``cnn_svm``, a :class:`Segmenter`.
+    """A backend with what it needs per frame: its detector and, for the proposal backends, a :class:`Segmenter`.
 
     Parameters
     ----------

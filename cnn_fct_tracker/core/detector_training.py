@@ -6,9 +6,13 @@ The model and its use on frames are in :mod:`cnn_svm`; this module only produces
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
+from dataclasses import dataclass
+from pathlib import Path
 
+import cv2
 import numpy as np
 
 from .boxes import iou_matrix, tlwh_to_xyxy
@@ -168,4 +172,399 @@ def train_on_sequences(sequences: list, out: os.PathLike | str, frames_per_seque
         quality = detection_quality(rows)
         report.update(precision=round(quality.precision, 4), recall=round(quality.recall, 4),
                       f1=round(quality.f1, 4), average_precision=round(quality.average_precision, 4))
+    return report
+
+
+# -- the dense detector, cross-dataset ---------------------------------------------------------
+#: Where the labelled real sequences lie under ``../shared`` (``data/...``), in this order.
+LABELLED_SEQUENCE_GLOBS = ("data/mot15/train/PETS09-S2L1", "data/mot15/train/TUD-Stadtmitte",
+                           "data/mot17/train/MOT17-*")
+
+
+@dataclass(frozen=True)
+class DenseTrainingConfig:
+    """Settings of :func:`train_dense`.
+
+    Attributes
+    ----------
+    frames_per_sequence : int
+        At most this many frames of each training sequence, evenly spaced, >= 1.
+    epochs : int
+        CNN epochs on the first windows, >= 1.
+    finetune_epochs : int
+        CNN epochs after each mining round (on all windows, mined ones included), >= 0.
+    mining_rounds : int
+        Rounds of hard-negative mining (each refits the SVM on the false positives found), >= 0.
+    mined_per_frame : int
+        At most this many false positives kept per frame and round, >= 1.
+    negatives_per_frame : int
+        Random background windows per frame, >= 1.
+    svm_c : float
+        The SVM's C (hinge loss), > 0.
+    seed : int
+    threads : int
+        torch threads, 1..8.
+    """
+
+    frames_per_sequence: int = 120
+    epochs: int = 12
+    finetune_epochs: int = 3
+    mining_rounds: int = 2
+    mined_per_frame: int = 30
+    negatives_per_frame: int = 40
+    svm_c: float = 0.05
+    seed: int = 0
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        for name, low in (("frames_per_sequence", 1), ("epochs", 1), ("finetune_epochs", 0), ("mining_rounds", 0),
+                          ("mined_per_frame", 1), ("negatives_per_frame", 1), ("threads", 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+                raise ValueError(f"DenseTrainingConfig.{name} must be an integer >= {low}, got {value!r}")
+        if self.threads > 8:
+            raise ValueError(f"DenseTrainingConfig.threads must be at most 8, got {self.threads}")
+        if not (isinstance(self.svm_c, (int, float)) and np.isfinite(self.svm_c) and self.svm_c > 0):
+            raise ValueError(f"DenseTrainingConfig.svm_c must be a finite number > 0, got {self.svm_c!r}")
+
+
+def labelled_sequences(shared: os.PathLike | str) -> list[Path]:
+    """List the labelled real sequences found under ``shared`` (PETS09-S2L1, TUD-Stadtmitte, MOT17-*), in order."""
+    shared = Path(shared)
+    found = []
+    for pattern in LABELLED_SEQUENCE_GLOBS:
+        found += sorted(p for p in shared.glob(pattern) if (p / "seqinfo.ini").is_file() and (p / "gt").is_dir())
+    return found
+
+
+def _matches(name: str, hold_out: str) -> bool:
+    """Tell whether sequence ``name`` is the held-out one: equal, or ``MOT17`` for every ``MOT17-*``."""
+    return name == hold_out or (hold_out.endswith(("-", "17", "16")) and name.startswith(hold_out.rstrip("-") + "-"))
+
+
+def split_hold_out(paths: list[Path], hold_out: str) -> tuple[list[Path], list[Path]]:
+    """Split sequence folders into (trained on, held out): ``hold_out`` is a sequence name, or ``MOT17`` for all.
+
+    Raises
+    ------
+    ValueError
+        ``hold_out`` names no given sequence, or nothing is left to train on.
+    """
+    held = [p for p in paths if _matches(Path(p).name, hold_out)]
+    train = [p for p in paths if not _matches(Path(p).name, hold_out)]
+    if not held:
+        raise ValueError(f"--hold-out {hold_out!r}: no such sequence among {[Path(p).name for p in paths]}")
+    if not train:
+        raise ValueError(f"--hold-out {hold_out!r}: no other labelled sequence left to train on")
+    return train, held
+
+
+def person_boxes(gt, frame: int, min_visibility: float = 0.0) -> np.ndarray:
+    """(G, 4) gt boxes of pedestrians of one frame (MOT17 class 1 with consider = 1; every MOT15 row)."""
+    rows = (gt.frames == frame) & gt.consider & ((gt.class_ids == 1) | (gt.class_ids == -1))
+    rows &= gt.visibility >= min_visibility
+    return gt.boxes_tlwh[rows]
+
+
+def _frame_indices(available: int, limit: int) -> np.ndarray:
+    """At most ``limit`` frame numbers in 1..available, evenly spaced."""
+    if available <= limit:
+        return np.arange(1, available + 1)
+    return np.unique(np.round(np.linspace(1, available, limit)).astype(int))
+
+
+def _load_frames(sequence, limit: int, min_visibility: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    gt = sequence.ground_truth()
+    wanted = set(_frame_indices(sequence.available_frames(), limit).tolist())
+    if not wanted:
+        raise ValueError(f"{sequence.root}: no images to train on")
+    last = max(wanted)
+    return [(image, person_boxes(gt, k, min_visibility)) for k, image in sequence.frames(1, last) if k in wanted]
+
+
+def _window_box(gt: np.ndarray) -> np.ndarray:
+    """(N, 4) window boxes (aspect :data:`dense_detector.WINDOW_ASPECT`) centred on (N, 4) person boxes."""
+    from .dense_detector import WINDOW_ASPECT
+
+    cx, cy, h = gt[:, 0] + gt[:, 2] / 2, gt[:, 1] + gt[:, 3] / 2, gt[:, 3]
+    w = WINDOW_ASPECT * h
+    return np.stack([cx - w / 2, cy - h / 2, w, h], axis=1)
+
+
+def _deltas(windows: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """(N, 4) regression targets of boxes ``targets`` from ``windows`` (inverse of the detector's decode)."""
+    return np.stack([(targets[:, 0] + targets[:, 2] / 2 - windows[:, 0] - windows[:, 2] / 2) / windows[:, 3],
+                     (targets[:, 1] + targets[:, 3] / 2 - windows[:, 1] - windows[:, 3] / 2) / windows[:, 3],
+                     np.log(targets[:, 2] / windows[:, 2]), np.log(targets[:, 3] / windows[:, 3])], axis=1)
+
+
+def dense_training_windows(image_bgr: np.ndarray, gt_tlwh: np.ndarray, rng: np.random.Generator,
+                           negatives_per_frame: int = 40) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positive windows (with their box targets) and negative windows of one frame, for the dense detector.
+
+    Positives: each gt box's window (person aspect 0.4), shifted by up to half a pyramid cell and
+    rescaled by up to half a pyramid step (what the dense grid will offer), IoU > 0.5 to it.
+    Negatives: random windows and near misses (a body width or more off, or 2x / 0.5x the size),
+    IoU < 0.3 to every gt box.
+
+    Returns
+    -------
+    positives : (P, 4) windows; targets : (P, 4) their gt boxes; negatives : (N, 4) windows
+    """
+    height, width = image_bgr.shape[:2]
+    gt = np.asarray(gt_tlwh, float).reshape(-1, 4)
+    gt = gt[(gt[:, 2] > 4) & (gt[:, 3] > 8)]
+    gt_xyxy = tlwh_to_xyxy(gt)
+
+    def best_iou(boxes):
+        if not len(gt) or not len(boxes):
+            return np.zeros(len(boxes))
+        return iou_matrix(tlwh_to_xyxy(boxes), gt_xyxy).max(axis=1)
+
+    base = _window_box(gt)
+    positives, targets = [base], [gt]
+    for _ in range(4):
+        h = base[:, 3] * 2.0 ** rng.uniform(-0.25, 0.25, len(base))
+        cx = base[:, 0] + base[:, 2] / 2 + rng.uniform(-0.1, 0.1, len(base)) * base[:, 3]
+        cy = base[:, 1] + base[:, 3] / 2 + rng.uniform(-0.1, 0.1, len(base)) * base[:, 3]
+        w = base[:, 2] * h / base[:, 3]
+        positives.append(np.stack([cx - w / 2, cy - h / 2, w, h], axis=1))
+        targets.append(gt)
+    positives, targets = np.concatenate(positives), np.concatenate(targets)
+    own = np.concatenate([np.diag(iou_matrix(tlwh_to_xyxy(p[None]), tlwh_to_xyxy(t[None])))
+                          for p, t in zip(positives, targets)]) if len(positives) else np.zeros(0)
+    keep = own > 0.5
+    positives, targets = positives[keep], targets[keep]
+    candidates = []
+    if len(base):
+        for _ in range(2):
+            sign = rng.choice([-1.0, 1.0], (len(base), 2))
+            shift = base.copy()
+            shift[:, 0] += sign[:, 0] * rng.uniform(0.7, 1.5, len(base)) * base[:, 2]
+            shift[:, 1] += sign[:, 1] * rng.uniform(0.0, 0.5, len(base)) * base[:, 3]
+            candidates.append(shift)
+            scale = base.copy()
+            factor = np.where(rng.random(len(base)) < 0.5, 0.45, 2.2)
+            scale[:, 2:] *= factor[:, None]
+            scale[:, :2] += (base[:, 2:] - scale[:, 2:]) / 2 + rng.normal(0, 0.1, (len(base), 2)) * base[:, 2:]
+            candidates.append(scale)
+    h = np.exp(rng.uniform(np.log(0.05), np.log(0.7), negatives_per_frame * 2)) * height
+    w = h * 0.4
+    candidates.append(np.stack([rng.uniform(-0.2, 1.0, len(h)) * width, rng.uniform(-0.1, 1.0, len(h)) * height,
+                                w, h], axis=1))
+    negatives = np.concatenate(candidates)
+    negatives = negatives[best_iou(negatives) < 0.3]
+    return positives, targets, negatives
+
+
+def _fit_cnn(cnn, crops_x: np.ndarray, labels: np.ndarray, epochs: int, rng: np.random.Generator, lr: float):
+    """Train ``cnn`` with a 2-class linear head (cross-entropy) on (N, 40, 16, 3) crops, mirror-augmented."""
+    import torch
+
+    from .dense_detector import FEATURE_DIM, to_input
+
+    head = torch.nn.Linear(FEATURE_DIM, 2)
+    optimiser = torch.optim.Adam(list(cnn.parameters()) + list(head.parameters()), lr=lr)
+    x = torch.from_numpy(to_input(crops_x))
+    y = torch.from_numpy(labels.astype(np.int64))
+    weight = torch.tensor([1.0, max(1.0, float((labels == 0).sum()) / max(1.0, float(labels.sum())))])
+    cnn.train()
+    for epoch in range(epochs):
+        order = rng.permutation(len(x))
+        flips = torch.from_numpy(rng.random(len(x)) < 0.5)
+        total = 0.0
+        for start in range(0, len(x), 256):
+            index = torch.from_numpy(order[start:start + 256])
+            batch = x[index]
+            batch = torch.where(flips[index][:, None, None, None], batch.flip(3), batch)
+            batch = batch * torch.empty(len(index), 1, 1, 1).uniform_(0.7, 1.3)  # brightness
+            logits = head(cnn(batch)[:, :, 0, 0])
+            loss = torch.nn.functional.cross_entropy(logits, y[index], weight=weight)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            total += float(loss.detach()) * len(index)
+        LOGGER.info("dense CNN epoch %d: loss %.4f", epoch + 1, total / len(x))
+    cnn.eval()
+
+
+def _fit_svm(features: np.ndarray, labels: np.ndarray, c: float, seed: int) -> tuple[np.ndarray, float]:
+    """Fit a max-margin linear SVM (hinge loss, scikit-learn ``LinearSVC``): (D,) weights and the bias."""
+    from sklearn.svm import LinearSVC
+
+    svm = LinearSVC(C=c, loss="hinge", dual=True, class_weight="balanced", random_state=seed, max_iter=20000)
+    svm.fit(features, labels)
+    return svm.coef_[0].astype(np.float32), float(svm.intercept_[0])
+
+
+def _mine(scorer, frames: list[tuple[np.ndarray, np.ndarray]], per_frame: int) -> np.ndarray:
+    """(M, 40, 16, 3) crops of the highest-scoring windows that miss every gt box (IoU < 0.3): false positives."""
+    from .dense_detector import STRIDE, WINDOW, pyramid_scales
+
+    out = []
+    model = scorer.model
+    for image, gt in frames:
+        height, width = image.shape[:2]
+        levels = []
+        for scale in pyramid_scales(height, width, model.min_height, model.max_height, model.scale_step):
+            size = (max(WINDOW[1], int(round(width * scale))), max(WINDOW[0], int(round(height * scale))))
+            levels.append(cv2.resize(image, size, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR))
+        windows, boxes, margins, cells = scorer.windows(image, min_margin=-1.0)
+        if not len(windows):
+            continue
+        if len(gt):
+            gt_xyxy = tlwh_to_xyxy(np.asarray(gt, float))
+            miss = (iou_matrix(tlwh_to_xyxy(windows), gt_xyxy).max(axis=1) < 0.3) \
+                & (iou_matrix(tlwh_to_xyxy(boxes), gt_xyxy).max(axis=1) < 0.3)
+        else:
+            miss = np.ones(len(windows), bool)
+        order = np.flatnonzero(miss)[np.argsort(-margins[miss], kind="stable")][:per_frame]
+        for level, row, col in cells[order]:
+            y, x = row * STRIDE, col * STRIDE
+            out.append(levels[level][y:y + WINDOW[0], x:x + WINDOW[1]])
+    return np.asarray(out, np.uint8).reshape(-1, WINDOW[0], WINDOW[1], 3)
+
+
+def train_dense(frames: list[tuple[np.ndarray, np.ndarray]], config: DenseTrainingConfig = DenseTrainingConfig(),
+                metadata: dict | None = None):
+    """Train the dense CNN + SVM detector on labelled frames.
+
+    The CNN learns on gt windows against background (cross-entropy through a linear head);
+    a linear SVM with hinge loss is fitted on its features; then ``mining_rounds`` rounds of
+    hard-negative mining: the dense detector runs on the training frames, its false positives are
+    added as negatives, the CNN is fine-tuned and the SVM refitted (the second round on the false
+    positives of the first). Then Platt scaling of the margins and a ridge box regression.
+
+    Parameters
+    ----------
+    frames : list of ``(image_bgr (H, W, 3) uint8, gt_boxes_tlwh (G, 4))``
+    config : DenseTrainingConfig
+    metadata : extra header fields (e.g. the sequences trained on)
+
+    Returns
+    -------
+    DenseModel
+    """
+    import torch
+    from sklearn.linear_model import LogisticRegression
+
+    from .dense_detector import DenseModel, DenseScorer, build_dense_cnn, window_crops
+
+    if not frames:
+        raise ValueError("train_dense: no training frames")
+    torch.manual_seed(config.seed)
+    torch.set_num_threads(config.threads)
+    rng = np.random.default_rng(config.seed)
+    pos_crops, neg_crops, pos_windows, pos_targets = [], [], [], []
+    for image, gt in frames:
+        positives, targets, negatives = dense_training_windows(image, gt, rng, config.negatives_per_frame)
+        pos_crops.append(window_crops(image, positives))
+        neg_crops.append(window_crops(image, negatives))
+        pos_windows.append(positives)
+        pos_targets.append(targets)
+    pos_crops, neg_crops = np.concatenate(pos_crops), np.concatenate(neg_crops)
+    if not len(pos_crops) or not len(neg_crops):
+        raise ValueError("train_dense: need both positive and negative windows (frames without people?)")
+    deltas = _deltas(np.concatenate(pos_windows), np.concatenate(pos_targets))
+    cnn = build_dense_cnn()
+    crops_x = np.concatenate([pos_crops, neg_crops])
+    labels = np.concatenate([np.ones(len(pos_crops)), np.zeros(len(neg_crops))])
+    _fit_cnn(cnn, crops_x, labels, config.epochs, rng, lr=3e-3)
+
+    def model_of(weights, bias, platt=(-1.0, 0.0), regression=None):
+        state = {k: v.detach().numpy().copy() for k, v in cnn.state_dict().items()}
+        regression = np.zeros((4, weights.shape[0] + 1), np.float32) if regression is None else regression
+        return DenseModel(state, weights, bias, np.asarray(platt, float), regression, metadata=dict(metadata or {}))
+
+    scorer = DenseScorer(model_of(np.zeros(64, np.float32), 0.0), config.threads)
+    features = scorer.window_features(crops_x)
+    weights, bias = _fit_svm(features, labels, config.svm_c, config.seed)
+    mined_counts = []
+    for _ in range(config.mining_rounds):
+        scorer = DenseScorer(model_of(weights, bias), config.threads)
+        mined = _mine(scorer, frames, config.mined_per_frame)
+        mined_counts.append(int(len(mined)))
+        LOGGER.info("hard-negative mining: %d false positives", len(mined))
+        if len(mined):
+            crops_x = np.concatenate([crops_x, mined])
+            labels = np.concatenate([labels, np.zeros(len(mined))])
+        if config.finetune_epochs:
+            _fit_cnn(cnn, crops_x, labels, config.finetune_epochs, rng, lr=1e-3)
+            scorer = DenseScorer(model_of(weights, bias), config.threads)
+        features = scorer.window_features(crops_x)
+        weights, bias = _fit_svm(features, labels, config.svm_c, config.seed)
+    margins = features @ weights + bias
+    platt = LogisticRegression().fit(margins[:, None], labels)
+    design = np.concatenate([features[:len(pos_crops)], np.ones((len(pos_crops), 1), np.float32)], axis=1)
+    regression = np.linalg.solve(design.T @ design + 1.0 * np.eye(design.shape[1]), design.T @ deltas).T
+    record = {"windows": int(len(labels)), "positives": int(labels.sum()), "mined_negatives": mined_counts,
+              "training_frames": len(frames), "config": dataclasses.asdict(config), **(metadata or {})}
+    model = model_of(weights, bias, (-float(platt.coef_[0, 0]), -float(platt.intercept_[0])),
+                     regression.astype(np.float32))
+    model.metadata = record
+    return model
+
+
+def evaluate_detector(config: DetectorConfig, sequences: list, max_frames: int | None = None) -> dict:
+    """AP@0.5 and P/R/F1 at score >= 0.3 (:mod:`detection_metrics`) and median ms/frame of a backend per sequence.
+
+    Every sequence gets its own :class:`FrameDetector` route (its own segmenter), one detector for all.
+    """
+    import time
+
+    detector = FrameDetector(config).detector
+    report = {}
+    for sequence in sequences:
+        gt = sequence.ground_truth()
+        n = sequence.available_frames() if max_frames is None else min(max_frames, sequence.available_frames())
+        route = FrameDetector(config, detector=detector)
+        rows, ms = [], []
+        for k, image in sequence.frames(1, n):
+            start = time.perf_counter()
+            d = route(image)
+            ms.append((time.perf_counter() - start) * 1e3)
+            rows.append((d.boxes_tlwh, d.scores, person_boxes(gt, k)))
+        quality = detection_quality(rows)
+        report[sequence.name] = {"frames": n, "precision": round(quality.precision, 4),
+                                 "recall": round(quality.recall, 4), "f1": round(quality.f1, 4),
+                                 "average_precision": round(quality.average_precision, 4),
+                                 "ms_per_frame_median": round(float(np.median(ms)), 2) if ms else 0.0}
+    return report
+
+
+def train_cross_dataset(sequence_paths: list, hold_out: str, out: os.PathLike | str,
+                        config: DenseTrainingConfig = DenseTrainingConfig(), eval_frames: int | None = None,
+                        evaluate: bool = True) -> dict:
+    """Train the dense detector on every sequence but ``hold_out``, write it to ``out``, score it on ``hold_out``.
+
+    Parameters
+    ----------
+    sequence_paths : labelled MOTChallenge sequence folders (:func:`labelled_sequences`)
+    hold_out : a sequence name, or ``MOT17`` for every MOT17 sequence
+    out : path of the ``.npz`` model
+    config : DenseTrainingConfig
+    eval_frames : score only the first frames of the held-out sequences (None: all)
+    evaluate : False to skip the held-out scoring (the model is still written)
+
+    Returns
+    -------
+    dict with ``trained_on``, ``held_out``, the model path, training counts and per held-out sequence quality
+    """
+    from .mot import MotSequence
+
+    train_paths, held_paths = split_hold_out([Path(p) for p in sequence_paths], hold_out)
+    frames = []
+    for path in train_paths:
+        sequence = MotSequence(path)
+        frames += _load_frames(sequence, config.frames_per_sequence, 0.4)
+    trained_on = [Path(p).name for p in train_paths]
+    model = train_dense(frames, config, {"trained_on": trained_on, "held_out": [Path(p).name for p in held_paths]})
+    path = model.save(out)
+    report = {"model": str(path), "trained_on": trained_on, "held_out": [Path(p).name for p in held_paths],
+              "training_windows": model.metadata["windows"], "positives": model.metadata["positives"],
+              "mined_negatives": model.metadata["mined_negatives"]}
+    if evaluate:
+        report["quality"] = evaluate_detector(DetectorConfig(backend="cnn_svm_dense", model_path=str(path),
+                                                             threads=config.threads),
+                                              [MotSequence(p) for p in held_paths], eval_frames)
     return report

@@ -6,6 +6,9 @@
 ``darknet``  Yolo-Fastest style Darknet model through OpenCV DNN (OpenCV 4.x)
 ``hog``      OpenCV's built-in HOG people detector
 ``cnn_svm``  the paper's CNN features + SVM on candidate windows (:mod:`cnn_svm`; ``cnn-fct train-detector``)
+``cnn_svm_dense``  the dense CNN + SVM: a fully convolutional CNN scored by the SVM as a 1x1 convolution over
+             an image pyramid (:mod:`dense_detector`; ``cnn-fct train-detector --hold-out SEQ``)
+``cnn_svm_dense_fg``  the same with the Otsu foreground proposals as a prior (static cameras)
 ``public``   not an image detector: replays ``det/det.txt`` (see :class:`cnn_fct_tracker.core.mot.DetectionTable`)
 
 All return :class:`Detections` in pixels of the input frame, class 0 = person, scores in [0, 1].
@@ -26,6 +29,7 @@ import cv2
 import numpy as np
 
 from .cnn_svm import CnnSvmDetector
+from .dense_detector import DenseCnnSvmDetector, dense_with_prior
 from .detections import Detections
 from .model_files import ModelLoadError, onnx_shape, open_onnx_session, readable_model
 from .postprocess import finish_detections, frame_holds, non_max_suppression
@@ -55,10 +59,12 @@ class DetectorConfig:
     Attributes
     ----------
     backend : str
-        One of ``regions``, ``onnx``, ``darknet``, ``hog``, ``cnn_svm``, ``public``.
+        One of ``regions``, ``onnx``, ``darknet``, ``hog``, ``cnn_svm``, ``cnn_svm_dense``,
+        ``cnn_svm_dense_fg``, ``public``.
     model_path : str
-        Model file for ``onnx`` (``.onnx``), ``darknet`` (``.cfg``; the ``.weights`` beside it) and
-        ``cnn_svm`` (``.npz`` from ``cnn-fct train-detector``).
+        Model file for ``onnx`` (``.onnx``), ``darknet`` (``.cfg``; the ``.weights`` beside it),
+        ``cnn_svm`` (``.npz`` from ``cnn-fct train-detector``) and ``cnn_svm_dense[_fg]`` (``.npz``
+        from ``cnn-fct train-detector --hold-out SEQ``).
     input_size : int
         Network input side in pixels (square, letterboxed).
     score_threshold : float
@@ -68,7 +74,7 @@ class DetectorConfig:
     max_detections : int
         Keep at most this many detections per frame, best first.
     threads : int
-        Inference threads (onnxruntime intra-op).
+        Inference threads (onnxruntime intra-op; torch for the CNN + SVM backends).
     """
 
     backend: str = "regions"
@@ -280,9 +286,11 @@ DETECTOR_FACTORIES: dict[str, Callable[[DetectorConfig], Detector]] = {
     "darknet": DarknetDetector,
     "hog": HogDetector,
     "cnn_svm": CnnSvmDetector,
+    "cnn_svm_dense": DenseCnnSvmDetector,
+    "cnn_svm_dense_fg": dense_with_prior,
 }
 BACKENDS = (*DETECTOR_FACTORIES, "public")
-MODEL_BACKENDS = frozenset({"onnx", "darknet", "cnn_svm"})
+MODEL_BACKENDS = frozenset({"onnx", "darknet", "cnn_svm", "cnn_svm_dense", "cnn_svm_dense_fg"})
 
 
 def create_detector(config: DetectorConfig) -> Detector:
