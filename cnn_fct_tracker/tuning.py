@@ -25,7 +25,7 @@ import numpy as np
 
 from .core import config_io
 from .core.evaluation import combine, evaluate
-from .core.mot import MotSequence, atomic_write_text, write_results
+from .core.mot import MotSequence, atomic_write_text, check_output, write_results
 from .core.pipeline import track_sequence
 from .core.tracker import TrackerConfig
 
@@ -58,9 +58,11 @@ class TuningReport:
     command: str = ""
     seconds: float = 0.0
     skipped: list[dict] = field(default_factory=list)
+    shipped_config: TrackerConfig | None = None
 
     def to_json(self) -> str:
-        return json.dumps({k: v for k, v in self.__dict__.items()}, indent=2, sort_keys=True, default=float)
+        fields = {k: v for k, v in self.__dict__.items() if k != "shipped_config"}
+        return json.dumps(fields, indent=2, sort_keys=True, default=float)
 
     def to_markdown(self) -> str:
         """Return the fold table, the cross-validated and in-sample rows and the shipped choice."""
@@ -84,10 +86,10 @@ class TuningReport:
                   f"| **cross-validated** (each sequence with its fold's choice) | {cells(self.cross_validated)} |"]
         for name, row in self.in_sample.items():
             lines.append(f"| in-sample: {name} (`{_describe(row['overrides'])}`) | {cells(row['metrics'])} |")
-        lines += ["", f"Shipped (most robust over the sequences: smallest worst-case HOTA loss against each "
-                      f"sequence's best candidate, {100 * self.shipped.get('worst_loss', 0.0):.1f} points): "
-                      f"`{_describe(self.shipped.get('overrides', {}))}`. The in-sample rows are optimistic: "
-                      "they were chosen on the sequences they are scored on.", ""]
+        lines += ["", f"Shipped: `{_describe(self.shipped.get('overrides', {}))}`, chosen by "
+                      f"{self.shipped.get('folds_choosing_it', 0)} of {len(self.folds)} folds (worst loss against a "
+                      f"sequence's best candidate: {100 * self.shipped.get('worst_loss', 0.0):.1f} HOTA). The "
+                      "in-sample rows are optimistic: they were chosen on the sequences they are scored on.", ""]
         return "\n".join(lines)
 
 
@@ -195,13 +197,18 @@ def tune(sequence_dirs: list[Path], out_dir: Path, base: TrackerConfig | None = 
     report.cross_validated = _pick(combine(held_out_raw))
     combined = [combine([raw[c][n] for n in names]) for c in range(len(configs))]
     best = int(np.argmax([m[objective] for m in combined]))
+    # Shipped: the candidate most folds chose (what the protocol keeps picking carries over); ties go to
+    # the smallest worst-case HOTA loss against each sequence's best candidate, then to the combined score.
     hota = np.array([[per_sequence[c][n]["HOTA"] for n in names] for c in range(len(configs))])
     worst_loss = (hota.max(axis=0)[None, :] - hota).max(axis=1)
-    robust = int(np.lexsort((-np.array([m[objective] for m in combined]), worst_loss))[0])
+    votes = np.array([sum(f["chosen"] == candidates[c] for f in report.folds) for c in range(len(configs))])
+    shipped = int(np.lexsort((-np.array([m[objective] for m in combined]), worst_loss, -votes))[0])
     report.in_sample = {"defaults": {"overrides": {}, "metrics": _pick(combined[0])},
                         "best": {"overrides": candidates[best], "metrics": _pick(combined[best])},
-                        "shipped choice": {"overrides": candidates[robust], "metrics": _pick(combined[robust])}}
-    report.shipped = {"overrides": candidates[robust], "worst_loss": float(worst_loss[robust])}
+                        "shipped choice": {"overrides": candidates[shipped], "metrics": _pick(combined[shipped])}}
+    report.shipped = {"overrides": candidates[shipped], "folds_choosing_it": int(votes[shipped]),
+                      "worst_loss": float(worst_loss[shipped])}
+    report.shipped_config = configs[shipped]
     report.seconds = time.perf_counter() - started
     return report
 
@@ -238,10 +245,20 @@ def main_args(args) -> int:
         if args.config else TrackerConfig()
     grid = load_grid(Path(args.grid)) if args.grid else None
     out_dir = Path(args.out_dir)
+    inputs = [*sequence_dirs] + ([Path(args.config)] if args.config else [])
+    for path in [out_dir / "report.md", out_dir / "report.json"] + ([Path(args.preset_out)] if args.preset_out else []):
+        check_output(path, inputs)  # before hours of work, not after
     out_dir.mkdir(parents=True, exist_ok=True)
     report = tune(sequence_dirs, out_dir, base, grid, args.budget, args.seed, args.objective,
                   command=" ".join(["cnn-fct"] + sys.argv[1:]))
     atomic_write_text(out_dir / "report.md", report.to_markdown())
     atomic_write_text(out_dir / "report.json", report.to_json() + "\n")
+    if args.preset_out:
+        cv = report.cross_validated
+        header = (f"# Tracker parameters chosen by leave-one-sequence-out tuning:\n#   {report.command}\n"
+                  f"# cross-validated on {', '.join(report.sequences)}: HOTA {100 * cv['HOTA']:.1f}, "
+                  f"IDF1 {100 * cv['IDF1']:.1f}, IDSW {cv['IDSW']:.0f}\n")
+        atomic_write_text(args.preset_out, config_io.params_file_text({"tracker_node": report.shipped_config},
+                                                                      header))
     print(report.to_markdown())
     return 0

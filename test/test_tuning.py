@@ -47,6 +47,8 @@ def test_each_fold_chooses_on_the_other_sequence_and_the_held_out_scores_combine
         held_out.append(evaluate(two_scenes, files).raw[fold["held_out"]])
     assert report.cross_validated["HOTA"] == pytest.approx(combine(held_out)["HOTA"], abs=1e-12)
     assert "cross-validated" in report.to_markdown() and report.shipped["overrides"] in report.candidates
+    votes = [sum(f["chosen"] == c for f in report.folds) for c in report.candidates]
+    assert report.shipped["folds_choosing_it"] == max(votes)  # what the folds keep choosing is shipped
 
 
 def test_combine_of_one_sequence_is_that_sequence(two_scenes, tmp_path):
@@ -64,6 +66,22 @@ def test_bad_grid_files_name_the_file(tmp_path, text, message):
     path.write_text(text)
     with pytest.raises(ValueError, match=message):
         load_grid(path)
+
+
+def test_cli_writes_the_shipped_choice_as_a_params_file_the_cli_reads_back(two_scenes, tmp_path):
+    grid = tmp_path / "grid.yaml"
+    grid.write_text("max_age: [1, 60]\n")
+    preset = tmp_path / "preset.yaml"
+    done = subprocess.run([sys.executable, "-m", "cnn_fct_tracker.cli", "tune", *map(str, two_scenes), "--grid",
+                           str(grid), "--out-dir", str(tmp_path / "out"), "--preset-out", str(preset)],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert "cross-validated" in preset.read_text() and (tmp_path / "out" / "report.md").is_file()
+    from cnn_fct_tracker.core import config_io
+    from cnn_fct_tracker.core.tracker import TrackerConfig
+
+    config = config_io.build(TrackerConfig, config_io.load_yaml_parameters(preset, "tracker_node"))
+    assert config.max_age in (1, 60, TrackerConfig().max_age)
 
 
 def test_cli_refuses_an_unknown_grid_parameter_before_any_work(two_scenes, tmp_path):
