@@ -148,7 +148,8 @@ def link_subscription(node: Node, msg_type: type, topic: str, callback: Callable
     """Create a subscription to a frame link (reliable, overridable like :func:`link_publisher`; QoS events counted).
 
     With ``counters``, messages that never reached the callback (a burst beyond the history depth, lost
-    in transport) are counted in ``counters["lost_messages"]``, from gaps in each publisher's sequence numbers.
+    in transport) are counted in ``counters["lost_messages"]``, from gaps in the publisher's sequence numbers
+    (a link has one publisher; a restarted one starts a new count, see ``core.frame_stats.SequenceGaps``).
     """
     if counters is None:
         receive = callback
@@ -399,7 +400,10 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException, ConfigureFailed) as error:
-        rclpy.logging.get_logger(getattr(node_factory, "__name__", "node")).fatal(f"cannot start: {error}")
+        module = sys.modules.get(getattr(node_factory, "__module__", ""))  # under ``python -m``: __main__
+        spec = getattr(module, "__spec__", None)
+        name = (spec.name if spec is not None else getattr(node_factory, "__module__", "node")).rsplit(".", 1)[-1]
+        rclpy.logging.get_logger(name).fatal(f"cannot start: {error}")
         code = 2
     finally:
         if node is not None:
