@@ -31,6 +31,7 @@ tracker_node:
     second_match_iou: 0.5
     tentative_match_iou: 0.3
     fuse_score: true
+    iou_buffer: 0.0
     min_hits: 2
     max_age: 60
     gate_threshold: 6.0

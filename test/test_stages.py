@@ -246,3 +246,17 @@ def test_the_factory_builds_only_the_switched_on_stages_and_pso_lives_inside_fct
     ({}, False), ({"use_fct": True}, True), ({"use_memory": True}, True), ({"use_cnn": True}, True)])
 def test_needs_image_follows_the_stages(switches, needs_image):
     assert Tracker(TrackerConfig(**switches), embedder=CountingEmbedder()).needs_image is needs_image
+
+
+def test_buffered_iou_lets_a_fast_mover_overlap_its_prediction():
+    table = table_of([[0, 0, 20, 40]], [TrackState.CONFIRMED])
+    frame = frame_of([[24, 0, 20, 40]], [0.9])  # moved more than its width: plain IoU 0
+    from cnn_fct_tracker.core.association import PredictedTracks, match_pass
+
+    predicted = PredictedTracks(table, KalmanFilter())
+    plain = Pass("confident", (TrackState.CONFIRMED,), "high", 0.1)
+    buffered = Pass("confident", (TrackState.CONFIRMED,), "high", 0.1, iou_buffer=0.3)
+    args = (np.array([0]), np.array([0]), predicted, np.inf, [])
+    assert len(match_pass(frame, table, plain, *args)) == 0
+    # Buffered by 0.3: 8 x 64 px shared, IoU 512 / 3584 = 0.14.
+    assert match_pass(frame, table, buffered, *args).tolist() == [[0, 0]]

@@ -154,6 +154,12 @@ class PredictedTracks:
         return mahalanobis_pairs(*self._projection, measurements_xyah, rows[pair_rows], pair_cols)
 
 
+def _buffered(boxes_xyxy: np.ndarray, buffer: float) -> np.ndarray:
+    """Return (N, 4) boxes grown by ``buffer`` times their width and height on every side (C-BIoU)."""
+    size = boxes_xyxy[:, 2:] - boxes_xyxy[:, :2]
+    return np.concatenate([boxes_xyxy[:, :2] - buffer * size, boxes_xyxy[:, 2:] + buffer * size], axis=1)
+
+
 def match_pass(frame: Frame, table: TrackTable, association: Pass, rows: np.ndarray, candidates: np.ndarray,
                predicted: PredictedTracks, gate_threshold: float, stages: Sequence[Stage]) -> np.ndarray:
     """One association pass: IoU candidates, the stages' costs, the Mahalanobis gate, the assignment.
@@ -180,7 +186,10 @@ def match_pass(frame: Frame, table: TrackTable, association: Pass, rows: np.ndar
     from .stages import PairCosts
 
     boxes = frame.detections.boxes_tlwh[candidates]
-    pair_rows, pair_cols, iou = iou_pairs(predicted.boxes_xyxy[rows], tlwh_to_xyxy(boxes), association.min_iou)
+    track_xyxy, detection_xyxy = predicted.boxes_xyxy[rows], tlwh_to_xyxy(boxes)
+    if association.iou_buffer > 0:
+        track_xyxy, detection_xyxy = (_buffered(b, association.iou_buffer) for b in (track_xyxy, detection_xyxy))
+    pair_rows, pair_cols, iou = iou_pairs(track_xyxy, detection_xyxy, association.min_iou)
     similarity = iou * frame.detections.scores[candidates][pair_cols] if association.fuse_score else iou
     pairs = PairCosts(rows, candidates, pair_rows, pair_cols, iou, 1.0 - similarity, np.full(len(iou), gate_threshold))
     if association.stage_costs:

@@ -72,4 +72,4 @@ def load_embedder(config: TrackerConfig, current: Embedder | None = None,
 def build_passes(config: TrackerConfig) -> tuple[Pass, ...]:
     """Build the association passes of ``config`` (see :func:`.stages.default_passes`)."""
     return default_passes(config.first_match_iou, config.second_match_iou, config.tentative_match_iou,
-                          config.fuse_score)
+                          config.fuse_score, config.iou_buffer)

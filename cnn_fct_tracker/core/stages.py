@@ -67,6 +67,9 @@ class Pass:
         Multiply the IoU by the detection score, so that confident detections win ties.
     stage_costs : bool
         Let the stages add to, veto or relax the pairs' costs (:meth:`Stage.pair_costs`).
+    iou_buffer : float
+        Grow both boxes by this fraction of their size on every side before measuring the overlap
+        (buffered IoU); 0 is plain IoU.
     """
 
     name: str
@@ -75,6 +78,7 @@ class Pass:
     min_iou: float
     fuse_score: bool = False
     stage_costs: bool = False
+    iou_buffer: float = 0.0
 
     def __post_init__(self) -> None:
         if self.detections not in ("high", "low"):
@@ -185,7 +189,7 @@ class Stage:
 
 
 def default_passes(first_match_iou: float, second_match_iou: float, tentative_match_iou: float,
-                   fuse_score: bool) -> tuple[Pass, ...]:
+                   fuse_score: bool, iou_buffer: float = 0.0) -> tuple[Pass, ...]:
     """ByteTrack's two stages plus the tentative pass.
 
     Confident detections first against confirmed and lost tracks (with the stages' costs); then
@@ -195,7 +199,7 @@ def default_passes(first_match_iou: float, second_match_iou: float, tentative_ma
     """
     return (
         Pass("confident", (TrackState.CONFIRMED, TrackState.LOST), "high", first_match_iou,
-             fuse_score=fuse_score, stage_costs=True),
+             fuse_score=fuse_score, stage_costs=True, iou_buffer=iou_buffer),
         Pass("low_score", (TrackState.CONFIRMED,), "low", second_match_iou),
         Pass("tentative", (TrackState.TENTATIVE,), "high", tentative_match_iou),
     )

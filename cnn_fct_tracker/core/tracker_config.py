@@ -35,6 +35,10 @@ class TrackerConfig:
         Minimum IoU for matching a tentative track.
     fuse_score : bool
         Multiply IoU by the detection score in the first stage, so that confident detections win ties.
+    iou_buffer : float
+        Buffered IoU (C-BIoU) in the first stage: both boxes grow by this fraction of their width and
+        height on every side before the overlap is measured, so fast or erratic motion still overlaps;
+        0 is plain IoU.
     min_hits : int
         Consecutive matches after which a tentative track is confirmed (and reported).
     max_age : int
@@ -93,6 +97,7 @@ class TrackerConfig:
     second_match_iou: float = 0.5
     tentative_match_iou: float = 0.3
     fuse_score: bool = True
+    iou_buffer: float = 0.0
     min_hits: int = 2
     max_age: int = 60
     gate_threshold: float = 6.0
@@ -127,6 +132,8 @@ class TrackerConfig:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"TrackerConfig.{name} must lie in [0, 1], got {value!r}")
+        if not 0.0 <= self.iou_buffer <= 1.0:
+            raise ValueError(f"TrackerConfig.iou_buffer must lie in [0, 1], got {self.iou_buffer!r}")
         if int(self.min_hits) != self.min_hits or self.min_hits < 1:
             raise ValueError(f"TrackerConfig.min_hits must be an integer >= 1, got {self.min_hits!r}")
         if int(self.max_age) != self.max_age or self.max_age < 1:
