@@ -19,6 +19,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from cnn_fct_tracker import ros_conversions as conv  # noqa: E402
 from cnn_fct_tracker.core.detections import Detections  # noqa: E402
+from cnn_fct_tracker.core.detectors import DETECTOR_FACTORIES  # noqa: E402
 from test.test_nodes import detections_only_tracker, header, paired_tracker, ros  # noqa: E402,F401  (the fixture)
 
 PERSON = Detections.from_tlwh([[20.0, 10.0, 10.0, 20.0]], [0.9])
@@ -124,7 +125,7 @@ def test_a_frame_sent_twice_gets_both_detections_messages_answered(ros, order): 
     assert [m.header.stamp for m in received[1:]] == [header(1).stamp] * 2
 
 
-# Every backend that reads pixels: detection_node's four and segmentation_node (the regions route's source).
+# Every backend that reads pixels: detection_node's and segmentation_node (the regions route's source).
 SIZES = [(1, 1), (2, 2), (63, 31), (31, 63), (1, 4000), (4000, 1), (8, 8000), (8000, 8), (8000, 8000)]
 
 
@@ -134,7 +135,7 @@ def frames():
     return {size: conv.numpy_to_image(np.full(size + (3,), 128, np.uint8), "bgr8", header(0)) for size in SIZES}
 
 
-@pytest.mark.parametrize("backend", ["hog", "cnn_svm", "onnx", "darknet", "segmentation_node"])
+@pytest.mark.parametrize("backend", sorted(set(DETECTOR_FACTORIES) - {"regions"}) + ["segmentation_node"])
 def test_every_backend_node_answers_frames_from_1x1_to_8000x8000(tmp_path, frames, backend):
     import types
 
@@ -153,7 +154,8 @@ def test_every_backend_node_answers_frames_from_1x1_to_8000x8000(tmp_path, frame
             answers_per_frame = 2
         else:
             config = backend_config(backend, tmp_path)  # skips onnx and darknet without ../shared/models
-            node = make_node(context, backend=backend, model_path=config.model_path, input_size=config.input_size)
+            node = make_node(context, backend=backend, model_path=config.model_path, input_size=config.input_size,
+                             threads=config.threads)
             published = capture(node)
             answers_per_frame = 1
         try:
