@@ -55,14 +55,14 @@ MOTION_ONLY = {"use_fct": False, "use_pso": False, "use_memory": False, "use_cnn
 NEEDS_CNN = {name for name, overrides in ABLATION.items() if overrides.get("use_cnn")}
 TABLE_METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW", "FP", "FN")
 #: The parts of the report, in order (``cnn-fct bench --only scale,speed`` runs a subset).
-SECTIONS = ("mot17", "images", "detectors", "speed", "pso", "scale", "cmc")
+SECTIONS = ("mot17", "cv", "images", "detectors", "speed", "pso", "scale", "cmc")
 #: The ``cmc`` section: each variant without and with camera-motion compensation, on moving-camera scenes.
 CMC_ABLATION = {"skeleton": {}, "+cmc": {"use_cmc": True},
                 "+fct+pso+memory": ABLATION["+fct+pso+memory"],
                 "+fct+pso+memory+cmc": {**ABLATION["+fct+pso+memory"], "use_cmc": True}}
 #: Seeds of the synthetic moving-camera scenes (``cnn-fct synth --scenarios moving_camera --walkers 10``).
 MOVING_CAMERA_SEEDS = (1, 2, 3)
-NEEDS_SHARED = {"mot17", "images", "detectors"}
+NEEDS_SHARED = {"mot17", "cv", "images", "detectors"}
 
 
 def with_overrides(config: TrackerConfig, overrides: dict) -> TrackerConfig:
@@ -441,6 +441,19 @@ def pso_fitness_plot(out: Path) -> tuple[str, dict]:
     return text, {"swarms": len(curves), "mean_gain_per_iteration": mean.tolist()}
 
 
+def cross_validation(shared: Path, out: Path, config: TrackerConfig, command: str) -> tuple[str, dict]:
+    """Leave-one-sequence-out tuning over the five MOT17 sequences (what ``cnn-fct tune`` does)."""
+    from .tuning import tune
+
+    sequence_dirs = [shared / "data" / "mot17" / "train" / s for s in MOT17]
+    report = tune(sequence_dirs, out / "cv", config, command=command)
+    text = report.to_markdown().replace("# Leave-one-sequence-out tuning", "## MOT17, leave-one-sequence-out", 1)
+    text += ("\nThe peers run with their documented defaults (nothing is tuned for them), so their in-sample numbers "
+             "in the MOT17 table are also their cross-validated ones.\n")
+    return text, {"folds": report.folds, "cross_validated": report.cross_validated, "in_sample": report.in_sample,
+                  "shipped": report.shipped}
+
+
 def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: TrackerConfig,
                   frames: int | None = None, image_frames: int | None = None, command: str = "",
                   sections: tuple[str, ...] = SECTIONS) -> Path:
@@ -458,6 +471,8 @@ def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: Tr
     cnn_svm, training = train_cnn_svm(out / "cnn_svm") if {"images", "detectors"} & set(sections) else (None, {})
     if "mot17" in sections:
         parts["detections_only"] = detections_only(shared, out, config, bench_python, frames)
+    if "cv" in sections:
+        parts["cross_validation"] = cross_validation(shared, out, config, command)
     if "images" in sections:
         parts["image_pipeline"] = image_pipeline(shared, out, config, bench_python, image_frames, yolox, reid,
                                                  cnn_svm)

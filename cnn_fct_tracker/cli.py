@@ -450,7 +450,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--frames", type=int, default=None, help="only the first frames of the MOT17 sequences")
     bench.add_argument("--image-frames", type=int, default=None, help="only the first frames of image sequences")
     bench.add_argument("--only", default=None, metavar="SECTIONS",
-                       help="comma-separated subset of mot17,images,detectors,speed,pso,scale (default: all); "
+                       help="comma-separated subset of mot17,cv,images,detectors,speed,pso,scale,cmc (default: all); "
                             "e.g. --only scale for the tracker scale curve alone")
     bench.set_defaults(func=lambda a: __import__("cnn_fct_tracker.benchmark", fromlist=["x"]).main_args(a))
 
