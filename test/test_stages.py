@@ -260,3 +260,19 @@ def test_buffered_iou_lets_a_fast_mover_overlap_its_prediction():
     assert len(match_pass(frame, table, plain, *args)) == 0
     # Buffered by 0.3: 8 x 64 px shared, IoU 512 / 3584 = 0.14.
     assert match_pass(frame, table, buffered, *args).tolist() == [[0, 0]]
+
+
+def test_a_moving_camera_moves_the_remembered_boxes_too():
+    from types import SimpleNamespace
+
+    motion = SimpleNamespace(last=SimpleNamespace(ok=True, matrix=np.array([[2.0, 0.0, 10.0], [0.0, 2.0, -5.0]])))
+    stage, later, _ = _memory_scene(VetoStage())
+    stage.motion = motion
+    stage.prepare(later, TrackTable())
+    entry = next(iter(stage.store._entries.values()))
+    # Centre (32, 40) -> (74, 75), size doubled: (48, 120).
+    np.testing.assert_allclose(entry.box_tlwh, [74 - 24, 75 - 60, 48, 120])
+    stages = build_stages(TrackerConfig(use_cmc=True, use_fct=True, use_memory=True), None,
+                          {"recovered": 0, "recalled": 0})
+    assert [s.name for s in stages] == ["cmc", "fct", "memory"]
+    assert stages[2].motion is stages[0] and stages[2].cues == [stages[1]]

@@ -272,3 +272,12 @@ def apply_affine(means: np.ndarray, covariances: np.ndarray, matrix: np.ndarray)
     means = np.asarray(means, dtype=np.float64)
     covariances = np.asarray(covariances, dtype=np.float64)
     return means @ transform.T + offset, transform @ covariances @ transform.T
+
+
+def affine_boxes_tlwh(boxes_tlwh: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """Return (N, 4) boxes moved by a camera motion: centres through the affine, sizes by its scale."""
+    boxes = np.asarray(boxes_tlwh, dtype=np.float64).reshape(-1, 4)
+    matrix = np.asarray(matrix, dtype=np.float64)
+    centres = (boxes[:, :2] + boxes[:, 2:] / 2.0) @ matrix[:, :2].T + matrix[:, 2]
+    sizes = boxes[:, 2:] * affine_scale(matrix)
+    return np.concatenate([centres - sizes / 2.0, sizes], axis=1)

@@ -135,6 +135,14 @@ class IdentityMemory:
         while len(self._entries) > self.config.max_entries:
             self._entries.popitem(last=False)
 
+    def move(self, move_boxes: Callable[[np.ndarray], np.ndarray]) -> None:
+        """Move every entry's last box, e.g. by the camera's motion; ``move_boxes`` maps (N, 4) tlwh to (N, 4)."""
+        if not self._entries:
+            return
+        moved = move_boxes(np.stack([e.box_tlwh for e in self._entries.values()]))
+        for entry, box in zip(self._entries.values(), moved):
+            entry.box_tlwh = box
+
     def forget(self, track_id: int) -> None:
         """Drop one identity (its track came back by itself); unknown IDs are ignored."""
         self._entries.pop(track_id, None)

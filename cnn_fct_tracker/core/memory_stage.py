@@ -12,6 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .camera_motion import affine_boxes_tlwh
 from .memory import IdentityMemory, MemoryConfig, MemoryEntry, colour_histogram
 from .stages import Frame, Matched, Stage
 from .track_table import TrackTable
@@ -33,22 +34,31 @@ class MemoryStage(Stage):
         ``stats["recalled"]`` counts IDs handed back.
     store : IdentityMemory, optional
         Entries to carry on with (a reconfigured tracker keeps its memory).
+    motion : Stage, optional
+        A camera-motion stage that runs first; its ``last`` estimate moves the remembered boxes too, so a
+        moving camera does not leave them where the person was in an older frame's pixels.
     """
 
     name = "memory"
     needs_image = True
 
     def __init__(self, config: MemoryConfig, cues: Sequence[Stage], stats: dict[str, int],
-                 store: IdentityMemory | None = None) -> None:
+                 store: IdentityMemory | None = None, motion: Stage | None = None) -> None:
         self.store = store if store is not None else IdentityMemory(config)
         self.store.reconfigure(config)
         self.cues = list(cues)
+        self.motion = motion
         self.stats = stats
         self._newborn_histograms: list[np.ndarray | None] = []
 
     def attach(self, table: TrackTable) -> None:
         table.add_column("histogram", (128,), np.float32, 0.0)
         table.add_column("has_histogram", (), bool, False)
+
+    def prepare(self, frame: Frame, table: TrackTable) -> None:
+        estimate = getattr(self.motion, "last", None)
+        if estimate is not None and estimate.ok:
+            self.store.move(lambda boxes: affine_boxes_tlwh(boxes, estimate.matrix))
 
     def learn(self, frame: Frame, table: TrackTable, matched: Matched) -> None:
         for track_id in table.track_id[matched.rows[matched.revived]]:

@@ -37,12 +37,13 @@ def build_stages(config: TrackerConfig, embedder: Embedder | None, stats: dict[s
         does the camera-motion estimator (its previous frame) while its settings stand.
     """
     stages: list[Stage] = []
+    motion = None
     if config.use_cmc:
-        stage = CameraMotionStage(config.cmc, stats)
+        motion = CameraMotionStage(config.cmc, stats)
         kept = next((s.estimator for s in previous if isinstance(s, CameraMotionStage)), None)
         if kept is not None and kept.config == config.cmc:
-            stage.estimator = kept
-        stages.append(stage)
+            motion.estimator = kept
+        stages.append(motion)
     if config.use_fct:
         search = PsoSearch(config.pso, config.seed) if config.use_pso else GridSearch()
         stages.append(FctStage(config.fct, search, config.seed, config.appearance_weight, config.max_coast_frames,
@@ -51,7 +52,8 @@ def build_stages(config: TrackerConfig, embedder: Embedder | None, stats: dict[s
         stages.append(EmbeddingStage(config.embedding, embedder, config.first_match_iou))
     if config.use_memory:
         store = next((s.store for s in previous if isinstance(s, MemoryStage)), None)
-        stages.append(MemoryStage(config.memory, list(stages), stats, store))
+        cues = [s for s in stages if s is not motion]  # the appearance stages judge a recall
+        stages.append(MemoryStage(config.memory, cues, stats, store, motion))
     return stages
 
 
