@@ -12,7 +12,6 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from .boxes import iou_matrix, tlwh_to_xyxy
@@ -377,7 +376,7 @@ def _fit_cnn(cnn, crops_x: np.ndarray, labels: np.ndarray, epochs: int, rng: np.
             index = torch.from_numpy(order[start:start + 256])
             batch = x[index]
             batch = torch.where(flips[index][:, None, None, None], batch.flip(3), batch)
-            batch = batch * torch.empty(len(index), 1, 1, 1).uniform_(0.7, 1.3)  # brightness
+            batch = batch * torch.empty(len(index), 1, 1, 1).uniform_(0.7, 1.3)  # contrast
             logits = head(cnn(batch)[:, :, 0, 0])
             loss = torch.nn.functional.cross_entropy(logits, y[index], weight=weight)
             optimiser.zero_grad()
@@ -399,16 +398,14 @@ def _fit_svm(features: np.ndarray, labels: np.ndarray, c: float, seed: int) -> t
 
 def _mine(scorer, frames: list[tuple[np.ndarray, np.ndarray]], per_frame: int) -> np.ndarray:
     """(M, 40, 16, 3) crops of the highest-scoring windows that miss every gt box (IoU < 0.3): false positives."""
-    from .dense_detector import STRIDE, WINDOW, pyramid_scales
+    from .dense_detector import STRIDE, WINDOW, pyramid_levels, pyramid_scales
 
     out = []
     model = scorer.model
     for image, gt in frames:
         height, width = image.shape[:2]
-        levels = []
-        for scale in pyramid_scales(height, width, model.min_height, model.max_height, model.scale_step):
-            size = (max(WINDOW[1], int(round(width * scale))), max(WINDOW[0], int(round(height * scale))))
-            levels.append(cv2.resize(image, size, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR))
+        levels = pyramid_levels(image, pyramid_scales(height, width, model.min_height, model.max_height,
+                                                      model.scale_step))
         windows, boxes, margins, cells = scorer.windows(image, min_margin=-1.0)
         if not len(windows):
             continue
@@ -423,6 +420,36 @@ def _mine(scorer, frames: list[tuple[np.ndarray, np.ndarray]], per_frame: int) -
             y, x = row * STRIDE, col * STRIDE
             out.append(levels[level][y:y + WINDOW[0], x:x + WINDOW[1]])
     return np.asarray(out, np.uint8).reshape(-1, WINDOW[0], WINDOW[1], 3)
+
+
+def _calibrate(scorer, frames: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator,
+               limit: int = 60) -> tuple[float, float]:
+    """Platt pair (a, b) fitted where the scores are used: the detector's boxes after NMS on training frames.
+
+    Each box kept by NMS (IoU 0.6) is labelled by whether it matches a gt box at IoU 0.5 (greedy, best
+    first), so that a score is the chance of a true positive among what the detector outputs, not
+    among the balanced training windows (where it would be far too high).
+    """
+    from sklearn.linear_model import LogisticRegression
+
+    from .detection_metrics import _greedy_matches
+    from .postprocess import non_max_suppression
+
+    margins, hits = [], []
+    for index in rng.permutation(len(frames))[:limit]:
+        image, gt = frames[index]
+        _, boxes, margin, _ = scorer.windows(image, min_margin=-1.5)
+        if len(margin) > 500:
+            best = np.argpartition(-margin, 500)[:500]
+            boxes, margin = boxes[best], margin[best]
+        keep = non_max_suppression(boxes, margin, 0.6, 300)
+        margins.append(margin[keep])
+        hits.append(_greedy_matches(boxes[keep], margin[keep], np.asarray(gt, float).reshape(-1, 4), 0.5))
+    margins, hits = np.concatenate(margins), np.concatenate(hits)
+    if hits.all() or not hits.any():  # nothing to calibrate against: the training-window default
+        return -2.0, 0.0
+    platt = LogisticRegression().fit(margins[:, None], hits)
+    return -float(platt.coef_[0, 0]), -float(platt.intercept_[0])
 
 
 def train_dense(frames: list[tuple[np.ndarray, np.ndarray]], config: DenseTrainingConfig = DenseTrainingConfig(),
@@ -446,7 +473,6 @@ def train_dense(frames: list[tuple[np.ndarray, np.ndarray]], config: DenseTraini
     DenseModel
     """
     import torch
-    from sklearn.linear_model import LogisticRegression
 
     from .dense_detector import DenseModel, DenseScorer, build_dense_cnn, window_crops
 
@@ -493,14 +519,12 @@ def train_dense(frames: list[tuple[np.ndarray, np.ndarray]], config: DenseTraini
             scorer = DenseScorer(model_of(weights, bias), config.threads)
         features = scorer.window_features(crops_x)
         weights, bias = _fit_svm(features, labels, config.svm_c, config.seed)
-    margins = features @ weights + bias
-    platt = LogisticRegression().fit(margins[:, None], labels)
+    platt = _calibrate(DenseScorer(model_of(weights, bias), config.threads), frames, rng)
     design = np.concatenate([features[:len(pos_crops)], np.ones((len(pos_crops), 1), np.float32)], axis=1)
     regression = np.linalg.solve(design.T @ design + 1.0 * np.eye(design.shape[1]), design.T @ deltas).T
     record = {"windows": int(len(labels)), "positives": int(labels.sum()), "mined_negatives": mined_counts,
               "training_frames": len(frames), "config": dataclasses.asdict(config), **(metadata or {})}
-    model = model_of(weights, bias, (-float(platt.coef_[0, 0]), -float(platt.intercept_[0])),
-                     regression.astype(np.float32))
+    model = model_of(weights, bias, platt, regression.astype(np.float32))
     model.metadata = record
     return model
 
