@@ -29,6 +29,7 @@ import numpy as np
 from .core import config_io
 from .core.camera_motion import CameraMotionConfig, CameraMotionEstimator
 from .core.detection_metrics import centre_rmse, detection_quality
+from .core.detection_routing import FrameDetector
 from .core.detections import Detections
 from .core.detectors import DetectorConfig, ModelLoadError, create_detector
 from .core.evaluation import COMBINED, evaluate
@@ -263,9 +264,33 @@ def train_cnn_svm(out: Path) -> tuple[Path, dict]:
     return Path(report["model"]), report
 
 
+def train_dense_cross_dataset(shared: Path, out: Path) -> dict[str, tuple[Path, dict]]:
+    """Train the dense CNN + SVM once per MOT15 sequence, each time on every other labelled sequence.
+
+    As ``cnn-fct train-detector --hold-out SEQ --shared SHARED`` does (defaults, 1 torch thread);
+    returns held-out sequence name -> (model path, training report).
+    """
+    from .core.detector_training import DenseTrainingConfig, labelled_sequences, train_cross_dataset
+
+    models = {}
+    for name in MOT15:
+        report = train_cross_dataset(labelled_sequences(shared), name, out / f"dense_without_{name}.npz",
+                                     DenseTrainingConfig(), evaluate=False)
+        models[name] = (Path(report["model"]), report)
+    return models
+
+
+DENSE_LABEL = "cnn_svm_dense (cross-dataset: trained on the other sequences)"
+
+
 def detector_quality(shared: Path, frames: int | None, yolox: Path | None, darknet: Path | None,
-                     cnn_svm: Path | None = None) -> tuple[str, dict]:
-    """Precision, recall, F1 (score >= 0.3) and AP@0.5 of every backend, with ms per frame."""
+                     cnn_svm: Path | None = None, dense: dict[str, tuple[Path, dict]] | None = None
+                     ) -> tuple[str, dict]:
+    """Precision, recall, F1 (score >= 0.3) and AP@0.5 of every backend, with ms per frame.
+
+    ``dense`` maps a sequence to the dense CNN + SVM model trained without it: that row of the
+    sequence is always a sequence the model never saw (and so is the synthetic-only ``cnn_svm``).
+    """
     backends = {"hog": DetectorConfig(backend="hog"), "regions": DetectorConfig(backend="regions")}
     if cnn_svm is not None:
         backends["cnn_svm (trained on synthetic)"] = DetectorConfig(backend="cnn_svm", model_path=str(cnn_svm))
@@ -285,17 +310,26 @@ def detector_quality(shared: Path, frames: int | None, yolox: Path | None, darkn
         public = [(table.frame(k).boxes_tlwh, scaled(table.frame(k).scores), gt.boxes_tlwh[gt.frames == k])
                   for k in range(1, n + 1)]
         results = {"public (det.txt)": (detection_quality(public), 0.0)}
-        for label, config in backends.items():
+        sequence_backends = dict(backends)
+        if dense and name in dense:
+            model = str(dense[name][0])
+            sequence_backends[DENSE_LABEL] = DetectorConfig(backend="cnn_svm_dense", model_path=model, threads=1)
+            sequence_backends[DENSE_LABEL.replace("dense", "dense_fg", 1) + ", Otsu prior"] = DetectorConfig(
+                backend="cnn_svm_dense_fg", model_path=model, threads=1)
+        for label, config in sequence_backends.items():
             try:
                 detector = create_detector(config)
             except ModelLoadError as error:
                 LOGGER.warning("%s skipped: %s", label, error)
                 continue
             segmenter = Segmenter() if config.backend in ("regions", "cnn_svm") else None
+            route = FrameDetector(config, detector=detector) if config.backend.startswith("cnn_svm_dense") else None
             rows, ms = [], []
             for k, image in sequence.frames(1, n):
                 start = time.perf_counter()
-                if config.backend == "regions":
+                if route is not None:  # the routing of track and detection_node
+                    d = route(image)
+                elif config.backend == "regions":
                     from .core.pipeline import segment_and_detect
                     d = segment_and_detect(segmenter, detector, image)
                 elif segmenter is not None:  # cnn_svm: windows around the proposals, a grid where there are none
@@ -477,12 +511,20 @@ def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: Tr
         parts["image_pipeline"] = image_pipeline(shared, out, config, bench_python, image_frames, yolox, reid,
                                                  cnn_svm)
     if "detectors" in sections:
-        text, data = detector_quality(shared, image_frames, yolox, darknet, cnn_svm)
+        started_dense = time.time()
+        dense = train_dense_cross_dataset(shared, out / "cnn_svm_dense")
+        dense_seconds = (time.time() - started_dense) / max(1, len(dense))
+        text, data = detector_quality(shared, image_frames, yolox, darknet, cnn_svm, dense)
         parts["detectors"] = (
             text + "\nThe cnn_svm model: `cnn-fct train-detector` defaults (two synthetic scenes, 80 frames "
             f"each); on its held-out synthetic frames precision {training.get('precision')}, recall "
-            f"{training.get('recall')}, AP@0.5 {training.get('average_precision')}.\n",
-            {**data, "cnn_svm_training": training})
+            f"{training.get('recall')}, AP@0.5 {training.get('average_precision')}. The cnn_svm_dense rows: "
+            "`cnn-fct train-detector --hold-out SEQ` defaults, one model per sequence trained on every other "
+            "labelled sequence (" + "; ".join(f"without {k}: {', '.join(v[1]['trained_on'])}"
+                                             for k, v in dense.items())
+            + f"), about {dense_seconds:.0f} s of training each; every AP is on a sequence its model never saw.\n",
+            {**data, "cnn_svm_training": training,
+             "cnn_svm_dense_training": {k: v[1] for k, v in dense.items()}})
     if "speed" in sections:
         parts["speed"] = speed(config, reid)
     if "pso" in sections:
