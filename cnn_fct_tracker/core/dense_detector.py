@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -273,7 +274,8 @@ class DenseScorer:
         if self._frozen is None:
             torch = _torch()
             try:
-                with torch.no_grad():
+                with torch.no_grad(), warnings.catch_warnings():
+                    warnings.simplefilter("ignore", DeprecationWarning)  # torch.jit: measured faster than eager
                     traced = torch.jit.trace(self.net, torch.zeros(1, 3, WINDOW[0] * 2, WINDOW[1] * 2))
                     self._frozen = torch.jit.optimize_for_inference(torch.jit.freeze(traced))
             except Exception:  # noqa: BLE001 - torch.jit's errors vary by version; the eager net gives the same maps

@@ -1,0 +1,233 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The dense CNN + SVM detector: its model file, dense scoring against a brute-force sliding window, the hold-out."""
+
+import io
+import json
+from contextlib import redirect_stdout
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+pytest.importorskip("sklearn")
+
+from cnn_fct_tracker.core import dense_detector as dd  # noqa: E402
+from cnn_fct_tracker.core import detector_training  # noqa: E402
+from cnn_fct_tracker.core.detection_routing import FrameDetector  # noqa: E402
+from cnn_fct_tracker.core.detectors import DetectorConfig, ModelLoadError, create_detector  # noqa: E402
+
+
+def random_model(seed: int = 0, **pyramid) -> dd.DenseModel:
+    """Build a dense model with random weights (every test here needs only a working network)."""
+    import torch
+
+    torch.manual_seed(seed)
+    state = {k: v.numpy().copy() for k, v in dd.build_dense_cnn().state_dict().items()}
+    rng = np.random.default_rng(seed)
+    return dd.DenseModel(state, rng.normal(0, 0.5, dd.FEATURE_DIM).astype(np.float32), 0.25,
+                         np.array([-1.0, 0.0]), rng.normal(0, 0.01, (4, dd.FEATURE_DIM + 1)).astype(np.float32),
+                         metadata={"trained_on": ["X"]}, **pyramid)
+
+
+@pytest.fixture()
+def model_file(tmp_path) -> Path:
+    return random_model().save(tmp_path / "dense.npz")
+
+
+# -- the model file ------------------------------------------------------------------------------
+def test_round_trip_is_pickle_free_and_exact(model_file):
+    model = random_model()
+    with np.load(model_file, allow_pickle=False) as data:
+        assert {"svm_weights", "svm_bias", "platt", "box_regression", "header"} <= set(data.files)
+        header = json.loads(str(data["header"]))
+    assert header["format"] == dd.FORMAT and header["window"] == [40, 16] and header["trained_on"] == ["X"]
+    again = dd.DenseModel.load(model_file)
+    np.testing.assert_array_equal(again.svm_weights, model.svm_weights)
+    np.testing.assert_array_equal(again.box_regression, model.box_regression)
+    assert again.svm_bias == model.svm_bias and again.metadata == {"trained_on": ["X"]}
+    for name, value in model.cnn_state.items():
+        np.testing.assert_array_equal(again.cnn_state[name], value)
+    assert not list(model_file.parent.glob(".*partial*")), "the temporary file was left behind"
+
+
+def rewrite(path: Path, change) -> Path:
+    """Load the arrays of ``path``, let ``change`` edit the dict, write them back."""
+    with np.load(path, allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files}
+    change(arrays)
+    np.savez(path, **arrays)
+    return path
+
+
+def header_change(**fields):
+    def change(arrays):
+        header = json.loads(str(arrays["header"]))
+        header.update(fields)
+        arrays["header"] = np.array(json.dumps(header))
+    return change
+
+
+@pytest.mark.parametrize("change, field", [
+    (header_change(format="cnn_fct_tracker.cnn_svm.v1"), "format"),
+    (header_change(window=[64, 32]), "window"),
+    (header_change(channels=[16, 32, 64, 128]), "channels"),
+    (header_change(stride=4), "stride"),
+    (header_change(min_height="small"), "min_height"),
+    (header_change(min_height=0.5, max_height=0.2), "max_height"),
+    (header_change(scale_step=1.0), "scale_step"),
+    (lambda a: a.update(svm_weights=np.zeros(63, np.float32)), "svm_weights"),
+    (lambda a: a.update(svm_bias=np.zeros(2)), "svm_bias"),
+    (lambda a: a.update(platt=np.array([1.0])), "platt"),
+    (lambda a: a.update(box_regression=np.full((4, dd.FEATURE_DIM + 1), np.nan, np.float32)), "box_regression"),
+    (lambda a: a.update(svm_weights=np.array(["w"] * dd.FEATURE_DIM)), "svm_weights"),
+    (lambda a: a.pop("cnn.0.weight"), "cnn.0.weight"),
+    (lambda a: a.update({"cnn.0.weight": np.zeros((8, 3, 3, 3), np.float32)}), "cnn.0.weight"),
+    (lambda a: a.update({"cnn.9.weight": np.zeros(3, np.float32)}), "cnn.9.weight"),
+    (lambda a: a.update(extra=np.zeros(3)), "extra"),
+    (lambda a: a.update(header=np.array("[1, 2]")), "header"),
+])
+def test_bad_fields_are_refused_naming_file_and_field(model_file, change, field):
+    rewrite(model_file, change)
+    with pytest.raises(ModelLoadError) as caught:
+        dd.DenseModel.load(model_file)
+    assert str(model_file) in str(caught.value) and field in str(caught.value)
+    with pytest.raises(ModelLoadError):  # the backend fails at load, never on a frame
+        create_detector(DetectorConfig(backend="cnn_svm_dense", model_path=str(model_file)))
+
+
+def test_window_model_and_dense_model_refuse_each_other(model_file, tmp_path):
+    from cnn_fct_tracker.core.cnn_svm import CnnSvmModel
+
+    with pytest.raises(ModelLoadError, match="format"):
+        CnnSvmModel.load(model_file)
+    old = CnnSvmModel({"w": np.zeros(2, np.float32)}, np.zeros(128, np.float32), 0.0, -1.0, 0.0, {})
+    path = old.save(tmp_path / "window.npz")
+    with pytest.raises(ModelLoadError, match="format .*cnn_svm.v1.*backend cnn_svm"):
+        dd.DenseModel.load(path)
+
+
+# -- dense scoring is the sliding window -----------------------------------------------------------
+def test_dense_scores_equal_a_brute_force_sliding_window():
+    """On a 56 x 40 image the map has (56 - 40) / 8 + 1 = 3 rows and (40 - 16) / 8 + 1 = 4 columns of windows.
+
+    Each cell must be the CNN + SVM of the 40 x 16 crop at (8 col, 8 row): features, margins and
+    the window boxes that :meth:`DenseScorer.windows` reports at scale 1.
+    """
+    model = random_model(3, min_height=40 / 56, max_height=40 / 56)
+    scorer = dd.DenseScorer(model, threads=1)
+    image = np.random.default_rng(4).integers(0, 256, (56, 40, 3), dtype=np.uint8)
+    dense = scorer.feature_map(image)
+    assert dense.shape == (dd.FEATURE_DIM, 3, 4)
+    crops = np.stack([image[8 * i:8 * i + 40, 8 * j:8 * j + 16] for i in range(3) for j in range(4)])
+    brute = scorer.window_features(crops)
+    np.testing.assert_allclose(dense.reshape(dd.FEATURE_DIM, -1).T, brute, rtol=1e-4, atol=1e-5)
+    margins = brute @ model.svm_weights + model.svm_bias
+    np.testing.assert_allclose(scorer.maps(image)[0].reshape(-1), margins, rtol=1e-4, atol=1e-4)
+    windows, boxes, found, cells = scorer.windows(image)
+    assert len(windows) == 12 and (cells[:, 0] == 0).all()
+    expected = np.array([[8 * j, 8 * i, 16, 40] for i in range(3) for j in range(4)], float)
+    order = np.lexsort((cells[:, 2], cells[:, 1]))
+    np.testing.assert_allclose(windows[order], expected, atol=1e-9)
+    np.testing.assert_allclose(found[order], margins, rtol=1e-4, atol=1e-4)
+
+
+def test_pyramid_covers_the_person_heights_and_skips_levels_smaller_than_the_window():
+    scales = dd.pyramid_scales(480, 640, 0.1, 0.6, 2 ** 0.5)
+    assert scales[0] == pytest.approx(40 / 48) and all(a > b for a, b in zip(scales, scales[1:]))
+    assert 40 / scales[-1] <= 0.6 * 480 * 1.001 and 40 / scales[-1] * 2 ** 0.5 > 0.6 * 480
+    assert dd.pyramid_scales(30, 640, 0.1, 0.6, 2 ** 0.5) == []  # 30 px * 1.25 < 40: nothing fits
+    assert dd.pyramid_scales(8000, 8, 0.1, 0.6, 2 ** 0.5) == []
+    levels = dd.pyramid_levels(np.zeros((480, 640, 3), np.uint8), scales)
+    assert [lv.shape[:2] for lv in levels] == [(round(480 * s), round(640 * s)) for s in scales]
+
+
+# -- the backend on frames of any size -------------------------------------------------------------
+@pytest.mark.parametrize("backend", ["cnn_svm_dense", "cnn_svm_dense_fg"])
+def test_backend_answers_empty_on_small_frames_and_survives_odd_sizes(model_file, backend):
+    config = DetectorConfig(backend=backend, model_path=str(model_file), threads=1, score_threshold=0.0)
+    detector = create_detector(config)
+    rng = np.random.default_rng(0)
+    for height, width in [(1, 1), (31, 200), (200, 12), (32, 13), (33, 17), (41, 17), (1, 4000), (4000, 1),
+                          (37, 999), (481, 641), (9, 8000)]:
+        route = FrameDetector(config, detector=detector)
+        for _ in range(2):
+            found = route(rng.integers(0, 256, (height, width, 3), dtype=np.uint8))
+            assert np.isfinite(found.boxes_tlwh).all() and ((found.scores >= 0) & (found.scores <= 1)).all()
+            assert len(found) <= config.max_detections
+        if height * dd.MAX_UPSCALE < 40 or width * dd.MAX_UPSCALE < 16:
+            assert len(found) == 0, f"{backend} found people in a {height} x {width} frame"
+    with pytest.raises(ValueError, match="cnn_svm_dense"):
+        detector.detect(np.zeros((64, 64), np.uint8))
+
+
+# -- the hold-out protocol --------------------------------------------------------------------------
+NAMES = ["PETS09-S2L1", "TUD-Stadtmitte", "MOT17-02-FRCNN", "MOT17-05-FRCNN"]
+
+
+@pytest.mark.parametrize("hold_out, held", [("PETS09-S2L1", ["PETS09-S2L1"]), ("TUD-Stadtmitte", ["TUD-Stadtmitte"]),
+                                            ("MOT17", ["MOT17-02-FRCNN", "MOT17-05-FRCNN"]),
+                                            ("MOT17-05-FRCNN", ["MOT17-05-FRCNN"])])
+def test_hold_out_is_never_in_the_training_list(hold_out, held):
+    train, out = detector_training.split_hold_out([Path("/d") / n for n in NAMES], hold_out)
+    assert [p.name for p in out] == held
+    assert [p.name for p in train] == [n for n in NAMES if n not in held]
+
+
+@pytest.mark.parametrize("hold_out", ["PETS", "MOT1", "nothing"])
+def test_an_unknown_hold_out_is_refused(hold_out):
+    with pytest.raises(ValueError, match="--hold-out"):
+        detector_training.split_hold_out([Path("/d") / n for n in NAMES], hold_out)
+    with pytest.raises(ValueError, match="nothing is left|no other"):
+        detector_training.split_hold_out([Path("/d/PETS09-S2L1")], "PETS09-S2L1")
+
+
+def test_labelled_sequences_are_found_in_the_shared_layout(tmp_path):
+    for rel in ("data/mot15/train/PETS09-S2L1", "data/mot15/train/TUD-Stadtmitte", "data/mot17/train/MOT17-09-FRCNN",
+                "data/mot17/train/MOT17-02-FRCNN"):
+        (tmp_path / rel / "gt").mkdir(parents=True)
+        (tmp_path / rel / "seqinfo.ini").write_text("[Sequence]\n")
+    (tmp_path / "data/mot17/train/MOT17-04-FRCNN").mkdir()  # no seqinfo.ini: not a sequence
+    names = [p.name for p in detector_training.labelled_sequences(tmp_path)]
+    assert names == ["PETS09-S2L1", "TUD-Stadtmitte", "MOT17-02-FRCNN", "MOT17-09-FRCNN"]
+
+
+@pytest.fixture(scope="module")
+def two_sequences(tmp_path_factory):
+    from cnn_fct_tracker.core.synth import SynthConfig, generate
+
+    root = tmp_path_factory.mktemp("seqs")
+    return [generate(SynthConfig(name=name, seed=seed, num_frames=3, width=160, height=120, num_walkers=3),
+                     root) for name, seed in (("SEQ-A", 1), ("SEQ-B", 2))]
+
+
+def test_train_detector_hold_out_trains_only_on_the_others(two_sequences, tmp_path, monkeypatch):
+    """``cnn-fct train-detector A B --hold-out A``: frames are read from B only; the report scores A."""
+    from cnn_fct_tracker import cli
+
+    loaded = []
+    original = detector_training._load_frames
+
+    def recording(sequence, limit, min_visibility):
+        loaded.append(sequence.name)
+        return original(sequence, limit, min_visibility)
+
+    monkeypatch.setattr(detector_training, "_load_frames", recording)
+    out = tmp_path / "m.npz"
+    stdout = io.StringIO()
+    with redirect_stdout(stdout):
+        code = cli.main(["train-detector", *map(str, two_sequences), "--hold-out", "SEQ-A", "--shared",
+                         str(tmp_path), "--out", str(out), "--epochs", "1", "--frames-per-sequence", "2",
+                         "--mining-rounds", "1", "--eval-frames", "2"])
+    assert code == 0
+    report = json.loads(stdout.getvalue())
+    assert loaded == ["SEQ-B"] and report["trained_on"] == ["SEQ-B"] and report["held_out"] == ["SEQ-A"]
+    assert list(report["quality"]) == ["SEQ-A"] and report["quality"]["SEQ-A"]["frames"] == 2
+    assert dd.DenseModel.load(out).metadata["trained_on"] == ["SEQ-B"]
+
+
+@pytest.mark.parametrize("field, value", [("epochs", 0), ("mining_rounds", -1), ("threads", 9), ("svm_c", 0.0),
+                                          ("frames_per_sequence", 1.5), ("mined_per_frame", True)])
+def test_training_config_names_the_bad_field(field, value):
+    with pytest.raises(ValueError, match=f"DenseTrainingConfig.{field}"):
+        detector_training.DenseTrainingConfig(**{field: value})
