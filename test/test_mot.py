@@ -198,3 +198,12 @@ def test_detections_and_ground_truth_beyond_seqlength_or_with_duplicate_ids(tmp_
     gt = write(tmp_path / "gt.txt", "1,5,1,2,3,4,1,1,1\n2,5,1,2,3,4,1,1,1\n1,5,9,9,3,4,1,1,1\n")
     with pytest.raises(MotFormatError, match=r"gt.txt:3: ID 5 appears twice in frame 1 \(also on line 1\)"):
         load_ground_truth(gt)
+
+
+def test_a_percent_sign_in_seqinfo_is_a_character_not_an_interpolation(tmp_path):
+    from cnn_fct_tracker.core.mot import read_seqinfo
+
+    path = tmp_path / "seqinfo.ini"
+    path.write_text("[Sequence]\nname=A%B\nimDir=img1\nframeRate=%\nseqLength=3\nimWidth=10\nimHeight=10\n")
+    with pytest.raises(MotFormatError, match="frameRate"):
+        read_seqinfo(path)

@@ -68,7 +68,8 @@ def read_seqinfo(path: os.PathLike | str) -> SequenceInfo:
     path = Path(path)
     if not path.is_file():
         raise MotFormatError(path, "seqinfo.ini not found")
-    parser = configparser.ConfigParser()
+    # No interpolation: a '%' in a value is a character, not a reference to another key.
+    parser = configparser.ConfigParser(interpolation=None)
     try:
         parser.read(path, encoding="utf-8")
     except configparser.Error as error:
