@@ -93,3 +93,16 @@ def test_cli_refuses_an_unknown_grid_parameter_before_any_work(two_scenes, tmp_p
     assert done.returncode == 2, done.stderr
     assert "max_agee" in done.stderr and "max_age" in done.stderr and "Traceback" not in done.stderr
     assert not (out / "runs").exists()
+
+
+def test_the_shipped_preset_is_a_valid_params_file_that_differs_only_in_tuned_parameters():
+    from pathlib import Path
+
+    from cnn_fct_tracker.core import config_io
+    from cnn_fct_tracker.core.tracker import TrackerConfig
+    from cnn_fct_tracker.tuning import DEFAULT_GRID
+
+    preset = Path(__file__).resolve().parent.parent / "config" / "mot17_public.yaml"
+    config = config_io.build(TrackerConfig, config_io.load_yaml_parameters(preset, "tracker_node"))
+    changed = {k for k, v in config_io.flatten(config).items() if config_io.flatten(TrackerConfig())[k] != v}
+    assert changed and changed <= set(DEFAULT_GRID)

@@ -1,0 +1,87 @@
+# Tracker parameters for public (FRCNN-style) detections without images, chosen by the
+# leave-one-sequence-out protocol (docs/tuning_report.md), every fold picking the same set:
+#   cnn-fct tune ../shared/data/mot17/train/MOT17-{02,04,05,09,11}-FRCNN --budget 40 \
+#       --out-dir tune_output --preset-out config/mot17_public.yaml
+# Cross-validated on the five MOT17 training sequences: HOTA 50.8, IDF1 59.4, IDSW 185.
+# Use: cnn-fct track SEQ --config config/mot17_public.yaml, or ros2 run ... --params-file.
+tracker_node:
+  ros__parameters:
+    high_score_threshold: 0.7
+    low_score_threshold: 0.1
+    new_track_score_threshold: 0.6
+    first_match_iou: 0.3
+    second_match_iou: 0.5
+    tentative_match_iou: 0.3
+    fuse_score: true
+    min_hits: 2
+    max_age: 60
+    gate_threshold: 9.4877
+    max_tracks: 1000
+    report_detection_box: true
+    use_fct: false
+    use_pso: false
+    use_memory: false
+    use_cnn: false
+    use_cmc: false
+    appearance_weight: 0.0
+    max_coast_frames: 5
+    min_recovery_score: 0.1
+    seed: 0
+    kalman:
+      position_std: 0.05
+      velocity_std: 0.00625
+      aspect_std: 0.1
+    fct:
+      num_features: 64
+      min_rects: 2
+      max_rects: 3
+      learning_rate: 0.85
+      positive_radius: 4.0
+      negative_inner_radius: 8.0
+      negative_outer_radius: 38.0
+      max_negatives: 40
+      coarse_radius: 25.0
+      coarse_step: 4.0
+      fine_radius: 10.0
+      fine_step: 1.0
+      min_box_side: 6
+    pso:
+      num_particles: 30
+      iterations: 10
+      inertia: 0.7298
+      cognitive: 1.49618
+      social: 1.49618
+      position_spread: 0.25
+      size_spread: 0.08
+      max_velocity: 0.2
+    memory:
+      max_entries: 200
+      max_age: 300
+      min_similarity: 0.75
+      max_speed: 0.15
+      position_margin: 1.0
+      max_scale_change: 1.6
+    embedding:
+      backend: onnx
+      model_path: ''
+      threads: 2
+      momentum: 0.9
+      max_distance: 0.4
+      weight: 0.7
+      gate_threshold: .inf
+      refresh_interval: 5
+      max_crops_per_frame: 6
+      max_batch: 32
+      clean_iou: 0.3
+    cmc:
+      downscale: 4.0
+      max_corners: 200
+      quality_level: 0.01
+      min_distance: 3.0
+      flow_window: 11
+      flow_levels: 2
+      ransac_threshold: 2.0
+      min_inliers: 12
+      max_scale_change: 0.3
+      mask_detections: true
+      border: 0.02
