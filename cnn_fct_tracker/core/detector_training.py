@@ -241,6 +241,11 @@ def _matches(name: str, hold_out: str) -> bool:
     return name == hold_out or (hold_out.endswith(("-", "17", "16")) and name.startswith(hold_out.rstrip("-") + "-"))
 
 
+def dataset_group(name: str) -> str:
+    """Return the dataset a sequence belongs to for calibration: ``MOT17`` for ``MOT17-*``, else its own name."""
+    return name.split("-")[0] if name.startswith(("MOT16-", "MOT17-", "MOT20-")) else name
+
+
 def split_hold_out(paths: list[Path], hold_out: str) -> tuple[list[Path], list[Path]]:
     """Split sequence folders into (trained on, held out): ``hold_out`` is a sequence name, or ``MOT17`` for all.
 
@@ -561,6 +566,9 @@ def train_cross_dataset(sequence_paths: list, hold_out: str, out: os.PathLike | 
                         evaluate: bool = True) -> dict:
     """Train the dense detector on every sequence but ``hold_out``, write it to ``out``, score it on ``hold_out``.
 
+    With two or more datasets to train on (PETS, TUD, MOT17), the Platt scaling is fitted cross-dataset
+    too: on the first training dataset, with the margins of a second model trained on the others.
+
     Parameters
     ----------
     sequence_paths : labelled MOTChallenge sequence folders (:func:`labelled_sequences`)
@@ -577,16 +585,31 @@ def train_cross_dataset(sequence_paths: list, hold_out: str, out: os.PathLike | 
     from .mot import MotSequence
 
     train_paths, held_paths = split_hold_out([Path(p) for p in sequence_paths], hold_out)
-    frames = []
+    by_group: dict[str, list] = {}
     for path in train_paths:
-        sequence = MotSequence(path)
-        frames += _load_frames(sequence, config.frames_per_sequence, 0.4)
+        by_group.setdefault(dataset_group(Path(path).name), []).append(
+            _load_frames(MotSequence(path), config.frames_per_sequence, 0.4))
+    frames = [frame for group in by_group.values() for sequence in group for frame in sequence]
     trained_on = [Path(p).name for p in train_paths]
     model = train_dense(frames, config, {"trained_on": trained_on, "held_out": [Path(p).name for p in held_paths]})
+    if len(by_group) >= 2:
+        # Scores for a sequence the model has not seen: the Platt pair of a model trained without one
+        # training group, fitted on that group (margins on a new camera are lower than on the training frames).
+        calibration, rest = next(iter(by_group)), list(by_group)[1:]
+        sub = train_dense([f for g in rest for sequence in by_group[g] for f in sequence], config)
+        from .dense_detector import DenseScorer
+
+        model.platt = np.asarray(_calibrate(DenseScorer(sub, config.threads),
+                                            [f for sequence in by_group[calibration] for f in sequence],
+                                            np.random.default_rng(config.seed)), float)
+        model.metadata["platt_calibrated_on"] = calibration
+        model.metadata["platt_model_trained_on"] = rest
     path = model.save(out)
     report = {"model": str(path), "trained_on": trained_on, "held_out": [Path(p).name for p in held_paths],
               "training_windows": model.metadata["windows"], "positives": model.metadata["positives"],
-              "mined_negatives": model.metadata["mined_negatives"]}
+              "mined_negatives": model.metadata["mined_negatives"],
+              "platt": [round(float(v), 4) for v in model.platt],
+              "platt_calibrated_on": model.metadata.get("platt_calibrated_on", "training frames")}
     if evaluate:
         report["quality"] = evaluate_detector(DetectorConfig(backend="cnn_svm_dense", model_path=str(path),
                                                              threads=config.threads),
