@@ -33,7 +33,7 @@ from .core.detection_routing import FrameDetector
 from .core.detections import Detections
 from .core.detectors import DetectorConfig, ModelLoadError, create_detector
 from .core.evaluation import COMBINED, evaluate
-from .core.mot import MotSequence, atomic_write_text, load_results, write_results
+from .core.mot import MotSequence, SequenceWithDetections, atomic_write_text, load_results, write_results
 from .core.pipeline import track_sequence
 from .core.segmentation import Segmenter
 from .core.tracker import Tracker, TrackerConfig
@@ -104,18 +104,6 @@ def normalised_public_detections(sequence: MotSequence, out: Path, frames: int) 
         d = table.frame(frame)
         rows.append((frame, Detections.from_tlwh(d.boxes_tlwh, scaled(d.scores))))
     return write_detections(out, rows)
-
-
-class _DetFileSequence(MotSequence):
-    """A sequence whose detections come from another det.txt."""
-
-    def __init__(self, root: Path, det_path: Path) -> None:
-        super().__init__(root)
-        self._det = det_path
-
-    @property
-    def det_path(self) -> Path:
-        return self._det
 
 
 def run_ours(sequence: MotSequence, config: TrackerConfig, out_file: Path, frames: int | None) -> dict:
@@ -219,7 +207,7 @@ def image_pipeline(shared: Path, out: Path, config: TrackerConfig, bench_python:
             sources["yolox_nano"] = write_detections(out / name / "det_yolox.txt", rows)
         for source, det_path in sources.items():
             results, timings = {}, {}
-            view = _DetFileSequence(seq_dir, det_path)
+            view = SequenceWithDetections(seq_dir, det_path)
             variants = dict(ABLATION)
             if cnn_svm is not None:
                 variants["+cnn, detector CNN features"] = {"use_cnn": True, "embedding.backend": "cnn_svm",

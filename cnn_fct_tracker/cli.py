@@ -457,8 +457,7 @@ def build_parser() -> argparse.ArgumentParser:
     tune = sub.add_parser("tune", help="choose tracker parameters leave-one-sequence-out; writes report.md/json")
     tune.add_argument("sequences", nargs="+", help="MOTChallenge sequence folders with det/det.txt and gt")
     tune.add_argument("--out-dir", type=Path, default=Path("tune_output"))
-    tune.add_argument("--config", type=Path, default=DEFAULT_CONFIG if DEFAULT_CONFIG.is_file() else None,
-                      help="parameters the candidates start from")
+    _add_tracker_options(tune)  # the parameters the candidates start from, and the detections they track
     tune.add_argument("--grid", default=None, help="YAML mapping of parameter -> values (default: the built-in one)")
     tune.add_argument("--budget", type=int, default=40, help="grid points tried besides the defaults (0: all)")
     tune.add_argument("--seed", type=int, default=0)

@@ -25,7 +25,7 @@ import numpy as np
 
 from .core import config_io
 from .core.evaluation import combine, evaluate
-from .core.mot import MotSequence, atomic_write_text, check_output, write_results
+from .core.mot import MotSequence, SequenceWithDetections, atomic_write_text, check_output, write_results
 from .core.pipeline import track_sequence
 from .core.tracker import TrackerConfig
 
@@ -132,9 +132,31 @@ def _config(base: TrackerConfig, overrides: dict) -> TrackerConfig:
     return config_io.build(TrackerConfig, values)
 
 
+def detect_once(sequence_dirs: list[Path], detector_config, out_dir: Path) -> dict[str, Path]:
+    """Run an image detector over every sequence once; return the det.txt written for each, by name.
+
+    Every candidate then tracks the same detections, and the detector's cost is paid once, not per candidate.
+    """
+    from .core.detection_routing import FrameDetector
+
+    detect = FrameDetector(detector_config)  # a bad model fails here, before any frame
+    files = {}
+    for root in sequence_dirs:
+        sequence = MotSequence(root)
+        lines = []
+        for frame, image in sequence.frames(1, sequence.info.length):
+            found = detect(image)
+            lines += [f"{frame},-1,{b[0]:.2f},{b[1]:.2f},{b[2]:.2f},{b[3]:.2f},{score:.5f}\n"
+                      for b, score in zip(found.boxes_tlwh, found.scores)]
+        files[sequence.name] = out_dir / "detections" / f"{sequence.name}.txt"
+        files[sequence.name].parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(files[sequence.name], "".join(lines))
+    return files
+
+
 def tune(sequence_dirs: list[Path], out_dir: Path, base: TrackerConfig | None = None,
          grid: dict[str, tuple] | None = None, budget: int = 40, seed: int = 0, objective: str = "HOTA",
-         command: str = "") -> TuningReport:
+         command: str = "", detections: dict[str, Path] | None = None) -> TuningReport:
     """Score every candidate on every sequence, then choose leave-one-sequence-out.
 
     Parameters
@@ -149,6 +171,8 @@ def tune(sequence_dirs: list[Path], out_dir: Path, base: TrackerConfig | None = 
         See :func:`candidates_from_grid`.
     objective : str
         Combined metric a fold maximises (``HOTA`` or ``IDF1``).
+    detections : dict, optional
+        Sequence name -> det.txt to track instead of the sequence's own (see :func:`detect_once`).
     """
     if len(sequence_dirs) < 2:
         raise ValueError(f"tune: leave-one-out needs at least two sequences, got {len(sequence_dirs)}")
@@ -169,6 +193,9 @@ def tune(sequence_dirs: list[Path], out_dir: Path, base: TrackerConfig | None = 
     if len(candidates) < 2:
         raise ValueError(f"tune: the grid gives no valid candidate besides the defaults ({skipped[:1]})")
     sequences = [MotSequence(d) for d in sequence_dirs]
+    if detections:
+        sequences = [SequenceWithDetections(s.root, detections[s.name]) if s.name in detections else s
+                     for s in sequences]
     names = [s.name for s in sequences]
     started = time.perf_counter()
     raw, per_sequence = [], []
@@ -240,17 +267,20 @@ def _pick(metrics: dict[str, float]) -> dict[str, float]:
 
 def main_args(args) -> int:
     """Run ``cnn-fct tune``: write ``report.md`` and ``report.json`` to ``--out-dir``."""
+    from .cli import _detector_config, _tracker_config
+
     sequence_dirs = [Path(p) for p in args.sequences]
-    base = config_io.build(TrackerConfig, config_io.load_yaml_parameters(args.config, "tracker_node")) \
-        if args.config else TrackerConfig()
+    base = _tracker_config(args)
+    detector_config = _detector_config(args)
     grid = load_grid(Path(args.grid)) if args.grid else None
     out_dir = Path(args.out_dir)
     inputs = [*sequence_dirs] + ([Path(args.config)] if args.config else [])
     for path in [out_dir / "report.md", out_dir / "report.json"] + ([Path(args.preset_out)] if args.preset_out else []):
         check_output(path, inputs)  # before hours of work, not after
     out_dir.mkdir(parents=True, exist_ok=True)
+    detections = detect_once(sequence_dirs, detector_config, out_dir) if detector_config.backend != "public" else None
     report = tune(sequence_dirs, out_dir, base, grid, args.budget, args.seed, args.objective,
-                  command=" ".join(["cnn-fct"] + sys.argv[1:]))
+                  command=" ".join(["cnn-fct"] + sys.argv[1:]), detections=detections)
     atomic_write_text(out_dir / "report.md", report.to_markdown())
     atomic_write_text(out_dir / "report.json", report.to_json() + "\n")
     if args.preset_out:

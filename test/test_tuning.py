@@ -106,3 +106,18 @@ def test_the_shipped_preset_is_a_valid_params_file_that_differs_only_in_tuned_pa
     config = config_io.build(TrackerConfig, config_io.load_yaml_parameters(preset, "tracker_node"))
     changed = {k for k, v in config_io.flatten(config).items() if config_io.flatten(TrackerConfig())[k] != v}
     assert changed and changed <= set(DEFAULT_GRID)
+
+
+def test_a_detector_runs_once_and_every_candidate_tracks_its_detections(two_scenes, tmp_path):
+    from cnn_fct_tracker.core.detectors import DetectorConfig
+    from cnn_fct_tracker.core.mot import MotSequence
+    from cnn_fct_tracker.tuning import detect_once
+
+    files = detect_once(two_scenes, DetectorConfig(backend="regions"), tmp_path)
+    assert sorted(files) == sorted(MotSequence(s).name for s in two_scenes)
+    assert all(path.is_file() and path.parent == tmp_path / "detections" for path in files.values())
+    grid = {"max_age": (30,)}
+    own = tune(two_scenes, tmp_path / "own", grid=grid, budget=0)
+    detected = tune(two_scenes, tmp_path / "detected", grid=grid, budget=0, detections=files)
+    name = own.sequences[0]
+    assert detected.per_sequence[0][name] != own.per_sequence[0][name]  # other detections, other scores

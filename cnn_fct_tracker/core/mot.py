@@ -562,3 +562,15 @@ def load_results(path: os.PathLike | str, max_frame: int | None = None
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 4)), np.zeros(0)
     scores = table[:, 6] if table.shape[1] > 6 else np.ones(len(table))
     return table[:, 0].astype(np.int64), table[:, 1].astype(np.int64), table[:, 2:6].copy(), scores
+
+
+class SequenceWithDetections(MotSequence):
+    """A sequence whose detections come from another det.txt (a detector's, written once for every tracker)."""
+
+    def __init__(self, root: os.PathLike | str, det_path: os.PathLike | str) -> None:
+        super().__init__(root)
+        self._det = Path(det_path)
+
+    @property
+    def det_path(self) -> Path:
+        return self._det
