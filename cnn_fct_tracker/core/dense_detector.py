@@ -48,6 +48,8 @@ WINDOW_ASPECT = WINDOW[1] / WINDOW[0]
 MAX_UPSCALE = 1.25
 #: Margin added to windows centred inside a foreground region (``cnn_svm_dense_fg``).
 PRIOR_MARGIN = 0.5
+#: torch threads of the backend, whatever ``DetectorConfig.threads`` says (more spin-wait on shared cores).
+MAX_TORCH_THREADS = 1
 #: At most this many pyramid levels.
 MAX_LEVELS = 16
 #: At most this many windows (the best by margin) go to NMS per frame.
@@ -378,8 +380,9 @@ class DenseCnnSvmDetector:
     Parameters
     ----------
     config : DetectorConfig
-        ``model_path`` (the ``.npz`` of ``cnn-fct train-detector --hold-out``), ``threads`` (torch;
-        1 is the fastest on 2 shared cores) and the post-processing fields.
+        ``model_path`` (the ``.npz`` of ``cnn-fct train-detector --hold-out``) and the post-processing
+        fields. ``threads`` is capped at :data:`MAX_TORCH_THREADS` (1): on 2 loaded cores, 2 torch
+        threads took 647 ms a 640 x 480 frame against 10.3 ms for 1 (docs/benchmark_report.md).
     use_prior : bool
         Add :data:`PRIOR_MARGIN` to windows centred in the given foreground regions
         (``cnn_svm_dense_fg``; the regions come from :mod:`detection_routing`).
@@ -388,7 +391,7 @@ class DenseCnnSvmDetector:
     def __init__(self, config, use_prior: bool = False) -> None:
         self.config = config
         self.use_prior = use_prior
-        self.scorer = load_scorer(config.model_path, config.threads)
+        self.scorer = load_scorer(config.model_path, min(config.threads, MAX_TORCH_THREADS))
 
     def detect(self, image_bgr: np.ndarray, regions_tlwh: np.ndarray | None = None) -> Detections:
         """Detect people in one (H, W, 3) uint8 frame; frames smaller than the window give none."""
