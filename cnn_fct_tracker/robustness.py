@@ -220,7 +220,10 @@ def live_fault_run(out: Path, plan: FaultPlan | None = None, frames: int = 100, 
                          log_dir=out / "logs", node_parameters={
                              "detection_node": {"backend": "public", "report_path": str(detection_report)},
                              # Images are decoded only for appearance; the FCT needs them.
-                             "tracker_node": {"report_path": str(report), "use_fct": "true", "min_hits": "1"}})
+                             # Detections wait for their image however late it is on a loaded machine
+                             # (the bag has fewer frames than this): every broken image is then seen.
+                             "tracker_node": {"report_path": str(report), "use_fct": "true", "min_hits": "1",
+                                              "pairing_cache_size": "500"}})
     graph = Graph(config, env or ros_environment())
     graph.start()
     try:
