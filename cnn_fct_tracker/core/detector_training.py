@@ -394,10 +394,18 @@ def _fit_cnn(cnn, crops_x: np.ndarray, labels: np.ndarray, epochs: int, rng: np.
 
 def _fit_svm(features: np.ndarray, labels: np.ndarray, c: float, seed: int) -> tuple[np.ndarray, float]:
     """Fit a max-margin linear SVM (hinge loss, scikit-learn ``LinearSVC``): (D,) weights and the bias."""
+    import warnings
+
+    from sklearn.exceptions import ConvergenceWarning
     from sklearn.svm import LinearSVC
 
     svm = LinearSVC(C=c, loss="hinge", dual=True, class_weight="balanced", random_state=seed, max_iter=20000)
-    svm.fit(features, labels)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ConvergenceWarning)
+        svm.fit(features, labels)
+    if any(issubclass(w.category, ConvergenceWarning) for w in caught):
+        # liblinear's dual hinge solver stops at max_iter on overlapping classes; the hyperplane is still usable
+        LOGGER.info("LinearSVC stopped at %d iterations before its tolerance", svm.max_iter)
     return svm.coef_[0].astype(np.float32), float(svm.intercept_[0])
 
 
