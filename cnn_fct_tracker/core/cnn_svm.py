@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,7 +26,7 @@ import numpy as np
 
 from .crops import crop_boxes, to_network_input
 from .detections import Detections
-from .model_files import ModelLoadError, load_npz, npz_field, npz_json_header
+from .model_files import ModelLoadError, load_npz, npz_field, npz_json_header, save_npz
 from .postprocess import finish_detections, frame_holds
 
 CROP_HEIGHT, CROP_WIDTH = 64, 32
@@ -87,25 +86,11 @@ class CnnSvmModel:
 
     def save(self, path: os.PathLike | str) -> Path:
         """Write the model as a pickle-free ``.npz``, atomically (a unique temporary file, then a rename)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         arrays = {f"cnn.{k}": v for k, v in self.cnn_state.items()}
         arrays.update(svm_weights=self.svm_weights, svm_bias=np.array(self.svm_bias),
                       platt=np.array([self.platt_a, self.platt_b]),
                       header=np.array(json.dumps({"format": FORMAT, **self.metadata})))
-        handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".partial.npz", dir=path.parent)
-        try:
-            umask = os.umask(0)  # mkstemp makes the file private (0600); give it what open() would
-            os.umask(umask)
-            os.chmod(temporary, 0o666 & ~umask)
-            with os.fdopen(handle, "wb") as stream:
-                np.savez(stream, **arrays)
-            os.replace(temporary, path)
-        except BaseException:
-            if os.path.exists(temporary):
-                os.unlink(temporary)
-            raise
-        return path
+        return save_npz(path, arrays)
 
     @classmethod
     def load(cls, path: os.PathLike | str) -> "CnnSvmModel":

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,7 +30,7 @@ import cv2
 import numpy as np
 
 from .detections import Detections
-from .model_files import ModelLoadError, load_npz, npz_field, npz_json_header
+from .model_files import ModelLoadError, load_npz, npz_field, npz_json_header, save_npz
 from .postprocess import finish_detections, frame_holds
 
 FORMAT = "cnn_fct_tracker.cnn_svm_dense.v1"
@@ -168,26 +167,12 @@ class DenseModel:
 
     def save(self, path: os.PathLike | str) -> Path:
         """Write the model as a pickle-free ``.npz``, atomically (a unique temporary file, then a rename)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         arrays = {f"cnn.{k}": np.asarray(v, np.float32) for k, v in self.cnn_state.items()}
         arrays.update(svm_weights=np.asarray(self.svm_weights, np.float32), svm_bias=np.array(float(self.svm_bias)),
                       platt=np.asarray(self.platt, np.float64).reshape(2),
                       box_regression=np.asarray(self.box_regression, np.float32),
                       header=np.array(json.dumps(self.header())))
-        handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".partial.npz", dir=path.parent)
-        try:
-            umask = os.umask(0)  # mkstemp makes the file private (0600); give it what open() would
-            os.umask(umask)
-            os.chmod(temporary, 0o666 & ~umask)
-            with os.fdopen(handle, "wb") as stream:
-                np.savez(stream, **arrays)
-            os.replace(temporary, path)
-        except BaseException:
-            if os.path.exists(temporary):
-                os.unlink(temporary)
-            raise
-        return path
+        return save_npz(path, arrays)
 
     @classmethod
     def load(cls, path: os.PathLike | str) -> "DenseModel":

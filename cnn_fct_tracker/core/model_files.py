@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -137,3 +138,26 @@ def npz_json_header(path: os.PathLike | str, arrays: dict[str, np.ndarray], name
     if not isinstance(header, dict):
         raise ModelLoadError(f"{path}: field {name!r} is a JSON {type(header).__name__}, expected an object")
     return header
+
+
+def save_npz(path: os.PathLike | str, arrays: dict[str, np.ndarray]) -> Path:
+    """Write arrays as a pickle-free ``.npz``, atomically: a unique temporary file beside ``path``, then a rename.
+
+    The temporary never follows a planted name and is removed on every exit path; the file gets the
+    mode ``open()`` would give it.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".partial.npz", dir=path.parent)
+    try:
+        umask = os.umask(0)  # mkstemp makes the file private (0600); give it what open() would
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)
+        with os.fdopen(handle, "wb") as stream:
+            np.savez(stream, **arrays)
+        os.replace(temporary, path)
+    except BaseException:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+        raise
+    return path
