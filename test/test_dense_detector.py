@@ -231,3 +231,21 @@ def test_train_detector_hold_out_trains_only_on_the_others(two_sequences, tmp_pa
 def test_training_config_names_the_bad_field(field, value):
     with pytest.raises(ValueError, match=f"DenseTrainingConfig.{field}"):
         detector_training.DenseTrainingConfig(**{field: value})
+
+
+def test_training_on_a_sequence_with_missing_images_says_so(tmp_path, caplog):
+    import logging
+    import shutil
+
+    from cnn_fct_tracker.core.detector_training import _frames_with_images
+    from cnn_fct_tracker.core.mot import MotSequence
+    from cnn_fct_tracker.core.synth import SynthConfig, generate
+
+    root = generate(SynthConfig(name="FEW", num_frames=6, num_walkers=1, seed=2), tmp_path / "few")
+    sequence = MotSequence(root)
+    for index in (5, 6):
+        sequence.image_path(index).unlink()
+    with caplog.at_level(logging.WARNING):
+        assert _frames_with_images(sequence) == 4
+    assert "first 4 of 6 frames" in caplog.text
+    shutil.rmtree(root)

@@ -144,7 +144,7 @@ def train_on_sequences(sequences: list, out: os.PathLike | str, frames_per_seque
     train_samples, held_out = [], []
     for sequence in sequences:
         gt = sequence.ground_truth()
-        frames = min(sequence.available_frames(), frames_per_sequence)
+        frames = min(_frames_with_images(sequence), frames_per_sequence)
         if frames == 0:
             raise ValueError(f"{sequence.root}: no images to train on")
         split = int(round(frames * (1 - holdout)))
@@ -277,9 +277,19 @@ def _frame_indices(available: int, limit: int) -> np.ndarray:
     return np.unique(np.round(np.linspace(1, available, limit)).astype(int))
 
 
+def _frames_with_images(sequence) -> int:
+    """Return how many leading frames have images, saying so when that is fewer than the sequence has."""
+    available = sequence.available_frames()
+    if 0 < available < sequence.info.length:
+        # Intended for the MOT17 copies in ../shared (first frames only), but never without a word.
+        LOGGER.warning("%s: training on the first %d of %d frames, the only ones with images", sequence.root,
+                       available, sequence.info.length)
+    return available
+
+
 def _load_frames(sequence, limit: int, min_visibility: float) -> list[tuple[np.ndarray, np.ndarray]]:
     gt = sequence.ground_truth()
-    wanted = set(_frame_indices(sequence.available_frames(), limit).tolist())
+    wanted = set(_frame_indices(_frames_with_images(sequence), limit).tolist())
     if not wanted:
         raise ValueError(f"{sequence.root}: no images to train on")
     last = max(wanted)
