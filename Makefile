@@ -19,7 +19,7 @@ BENCH_ARGS ?=
 # What `make lint` checks: the folders of test/test_lint.py's LINTED (keep the two the same).
 LINT_PATHS := cnn_fct_tracker test benchmarks scripts launch setup.py
 # Folders the commands write by default (cli.py's --out-dir/--work-dir/--log-dir, pytest, ruff, builds).
-OUTPUTS := demo_output bench_output robustness_output soak_output train_output graph_logs \
+OUTPUTS := demo_output bench_output robustness_output soak_output train_output tune_output graph_logs \
 	.pytest_cache .ruff_cache .hypothesis build install log *.egg-info
 
 .PHONY: setup demo test test-quick lint bench bench-setup robustness clean
