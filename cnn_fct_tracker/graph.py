@@ -260,7 +260,7 @@ class Graph:
         """Return the processes that already exited with an error code."""
         return {n: p.returncode for n, p in self.processes.items() if p.poll() not in (None, 0)}
 
-    def stop(self, timeout: float = 10.0) -> dict[str, int]:
+    def stop(self, timeout: float = 20.0) -> dict[str, int]:
         """SIGINT every process, wait, kill what hangs; returns the exit codes."""
         for process in self.processes.values():
             if process.poll() is None:
@@ -405,7 +405,14 @@ def run_graph(config: GraphConfig, env: dict[str, str] | None = None, timeout: f
         problems = []
         if player_code is None and not failed:
             problems.append(f"bag_player did not finish within {timeout:g} s")
-        for name, code in (failed or {n: c for n, c in codes.items() if c != 0}).items():
+        stopped_badly = {n: c for n, c in codes.items() if c != 0}
+        if not failed and not missing and "track_recorder" not in stopped_badly:
+            # Every frame is recorded and the recorder closed its file: a node that was slow to stop
+            # afterwards (killed on a loaded machine) changed nothing in the result.
+            for name, code in stopped_badly.items():
+                LOGGER.warning("%s exited with code %s after the run was complete; the result stands", name, code)
+            stopped_badly = {}
+        for name, code in (failed or stopped_badly).items():
             last = _last_error(log_dir / f"{name}.log")
             problems.append(f"{name} exited with code {code}" + (f": {last}" if last else ""))
         if missing:

@@ -63,6 +63,26 @@ def test_a_graph_run_that_answers_every_frame_writes_the_result_and_keeps_its_mo
     assert frames and max(frames) <= FRAMES and _leftovers(tmp_path) == []
 
 
+@pytest.mark.parametrize("slow_node, succeeds", [("segmentation_node", True), ("track_recorder", False)])
+def test_a_node_slow_to_stop_after_a_complete_run_spoils_the_result_only_if_it_is_the_recorder(
+        bag, tmp_path, capsys, monkeypatch, slow_node, succeeds):
+    stop = graph.Graph.stop
+
+    def stop_with_a_kill(self, timeout=20.0):
+        codes = stop(self, timeout)
+        codes[slow_node] = -9  # as if it had to be killed once every frame was answered
+        return codes
+
+    monkeypatch.setattr(graph.Graph, "stop", stop_with_a_kill)
+    out = tmp_path / "res.txt"
+    code = main(_graph_argv(bag, out))
+    error = capsys.readouterr().err
+    if succeeds:
+        assert code == 0 and out.is_file(), error
+    else:
+        assert code == 2 and "track_recorder exited with code -9" in error and not out.exists()
+
+
 def _bad_params(tmp_path: Path, kind: str) -> tuple[Path, str]:
     """Write a params file for ``kind``; return it and what the error must name."""
     if kind == "detector model missing":
