@@ -72,3 +72,11 @@ def refused(capsys, argv: list, *named: object, trees: tuple[Path, ...] = (), ou
     for output in outputs:
         assert not Path(output).exists(), output
     return lines[0]
+
+
+def tracked_result(sequence: Path, folder: Path) -> Path:
+    """Track ``sequence`` with the CLI and return its result file under ``folder/res``."""
+    path = folder / "res" / f"{sequence.name}.txt"
+    if main(["track", str(sequence), "--out", str(path)]) != 0:
+        raise RuntimeError(f"tracking {sequence} for a fault test failed")
+    return path

@@ -36,7 +36,7 @@ from cnn_fct_tracker.core.segmentation import SegmentationConfig
 from cnn_fct_tracker.core.synth import SynthConfig
 from cnn_fct_tracker.core.tracker import TrackerConfig
 from test.conftest import REPO
-from test.fault_tools import changes, copy_sequence, refused, snapshot
+from test.fault_tools import changes, copy_sequence, refused, snapshot, tracked_result
 
 FRAMES = 8
 
@@ -50,9 +50,7 @@ def seq(synth_sequence, tmp_path):
 @pytest.fixture
 def result(seq, tmp_path):
     """Return a result file of ``seq``."""
-    path = tmp_path / "res" / "SYNTH-TEST.txt"
-    assert main(["track", str(seq), "--out", str(path)]) == 0
-    return path
+    return tracked_result(seq, tmp_path)
 
 
 def _no_work(*args, **kwargs):

@@ -29,7 +29,7 @@ from cnn_fct_tracker.core.mot import (
     load_results,
     read_seqinfo,
 )
-from test.fault_tools import copy_sequence, refused, snapshot
+from test.fault_tools import copy_sequence, refused, snapshot, tracked_result
 
 FRAMES = 12
 
@@ -43,9 +43,7 @@ def seq(synth_sequence, tmp_path):
 @pytest.fixture
 def result(seq, tmp_path):
     """Return a result file of ``seq`` from the tracker."""
-    path = tmp_path / "res" / "SYNTH-TEST.txt"
-    assert main(["track", str(seq), "--out", str(path)]) == 0
-    return path
+    return tracked_result(seq, tmp_path)
 
 
 def _set_seqinfo(seq, **values):
