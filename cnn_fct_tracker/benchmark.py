@@ -112,13 +112,26 @@ def run_ours(sequence: MotSequence, config: TrackerConfig, out_file: Path, frame
     return {"tracker_ms_median": float(np.median(run.tracker_ms)), "frames": len(run.rows)}
 
 
-def run_peers(bench_python: Path, sequence_dir: Path, out_dir: Path, det_path: Path, frames: int | None) -> dict:
+def run_peers(bench_python: Path, sequence_dir: Path, out_dir: Path, det_path: Path, frames: int | None,
+              reid: Path | None = None, errors: dict[str, str] | None = None) -> dict:
+    """Run ``benchmarks/run_peers.py`` in the bench venv; return peer -> median ms per frame.
+
+    With ``reid`` the peers that look at the images (BoT-SORT, Hybrid-SORT, Deep OC-SORT, StrongSORT,
+    BoostTrack) run too, with that re-ID network. A peer that failed has no timing; its error goes
+    into ``errors`` when given.
+    """
     command = [str(bench_python), str(REPO / "benchmarks" / "run_peers.py"), str(sequence_dir), str(out_dir),
-               "--detections", str(det_path)] + (["--max-frames", str(frames)] if frames else [])
+               "--detections", str(det_path)] + (["--max-frames", str(frames)] if frames else []) \
+        + (["--reid-weights", str(reid)] if reid is not None else [])
     completed = subprocess.run(command, capture_output=True, text=True)
     if completed.returncode != 0:
         raise RuntimeError(f"peers failed on {sequence_dir}: {completed.stderr[-2000:]}")
-    return json.loads(completed.stdout.strip().splitlines()[-1])["median_ms_per_frame"]
+    answer = json.loads(completed.stdout.strip().splitlines()[-1])
+    for peer, error in answer.get("errors", {}).items():
+        LOGGER.warning("peer %s failed on %s: %s", peer, sequence_dir, error)
+        if errors is not None:
+            errors[peer] = error
+    return answer["median_ms_per_frame"]
 
 
 def _truncated_gt(sequence: MotSequence, frames: int, out_root: Path) -> Path:
@@ -190,11 +203,14 @@ def image_pipeline(shared: Path, out: Path, config: TrackerConfig, bench_python:
     """PETS09-S2L1 and TUD-Stadtmitte with images: public and YOLOX detections, peers and ablation.
 
     The CNN variants use the re-ID network ``reid`` (left out without it); the detector-CNN
-    variant uses the features of the ``cnn_svm`` model.
+    variant uses the features of the ``cnn_svm`` model. With ``reid`` the peers that look at the
+    images run too, with the same network. Then, per detection source, one table over both
+    sequences together (TrackEval's combined scores; ms/frame the median of the two sequences').
     """
     if reid is not None:
         config = with_overrides(config, {"embedding.backend": "onnx", "embedding.model_path": str(reid)})
     text, data = "", {}
+    combined: dict[str, dict] = {}  # source -> {"dirs": [...], "files": {label: [...]}, "ms": {label: [...]}}
     for name in MOT15:
         seq_dir = shared / "data" / "mot15" / "train" / name
         sequence = MotSequence(seq_dir)
@@ -220,11 +236,18 @@ def image_pipeline(shared: Path, out: Path, config: TrackerConfig, bench_python:
                 results[label] = folder
                 timings[label] = run_ours(view, with_overrides(config, overrides),
                                           folder / f"{name}.txt", n)["tracker_ms_median"]
+            errors: dict[str, str] = {}
             if bench_python is not None:
-                for peer, ms in run_peers(bench_python, seq_dir, out / name / source / "peers", det_path, n).items():
+                for peer, ms in run_peers(bench_python, seq_dir, out / name / source / "peers", det_path, n,
+                                          reid, errors).items():
                     results[peer] = out / name / source / "peers" / peer
                     timings[peer] = ms
             metrics = compare([eval_dir], results)
+            both = combined.setdefault(source, {"dirs": [], "files": {}, "ms": {}})
+            both["dirs"].append(eval_dir)
+            for label, folder in results.items():
+                both["files"].setdefault(label, []).append(folder / f"{name}.txt")
+                both["ms"].setdefault(label, []).append(timings[label])
             gt = sequence.ground_truth()
             rmse = {}
             for label, folder in results.items():
@@ -233,8 +256,28 @@ def image_pipeline(shared: Path, out: Path, config: TrackerConfig, bench_python:
             text += "\n" + _table(f"{name} ({n} frames), {source} detections", metrics, name, timings)
             text += "\nCentre RMSE (px, tracks matched to gt at IoU 0.5): " + ", ".join(
                 f"{k} {v:.2f}" for k, v in rmse.items()) + "\n"
-            data[f"{name}/{source}"] = {"metrics": metrics, "tracker_ms_median": timings, "centre_rmse_px": rmse}
+            text += _failures(errors)
+            data[f"{name}/{source}"] = {"metrics": metrics, "tracker_ms_median": timings, "centre_rmse_px": rmse,
+                                        "peer_errors": errors}
+    for source, both in combined.items():
+        if len(both["dirs"]) < 2:
+            continue
+        labels = [label for label, files in both["files"].items() if len(files) == len(both["dirs"])]
+        metrics = {label: evaluate(both["dirs"], both["files"][label]).metrics for label in labels}
+        timings = {label: float(np.median(both["ms"][label])) for label in labels}
+        names = " + ".join(MotSequence(d).name for d in both["dirs"])
+        text += "\n" + _table(f"{names} combined, {source} detections (ms/frame: median of the two sequences')",
+                               metrics, COMBINED, timings)
+        data[f"combined/{source}"] = {"sequences": [MotSequence(d).name for d in both["dirs"]],
+                                      "metrics": metrics, "tracker_ms_median": timings}
     return text, data
+
+
+def _failures(errors: dict[str, str]) -> str:
+    """Return the report line naming the peers that failed, with their errors (empty when none did)."""
+    if not errors:
+        return ""
+    return "\nPeers that failed (no row): " + "; ".join(f"{k}: {v}" for k, v in errors.items()) + "\n"
 
 
 def _folder_name(variant: str) -> str:
