@@ -66,6 +66,8 @@ def _make_reid_peer(name: str, frame_rate: float, reid_weights: Path | None):
 
 def make_peer(name: str, frame_rate: float, reid_weights: Path | None = None):
     """Build peer ``name`` with its defaults; the :data:`REID_PEERS` need ``reid_weights``."""
+    if name not in PEERS + REID_PEERS:
+        raise ValueError(f"unknown peer {name!r}; choose from {PEERS + REID_PEERS}")
     if name == "boxmot_bytetrack":
         from boxmot import ByteTrack
         return ByteTrack(frame_rate=int(round(frame_rate)))
@@ -79,9 +81,7 @@ def make_peer(name: str, frame_rate: float, reid_weights: Path | None = None):
         return trackers.SORTTracker(frame_rate=frame_rate)
     if name == "trackers_bytetrack":
         return trackers.ByteTrackTracker(frame_rate=frame_rate)
-    if name == "trackers_ocsort":
-        return trackers.OCSORTTracker(frame_rate=frame_rate)
-    raise ValueError(f"unknown peer {name!r}; choose from {PEERS + REID_PEERS}")
+    return trackers.OCSORTTracker(frame_rate=frame_rate)
 
 
 def step(name: str, tracker, boxes_tlwh: np.ndarray, scores: np.ndarray, image: np.ndarray) -> TrackOutputs:
