@@ -102,7 +102,7 @@ def _add_tracker_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=Path, default=None,
                         help="ROS 2 params file; the tracker_node section is used (default: none)")
     parser.add_argument("--set", action="append", metavar="NAME=VALUE",
-                        help="override one tracker parameter, e.g. --set max_age=60 (repeatable)")
+                        help="override one tracker parameter, e.g. --set max_age_seconds=2 (repeatable)")
     parser.add_argument("--components", default=None,
                         help="comma list of kalman,fct,cnn,pso,memory,cmc (default: as configured; kalman only)")
     parser.add_argument("--reid-model", default=None,

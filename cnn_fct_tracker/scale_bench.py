@@ -166,7 +166,7 @@ def generate_detections(scene: ScaleScene) -> ScaleDetections:
 def time_ours(detections: ScaleDetections, config: TrackerConfig, warmup: int = WARMUP_FRAMES) -> dict:
     """Median ms of ``Tracker.update`` over the frames after ``warmup``, on prebuilt :class:`Detections`."""
     frames = [Detections.from_tlwh(*detections.frame(k)) for k in range(detections.num_frames)]
-    tracker = Tracker(config)
+    tracker = Tracker(config, frame_rate=detections.frame_rate)  # the peers get the same rate
     ms, reported = [], 0
     for k, frame in enumerate(frames):
         start = time.perf_counter()

@@ -35,7 +35,7 @@ LOGGER = logging.getLogger(__name__)
 DEFAULT_GRID: dict[str, tuple] = {
     "high_score_threshold": (0.5, 0.6, 0.7),
     "new_track_score_threshold": (0.6, 0.7, 0.8),
-    "max_age": (30, 60, 90),
+    "max_age_seconds": (1.0, 2.0, 3.0),
     "min_hits": (2, 3),
     "gate_threshold": (6.0, 9.4877),
     "first_match_iou": (0.1, 0.2, 0.3),
@@ -189,7 +189,7 @@ def tune(sequence_dirs: list[Path], out_dir: Path, base: TrackerConfig | None = 
         except ValueError as error:
             if not overrides:
                 raise
-            skipped.append({"overrides": overrides, "reason": str(error)})  # e.g. min_hits above max_age
+            skipped.append({"overrides": overrides, "reason": str(error)})  # e.g. low above high threshold
     if len(candidates) < 2:
         raise ValueError(f"tune: the grid gives no valid candidate besides the defaults ({skipped[:1]})")
     sequences = [MotSequence(d) for d in sequence_dirs]

@@ -14,7 +14,7 @@ tracker_node:
     tentative_match_iou: 0.3
     fuse_score: true
     min_hits: 2
-    max_age: 60
+    max_age_seconds: 2.0
     gate_threshold: 9.4877
     max_tracks: 1000
     report_detection_box: true
@@ -24,13 +24,14 @@ tracker_node:
     use_cnn: false
     use_cmc: false
     appearance_weight: 0.0
-    max_coast_frames: 5
+    max_coast_seconds: 0.2
     min_recovery_score: 0.1
     seed: 0
     kalman:
       position_std: 0.05
       velocity_std: 0.00625
       aspect_std: 0.1
+      reference_frame_rate: 0.0
     fct:
       num_features: 64
       min_rects: 2
@@ -56,9 +57,9 @@ tracker_node:
       max_velocity: 0.2
     memory:
       max_entries: 200
-      max_age: 300
+      max_age_seconds: 12.0
       min_similarity: 0.75
-      max_speed: 0.15
+      max_speed: 3.75
       position_margin: 1.0
       max_scale_change: 1.6
     embedding:

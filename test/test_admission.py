@@ -306,3 +306,16 @@ def test_an_image_that_does_not_decode_changes_no_resolution_and_is_not_unpaired
     assert admission.image_size == (640, 480) and counters(admission) == {}
     admission.admit(stamp(4), dets(), None)  # none came at all: unpaired, as before
     assert counters(admission) == {"unpaired_detections": 1}
+
+
+def test_frame_rate_for_the_tracker_is_the_given_one_or_the_stamps_with_hysteresis():
+    assert [d.frame_rate for d in run(FrameAdmission(frame_rate=7.0), range(3))] == [7.0] * 3
+    inferred = run(FrameAdmission(), range(4))
+    assert inferred[0].frame_rate is None and inferred[-1].frame_rate == pytest.approx(25.0)
+    admission = FrameAdmission()
+    run(admission, range(4))
+    jittered = admission.admit(stamp(4) + PERIOD // 100, dets(), SIZE)  # 1 % late: the rate stands
+    assert jittered.frame_rate == pytest.approx(25.0)
+    for k in range(1, 16):  # the camera drops to 10 FPS: the median follows and the rate moves
+        last = admission.admit(stamp(4) + PERIOD // 100 + k * 100_000_000, dets(), SIZE)
+    assert last.frame_rate == pytest.approx(10.0)

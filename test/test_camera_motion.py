@@ -177,7 +177,7 @@ def test_the_factory_puts_compensation_first_and_keeps_its_estimator():
     stats = {"recovered": 0, "recalled": 0}
     stages = build_stages(TrackerConfig(use_cmc=True, use_fct=True, use_memory=True), None, stats)
     assert [s.name for s in stages][0] == "cmc" and isinstance(stages[0], CameraMotionStage)
-    again = build_stages(TrackerConfig(use_cmc=True, max_age=30), None, stats, previous=stages)
+    again = build_stages(TrackerConfig(use_cmc=True, max_age_seconds=30 / 30), None, stats, previous=stages)
     assert again[0].estimator is stages[0].estimator
     assert build_stages(TrackerConfig(), None, stats) == []
     assert Tracker(TrackerConfig(use_cmc=True)).needs_image

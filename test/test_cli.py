@@ -8,7 +8,7 @@ from cnn_fct_tracker.cli import main
 
 def test_track_then_eval_on_a_synthetic_sequence(synth_sequence, tmp_path, capsys):
     result = tmp_path / "res" / "SYNTH-TEST.txt"
-    assert main(["track", str(synth_sequence), "--out", str(result), "--set", "max_age=40"]) == 0
+    assert main(["track", str(synth_sequence), "--out", str(result), "--set", "max_age_seconds=1.6"]) == 0
     assert result.is_file() and result.read_text().count("\n") > 100
     assert main(["eval", str(synth_sequence), "--results", str(result.parent),
                  "--json", str(tmp_path / "m.json"), "--markdown", str(tmp_path / "m.md")]) == 0

@@ -9,15 +9,15 @@ from test.conftest import REPO
 
 
 def test_flatten_build_round_trip():
-    config = TrackerConfig(max_age=40)
+    config = TrackerConfig(max_age_seconds=4.0)
     flat = config_io.flatten(config)
-    assert flat["max_age"] == 40 and flat["kalman.position_std"] == 0.05
+    assert flat["max_age_seconds"] == 4.0 and flat["kalman.position_std"] == 0.05
     assert config_io.build(TrackerConfig, flat) == config
 
 
 def test_build_converts_strings_and_rejects_unknown_keys():
-    config = config_io.build(TrackerConfig, {"max_age": "12", "fuse_score": "false", "kalman.aspect_std": "0.2"})
-    assert config.max_age == 12 and config.fuse_score is False and config.kalman.aspect_std == 0.2
+    config = config_io.build(TrackerConfig, {"min_hits": "12", "fuse_score": "false", "kalman.aspect_std": "0.2"})
+    assert config.min_hits == 12 and config.fuse_score is False and config.kalman.aspect_std == 0.2
     with pytest.raises(ValueError, match="max_agee"):
         config_io.build(TrackerConfig, {"max_agee": 3})
     with pytest.raises(ValueError, match="not a boolean"):
@@ -50,8 +50,9 @@ def test_params_file_is_the_generated_one():
 
 
 @pytest.mark.parametrize("values, named", [
-    ({"max_age": [3]}, "TrackerConfig.max_age: expected a number"),
-    ({"max_age": None}, "TrackerConfig.max_age: expected a number"),
+    ({"max_age_seconds": [3]}, "TrackerConfig.max_age_seconds: expected a number"),
+    ({"max_age_seconds": None}, "TrackerConfig.max_age_seconds: expected a number"),
+    ({"max_age": 60}, "'max_age' (did you mean max_age_seconds"),  # a params file from before times were seconds
     ({"gate_threshold": float("inf")}, "TrackerConfig.gate_threshold: inf is not a finite number"),
     ({"kalman.aspect_std": float("nan")}, "TrackerConfig.kalman.aspect_std: NaN"),
     ({"fct.num_featurs": 8}, "'fct.num_featurs' (did you mean fct.num_features"),
@@ -65,5 +66,5 @@ def test_build_names_the_key_of_a_wrong_value_or_an_unknown_nested_key(values, n
 
 
 def test_build_keeps_an_infinite_default_and_integral_floats():
-    config = config_io.build(TrackerConfig, {"embedding.gate_threshold": float("inf"), "max_age": 12.0})
-    assert config.embedding.gate_threshold == float("inf") and config.max_age == 12 and type(config.max_age) is int
+    config = config_io.build(TrackerConfig, {"embedding.gate_threshold": float("inf"), "min_hits": 12.0})
+    assert config.embedding.gate_threshold == float("inf") and config.min_hits == 12 and type(config.min_hits) is int

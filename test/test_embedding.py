@@ -167,7 +167,7 @@ def test_memory_refuses_an_old_id_to_someone_who_looks_different():
 
     The CNN feature vetoes the recall that the (colour-blind here) position cues alone would allow.
     """
-    config = TrackerConfig(use_cnn=True, use_memory=True, max_age=5)
+    config = TrackerConfig(use_cnn=True, use_memory=True, max_age_seconds=5 / 30)
 
     def run(colour_back):
         tracker = Tracker(config, embedder=MeanColourEmbedder())

@@ -253,16 +253,17 @@ def test_synth_name_is_a_name(tmp_path, capsys, name):
 
 # -- --config and --set -------------------------------------------------------------------------
 @pytest.mark.parametrize("document, named", [
-    ({"max_age": [1, 2]}, ["max_age", "[1, 2]"]),
-    ({"max_age": None}, ["max_age", "None"]),
+    ({"max_age_seconds": [1, 2]}, ["max_age_seconds", "[1, 2]"]),
+    ({"max_age_seconds": None}, ["max_age_seconds", "None"]),
     ({"gate_threshold": 1e400}, ["gate_threshold", "inf"]),
-    ({"max_age": float("nan")}, ["max_age", "NaN"]),
-    ({"max_age": True}, ["max_age", "True"]),
-    ({"max_age": 2.5}, ["max_age", "2.5"]),
+    ({"max_age_seconds": float("nan")}, ["max_age_seconds", "NaN"]),
+    ({"max_age_seconds": True}, ["max_age_seconds", "True"]),
+    ({"min_hits": 2.5}, ["min_hits", "2.5"]),
+    ({"max_age": 60}, ["max_age", "max_age_seconds"]),  # a params file from before times were seconds
     ({"fuse_score": 3}, ["fuse_score", "not a boolean"]),
     ({"fct": {"num_features": [8]}}, ["fct.num_features"]),
     ({"fct": {"num_featurs": 8}}, ["fct.num_featurs", "fct.num_features"]),
-    ({"max_agee": 3}, ["max_agee", "max_age"]),
+    ({"max_agee_seconds": 3}, ["max_agee_seconds", "max_age_seconds"]),
     ({"fct": {"num_features": 100_000_000}}, ["TrackerConfig.fct.num_features", "4096"]),
 ])
 def test_config_file_values_and_keys_are_checked(seq, tmp_path, capsys, document, named):
@@ -277,8 +278,8 @@ def test_config_file_values_and_keys_are_checked(seq, tmp_path, capsys, document
     ("fct.num_featurs=8", ["fct.num_featurs", "fct.num_features"]),
     ("fct.num_features=100000000", ["num_features", "4096"]),
     ("pso.num_particles=1e9", ["pso.num_particles"]),
-    ("max_age=abc", ["max_age", "'abc'"]),
-    ("max_age=1e400", ["max_age"]),
+    ("max_age_seconds=abc", ["max_age_seconds", "'abc'"]),
+    ("max_age_seconds=1e400", ["max_age_seconds"]),
     ("gate_threshold=nan", ["gate_threshold", "NaN"]),
     ("embedding.max_batch=1000000", ["max_batch", "4096"]),
     ("max_tracks=1000000000", ["max_tracks"]),

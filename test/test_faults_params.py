@@ -44,7 +44,8 @@ def make(context, executable: str, **parameters):
     return node_type(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
 
 
-TYPOS = [("tracker_node", "max_agee", 60, "max_age"), ("tracker_node", "fct.num_featurs", 8, "fct.num_features"),
+TYPOS = [("tracker_node", "max_agee_seconds", 2.0, "max_age_seconds"),
+         ("tracker_node", "fct.num_featurs", 8, "fct.num_features"),
          ("detection_node", "score_treshold", 0.3, "score_threshold"),
          ("segmentation_node", "min_areaa", 10, "min_area"), ("track_recorder", "flush_perod", 1.0, "flush_period")]
 
@@ -62,8 +63,9 @@ def test_a_parameter_no_node_declares_is_warned_about_with_the_close_match(conte
 
 
 def test_the_params_file_typo_is_warned_about_when_the_node_runs(tmp_path):
+    """An old params file's ``max_age`` (frames, before times were seconds) is named with its new name."""
     params = tmp_path / "params.yaml"
-    params.write_text("tracker_node:\n  ros__parameters:\n    use_image: false\n    max_agee: 60\n")
+    params.write_text("tracker_node:\n  ros__parameters:\n    use_image: false\n    max_age: 60\n")
     process = subprocess.Popen([sys.executable, "-m", "cnn_fct_tracker.nodes.tracker_node", "--ros-args",
                                 "--params-file", str(params)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                text=True, cwd=REPO, env=os.environ.copy())
@@ -71,13 +73,13 @@ def test_the_params_file_typo_is_warned_about_when_the_node_runs(tmp_path):
     try:
         for line in process.stdout:  # until the warning (or the end): the node keeps running either way
             lines.append(line)
-            if "max_agee" in line or len(lines) > 50:
+            if "max_age" in line or len(lines) > 50:
                 break
     finally:
         process.terminate()
         process.wait(timeout=20)
     log = "".join(lines)
-    assert "max_agee" in log and "max_age" in log and "Traceback" not in log, log
+    assert "'max_age'" in log and "max_age_seconds" in log and "Traceback" not in log, log
 
 
 START_ONLY = [("tracker_node", "max_detections", 10), ("tracker_node", "use_image", True),
@@ -103,8 +105,8 @@ def test_setting_a_start_only_parameter_at_run_time_is_refused_with_the_reason(c
 def test_run_time_parameters_still_apply(context):
     node = make(context, "tracker_node")
     try:
-        assert node.set_parameters([Parameter("max_age", value=90)])[0].successful
-        assert node.tracker.config.max_age == 90
+        assert node.set_parameters([Parameter("max_age_seconds", value=3.0)])[0].successful
+        assert node.tracker.config.max_age_seconds == 3.0 and node.tracker.max_age_frames == 90
     finally:
         node.destroy_node()
 
@@ -136,7 +138,7 @@ def test_invalid_bag_player_parameters_are_refused_naming_them(context, tmp_path
 @pytest.mark.parametrize("executable, arguments, named", [
     ("track_recorder", ["-p", "output_path:=x.txt", "-p", "flush_period:=0.0"], "flush_period"),
     ("tracker_node", ["-p", "max_detections:=-1"], "max_detections"),
-    ("tracker_node", ["-p", "max_age:=sixty"], "max_age"),  # the wrong type
+    ("tracker_node", ["-p", "max_age_seconds:=sixty"], "max_age_seconds"),  # the wrong type
     ("track_recorder", [], "output_path"),  # required
 ])
 def test_a_node_that_cannot_start_exits_2_with_one_line_naming_the_parameter(tmp_path, executable, arguments,

@@ -37,7 +37,7 @@ def scene(tmp_path_factory):
 
 
 def run(scene, config, with_images, embedder=None, dt_of=lambda index: 1.0):
-    tracker = Tracker(config, IdCounter(), embedder=embedder)
+    tracker = Tracker(config, IdCounter(), embedder=embedder, frame_rate=25.0)  # the synthetic scenes' rate
     rows = [(index, tracker.update(detections, dt_of(index), image=image if with_images else None))
             for index, detections, image in scene]
     # The counters are part of the fingerprint: the same boxes reached by other means is a change too.
@@ -48,16 +48,16 @@ def run(scene, config, with_images, embedder=None, dt_of=lambda index: 1.0):
 
 GOLDEN = {
     "detections_only": ("a637abfa81e5bc3d", TrackerConfig(), False),
-    "detections_only_gaps": ("3bc8c3aee0ea8568", TrackerConfig(min_hits=3, max_age=20, gate_threshold=float("inf"),
-                                                report_detection_box=False, fuse_score=False), False),
-    "fct_pso_memory": ("d5a9a98c2d57184a", TrackerConfig(use_fct=True, use_pso=True, use_memory=True, max_age=3,
-                                                         max_coast_frames=2), True),
+    "detections_only_gaps": ("3bc8c3aee0ea8568", TrackerConfig(min_hits=3, max_age_seconds=20 / 25,
+                                                gate_threshold=float("inf"), report_detection_box=False,
+                                                fuse_score=False), False),
+    "fct_pso_memory": ("d5a9a98c2d57184a", TrackerConfig(use_fct=True, use_pso=True, use_memory=True,
+                                                         max_age_seconds=3 / 25, max_coast_seconds=2 / 25), True),
     "fct_appearance_memory": ("932c1609dd3f8b44", TrackerConfig(use_fct=True, use_memory=True, appearance_weight=0.3,
-                                                                max_age=4), True),
+                                                                max_age_seconds=4 / 25), True),
     "all_components_cnn": ("00888b518eaf181d", TrackerConfig(use_fct=True, use_pso=True, use_memory=True, use_cnn=True,
-                                                             max_age=3,
-                                             max_coast_frames=2), True),
-    "memory_histogram_only": ("d9441deb1dab8aac", TrackerConfig(use_memory=True, max_age=3), True),
+                                                             max_age_seconds=3 / 25, max_coast_seconds=2 / 25), True),
+    "memory_histogram_only": ("d9441deb1dab8aac", TrackerConfig(use_memory=True, max_age_seconds=3 / 25), True),
     "cnn_memory_budget": ("cab725d908037b55", TrackerConfig(use_cnn=True, use_memory=True, max_tracks=6,
                                              embedding=TrackerConfig().embedding.__class__(max_crops_per_frame=2)),
                           True),
@@ -94,7 +94,7 @@ def random_stream(seed=5, objects=60, frames=80):
 
 @pytest.mark.parametrize("name, expected, config", [
     ("dense", "6edb6b3ce91734e7", TrackerConfig()),
-    ("dense_bounded", "b94e05da9b7a605b", TrackerConfig(max_tracks=40, min_hits=1, max_age=5)),
+    ("dense_bounded", "b94e05da9b7a605b", TrackerConfig(max_tracks=40, min_hits=1, max_age_seconds=5 / 25)),
 ])
 def test_dense_random_stream_is_unchanged(name, expected, config):
     digest, _ = run(random_stream(), config, False)

@@ -131,11 +131,11 @@ def test_tracker_node_pairs_images_by_stamp_and_publishes_debug_image(ros):
 
 def test_tracker_parameters_refuse_invalid_values_and_keep_the_old_one(ros):
     tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[Parameter("use_image", value=False)]))
-    result = tracker.set_parameters([Parameter("min_hits", value=100)])[0]
-    assert not result.successful and "max_age" in result.reason
+    result = tracker.set_parameters([Parameter("min_hits", value=0)])[0]
+    assert not result.successful and "min_hits" in result.reason
     assert tracker.get_parameter("min_hits").value == 2 and tracker.tracker.config.min_hits == 2
-    assert tracker.set_parameters([Parameter("max_age", value=90)])[0].successful
-    assert tracker.tracker.config.max_age == 90
+    assert tracker.set_parameters([Parameter("max_age_seconds", value=3.0)])[0].successful
+    assert tracker.tracker.config.max_age_seconds == 3.0
     described = tracker.describe_parameter("high_score_threshold")
     assert "first matching stage" in described.description
 

@@ -64,14 +64,14 @@ def test_identity_memory_gives_the_old_id_back_after_a_long_absence():
                 ids_of_a.append(int(out.track_ids[near_a][0]))
         return ids_of_a
 
-    without = run(TrackerConfig(max_age=30))
-    with_memory = run(TrackerConfig(max_age=30, use_memory=True))
+    without = run(TrackerConfig(max_age_seconds=30 / 30))
+    with_memory = run(TrackerConfig(max_age_seconds=30 / 30, use_memory=True))
     assert len(set(without)) == 2  # a new ID after the absence
     assert len(set(with_memory)) == 1  # the old one back
 
 
 def test_memory_stays_bounded():
-    config = TrackerConfig(max_age=1, min_hits=1, use_memory=True)
+    config = TrackerConfig(max_age_seconds=1 / 30, min_hits=1, use_memory=True)
     config = TrackerConfig(**{**config.__dict__, "memory": type(config.memory)(max_entries=5)})
     tracker = Tracker(config)
     for t in range(60):

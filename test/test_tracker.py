@@ -49,7 +49,7 @@ def test_objects_of_the_first_frame_are_reported_at_once():
 
 
 def test_death_after_max_age_and_recovery_within_it():
-    config = TrackerConfig(min_hits=1, max_age=5)
+    config = TrackerConfig(min_hits=1, max_age_seconds=5 / 30)
     box = [100, 100, 20, 40]
     tracker = Tracker(config)
     tracker.update(dets(box))
@@ -65,6 +65,32 @@ def test_death_after_max_age_and_recovery_within_it():
     assert tracker.update(dets(box)).track_ids.tolist() == [2]  # gone longer: a new ID
 
 
+@pytest.mark.parametrize("frame_rate, misses, survives", [(10.0, 10, True), (10.0, 11, False),
+                                                          (30.0, 30, True), (30.0, 31, False)])
+def test_max_age_is_in_seconds_at_the_input_frame_rate(frame_rate, misses, survives):
+    tracker = Tracker(TrackerConfig(min_hits=1, max_age_seconds=1.0), frame_rate=frame_rate)
+    tracker.update(dets([100, 100, 20, 40]))
+    for _ in range(misses):
+        tracker.update(Detections.empty())
+    assert (tracker.track_count == 1) is survives
+
+
+def test_frame_rate_can_change_and_is_validated():
+    tracker = Tracker(TrackerConfig(min_hits=1, max_age_seconds=1.0), frame_rate=30.0)
+    tracker.update(dets([100, 100, 20, 40]))
+    tracker.frame_rate = 5.0  # the stamps say 5 FPS: one second is five frames now; the track is kept
+    assert tracker.max_age_frames == 5 and tracker.track_count == 1
+    for _ in range(6):
+        tracker.update(Detections.empty())
+    assert tracker.track_count == 0
+    for bad in (0.0, -5.0, float("nan"), float("inf"), 2000.0):
+        with pytest.raises(ValueError, match="frame_rate"):
+            Tracker(frame_rate=bad)
+        with pytest.raises(ValueError, match="frame_rate"):
+            tracker.frame_rate = bad
+    assert tracker.frame_rate == 5.0
+
+
 def test_low_score_detection_keeps_track_alive_but_does_not_start_one():
     tracker = Tracker(TrackerConfig(min_hits=1))
     tracker.update(dets([100, 100, 20, 40], score=0.9))
@@ -75,7 +101,7 @@ def test_low_score_detection_keeps_track_alive_but_does_not_start_one():
 
 
 def test_gap_coasts_by_elapsed_time():
-    tracker = Tracker(TrackerConfig(min_hits=1, max_age=30))
+    tracker = Tracker(TrackerConfig(min_hits=1, max_age_seconds=30 / 30))
     for t in range(10):
         tracker.update(dets([10 + 4 * t, 50, 20, 40]))
     # 5 frames dropped: the prediction with dt=6 lands where the object really is.
@@ -107,10 +133,12 @@ def test_track_count_is_bounded():
 
 
 @pytest.mark.parametrize("kwargs, field", [
-    ({"min_hits": 10, "max_age": 5}, "min_hits"),
+    ({"min_hits": 0}, "min_hits"),
     ({"low_score_threshold": 0.8, "high_score_threshold": 0.5}, "low_score_threshold"),
     ({"first_match_iou": 1.5}, "first_match_iou"),
-    ({"max_age": 0}, "max_age"),
+    ({"max_age_seconds": 0}, "max_age_seconds"),
+    ({"max_age_seconds": float("inf")}, "max_age_seconds"),
+    ({"max_coast_seconds": -0.1}, "max_coast_seconds"),
 ])
 def test_config_errors_name_the_field(kwargs, field):
     with pytest.raises(ValueError, match=field):
@@ -123,7 +151,7 @@ def test_dt_must_be_positive():
 
 
 def test_states_progress():
-    tracker = Tracker(TrackerConfig(min_hits=2, max_age=3))
+    tracker = Tracker(TrackerConfig(min_hits=2, max_age_seconds=3 / 30))
     tracker.update(Detections.empty())
     tracker.update(dets([0, 0, 10, 10]))
     assert tracker.table.state[0] == TrackState.TENTATIVE
@@ -131,3 +159,22 @@ def test_states_progress():
     assert tracker.table.state[0] == TrackState.CONFIRMED
     tracker.update(Detections.empty())
     assert tracker.table.state[0] == TrackState.LOST
+
+
+def test_kalman_reference_rate_makes_a_slow_camera_frame_count_as_its_real_time():
+    from cnn_fct_tracker.core.kalman import KalmanConfig
+
+    box = [100, 100, 20, 40]
+    scaled = Tracker(TrackerConfig(min_hits=1, kalman=KalmanConfig(reference_frame_rate=30.0)), frame_rate=10.0)
+    per_frame = Tracker(TrackerConfig(min_hits=1), frame_rate=10.0)
+    for tracker in (scaled, per_frame):
+        tracker.update(dets(box))
+    start = scaled.table.covariance.copy()
+    scaled.update(Detections.empty())
+    per_frame.update(Detections.empty())
+    expected = scaled.kalman.predict(scaled.table.mean, start, 3.0)[1]  # velocities start at zero: same mean
+    assert scaled.motion_time_scale == 3.0 and per_frame.motion_time_scale == 1.0
+    assert np.allclose(scaled.table.covariance, expected)
+    assert scaled.table.covariance[0, 0, 0] > per_frame.table.covariance[0, 0, 0]
+    with pytest.raises(ValueError, match="reference_frame_rate"):
+        KalmanConfig(reference_frame_rate=-1.0)

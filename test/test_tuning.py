@@ -20,9 +20,9 @@ def two_scenes(tmp_path_factory):
 
 
 def test_candidates_start_with_the_defaults_and_a_budget_samples_the_grid_reproducibly():
-    grid = {"max_age": (10, 20, 30), "min_hits": (1, 2)}
+    grid = {"max_age_seconds": (0.4, 0.8, 1.2), "min_hits": (1, 2)}
     every = candidates_from_grid(grid, 0, 0)
-    assert every[0] == {} and len(every) == 7 and {"max_age": 30, "min_hits": 2} in every
+    assert every[0] == {} and len(every) == 7 and {"max_age_seconds": 1.2, "min_hits": 2} in every
     sample = candidates_from_grid(grid, 3, seed=4)
     assert len(sample) == 4 and sample == candidates_from_grid(grid, 3, seed=4)
     assert all(c in every for c in sample)
@@ -31,7 +31,7 @@ def test_candidates_start_with_the_defaults_and_a_budget_samples_the_grid_reprod
 
 
 def test_each_fold_chooses_on_the_other_sequence_and_the_held_out_scores_combine(two_scenes, tmp_path):
-    grid = {"max_age": (1, 60), "min_hits": (1, 3)}
+    grid = {"max_age_seconds": (0.04, 2.4), "min_hits": (1, 3)}
     report = tune(two_scenes, tmp_path, grid=grid, budget=0)
     names = report.sequences
     for fold, other in zip(report.folds, reversed(names)):
@@ -52,15 +52,15 @@ def test_each_fold_chooses_on_the_other_sequence_and_the_held_out_scores_combine
 
 
 def test_combine_of_one_sequence_is_that_sequence(two_scenes, tmp_path):
-    report = tune(two_scenes, tmp_path, grid={"max_age": (30,)}, budget=0)
+    report = tune(two_scenes, tmp_path, grid={"max_age_seconds": (1.2,)}, budget=0)
     name = report.sequences[0]
     result = evaluate(two_scenes, [tmp_path / "runs" / "000" / f"{n}.txt" for n in report.sequences])
     assert combine([result.raw[name]])["HOTA"] == pytest.approx(result.metrics[name]["HOTA"], abs=1e-12)
 
 
 @pytest.mark.parametrize("text, message", [
-    ("max_age: [", "not valid YAML"), ("- 1\n- 2\n", "mapping"), ("max_age: []\n", "list of numbers"),
-    ("max_age: [{a: 1}]\n", "list of numbers")])
+    ("max_age_seconds: [", "not valid YAML"), ("- 1\n- 2\n", "mapping"), ("max_age_seconds: []\n", "list of numbers"),
+    ("max_age_seconds: [{a: 1}]\n", "list of numbers")])
 def test_bad_grid_files_name_the_file(tmp_path, text, message):
     path = tmp_path / "grid.yaml"
     path.write_text(text)
@@ -70,7 +70,7 @@ def test_bad_grid_files_name_the_file(tmp_path, text, message):
 
 def test_cli_writes_the_shipped_choice_as_a_params_file_the_cli_reads_back(two_scenes, tmp_path):
     grid = tmp_path / "grid.yaml"
-    grid.write_text("max_age: [1, 60]\n")
+    grid.write_text("max_age_seconds: [0.04, 2.4]\n")
     preset = tmp_path / "preset.yaml"
     done = subprocess.run([sys.executable, "-m", "cnn_fct_tracker.cli", "tune", *map(str, two_scenes), "--grid",
                            str(grid), "--out-dir", str(tmp_path / "out"), "--preset-out", str(preset)],
@@ -81,17 +81,17 @@ def test_cli_writes_the_shipped_choice_as_a_params_file_the_cli_reads_back(two_s
     from cnn_fct_tracker.core.tracker import TrackerConfig
 
     config = config_io.build(TrackerConfig, config_io.load_yaml_parameters(preset, "tracker_node"))
-    assert config.max_age in (1, 60, TrackerConfig().max_age)
+    assert config.max_age_seconds in (0.04, 2.4, TrackerConfig().max_age_seconds)
 
 
 def test_cli_refuses_an_unknown_grid_parameter_before_any_work(two_scenes, tmp_path):
     grid = tmp_path / "grid.yaml"
-    grid.write_text("max_agee: [1, 2]\n")
+    grid.write_text("max_agee_seconds: [1, 2]\n")
     out = tmp_path / "out"
     done = subprocess.run([sys.executable, "-m", "cnn_fct_tracker.cli", "tune", *map(str, two_scenes), "--grid",
                            str(grid), "--out-dir", str(out)], capture_output=True, text=True)
     assert done.returncode == 2, done.stderr
-    assert "max_agee" in done.stderr and "max_age" in done.stderr and "Traceback" not in done.stderr
+    assert "max_agee_seconds" in done.stderr and "max_age_seconds" in done.stderr and "Traceback" not in done.stderr
     assert not (out / "runs").exists()
 
 
@@ -116,7 +116,7 @@ def test_a_detector_runs_once_and_every_candidate_tracks_its_detections(two_scen
     files = detect_once(two_scenes, DetectorConfig(backend="regions"), tmp_path)
     assert sorted(files) == sorted(MotSequence(s).name for s in two_scenes)
     assert all(path.is_file() and path.parent == tmp_path / "detections" for path in files.values())
-    grid = {"max_age": (30,)}
+    grid = {"max_age_seconds": (1.2,)}
     own = tune(two_scenes, tmp_path / "own", grid=grid, budget=0)
     detected = tune(two_scenes, tmp_path / "detected", grid=grid, budget=0, detections=files)
     name = own.sequences[0]

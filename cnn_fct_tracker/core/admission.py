@@ -67,6 +67,9 @@ class Admission:
         Reasons the tracker must be reset before this frame (already counted), oldest first.
     answer : TrackOutputs or None
         The tracks to publish for :attr:`Action.REPEAT` and :attr:`Action.EMPTY`; None with TRACK.
+    frame_rate : float or None
+        Frames per second for the tracker's times: the given rate, or the one inferred from the
+        stamps (changed only when the inference moves by more than 2 %); None before it is known.
     """
 
     action: Action
@@ -77,6 +80,7 @@ class Admission:
     decode_image: bool
     resets: tuple[str, ...] = ()
     answer: TrackOutputs | None = None
+    frame_rate: float | None = None
 
 
 class FrameAdmission:
@@ -109,6 +113,7 @@ class FrameAdmission:
             self.stats.counters.setdefault(name, 0)
         self.image_size: tuple[int, int] | None = None
         self._last_answer: TrackOutputs | None = None
+        self._frame_rate: float | None = frame_rate if frame_rate > 0 else None
 
     def reset(self) -> None:
         """Forget the stamp history and the last answer (the tracker is being reset); counts ``resets``."""
@@ -163,7 +168,17 @@ class FrameAdmission:
             action, answer = Action.REPEAT, self._last_answer
         else:
             action, answer = Action.TRACK, None
-        return Admission(action, event, dt, clean, report, decode, tuple(resets), answer)
+        return Admission(action, event, dt, clean, report, decode, tuple(resets), answer, self._rate())
+
+    def _rate(self) -> float | None:
+        period = self.clock.period_ns
+        if period is None or not period > 0:
+            return self._frame_rate
+        inferred = min(1e9 / period, 1000.0)
+        # Hysteresis: the tracker rebuilds its stages on a new rate, so stamp jitter must not move it.
+        if self._frame_rate is None or abs(inferred / self._frame_rate - 1) > 0.02:
+            self._frame_rate = inferred
+        return self._frame_rate
 
     def tracked(self, tracks: TrackOutputs) -> TrackOutputs:
         """Record the tracker's answer to a :attr:`Action.TRACK` frame (repeated for a duplicate stamp)."""

@@ -18,6 +18,8 @@ from typing import Callable
 import cv2
 import numpy as np
 
+from .numeric import DEFAULT_FRAME_RATE, seconds_to_frames
+
 
 @dataclass(frozen=True)
 class MemoryConfig:
@@ -27,12 +29,12 @@ class MemoryConfig:
     ----------
     max_entries : int
         Entries kept at most (the oldest go first).
-    max_age : int
-        Frames an entry is kept after its track was last seen.
+    max_age_seconds : float
+        Seconds an entry is kept after its track was last seen.
     min_similarity : float
         Histogram similarity (1 - Bhattacharyya distance) needed to hand an ID back, in [0, 1].
     max_speed : float
-        Largest plausible motion while unseen, in box heights per frame.
+        Largest plausible motion while unseen, in box heights per second.
     position_margin : float
         Extra allowed distance, in box heights.
     max_scale_change : float
@@ -40,18 +42,19 @@ class MemoryConfig:
     """
 
     max_entries: int = 200
-    max_age: int = 300
+    max_age_seconds: float = 12.0
     min_similarity: float = 0.75
-    max_speed: float = 0.15
+    max_speed: float = 3.75
     position_margin: float = 1.0
     max_scale_change: float = 1.6
 
     def __post_init__(self) -> None:
-        if self.max_entries < 1 or self.max_age < 1:
-            raise ValueError("MemoryConfig.max_entries and MemoryConfig.max_age must be >= 1")
-        for name, bound in (("max_entries", 100_000), ("max_age", 10_000_000)):
-            if getattr(self, name) > bound:  # every entry is compared with every new track
-                raise ValueError(f"MemoryConfig.{name} must be <= {bound}, got {getattr(self, name)}")
+        if not 1 <= self.max_entries <= 100_000:  # every entry is compared with every new track
+            raise ValueError(f"MemoryConfig.max_entries must lie in [1, 100000], got {self.max_entries}")
+        if not (np.isfinite(self.max_age_seconds) and 0 < self.max_age_seconds <= 86_400):
+            raise ValueError(f"MemoryConfig.max_age_seconds must lie in (0, 86400] seconds, got {self.max_age_seconds}")
+        if not np.isfinite(self.max_speed):
+            raise ValueError(f"MemoryConfig.max_speed must be finite, got {self.max_speed}")
         if not 0.0 <= self.min_similarity <= 1.0:
             raise ValueError(f"MemoryConfig.min_similarity must lie in [0, 1], got {self.min_similarity}")
         if self.max_speed < 0 or self.position_margin < 0 or self.max_scale_change < 1:
@@ -108,11 +111,18 @@ class MemoryEntry:
 
 
 class IdentityMemory:
-    """Bounded store of lost identities; see the module docstring."""
+    """Bounded store of lost identities; see the module docstring.
 
-    def __init__(self, config: MemoryConfig | None = None) -> None:
-        self.config = config or MemoryConfig()
+    Parameters
+    ----------
+    config : MemoryConfig, optional
+    frame_rate : float
+        Frames per second of the input: entries age in frames, the config's times are in seconds.
+    """
+
+    def __init__(self, config: MemoryConfig | None = None, frame_rate: float = DEFAULT_FRAME_RATE) -> None:
         self._entries: OrderedDict[int, MemoryEntry] = OrderedDict()
+        self.reconfigure(config or MemoryConfig(), frame_rate)
 
     def __len__(self) -> int:
         return len(self._entries)
@@ -120,9 +130,11 @@ class IdentityMemory:
     def __contains__(self, track_id: int) -> bool:
         return track_id in self._entries
 
-    def reconfigure(self, config: MemoryConfig) -> None:
+    def reconfigure(self, config: MemoryConfig, frame_rate: float = DEFAULT_FRAME_RATE) -> None:
         """Apply new parameters; the entries are kept (the count bound applies from the next :meth:`remember`)."""
         self.config = config
+        self.max_age_frames = max(1, seconds_to_frames(config.max_age_seconds, frame_rate))
+        self.max_speed_per_frame = config.max_speed / frame_rate
 
     def clear(self) -> None:
         """Forget every identity."""
@@ -148,8 +160,8 @@ class IdentityMemory:
         self._entries.pop(track_id, None)
 
     def forget_older_than(self, frame: int) -> None:
-        """Drop entries not seen for more than ``max_age`` frames before ``frame``."""
-        for track_id in [k for k, e in self._entries.items() if frame - e.last_frame > self.config.max_age]:
+        """Drop entries not seen for more than ``max_age_seconds`` before ``frame``."""
+        for track_id in [k for k, e in self._entries.items() if frame - e.last_frame > self.max_age_frames]:
             del self._entries[track_id]
 
     def recall(self, box_tlwh: np.ndarray, histogram: np.ndarray | None, frame: int,
@@ -178,14 +190,14 @@ class IdentityMemory:
         best_id, best_similarity = None, cfg.min_similarity
         for entry in self._entries.values():
             elapsed = frame - entry.last_frame
-            if elapsed <= 0 or elapsed > cfg.max_age or entry.histogram is None:
+            if elapsed <= 0 or elapsed > self.max_age_frames or entry.histogram is None:
                 continue
             height = entry.box_tlwh[3]
             scale = box[3] / max(height, 1e-6)
             if not 1.0 / cfg.max_scale_change <= scale <= cfg.max_scale_change:
                 continue
             predicted = entry.box_tlwh[:2] + entry.box_tlwh[2:] / 2
-            reach = (cfg.max_speed * elapsed + cfg.position_margin) * height
+            reach = (self.max_speed_per_frame * elapsed + cfg.position_margin) * height
             if np.hypot(*(centre - predicted)) > reach:
                 continue
             if veto is not None and veto(entry):

@@ -14,6 +14,7 @@ import numpy as np
 
 from .camera_motion import affine_boxes_tlwh
 from .memory import IdentityMemory, MemoryConfig, MemoryEntry, colour_histogram
+from .numeric import DEFAULT_FRAME_RATE
 from .stages import Frame, Matched, Stage
 from .track_table import TrackTable
 
@@ -37,15 +38,18 @@ class MemoryStage(Stage):
     motion : Stage, optional
         A camera-motion stage that runs first; its ``last`` estimate moves the remembered boxes too, so a
         moving camera does not leave them where the person was in an older frame's pixels.
+    frame_rate : float
+        Frames per second of the input (the memory's times are in seconds).
     """
 
     name = "memory"
     needs_image = True
 
     def __init__(self, config: MemoryConfig, cues: Sequence[Stage], stats: dict[str, int],
-                 store: IdentityMemory | None = None, motion: Stage | None = None) -> None:
-        self.store = store if store is not None else IdentityMemory(config)
-        self.store.reconfigure(config)
+                 store: IdentityMemory | None = None, motion: Stage | None = None,
+                 frame_rate: float = DEFAULT_FRAME_RATE) -> None:
+        self.store = store if store is not None else IdentityMemory(config, frame_rate)
+        self.store.reconfigure(config, frame_rate)
         self.cues = list(cues)
         self.motion = motion
         self.stats = stats

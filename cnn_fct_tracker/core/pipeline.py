@@ -73,7 +73,7 @@ def track_sequence(sequence: MotSequence, config: TrackerConfig | None = None,
         Stop after this many frames.
     """
     detector_config = detector_config or DetectorConfig(backend="public")
-    tracker = Tracker(config)
+    tracker = Tracker(config, frame_rate=sequence.info.frame_rate)
     needs_images = detector_config.backend != "public" or tracker.needs_image
     last = sequence.info.length if max_frames is None else min(max_frames, sequence.info.length)
     run = TrackingRun()

@@ -13,14 +13,20 @@ from .camera_motion_stage import CameraMotionStage
 from .embedding import Embedder, create_embedder
 from .embedding_stage import EmbeddingStage
 from .fct_stage import FctStage, GridSearch, PsoSearch
+from .kalman import KalmanFilter
 from .memory_stage import MemoryStage
+from .numeric import DEFAULT_FRAME_RATE, seconds_to_frames
+from .observation_stage import DirectionStage, ReupdateStage
 from .stages import Pass, Stage, default_passes
 from .tracker_config import TrackerConfig
 
 
 def build_stages(config: TrackerConfig, embedder: Embedder | None, stats: dict[str, int],
-                 previous: Sequence[Stage] = ()) -> list[Stage]:
-    """Build the stages ``config`` switches on, in the order their hooks run (camera motion, FCT, CNN, memory).
+                 previous: Sequence[Stage] = (), frame_rate: float = DEFAULT_FRAME_RATE,
+                 kalman: KalmanFilter | None = None) -> list[Stage]:
+    """Build the stages ``config`` switches on, in the order their hooks run.
+
+    Camera motion, the observation-centric cues (re-update, direction), FCT, CNN, memory.
 
     Camera-motion compensation comes first: the other stages' ``prepare`` see the tracks moved
     into the current frame.
@@ -35,6 +41,10 @@ def build_stages(config: TrackerConfig, embedder: Embedder | None, stats: dict[s
     previous : sequence of Stage
         The stages of the configuration being replaced: the identity memory carries on, and so
         does the camera-motion estimator (its previous frame) while its settings stand.
+    frame_rate : float
+        Frames per second of the input, to turn the configuration's seconds into frames.
+    kalman : KalmanFilter, optional
+        The tracker's filter, for ``reupdate_after_gap`` (one from ``config.kalman`` if not given).
     """
     stages: list[Stage] = []
     motion = None
@@ -44,16 +54,23 @@ def build_stages(config: TrackerConfig, embedder: Embedder | None, stats: dict[s
         if kept is not None and kept.config == config.cmc:
             motion.estimator = kept
         stages.append(motion)
+    if config.reupdate_after_gap:
+        reference = config.kalman.reference_frame_rate
+        stages.append(ReupdateStage(kalman or KalmanFilter(config.kalman),
+                                    reference / frame_rate if reference > 0 else 1.0))
+    if config.direction_weight > 0:
+        stages.append(DirectionStage(config.direction_weight))
     if config.use_fct:
         search = PsoSearch(config.pso, config.seed) if config.use_pso else GridSearch()
-        stages.append(FctStage(config.fct, search, config.seed, config.appearance_weight, config.max_coast_frames,
+        stages.append(FctStage(config.fct, search, config.seed, config.appearance_weight,
+                               seconds_to_frames(config.max_coast_seconds, frame_rate),
                                config.min_recovery_score, stats))
     if config.use_cnn:
         stages.append(EmbeddingStage(config.embedding, embedder, config.first_match_iou))
     if config.use_memory:
         store = next((s.store for s in previous if isinstance(s, MemoryStage)), None)
         cues = [s for s in stages if s is not motion]  # the appearance stages judge a recall
-        stages.append(MemoryStage(config.memory, cues, stats, store, motion))
+        stages.append(MemoryStage(config.memory, cues, stats, store, motion, frame_rate))
     return stages
 
 
@@ -74,4 +91,4 @@ def load_embedder(config: TrackerConfig, current: Embedder | None = None,
 def build_passes(config: TrackerConfig) -> tuple[Pass, ...]:
     """Build the association passes of ``config`` (see :func:`.stages.default_passes`)."""
     return default_passes(config.first_match_iou, config.second_match_iou, config.tentative_match_iou,
-                          config.fuse_score, config.iou_buffer)
+                          config.fuse_score, config.iou_buffer, config.height_iou, config.observation_pass)

@@ -70,6 +70,12 @@ class Pass:
     iou_buffer : float
         Grow both boxes by this fraction of their size on every side before measuring the overlap
         (buffered IoU); 0 is plain IoU.
+    height_iou : bool
+        Multiply the IoU by the overlap of the two boxes' vertical extents (Hybrid-SORT's
+        height-modulated IoU): people side by side overlap less than people one behind the other.
+    observed_boxes : bool
+        Match the track's last observed box (its last matched detection) instead of its prediction,
+        without the Mahalanobis gate (OC-SORT's observation-centric recovery).
     """
 
     name: str
@@ -79,6 +85,8 @@ class Pass:
     fuse_score: bool = False
     stage_costs: bool = False
     iou_buffer: float = 0.0
+    height_iou: bool = False
+    observed_boxes: bool = False
 
     def __post_init__(self) -> None:
         if self.detections not in ("high", "low"):
@@ -189,17 +197,23 @@ class Stage:
 
 
 def default_passes(first_match_iou: float, second_match_iou: float, tentative_match_iou: float,
-                   fuse_score: bool, iou_buffer: float = 0.0) -> tuple[Pass, ...]:
-    """ByteTrack's two stages plus the tentative pass.
+                   fuse_score: bool, iou_buffer: float = 0.0, height_iou: bool = False,
+                   observation_pass: bool = False) -> tuple[Pass, ...]:
+    """ByteTrack's two stages plus the tentative pass (and OC-SORT's recovery pass, when asked).
 
     Confident detections first against confirmed and lost tracks (with the stages' costs); then
     the low-score detections against the confirmed tracks still unmatched, so that partly
-    occluded people (whose detections score low) keep their IDs; tentative tracks only take the
-    confident detections left over.
+    occluded people (whose detections score low) keep their IDs; with ``observation_pass``, the
+    confident detections left against the last observed boxes of the confirmed and lost tracks
+    left; tentative tracks only take the confident detections left over.
     """
-    return (
+    passes = [
         Pass("confident", (TrackState.CONFIRMED, TrackState.LOST), "high", first_match_iou,
-             fuse_score=fuse_score, stage_costs=True, iou_buffer=iou_buffer),
-        Pass("low_score", (TrackState.CONFIRMED,), "low", second_match_iou),
-        Pass("tentative", (TrackState.TENTATIVE,), "high", tentative_match_iou),
-    )
+             fuse_score=fuse_score, stage_costs=True, iou_buffer=iou_buffer, height_iou=height_iou),
+        Pass("low_score", (TrackState.CONFIRMED,), "low", second_match_iou, height_iou=height_iou),
+    ]
+    if observation_pass:
+        passes.append(Pass("observed", (TrackState.CONFIRMED, TrackState.LOST), "high", first_match_iou,
+                           height_iou=height_iou, observed_boxes=True))
+    passes.append(Pass("tentative", (TrackState.TENTATIVE,), "high", tentative_match_iou))
+    return tuple(passes)

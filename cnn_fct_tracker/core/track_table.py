@@ -157,11 +157,14 @@ class TrackTable:
             mask |= self.state == int(other)
         return mask
 
-    def predict(self, kalman: KalmanFilter, dt: float) -> None:
-        """Every row's Kalman state moved ``dt`` frames ahead; held boxes belong to the frame they were found in."""
+    def predict(self, kalman: KalmanFilter, dt: float, time_scale: float = 1.0) -> None:
+        """Every row's Kalman state moved ``dt`` frames (``dt * time_scale`` motion-model units) ahead.
+
+        Held boxes belong to the frame they were found in, so they are cleared.
+        """
         mean = self.mean.copy()
         mean[self.state != CONFIRMED, 7] = 0.0  # a lost track's height velocity is unreliable
-        self.mean, self.covariance = kalman.predict(mean, self.covariance, dt)
+        self.mean, self.covariance = kalman.predict(mean, self.covariance, dt * time_scale)
         self.time_since_update = self.time_since_update + dt
         self.held_box[:] = np.nan
 

@@ -3,7 +3,7 @@
 
 Predict (Kalman, all tracks at once), associate (the passes of :func:`.stage_factory.build_passes`),
 update (batched Kalman update, lifecycle, what stages learn or hold), prune (tentative tracks die
-at their first miss, lost ones after ``max_age``) and spawn (leftover confident detections start
+at their first miss, lost ones after ``max_age_seconds``) and spawn (leftover confident detections start
 tracks, or get a kept identity back). Stages come from :mod:`.stage_factory`; none is named here.
 """
 
@@ -16,6 +16,7 @@ from .boxes import tlwh_to_xyah, tlwh_to_xyxy
 from .detections import Detections, TrackOutputs
 from .embedding import Embedder
 from .kalman import KalmanFilter
+from .numeric import DEFAULT_FRAME_RATE, check_frame_rate, seconds_to_frames
 from .stage_factory import build_passes, build_stages, load_embedder
 from .stages import Frame, Matched, Pass, Stage
 from .track_table import CONFIRMED, LOST, REMOVED, TENTATIVE, IdCounter, TrackState, TrackTable
@@ -34,16 +35,22 @@ class Tracker:
         Source of new track IDs; a fresh :class:`IdCounter` starting at 1 by default.
     embedder : Embedder, optional
         The CNN appearance model for ``use_cnn``; built from ``config.embedding`` when not given.
+    frame_rate : float
+        Frames per second of the input, to turn the configuration's seconds into frames (the
+        sequence's ``frameRate``; the node's parameter or the rate of the stamps). Settable later.
 
     Raises
     ------
     ModelLoadError
         ``use_cnn`` is set, no embedder is given and ``config.embedding`` names no usable model.
+    ValueError
+        ``frame_rate`` is not in (0, 1000].
     """
 
     def __init__(self, config: TrackerConfig | None = None, id_counter: IdCounter | None = None,
-                 embedder: Embedder | None = None) -> None:
+                 embedder: Embedder | None = None, frame_rate: float = DEFAULT_FRAME_RATE) -> None:
         self.config = config or TrackerConfig()
+        self._frame_rate = check_frame_rate(frame_rate, "Tracker frame_rate")
         self.embedder = embedder if embedder is not None else load_embedder(self.config)
         self.id_counter = id_counter if id_counter is not None else IdCounter()
         self.table = TrackTable()
@@ -55,9 +62,25 @@ class Tracker:
     def _build(self) -> None:
         self.kalman = KalmanFilter(self.config.kalman)
         self.passes: tuple[Pass, ...] = build_passes(self.config)
-        self.stages = build_stages(self.config, self.embedder, self.stats, self.stages)
+        self.max_age_frames = max(1, seconds_to_frames(self.config.max_age_seconds, self._frame_rate))
+        reference = self.config.kalman.reference_frame_rate
+        self.motion_time_scale = reference / self._frame_rate if reference > 0 else 1.0
+        self.stages = build_stages(self.config, self.embedder, self.stats, self.stages, self._frame_rate,
+                                   self.kalman)
         for stage in self.stages:
             stage.attach(self.table)
+
+    @property
+    def frame_rate(self) -> float:
+        """Frames per second the configuration's times are converted with."""
+        return self._frame_rate
+
+    @frame_rate.setter
+    def frame_rate(self, value: float) -> None:
+        value = check_frame_rate(value, "Tracker frame_rate")
+        if value != self._frame_rate:
+            self._frame_rate = value
+            self._build()
 
     @property
     def needs_image(self) -> bool:
@@ -119,7 +142,7 @@ class Tracker:
         self.frame_count += 1
         frame = Frame.of(self.frame_count, detections.subset(detections.valid_mask()), image, dt,
                          self.config.high_score_threshold, self.config.low_score_threshold)
-        self.table.predict(self.kalman, dt)
+        self.table.predict(self.kalman, dt, self.motion_time_scale)
         for stage in self.stages:
             stage.prepare(frame, self.table)
         pairs, free_tracks, free_detections = self._associate(frame)
@@ -173,8 +196,11 @@ class Tracker:
         for stage in self.stages:
             stage.on_lost(frame, table, lost.nonzero()[0])
         table.state[lost] = LOST
+        age_limit = self.max_age_frames
+        if self.config.score_aware_age:
+            age_limit = age_limit * np.minimum(1.0, table.score / max(self.config.high_score_threshold, 1e-9))
         removed = ~matched & ((table.state == TENTATIVE) | (
-            (table.state == LOST) & (table.time_since_update > self.config.max_age)))
+            (table.state == LOST) & (table.time_since_update > age_limit)))
         table.state[removed] = REMOVED
         left = frame.high[free_detections[frame.high]]
         return left[frame.detections.scores[left] >= self.config.new_track_score_threshold]

@@ -1,5 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Parameters of the tracker: one frozen dataclass, validated on construction, shared by the CLI and the nodes."""
+"""Parameters of the tracker: one frozen dataclass, validated on construction, shared by the CLI and the nodes.
+
+Times are in seconds, so that one parameter set means the same on a 7 FPS and a 30 FPS camera; the
+tracker turns them into frames with the frame rate of its input (:func:`.numeric.seconds_to_frames`).
+"""
 
 from __future__ import annotations
 
@@ -13,6 +17,9 @@ from .fct import FctConfig
 from .kalman import KalmanConfig
 from .memory import MemoryConfig
 from .pso import PsoConfig
+
+#: Longest time parameter, in seconds (a day): the track table and the memory are bounded by them.
+MAX_SECONDS = 86_400.0
 
 
 @dataclass(frozen=True)
@@ -39,10 +46,27 @@ class TrackerConfig:
         Buffered IoU (C-BIoU) in the first stage: both boxes grow by this fraction of their width and
         height on every side before the overlap is measured, so fast or erratic motion still overlaps;
         0 is plain IoU.
+    height_iou : bool
+        Height-modulated IoU (Hybrid-SORT) in the IoU passes: the IoU times the overlap of the two
+        boxes' vertical extents.
+    observation_pass : bool
+        OC-SORT's observation-centric recovery: after the low-score pass, the confident detections
+        left meet the last observed boxes of the confirmed and lost tracks left (IoU at least
+        ``first_match_iou``, no Mahalanobis gate).
+    direction_weight : float
+        OC-SORT's velocity-direction consistency in the confident pass, in [0, 1]: a pair moving the
+        way the track was observed to move costs up to ``direction_weight / 2`` (times the
+        detection's score) less, one turning back as much more; 0 is off.
+    reupdate_after_gap : bool
+        OC-SORT's observation-centric re-update: a track matched again after missed frames has its
+        Kalman state rebuilt along a straight virtual path from its last observation.
+    score_aware_age : bool
+        A lost track is kept for ``max_age_seconds`` times its last detection score over
+        ``high_score_threshold`` (at most 1): tracks last seen by a doubtful detection die sooner.
     min_hits : int
         Consecutive matches after which a tentative track is confirmed (and reported).
-    max_age : int
-        Frames a lost track is kept without a match before it is removed.
+    max_age_seconds : float
+        Seconds a lost track is kept without a match before it is removed (at least one frame).
     gate_threshold : float
         Squared Mahalanobis distance above which a track-detection pair is forbidden;
         ``inf`` disables the gate.
@@ -70,8 +94,8 @@ class TrackerConfig:
     appearance_weight : float
         Weight of the FCT appearance cost against the IoU cost in the first stage, in [0, 1].
         Off by default: the ablation in docs/benchmark_report.md found it did not help.
-    max_coast_frames : int
-        Frames in a row a track may be held by FCT/PSO without a detection.
+    max_coast_seconds : float
+        Seconds in a row a track may be held by FCT/PSO without a detection (0: never held).
     min_recovery_score : float
         Smallest FCT log-likelihood ratio (per feature) at which a held box is accepted.
     seed : int
@@ -98,8 +122,13 @@ class TrackerConfig:
     tentative_match_iou: float = 0.3
     fuse_score: bool = True
     iou_buffer: float = 0.0
+    height_iou: bool = False
+    observation_pass: bool = False
+    direction_weight: float = 0.0
+    reupdate_after_gap: bool = False
+    score_aware_age: bool = False
     min_hits: int = 2
-    max_age: int = 60
+    max_age_seconds: float = 2.4
     gate_threshold: float = 6.0
     max_tracks: int = 1000
     report_detection_box: bool = True
@@ -109,7 +138,7 @@ class TrackerConfig:
     use_cnn: bool = False
     use_cmc: bool = False
     appearance_weight: float = 0.0
-    max_coast_frames: int = 5
+    max_coast_seconds: float = 0.2
     min_recovery_score: float = 0.1
     seed: int = 0
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
@@ -132,27 +161,26 @@ class TrackerConfig:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"TrackerConfig.{name} must lie in [0, 1], got {value!r}")
+        if not 0.0 <= self.direction_weight <= 1.0:
+            raise ValueError(f"TrackerConfig.direction_weight must lie in [0, 1], got {self.direction_weight!r}")
         if not 0.0 <= self.iou_buffer <= 1.0:
             raise ValueError(f"TrackerConfig.iou_buffer must lie in [0, 1], got {self.iou_buffer!r}")
         if int(self.min_hits) != self.min_hits or self.min_hits < 1:
             raise ValueError(f"TrackerConfig.min_hits must be an integer >= 1, got {self.min_hits!r}")
-        if int(self.max_age) != self.max_age or self.max_age < 1:
-            raise ValueError(f"TrackerConfig.max_age must be an integer >= 1, got {self.max_age!r}")
-        if self.min_hits > self.max_age:
-            raise ValueError(
-                f"TrackerConfig.min_hits ({self.min_hits}) must not exceed max_age ({self.max_age})")
+        for name in ("max_age_seconds", "max_coast_seconds"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and 0 <= value <= MAX_SECONDS) or (name == "max_age_seconds" and value == 0):
+                raise ValueError(f"TrackerConfig.{name} must lie in {'(0' if name == 'max_age_seconds' else '[0'}, "
+                                 f"{MAX_SECONDS:g}] seconds, got {value!r}")
         if not self.gate_threshold > 0:
             raise ValueError(f"TrackerConfig.gate_threshold must be > 0, got {self.gate_threshold!r}")
         if int(self.max_tracks) != self.max_tracks or self.max_tracks < 1:
             raise ValueError(f"TrackerConfig.max_tracks must be an integer >= 1, got {self.max_tracks!r}")
-        for name, bound in (("min_hits", 10_000), ("max_age", 10_000_000), ("max_tracks", 100_000),
-                            ("max_coast_frames", 10_000)):
+        for name, bound in (("min_hits", 10_000), ("max_tracks", 100_000)):
             if getattr(self, name) > bound:  # the track table and the association are sized by them
                 raise ValueError(f"TrackerConfig.{name} must be <= {bound}, got {getattr(self, name)!r}")
         if not 0.0 <= self.appearance_weight <= 1.0:
             raise ValueError(f"TrackerConfig.appearance_weight must lie in [0, 1], got {self.appearance_weight!r}")
-        if int(self.max_coast_frames) != self.max_coast_frames or self.max_coast_frames < 0:
-            raise ValueError(f"TrackerConfig.max_coast_frames must be an integer >= 0, got {self.max_coast_frames!r}")
         if not np.isfinite(self.min_recovery_score):
             raise ValueError(f"TrackerConfig.min_recovery_score must be finite, got {self.min_recovery_score!r}")
         if self.use_pso and not self.use_fct:

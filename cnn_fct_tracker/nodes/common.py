@@ -367,7 +367,7 @@ IMPLICIT_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service
 def warn_unknown_parameters(node: Node) -> list[str]:
     """Warn about every parameter override (params file, ``-p``) that ``node`` does not declare; return their names.
 
-    A typo in a params file (``max_agee: 60``) is otherwise ignored without a word. Each warning names
+    A typo in a params file (``max_agee_seconds: 2``) is otherwise ignored without a word. Each warning names
     the parameter and the declared names closest to it. QoS overrides are skipped: a node declares those
     only for the endpoints it creates, which may depend on its state.
     """

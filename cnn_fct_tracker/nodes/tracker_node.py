@@ -20,6 +20,7 @@ from vision_msgs.msg import Detection2DArray
 from .. import ros_conversions as conv
 from ..core.admission import Action, FrameAdmission
 from ..core.frame_stats import FrameStats
+from ..core.numeric import DEFAULT_FRAME_RATE
 from ..core.overlay import TrackPainter
 from ..core.timing import Paired, StampPairer
 from ..core.tracker import Tracker, TrackerConfig
@@ -64,7 +65,8 @@ class TrackerNode(LifecycleNode):
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         config, p = self.params.config, self.p
         try:
-            tracker = Tracker(config, id_counter=self.new_id)  # loads the embedder's model with use_cnn
+            tracker = Tracker(config, id_counter=self.new_id,  # loads the CNN with use_cnn
+                              frame_rate=p["frame_rate"] or DEFAULT_FRAME_RATE)
             self.admission = FrameAdmission(p["frame_rate"], p["reset_jump"], p["max_detections"], self.p["use_image"],
                                             self.stats)
             self.pairer = StampPairer(p["pairing_cache_size"], p["pairing_cache_size"])
@@ -118,6 +120,7 @@ class TrackerNode(LifecycleNode):
                                         wants_debug, image_msg is not None)
         for reason in decision.resets:
             self._forget(reason)
+        self.tracker.frame_rate = decision.frame_rate or self.tracker.frame_rate
         common.log_dropped(self, decision.report, stamp_ns)
         image = conv.image_to_bgr(image_msg, self.p["max_image_pixels"]) if decision.decode_image else None
         tracks = decision.answer if decision.action is not Action.TRACK else \

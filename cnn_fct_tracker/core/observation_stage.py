@@ -1,0 +1,133 @@
+# SPDX-License-Identifier: Apache-2.0
+"""OC-SORT's observation-centric cues as stages: motion direction in the cost, re-update after a gap.
+
+Both trust what was observed (matched detections) over what the Kalman filter extrapolated while
+nothing was seen. :class:`DirectionStage` is OC-SORT's observation-centric momentum: a pair whose
+direction (from the track's last observation to the detection) agrees with the track's observed
+direction of motion costs less, one that turns back costs more. :class:`ReupdateStage` is its
+observation-centric re-update: a track matched again after a gap has its Kalman state rebuilt
+along a straight virtual path from its last observation to the new one, instead of keeping the
+velocity and the covariance its coasting left (Cao et al., "Observation-Centric SORT", CVPR 2023).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .boxes import tlwh_to_xyah
+from .kalman import KalmanFilter
+from .stages import Frame, Matched, PairCosts, Stage
+from .track_table import TrackTable
+
+#: Observations kept per track for its direction: the oldest of the last DIRECTION_SPAN is compared with the newest.
+DIRECTION_SPAN = 3
+
+
+class DirectionStage(Stage):
+    """Velocity-direction consistency in the confident pass's cost (OC-SORT's OCM).
+
+    Parameters
+    ----------
+    weight : float
+        The cost falls by ``weight * score * c`` with ``c = (pi/2 - angle) / pi`` in [-1/2, 1/2], the
+        angle being between the track's observed direction and the pair's; 0 would change nothing.
+    """
+
+    name = "direction"
+
+    def __init__(self, weight: float) -> None:
+        self.weight = weight
+
+    def attach(self, table: TrackTable) -> None:
+        table.add_column("observed_centres", (DIRECTION_SPAN, 2), np.float64, np.nan)  # oldest first
+
+    def learn(self, frame: Frame, table: TrackTable, matched: Matched) -> None:
+        boxes = frame.detections.boxes_tlwh[matched.detection_indices]
+        history = table.observed_centres[matched.rows]
+        history[:, :-1] = history[:, 1:]
+        history[:, -1] = boxes[:, :2] + boxes[:, 2:] / 2
+        table.observed_centres[matched.rows] = history
+
+    def on_birth(self, frame: Frame, table: TrackTable, rows: np.ndarray, detection_indices: np.ndarray) -> None:
+        boxes = frame.detections.boxes_tlwh[detection_indices]
+        table.observed_centres[rows] = np.nan
+        table.observed_centres[rows, -1] = boxes[:, :2] + boxes[:, 2:] / 2
+
+    def pair_costs(self, frame: Frame, table: TrackTable, pairs: PairCosts) -> None:
+        if not len(pairs.cost):
+            return
+        history = table.observed_centres[pairs.rows]  # (T, SPAN, 2)
+        newest = history[:, -1]
+        # The oldest observation kept (OC-SORT's t - delta), or the newest before it when the track is young.
+        valid = np.isfinite(history[:, :-1, 0])
+        first = np.where(valid.any(axis=1), valid.argmax(axis=1), 0)
+        oldest = history[np.arange(len(history)), first]
+        track_direction = _unit(newest - oldest)  # NaN rows: fewer than two observations, no opinion
+        boxes = frame.detections.boxes_tlwh[pairs.detection_indices]
+        detection_centres = boxes[:, :2] + boxes[:, 2:] / 2
+        pair_direction = _unit(detection_centres[pairs.pair_cols] - newest[pairs.pair_rows])
+        cosine = np.clip(np.sum(track_direction[pairs.pair_rows] * pair_direction, axis=1), -1.0, 1.0)
+        consistency = (np.pi / 2 - np.arccos(cosine)) / np.pi
+        scores = frame.detections.scores[pairs.detection_indices][pairs.pair_cols]
+        change = np.where(np.isfinite(consistency), self.weight * scores * consistency, 0.0)
+        finite = np.isfinite(pairs.cost)
+        pairs.cost[finite] = pairs.cost[finite] - change[finite]
+
+
+def _unit(vectors: np.ndarray) -> np.ndarray:
+    """Return (N, 2) unit vectors; NaN where a vector is NaN or (nearly) zero."""
+    norm = np.linalg.norm(vectors, axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(norm > 1e-6, vectors / norm, np.nan)
+
+
+class ReupdateStage(Stage):
+    """Rebuild a revived track's Kalman state along a virtual path (OC-SORT's ORU).
+
+    Parameters
+    ----------
+    kalman : KalmanFilter
+        The tracker's filter.
+    time_scale : float
+        Motion-model units per frame (see ``KalmanConfig.reference_frame_rate``).
+    """
+
+    name = "reupdate"
+
+    def __init__(self, kalman: KalmanFilter, time_scale: float = 1.0) -> None:
+        self.kalman = kalman
+        self.time_scale = time_scale
+        self._gaps = np.zeros(0)
+
+    def attach(self, table: TrackTable) -> None:
+        # The state right after the last match, and that match's box: where a virtual path starts.
+        table.add_column("observed_mean", (8,), np.float64, np.nan)
+        table.add_column("observed_covariance", (8, 8), np.float64, np.nan)
+
+    def prepare(self, frame: Frame, table: TrackTable) -> None:
+        self._gaps = table.time_since_update.copy()  # frames since the last match, this one included
+
+    def learn(self, frame: Frame, table: TrackTable, matched: Matched) -> None:
+        gaps = self._gaps[matched.rows] if len(self._gaps) == len(table) else np.ones(len(matched.rows))
+        redo = (gaps > 1.5) & np.isfinite(table.observed_mean[matched.rows, 0]) \
+            & np.isfinite(table.detection_box[matched.rows, 0])
+        for k in redo.nonzero()[0]:
+            row, steps = matched.rows[k], int(round(gaps[k]))
+            self._reupdate(frame, table, row, steps, matched.detection_indices[k])
+        table.observed_mean[matched.rows] = table.mean[matched.rows]
+        table.observed_covariance[matched.rows] = table.covariance[matched.rows]
+
+    def _reupdate(self, frame: Frame, table: TrackTable, row: int, steps: int, detection_index: int) -> None:
+        # detection_box already holds the new match (assimilate ran); the path starts at the stored state's box.
+        start = table.observed_mean[row, :4]
+        end = tlwh_to_xyah(frame.detections.boxes_tlwh[detection_index][None])[0]
+        mean, covariance = table.observed_mean[row][None], table.observed_covariance[row][None]
+        for step in range(1, steps + 1):
+            mean, covariance = self.kalman.predict(mean, covariance, self.time_scale)
+            virtual = start + (end - start) * step / steps
+            mean, covariance = self.kalman.update(mean, covariance, virtual[None])
+        table.mean[row], table.covariance[row] = mean[0], covariance[0]
+
+    def on_birth(self, frame: Frame, table: TrackTable, rows: np.ndarray, detection_indices: np.ndarray) -> None:
+        table.observed_mean[rows] = table.mean[rows]
+        table.observed_covariance[rows] = table.covariance[rows]
