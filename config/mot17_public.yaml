@@ -1,8 +1,9 @@
 # Tracker parameters for public (FRCNN-style) detections without images, chosen by the
-# leave-one-sequence-out protocol (docs/tuning_report.md), every fold picking the same set:
+# leave-one-sequence-out protocol (docs/tuning_report.md; the set 4 of the 5 folds picked):
 #   cnn-fct tune ../shared/data/mot17/train/MOT17-{02,04,05,09,11}-FRCNN --budget 40 \
 #       --out-dir tune_output --preset-out config/mot17_public.yaml
-# Cross-validated on the five MOT17 training sequences: HOTA 50.8, IDF1 59.4, IDSW 185.
+# Cross-validated on the five MOT17 training sequences: HOTA 50.4, IDF1 58.9, IDSW 186.
+# Times are in seconds (converted with each sequence's frame rate).
 # Use: cnn-fct track SEQ --config config/mot17_public.yaml, or ros2 run ... --params-file.
 tracker_node:
   ros__parameters:
@@ -13,6 +14,13 @@ tracker_node:
     second_match_iou: 0.5
     tentative_match_iou: 0.3
     fuse_score: true
+    iou_buffer: 0.0
+    height_iou: false
+    observation_pass: false
+    direction_weight: 0.0
+    reupdate_after_gap: false
+    consensus_shift: false
+    score_aware_age: false
     min_hits: 2
     max_age_seconds: 2.0
     gate_threshold: 9.4877

@@ -36,6 +36,7 @@ tracker_node:
     observation_pass: false
     direction_weight: 0.0
     reupdate_after_gap: false
+    consensus_shift: false
     score_aware_age: false
     min_hits: 2
     max_age_seconds: 2.4

@@ -121,3 +121,35 @@ def test_score_aware_age_lets_a_doubtfully_seen_track_die_sooner():
     assert survives(0.3, 5) and not survives(0.3, 6)  # half the high threshold (0.6): half the age
     with pytest.raises(ValueError, match="direction_weight"):
         TrackerConfig(direction_weight=1.5)
+
+
+def panned_scene(config):
+    """Four people standing still; the camera pans 15 px a frame for four frames while one of them is hidden."""
+    tracker = Tracker(config)
+    boxes = np.array([[100.0 + 150 * k, 200.0, 40.0, 80.0] for k in range(4)])
+    for _ in range(10):
+        tracker.update(dets(*boxes))
+    for step in (1, 2, 3, 4):  # the first one is behind something just as the camera turns
+        tracker.update(dets(*(boxes[1:] + [15.0 * step, 0, 0, 0])))
+    return tracker.update(dets(*(boxes + [75.0, 0, 0, 0]))).track_ids.tolist()
+
+
+def test_consensus_shift_carries_a_hidden_person_along_with_the_camera():
+    config = dict(min_hits=1, gate_threshold=1e6)  # the pan is a jump the motion model did not expect
+    assert sorted(panned_scene(TrackerConfig(**config))) == [2, 3, 4, 5]  # left 75 px behind: a new ID
+    assert sorted(panned_scene(TrackerConfig(**config, consensus_shift=True))) == [1, 2, 3, 4]
+
+
+def test_consensus_shift_needs_three_matches_and_moves_only_free_confirmed_and_lost_rows():
+    from cnn_fct_tracker.core.observation_stage import ConsensusShiftStage
+
+    states = [TrackState.CONFIRMED] * 3 + [TrackState.LOST, TrackState.TENTATIVE, TrackState.CONFIRMED]
+    table = table_of([[100.0 * k, 0, 20, 40] for k in range(6)], states)
+    confident = default_passes(0.2, 0.5, 0.3, True)[0]
+    frame = frame_of([[100.0 * k + 10, 0, 20, 40] for k in range(3)], [0.9] * 3)
+    pairs = np.array([[0, 0], [1, 1], [2, 2]])
+    before = table.mean.copy()
+    assert not ConsensusShiftStage().after_pass(frame, table, confident, pairs[:2], np.array([3, 4, 5]))
+    assert ConsensusShiftStage().after_pass(frame, table, confident, pairs, np.array([3, 4]))
+    assert table.mean[3, :2].tolist() == [before[3, 0] + 10, before[3, 1]]  # the lost one follows
+    assert np.array_equal(table.mean[[0, 1, 2, 4, 5]], before[[0, 1, 2, 4, 5]])  # matched, tentative, not free

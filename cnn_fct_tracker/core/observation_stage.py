@@ -17,7 +17,7 @@ import numpy as np
 from .boxes import tlwh_to_xyah
 from .kalman import KalmanFilter
 from .stages import Frame, Matched, PairCosts, Stage
-from .track_table import TrackTable
+from .track_table import TrackState, TrackTable
 
 #: Observations kept per track for its direction: the oldest of the last DIRECTION_SPAN is compared with the newest.
 DIRECTION_SPAN = 3
@@ -131,3 +131,36 @@ class ReupdateStage(Stage):
     def on_birth(self, frame: Frame, table: TrackTable, rows: np.ndarray, detection_indices: np.ndarray) -> None:
         table.observed_mean[rows] = table.mean[rows]
         table.observed_covariance[rows] = table.covariance[rows]
+
+
+#: Matched pairs needed before their common offset is taken for the camera's (fewer: no opinion).
+CONSENSUS_MIN_PAIRS = 3
+#: A common offset below this fraction of the median box height is noise, not a camera moving.
+CONSENSUS_MIN_SHIFT = 0.05
+
+
+class ConsensusShiftStage(Stage):
+    """Camera motion from the detections alone: the unmatched tracks follow the matched ones' common offset.
+
+    After the confident pass, the median offset between the matched detections' centres and their
+    tracks' predicted centres is what the camera (a pan, a robot turning) added to everyone's
+    motion; the confirmed and lost tracks left unmatched are moved by it before the later passes,
+    so a sudden pan that left their predictions behind does not cost them their IDs. Needs no
+    images; does nothing with fewer than :data:`CONSENSUS_MIN_PAIRS` matches or an offset below
+    :data:`CONSENSUS_MIN_SHIFT` box heights.
+    """
+
+    name = "consensus_shift"
+
+    def after_pass(self, frame: Frame, table: TrackTable, association, pairs: np.ndarray,
+                   free_rows: np.ndarray) -> bool:
+        if association.name != "confident" or len(pairs) < CONSENSUS_MIN_PAIRS or not len(free_rows):
+            return False
+        boxes = frame.detections.boxes_tlwh[pairs[:, 1]]
+        offsets = boxes[:, :2] + boxes[:, 2:] / 2 - table.mean[pairs[:, 0], :2]
+        shift = np.median(offsets, axis=0)
+        if np.hypot(*shift) < CONSENSUS_MIN_SHIFT * np.median(table.mean[pairs[:, 0], 3]):
+            return False
+        movable = free_rows[table.in_state(TrackState.CONFIRMED, TrackState.LOST)[free_rows]]
+        table.mean[movable, :2] += shift
+        return len(movable) > 0

@@ -16,7 +16,7 @@ from .fct_stage import FctStage, GridSearch, PsoSearch
 from .kalman import KalmanFilter
 from .memory_stage import MemoryStage
 from .numeric import DEFAULT_FRAME_RATE, seconds_to_frames
-from .observation_stage import DirectionStage, ReupdateStage
+from .observation_stage import ConsensusShiftStage, DirectionStage, ReupdateStage
 from .stages import Pass, Stage, default_passes
 from .tracker_config import TrackerConfig
 
@@ -26,7 +26,7 @@ def build_stages(config: TrackerConfig, embedder: Embedder | None, stats: dict[s
                  kalman: KalmanFilter | None = None) -> list[Stage]:
     """Build the stages ``config`` switches on, in the order their hooks run.
 
-    Camera motion, the observation-centric cues (re-update, direction), FCT, CNN, memory.
+    Camera motion, the observation-centric cues (re-update, consensus shift, direction), FCT, CNN, memory.
 
     Camera-motion compensation comes first: the other stages' ``prepare`` see the tracks moved
     into the current frame.
@@ -58,6 +58,8 @@ def build_stages(config: TrackerConfig, embedder: Embedder | None, stats: dict[s
         reference = config.kalman.reference_frame_rate
         stages.append(ReupdateStage(kalman or KalmanFilter(config.kalman),
                                     reference / frame_rate if reference > 0 else 1.0))
+    if config.consensus_shift:
+        stages.append(ConsensusShiftStage())
     if config.direction_weight > 0:
         stages.append(DirectionStage(config.direction_weight))
     if config.use_fct:
@@ -91,4 +93,5 @@ def load_embedder(config: TrackerConfig, current: Embedder | None = None,
 def build_passes(config: TrackerConfig) -> tuple[Pass, ...]:
     """Build the association passes of ``config`` (see :func:`.stages.default_passes`)."""
     return default_passes(config.first_match_iou, config.second_match_iou, config.tentative_match_iou,
-                          config.fuse_score, config.iou_buffer, config.height_iou, config.observation_pass)
+                          config.fuse_score, config.iou_buffer, config.height_iou, config.observation_pass,
+                          config.consensus_shift)

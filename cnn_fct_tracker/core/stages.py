@@ -156,6 +156,14 @@ class Stage:
     def pair_costs(self, frame: Frame, table: TrackTable, pairs: PairCosts) -> None:
         """Add to, veto (``inf``) or relax (``pairs.gate``) the costs of a pass with ``stage_costs``."""
 
+    def after_pass(self, frame: Frame, table: TrackTable, association: Pass, pairs: np.ndarray,
+                   free_rows: np.ndarray) -> bool:
+        """See a pass's (K, 2) ``(row, detection index)`` pairs; return True after moving some ``free_rows``' states.
+
+        The tracker then predicts the boxes of the later passes again.
+        """
+        return False
+
     def learn(self, frame: Frame, table: TrackTable, matched: Matched) -> None:
         """Learn from this frame's matched pairs (after the Kalman update)."""
 
@@ -198,18 +206,25 @@ class Stage:
 
 def default_passes(first_match_iou: float, second_match_iou: float, tentative_match_iou: float,
                    fuse_score: bool, iou_buffer: float = 0.0, height_iou: bool = False,
-                   observation_pass: bool = False) -> tuple[Pass, ...]:
+                   observation_pass: bool = False, shifted_pass: bool = False) -> tuple[Pass, ...]:
     """ByteTrack's two stages plus the tentative pass (and OC-SORT's recovery pass, when asked).
 
     Confident detections first against confirmed and lost tracks (with the stages' costs); then
     the low-score detections against the confirmed tracks still unmatched, so that partly
-    occluded people (whose detections score low) keep their IDs; with ``observation_pass``, the
+    occluded people (whose detections score low) keep their IDs. With ``shifted_pass``, right after
+    the first, the confident detections left meet the tracks left again, once a stage has moved them
+    (the consensus camera shift); with ``observation_pass``, the
     confident detections left against the last observed boxes of the confirmed and lost tracks
     left; tentative tracks only take the confident detections left over.
     """
     passes = [
         Pass("confident", (TrackState.CONFIRMED, TrackState.LOST), "high", first_match_iou,
              fuse_score=fuse_score, stage_costs=True, iou_buffer=iou_buffer, height_iou=height_iou),
+    ]
+    if shifted_pass:
+        passes.append(Pass("shifted", (TrackState.CONFIRMED, TrackState.LOST), "high", first_match_iou,
+                           fuse_score=fuse_score, iou_buffer=iou_buffer, height_iou=height_iou))
+    passes += [
         Pass("low_score", (TrackState.CONFIRMED,), "low", second_match_iou, height_iou=height_iou),
     ]
     if observation_pass:

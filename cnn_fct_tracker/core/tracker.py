@@ -170,6 +170,10 @@ class Tracker:
                                self.config.gate_threshold, self.stages)
             free_tracks[pairs[:, 0]] = free_detections[pairs[:, 1]] = False
             found.append(pairs)
+            moved = [stage.after_pass(frame, self.table, association, pairs, free_tracks.nonzero()[0])
+                     for stage in self.stages]
+            if any(moved):
+                predicted = PredictedTracks(self.table, self.kalman)
         return np.concatenate(found), free_tracks, free_detections
 
     def _update(self, frame: Frame, pairs: np.ndarray, unmatched: np.ndarray) -> np.ndarray:

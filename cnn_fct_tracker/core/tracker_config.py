@@ -60,6 +60,11 @@ class TrackerConfig:
     reupdate_after_gap : bool
         OC-SORT's observation-centric re-update: a track matched again after missed frames has its
         Kalman state rebuilt along a straight virtual path from its last observation.
+    consensus_shift : bool
+        Camera motion from the detections alone: after the confident pass, the confirmed and lost
+        tracks left are moved by the median offset of the matched pairs (when at least three matched
+        and the offset is at least 5 % of a box height), then meet the confident detections left
+        once more. For moving cameras without images to estimate the motion from.
     score_aware_age : bool
         A lost track is kept for ``max_age_seconds`` times its last detection score over
         ``high_score_threshold`` (at most 1): tracks last seen by a doubtful detection die sooner.
@@ -126,6 +131,7 @@ class TrackerConfig:
     observation_pass: bool = False
     direction_weight: float = 0.0
     reupdate_after_gap: bool = False
+    consensus_shift: bool = False
     score_aware_age: bool = False
     min_hits: int = 2
     max_age_seconds: float = 2.4

@@ -1,0 +1,1 @@
+height_iou: [true]

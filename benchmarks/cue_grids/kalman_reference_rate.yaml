@@ -1,0 +1,1 @@
+kalman.reference_frame_rate: [30.0]

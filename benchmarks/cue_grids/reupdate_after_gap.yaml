@@ -1,0 +1,1 @@
+reupdate_after_gap: [true]

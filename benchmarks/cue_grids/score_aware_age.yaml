@@ -1,0 +1,1 @@
+score_aware_age: [true]
