@@ -1,8 +1,9 @@
 # Tracker parameters for public (FRCNN-style) detections without images, chosen by the
-# leave-one-sequence-out protocol (docs/tuning_report.md; the set 4 of the 5 folds picked):
+# leave-one-sequence-out protocol (docs/tuning_report.md; the set 4 of the 5 folds picked), with
+# the consensus shift the cue protocol kept (5 of 5 folds):
 #   cnn-fct tune ../shared/data/mot17/train/MOT17-{02,04,05,09,11}-FRCNN --budget 40 \
-#       --out-dir tune_output --preset-out config/mot17_public.yaml
-# Cross-validated on the five MOT17 training sequences: HOTA 50.4, IDF1 58.9, IDSW 186.
+#       --set consensus_shift=true --out-dir tune_output --preset-out config/mot17_public.yaml
+# Cross-validated on the five MOT17 training sequences: HOTA 50.5, IDF1 59.0, IDSW 174.
 # Times are in seconds (converted with each sequence's frame rate).
 # Use: cnn-fct track SEQ --config config/mot17_public.yaml, or ros2 run ... --params-file.
 tracker_node:
@@ -19,7 +20,7 @@ tracker_node:
     observation_pass: false
     direction_weight: 0.0
     reupdate_after_gap: false
-    consensus_shift: false
+    consensus_shift: true
     score_aware_age: false
     min_hits: 2
     max_age_seconds: 2.0
