@@ -105,7 +105,7 @@ def test_the_shipped_preset_is_a_valid_params_file_that_differs_only_in_tuned_pa
     preset = Path(__file__).resolve().parent.parent / "config" / "mot17_public.yaml"
     config = config_io.build(TrackerConfig, config_io.load_yaml_parameters(preset, "tracker_node"))
     changed = {k for k, v in config_io.flatten(config).items() if config_io.flatten(TrackerConfig())[k] != v}
-    assert changed and changed <= set(DEFAULT_GRID)
+    assert changed and changed <= set(DEFAULT_GRID) | {"consensus_shift"}  # the cue the protocol kept
 
 
 def test_a_detector_runs_once_and_every_candidate_tracks_its_detections(two_scenes, tmp_path):
