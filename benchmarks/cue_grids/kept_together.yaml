@@ -1,0 +1,2 @@
+consensus_shift: [true, false]
+height_iou: [true, false]
