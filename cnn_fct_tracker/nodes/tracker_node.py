@@ -28,7 +28,8 @@ from . import common
 
 PARAMETERS = {  # name: (default, description, min, max), read at start; the tracker's own are from TrackerConfig
     "use_image": (True, "pair detections with their image by stamp (for appearance features and the debug image)"),
-    "frame_rate": (0.0, "frames per second, to turn stamp gaps into frames; 0 infers it from the stamps", 0.0, 1e3),
+    "frame_rate": (0.0, "frames per second: turns stamp gaps and the tracker's times (seconds) into frames; "
+                   "0 infers it from the stamps", 0.0, 1e3),
     "pairing_cache_size": (30, "images and detections kept waiting for their partner (bounded)", 1, 10_000),
     "reset_jump": (1.0, "seconds: a larger step back in stamps resets the tracker, a smaller is stale", 0.0, 1e5),
     "max_detections": (500, "detections kept per frame, best first; the rest are counted in diagnostics", 0, 100_000),
