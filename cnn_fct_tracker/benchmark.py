@@ -58,9 +58,12 @@ TABLE_METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW", "FP", "FN")
 #: The parts of the report, in order (``cnn-fct bench --only scale,speed`` runs a subset).
 SECTIONS = ("mot17", "cv", "images", "detectors", "speed", "pso", "scale", "cmc")
 #: The ``cmc`` section: each variant without and with camera-motion compensation, on moving-camera scenes.
-CMC_ABLATION = {"skeleton": {}, "+cmc": {"use_cmc": True},
+CMC_ABLATION = {"skeleton": {}, "+consensus shift": {"consensus_shift": True}, "+cmc": {"use_cmc": True},
                 "+fct+pso+memory": ABLATION["+fct+pso+memory"],
+                "+fct+pso+memory+consensus shift": {**ABLATION["+fct+pso+memory"], "consensus_shift": True},
                 "+fct+pso+memory+cmc": {**ABLATION["+fct+pso+memory"], "use_cmc": True}}
+#: The preset the leave-one-sequence-out protocol chose for public detections (docs/tuning_report.md).
+PUBLIC_PRESET = REPO / "config" / "mot17_public.yaml"
 #: Seeds of the synthetic moving-camera scenes (``cnn-fct synth --scenarios moving_camera --walkers 10``).
 MOVING_CAMERA_SEEDS = (1, 2, 3)
 NEEDS_SHARED = {"mot17", "cv", "images", "detectors"}
@@ -172,18 +175,22 @@ def _table(title: str, rows: dict[str, dict], key: str, timings: dict[str, float
 
 def detections_only(shared: Path, out: Path, config: TrackerConfig, bench_python: Path | None,
                     frames: int | None) -> tuple[str, dict]:
-    """Full MOT17 sequences, public FRCNN detections, no images."""
+    """Full MOT17 sequences, public FRCNN detections, no images: the defaults, the public preset, the peers."""
     sequence_dirs = [shared / "data" / "mot17" / "train" / s for s in MOT17]
-    results = {"cnn_fct (ours)": out / "mot17" / "ours"}
-    timings: dict[str, list[float]] = {"cnn_fct (ours)": []}
+    ours_configs = {"cnn_fct (ours)": dataclasses.replace(config, **MOTION_ONLY)}
+    if PUBLIC_PRESET.is_file():
+        preset = config_io.build(TrackerConfig, config_io.load_yaml_parameters(PUBLIC_PRESET, "tracker_node"))
+        ours_configs["cnn_fct (ours, mot17_public preset)"] = dataclasses.replace(preset, **MOTION_ONLY)
+    results = {label: out / "mot17" / _folder_name(label) for label in ours_configs}
+    timings: dict[str, list[float]] = {label: [] for label in ours_configs}
     eval_dirs = []
     for seq_dir in sequence_dirs:
         sequence = MotSequence(seq_dir)
         n = sequence.info.length if frames is None else min(frames, sequence.info.length)
         eval_dirs.append(seq_dir if n == sequence.info.length else _truncated_gt(sequence, n, out / "mot17" / "gt"))
-        ours = run_ours(sequence, dataclasses.replace(config, **MOTION_ONLY),
-                        results["cnn_fct (ours)"] / f"{sequence.name}.txt", n)
-        timings["cnn_fct (ours)"].append(ours["tracker_ms_median"])
+        for label, ours_config in ours_configs.items():
+            ours = run_ours(sequence, ours_config, results[label] / f"{sequence.name}.txt", n)
+            timings[label].append(ours["tracker_ms_median"])
         if bench_python is not None:
             for peer, ms in run_peers(bench_python, seq_dir, out / "mot17" / "peers", sequence.det_path, n).items():
                 results.setdefault(peer, out / "mot17" / "peers" / peer)
