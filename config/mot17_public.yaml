@@ -21,6 +21,8 @@ tracker_node:
     direction_weight: 0.0
     reupdate_after_gap: false
     consensus_shift: true
+    confidence_boost_iou: 0.0
+    gate_growth: 0.0
     score_aware_age: false
     min_hits: 2
     max_age_seconds: 2.0

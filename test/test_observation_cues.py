@@ -153,3 +153,27 @@ def test_consensus_shift_needs_three_matches_and_moves_only_free_confirmed_and_l
     assert ConsensusShiftStage().after_pass(frame, table, confident, pairs, np.array([3, 4]))
     assert table.mean[3, :2].tolist() == [before[3, 0] + 10, before[3, 1]]  # the lost one follows
     assert np.array_equal(table.mean[[0, 1, 2, 4, 5]], before[[0, 1, 2, 4, 5]])  # matched, tentative, not free
+
+
+def test_confidence_boost_moves_low_score_detections_on_a_track_into_the_confident_pass():
+    from cnn_fct_tracker.core.observation_stage import ConfidenceBoostStage
+
+    table = table_of([[100, 100, 20, 40], [300, 100, 20, 40]], [TrackState.CONFIRMED, TrackState.TENTATIVE])
+    frame = frame_of([[101, 100, 20, 40], [301, 100, 20, 40], [500, 100, 20, 40], [100, 300, 20, 40]],
+                     [0.3, 0.3, 0.3, 0.9])
+    ConfidenceBoostStage(min_iou=0.5).prepare(frame, table)
+    assert frame.high.tolist() == [0, 3] and frame.low.tolist() == [1, 2]  # not for a tentative track
+    # Boosted, it still cannot start a track: a low-score detection alone stays unseen.
+    tracker = Tracker(TrackerConfig(min_hits=1, confidence_boost_iou=0.5))
+    assert len(tracker.update(dets([100, 100, 20, 40], score=0.3))) == 0
+
+
+def test_widening_gate_grows_with_the_frames_a_track_went_unmatched():
+    from cnn_fct_tracker.core.observation_stage import WideningGateStage
+
+    table = table_of([[100, 100, 20, 40], [300, 100, 20, 40]], [TrackState.CONFIRMED, TrackState.LOST])
+    table.time_since_update[:] = [1.0, 5.0]
+    pairs = PairCosts(np.array([0, 1]), np.array([0]), np.array([0, 1]), np.array([0, 0]), np.ones(2),
+                      np.zeros(2), np.full(2, 6.0))
+    WideningGateStage(growth=0.5).pair_costs(frame_of([[100, 100, 20, 40]], [0.9]), table, pairs)
+    assert pairs.gate.tolist() == [6.0, 6.0 * (1 + 0.5 * 4)]

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .boxes import tlwh_to_xyah
+from .boxes import iou_pairs, tlwh_to_xyah, tlwh_to_xyxy
 from .kalman import KalmanFilter
 from .stages import Frame, Matched, PairCosts, Stage
 from .track_table import TrackState, TrackTable
@@ -164,3 +164,53 @@ class ConsensusShiftStage(Stage):
         movable = free_rows[table.in_state(TrackState.CONFIRMED, TrackState.LOST)[free_rows]]
         table.mean[movable, :2] += shift
         return len(movable) > 0
+
+
+class ConfidenceBoostStage(Stage):
+    """Low-score detections that overlap a confirmed track's prediction join the confident pass (BoostTrack's idea).
+
+    A partly occluded person's detection scores low; ByteTrack gives it only the second pass, against
+    confirmed tracks the confident detections did not take. Boosted, it competes in the first pass
+    (with its own score in the fused cost) for the tracks it overlaps, lost ones too. It never starts
+    a track: births still need ``new_track_score_threshold``.
+
+    Parameters
+    ----------
+    min_iou : float
+        Overlap with some confirmed or lost track's predicted box needed for a boost, in (0, 1].
+    """
+
+    name = "confidence_boost"
+
+    def __init__(self, min_iou: float) -> None:
+        self.min_iou = min_iou
+
+    def prepare(self, frame: Frame, table: TrackTable) -> None:
+        rows = table.in_state(TrackState.CONFIRMED, TrackState.LOST).nonzero()[0]
+        if not len(rows) or not len(frame.low):
+            return
+        _, columns, _ = iou_pairs(tlwh_to_xyxy(table.boxes_tlwh(rows)),
+                                  tlwh_to_xyxy(frame.detections.boxes_tlwh[frame.low]), self.min_iou)
+        boosted = np.zeros(len(frame.low), dtype=bool)
+        boosted[columns] = True
+        frame.high = np.sort(np.concatenate([frame.high, frame.low[boosted]]))
+        frame.low = frame.low[~boosted]
+
+
+class WideningGateStage(Stage):
+    """The Mahalanobis gate of the confident pass widens with the time since a track's last match.
+
+    Parameters
+    ----------
+    growth : float
+        The gate is multiplied by ``1 + growth * (frames since the last match - 1)``.
+    """
+
+    name = "widening_gate"
+
+    def __init__(self, growth: float) -> None:
+        self.growth = growth
+
+    def pair_costs(self, frame: Frame, table: TrackTable, pairs: PairCosts) -> None:
+        missed = np.maximum(table.time_since_update[pairs.rows] - 1.0, 0.0)
+        pairs.gate = pairs.gate * (1.0 + self.growth * missed[pairs.pair_rows])

@@ -16,7 +16,13 @@ from .fct_stage import FctStage, GridSearch, PsoSearch
 from .kalman import KalmanFilter
 from .memory_stage import MemoryStage
 from .numeric import DEFAULT_FRAME_RATE, seconds_to_frames
-from .observation_stage import ConsensusShiftStage, DirectionStage, ReupdateStage
+from .observation_stage import (
+    ConfidenceBoostStage,
+    ConsensusShiftStage,
+    DirectionStage,
+    ReupdateStage,
+    WideningGateStage,
+)
 from .stages import Pass, Stage, default_passes
 from .tracker_config import TrackerConfig
 
@@ -26,7 +32,8 @@ def build_stages(config: TrackerConfig, embedder: Embedder | None, stats: dict[s
                  kalman: KalmanFilter | None = None) -> list[Stage]:
     """Build the stages ``config`` switches on, in the order their hooks run.
 
-    Camera motion, the observation-centric cues (re-update, consensus shift, direction), FCT, CNN, memory.
+    Camera motion, the observation-centric cues (re-update, confidence boost, widening gate, consensus
+    shift, direction), FCT, CNN, memory.
 
     Camera-motion compensation comes first: the other stages' ``prepare`` see the tracks moved
     into the current frame.
@@ -58,6 +65,10 @@ def build_stages(config: TrackerConfig, embedder: Embedder | None, stats: dict[s
         reference = config.kalman.reference_frame_rate
         stages.append(ReupdateStage(kalman or KalmanFilter(config.kalman),
                                     reference / frame_rate if reference > 0 else 1.0))
+    if config.confidence_boost_iou > 0:
+        stages.append(ConfidenceBoostStage(config.confidence_boost_iou))
+    if config.gate_growth > 0:
+        stages.append(WideningGateStage(config.gate_growth))
     if config.consensus_shift:
         stages.append(ConsensusShiftStage())
     if config.direction_weight > 0:

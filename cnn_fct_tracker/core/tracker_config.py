@@ -65,6 +65,12 @@ class TrackerConfig:
         tracks left are moved by the median offset of the matched pairs (when at least three matched
         and the offset is at least 5 % of a box height), then meet the confident detections left
         once more. For moving cameras without images to estimate the motion from.
+    confidence_boost_iou : float
+        BoostTrack-style confidence boost: a low-score detection overlapping a confirmed or lost
+        track's prediction by at least this IoU enters the confident pass (never a birth); 0 is off.
+    gate_growth : float
+        The confident pass's Mahalanobis gate is multiplied by ``1 + gate_growth * k`` for a track
+        unmatched for ``k`` frames (a wider gate the longer it coasted); 0 is off.
     score_aware_age : bool
         A lost track is kept for ``max_age_seconds`` times its last detection score over
         ``high_score_threshold`` (at most 1): tracks last seen by a doubtful detection die sooner.
@@ -132,6 +138,8 @@ class TrackerConfig:
     direction_weight: float = 0.0
     reupdate_after_gap: bool = False
     consensus_shift: bool = False
+    confidence_boost_iou: float = 0.0
+    gate_growth: float = 0.0
     score_aware_age: bool = False
     min_hits: int = 2
     max_age_seconds: float = 2.4
@@ -167,6 +175,11 @@ class TrackerConfig:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"TrackerConfig.{name} must lie in [0, 1], got {value!r}")
+        if not 0.0 <= self.confidence_boost_iou <= 1.0:
+            raise ValueError("TrackerConfig.confidence_boost_iou must lie in [0, 1], "
+                             f"got {self.confidence_boost_iou!r}")
+        if not (np.isfinite(self.gate_growth) and 0.0 <= self.gate_growth <= 100.0):
+            raise ValueError(f"TrackerConfig.gate_growth must lie in [0, 100], got {self.gate_growth!r}")
         if not 0.0 <= self.direction_weight <= 1.0:
             raise ValueError(f"TrackerConfig.direction_weight must lie in [0, 1], got {self.direction_weight!r}")
         if not 0.0 <= self.iou_buffer <= 1.0:
