@@ -90,6 +90,9 @@ class ReupdateStage(Stage):
         The tracker's filter.
     time_scale : float
         Motion-model units per frame (see ``KalmanConfig.reference_frame_rate``).
+
+    The stored state is in the pixels of the frame it was observed in: with ``use_cmc`` the virtual
+    path ignores the camera's motion during the gap (not combined in any measured configuration).
     """
 
     name = "reupdate"
