@@ -59,6 +59,17 @@ def synth_sequence(tmp_path_factory) -> Path:
     return generate(SynthConfig(name="SYNTH-TEST", num_frames=60, seed=3), tmp_path_factory.mktemp("synth"))
 
 
+@pytest.fixture
+def context():
+    """Give a test its own initialised rclpy context, shut down afterwards (rclpy imported only here)."""
+    import rclpy
+
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    yield context
+    rclpy.shutdown(context=context)
+
+
 # Slow test files whose marker is applied here rather than in the file's own ``pytestmark``.
 SLOW_FILES = frozenset({"test_node_restart.py"})
 

@@ -27,14 +27,6 @@ from cnn_fct_tracker.nodes.segmentation_node import SegmentationNode  # noqa: E4
 FRAMES = 6
 
 
-@pytest.fixture
-def context():
-    context = rclpy.context.Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.shutdown(context=context)
-
-
 @pytest.fixture(scope="module")
 def narrow_sequence(tmp_path_factory):
     """Return a short synthetic sequence of narrow frames (a cnn_svm grid of a few hundred windows, not thousands)."""

@@ -29,14 +29,6 @@ NODES = {  # executable: (class, parameters it needs to start at all)
 }
 
 
-@pytest.fixture
-def context():
-    context = rclpy.context.Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.shutdown(context=context)
-
-
 def make(context, executable: str, **parameters):
     class_name, needed = NODES[executable]
     node_type = getattr(importlib.import_module(f"cnn_fct_tracker.nodes.{executable}"), class_name)

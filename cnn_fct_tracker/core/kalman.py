@@ -48,6 +48,10 @@ class KalmanConfig:
             raise ValueError("KalmanConfig.reference_frame_rate must lie in [0, 1000] frames per second (0: per "
                              f"frame), got {self.reference_frame_rate!r}")
 
+    def time_scale(self, frame_rate: float) -> float:
+        """Return the motion-model units one frame at ``frame_rate`` lasts (1 without a reference rate)."""
+        return self.reference_frame_rate / frame_rate if self.reference_frame_rate > 0 else 1.0
+
 
 _DIAG4, _DIAG8 = np.arange(4), np.arange(8)
 

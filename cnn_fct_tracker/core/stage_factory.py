@@ -62,9 +62,7 @@ def build_stages(config: TrackerConfig, embedder: Embedder | None, stats: dict[s
             motion.estimator = kept
         stages.append(motion)
     if config.reupdate_after_gap:
-        reference = config.kalman.reference_frame_rate
-        stages.append(ReupdateStage(kalman or KalmanFilter(config.kalman),
-                                    reference / frame_rate if reference > 0 else 1.0))
+        stages.append(ReupdateStage(kalman or KalmanFilter(config.kalman), config.kalman.time_scale(frame_rate)))
     if config.confidence_boost_iou > 0:
         stages.append(ConfidenceBoostStage(config.confidence_boost_iou))
     if config.gate_growth > 0:

@@ -63,12 +63,13 @@ class Tracker:
         self.kalman = KalmanFilter(self.config.kalman)
         self.passes: tuple[Pass, ...] = build_passes(self.config)
         self.max_age_frames = max(1, seconds_to_frames(self.config.max_age_seconds, self._frame_rate))
-        reference = self.config.kalman.reference_frame_rate
-        self.motion_time_scale = reference / self._frame_rate if reference > 0 else 1.0
+        self.motion_time_scale = self.config.kalman.time_scale(self._frame_rate)
         self.stages = build_stages(self.config, self.embedder, self.stats, self.stages, self._frame_rate,
                                    self.kalman)
         for stage in self.stages:
             stage.attach(self.table)
+        # Only stages that override after_pass are asked after each pass (the hot path stays as it was).
+        self._movers = [stage for stage in self.stages if type(stage).after_pass is not Stage.after_pass]
 
     @property
     def frame_rate(self) -> float:
@@ -171,7 +172,7 @@ class Tracker:
             free_tracks[pairs[:, 0]] = free_detections[pairs[:, 1]] = False
             found.append(pairs)
             moved = [stage.after_pass(frame, self.table, association, pairs, free_tracks.nonzero()[0])
-                     for stage in self.stages]
+                     for stage in self._movers]
             if any(moved):
                 predicted = PredictedTracks(self.table, self.kalman)
         return np.concatenate(found), free_tracks, free_detections
