@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The one place where ROS messages meet the core: Image <-> numpy, Detection2DArray <-> detections.
+"""The one place where ROS messages meet the core: Image and CompressedImage <-> numpy, Detection2DArray <-> detections.
 
 No cv_bridge: images are viewed through numpy with the row stride (``step``) and byte order the
 message declares, without per-pixel Python loops. Anything unsupported or inconsistent raises
@@ -12,7 +12,7 @@ import array
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import Header
 from vision_msgs.msg import (
     BoundingBox2D,
@@ -83,21 +83,7 @@ def image_to_numpy(msg: Image, max_pixels: int = DEFAULT_MAX_PIXELS) -> np.ndarr
 
 def image_to_bgr(msg: Image, max_pixels: int = DEFAULT_MAX_PIXELS) -> np.ndarray:
     """Any supported image as (H, W, 3) uint8 BGR, the core's pixel format."""
-    import cv2
-
-    pixels = image_to_numpy(msg, max_pixels)
-    encoding = msg.encoding
-    if encoding in ("bgr8", "8UC3"):
-        return pixels
-    if encoding == "rgb8":
-        return cv2.cvtColor(pixels, cv2.COLOR_RGB2BGR)
-    if encoding == "bgra8":
-        return cv2.cvtColor(pixels, cv2.COLOR_BGRA2BGR)
-    if encoding == "rgba8":
-        return cv2.cvtColor(pixels, cv2.COLOR_RGBA2BGR)
-    if pixels.dtype == np.uint16:
-        pixels = (pixels >> 8).astype(np.uint8)
-    return cv2.cvtColor(pixels, cv2.COLOR_GRAY2BGR)
+    return _as_bgr(image_to_numpy(msg, max_pixels), msg.encoding.startswith("rgb"))
 
 
 def numpy_to_image(pixels: np.ndarray, encoding: str, header: Header | None = None,
@@ -122,6 +108,158 @@ def numpy_to_image(pixels: np.ndarray, encoding: str, header: Header | None = No
     ordered = pixels.astype(dtype.newbyteorder(">" if big_endian else "<"), copy=False)
     # array.array from a buffer is a memcpy; assigning bytes would make rclpy check every byte in Python.
     msg.data = array.array("B", np.ascontiguousarray(ordered).tobytes())
+    return msg
+
+
+#: The codecs of image_transport's ``compressed`` plugin (``compressed_image_transport``) that we decode.
+CODECS = ("jpeg", "png")
+#: ``format`` fields without a ``;``, as cv_bridge's ``cv2_to_compressed_imgmsg`` and older publishers write them.
+BARE_FORMATS = {"jpeg": "jpeg", "jpg": "jpeg", "png": "png"}
+#: Encodings a compressed payload may be in (the part after ``compressed``); 16-bit colour only from png.
+COMPRESSED_TARGETS = ("bgr8", "rgb8", "bgra8", "rgba8", "mono8", "mono16", "bgr16", "rgb16", "8UC1", "8UC3", "16UC1")
+_JPEG_SOF = frozenset((0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF))
+
+
+def _as_bgr(pixels: np.ndarray, rgb_order: bool) -> np.ndarray:
+    """(H, W) or (H, W, 3|4) uint8/uint16 pixels as (H, W, 3) uint8 BGR; 16 bits keep their high byte."""
+    import cv2
+
+    if pixels.dtype == np.uint16:
+        pixels = (pixels >> 8).astype(np.uint8)
+    if pixels.ndim == 2:
+        return cv2.cvtColor(pixels, cv2.COLOR_GRAY2BGR)
+    if pixels.shape[2] == 4:
+        return cv2.cvtColor(pixels, cv2.COLOR_RGBA2BGR if rgb_order else cv2.COLOR_BGRA2BGR)
+    return cv2.cvtColor(pixels, cv2.COLOR_RGB2BGR) if rgb_order else pixels
+
+
+def parse_compressed_format(text: str) -> tuple[str, str]:
+    """Read a ``CompressedImage.format`` as image_transport writes it.
+
+    ``"jpeg"``, ``"jpg"``, ``"png"`` (bare) or ``"<raw encoding>; <jpeg|png> compressed <payload encoding>"``
+    (``"rgb8; jpeg compressed bgr8"``: an rgb8 camera image, compressed from its bgr8 conversion).
+
+    Returns
+    -------
+    (codec, payload encoding): codec ``"jpeg"`` or ``"png"``; the payload encoding is ``""`` for a bare format.
+
+    Raises
+    ------
+    ConversionError
+        Naming the ``format`` field, for anything else (``compressedDepth`` included).
+    """
+    normalized = text.strip()
+    if normalized.lower() in BARE_FORMATS:
+        return BARE_FORMATS[normalized.lower()], ""
+    parts = [p.strip() for p in normalized.split(";")]
+    words = parts[1].split() if len(parts) == 2 else []
+    if len(words) == 3 and words[0] in CODECS and words[1] == "compressed" and words[2] in COMPRESSED_TARGETS:
+        return words[0], words[2]
+    hint = " (compressedDepth is not supported)" if "compressedDepth" in text else ""
+    raise ConversionError(f"format {text!r} is not supported{hint}: expected jpeg, png or "
+                          f"'<encoding>; <jpeg|png> compressed <{'|'.join(COMPRESSED_TARGETS)}>'")
+
+
+def encoded_size(data: bytes | np.ndarray) -> tuple[str, int, int]:
+    """Codec, width and height of a jpeg or png from its header bytes alone (nothing is decoded).
+
+    Raises
+    ------
+    ConversionError
+        Naming the ``data`` field when it is neither, or its header is cut short.
+    """
+    head = bytes(data[:8])
+    if head == b"\x89PNG\r\n\x1a\n" and len(data) >= 24:
+        return "png", int.from_bytes(bytes(data[16:20]), "big"), int.from_bytes(bytes(data[20:24]), "big")
+    if head[:2] == b"\xff\xd8":
+        position, size = 2, len(data)
+        # Walk the marker segments to the frame header (SOF); each segment says its own length.
+        while position + 9 <= size and data[position] == 0xFF:
+            marker = int(data[position + 1])
+            if marker in _JPEG_SOF:
+                segment = bytes(data[position + 5:position + 9])
+                return "jpeg", int.from_bytes(segment[2:4], "big"), int.from_bytes(segment[0:2], "big")
+            position += 2 + int.from_bytes(bytes(data[position + 2:position + 4]), "big")
+        raise ConversionError(f"data ({size} bytes) is a jpeg without a frame header (cut short or corrupt)")
+    raise ConversionError(f"data ({len(data)} bytes) is neither a jpeg nor a png (starts with {head[:4].hex()})")
+
+
+def compressed_image_to_bgr(msg: CompressedImage, max_pixels: int = DEFAULT_MAX_PIXELS) -> np.ndarray:
+    """Decode a ``sensor_msgs/CompressedImage`` (jpeg or png, image_transport's ``compressed``) to BGR.
+
+    The size is read from the jpeg/png header and checked against ``max_pixels`` before anything is
+    decoded, so a small message cannot make a huge image. 16-bit png keeps its high byte (as
+    :func:`image_to_bgr` does for mono16).
+
+    Returns
+    -------
+    (H, W, 3) uint8 BGR array.
+
+    Raises
+    ------
+    ConversionError
+        Naming ``format`` (unsupported) or ``data`` (empty, not jpeg/png, over the limit, undecodable).
+    """
+    import cv2
+
+    _, payload = parse_compressed_format(msg.format)
+    try:
+        data = np.frombuffer(msg.data, dtype=np.uint8)
+    except TypeError:  # a plain list of ints
+        data = np.asarray(msg.data, dtype=np.uint8)
+    if data.size == 0:
+        raise ConversionError("data is empty")
+    codec, width, height = encoded_size(data)
+    if width <= 0 or height <= 0:
+        raise ConversionError(f"data: {codec} header says {width}x{height} (zero size)")
+    if width * height > max_pixels:
+        raise ConversionError(f"data: {codec} image {width}x{height} exceeds the limit of {max_pixels} pixels")
+    pixels = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    if pixels is None or pixels.shape[:2] != (height, width):
+        raise ConversionError(f"data ({data.size} bytes) does not decode as the {width}x{height} {codec} "
+                              "its header announces (corrupt or cut short)")
+    return _as_bgr(pixels, payload.startswith("rgb"))
+
+
+def bgr_to_compressed(pixels: np.ndarray, format: str = "jpeg", quality: int = 95,
+                      header: Header | None = None) -> CompressedImage:
+    """Compress an image into a ``sensor_msgs/CompressedImage`` the way image_transport's ``compressed`` does.
+
+    Parameters
+    ----------
+    pixels : (H, W, 3) uint8 BGR, (H, W) uint8 mono; for png also (H, W) uint16 mono and (H, W, 3) uint16 BGR.
+    format : ``"jpeg"`` or ``"png"``; the message's ``format`` becomes ``"bgr8; jpeg compressed bgr8"`` (or the
+        mono8/mono16/bgr16 equivalent).
+    quality : jpeg quality 1..100 (png: lossless, compression level 3 as image_transport's default ``png_level``).
+    header : copied into the message.
+
+    Raises
+    ------
+    ConversionError
+        Naming ``format``, ``quality`` or the array's shape/dtype when they do not fit.
+    """
+    import cv2
+
+    if format not in CODECS:
+        raise ConversionError(f"format {format!r} is not one of {', '.join(CODECS)}")
+    if not 1 <= int(quality) <= 100:
+        raise ConversionError(f"quality {quality} is not in 1..100")
+    pixels = np.asarray(pixels)
+    colour = pixels.ndim == 3 and pixels.shape[2] == 3
+    if not (pixels.ndim == 2 or colour) or pixels.dtype not in (np.uint8, np.uint16) or \
+            (pixels.dtype == np.uint16 and format == "jpeg"):
+        raise ConversionError(f"array of shape {pixels.shape} and dtype {pixels.dtype} cannot be {format}: "
+                              "(H, W, 3) or (H, W) of uint8 (uint16 for png only)")
+    bits = "16" if pixels.dtype == np.uint16 else "8"
+    encoding = ("bgr" if colour else "mono") + bits
+    options = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if format == "jpeg" else [cv2.IMWRITE_PNG_COMPRESSION, 3]
+    ok, encoded = cv2.imencode("." + ("jpg" if format == "jpeg" else "png"), np.ascontiguousarray(pixels), options)
+    if not ok:
+        raise ConversionError(f"OpenCV could not encode a {pixels.shape} {pixels.dtype} array as {format}")
+    msg = CompressedImage(format=f"{encoding}; {format} compressed {encoding}")
+    if header is not None:
+        msg.header = header
+    msg.data = array.array("B", encoded.tobytes())  # a memcpy, as in numpy_to_image
     return msg
 
 

@@ -108,3 +108,124 @@ def test_tracks_carry_their_ids_as_strings():
 def test_stamp_conversion_round_trip():
     for ns in (0, 1, 1_000_000_000, 1_234_567_890_123):
         assert conv.stamp_to_ns(conv.ns_to_stamp(ns)) == ns
+
+
+# --- CompressedImage (image_transport's "compressed"): every format it writes, the way cv_bridge's tests do ---
+
+def smooth_frame(height=48, width=64, channels=3):
+    """A gradient with a block: what jpeg keeps well (random noise would measure only the quantiser)."""
+    y, x = np.mgrid[0:height, 0:width]
+    planes = [(x * 255 // max(width - 1, 1)), (y * 255 // max(height - 1, 1)), ((x + y) * 255 // (width + height))]
+    frame = np.dstack(planes[:channels]).astype(np.uint8)
+    frame[10:30, 20:40] = 200
+    return frame if channels > 1 else frame[:, :, 0]
+
+
+@pytest.mark.parametrize("pixels, codec, expected_format", [
+    (smooth_frame(), "png", "bgr8; png compressed bgr8"),
+    (smooth_frame(channels=1), "png", "mono8; png compressed mono8"),
+    (smooth_frame(channels=1).astype(np.uint16) * 257, "png", "mono16; png compressed mono16"),
+    (smooth_frame().astype(np.uint16) * 257, "png", "bgr16; png compressed bgr16"),
+])
+def test_png_round_trip_is_exact_in_every_encoding(pixels, codec, expected_format):
+    msg = conv.bgr_to_compressed(pixels, codec, header=Header(frame_id="cam"))
+    assert msg.format == expected_format and msg.header.frame_id == "cam"
+    bgr = conv.compressed_image_to_bgr(msg)
+    assert bgr.shape == (48, 64, 3) and bgr.dtype == np.uint8
+    eight_bits = (pixels >> 8).astype(np.uint8) if pixels.dtype == np.uint16 else pixels
+    expected = np.dstack([eight_bits] * 3) if eight_bits.ndim == 2 else eight_bits
+    np.testing.assert_array_equal(bgr, expected)
+
+
+@pytest.mark.parametrize("channels, expected_format", [(3, "bgr8; jpeg compressed bgr8"),
+                                                       (1, "mono8; jpeg compressed mono8")])
+def test_jpeg_round_trip_within_tolerance_and_quality_matters(channels, expected_format):
+    pixels = smooth_frame(channels=channels)
+    expected = pixels if channels == 3 else np.dstack([pixels] * 3)
+    errors = {}
+    for quality in (95, 10):
+        msg = conv.bgr_to_compressed(pixels, "jpeg", quality)
+        assert msg.format == expected_format
+        errors[quality] = np.abs(conv.compressed_image_to_bgr(msg).astype(int) - expected).mean()
+    assert errors[95] < 2.0 < errors[10]  # near-exact at q95, visibly lossy at q10: the option is used
+
+
+def test_formats_as_image_transport_and_cv_bridge_write_them():
+    assert conv.parse_compressed_format("rgb8; jpeg compressed bgr8") == ("jpeg", "bgr8")
+    assert conv.parse_compressed_format("mono16; png compressed mono16") == ("png", "mono16")
+    for bare, codec in (("jpeg", "jpeg"), ("jpg", "jpeg"), ("png", "png"), ("PNG", "png")):
+        assert conv.parse_compressed_format(bare) == (codec, "")
+    pixels = smooth_frame()
+    png = conv.bgr_to_compressed(pixels, "png")
+    for text in ("png", "rgb8; png compressed bgr8", "bgra8; png compressed bgr8"):
+        png.format = text  # the camera's own encoding does not change the payload, which is bgr8
+        np.testing.assert_array_equal(conv.compressed_image_to_bgr(png), pixels)
+    # A payload declared rgb8 holds red first: it comes back swapped into BGR.
+    png.format = "rgb8; png compressed rgb8"
+    np.testing.assert_array_equal(conv.compressed_image_to_bgr(png), pixels[:, :, ::-1])
+
+
+def test_size_is_read_from_the_header_without_decoding():
+    for codec in ("jpeg", "png"):
+        msg = conv.bgr_to_compressed(smooth_frame(7, 5), codec)
+        assert conv.encoded_size(np.frombuffer(msg.data, np.uint8)) == (codec, 5, 7)
+
+
+def corrupt(kind):
+    msg = conv.bgr_to_compressed(smooth_frame(), "png" if kind.startswith("png") else "jpeg")
+    data = bytes(msg.data)
+    if kind == "random bytes":
+        msg.data = np.random.default_rng(0).integers(0, 256, 500, dtype=np.uint8).tobytes()
+    elif kind == "empty":
+        msg.data = b""
+    elif kind == "png cut short":
+        msg.data = data[: len(data) // 2]
+    elif kind == "png pixels scrambled":
+        msg.data = data[:40] + bytes(len(data) - 40)
+    elif kind == "jpeg header cut":
+        msg.data = data[:12]
+    return msg
+
+
+@pytest.mark.parametrize("kind, message", [
+    ("random bytes", "data .* neither a jpeg nor a png"), ("empty", "data is empty"),
+    ("png cut short", "data .* does not decode"), ("png pixels scrambled", "data .* does not decode"),
+    ("jpeg header cut", "data .* jpeg without a frame header"),
+])
+def test_corrupt_data_raises_conversion_error_naming_data(kind, message):
+    with pytest.raises(conv.ConversionError, match=message):
+        conv.compressed_image_to_bgr(corrupt(kind))
+
+
+@pytest.mark.parametrize("text", ["16UC1; compressedDepth png", "bgr8; webp compressed bgr8", "tiff", "",
+                                  "bgr8; jpeg compressed yuv422", "bgr8 jpeg compressed bgr8"])
+def test_unsupported_formats_raise_conversion_error_naming_format(text):
+    msg = conv.bgr_to_compressed(smooth_frame(), "jpeg")
+    msg.format = text
+    with pytest.raises(conv.ConversionError, match="format"):
+        conv.compressed_image_to_bgr(msg)
+
+
+def test_compressed_pixel_limit_is_checked_before_decoding():
+    msg = conv.bgr_to_compressed(np.zeros((100, 100, 3), np.uint8), "png")  # 100x100 of zeros: ~300 bytes
+    with pytest.raises(conv.ConversionError, match="100x100 exceeds the limit of 9999"):
+        conv.compressed_image_to_bgr(msg, max_pixels=9999)
+    assert conv.compressed_image_to_bgr(msg, max_pixels=10_000).shape == (100, 100, 3)
+
+
+@pytest.mark.parametrize("pixels, codec, quality, message", [
+    (smooth_frame(), "webp", 95, "format 'webp'"), (smooth_frame(), "jpeg", 0, "quality 0"),
+    (smooth_frame().astype(np.uint16), "jpeg", 95, "uint16"), (np.zeros((4, 4, 2), np.uint8), "png", 95, "shape"),
+    (np.zeros((4, 4), np.float32), "png", 95, "float32"),
+])
+def test_bgr_to_compressed_refuses_what_does_not_fit(pixels, codec, quality, message):
+    with pytest.raises(conv.ConversionError, match=message):
+        conv.bgr_to_compressed(pixels, codec, quality)
+
+
+@settings(max_examples=30, deadline=None)
+@given(height=st.integers(1, 40), width=st.integers(1, 40), mono=st.booleans(), seed=st.integers(0, 2 ** 16))
+def test_png_round_trip_property(height, width, mono, seed):
+    pixels = random_pixels("mono8" if mono else "bgr8", height, width, seed)
+    bgr = conv.compressed_image_to_bgr(conv.bgr_to_compressed(pixels, "png"))
+    np.testing.assert_array_equal(bgr, np.dstack([pixels] * 3) if mono else pixels)
