@@ -23,6 +23,7 @@ from .core.detectors import BACKENDS, DetectorConfig, ModelLoadError
 from .core.mot import MotFormatError, MotSequence, check_output, load_results, write_results
 from .core.synth import SCENARIOS, SynthConfig, generate
 from .core.tracker import TrackerConfig
+from .progress import PROGRESS_ENV, progress, progress_enabled
 
 LOGGER = logging.getLogger("cnn_fct_tracker")
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "pipeline.yaml"
@@ -138,6 +139,28 @@ def _terminate_as_exit():
         signal.signal(signal.SIGTERM, previous)
 
 
+@contextlib.contextmanager
+def _progress_switch(off: bool):
+    """Check ``CNN_FCT_PROGRESS``; with ``off`` (``--no-progress``) set it to 0 while the command runs.
+
+    The variable, not an argument, so that every bar of the command is off, in this process and in the
+    processes it starts, without each command passing a flag down.
+    """
+    progress_enabled()  # a bad value is an error naming the variable, before any work
+    if not off:
+        yield
+        return
+    previous = os.environ.get(PROGRESS_ENV)
+    os.environ[PROGRESS_ENV] = "0"
+    try:
+        yield
+    finally:
+        if previous is None:
+            os.environ.pop(PROGRESS_ENV, None)
+        else:
+            os.environ[PROGRESS_ENV] = previous
+
+
 def cmd_synth(args: argparse.Namespace) -> int:
     scenarios = tuple(s for s in args.scenarios.split(",") if s) if args.scenarios != "all" else SCENARIOS
     config = SynthConfig(name=args.name, seed=args.seed, num_frames=args.frames, width=args.width,
@@ -158,7 +181,11 @@ def cmd_track(args: argparse.Namespace) -> int:
     check_output(args.out, _sequence_inputs(sequence) + [args.config, args.model, args.reid_model])
     if args.max_frames is not None and args.max_frames < 1:
         raise ValueError(f"--max-frames must be >= 1, got {args.max_frames}")
-    run = track_sequence(sequence, _tracker_config(args), _detector_config(args), max_frames=args.max_frames)
+    tracker_config, detector_config = _tracker_config(args), _detector_config(args)
+    total = sequence.info.length if args.max_frames is None else min(args.max_frames, sequence.info.length)
+    with progress(total, f"track {sequence.name}") as bar:
+        run = track_sequence(sequence, tracker_config, detector_config, max_frames=args.max_frames,
+                             on_frame=bar.update_to)
     write_results(args.out, run.rows)
     median = float(np.median(run.tracker_ms)) if len(run.tracker_ms) else 0.0
     detector = float(np.median(run.detector_ms)) if len(run.detector_ms) else 0.0
@@ -343,8 +370,10 @@ def cmd_train_detector(args: argparse.Namespace) -> int:
         [MotSequence(generate(SynthConfig(name=f"TRAIN-{k}", seed=100 + k, num_frames=80), args.work_dir))
          for k in range(2)]
     frames = 80 if args.frames_per_sequence is None else args.frames_per_sequence
-    report = cnn_svm.train_on_sequences(sequences, args.out, frames_per_sequence=frames, holdout=args.holdout,
-                                        epochs=4 if args.epochs is None else args.epochs, seed=args.seed)
+    epochs = 4 if args.epochs is None else args.epochs
+    with progress(epochs, "train-detector", unit="epoch") as bar:
+        report = cnn_svm.train_on_sequences(sequences, args.out, frames_per_sequence=frames, holdout=args.holdout,
+                                            epochs=epochs, seed=args.seed, on_step=bar.update_to)
     print(json.dumps(report, indent=2))
     return 0
 
@@ -361,8 +390,10 @@ def _train_dense_detector(args: argparse.Namespace, training, given: list[MotSeq
         frames_per_sequence=defaults.frames_per_sequence if args.frames_per_sequence is None
         else args.frames_per_sequence, epochs=defaults.epochs if args.epochs is None else args.epochs,
         mining_rounds=args.mining_rounds, seed=args.seed, threads=args.threads)
-    report = training.train_cross_dataset(list(paths.values()), args.hold_out, args.out, config,
-                                          eval_frames=args.eval_frames)
+    # The total is known inside (a second model calibrates the scores when two datasets are trained on).
+    with progress(None, f"train-detector --hold-out {args.hold_out}", unit="step") as bar:
+        report = training.train_cross_dataset(list(paths.values()), args.hold_out, args.out, config,
+                                              eval_frames=args.eval_frames, on_step=bar.update_to)
     print(json.dumps(report, indent=2))
     return 0
 
@@ -377,6 +408,8 @@ def _add_domain_option(parser: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cnn-fct", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
+    parser.add_argument("--no-progress", action="store_true",
+                        help=f"no progress bars (they are drawn only on a terminal; {PROGRESS_ENV}=0 does the same)")
     sub = parser.add_subparsers(dest="command", required=True)
 
     synth = sub.add_parser("synth", help="generate a synthetic MOTChallenge sequence")
@@ -533,7 +566,8 @@ def main(argv: list[str] | None = None) -> int:
     from .bags import BagError
 
     try:
-        return args.func(args)
+        with _progress_switch(args.no_progress):
+            return args.func(args)
     except (MotFormatError, ModelLoadError, ValueError, BagError, OSError) as error:
         # OSError: a file that cannot be read or written (permissions, read-only filesystem, disk full).
         print(f"cnn-fct {args.command}: error: {error}", file=sys.stderr)

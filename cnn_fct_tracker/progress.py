@@ -1,12 +1,14 @@
 # SPDX-License-Identifier: Apache-2.0
 """Progress bars for long command-line work, shown only on a terminal.
 
-``progress(total, "tracking")`` is a context manager with ``update``, ``update_to``, ``set_postfix`` and
-``close``. On a terminal it draws a tqdm bar (items done, rate, time left); when the stream is not a terminal
-(a pipe, a file, a test's capture), when ``CNN_FCT_PROGRESS=0`` or when the caller passes ``enabled=False``
-(the CLI's ``--no-progress``) it is a no-op object that writes nothing, so piped and logged output stays
-exactly what it was. tqdm is imported only when a bar is drawn: the core never imports this module, it takes
-an ``on_frame`` callback that a caller may point at :meth:`Progress.update_to`.
+``progress(total, "tracking")`` is a context manager with ``update``, ``update_to``, ``set_total``,
+``set_postfix`` and ``close``. On a terminal it draws a tqdm bar (items done, rate, time left); when the
+stream is not a terminal (a pipe, a file, a test's capture), when ``CNN_FCT_PROGRESS=0`` or when the caller
+passes ``enabled=False`` it is a no-op object that writes nothing, so piped and logged output stays exactly
+what it was. The CLI's ``--no-progress`` sets ``CNN_FCT_PROGRESS=0`` for the command, so every bar of the
+command (and of the processes it starts) is off. tqdm is imported only when a bar is drawn: the core never
+imports this module, it takes an ``on_frame(done)`` or ``on_step(done, total)`` callback that a caller
+points at :meth:`Progress.update_to`.
 """
 
 from __future__ import annotations
@@ -19,8 +21,8 @@ from typing import IO, Any
 PROGRESS_ENV = "CNN_FCT_PROGRESS"
 _OFF_VALUES = {"0", "false", "no", "off"}
 _ON_VALUES = {"", "1", "true", "yes", "on"}
-#: Bar width on a terminal that reports none.
-DEFAULT_WIDTH = 100
+#: Columns and lines assumed on a terminal that reports no size.
+DEFAULT_SIZE = (100, 24)
 
 
 def progress_enabled(stream: IO[str] | None = None, enabled: bool = True) -> bool:
@@ -51,12 +53,13 @@ def progress_enabled(stream: IO[str] | None = None, enabled: bool = True) -> boo
         return False
 
 
-def _terminal_width(stream: IO[str]) -> int:
-    """Return the columns of the terminal behind ``stream``, 0 when it reports none."""
+def _terminal_size(stream: IO[str]) -> tuple[int, int]:
+    """Return (columns, lines) of the terminal behind ``stream``; zeros when it reports none."""
     try:
-        return os.get_terminal_size(stream.fileno()).columns
+        size = os.get_terminal_size(stream.fileno())
     except (AttributeError, ValueError, OSError):
-        return 0
+        return 0, 0
+    return size.columns, size.lines
 
 
 class Progress:
@@ -72,9 +75,17 @@ class Progress:
         """Count ``n`` more items done."""
         self.n += n
 
-    def update_to(self, done: int) -> None:
-        """Set the count of items done to ``done`` (fits an ``on_frame(done)`` callback)."""
+    def update_to(self, done: int, total: int | None = None) -> None:
+        """Set the count of items done to ``done`` and, when given, the total to ``total``.
+
+        Fits the core's hooks: ``on_frame(done)`` and ``on_step(done, total)``.
+        """
+        if total is not None:
+            self.set_total(total)
         self.update(done - self.n)
+
+    def set_total(self, total: int) -> None:
+        """Change the number of items expected (e.g. once the training steps are known)."""
 
     def set_postfix(self, **values: Any) -> None:
         """Show ``key=value`` pairs after the bar (e.g. the sequence being tracked)."""
@@ -99,16 +110,23 @@ class _TqdmProgress(Progress):
         super().__init__()
         from tqdm import tqdm  # imported here: only a terminal run pays for it
 
-        # Follow the terminal's width when it reports one; a terminal of width 0 (a bare pseudo-terminal) would
-        # make tqdm draw nothing at all.
-        width = _terminal_width(stream)
-        self._bar = tqdm(total=total, desc=description, unit=unit, file=stream, leave=leave,
-                         dynamic_ncols=width > 0, ncols=None if width > 0 else DEFAULT_WIDTH)
+        # Follow the terminal's size when it reports one; on a terminal of size 0 x 0 (a bare pseudo-terminal)
+        # tqdm would draw nothing at all, so it gets a fixed size instead.
+        columns, lines = _terminal_size(stream)
+        sized = columns > 0 and lines > 0
+        self._bar = tqdm(total=total, desc=description, unit=unit, file=stream, leave=leave, dynamic_ncols=sized,
+                         ncols=None if sized else columns or DEFAULT_SIZE[0],
+                         nrows=None if sized else lines or DEFAULT_SIZE[1])
         self._closed = False
 
     def update(self, n: int = 1) -> None:
         super().update(n)
         self._bar.update(n)
+
+    def set_total(self, total: int) -> None:
+        if self._bar.total != total:
+            self._bar.total = total
+            self._bar.refresh()
 
     def set_postfix(self, **values: Any) -> None:
         self._bar.set_postfix(values, refresh=False)

@@ -93,3 +93,128 @@ def test_a_bad_environment_value_is_named(monkeypatch):
 def test_a_negative_total_is_named():
     with pytest.raises(ValueError, match="total: -1"):
         progress(-1, "tracking", stream=io.StringIO())
+
+
+def test_update_to_with_a_total_changes_the_total(terminal, monkeypatch):
+    monkeypatch.delenv(PROGRESS_ENV, raising=False)
+    stream, read = terminal
+    with progress(None, "training", unit="step", stream=stream) as bar:
+        bar.update_to(2, 6)
+        bar.update_to(6, 6)
+    assert "6/6" in read()
+
+
+def _run_cli_on_terminal(args: list[str], env: dict[str, str]) -> tuple[int, str, str]:
+    """Run ``cnn-fct ARGS`` with stderr on a pseudo-terminal; return (exit code, stdout, terminal text)."""
+    import subprocess
+    import sys
+    import threading
+
+    master, slave = pty.openpty()
+    process = subprocess.Popen([sys.executable, "-m", "cnn_fct_tracker.cli", *args], stdout=subprocess.PIPE,
+                               stderr=slave, env=env, text=True)
+    os.close(slave)  # the child holds the only other end: reading gives EIO once it exits
+    chunks: list[bytes] = []
+
+    def drain() -> None:  # read while it runs, so that a full terminal buffer never blocks the child
+        while True:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:
+                return
+            if not chunk:
+                return
+            chunks.append(chunk)
+
+    reader = threading.Thread(target=drain)
+    reader.start()
+    stdout, _ = process.communicate(timeout=300)
+    reader.join(timeout=30)
+    os.close(master)
+    return process.returncode, stdout, b"".join(chunks).decode(errors="replace")
+
+
+def _environment(**extra: str) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if k != PROGRESS_ENV}
+    env.update(extra)
+    return env
+
+
+def test_track_draws_its_frames_on_a_terminal(synth_sequence, tmp_path):
+    code, stdout, terminal = _run_cli_on_terminal(
+        ["track", str(synth_sequence), "--out", str(tmp_path / "r.txt")], _environment())
+    assert code == 0, terminal
+    assert "track SYNTH-TEST" in terminal and "60/60" in terminal and "frame/s" in terminal
+    assert "60 frames" in stdout and "frame/s" not in stdout  # the bar never goes to stdout
+
+
+@pytest.mark.parametrize("switch", ["environment", "flag"])
+def test_track_on_a_terminal_is_silent_when_switched_off(synth_sequence, tmp_path, switch):
+    args = ["track", str(synth_sequence), "--out", str(tmp_path / "r.txt")]
+    env = _environment(**{PROGRESS_ENV: "0"}) if switch == "environment" else _environment()
+    code, stdout, terminal = _run_cli_on_terminal(["--no-progress", *args] if switch == "flag" else args, env)
+    assert code == 0 and "60 frames" in stdout
+    assert terminal == ""
+
+
+def test_track_with_stderr_on_a_pipe_writes_no_progress(synth_sequence, tmp_path):
+    import subprocess
+    import sys
+
+    completed = subprocess.run([sys.executable, "-m", "cnn_fct_tracker.cli", "track", str(synth_sequence), "--out",
+                                str(tmp_path / "r.txt")], capture_output=True, text=True, env=_environment())
+    assert completed.returncode == 0 and "60 frames" in completed.stdout
+    assert completed.stderr == ""
+
+
+def test_a_bad_progress_variable_is_exit_2_naming_it(synth_sequence, tmp_path):
+    import subprocess
+    import sys
+
+    completed = subprocess.run([sys.executable, "-m", "cnn_fct_tracker.cli", "track", str(synth_sequence), "--out",
+                                str(tmp_path / "r.txt")], capture_output=True, text=True,
+                               env=_environment(**{PROGRESS_ENV: "sometimes"}))
+    assert completed.returncode == 2
+    assert "CNN_FCT_PROGRESS='sometimes'" in completed.stderr and "Traceback" not in completed.stderr
+    assert not (tmp_path / "r.txt").exists()
+
+
+def test_a_terminal_with_a_size_gets_a_bar_that_fits(terminal, monkeypatch):
+    import fcntl
+    import struct
+    import termios
+
+    monkeypatch.delenv(PROGRESS_ENV, raising=False)
+    stream, read = terminal
+    fcntl.ioctl(stream.fileno(), termios.TIOCSWINSZ, struct.pack("HHHH", 24, 60, 0, 0))
+    with progress(4, "sized", stream=stream) as bar:
+        bar.update(4)
+    lines = [line for line in read().replace("\r\n", "\r").split("\r") if line]
+    assert lines and "4/4" in lines[-1]
+    assert max(len(line) for line in lines) <= 60
+
+
+def test_track_sequence_reports_every_frame_done(synth_sequence):
+    from cnn_fct_tracker.core.mot import MotSequence
+    from cnn_fct_tracker.core.pipeline import track_sequence
+
+    seen: list[int] = []
+    run = track_sequence(MotSequence(synth_sequence), max_frames=7, on_frame=seen.append)
+    assert seen == [1, 2, 3, 4, 5, 6, 7] and len(run.rows) == 7
+
+
+def test_dense_training_reports_its_steps(tmp_path):
+    """One first epoch, one mining round with one fine-tuning epoch: 1 + 1 * (1 + 1) = 3 steps, one model."""
+    pytest.importorskip("torch")
+    from cnn_fct_tracker.core import detector_training
+    from cnn_fct_tracker.core.synth import SynthConfig, generate
+
+    roots = [generate(SynthConfig(name=name, seed=seed, num_frames=2, width=160, height=120, num_walkers=3),
+                      tmp_path) for name, seed in (("SEQ-A", 1), ("SEQ-B", 2))]
+    config = detector_training.DenseTrainingConfig(frames_per_sequence=2, epochs=1, finetune_epochs=1,
+                                                   mining_rounds=1)
+    assert detector_training.dense_training_steps(config) == 3
+    seen: list[tuple[int, int]] = []
+    detector_training.train_cross_dataset(roots, "SEQ-A", tmp_path / "m.npz", config, evaluate=False,
+                                          on_step=lambda done, total: seen.append((done, total)))
+    assert seen == [(1, 3), (2, 3), (3, 3)]

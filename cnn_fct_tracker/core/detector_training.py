@@ -11,6 +11,7 @@ import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -60,7 +61,7 @@ def training_windows(image_bgr: np.ndarray, gt_boxes_tlwh: np.ndarray, rng: np.r
 
 
 def train(samples: list[tuple[np.ndarray, np.ndarray, np.ndarray]], epochs: int = 4, seed: int = 0,
-          threads: int = 2) -> CnnSvmModel:
+          threads: int = 2, on_step: Callable[[int, int], None] | None = None) -> CnnSvmModel:
     """Train the CNN (cross-entropy), then the SVM on its features, then Platt scaling.
 
     Parameters
@@ -69,6 +70,7 @@ def train(samples: list[tuple[np.ndarray, np.ndarray, np.ndarray]], epochs: int 
     epochs : passes of the CNN over the windows, >= 1
     seed : for the shuffles, the augmentation and the initial weights
     threads : torch threads
+    on_step : called after each epoch with (epochs done, epochs in all): a progress bar's hook
     """
     import torch  # imported lazily: only training and the cnn_svm backend need it
     from sklearn.linear_model import LogisticRegression
@@ -103,6 +105,8 @@ def train(samples: list[tuple[np.ndarray, np.ndarray, np.ndarray]], epochs: int 
             optimiser.step()
             total += float(loss.detach()) * len(index)
         LOGGER.info("epoch %d: loss %.4f", epoch + 1, total / len(x))
+        if on_step is not None:
+            on_step(epoch + 1, epochs)
     cnn.eval()
     with torch.no_grad():
         features = np.concatenate([cnn.features(xt[i:i + 512]).numpy() for i in range(0, len(x), 512)])
@@ -117,7 +121,8 @@ def train(samples: list[tuple[np.ndarray, np.ndarray, np.ndarray]], epochs: int 
 
 
 def train_on_sequences(sequences: list, out: os.PathLike | str, frames_per_sequence: int = 80,
-                       holdout: float = 0.2, epochs: int = 4, seed: int = 0) -> dict:
+                       holdout: float = 0.2, epochs: int = 4, seed: int = 0,
+                       on_step: Callable[[int, int], None] | None = None) -> dict:
     """Train on MOTChallenge sequences, write the model to ``out`` and report its held-out quality.
 
     The gt boxes are the positives, mined background the negatives; the report gives the
@@ -131,6 +136,7 @@ def train_on_sequences(sequences: list, out: os.PathLike | str, frames_per_seque
     holdout : fraction of those frames (the last ones) kept for evaluation, in [0, 1)
     epochs : CNN epochs, >= 1
     seed : for the windows and the fit
+    on_step : called after each CNN epoch with (epochs done, epochs in all)
     """
     if not 0.0 <= holdout < 1.0:
         raise ValueError(f"train_on_sequences: holdout must lie in [0, 1), got {holdout!r}")
@@ -157,7 +163,7 @@ def train_on_sequences(sequences: list, out: os.PathLike | str, frames_per_seque
                 train_samples.append((image, positives, negatives))
             else:
                 held_out.append((sequence, k, image, boxes))
-    model = train(train_samples, epochs=epochs, seed=seed)
+    model = train(train_samples, epochs=epochs, seed=seed, on_step=on_step)
     path = model.save(out)
     config = DetectorConfig(backend="cnn_svm", model_path=str(path))
     detector = FrameDetector(config).detector  # one model for every held-out sequence
@@ -371,7 +377,8 @@ def dense_training_windows(image_bgr: np.ndarray, gt_tlwh: np.ndarray, rng: np.r
     return positives, targets, negatives
 
 
-def _fit_cnn(cnn, crops_x: np.ndarray, labels: np.ndarray, epochs: int, rng: np.random.Generator, lr: float):
+def _fit_cnn(cnn, crops_x: np.ndarray, labels: np.ndarray, epochs: int, rng: np.random.Generator, lr: float,
+             on_epoch: Callable[[], None] | None = None):
     """Train ``cnn`` with a 2-class linear head (cross-entropy) on (N, 40, 16, 3) crops, mirror-augmented."""
     import torch
 
@@ -399,6 +406,8 @@ def _fit_cnn(cnn, crops_x: np.ndarray, labels: np.ndarray, epochs: int, rng: np.
             optimiser.step()
             total += float(loss.detach()) * len(index)
         LOGGER.info("dense CNN epoch %d: loss %.4f", epoch + 1, total / len(x))
+        if on_epoch is not None:
+            on_epoch()
     cnn.eval()
 
 
@@ -475,8 +484,13 @@ def _calibrate(scorer, frames: list[tuple[np.ndarray, np.ndarray]], rng: np.rand
     return -float(platt.coef_[0, 0]), -float(platt.intercept_[0])
 
 
+def dense_training_steps(config: DenseTrainingConfig) -> int:
+    """Return the steps :func:`train_dense` reports: each CNN epoch (first and fine-tuning) and each mining round."""
+    return config.epochs + config.mining_rounds * (1 + config.finetune_epochs)
+
+
 def train_dense(frames: list[tuple[np.ndarray, np.ndarray]], config: DenseTrainingConfig = DenseTrainingConfig(),
-                metadata: dict | None = None):
+                metadata: dict | None = None, on_step: Callable[[int, int], None] | None = None):
     """Train the dense CNN + SVM detector on labelled frames.
 
     The CNN learns on gt windows against background (cross-entropy through a linear head);
@@ -490,6 +504,7 @@ def train_dense(frames: list[tuple[np.ndarray, np.ndarray]], config: DenseTraini
     frames : list of ``(image_bgr (H, W, 3) uint8, gt_boxes_tlwh (G, 4))``
     config : DenseTrainingConfig
     metadata : extra header fields (e.g. the sequences trained on)
+    on_step : called after each step with (steps done, :func:`dense_training_steps`): a progress bar's hook
 
     Returns
     -------
@@ -518,7 +533,15 @@ def train_dense(frames: list[tuple[np.ndarray, np.ndarray]], config: DenseTraini
     cnn = build_dense_cnn()
     crops_x = np.concatenate([pos_crops, neg_crops])
     labels = np.concatenate([np.ones(len(pos_crops)), np.zeros(len(neg_crops))])
-    _fit_cnn(cnn, crops_x, labels, config.epochs, rng, lr=3e-3)
+    steps_done, total_steps = 0, dense_training_steps(config)
+
+    def step() -> None:
+        nonlocal steps_done
+        steps_done += 1
+        if on_step is not None:
+            on_step(steps_done, total_steps)
+
+    _fit_cnn(cnn, crops_x, labels, config.epochs, rng, lr=3e-3, on_epoch=step)
 
     def model_of(weights, bias, platt=(-1.0, 0.0), regression=None):
         state = {k: v.detach().numpy().copy() for k, v in cnn.state_dict().items()}
@@ -534,11 +557,12 @@ def train_dense(frames: list[tuple[np.ndarray, np.ndarray]], config: DenseTraini
         mined = _mine(scorer, frames, config.mined_per_frame)
         mined_counts.append(int(len(mined)))
         LOGGER.info("hard-negative mining: %d false positives", len(mined))
+        step()
         if len(mined):
             crops_x = np.concatenate([crops_x, mined])
             labels = np.concatenate([labels, np.zeros(len(mined))])
         if config.finetune_epochs:
-            _fit_cnn(cnn, crops_x, labels, config.finetune_epochs, rng, lr=1e-3)
+            _fit_cnn(cnn, crops_x, labels, config.finetune_epochs, rng, lr=1e-3, on_epoch=step)
             scorer = DenseScorer(model_of(weights, bias), config.threads)
         features = scorer.window_features(crops_x)
         weights, bias = _fit_svm(features, labels, config.svm_c, config.seed)
@@ -581,7 +605,7 @@ def evaluate_detector(config: DetectorConfig, sequences: list, max_frames: int |
 
 def train_cross_dataset(sequence_paths: list, hold_out: str, out: os.PathLike | str,
                         config: DenseTrainingConfig = DenseTrainingConfig(), eval_frames: int | None = None,
-                        evaluate: bool = True) -> dict:
+                        evaluate: bool = True, on_step: Callable[[int, int], None] | None = None) -> dict:
     """Train the dense detector on every sequence but ``hold_out``, write it to ``out``, score it on ``hold_out``.
 
     With two or more datasets to train on (PETS, TUD, MOT17), the Platt scaling is fitted cross-dataset
@@ -595,6 +619,8 @@ def train_cross_dataset(sequence_paths: list, hold_out: str, out: os.PathLike | 
     config : DenseTrainingConfig
     eval_frames : score only the first frames of the held-out sequences (None: all)
     evaluate : False to skip the held-out scoring (the model is still written)
+    on_step : called after each training step with (steps done, steps in all), over the model and, with two or
+        more training datasets, the calibration model (:func:`dense_training_steps` each)
 
     Returns
     -------
@@ -609,12 +635,21 @@ def train_cross_dataset(sequence_paths: list, hold_out: str, out: os.PathLike | 
             _load_frames(MotSequence(path), config.frames_per_sequence, 0.4))
     frames = [frame for group in by_group.values() for sequence in group for frame in sequence]
     trained_on = [Path(p).name for p in train_paths]
-    model = train_dense(frames, config, {"trained_on": trained_on, "held_out": [Path(p).name for p in held_paths]})
+    per_model = dense_training_steps(config)
+    total_steps = per_model * (2 if len(by_group) >= 2 else 1)
+
+    def report_step(offset: int) -> Callable[[int, int], None] | None:
+        """Return ``on_step`` shifted by the steps of the models trained before."""
+        return None if on_step is None else (lambda done, _total: on_step(offset + done, total_steps))
+
+    model = train_dense(frames, config, {"trained_on": trained_on, "held_out": [Path(p).name for p in held_paths]},
+                        on_step=report_step(0))
     if len(by_group) >= 2:
         # Scores for a sequence the model has not seen: the Platt pair of a model trained without one
         # training group, fitted on that group (margins on a new camera are lower than on the training frames).
         calibration, rest = next(iter(by_group)), list(by_group)[1:]
-        sub = train_dense([f for g in rest for sequence in by_group[g] for f in sequence], config)
+        sub = train_dense([f for g in rest for sequence in by_group[g] for f in sequence], config,
+                          on_step=report_step(per_model))
         from .dense_detector import DenseScorer
 
         model.platt = np.asarray(_calibrate(DenseScorer(sub, config.threads),

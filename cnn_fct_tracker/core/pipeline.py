@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -58,7 +59,7 @@ def segment_and_detect(segmenter: Segmenter, detector: RegionDetector, image_bgr
 def track_sequence(sequence: MotSequence, config: TrackerConfig | None = None,
                    detector_config: DetectorConfig | None = None,
                    segmentation_config: SegmentationConfig | None = None,
-                   max_frames: int | None = None) -> TrackingRun:
+                   max_frames: int | None = None, on_frame: Callable[[int], None] | None = None) -> TrackingRun:
     """Run detection (or replay det.txt) and tracking over a sequence.
 
     Parameters
@@ -71,6 +72,9 @@ def track_sequence(sequence: MotSequence, config: TrackerConfig | None = None,
         For the ``regions`` backend.
     max_frames : int, optional
         Stop after this many frames.
+    on_frame : callable, optional
+        Called after each frame with the number of frames done so far (1, 2, ...): a progress bar's hook.
+        The frames expected are ``min(max_frames, sequence.info.length)``.
     """
     detector_config = detector_config or DetectorConfig(backend="public")
     tracker = Tracker(config, frame_rate=sequence.info.frame_rate)
@@ -98,6 +102,8 @@ def track_sequence(sequence: MotSequence, config: TrackerConfig | None = None,
         tracker_ms.append((time.perf_counter() - start) * 1e3)
         run.rows.append((frame_index, outputs))
         run.detections.append(detections)
+        if on_frame is not None:
+            on_frame(len(run.rows))
     run.tracker_ms, run.detector_ms = np.asarray(tracker_ms), np.asarray(detector_ms)
     run.pso_fitness, run.stats = list(tracker.pso_history), dict(tracker.stats)
     LOGGER.info("%s: %d frames, tracker median %.3f ms/frame, detector median %.3f ms/frame", sequence.name,
