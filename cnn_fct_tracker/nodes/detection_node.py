@@ -2,7 +2,8 @@
 """detection_node: people detections from images (or segmentation regions), as a lifecycle node.
 
 ``configure`` loads the model (one that does not load fails it with a log line naming the file; parameters are
-read there, changes while configured are refused), ``activate`` subscribes ``image``, ``regions`` (backend
+read there, changes while configured are refused), ``activate`` subscribes ``image`` (``image/compressed`` with
+``image_transport:=compressed``, see ``image_input``), ``regions`` (backend
 ``regions``) or ``detections_in`` (``public``: recorded detections, checked and relayed); ``autostart`` does both.
 Frames are routed as offline (``core.detection_routing``; ``cnn_svm`` segments them itself, ``segmentation.*``).
 Publishes ``~/detections`` (one per input, header copied; empty, and counted, for a frame that could not be
@@ -17,7 +18,7 @@ from typing import Callable
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CompressedImage, Image
 from vision_msgs.msg import Detection2DArray, LabelInfo
 
 from .. import ros_conversions as conv
@@ -27,6 +28,7 @@ from ..core.detectors import DetectorConfig, ModelLoadError
 from ..core.frame_stats import FrameStats
 from ..core.segmentation import SegmentationConfig
 from . import common
+from .image_input import ImageInput
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 COUNTERS = ("inputs", "outputs", "failed_frames", "invalid_detections", "detections_over_limit", "scores_clipped",
@@ -45,8 +47,7 @@ class DetectionNode(LifecycleNode):
         self.counters = self.stats.counters
         self.report = common.JsonReport(self, common.declare(
             self, "report_path", "", "if set, write the counters there as JSON when the node stops"), self.counters)
-        self._image_qos = common.image_qos(self)
-        self.decode = common.ImageDecoder(self, max_pixels, self.counters)
+        self.decode = ImageInput(self, max_pixels, self.counters)
         self.detector = self.backend = self.subscription = None  # set by the lifecycle
         self.detections_pub = common.link_publisher(self, Detection2DArray, "~/detections", lifecycle=True)
         self.label_pub = self.create_lifecycle_publisher(LabelInfo, "~/label_info", LATCHED)
@@ -72,9 +73,7 @@ class DetectionNode(LifecycleNode):
         if self.backend in links:
             self.subscription = common.link_subscription(self, Detection2DArray, *links[self.backend], self.counters)
         else:
-            self.subscription = self.create_subscription(
-                Image, "image", self._on_image, self._image_qos,
-                event_callbacks=common.subscription_events(self, "image", self.counters))
+            self.subscription = self.decode.subscribe(self._on_image)
         header = Detection2DArray().header
         header.stamp = self.get_clock().now().to_msg()
         self.label_pub.publish(conv.label_info(header, self.params.config.score_threshold))
@@ -83,7 +82,7 @@ class DetectionNode(LifecycleNode):
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         if self.subscription is not None:
             self.destroy_subscription(self.subscription)
-            self.subscription = None
+            self.subscription = self.decode.subscription = None
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -120,7 +119,7 @@ class DetectionNode(LifecycleNode):
         common.log_dropped(self, report, conv.stamp_to_ns(msg.header.stamp))
         return detections
 
-    def _on_image(self, msg: Image) -> None:
+    def _on_image(self, msg: Image | CompressedImage) -> None:
         self.counters["images_in"] += 1
         image = self.decode(msg)  # None: undecodable, counted by the decoder and answered empty
         self._answer(msg.header, lambda: None if image is None else self.detector(image))

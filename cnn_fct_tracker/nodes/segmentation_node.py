@@ -1,31 +1,24 @@
 # SPDX-License-Identifier: Apache-2.0
 """segmentation_node: image in; foreground mask and region proposals out (Otsu, paper Eq. 1).
 
-Subscribes ``image``; publishes ``~/mask`` (mono8, the source header) and ``~/regions``
-(``Detection2DArray``, class ``foreground``, score = fraction of the box that is foreground),
-one of each per input frame, also when the frame cannot be decoded (then empty).
+Subscribes ``image`` (or ``image/compressed`` with ``image_transport:=compressed``, see ``image_input``);
+publishes ``~/mask`` (mono8, the source header) and ``~/regions`` (``Detection2DArray``, class ``foreground``,
+score = fraction of the box that is foreground), one of each per input frame, also when the frame cannot be
+decoded (then empty).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from rclpy.node import Node
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CompressedImage, Image
 from vision_msgs.msg import Detection2DArray
 
 from .. import ros_conversions as conv
 from ..core.detections import Detections
 from ..core.segmentation import SegmentationConfig, Segmenter
-from .common import (
-    ConfigParameters,
-    ImageDecoder,
-    image_qos,
-    link_publisher,
-    max_image_pixels,
-    output_qos,
-    run,
-    subscription_events,
-)
+from .common import ConfigParameters, link_publisher, max_image_pixels, output_qos, run
+from .image_input import ImageInput
 
 FOREGROUND = {0: "foreground"}
 
@@ -38,16 +31,15 @@ class SegmentationNode(Node):
         self.params = ConfigParameters(self, SegmentationConfig, on_change=self._reconfigure)
         self.max_pixels = max_image_pixels(self)
         self.segmenter = Segmenter(self.params.config)
-        self.decode = ImageDecoder(self, self.max_pixels)
+        self.decode = ImageInput(self, self.max_pixels)
         self.mask_pub = self.create_publisher(Image, "~/mask", output_qos())
         self.regions_pub = link_publisher(self, Detection2DArray, "~/regions")
-        self.create_subscription(Image, "image", self._on_image, image_qos(self),
-                                 event_callbacks=subscription_events(self, "image"))
+        self.decode.subscribe(self._on_image)
 
     def _reconfigure(self, config: SegmentationConfig) -> None:
         self.segmenter.config = config
 
-    def _on_image(self, msg: Image) -> None:
+    def _on_image(self, msg: Image | CompressedImage) -> None:
         image = self.decode(msg)
         if image is None:  # answered all the same, with an empty mask and no regions
             self.mask_pub.publish(conv.numpy_to_image(np.zeros((1, 1), np.uint8), "mono8", msg.header))

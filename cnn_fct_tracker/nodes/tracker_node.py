@@ -2,8 +2,10 @@
 """tracker_node: detections (+ the image they came from) in, stable track IDs out, as a lifecycle node.
 
 ``configure`` builds the tracker and loads its models (a failure is logged naming the file), ``activate`` answers.
-Pairs ``detections`` with ``image`` by stamp (``core.admission``); publishes ``~/tracks`` (one per detections message,
-``id`` = track ID, never reused), ``~/debug_image``, ``/diagnostics``; ``~/reset`` forgets every track.
+Pairs ``detections`` with ``image`` by stamp (``core.admission``; after ``image_timeout`` seconds without an image it
+tracks detections alone until images come back); per detections message publishes ``~/tracks``, ``~/tracked_objects``
+and ``~/markers`` (see :mod:`.track_outputs`: IDs never reused, every class tracked within itself), plus
+``~/debug_image`` and ``/diagnostics``; ``~/reset`` forgets every track.
 """
 
 from __future__ import annotations
@@ -13,18 +15,21 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CompressedImage, Image
 from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection2DArray
 
 from .. import ros_conversions as conv
 from ..core.admission import Action, FrameAdmission
+from ..core.detections import TrackKinematics
 from ..core.frame_stats import FrameStats
 from ..core.numeric import DEFAULT_FRAME_RATE
 from ..core.overlay import TrackPainter
-from ..core.timing import Paired, StampPairer
+from ..core.timing import ImageWatchdog, Paired, StampPairer
 from ..core.tracker import Tracker, TrackerConfig
 from . import common
+from .image_input import ImageInput
+from .track_outputs import TrackPublishers
 
 PARAMETERS = {  # name: (default, description, min, max), read at start; the tracker's own are from TrackerConfig
     "use_image": (True, "pair detections with their image by stamp (for appearance features and the debug image)"),
@@ -34,6 +39,10 @@ PARAMETERS = {  # name: (default, description, min, max), read at start; the tra
     "reset_jump": (1.0, "seconds: a larger step back in stamps resets the tracker, a smaller is stale", 0.0, 1e5),
     "max_detections": (500, "detections kept per frame, best first; the rest are counted in diagnostics", 0, 100_000),
     "report_path": ("", "if set, write per-frame timing and the counters there as JSON, once a second and at exit"),
+    "image_timeout": (0.5, "seconds without any image after which detections are tracked without one (logged, "
+                      "counted in image_timeouts) until images return; 0 waits for images for ever", 0.0, 3600.0),
+    "classes": ("", "comma list of detection labels to track (e.g. person,car); empty tracks every class, each "
+                "within itself"),
 }
 
 
@@ -46,21 +55,23 @@ class TrackerNode(LifecycleNode):
         self.p = {name: common.declare(self, name, *spec) for name, spec in PARAMETERS.items()}
         self.p["max_image_pixels"] = common.max_image_pixels(self)
         self.new_id = itertools.count(1).__next__  # no reset(): IDs keep counting over resets, never handed on
-        self.stats = FrameStats(("detections_in", "tracks_out", "images_in", "undecodable_images", "incompatible_qos"))
+        self.stats = FrameStats(("detections_in", "tracks_out", "images_in", "undecodable_images", "incompatible_qos",
+                                 "image_timeouts", "filtered_class"))
         self.counters = self.stats.counters
         self.report = common.JsonReport(self, self.p["report_path"], self.counters)
-        self.decode = common.ImageDecoder(self, self.p["max_image_pixels"], self.counters)
-        self.tracker = self.admission = self.pairer = self.painter = None
+        self.decode = ImageInput(self, self.p["max_image_pixels"], self.counters)  # raw or compressed images
+        self.tracker = self.admission = self.pairer = self.painter = self.watchdog = None
         # Endpoints live as long as the node: their QoS-override parameters can be declared only once.
-        self.tracks_pub = common.link_publisher(self, Detection2DArray, "~/tracks", lifecycle=True)
+        self.outputs = TrackPublishers(self, [c.strip() for c in self.p["classes"].split(",") if c.strip()])
+        self.tracks_pub = self.outputs.tracks
         self.debug_pub = self.create_lifecycle_publisher(Image, "~/debug_image", common.output_qos())
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         common.link_subscription(self, Detection2DArray, "detections", self._on_detections, self.counters)
         if self.p["use_image"]:
-            self.create_subscription(Image, "image", self._on_image, common.image_qos(self),
-                                     event_callbacks=common.subscription_events(self, "image", self.counters))
+            self.decode.subscribe(self._on_image)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_timer(1.0, self._publish_diagnostics)
+        self.create_timer(0.05, self._check_images)
         common.autostart(self)
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -71,6 +82,7 @@ class TrackerNode(LifecycleNode):
             self.admission = FrameAdmission(p["frame_rate"], p["reset_jump"], p["max_detections"], self.p["use_image"],
                                             self.stats)
             self.pairer = StampPairer(p["pairing_cache_size"], p["pairing_cache_size"])
+            self.watchdog = ImageWatchdog(p["image_timeout"] if p["use_image"] else 0.0, time.monotonic())
         except (RuntimeError, ValueError, ImportError, OSError) as error:  # ModelLoadError is a RuntimeError
             self.get_logger().error(f"configure failed: {error}")
             return TransitionCallbackReturn.FAILURE
@@ -79,16 +91,18 @@ class TrackerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.tracker = self.admission = self.pairer = self.painter = None  # new_id keeps counting: IDs stay unique
+        self.tracker = self.admission = self.pairer = self.painter = self.watchdog = None  # new_id keeps counting
         return TransitionCallbackReturn.SUCCESS
 
     def _reconfigure(self, config: TrackerConfig) -> None:
         if self.tracker is not None:  # unconfigured: the next configure builds (and loads) from the new config
             self.tracker.reconfigure(config)  # raises ModelLoadError (refusing the change) for a bad model
 
-    def _on_image(self, msg: Image) -> None:
+    def _on_image(self, msg: Image | CompressedImage) -> None:
         self.counters["images_in"] += 1
         if self.tracks_pub.is_activated:
+            if self.watchdog.image_arrived(time.monotonic()):
+                self.get_logger().info("images are back: pairing detections with them again")
             for item in self.pairer.add_image(conv.stamp_to_ns(msg.header.stamp), msg):
                 self._process(item, time.perf_counter())
 
@@ -96,7 +110,8 @@ class TrackerNode(LifecycleNode):
         self.counters["detections_in"] += 1
         arrived, stamp_ns = time.perf_counter(), conv.stamp_to_ns(msg.header.stamp)
         if self.tracks_pub.is_activated:  # inactive: counted, not answered
-            ready = self.pairer.add_detections(stamp_ns, msg) if self.p["use_image"] else [Paired(stamp_ns, msg, None)]
+            paired = self.p["use_image"] and self.watchdog.waiting
+            ready = self.pairer.add_detections(stamp_ns, msg) if paired else [Paired(stamp_ns, msg, None)]
             for item in ready:
                 self._process(item, arrived)
 
@@ -108,8 +123,17 @@ class TrackerNode(LifecycleNode):
             self._forget("reset requested on ~/reset")
         return response
 
+    def _check_images(self) -> None:
+        if self.tracks_pub.is_activated and self.watchdog.check(time.monotonic()):
+            self.counters["image_timeouts"] += 1
+            self.get_logger().warning(f"no image on {self.decode.topic} for {self.watchdog.timeout:g} s: tracking on "
+                                      "detections alone until one comes (use_image:=false makes it permanent)")
+            for item in self.pairer.release_pending():
+                self._process(item, time.perf_counter())
+
     def _forget(self, reason: str) -> None:
         self.tracker.reset()
+        self.outputs.reset()
         self.painter = TrackPainter()
         self.get_logger().info(f"tracker reset: {reason}")
 
@@ -117,16 +141,18 @@ class TrackerNode(LifecycleNode):
         started, stamp_ns, msg, image_msg = time.perf_counter(), item.stamp_ns, item.detections, item.image
         wants_debug = image_msg is not None and self.debug_pub.get_subscription_count() > 0
         size = None if image_msg is None else self.decode.size(image_msg)  # None: undecodable (counted)
-        decision = self.admission.admit(stamp_ns, common.read_detections(self, msg), size, self.tracker.needs_image,
+        decision = self.admission.admit(stamp_ns, self.outputs.detections(msg, self.counters), size, self.tracker.needs_image,
                                         wants_debug, image_msg is not None)
         for reason in decision.resets:
             self._forget(reason)
         self.tracker.frame_rate = decision.frame_rate or self.tracker.frame_rate
         common.log_dropped(self, decision.report, stamp_ns)
-        image = conv.image_to_bgr(image_msg, self.p["max_image_pixels"]) if decision.decode_image else None
-        tracks = decision.answer if decision.action is not Action.TRACK else \
-            self.admission.tracked(self.tracker.update(decision.detections, decision.dt, image=image))
-        self.tracks_pub.publish(conv.tracks_to_msg(tracks, msg.header))
+        image = self.decode.pixels(image_msg) if decision.decode_image else None  # compressed: decoded by size()
+        tracks, kinematics = decision.answer, None if decision.action is Action.REPEAT else TrackKinematics.empty()
+        if decision.action is Action.TRACK:
+            tracks = self.admission.tracked(self.tracker.update(decision.detections, decision.dt, image=image))
+            kinematics = self.tracker.kinematics()
+        self.outputs.publish(tracks, kinematics, msg.header)
         self.counters["tracks_out"] += 1
         if wants_debug and image is not None:
             drawn = self.painter.draw(image, tracks.track_ids, tracks.boxes_tlwh)

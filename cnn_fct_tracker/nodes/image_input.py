@@ -1,0 +1,144 @@
+# SPDX-License-Identifier: Apache-2.0
+"""A node's image input, raw or compressed the image_transport way: one subscription, BGR out, failures counted.
+
+The ``image_transport`` parameter (``raw`` | ``compressed``, read at start) chooses what the node subscribes:
+``sensor_msgs/Image`` on ``image``, or ``sensor_msgs/CompressedImage`` (jpeg/png, image_transport's ``compressed``
+plugin) on ``<image>/compressed``, where ``<image>`` is the *resolved* ``image`` topic, so ``-r image:=/cam/raw``
+moves the compressed subscription to ``/cam/raw/compressed``, as image_transport's subscriber does. Both use the
+node's image QoS (``image_reliability``, ``image_depth``).
+
+A subscriber of the wrong type hears nothing and says nothing, so a timer looks at the graph every
+:data:`WATCH_PERIOD` seconds: while nothing of the node's own type is published on its topic but the other
+transport is (or the topic carries another type), it logs one warning naming the topic and the parameter to set.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import CompressedImage, Image
+
+from .. import ros_conversions as conv
+from . import common
+
+TRANSPORTS = ("raw", "compressed")
+MESSAGE_TYPES = {"raw": Image, "compressed": CompressedImage}
+TYPE_NAMES = {"raw": "sensor_msgs/msg/Image", "compressed": "sensor_msgs/msg/CompressedImage"}
+#: seconds between looks at the graph for publishers of the other transport (a local cache lookup: cheap)
+WATCH_PERIOD = 2.0
+
+
+def transport_topic(base_topic: str, transport: str) -> str:
+    """Topic of ``transport`` for an image base topic, image_transport's naming (``/cam/image/compressed``)."""
+    return base_topic if transport == "raw" else base_topic.rstrip("/") + "/" + transport
+
+
+class ImageInput(common.ImageDecoder):
+    """Declares ``image_transport``, subscribes to the image topic of that transport, decodes to BGR.
+
+    Called like :class:`~cnn_fct_tracker.nodes.common.ImageDecoder` (``decode(msg)`` gives (H, W, 3) uint8 BGR
+    or None, counted in ``counters["undecodable_images"]``) for either message type.
+
+    Parameters
+    ----------
+    node : rclpy Node
+    max_pixels : int
+        Images with more pixels are refused (for compressed ones, from the jpeg/png header, before decoding).
+    counters : dict, optional
+        The node's counters (``undecodable_images``, ``incompatible_qos``).
+    topic : str
+        The raw (base) topic name, relative as the node's other topics.
+    """
+
+    def __init__(self, node: Node, max_pixels: int, counters: dict[str, int] | None = None,
+                 topic: str = "image") -> None:
+        super().__init__(node, max_pixels, counters)
+        self.transport = common.declare(
+            node, "image_transport", "raw", "raw: sensor_msgs/Image on 'image'; compressed: sensor_msgs/"
+            "CompressedImage (jpeg/png) on the resolved 'image' topic + '/compressed', as image_transport names it",
+            choices=TRANSPORTS)
+        self.qos = common.image_qos(node)
+        self.base_topic = node.resolve_topic_name(topic)
+        self.topic = transport_topic(self.base_topic, self.transport)
+        self.msg_type = MESSAGE_TYPES[self.transport]
+        self.subscription = None
+        self._last: tuple[Any, np.ndarray | None] = (None, None)  # the message size() decoded, and its pixels
+        self._warned: set[str] = set()
+        node.create_timer(WATCH_PERIOD, self.check_publishers)
+
+    @property
+    def compressed(self) -> bool:
+        return self.transport == "compressed"
+
+    def subscribe(self, callback: Callable[[Any], None]):
+        """Subscribe ``callback`` to the images (``Image`` or ``CompressedImage``, see ``msg_type``)."""
+        self.subscription = self.node.create_subscription(
+            self.msg_type, self.topic, callback, self.qos,
+            event_callbacks=common.subscription_events(self.node, self.topic, self.counters))
+        return self.subscription
+
+    def unsubscribe(self) -> None:
+        """Destroy the subscription, if any (a lifecycle node deactivating)."""
+        if self.subscription is not None:
+            self.node.destroy_subscription(self.subscription)
+            self.subscription = None
+
+    def __call__(self, msg) -> np.ndarray | None:
+        """Decode ``msg`` (either type) to (H, W, 3) uint8 BGR pixels, or None (counted and logged)."""
+        if not isinstance(msg, CompressedImage):
+            return super().__call__(msg)
+        self.frames_in += 1
+        try:
+            return conv.compressed_image_to_bgr(msg, self.max_pixels)
+        except conv.ConversionError as error:
+            return self._failed(error)
+
+    def size(self, msg) -> tuple[int, int] | None:
+        """Return ``(width, height)`` of an image that decodes, or None (counted and logged).
+
+        A raw image is checked without copying its pixels; a compressed one is decoded (only that says
+        whether it decodes) and its pixels kept for :meth:`pixels`, so it is decoded once.
+        """
+        if not isinstance(msg, CompressedImage):
+            return super().size(msg)
+        pixels = self(msg)
+        self._last = (msg, pixels)
+        return None if pixels is None else (int(pixels.shape[1]), int(pixels.shape[0]))
+
+    def pixels(self, msg) -> np.ndarray:
+        """(H, W, 3) uint8 BGR of a message :meth:`size` accepted (decoded only now for a raw one)."""
+        if msg is self._last[0] and self._last[1] is not None:
+            return self._last[1]
+        if isinstance(msg, CompressedImage):
+            return conv.compressed_image_to_bgr(msg, self.max_pixels)
+        return conv.image_to_bgr(msg, self.max_pixels)
+
+    def check_publishers(self) -> list[str]:
+        """Warn (once each) about images this subscription cannot see; return the new warnings.
+
+        Only while nothing of the node's own type is published on its topic: a camera publishing every
+        transport (as image_transport's publisher does) needs no warning.
+        """
+        if self.subscription is None:
+            return []
+        own = self.node.get_publishers_info_by_topic(self.topic)
+        if any(info.topic_type == TYPE_NAMES[self.transport] for info in own):
+            return []
+        other = "compressed" if self.transport == "raw" else "raw"
+        other_topic = transport_topic(self.base_topic, other)
+        found = [(self.topic, info.topic_type) for info in own]
+        found += [(other_topic, info.topic_type) for info in self.node.get_publishers_info_by_topic(other_topic)
+                  if info.topic_type == TYPE_NAMES[other]]
+        warnings = []
+        for topic, type_name in found:
+            hint = f"set image_transport:={other}" if type_name == TYPE_NAMES[other] and topic == other_topic else \
+                f"publish {TYPE_NAMES[self.transport]} there"
+            text = (f"'{topic}' has a {type_name} publisher but this node subscribes {TYPE_NAMES[self.transport]} "
+                    f"on '{self.topic}' (image_transport:={self.transport}) and receives none of it: {hint}")
+            if text not in self._warned:
+                self._warned.add(text)
+                self.node.get_logger().warning(text)
+                warnings.append(text)
+        return warnings
