@@ -37,6 +37,7 @@ from .bags import (
     typestore,
 )
 from .core.mot import atomic_write_text
+from .progress import progress
 
 LOGGER = logging.getLogger(__name__)
 
@@ -289,11 +290,20 @@ def main_args(args) -> int:
     from .soak import core_soak
 
     out = claim_output_dir(Path(args.out_dir), "robustness")
-    result: dict = {"plan": asdict(FaultPlan())}
-    if not args.no_live:
-        result["fault_bag"] = live_fault_run(out / "fault_bag_run", env=ros_environment(args.domain_id))
-    if args.soak_frames:
-        result["core_soak"] = core_soak(args.soak_frames)
+    plan = FaultPlan()
+    result: dict = {"plan": asdict(plan)}
+    # Cases: the fault bag's (all played in one run, so they are done together) and the core soak.
+    cases = (0 if args.no_live else len(plan.cases())) + (1 if args.soak_frames else 0)
+    with progress(cases, "robustness", unit="case") as bar:
+        if not args.no_live:
+            bar.set_postfix(now="fault bag")
+            result["fault_bag"] = live_fault_run(out / "fault_bag_run", plan, env=ros_environment(args.domain_id))
+            bar.update(len(plan.cases()))
+        if args.soak_frames:
+            bar.set_postfix(now="core soak")
+            with progress(args.soak_frames, "core soak", leave=False) as frames:
+                result["core_soak"] = core_soak(args.soak_frames, on_frame=frames.update_to)
+            bar.update()
     command = "cnn-fct robustness " + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items()
                                                 if k in ("out_dir", "soak_frames"))
     atomic_write_text(out / "robustness.json", json.dumps(result, indent=2, default=str))

@@ -8,14 +8,17 @@ detection stream) and for the live node graph (a looping bag).
 from __future__ import annotations
 
 import json
+import math
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
 from .core.detections import Detections
 from .core.mot import atomic_write_text
 from .core.tracker import Tracker, TrackerConfig
+from .progress import progress
 
 
 def detection_stream(frames: int, seed: int = 0, width: float = 1280.0, height: float = 720.0):
@@ -40,11 +43,13 @@ def detection_stream(frames: int, seed: int = 0, width: float = 1280.0, height: 
         yield Detections.from_tlwh(all_boxes, scores)
 
 
-def core_soak(frames: int = 10_000, warmup: int = 1000, config: TrackerConfig | None = None) -> dict:
+def core_soak(frames: int = 10_000, warmup: int = 1000, config: TrackerConfig | None = None,
+              on_frame: Callable[[int], None] | None = None) -> dict:
     """Run the core tracker over a long stream; report resident memory and latency percentiles.
 
     Memory is the process's resident set (tracemalloc would slow every allocation and make the
-    latency drift it is meant to detect).
+    latency drift it is meant to detect). ``on_frame`` is called after each frame with the frames done
+    (outside the timed update).
     """
     tracker = Tracker(config)
     ms, memory, series = [], {}, []
@@ -58,6 +63,8 @@ def core_soak(frames: int = 10_000, warmup: int = 1000, config: TrackerConfig | 
             window = np.asarray(ms[-warmup:])
             series.append({"frame": index, "rss_kib": _rss_kib(), "p50_ms": round(float(np.median(window)), 3),
                            "p95_ms": round(float(np.percentile(window, 95)), 3), "tracks": tracker.track_count})
+        if on_frame is not None:
+            on_frame(index)
     memory["rss_kib_end"] = _rss_kib()
     first, last = np.asarray(ms[warmup:2 * warmup]), np.asarray(ms[-warmup:])
     growth = (memory["rss_kib_end"] - memory["rss_kib_after_warmup"]) / max(memory["rss_kib_after_warmup"], 1)
@@ -78,12 +85,14 @@ def _rss_kib(pid: int | str = "self") -> int:
 
 
 def live_run(out: Path, frames: int, fps: float = 25.0, walkers: int = 5, loop_frames: int | None = None,
-             env: dict[str, str] | None = None) -> dict:
+             env: dict[str, str] | None = None, on_second: Callable[[int], None] | None = None) -> dict:
     """Run the node graph on a synthetic bag: ``frames`` frames at ``fps``.
 
     A shorter bag is looped if ``loop_frames`` is given. Reports frame accounting, latency (image
     published -> tracks published) and the tracker process's resident memory over time. ``out`` must be
     empty or an earlier output of this function (see :func:`~cnn_fct_tracker.graph.claim_output_dir`).
+    ``on_second`` is called about once a second with the whole seconds since the graph started (the replay
+    takes ``frames / fps`` of them).
     """
     from .bags import BagOptions, mot2bag
     from .core.synth import SynthConfig, generate
@@ -109,6 +118,8 @@ def live_run(out: Path, frames: int, fps: float = 25.0, walkers: int = 5, loop_f
         while not graph.failed():
             time.sleep(1.0)
             rss.append(_rss_kib(graph.processes["tracker_node"].pid))
+            if on_second is not None:
+                on_second(int(time.monotonic() - started))
             if loop_frames is None and graph.processes["bag_player"].poll() is not None:
                 time.sleep(2.0)
                 break
@@ -134,16 +145,27 @@ def live_run(out: Path, frames: int, fps: float = 25.0, walkers: int = 5, loop_f
     return result
 
 
+def _live_with_progress(description: str, out: Path, frames: int, fps: float, **options) -> dict:
+    """Return :func:`live_run`, with a bar of the replay's seconds on a terminal (its clock, not its frames)."""
+    seconds = math.ceil(frames / fps)
+    with progress(seconds, description, unit="s") as bar:
+        # The graph starts before the replay and drains after it: the bar stops at the replay's length.
+        return live_run(out, frames, fps=fps, on_second=lambda done: bar.update_to(min(done, seconds)), **options)
+
+
 def main_args(args) -> int:
     from .graph import claim_output_dir, ros_environment
 
     out = claim_output_dir(Path(args.out_dir), "soak")
     env = ros_environment(args.domain_id) if args.live_frames or args.rate_test else None
-    result = {"core": core_soak(args.frames)}
+    with progress(args.frames, "soak core") as bar:
+        result = {"core": core_soak(args.frames, on_frame=bar.update_to)}
     if args.live_frames:
-        result["live"] = live_run(out / "live", args.live_frames, loop_frames=200, env=env)
+        result["live"] = _live_with_progress("soak live", out / "live", args.live_frames, 25.0, loop_frames=200,
+                                             env=env)
     if args.rate_test:
-        result["live_30fps_20_walkers"] = live_run(out / "rate", 300, fps=30.0, walkers=20, env=env)
+        result["live_30fps_20_walkers"] = _live_with_progress("soak 30 FPS", out / "rate", 300, 30.0, walkers=20,
+                                                              env=env)
     atomic_write_text(out / "soak.json", json.dumps(result, indent=2))
     print(json.dumps(result, indent=2))
     return 0

@@ -28,6 +28,7 @@ from .core.evaluation import combine, evaluate
 from .core.mot import MotSequence, SequenceWithDetections, atomic_write_text, check_output, write_results
 from .core.pipeline import track_sequence
 from .core.tracker import TrackerConfig
+from .progress import progress
 
 LOGGER = logging.getLogger(__name__)
 
@@ -144,10 +145,12 @@ def detect_once(sequence_dirs: list[Path], detector_config, out_dir: Path) -> di
     for root in sequence_dirs:
         sequence = MotSequence(root)
         lines = []
-        for frame, image in sequence.frames(1, sequence.info.length):
-            found = detect(image)
-            lines += [f"{frame},-1,{b[0]:.2f},{b[1]:.2f},{b[2]:.2f},{b[3]:.2f},{score:.5f}\n"
-                      for b, score in zip(found.boxes_tlwh, found.scores)]
+        with progress(sequence.info.length, f"detect {sequence.name}") as bar:
+            for frame, image in sequence.frames(1, sequence.info.length):
+                found = detect(image)
+                lines += [f"{frame},-1,{b[0]:.2f},{b[1]:.2f},{b[2]:.2f},{b[3]:.2f},{score:.5f}\n"
+                          for b, score in zip(found.boxes_tlwh, found.scores)]
+                bar.update()
         files[sequence.name] = out_dir / "detections" / f"{sequence.name}.txt"
         files[sequence.name].parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(files[sequence.name], "".join(lines))
@@ -199,18 +202,24 @@ def tune(sequence_dirs: list[Path], out_dir: Path, base: TrackerConfig | None = 
     names = [s.name for s in sequences]
     started = time.perf_counter()
     raw, per_sequence = [], []
-    for index, config in enumerate(configs):
-        files = []
-        for sequence in sequences:
-            path = out_dir / "runs" / f"{index:03d}" / f"{sequence.name}.txt"
-            path.parent.mkdir(parents=True, exist_ok=True)
-            write_results(path, track_sequence(sequence, config).rows)
-            files.append(path)
-        result = evaluate([s.root for s in sequences], files)
-        raw.append(result.raw)
-        per_sequence.append({n: result.metrics[n] for n in names})
-        LOGGER.info("candidate %d/%d %s: HOTA %.2f", index + 1, len(configs), _describe(candidates[index]),
-                    100 * result.metrics.get("COMBINED", result.metrics[names[0]])["HOTA"])
+    best_hota = float("-inf")
+    # One trial = one candidate tracked on every sequence and scored; the bar draws only on a terminal.
+    with progress(len(configs), "tune", unit="trial") as bar:
+        for index, config in enumerate(configs):
+            files = []
+            for sequence in sequences:
+                path = out_dir / "runs" / f"{index:03d}" / f"{sequence.name}.txt"
+                path.parent.mkdir(parents=True, exist_ok=True)
+                write_results(path, track_sequence(sequence, config).rows)
+                files.append(path)
+            result = evaluate([s.root for s in sequences], files)
+            raw.append(result.raw)
+            per_sequence.append({n: result.metrics[n] for n in names})
+            hota = 100 * result.metrics.get("COMBINED", result.metrics[names[0]])["HOTA"]
+            LOGGER.info("candidate %d/%d %s: HOTA %.2f", index + 1, len(configs), _describe(candidates[index]), hota)
+            best_hota = max(best_hota, hota)
+            bar.set_postfix(best_HOTA=f"{best_hota:.2f}")
+            bar.update()
     report = TuningReport(names, candidates, per_sequence, command=command, skipped=skipped)
     held_out_raw = []
     for held_out in names:
