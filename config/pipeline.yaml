@@ -1,6 +1,6 @@
 # Defaults of every stage, one section per node, written by `cnn-fct params` from the config
 # dataclasses (a test checks they agree). Used by `ros2 launch`, `cnn-fct graph` and `make demo`.
-segmentation_node:
+/**/segmentation_node:
   ros__parameters:
     background_model: approx_median
     learning_rate: 0.02
@@ -13,7 +13,7 @@ segmentation_node:
     min_aspect: 0.8
     max_aspect: 6.0
     warmup_frames: 5
-detection_node:
+/**/detection_node:
   ros__parameters:
     backend: regions
     model_path: ''
@@ -22,7 +22,7 @@ detection_node:
     nms_iou: 0.6
     max_detections: 300
     threads: 2
-tracker_node:
+/**/tracker_node:
   ros__parameters:
     high_score_threshold: 0.6
     low_score_threshold: 0.1

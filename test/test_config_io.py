@@ -68,3 +68,78 @@ def test_build_names_the_key_of_a_wrong_value_or_an_unknown_nested_key(values, n
 def test_build_keeps_an_infinite_default_and_integral_floats():
     config = config_io.build(TrackerConfig, {"embedding.gate_threshold": float("inf"), "min_hits": 12.0})
     assert config.embedding.gate_threshold == float("inf") and config.min_hits == 12 and type(config.min_hits) is int
+
+
+TWO_CAMERAS = """\
+/**:
+  ros__parameters:
+    min_hits: 4
+/**/tracker_node:
+  ros__parameters:
+    max_age_seconds: 2.0
+    kalman: {position_std: 0.07}
+tracker_node:
+  ros__parameters:
+    min_hits: 5
+/cam0/tracker_node:
+  ros__parameters:
+    max_age_seconds: 3.1
+/*/tracker_node:
+  ros__parameters:
+    kalman: {aspect_std: 0.3}
+/cam1/tracker_node:
+  ros__parameters:
+    max_age_seconds: 1.7
+/**/detection_node:
+  ros__parameters:
+    max_detections: 9
+"""
+
+
+@pytest.mark.parametrize("name, namespace, expected", [
+    # Every section that applies, in file order, key by key, as rcl applies them (checked against rclpy
+    # with the same file in test_namespaces.py for cam0 and cam1).
+    ("tracker_node", "", {"min_hits": 5, "max_age_seconds": 2.0, "kalman.position_std": 0.07}),
+    ("tracker_node", "cam0", {"min_hits": 4, "max_age_seconds": 3.1, "kalman.position_std": 0.07,
+                              "kalman.aspect_std": 0.3}),
+    ("/cam1/tracker_node", "", {"min_hits": 4, "max_age_seconds": 1.7, "kalman.position_std": 0.07,
+                                "kalman.aspect_std": 0.3}),
+    ("tracker_node", "/robot/cam0", {"min_hits": 4, "max_age_seconds": 2.0, "kalman.position_std": 0.07}),
+    ("detection_node", "cam0", {"min_hits": 4, "max_detections": 9}),
+])
+def test_load_yaml_parameters_applies_plain_wildcard_and_namespaced_sections_in_file_order(
+        tmp_path, name, namespace, expected):
+    path = tmp_path / "two_cameras.yaml"
+    path.write_text(TWO_CAMERAS)
+    assert config_io.load_yaml_parameters(path, name, namespace) == expected
+
+
+@pytest.mark.parametrize("key, node, applies", [
+    ("tracker_node", "/tracker_node", True), ("tracker_node", "/cam0/tracker_node", False),
+    ("cam0/tracker_node", "/cam0/tracker_node", True), ("/**/tracker_node", "/tracker_node", True),
+    ("/**/tracker_node", "/a/b/tracker_node", True), ("/**/tracker_node", "/cam0/detection_node", False),
+    ("/*/tracker_node", "/tracker_node", False), ("/*/tracker_node", "/cam0/tracker_node", True),
+    ("/*", "/cam0/tracker_node", False), ("/**", "/cam0/tracker_node", True),
+    ("/**/cam0/*", "/robot/cam0/tracker_node", True), ("/cam0/tracker_node", "/cam1/tracker_node", False),
+])
+def test_node_keys_match_fully_qualified_names_as_rcl_does(key, node, applies):
+    assert config_io.node_key_matches(key, node) is applies
+
+
+def test_the_default_params_file_applies_in_any_namespace():
+    for namespace in ("", "cam0", "/robot/cam1"):
+        values = config_io.load_yaml_parameters(REPO / "config" / "pipeline.yaml", "tracker_node", namespace)
+        assert config_io.build(TrackerConfig, values) == TrackerConfig()
+
+
+@pytest.mark.parametrize("text, named", [
+    ("/cam-0/tracker_node:\n  ros__parameters: {min_hits: 3}\n", "'/cam-0/tracker_node' is not a node name"),
+    ("tracker_node:\n  ros__parameters: 3\n", "section 'tracker_node' must be `ros__parameters:`"),
+    ("- tracker_node\n", "expected node sections"),
+])
+def test_a_malformed_params_file_is_refused_naming_the_file_and_the_section(tmp_path, text, named):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(ValueError) as error:
+        config_io.load_yaml_parameters(path, "tracker_node")
+    assert named in str(error.value) and str(path) in str(error.value)

@@ -292,9 +292,9 @@ def test_set_values_and_nested_keys_are_checked(seq, tmp_path, capsys, assignmen
 def test_the_shipped_params_file_and_node_only_keys_are_accepted(seq, tmp_path):
     config = tmp_path / "params.yaml"
     document = yaml.safe_load((REPO / "config" / "pipeline.yaml").read_text())
-    document["tracker_node"]["ros__parameters"].update({"report_path": "", "use_sim_time": False,
+    document["/**/tracker_node"]["ros__parameters"].update({"report_path": "", "use_sim_time": False,
                                                         "qos_overrides": {"/tracks": {"depth": 5}}})
-    document["detection_node"]["ros__parameters"].update({"max_image_pixels": 100, "segmentation": {"min_area": 5}})
+    document["/**/detection_node"]["ros__parameters"].update({"max_image_pixels": 100, "segmentation": {"min_area": 5}})
     config.write_text(yaml.safe_dump(document))
     assert main(["track", str(seq), "--out", str(tmp_path / "r.txt"), "--config", str(config)]) == 0
 

@@ -2,8 +2,8 @@
 """Flat ``name -> value`` views of the per-stage config dataclasses, and YAML loading.
 
 Nested dataclasses flatten with dots (``kalman.position_std``), which is also how the nodes
-name their ROS parameters, so one YAML file (``<node>: ros__parameters: ...``) configures
-both the command line and the nodes.
+name their ROS parameters, so one YAML file (``/**/<node>: ros__parameters: ...``) configures
+both the command line and the nodes, in any namespace; sections are matched to a node as rcl does.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import dataclasses
 import difflib
 import math
 import os
+import re
 import typing
 from pathlib import Path
 from typing import Any
@@ -159,8 +160,48 @@ def build(config_type: type, values: dict[str, Any], prefix: str = "", owner: st
         raise ValueError(str(error).replace(f"{config_type.__name__}.", f"{owner}.{prefix}")) from None
 
 
-def load_yaml_parameters(path: os.PathLike | str, node_name: str) -> dict[str, Any]:
-    """Read the ``ros__parameters`` of ``node_name`` in a ROS 2 params file, flattened with dots."""
+#: What rcl accepts in a params file's node key: name tokens, ``*`` (one token) and ``**`` (any number of tokens).
+_NODE_KEY = re.compile(r"/?(\*\*|\*|\w+)(/(\*\*|\*|\w+))*", re.ASCII)
+
+
+def fully_qualified_name(node_name: str, namespace: str = "") -> str:
+    """Return ``/namespace/node_name`` (``node_name`` alone if it is already fully qualified, ``/...``)."""
+    if node_name.startswith("/"):
+        return node_name
+    namespace = namespace.strip("/")
+    return f"/{namespace}/{node_name}" if namespace else f"/{node_name}"
+
+
+def node_key_matches(key: str, fully_qualified: str) -> bool:
+    """Tell whether params-file section ``key`` applies to the node ``fully_qualified`` (``/cam0/tracker_node``).
+
+    As rcl matches: a key without a leading ``/`` is taken from the root (``tracker_node`` is
+    ``/tracker_node`` and does *not* apply to ``/cam0/tracker_node``), ``*`` stands for one name token
+    and ``**`` for any number of them (``/**/tracker_node`` applies in every namespace, ``/**`` to every node).
+    """
+    tokens = key.lstrip("/").split("/")
+    pattern = "".join("(/[^/]+)*" if t == "**" else "/[^/]+" if t == "*" else "/" + re.escape(t) for t in tokens)
+    return re.fullmatch(pattern, fully_qualified) is not None
+
+
+def matching_sections(document: dict, fully_qualified: str, source: str = "parameters file") -> list[str]:
+    """Return the keys of the sections of a params-file ``document`` that apply to a node, in file order.
+
+    rcl applies them in that order, so a later section overrides an earlier one (put ``/cam0/tracker_node``
+    after ``/**/tracker_node`` for it to win). A key rcl would refuse raises ``ValueError`` naming ``source``.
+    """
+    keys = []
+    for key in document:
+        if not isinstance(key, str) or not _NODE_KEY.fullmatch(key):
+            raise ValueError(f"{source}: {key!r} is not a node name a params file can have "
+                             "(name tokens, '*' or '**', separated by '/')")
+        if node_key_matches(key, fully_qualified):
+            keys.append(key)
+    return keys
+
+
+def read_params_document(path: os.PathLike | str) -> dict:
+    """Read a ROS 2 params file as ``{node key: {"ros__parameters": {...}}}``; errors name the file."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"parameters file not found: {path}")
@@ -169,8 +210,32 @@ def load_yaml_parameters(path: os.PathLike | str, node_name: str) -> dict[str, A
             document = yaml.safe_load(handle) or {}
         except yaml.YAMLError as error:
             raise ValueError(f"{path}: not valid YAML ({error})") from error
-    section = document.get(node_name) or document.get("/**") or {}
-    params = section.get("ros__parameters", {}) if isinstance(section, dict) else {}
+    if not isinstance(document, dict):
+        raise ValueError(f"{path}: expected node sections (`<node>: ros__parameters: ...`), got {document!r}")
+    return document
+
+
+def load_yaml_parameters(path: os.PathLike | str, node_name: str, namespace: str = "") -> dict[str, Any]:
+    """Read the ``ros__parameters`` a node gets from a ROS 2 params file, flattened with dots.
+
+    Every section that applies to the node counts, as rcl applies them: plain (``tracker_node``),
+    wildcard (``/**/tracker_node``, ``/**``) and namespaced (``/cam0/tracker_node``) keys, a later
+    section overriding an earlier one key by key (see :func:`matching_sections`).
+
+    Parameters
+    ----------
+    path : path of the params file
+    node_name : str
+        The node's name (``tracker_node``) or its fully qualified name (``/cam0/tracker_node``).
+    namespace : str
+        The node's namespace when ``node_name`` is not fully qualified; the root by default.
+
+    Raises
+    ------
+    ValueError
+        The file is not valid YAML, a key is not a node name, or a section is not ``ros__parameters: {...}``.
+    """
+    document = read_params_document(path)
     flat: dict[str, Any] = {}
 
     def walk(node: Any, prefix: str) -> None:
@@ -178,9 +243,14 @@ def load_yaml_parameters(path: os.PathLike | str, node_name: str) -> dict[str, A
             if isinstance(value, dict):
                 walk(value, f"{prefix}{key}.")
             else:
-                flat[prefix + key] = value
+                flat[prefix + str(key)] = value
 
-    walk(params, "")
+    for key in matching_sections(document, fully_qualified_name(node_name, namespace), str(path)):
+        section = document[key]
+        params = section.get("ros__parameters", {}) if isinstance(section, dict) else None
+        if not isinstance(params, dict):
+            raise ValueError(f"{path}: section {key!r} must be `ros__parameters:` followed by parameters")
+        walk(params, "")
     return flat
 
 
@@ -197,6 +267,10 @@ def nest(flat: dict[str, Any]) -> dict[str, Any]:
 
 
 def params_file_text(stages: dict[str, Any], header: str = "") -> str:
-    """Return a ROS 2 params file with one ``<node>: ros__parameters:`` section per config instance."""
-    document = {node: {"ros__parameters": nest(flatten(config))} for node, config in stages.items()}
+    """Return a ROS 2 params file with one ``/**/<node>: ros__parameters:`` section per config instance.
+
+    The ``/**/`` wildcard makes each section apply to the node in every namespace (rcl matches a
+    plain ``tracker_node:`` against ``/tracker_node`` only), so one file serves ``namespace:=cam0`` too.
+    """
+    document = {f"/**/{node}": {"ros__parameters": nest(flatten(config))} for node, config in stages.items()}
     return header + yaml.safe_dump(document, sort_keys=False)

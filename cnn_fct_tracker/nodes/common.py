@@ -9,7 +9,7 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -21,6 +21,7 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 
 from ..core import config_io
 from ..core.frame_stats import SequenceGaps
+from ..core.health import DiagnosticsConfig, HealthMonitor, Level
 from ..core.mot import atomic_write_text
 
 
@@ -201,13 +202,40 @@ def publisher_events(node: Node, topic: str) -> PublisherEventCallbacks:
     return PublisherEventCallbacks(incompatible_qos=incompatible)
 
 
+def diagnostics_monitor(node: Node) -> HealthMonitor:
+    """Return the :class:`~cnn_fct_tracker.core.health.HealthMonitor` of ``node``, made on first use.
+
+    The first call declares its thresholds, the fields of ``DiagnosticsConfig`` as ``diagnostics.*``
+    parameters (validated, and changeable at run time: a change applies from the next status on).
+    :func:`autostart` makes it for a node that publishes ``/diagnostics``, so that the parameters exist
+    from the start (a params file's values are then checked, and not warned about as unknown).
+    """
+    monitor = getattr(node, "_diagnostics_monitor", None)
+    if monitor is None:
+        monitor = HealthMonitor()
+        monitor.reconfigure(ConfigParameters(node, DiagnosticsConfig, "diagnostics.", monitor.reconfigure).config)
+        # Kept on the node: the nodes pass only themselves to counters_status, once per period.
+        node._diagnostics_monitor = monitor
+    return monitor
+
+
 def counters_status(node: Node, counters: dict[str, Any], message: str = "running"):
-    """Build a ``DiagnosticArray`` with one OK status named after ``node`` carrying ``counters`` as key/values."""
+    """Build a ``DiagnosticArray`` with one status named after ``node`` carrying ``counters`` as key/values.
+
+    Its level is judged by the node's :func:`diagnostics_monitor` from how the counters grew over the
+    last ``diagnostics.window_seconds`` (dropped, undecodable and stale fractions, latency p95), so it
+    goes back to OK when the node recovers; the message then says what crossed which threshold
+    (``"tracking: dropped 12% of frames in the last 5 s > 5%"``). The fractions judged are added to
+    the key/values as ``window_<name>_fraction``.
+    """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-    status = DiagnosticStatus(level=DiagnosticStatus.OK, name=node.get_fully_qualified_name(), message=message,
-                              hardware_id="cnn_fct_tracker",
-                              values=[KeyValue(key=k, value=str(v)) for k, v in counters.items()])
+    judgement = diagnostics_monitor(node).judge(counters)
+    values = {**counters, **{f"window_{name}_fraction": round(v, 4) for name, v in judgement.fractions.items()}}
+    text = message if judgement.level is Level.OK else f"{message}: {'; '.join(judgement.problems)}"
+    status = DiagnosticStatus(level=bytes([int(judgement.level)]), name=node.get_fully_qualified_name(),
+                              message=text, hardware_id="cnn_fct_tracker",
+                              values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
     array = DiagnosticArray(status=[status])
     array.header.stamp = node.get_clock().now().to_msg()
     return array
@@ -351,6 +379,8 @@ def autostart(node) -> None:
     """
     from rclpy.lifecycle import TransitionCallbackReturn
 
+    if any(publisher.topic_name == "/diagnostics" for publisher in node.publishers):
+        diagnostics_monitor(node)  # its thresholds are parameters from the start, checked before configure
     exit_on_failure = declare(node, "exit_on_configure_failure", False,
                               "exit (code 2) when the autostart configure fails, instead of waiting unconfigured")
     if declare(node, "autostart", True, "configure and activate at start"):
@@ -364,12 +394,51 @@ def autostart(node) -> None:
 IMPLICIT_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
 
 
-def warn_unknown_parameters(node: Node) -> list[str]:
+def params_files(args: list[str] | None = None) -> list[str]:
+    """Return the ``--params-file`` paths among the ROS arguments of ``args`` (``sys.argv`` by default)."""
+    args = sys.argv if args is None else args
+    files, ros = [], False
+    for index, arg in enumerate(args):
+        if arg in ("--ros-args", "--"):
+            ros = arg == "--ros-args"
+        elif ros and arg == "--params-file" and index + 1 < len(args):
+            files.append(args[index + 1])
+    return files
+
+
+def warn_unmatched_sections(node: Node, files: Sequence[str]) -> list[str]:
+    """Warn about params-file sections meant for ``node`` by name that do not apply to it; return their keys.
+
+    rcl matches a section's key against the fully qualified name, so ``tracker_node:`` is silently
+    dropped for ``/cam0/tracker_node``. A file whose sections name this node (``.../tracker_node``) but
+    of which none applies is what that looks like: sections for the node in other namespaces only
+    (``/cam1/tracker_node``) are intended, and only warned about when no section of the file applies.
+    """
+    fqn, name = node.get_fully_qualified_name(), node.get_name()
+    unmatched = []
+    for path in files:
+        try:
+            document = config_io.read_params_document(path)
+            applying = config_io.matching_sections(document, fqn, path)
+        except (OSError, ValueError):  # rcl read it at init; what it could not read is its error to report
+            continue
+        named = [key for key in document if str(key).rstrip("/").rsplit("/", 1)[-1] == name]
+        if named and not set(named) & set(applying):
+            unmatched += named
+            node.get_logger().warning(
+                f"{path}: section(s) {', '.join(map(repr, named))} name {name} but none applies to {fqn} "
+                f"(rcl matches keys against the fully qualified name), so their parameters are ignored; "
+                f"write '/**/{name}' for every namespace or '{fqn}' for this one")
+    return unmatched
+
+
+def warn_unknown_parameters(node: Node, files: Sequence[str] = ()) -> list[str]:
     """Warn about every parameter override (params file, ``-p``) that ``node`` does not declare; return their names.
 
     A typo in a params file (``max_agee_seconds: 2``) is otherwise ignored without a word. Each warning names
     the parameter and the declared names closest to it. QoS overrides are skipped: a node declares those
-    only for the endpoints it creates, which may depend on its state.
+    only for the endpoints it creates, which may depend on its state. The params ``files`` given are also
+    checked for sections that name the node but do not apply to it (:func:`warn_unmatched_sections`).
     """
     declared = set(node._parameters)
     unknown = sorted(name for name in node._parameter_overrides if name not in declared
@@ -379,6 +448,7 @@ def warn_unknown_parameters(node: Node) -> list[str]:
         hint = f"; did you mean {' or '.join(close)}?" if close else ""
         node.get_logger().warning(f"parameter {name!r} is set but {node.get_name()} declares no such parameter; "
                                   f"it is ignored{hint}")
+    warn_unmatched_sections(node, files)
     return unknown
 
 
@@ -395,7 +465,7 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None
     node, code = None, 0
     try:
         node = node_factory()
-        warn_unknown_parameters(node)
+        warn_unknown_parameters(node, params_files(args))
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
