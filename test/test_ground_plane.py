@@ -58,6 +58,10 @@ def test_a_transform_equal_to_the_angles_gives_the_same_points():
     by_angles = MountingConfig(height_m=1.2, pitch_deg=30.0, yaw_deg=90.0, x_m=0.5, y_m=0.1)
     by_matrix = MountingConfig(transform=tuple(looking_left_transform().reshape(-1)), height_m=9.0, pitch_deg=-5.0)
     np.testing.assert_allclose(by_angles.base_T_optical(), looking_left_transform(), atol=1e-12)
+    # No transform (the default, all zeros, or empty): the angles.
+    assert not by_angles.uses_transform and by_matrix.uses_transform
+    np.testing.assert_array_equal(MountingConfig(transform=(), height_m=1.2, pitch_deg=30.0, yaw_deg=90.0, x_m=0.5,
+                                                 y_m=0.1).base_T_optical(), by_angles.base_T_optical())
     grid = np.stack(np.meshgrid(np.linspace(0, 639, 7), np.linspace(260, 479, 5)), axis=-1).reshape(-1, 2)
     np.testing.assert_allclose(project_xy(PINHOLE, by_matrix, grid), project_xy(PINHOLE, by_angles, grid), atol=1e-9)
     np.testing.assert_allclose(project_xy(PINHOLE, by_matrix, PRINCIPAL_POINT),
@@ -203,7 +207,8 @@ def edited_transform(row: int, column: int, value: float) -> tuple[float, ...]:
     ({"max_range_m": 0.0}, "max_range_m"),
     ({"enabled": "yes"}, "enabled"),
     ({"frame_id": ""}, "frame_id"),
-    ({"transform": (1.0,) * 15}, "transform"),
+    ({"transform": (1.0,) * 15}, "transform must have 16"),
+    ({"transform": (0.0,) * 15}, "transform must have 16"),
     ({"transform": edited_transform(3, 0, 1.0)}, "transform's last row"),
     ({"transform": edited_transform(0, 0, 2.0)}, "transform's upper-left 3x3"),
     ({"transform": edited_transform(0, 0, -1.0)}, "transform's upper-left 3x3"),  # a mirror: determinant -1

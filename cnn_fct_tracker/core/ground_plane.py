@@ -176,10 +176,12 @@ class MountingConfig:
         Heading of the optical axis, degrees, left of x positive, in [-180, 180].
     x_m, y_m : float
         Camera centre in the base frame, metres.
-    transform : tuple of 16 floats
+    transform : sequence of 16 floats
         Row-major 4x4 base_T_camera_optical; when given it replaces the six numbers above. Its last
         row must be (0, 0, 0, 1), its rotation orthonormal within 5e-3 (tf2_echo's 3 decimals; it is
-        cleaned to the nearest rotation) and its camera above the ground (z > 0). Empty: use the angles.
+        cleaned to the nearest rotation) and its camera above the ground (z > 0). Empty or all zeros
+        (the default, so that the ROS parameter is typed as a double array): use the angles.
+        Stored as a tuple of floats.
     max_range_m : float
         Ground points farther than this from the point below the camera are invalid: near the
         horizon one pixel spans metres.
@@ -193,7 +195,8 @@ class MountingConfig:
     yaw_deg: float = 0.0
     x_m: float = 0.0
     y_m: float = 0.0
-    transform: tuple[float, ...] = ()
+    # Sequence, not tuple: config_io coerces tuple fields as lists of strings; this one is checked here.
+    transform: Sequence[float] = (0.0,) * 16
     max_range_m: float = 50.0
 
     def __post_init__(self) -> None:
@@ -211,16 +214,22 @@ class MountingConfig:
             if not (inside and value <= high):
                 raise ValueError(f"MountingConfig.{name} must be a number in {'[' if closed else '('}{low:g}, "
                                  f"{high:g}], got {value!r}")
-        object.__setattr__(self, "transform", self._checked_transform())
-
-    def _checked_transform(self) -> tuple[float, ...]:
         values = _finite_vector(self.transform, "MountingConfig.transform")
-        if values.size == 0:
-            return ()
-        if values.size != 16:
+        if values.size not in (0, 16):
             raise ValueError(f"MountingConfig.transform must have 16 numbers (a row-major 4x4) or none, "
                              f"got {values.size}")
-        matrix = values.reshape(4, 4)
+        object.__setattr__(self, "transform", tuple(float(v) for v in values))
+        if self.uses_transform:
+            self._transform_matrix()
+
+    @property
+    def uses_transform(self) -> bool:
+        """True when ``transform`` is given (neither empty nor all zeros) and replaces the angles."""
+        return any(v != 0 for v in self.transform)
+
+    def _transform_matrix(self) -> np.ndarray:
+        """Return ``transform`` checked, as a (4, 4) array with its rotation cleaned; ValueError naming it."""
+        matrix = np.array(self.transform).reshape(4, 4)
         if not np.allclose(matrix[3], [0.0, 0.0, 0.0, 1.0], atol=1e-6):
             raise ValueError(f"MountingConfig.transform's last row must be 0 0 0 1, got {matrix[3].tolist()}")
         rotation = matrix[:3, :3]
@@ -234,12 +243,12 @@ class MountingConfig:
         # Nearest rotation (polar decomposition), so printed decimals do not skew the rays.
         u, _, vt = np.linalg.svd(rotation)
         matrix[:3, :3] = u @ vt
-        return tuple(float(v) for v in matrix.reshape(-1))
+        return matrix
 
     def base_T_optical(self) -> np.ndarray:
         """Return the (4, 4) pose of the camera optical frame in the base frame."""
-        if self.transform:
-            return np.array(self.transform).reshape(4, 4)
+        if self.uses_transform:
+            return self._transform_matrix()
         matrix = np.eye(4)
         matrix[:3, :3] = rotation_from_rpy_deg(self.roll_deg, self.pitch_deg, self.yaw_deg) @ _OPTICAL_IN_BODY
         matrix[:3, 3] = (self.x_m, self.y_m, self.height_m)
