@@ -167,6 +167,11 @@ def test_from_camera_info_takes_the_message_fields():
     np.testing.assert_array_equal(intrinsics.K, PINHOLE.K)
     np.testing.assert_array_equal(intrinsics.D, [0.1, 0, 0, 0, 0])
     assert intrinsics.has_distortion and not CameraIntrinsics.from_camera_info(k, [], "", 640, 480).has_distortion
+    # Equal when the message is, so a node rebuilds its projector only when the calibration changes.
+    again = CameraIntrinsics.from_camera_info(list(k), (0.1, 0, 0, 0, 0), "plumb_bob", 640, 480)
+    assert again == intrinsics and hash(again) == hash(intrinsics)
+    assert CameraIntrinsics.from_camera_info(k, [0.2, 0, 0, 0, 0], "plumb_bob", 640, 480) != intrinsics
+    assert CameraIntrinsics.from_camera_info(k, [0.1, 0, 0, 0, 0], "plumb_bob", 640, 481) != intrinsics
 
 
 GOOD_K = [500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0]

@@ -54,9 +54,12 @@ def _finite_vector(values: object, owner: str) -> np.ndarray:
     return array
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class CameraIntrinsics:
     """Pinhole camera with optional lens distortion, as ``sensor_msgs/CameraInfo`` describes it.
+
+    Equal (and of equal hash) when every field is, so a node can rebuild its projector only when
+    the CameraInfo changes.
 
     Attributes
     ----------
@@ -123,6 +126,15 @@ class CameraIntrinsics:
             A field is malformed; the message names it.
         """
         return cls(width=width, height=height, K=k, D=d, distortion_model=distortion_model)
+
+    def _key(self) -> tuple:
+        return self.width, self.height, self.distortion_model, self.K.tobytes(), self.D.tobytes()
+
+    def __eq__(self, other: object) -> bool:
+        return self._key() == other._key() if isinstance(other, CameraIntrinsics) else NotImplemented
+
+    def __hash__(self) -> int:
+        return hash(self._key())
 
     @property
     def has_distortion(self) -> bool:

@@ -80,6 +80,20 @@ def walker_scene(projector: GroundProjector, seed: int, walkers: tuple[Walker, .
     The box spans the projected head (``person_height_m`` above the foot) to the foot point, its
     width in proportion; each edge gets N(0, ``pixel_noise_px``²) noise drawn from ``seed``.
 
+    Parameters
+    ----------
+    projector : GroundProjector
+        The camera the walkers are seen by.
+    seed : int
+        Seed of the pixel noise (its own generator: same seed, same boxes).
+    walkers : tuple of Walker
+    num_frames : int
+    frame_rate : float
+        Frames per second; frame f is at f / frame_rate seconds.
+    pixel_noise_px : float
+        σ of each box edge, px.
+    person_height_m, person_width_m : float
+
     Returns
     -------
     WalkerScene
