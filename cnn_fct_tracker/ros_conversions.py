@@ -9,6 +9,7 @@ message declares, without per-pixel Python loops. Anything unsupported or incons
 from __future__ import annotations
 
 import array
+from typing import TYPE_CHECKING
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -24,7 +25,10 @@ from vision_msgs.msg import (
     VisionClass,
 )
 
-from .core.detections import Detections, TrackOutputs
+from .core.detections import Detections, TrackKinematics, TrackOutputs
+
+if TYPE_CHECKING:
+    from .core.ground_plane import GroundEstimates
 
 #: encoding -> (numpy dtype, channels)
 ENCODINGS: dict[str, tuple[np.dtype, int]] = {
@@ -351,3 +355,164 @@ def label_info(header: Header, threshold: float, class_names: dict[int, str] | N
     names = class_names or {0: PERSON_CLASS}
     return LabelInfo(header=header, threshold=float(threshold),
                      class_map=[VisionClass(class_id=int(k), class_name=v) for k, v in sorted(names.items())])
+
+
+class ClassLabels:
+    """Class labels of incoming detections <-> the core's integer class ids, learned as they arrive.
+
+    ``person`` is 0 (the package's own detectors); any other label gets the next id the first time it
+    is seen, so a third-party detector's classes pass through, each tracked within its class, and come
+    out under their own label. With ``allowed`` (labels), other labels map to -1: the node drops them.
+    Works as the ``class_ids`` lookup of :func:`msg_to_detections` (``get``) and the ``class_names`` of
+    :func:`tracks_to_msg` (``names``).
+    """
+
+    def __init__(self, allowed: tuple[str, ...] | list[str] = (), max_labels: int = 1000) -> None:
+        self.allowed = frozenset(allowed)
+        self.max_labels = max_labels  # bounded: a detector inventing labels cannot grow memory without end
+        self._ids: dict[str, int] = {PERSON_CLASS: 0}
+        self.names: dict[int, str] = {0: PERSON_CLASS}
+
+    def get(self, label: str, default: int = -1) -> int:
+        """Return the id of ``label`` (a new one if unseen); -1 when it is filtered out, ``default`` past ``max_labels``."""
+        if self.allowed and label not in self.allowed:
+            return -1
+        known = self._ids.get(label)
+        if known is not None:
+            return known
+        if len(self._ids) >= self.max_labels:
+            return default
+        self._ids[label] = len(self._ids)
+        self.names[self._ids[label]] = label
+        return self._ids[label]
+
+
+def _flat4(matrix: np.ndarray) -> list[float]:
+    return [float(v) for v in np.asarray(matrix, dtype=np.float64).reshape(16)]
+
+
+#: Kalman state indices of [center_x, center_y, velocity_x, velocity_y] (state = [cx, cy, a, h, vcx, vcy, va, vh]).
+_IMAGE_STATE = np.array([0, 1, 4, 5])
+_NAN4 = [float("nan")] * 16
+
+
+def _ground_covariance(ground: GroundEstimates, row: int) -> np.ndarray:
+    """Return the 4x4 covariance of [x, y, vx, vy] of one row (position and velocity blocks; no cross terms known)."""
+    covariance = np.zeros((4, 4))
+    covariance[:2, :2], covariance[2:, 2:] = ground.position_covariance[row], ground.velocity_covariance[row]
+    return covariance
+
+
+def tracked_objects_msg(kinematics: TrackKinematics, header: Header, session: str,
+                        class_names: dict[int, str] | None = None, ground: GroundEstimates | None = None):
+    """Every kept track as a ``cnn_fct_tracker_msgs/TrackedObjectArray``.
+
+    Parameters
+    ----------
+    kinematics : TrackKinematics
+        From ``Tracker.kinematics()`` (pixels, seconds).
+    header : the detections' header (stamp, camera frame_id)
+    session : str
+        This tracker run's session string: ``(session, id)`` is unique across restarts.
+    class_names : id -> label (default ``{0: "person"}``)
+    ground : GroundEstimates, optional
+        Ground-plane estimates of the same rows; None when the camera geometry is unknown (every
+        object then has ``ground_valid`` false and NaN ground fields).
+    """
+    from cnn_fct_tracker_msgs.msg import TrackedObject, TrackedObjectArray
+
+    names = class_names or {0: PERSON_CLASS}
+    msg = TrackedObjectArray(header=header, session=session, ground_frame_id=ground.frame_id if ground else "")
+    image_covariance = kinematics.covariance[:, _IMAGE_STATE][:, :, _IMAGE_STATE]
+    objects = []
+    for i in range(len(kinematics)):
+        x, y, w, h = (float(v) for v in kinematics.boxes_tlwh[i])
+        obj = TrackedObject(id=int(kinematics.track_ids[i]), state=int(kinematics.status[i]),
+                            class_id=names.get(int(kinematics.class_ids[i]), str(int(kinematics.class_ids[i]))),
+                            score=float(kinematics.scores[i]), age=float(kinematics.age_seconds[i]),
+                            time_since_update=float(kinematics.seconds_since_update[i]),
+                            hits=int(min(kinematics.hits[i], 2 ** 32 - 1)))
+        obj.bbox.center.position.x, obj.bbox.center.position.y = x + w / 2.0, y + h / 2.0
+        obj.bbox.size_x, obj.bbox.size_y = w, h
+        obj.velocity_x, obj.velocity_y, obj.velocity_height = (float(v) for v in kinematics.mean_xyah[i, [4, 5, 7]])
+        obj.image_covariance = _flat4(image_covariance[i])
+        valid = ground is not None and bool(ground.valid[i])
+        obj.ground_valid = valid
+        position = ground.positions_xy[i] if valid else (np.nan, np.nan)
+        velocity = ground.velocities_xy[i] if valid else (np.nan, np.nan)
+        obj.ground_position.x, obj.ground_position.y = float(position[0]), float(position[1])
+        obj.ground_position.z = 0.0 if valid else float("nan")
+        obj.ground_velocity.x, obj.ground_velocity.y = float(velocity[0]), float(velocity[1])
+        obj.ground_velocity.z = 0.0 if valid else float("nan")
+        obj.ground_covariance = _flat4(_ground_covariance(ground, i)) if valid else _NAN4
+        objects.append(obj)
+    msg.objects = objects
+    return msg
+
+
+def markers_msg(kinematics: TrackKinematics, header: Header, trails: dict[int, np.ndarray],
+                class_names: dict[int, str] | None = None, ground: GroundEstimates | None = None,
+                pixel_scale: float = 0.001, ground_trails: dict[int, np.ndarray] | None = None):
+    """Draw the reported tracks as a ``visualization_msgs/MarkerArray`` for RViz / Foxglove.
+
+    Namespace ``image``: each box (LINE_STRIP), its ID and label (TEXT_VIEW_FACING) and its centre's trail,
+    drawn in the camera's ``frame_id`` on the plane z = 0 with ``pixel_scale`` metres per pixel (x right,
+    y down, as in the image). Namespace ``ground`` (with valid ground estimates): a 1.7 m cylinder at each
+    foot point, its ID, and its trail, in ``ground.frame_id``. The first marker clears the previous ones.
+
+    Parameters
+    ----------
+    trails : track id -> (P, 2) pixel positions of the box centre, oldest first
+    ground_trails : track id -> (P, 2) ground positions (m), oldest first
+    """
+    from builtin_interfaces.msg import Duration
+    from geometry_msgs.msg import Point
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    names = class_names or {0: PERSON_CLASS}
+    markers = [Marker(header=header, action=Marker.DELETEALL)]
+
+    def add(namespace: str, frame_header: Header, kind: int, track_id: int, offset: int, rgb, **fields) -> Marker:
+        marker = Marker(header=frame_header, ns=namespace, id=int(track_id) * 3 + offset, type=kind,
+                        action=Marker.ADD, lifetime=Duration(sec=1), frame_locked=False, **fields)
+        marker.pose.orientation.w = 1.0
+        marker.color.r, marker.color.g, marker.color.b, marker.color.a = (*rgb, 1.0)
+        markers.append(marker)
+        return marker
+
+    def colour(track_id: int) -> tuple[float, float, float]:
+        hue = (int(track_id) * 0.618033988749895) % 1.0  # golden-ratio hues: neighbouring IDs differ
+        return tuple(float(np.clip(abs(hue * 6.0 - k) - 1.0, 0.0, 1.0)) for k in (3.0, 2.0, 4.0))
+
+    ground_header = Header(stamp=header.stamp, frame_id=ground.frame_id) if ground is not None else None
+    for i in np.flatnonzero(kinematics.reported):
+        track_id, rgb = int(kinematics.track_ids[i]), colour(kinematics.track_ids[i])
+        label = f"{track_id} {names.get(int(kinematics.class_ids[i]), str(int(kinematics.class_ids[i])))}"
+        x, y, w, h = (float(v) * pixel_scale for v in kinematics.boxes_tlwh[i])
+        corners = [(x, y), (x + w, y), (x + w, y + h), (x, y + h), (x, y)]
+        box = add("image", header, Marker.LINE_STRIP, track_id, 0, rgb, points=[Point(x=a, y=b) for a, b in corners])
+        box.scale.x = 2.0 * pixel_scale
+        text = add("image", header, Marker.TEXT_VIEW_FACING, track_id, 1, rgb, text=label)
+        text.pose.position.x, text.pose.position.y = x, y - 8.0 * pixel_scale
+        text.scale.z = 12.0 * pixel_scale
+        trail = trails.get(track_id)
+        if trail is not None and len(trail) >= 2:
+            line = add("image", header, Marker.LINE_STRIP, track_id, 2, rgb,
+                       points=[Point(x=float(a) * pixel_scale, y=float(b) * pixel_scale) for a, b in trail])
+            line.scale.x = pixel_scale
+        if ground is None or not ground.valid[i]:
+            continue
+        gx, gy = (float(v) for v in ground.positions_xy[i])
+        body = add("ground", ground_header, Marker.CYLINDER, track_id, 0, rgb)
+        body.pose.position.x, body.pose.position.y, body.pose.position.z = gx, gy, 0.85
+        body.scale.x, body.scale.y, body.scale.z = 0.5, 0.5, 1.7
+        body.color.a = 0.6
+        tag = add("ground", ground_header, Marker.TEXT_VIEW_FACING, track_id, 1, rgb, text=label)
+        tag.pose.position.x, tag.pose.position.y, tag.pose.position.z = gx, gy, 2.0
+        tag.scale.z = 0.3
+        path = (ground_trails or {}).get(track_id)
+        if path is not None and len(path) >= 2:
+            line = add("ground", ground_header, Marker.LINE_STRIP, track_id, 2, rgb,
+                       points=[Point(x=float(a), y=float(b)) for a, b in path])
+            line.scale.x = 0.05
+    return MarkerArray(markers=markers)

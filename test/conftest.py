@@ -70,6 +70,50 @@ def context():
     rclpy.shutdown(context=context)
 
 
+@pytest.fixture
+def ros():
+    """Give a test an rclpy context with a single-threaded executor and the nodes it adds (destroyed afterwards).
+
+    ``ros.add(node)``, ``ros.node(name)``, ``ros.spin_until(condition, timeout)``, ``ros.wait_connected(publisher)``.
+    """
+    import time
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    nodes = []
+
+    class Harness:
+        def add(self, node):
+            nodes.append(node)
+            executor.add_node(node)
+            return node
+
+        def node(self, name):
+            return self.add(rclpy.create_node(name, context=context))
+
+        def spin_until(self, condition, timeout=10.0):
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline and not condition():
+                executor.spin_once(timeout_sec=0.05)
+            return condition()
+
+        def wait_connected(self, publisher, count=1):
+            assert self.spin_until(lambda: publisher.get_subscription_count() >= count), "no subscriber matched"
+
+    harness = Harness()
+    harness.context = context
+    yield harness
+    for node in nodes:
+        executor.remove_node(node)
+        node.destroy_node()
+    executor.shutdown()
+    rclpy.shutdown(context=context)
+
+
 # Slow test files whose marker is applied here rather than in the file's own ``pytestmark``.
 SLOW_FILES = frozenset({"test_node_restart.py"})
 

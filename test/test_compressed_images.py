@@ -158,7 +158,7 @@ def test_tracker_node_tracks_on_compressed_jpeg_decoding_each_frame_once(graph, 
     tracks, debug = graph.collect(Detection2DArray, "/tracker_node/tracks"), graph.collect(
         Image, "/tracker_node/debug_image")
     images = graph.publisher(CompressedImage, "image/compressed")
-    detections = graph.publisher(Detection2DArray, "detections", tracker.tracks_pub, tracker.debug_pub)
+    detections = graph.publisher(Detection2DArray, "detections", tracker.tracks_pub, tracker.outputs.debug)
     for k in range(5):
         images.publish(conv.bgr_to_compressed(person_frame(k), "jpeg", header=header(k)))
         detections.publish(conv.detections_to_msg(Detections.from_tlwh([[30.0 + 3 * k, 20, 30, 80]], [0.9]),

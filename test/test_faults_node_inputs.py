@@ -20,7 +20,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 from cnn_fct_tracker import ros_conversions as conv  # noqa: E402
 from cnn_fct_tracker.core.detections import Detections  # noqa: E402
 from cnn_fct_tracker.core.detectors import DETECTOR_FACTORIES  # noqa: E402
-from test.test_nodes import detections_only_tracker, header, paired_tracker, ros  # noqa: E402,F401  (the fixture)
+from test.test_nodes import detections_only_tracker, header, paired_tracker  # noqa: E402
 
 PERSON = Detections.from_tlwh([[20.0, 10.0, 10.0, 20.0]], [0.9])
 
@@ -44,7 +44,7 @@ def _lie(image: Image, fault: str) -> Image:
 
 @pytest.mark.parametrize("fault", ["width doubled", "height halved", "step too small", "data cut short",
                                    "unknown encoding", "8000 x 8000, over max_image_pixels"])
-def test_an_image_with_a_lying_header_resets_no_track_and_is_counted_undecodable(ros, fault):  # noqa: F811
+def test_an_image_with_a_lying_header_resets_no_track_and_is_counted_undecodable(ros, fault):
     # The tracker uses no pixels here (kalman only): the header was all it looked at.
     tracker, images, detections, received = paired_tracker(ros, Parameter("image_depth", value=10),
                                                            Parameter("min_hits", value=1))
@@ -60,7 +60,7 @@ def test_an_image_with_a_lying_header_resets_no_track_and_is_counted_undecodable
     assert {d.id for m in received for d in m.detections} == {"1"}  # one person, one ID throughout
 
 
-def test_a_real_resolution_change_still_resets_and_the_new_tracks_get_new_ids(ros):  # noqa: F811
+def test_a_real_resolution_change_still_resets_and_the_new_tracks_get_new_ids(ros):
     tracker, images, detections, received = paired_tracker(ros, Parameter("image_depth", value=10),
                                                            Parameter("min_hits", value=1))
     for frame in range(4):
@@ -73,7 +73,7 @@ def test_a_real_resolution_change_still_resets_and_the_new_tracks_get_new_ids(ro
 
 
 @pytest.mark.parametrize("how", ["reset service", "backward jump"])
-def test_ids_are_never_reused_after_a_reset(ros, how):  # noqa: F811
+def test_ids_are_never_reused_after_a_reset(ros, how):
     tracker, client, publisher, received = detections_only_tracker(ros)
     frames = [0, 1, 2, 100, 101] if how == "reset service" else [50, 51, 52, 0, 1]
     for k, frame in enumerate(frames):
@@ -90,7 +90,7 @@ def test_ids_are_never_reused_after_a_reset(ros, how):  # noqa: F811
     assert before == {"1", "2"} and after == {"3", "4"} and tracker.counters["resets"] == 1
 
 
-def test_a_detections_burst_beyond_the_history_depth_is_counted_as_lost(ros):  # noqa: F811
+def test_a_detections_burst_beyond_the_history_depth_is_counted_as_lost(ros):
     tracker, client, publisher, received = detections_only_tracker(ros)
     publisher.publish(conv.detections_to_msg(PERSON, header(0)))
     assert ros.spin_until(lambda: len(received) == 1)
@@ -107,7 +107,7 @@ ORDERS = {"images first": "IIDD", "detections first": "DDII", "interleaved": "ID
 
 
 @pytest.mark.parametrize("order", sorted(ORDERS))
-def test_a_frame_sent_twice_gets_both_detections_messages_answered(ros, order):  # noqa: F811
+def test_a_frame_sent_twice_gets_both_detections_messages_answered(ros, order):
     tracker, images, detections, received = paired_tracker(ros, Parameter("image_depth", value=10),
                                                            Parameter("min_hits", value=1))
     pixels = np.zeros((48, 64, 3), np.uint8)

@@ -15,10 +15,10 @@ from vision_msgs.msg import Detection2DArray  # noqa: E402
 
 from cnn_fct_tracker import ros_conversions as conv  # noqa: E402
 from cnn_fct_tracker.core.detections import Detections  # noqa: E402
-from test.test_nodes import header, paired_tracker, ros  # noqa: E402,F401  (the fixture)
+from test.test_nodes import header, paired_tracker  # noqa: E402
 
 
-def test_tracker_node_survives_injected_faults_and_accounts_for_every_frame(ros):  # noqa: F811
+def test_tracker_node_survives_injected_faults_and_accounts_for_every_frame(ros):
     tracker, images, detections, received = paired_tracker(
         ros, Parameter("image_depth", value=50), Parameter("max_detections", value=100),
         Parameter("min_hits", value=1))

@@ -1,7 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
 """The nodes in-process, exchanging real messages over Fast DDS (loopback, own domain)."""
 
-import time
 
 import numpy as np
 import pytest
@@ -9,7 +8,6 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 pytest.importorskip("vision_msgs.msg")
 
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
@@ -24,41 +22,6 @@ from cnn_fct_tracker.nodes.segmentation_node import SegmentationNode  # noqa: E4
 from cnn_fct_tracker.nodes.tracker_node import TrackerNode  # noqa: E402
 
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-
-
-@pytest.fixture
-def ros():
-    context = rclpy.context.Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    nodes = []
-
-    class Harness:
-        def add(self, node):
-            nodes.append(node)
-            executor.add_node(node)
-            return node
-
-        def node(self, name):
-            return self.add(rclpy.create_node(name, context=context))
-
-        def spin_until(self, condition, timeout=10.0):
-            deadline = time.monotonic() + timeout
-            while time.monotonic() < deadline and not condition():
-                executor.spin_once(timeout_sec=0.05)
-            return condition()
-
-        def wait_connected(self, publisher, count=1):
-            assert self.spin_until(lambda: publisher.get_subscription_count() >= count), "no subscriber matched"
-
-    harness = Harness()
-    harness.context = context
-    yield harness
-    for node in nodes:
-        executor.remove_node(node)
-        node.destroy_node()
-    executor.shutdown()
-    rclpy.shutdown(context=context)
 
 
 def header(frame, fps=25.0):
@@ -118,7 +81,7 @@ def test_tracker_node_pairs_images_by_stamp_and_publishes_debug_image(ros):
     detections = client.create_publisher(Detection2DArray, "detections", RELIABLE)
     ros.wait_connected(images)
     ros.wait_connected(detections)
-    assert ros.spin_until(lambda: tracker.debug_pub.get_subscription_count() >= 1)
+    assert ros.spin_until(lambda: tracker.outputs.debug.get_subscription_count() >= 1)
     frame = np.zeros((48, 64, 3), np.uint8)
     for k in range(3):
         detections.publish(conv.detections_to_msg(Detections.from_tlwh([[5, 5, 10, 20]], [0.9]), header(k)))

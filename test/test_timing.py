@@ -1,4 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
+import pytest
+
 from cnn_fct_tracker.core.timing import FrameClock, StampEvent, StampPairer
 
 MS40 = 40_000_000
@@ -78,3 +80,33 @@ def test_pairer_answers_every_detections_message_of_a_stamp_sent_twice_in_any_or
             released += pairer.add_image(1, value) if kind == "image" else pairer.add_detections(1, value)
         assert [r.detections for r in released] == ["d0", "d1", "d1-again"], order
         assert all(r.image is not None for r in released), order  # no detections lost their image
+
+
+def test_image_watchdog_times_out_only_while_detections_wait_in_vain():
+    from cnn_fct_tracker.core.timing import ImageWatchdog
+
+    watchdog = ImageWatchdog(0.5)
+    assert not watchdog.check(100.0)  # nothing waits: no clock running, however long the start takes
+    watchdog.detections_arrived(100.0)
+    watchdog.detections_arrived(100.3)  # the oldest waiting one counts
+    assert not watchdog.check(100.5) and watchdog.waiting
+    assert watchdog.check(100.6) and not watchdog.waiting
+    assert not watchdog.check(200.0)  # reported once
+    assert watchdog.image_arrived() and watchdog.waiting  # images are back
+    watchdog.detections_arrived(201.0)
+    assert not watchdog.image_arrived()  # its image came: the clock stops
+    assert not watchdog.check(300.0)
+    assert not ImageWatchdog(0.0).check(1e9)  # 0 waits for ever
+    with pytest.raises(ValueError, match="timeout"):
+        ImageWatchdog(-1.0)
+
+
+def test_pairer_releases_what_waits_without_images():
+
+
+    pairer = StampPairer(5, 5)
+    assert pairer.add_detections(10, "a") == [] and pairer.add_detections(20, "b") == []
+    assert pairer.pending_count == 2
+    released = pairer.release_pending()
+    assert [(p.stamp_ns, p.detections, p.image) for p in released] == [(10, "a", None), (20, "b", None)]
+    assert pairer.pending_count == 0

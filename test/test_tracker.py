@@ -178,3 +178,56 @@ def test_kalman_reference_rate_makes_a_slow_camera_frame_count_as_its_real_time(
     assert scaled.table.covariance[0, 0, 0] > per_frame.table.covariance[0, 0, 0]
     with pytest.raises(ValueError, match="reference_frame_rate"):
         KalmanConfig(reference_frame_rate=-1.0)
+
+
+def test_tracks_stay_within_their_class():
+    # A person (class 0) walks; at frame 5 a class-1 detection replaces it at the same place: it must start a
+    # track of its own, and the person's track is not continued by it.
+    tracker = Tracker(TrackerConfig(min_hits=1))
+    for t in range(5):
+        out = tracker.update(dets([100 + 2 * t, 50, 20, 40]))
+    assert out.track_ids.tolist() == [1] and out.class_ids.tolist() == [0]
+    other = Detections.from_tlwh(np.array([[110, 50, 20, 40]]), np.array([0.9]), np.array([1]))
+    out = tracker.update(other)
+    assert out.track_ids.tolist() == [2] and out.class_ids.tolist() == [1]
+    assert tracker.table.state[tracker.table.track_id == 1][0] == TrackState.LOST
+
+
+def test_lost_identity_is_given_back_only_to_its_class():
+    from cnn_fct_tracker.core.memory import MemoryConfig
+
+    config = TrackerConfig(min_hits=1, max_age_seconds=1 / 30, use_memory=True, memory=MemoryConfig(
+        max_age_seconds=10.0, min_similarity=0.1, max_speed=100.0))
+    image = np.full((200, 300, 3), 120, np.uint8)
+    box = [100, 50, 20, 40]
+    for class_id, expect_same in ((0, True), (1, False)):
+        tracker = Tracker(config)
+        for _ in range(3):
+            tracker.update(dets(box), image=image)
+        for _ in range(4):  # gone for longer than max_age: the track dies, the memory keeps its identity
+            tracker.update(Detections.empty(), image=image)
+        back = tracker.update(Detections.from_tlwh(np.array([box]), np.array([0.9]), np.array([class_id])),
+                              image=image)
+        assert (back.track_ids.tolist() == [1]) is expect_same
+
+
+def test_kinematics_report_status_age_and_velocity_per_second():
+    tracker = Tracker(TrackerConfig(min_hits=2, max_age_seconds=1.0), frame_rate=10.0)
+    for t in range(6):  # 2 px a frame to the right at 10 FPS: 20 px/s
+        tracker.update(dets([100 + 2 * t, 50, 20, 40]))
+    tracker.update(dets([0, 200, 10, 20]))  # person 1 unmatched (lost), a newborn (tentative, min_hits 2)
+    state = tracker.kinematics()
+    assert state.track_ids.tolist() == [1, 2]
+    assert state.status.tolist() == [3, 0]  # LOST, TENTATIVE
+    assert state.reported.tolist() == [False, False]
+    np.testing.assert_allclose(state.age_seconds, [0.6, 0.0])
+    np.testing.assert_allclose(state.seconds_since_update, [0.1, 0.0])
+    assert state.hits.tolist() == [6, 1]
+    np.testing.assert_allclose(state.mean_xyah[0, 4:], tracker.table.mean[0, 4:] * 10.0)
+    assert 12.0 < state.mean_xyah[0, 4] < 22.0 and abs(state.mean_xyah[0, 5]) < 1.0  # converging on 20 px/s
+    per_frame = tracker.table.covariance[0, 4, 4]
+    np.testing.assert_allclose(state.covariance[0, 4, 4], per_frame * 100.0)  # (px/frame)² → (px/s)²
+    np.testing.assert_allclose(state.covariance[0, 0, 4], tracker.table.covariance[0, 0, 4] * 10.0)
+    tracker.update(dets([112 + 2, 50, 20, 40], [0, 200, 10, 20]))
+    state = tracker.kinematics()
+    assert state.status.tolist() == [1, 1] and state.reported.tolist() == [True, True]

@@ -201,6 +201,10 @@ def match_pass(frame: Frame, table: TrackTable, association: Pass, rows: np.ndar
     if association.iou_buffer > 0:
         track_xyxy, detection_xyxy = (_buffered(b, association.iou_buffer) for b in (track_xyxy, detection_xyxy))
     pair_rows, pair_cols, iou = iou_pairs(track_xyxy, detection_xyxy, association.min_iou)
+    # Tracks stay within their class: a third-party detector's car never continues a person's track.
+    same_class = table.class_id[rows[pair_rows]] == frame.detections.class_ids[candidates[pair_cols]]
+    if not same_class.all():
+        pair_rows, pair_cols, iou = pair_rows[same_class], pair_cols[same_class], iou[same_class]
     similarity = iou * frame.detections.scores[candidates][pair_cols] if association.fuse_score else iou
     if association.height_iou:
         similarity = similarity * _height_overlap(track_xyxy[pair_rows], detection_xyxy[pair_cols])

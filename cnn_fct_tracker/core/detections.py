@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,6 +97,63 @@ class TrackOutputs:
 
     def __len__(self) -> int:
         return len(self.track_ids)
+
+
+class TrackStatus(enum.IntEnum):
+    """What a track is doing in a frame, as published (the values of ``TrackedObject.STATE_*``)."""
+
+    TENTATIVE = 0  # born, not yet confirmed: not in the MOT output
+    CONFIRMED = 1  # matched to a detection in this frame
+    COASTING = 2   # confirmed and reported, but not matched this frame (held by appearance)
+    LOST = 3       # unmatched, not reported; kept for ``max_age_seconds`` in case it comes back
+
+
+@dataclass(frozen=True)
+class TrackKinematics:
+    """Every kept track's state in one frame, in pixels and seconds (what a planner reads).
+
+    Attributes
+    ----------
+    track_ids : (K,) int array
+    status : (K,) int array of :class:`TrackStatus` values
+    class_ids : (K,) int array
+    scores : (K,) float array
+        Score of the detection last matched.
+    boxes_tlwh : (K, 4) float array
+        The reported box for reported tracks, else the Kalman estimate.
+    reported : (K,) bool array
+        The row is in this frame's :class:`TrackOutputs`.
+    age_seconds, seconds_since_update : (K,) float arrays
+        Since birth, and since the last matched detection.
+    hits : (K,) int array
+        Detections matched so far.
+    mean_xyah : (K, 8) float array
+        Kalman state ``[cx, cy, aspect, height, vcx, vcy, vaspect, vheight]``; velocities per second.
+    covariance : (K, 8, 8) float array
+        Its covariance, in the same units.
+    """
+
+    track_ids: np.ndarray
+    status: np.ndarray
+    class_ids: np.ndarray
+    scores: np.ndarray
+    boxes_tlwh: np.ndarray
+    reported: np.ndarray
+    age_seconds: np.ndarray
+    seconds_since_update: np.ndarray
+    hits: np.ndarray
+    mean_xyah: np.ndarray
+    covariance: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.track_ids)
+
+    @classmethod
+    def empty(cls) -> "TrackKinematics":
+        """No tracks."""
+        ints, floats = np.zeros(0, np.int64), np.zeros(0)
+        return cls(ints, ints, ints, floats, np.zeros((0, 4)), np.zeros(0, bool), floats, floats, ints,
+                   np.zeros((0, 8)), np.zeros((0, 8, 8)))
 
 
 @dataclass(frozen=True)

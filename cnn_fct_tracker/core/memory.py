@@ -101,6 +101,8 @@ class MemoryEntry:
         The last frame it was seen in.
     cues : dict
         What each appearance stage kept of the track, by stage name (e.g. the FCT model, the CNN feature).
+    class_id : int
+        Its class: only a newborn of the same class gets the identity back.
     """
 
     track_id: int
@@ -108,6 +110,7 @@ class MemoryEntry:
     histogram: np.ndarray | None
     last_frame: int
     cues: dict[str, object] = field(default_factory=dict)
+    class_id: int = 0
 
 
 class IdentityMemory:

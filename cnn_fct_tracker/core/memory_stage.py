@@ -84,7 +84,8 @@ class MemoryStage(Stage):
             self.store.remember(MemoryEntry(
                 track_id=int(table.track_id[row]), box_tlwh=box,
                 histogram=table.histogram[row].copy() if table.has_histogram[row] else None,
-                last_frame=frame.index - 1, cues={stage.name: stage.keep(table, row) for stage in self.cues}))
+                last_frame=frame.index - 1, cues={stage.name: stage.keep(table, row) for stage in self.cues},
+                class_id=int(table.class_id[row])))
 
     def identify(self, frame: Frame, table: TrackTable, detection_indices: np.ndarray) -> list[int | None]:
         boxes = frame.detections.boxes_tlwh
@@ -93,6 +94,8 @@ class MemoryStage(Stage):
         identities = []
         for d, histogram in zip(detection_indices, self._newborn_histograms):
             def veto(entry: MemoryEntry) -> bool:
+                if entry.class_id != frame.detections.class_ids[d]:
+                    return True
                 return any(stage.reid_veto(entry.cues.get(stage.name), frame, d) for stage in self.cues)
 
             def cue(entry: MemoryEntry) -> float | None:

@@ -183,3 +183,58 @@ class StampPairer:
             if pending_stamp < stamp_ns:
                 ready += self._release(pending_stamp, None)
         return ready
+
+    @property
+    def pending_count(self) -> int:
+        """Detections messages waiting for their image."""
+        return self._pending_count
+
+    def release_pending(self) -> list[Paired]:
+        """Release every detections message still waiting, without its image, oldest first."""
+        ready = []
+        for pending_stamp in list(self._pending):
+            ready += self._release(pending_stamp, None)
+        return ready
+
+
+class ImageWatchdog:
+    """Whether detections should still wait for their image: not once one has waited ``timeout`` seconds in vain.
+
+    An external detector, or a wrong remap of ``image``, means no image comes; pairing would then hold
+    every detections message until the cache overflows. The clock starts when detections begin to wait
+    (not at start-up: a bag may take a while to start playing) and stops at the next image. Times are
+    the caller's monotonic clock.
+
+    Parameters
+    ----------
+    timeout : float
+        Seconds a detections message waits without any image arriving before detections are tracked
+        alone (until an image comes); 0 waits for ever.
+    """
+
+    def __init__(self, timeout: float) -> None:
+        if not (timeout >= 0.0 and np.isfinite(timeout)):
+            raise ValueError(f"ImageWatchdog: timeout must be a finite number of seconds >= 0, got {timeout!r}")
+        self.timeout = float(timeout)
+        self._waiting_since: float | None = None
+        self.waiting = True  # False: detections-only operation
+
+    def detections_arrived(self, now: float) -> None:
+        """Note detections that wait for their image."""
+        if self._waiting_since is None:
+            self._waiting_since = now
+
+    def image_arrived(self) -> bool:
+        """Note an image; True when this ends a detections-only spell."""
+        self._waiting_since = None
+        resumed = not self.waiting
+        self.waiting = True
+        return resumed
+
+    def check(self, now: float) -> bool:
+        """Say whether the images have just timed out (detections go on alone from now)."""
+        if self.waiting and self.timeout > 0 and self._waiting_since is not None \
+                and now - self._waiting_since > self.timeout:
+            self.waiting, self._waiting_since = False, None
+            return True
+        return False

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from .boxes import xyah_to_tlwh
-from .detections import TrackOutputs
+from .detections import TrackKinematics, TrackOutputs, TrackStatus
 from .kalman import KalmanFilter
 
 
@@ -57,6 +57,7 @@ CORE_COLUMNS: dict[str, tuple[tuple[int, ...], Any, Any]] = {
     "covariance": ((8, 8), np.float64, 0.0),
     "hits": ((), np.int64, 1),
     "time_since_update": ((), np.float64, 0.0),
+    "age": ((), np.float64, 0.0),  # frames since birth
     "score": ((), np.float64, 0.0),
     "class_id": ((), np.int64, 0),
     "detection_box": ((4,), np.float64, np.nan),  # NaN: never matched (a newborn)
@@ -166,6 +167,7 @@ class TrackTable:
         mean[self.state != CONFIRMED, 7] = 0.0  # a lost track's height velocity is unreliable
         self.mean, self.covariance = kalman.predict(mean, self.covariance, dt * time_scale)
         self.time_since_update = self.time_since_update + dt
+        self.age = self.age + dt
         self.held_box[:] = np.nan
 
     def assimilate(self, rows: np.ndarray, boxes_tlwh: np.ndarray, scores: np.ndarray, class_ids: np.ndarray,
@@ -199,17 +201,41 @@ class TrackTable:
         keep[drop] = False
         self.keep(keep)
 
+    def _reported(self, report_detection_box: bool) -> tuple[np.ndarray, np.ndarray]:
+        """The (N,) mask of rows reported this frame and the (N, 4) boxes a reported row shows."""
+        held = np.isfinite(self.held_box[:, 0])
+        shown = (self.state == CONFIRMED) & ((self.time_since_update == 0) | held)
+        boxes = self.boxes_tlwh()
+        if report_detection_box:
+            boxes = np.where(np.isfinite(self.detection_box[:, :1]) & shown[:, None], self.detection_box, boxes)
+        return shown, np.where(held[:, None], self.held_box, boxes)
+
     def outputs(self, report_detection_box: bool) -> TrackOutputs:
         """Report the confirmed rows matched or held in this frame.
 
         Their box is the held box, else the matched detection's (``report_detection_box``), else
         the Kalman estimate.
         """
-        held = np.isfinite(self.held_box[:, 0])
-        shown = (self.state == CONFIRMED) & ((self.time_since_update == 0) | held)
-        boxes = self.boxes_tlwh(shown)
-        detection_box = self.detection_box[shown]
-        if report_detection_box:
-            boxes = np.where(np.isfinite(detection_box[:, :1]), detection_box, boxes)
-        boxes = np.where(held[shown][:, None], self.held_box[shown], boxes)
-        return TrackOutputs(self.track_id[shown].copy(), boxes, self.score[shown].copy(), self.class_id[shown].copy())
+        shown, boxes = self._reported(report_detection_box)
+        return TrackOutputs(self.track_id[shown].copy(), boxes[shown], self.score[shown].copy(),
+                            self.class_id[shown].copy())
+
+    def kinematics(self, report_detection_box: bool, frame_rate: float, time_scale: float = 1.0) -> TrackKinematics:
+        """Every kept row's state in pixels and seconds (see :class:`TrackKinematics`).
+
+        ``frame_rate`` turns frames into seconds; ``time_scale`` (motion-model units per frame) turns
+        the Kalman velocities into per-frame ones first.
+        """
+        keep = self.state != REMOVED
+        shown, boxes = self._reported(report_detection_box)
+        status = np.full(len(self), int(TrackStatus.LOST), dtype=np.int64)
+        status[self.state == TENTATIVE] = TrackStatus.TENTATIVE
+        confirmed = self.state == CONFIRMED
+        status[confirmed & (self.time_since_update == 0)] = TrackStatus.CONFIRMED
+        status[confirmed & (self.time_since_update > 0)] = TrackStatus.COASTING
+        per_second = np.r_[np.ones(4), np.full(4, time_scale * frame_rate)]
+        return TrackKinematics(
+            self.track_id[keep].copy(), status[keep], self.class_id[keep].copy(), self.score[keep].copy(),
+            boxes[keep], shown[keep], self.age[keep] / frame_rate, self.time_since_update[keep] / frame_rate,
+            self.hits[keep].copy(), self.mean[keep] * per_second,
+            self.covariance[keep] * per_second[:, None] * per_second[None, :])

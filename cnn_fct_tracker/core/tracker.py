@@ -13,7 +13,7 @@ import numpy as np
 
 from .association import PredictedTracks, match_pass
 from .boxes import tlwh_to_xyah, tlwh_to_xyxy
-from .detections import Detections, TrackOutputs
+from .detections import Detections, TrackKinematics, TrackOutputs
 from .embedding import Embedder
 from .kalman import KalmanFilter
 from .numeric import DEFAULT_FRAME_RATE, check_frame_rate, seconds_to_frames
@@ -154,6 +154,10 @@ class Tracker:
             stage.end_frame(frame)
         self.table.drop_excess(self.config.max_tracks)
         return self.table.outputs(self.config.report_detection_box)
+
+    def kinematics(self) -> TrackKinematics:
+        """Every kept track after the last :meth:`update`: status, age, Kalman state per second (for planners)."""
+        return self.table.kinematics(self.config.report_detection_box, self._frame_rate, self.motion_time_scale)
 
     def _associate(self, frame: Frame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Run every pass on what the earlier ones left: (K, 2) pairs, unmatched track and detection masks."""

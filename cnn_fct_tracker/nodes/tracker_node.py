@@ -24,7 +24,6 @@ from ..core.admission import Action, FrameAdmission
 from ..core.detections import TrackKinematics
 from ..core.frame_stats import FrameStats
 from ..core.numeric import DEFAULT_FRAME_RATE
-from ..core.overlay import TrackPainter
 from ..core.timing import ImageWatchdog, Paired, StampPairer
 from ..core.tracker import Tracker, TrackerConfig
 from . import common
@@ -60,11 +59,10 @@ class TrackerNode(LifecycleNode):
         self.counters = self.stats.counters
         self.report = common.JsonReport(self, self.p["report_path"], self.counters)
         self.decode = ImageInput(self, self.p["max_image_pixels"], self.counters)  # raw or compressed images
-        self.tracker = self.admission = self.pairer = self.painter = self.watchdog = None
+        self.tracker = self.admission = self.pairer = self.watchdog = None
         # Endpoints live as long as the node: their QoS-override parameters can be declared only once.
         self.outputs = TrackPublishers(self, [c.strip() for c in self.p["classes"].split(",") if c.strip()])
         self.tracks_pub = self.outputs.tracks
-        self.debug_pub = self.create_lifecycle_publisher(Image, "~/debug_image", common.output_qos())
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         common.link_subscription(self, Detection2DArray, "detections", self._on_detections, self.counters)
         if self.p["use_image"]:
@@ -82,16 +80,16 @@ class TrackerNode(LifecycleNode):
             self.admission = FrameAdmission(p["frame_rate"], p["reset_jump"], p["max_detections"], self.p["use_image"],
                                             self.stats)
             self.pairer = StampPairer(p["pairing_cache_size"], p["pairing_cache_size"])
-            self.watchdog = ImageWatchdog(p["image_timeout"] if p["use_image"] else 0.0, time.monotonic())
+            self.watchdog = ImageWatchdog(p["image_timeout"] if p["use_image"] else 0.0)
         except (RuntimeError, ValueError, ImportError, OSError) as error:  # ModelLoadError is a RuntimeError
             self.get_logger().error(f"configure failed: {error}")
             return TransitionCallbackReturn.FAILURE
-        self.tracker, self.painter = tracker, TrackPainter()
+        self.tracker = tracker
         self.get_logger().info("configured" + (f" with {config.embedding.model_path}" if config.use_cnn else ""))
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.tracker = self.admission = self.pairer = self.painter = self.watchdog = None  # new_id keeps counting
+        self.tracker = self.admission = self.pairer = self.watchdog = None  # new_id keeps counting: IDs stay unique
         return TransitionCallbackReturn.SUCCESS
 
     def _reconfigure(self, config: TrackerConfig) -> None:
@@ -101,7 +99,7 @@ class TrackerNode(LifecycleNode):
     def _on_image(self, msg: Image | CompressedImage) -> None:
         self.counters["images_in"] += 1
         if self.tracks_pub.is_activated:
-            if self.watchdog.image_arrived(time.monotonic()):
+            if self.watchdog.image_arrived():
                 self.get_logger().info("images are back: pairing detections with them again")
             for item in self.pairer.add_image(conv.stamp_to_ns(msg.header.stamp), msg):
                 self._process(item, time.perf_counter())
@@ -112,6 +110,8 @@ class TrackerNode(LifecycleNode):
         if self.tracks_pub.is_activated:  # inactive: counted, not answered
             paired = self.p["use_image"] and self.watchdog.waiting
             ready = self.pairer.add_detections(stamp_ns, msg) if paired else [Paired(stamp_ns, msg, None)]
+            if paired and self.pairer.pending_count:
+                self.watchdog.detections_arrived(time.monotonic())
             for item in ready:
                 self._process(item, arrived)
 
@@ -134,15 +134,14 @@ class TrackerNode(LifecycleNode):
     def _forget(self, reason: str) -> None:
         self.tracker.reset()
         self.outputs.reset()
-        self.painter = TrackPainter()
         self.get_logger().info(f"tracker reset: {reason}")
 
     def _process(self, item: Paired, arrived: float) -> None:
         started, stamp_ns, msg, image_msg = time.perf_counter(), item.stamp_ns, item.detections, item.image
-        wants_debug = image_msg is not None and self.debug_pub.get_subscription_count() > 0
         size = None if image_msg is None else self.decode.size(image_msg)  # None: undecodable (counted)
-        decision = self.admission.admit(stamp_ns, self.outputs.detections(msg, self.counters), size, self.tracker.needs_image,
-                                        wants_debug, image_msg is not None)
+        decision = self.admission.admit(stamp_ns, self.outputs.detections(msg, self.counters), size,
+                                        self.tracker.needs_image, image_msg is not None and self.outputs.wants_debug,
+                                        image_msg is not None)
         for reason in decision.resets:
             self._forget(reason)
         self.tracker.frame_rate = decision.frame_rate or self.tracker.frame_rate
@@ -152,11 +151,8 @@ class TrackerNode(LifecycleNode):
         if decision.action is Action.TRACK:
             tracks = self.admission.tracked(self.tracker.update(decision.detections, decision.dt, image=image))
             kinematics = self.tracker.kinematics()
-        self.outputs.publish(tracks, kinematics, msg.header)
+        self.outputs.publish(tracks, kinematics, msg.header, image, image_msg.header if image is not None else None)
         self.counters["tracks_out"] += 1
-        if wants_debug and image is not None:
-            drawn = self.painter.draw(image, tracks.track_ids, tracks.boxes_tlwh)
-            self.debug_pub.publish(conv.numpy_to_image(drawn, "bgr8", image_msg.header))
         done = time.perf_counter()
         self.report.frame(stamp_ns, (done - started) * 1e3)
         self.stats.record_frame((done - started) * 1e3, (done - arrived) * 1e3)
