@@ -5,6 +5,21 @@
     ros2 launch cnn_fct_tracker pipeline.launch.py bag:=/path/to/bag use_sim_time:=true
     ros2 launch cnn_fct_tracker pipeline.launch.py localhost_only:=false domain_id:=7   # visible on the subnet
 
+Two cameras: one launch per camera, each in its namespace, sharing one params file::
+
+    ros2 launch cnn_fct_tracker pipeline.launch.py namespace:=cam0 image:=/cam0/image_raw params_file:=cams.yaml
+    ros2 launch cnn_fct_tracker pipeline.launch.py namespace:=cam1 image:=/cam1/image_raw params_file:=cams.yaml
+
+rcl matches a params file's keys against each node's fully qualified name (``/cam0/tracker_node``), so a plain
+``tracker_node:`` key would not reach a namespaced node (it logs a warning saying so). The shipped file
+(``cnn-fct params``) writes ``/**/tracker_node:``, which applies in every namespace; per-camera values go in
+``/cam0/tracker_node:`` sections placed after it (a later section wins)::
+
+    /**/tracker_node:
+      ros__parameters: {max_age_seconds: 2.4, use_image: true}
+    /cam1/tracker_node:
+      ros__parameters: {max_age_seconds: 1.7}
+
 With ``bag`` set, ``ros2 bag play`` replays it (looping off, publishing /clock). By default DDS discovery stays on
 this machine (``localhost_only:=true`` sets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST for every launched process);
 ``domain_id`` sets ROS_DOMAIN_ID for them (default: the environment's, 0 if unset).

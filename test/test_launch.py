@@ -91,3 +91,14 @@ def test_launch_file_keeps_dds_on_this_machine_by_default_and_takes_a_domain():
 def test_readme_states_the_network_exposure():
     text = (REPO / "README.md").read_text()
     assert "**Network exposure.**" in text and "localhost_only:=false" in text and "--domain-id" in text
+
+
+def test_the_two_camera_example_of_the_launch_docstring_configures_each_namespace(tmp_path):
+    docstring = ast.get_docstring(ast.parse(LAUNCH.read_text()))
+    start = docstring.index("    /**/tracker_node:")
+    example = docstring[start:docstring.index("\n\n", start)]
+    path = tmp_path / "cams.yaml"
+    path.write_text("\n".join(line[4:] for line in example.splitlines()) + "\n")
+    assert config_io.load_yaml_parameters(path, "tracker_node", "cam0") == {"max_age_seconds": 2.4, "use_image": True}
+    assert config_io.load_yaml_parameters(path, "/cam1/tracker_node") == {"max_age_seconds": 1.7, "use_image": True}
+    assert "namespace:=cam0" in docstring and "namespace:=cam1" in docstring
