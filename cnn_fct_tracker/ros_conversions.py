@@ -374,7 +374,7 @@ class ClassLabels:
         self.names: dict[int, str] = {0: PERSON_CLASS}
 
     def get(self, label: str, default: int = -1) -> int:
-        """Return the id of ``label`` (a new one if unseen); -1 when it is filtered out, ``default`` past ``max_labels``."""
+        """Return the id of ``label`` (new if unseen); -1 when filtered out, ``default`` past ``max_labels``."""
         if self.allowed and label not in self.allowed:
             return -1
         known = self._ids.get(label)

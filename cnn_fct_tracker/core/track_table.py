@@ -202,7 +202,7 @@ class TrackTable:
         self.keep(keep)
 
     def _reported(self, report_detection_box: bool) -> tuple[np.ndarray, np.ndarray]:
-        """The (N,) mask of rows reported this frame and the (N, 4) boxes a reported row shows."""
+        """Return the (N,) mask of rows reported this frame and the (N, 4) boxes a reported row shows."""
         held = np.isfinite(self.held_box[:, 0])
         shown = (self.state == CONFIRMED) & ((self.time_since_update == 0) | held)
         boxes = self.boxes_tlwh()
