@@ -18,6 +18,7 @@ ROSDEP_KEYS = {
     "torch": "python3-torch",
     "onnxruntime": "python3-onnxruntime-pip",
     "matplotlib": "python3-matplotlib",
+    "tqdm": "python3-tqdm",
     "pytest": "python3-pytest",
     "hypothesis": "python3-hypothesis",
     "filterpy": "python3-filterpy-pip",
