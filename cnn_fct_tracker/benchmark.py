@@ -37,6 +37,7 @@ from .core.mot import MotSequence, SequenceWithDetections, atomic_write_text, lo
 from .core.pipeline import track_sequence
 from .core.segmentation import Segmenter
 from .core.tracker import Tracker, TrackerConfig
+from .progress import progress
 from .scale_bench import machine_info, run_scale
 
 LOGGER = logging.getLogger(__name__)
@@ -57,6 +58,8 @@ NEEDS_CNN = {name for name, overrides in ABLATION.items() if overrides.get("use_
 TABLE_METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW", "FP", "FN")
 #: The parts of the report, in order (``cnn-fct bench --only scale,speed`` runs a subset).
 SECTIONS = ("mot17", "cv", "images", "detectors", "speed", "pso", "scale", "cmc")
+#: The order the sections run in, and appear in the report.
+RUN_ORDER = ("mot17", "cv", "images", "detectors", "speed", "pso", "cmc", "scale")
 #: The ``cmc`` section: each variant without and with camera-motion compensation, on moving-camera scenes.
 CMC_ABLATION = {"skeleton": {}, "+consensus shift": {"consensus_shift": True}, "+cmc": {"use_cmc": True},
                 "+fct+pso+memory": ABLATION["+fct+pso+memory"],
@@ -110,7 +113,9 @@ def normalised_public_detections(sequence: MotSequence, out: Path, frames: int) 
 
 
 def run_ours(sequence: MotSequence, config: TrackerConfig, out_file: Path, frames: int | None) -> dict:
-    run = track_sequence(sequence, config, max_frames=frames)
+    total = sequence.info.length if frames is None else min(frames, sequence.info.length)
+    with progress(total, sequence.name, leave=False) as bar:  # inside the bench's bar of steps
+        run = track_sequence(sequence, config, max_frames=frames, on_frame=bar.update_to)
     write_results(out_file, run.rows)
     return {"tracker_ms_median": float(np.median(run.tracker_ms)), "frames": len(run.rows)}
 
@@ -482,6 +487,216 @@ def moving_camera(out: Path, config: TrackerConfig, frames: int | None) -> tuple
     return text, {"metrics": metrics, "tracker_ms_median": timings, "estimate": estimate, "scenes": names}
 
 
+def _pyplot():
+    """Return ``matplotlib.pyplot`` on the Agg backend (files only, no display needed)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+#: What the headline plots show, per tracker: two scores in percent and the ID switches.
+PLOT_METRICS = ("HOTA", "IDF1", "IDSW")
+#: Our rows in the image-pipeline plot (the tables have every ablation row; the plot compares with the peers).
+IMAGE_PLOT_VARIANTS = ("cnn_fct skeleton", "cnn_fct +fct+pso+memory", "cnn_fct full (+fct+pso+memory+cnn)")
+#: The report sections the headline plots read (``report.json`` keys).
+PLOTTED_SECTIONS = ("detections_only", "image_pipeline", "moving_camera")
+OURS_COLOUR, PEER_COLOUR = "tab:blue", "tab:gray"
+PLOTS_BEGIN = "<!-- headline plots: written by cnn-fct bench (or bench --plots-from REPORT.json) -->"
+PLOTS_END = "<!-- end of headline plots -->"
+
+
+def headline_splits(sections: dict[str, dict]) -> dict[str, tuple[str, dict[str, dict[str, dict]]]]:
+    """Return the headline comparisons of a bench's results, one per split.
+
+    Parameters
+    ----------
+    sections : dict
+        ``report.json``'s section data: ``detections_only`` (``metrics``: tracker -> sequence -> metrics),
+        ``image_pipeline`` (``combined/<source>`` -> ``metrics``) and ``moving_camera`` (``metrics``); any may
+        be missing.
+
+    Returns
+    -------
+    dict
+        File stem -> (title, source -> tracker -> combined metrics). MOT17 public and the moving camera have
+        one source, the image sequences one per detection source (public, yolox_nano).
+    """
+    splits: dict[str, tuple[str, dict[str, dict[str, dict]]]] = {}
+    mot17 = sections.get("detections_only")
+    if mot17:
+        splits["plot_mot17_public"] = ("MOT17 train, public FRCNN detections (5 sequences combined)",
+                                       {"public FRCNN": _combined(mot17["metrics"])})
+    images = sections.get("image_pipeline")
+    if images:
+        sources = {key.split("/", 1)[1]: _combined(value["metrics"], keep=_image_plot_row)
+                   for key, value in images.items() if key.startswith("combined/")}
+        if sources:
+            splits["plot_images_combined"] = ("PETS09-S2L1 + TUD-Stadtmitte combined, with images", sources)
+    moving = sections.get("moving_camera")
+    if moving:
+        scenes = len(moving.get("scenes", ())) or "the"
+        splits["plot_moving_camera"] = (f"Moving camera, synthetic ({scenes} scenes combined; ours only, with "
+                                        "and without motion compensation)", {"synthetic": _combined(moving["metrics"])})
+    return splits
+
+
+def _image_plot_row(label: str) -> bool:
+    return not label.startswith("cnn_fct") or label in IMAGE_PLOT_VARIANTS
+
+
+def _combined(metrics: dict[str, dict], keep: Callable[[str], bool] = lambda label: True) -> dict[str, dict]:
+    """Return tracker -> its combined metrics (the only sequence's when there is one)."""
+    rows = {}
+    for label, per_sequence in metrics.items():
+        if keep(label):
+            rows[label] = per_sequence[COMBINED] if COMBINED in per_sequence else next(iter(per_sequence.values()))
+    return rows
+
+
+def plot_split(title: str, sources: dict[str, dict[str, dict]], path: Path) -> Path:
+    """Write one split's grouped bars as a PNG: one panel per metric of :data:`PLOT_METRICS`.
+
+    In each panel every tracker is a group of bars, one per detection source; ours (``cnn_fct``) are
+    named in bold. HOTA and IDF1 are in percent, IDSW a count (lower is better).
+    """
+    labels = list(dict.fromkeys(label for rows in sources.values() for label in rows))
+    if not labels:
+        raise ValueError(f"plot {path.name}: no trackers to plot")
+    plt = _pyplot()
+    height = 0.8 / len(sources)
+    figure, axes = plt.subplots(1, len(PLOT_METRICS), figsize=(13, 1.6 + 0.42 * len(labels) * max(1, len(sources) / 2)),
+                                dpi=110, sharey=True)
+    positions = np.arange(len(labels))
+    for axis, metric in zip(axes, PLOT_METRICS):
+        scale = 1.0 if metric == "IDSW" else 100.0
+        for k, (source, rows) in enumerate(sources.items()):
+            values = np.array([scale * rows[label][metric] if label in rows else np.nan for label in labels])
+            offsets = positions - 0.4 + height * (k + 0.5)
+            # One source: ours in colour, the peers grey; several: a colour per source (ours named in bold).
+            colour = [OURS_COLOUR if label.startswith("cnn_fct") else PEER_COLOUR for label in labels] \
+                if len(sources) == 1 else None
+            bars = axis.barh(offsets, np.nan_to_num(values), height=height * 0.92, label=source, color=colour)
+            for bar, value in zip(bars, values):
+                if np.isfinite(value):
+                    axis.annotate(f"{value:.0f}" if metric == "IDSW" else f"{value:.1f}",
+                                  (bar.get_width(), bar.get_y() + bar.get_height() / 2), xytext=(2, 0),
+                                  textcoords="offset points", va="center", fontsize=7)
+        axis.set_title(f"{metric} (lower is better)" if metric == "IDSW" else f"{metric} (%)")
+        axis.margins(x=0.15)
+        axis.grid(axis="x", alpha=0.3)
+    axes[0].set_yticks(positions, labels)
+    axes[0].invert_yaxis()  # the tables' order, top to bottom
+    for tick, label in zip(axes[0].get_yticklabels(), labels):
+        if label.startswith("cnn_fct"):
+            tick.set_fontweight("bold")
+    figure.suptitle(title)
+    figure.tight_layout()
+    if len(sources) > 1:  # above the panels, where it hides no bar
+        figure.subplots_adjust(top=1 - 0.9 / figure.get_figheight())
+        figure.legend(*axes[0].get_legend_handles_labels(), title="detections", loc="upper right", ncols=len(sources),
+                      fontsize=8, title_fontsize=8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path)
+    plt.close(figure)
+    return path
+
+
+def write_headline_plots(sections: dict[str, dict], out: Path, source_note: str = "") -> tuple[str, list[Path]]:
+    """Write the PNGs of :func:`headline_splits` into ``out``; return the markdown section linking them.
+
+    Parameters
+    ----------
+    sections : dict
+        Section data as in ``report.json`` (see :func:`headline_splits`).
+    out : Path
+        The report's folder: the PNGs go beside it, so the links are bare file names.
+    source_note : str
+        Where the numbers come from, said under the heading (e.g. the JSON block they were read from).
+
+    Returns
+    -------
+    (markdown between :data:`PLOTS_BEGIN` and :data:`PLOTS_END`, the PNG paths); no PNG, empty text.
+    """
+    splits = headline_splits(sections)
+    if not splits:
+        return "", []
+    paths, lines = [], [PLOTS_BEGIN, "## Headline comparisons (plots)", "",
+                        "HOTA, IDF1 (percent) and ID switches of ours (bold) against each peer, TrackEval's combined "
+                        "scores of each split; the numbers are those of the tables below." + (
+                            f" {source_note}" if source_note else ""), ""]
+    for stem, (title, sources) in splits.items():
+        path = plot_split(title, sources, out / f"{stem}.png")
+        paths.append(path)
+        lines += [f"![{title}]({path.name})", ""]
+    lines.append(PLOTS_END)
+    return "\n".join(lines) + "\n", paths
+
+
+def latest_sections(report: dict) -> tuple[dict[str, dict], dict[str, str]]:
+    """Return the plotted sections of a saved ``report.json`` and where each was found.
+
+    A block whose key starts with ``rerun_`` (a later run of some sections, merged into the report by hand)
+    replaces the top-level section of the same name; the last such block wins.
+    """
+    sections = {k: report[k] for k in PLOTTED_SECTIONS if isinstance(report.get(k), dict)}
+    origin = {k: "top level" for k in sections}
+    for key, block in report.items():
+        if key.startswith("rerun_") and isinstance(block, dict):
+            for name in PLOTTED_SECTIONS:
+                if isinstance(block.get(name), dict):
+                    sections[name], origin[name] = block[name], key
+    return sections, origin
+
+
+def replace_plots_section(markdown: str, section: str) -> str:
+    """Return ``markdown`` with its headline-plots section replaced by ``section``.
+
+    Without one, ``section`` goes before the first ``####`` heading (after the report's header), or at the end.
+    """
+    if PLOTS_BEGIN in markdown and PLOTS_END in markdown:
+        start, end = markdown.index(PLOTS_BEGIN), markdown.index(PLOTS_END) + len(PLOTS_END)
+        return markdown[:start] + section.rstrip("\n") + markdown[end:]
+    lines = markdown.splitlines(keepends=True)
+    at = next((i for i, line in enumerate(lines) if line.startswith("#### ")), len(lines))
+    return "".join(lines[:at]) + section + "\n" + "".join(lines[at:])
+
+
+def plots_from_report(json_path: Path, markdown_path: Path | None = None) -> list[Path]:
+    """``cnn-fct bench --plots-from REPORT.json``: the headline plots of a saved bench, without re-running it.
+
+    The PNGs are written beside ``json_path`` and linked from ``markdown_path`` (default: the ``.md`` of the
+    same name beside it), whose headline-plots section is replaced (or added, see :func:`replace_plots_section`).
+
+    Raises
+    ------
+    ValueError
+        Naming the file, when it is not a bench report, has none of the plotted sections or lacks the metrics.
+    """
+    json_path = Path(json_path)
+    markdown_path = json_path.with_suffix(".md") if markdown_path is None else Path(markdown_path)
+    try:
+        report = json.loads(json_path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"--plots-from {json_path}: not JSON ({error})") from None
+    if not markdown_path.is_file():
+        raise ValueError(f"--plots-from {json_path}: no report {markdown_path} beside it to link the plots from")
+    sections, origin = latest_sections(report) if isinstance(report, dict) else ({}, {})
+    if not sections:
+        raise ValueError(f"--plots-from {json_path}: none of the sections {', '.join(PLOTTED_SECTIONS)} found")
+    note = (f"Drawn by `cnn-fct bench --plots-from {json_path}` from {json_path.name}: "
+            + "; ".join(f"{name} ({where})" for name, where in origin.items()) + ".")
+    try:
+        text, paths = write_headline_plots(sections, json_path.parent, note)
+    except (KeyError, TypeError, AttributeError, StopIteration) as error:
+        raise ValueError(f"--plots-from {json_path}: a section lacks its metrics ({error!r})") from None
+    except ValueError as error:  # e.g. a split with no tracker in it
+        raise ValueError(f"--plots-from {json_path}: {error}") from None
+    atomic_write_text(markdown_path, replace_plots_section(markdown_path.read_text(), text))
+    return paths
+
+
 def pso_fitness_plot(out: Path) -> tuple[str, dict]:
     """Plot the paper's "fitness over iterations": mean and spread of the swarms' best fitness per iteration."""
     from .core.synth import SynthConfig, generate
@@ -493,9 +708,7 @@ def pso_fitness_plot(out: Path) -> tuple[str, dict]:
     # Fitness is relative to the swarm's start, so swarms on different targets can be averaged.
     curves = np.array([f - f[0] for f in run.pso_fitness])
     mean, q25, q75 = curves.mean(axis=0), np.percentile(curves, 25, axis=0), np.percentile(curves, 75, axis=0)
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     figure, axis = plt.subplots(figsize=(5, 3.2), dpi=120)
     iterations = np.arange(len(mean))
     axis.plot(iterations, mean, marker="o", label=f"mean of {len(curves)} swarms")
@@ -535,20 +748,50 @@ def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: Tr
         raise ValueError(f"unknown bench section(s) {sorted(unknown)}; choose from {', '.join(SECTIONS)}")
     out.mkdir(parents=True, exist_ok=True)
     models = shared / "models"
+    started = time.time()
+    parts: dict[str, tuple[str, dict]] = {}
+    training_needed = bool({"images", "detectors"} & set(sections))
+    # One step per section (and the detector training some need); each sequence tracked draws its own bar.
+    with progress(len(sections) + training_needed, "bench", unit="step") as bar:
+        cnn_svm, training = (None, {})
+        if training_needed:
+            bar.set_postfix(section="train cnn_svm")
+            cnn_svm, training = train_cnn_svm(out / "cnn_svm")
+            bar.update()
+        for section in (s for s in RUN_ORDER if s in sections):
+            bar.set_postfix(section=section)
+            _run_section(section, parts, shared, out, bench_python, config, frames, image_frames, command, models,
+                         cnn_svm, training)
+            bar.update()
+    header = (f"# cnn_fct_tracker benchmark\n\nCommand: `{command}`\n\nMachine: {json.dumps(machine())}\n\n"
+              f"Tracker parameters: {json.dumps(config_io.flatten(config))}\n\n"
+              f"Sections: {', '.join(s for s in SECTIONS if s in sections)}. "
+              f"Peers: {'run with their documented defaults' if bench_python else 'not run (no bench environment)'}"
+              f"; wall time {time.time() - started:.0f} s.\n\n")
+    plots, _ = write_headline_plots({k: v[1] for k, v in parts.items()}, out)
+    atomic_write_text(out / "report.md", header + plots + "\n".join(p[0] for p in parts.values()))
+    atomic_write_text(out / "report.json", json.dumps({
+        "command": command, "machine": machine(), "tracker_parameters": config_io.flatten(config),
+        "sections": [s for s in SECTIONS if s in sections], **{k: v[1] for k, v in parts.items()}},
+        indent=2, default=float))
+    return out / "report.md"
+
+
+def _run_section(section: str, parts: dict[str, tuple[str, dict]], shared: Path, out: Path,
+                 bench_python: Path | None, config: TrackerConfig, frames: int | None, image_frames: int | None,
+                 command: str, models: Path, cnn_svm: Path | None, training: dict) -> None:
+    """Run one section of :func:`run_benchmark`, adding its (markdown, data) to ``parts``."""
     yolox = models / "yolox_nano.onnx" if (models / "yolox_nano.onnx").is_file() else None
     darknet = models / "yolo-fastest-1.1_body.cfg" if (models / "yolo-fastest-1.1_body.cfg").is_file() else None
     reid = models / "osnet_x0_25_msmt17.onnx" if (models / "osnet_x0_25_msmt17.onnx").is_file() else None
-    started = time.time()
-    parts: dict[str, tuple[str, dict]] = {}
-    cnn_svm, training = train_cnn_svm(out / "cnn_svm") if {"images", "detectors"} & set(sections) else (None, {})
-    if "mot17" in sections:
+    if section == "mot17":
         parts["detections_only"] = detections_only(shared, out, config, bench_python, frames)
-    if "cv" in sections:
+    elif section == "cv":
         parts["cross_validation"] = cross_validation(shared, out, config, command)
-    if "images" in sections:
+    elif section == "images":
         parts["image_pipeline"] = image_pipeline(shared, out, config, bench_python, image_frames, yolox, reid,
                                                  cnn_svm)
-    if "detectors" in sections:
+    elif section == "detectors":
         started_dense = time.time()
         dense = train_dense_cross_dataset(shared, out / "cnn_svm_dense")
         dense_seconds = (time.time() - started_dense) / max(1, len(dense))
@@ -563,26 +806,15 @@ def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: Tr
             + f"), about {dense_seconds:.0f} s of training each; every AP is on a sequence its model never saw.\n",
             {**data, "cnn_svm_training": training,
              "cnn_svm_dense_training": {k: v[1] for k, v in dense.items()}})
-    if "speed" in sections:
+    elif section == "speed":
         parts["speed"] = speed(config, reid)
-    if "pso" in sections:
+    elif section == "pso":
         parts["pso"] = pso_fitness_plot(out)
-    if "cmc" in sections:
+    elif section == "cmc":
         parts["moving_camera"] = moving_camera(out, config, image_frames)
-    if "scale" in sections:
+    elif section == "scale":
         parts["scale"] = run_scale(out, dataclasses.replace(config, **MOTION_ONLY, use_cmc=False), bench_python,
                                    command=command)
-    header = (f"# cnn_fct_tracker benchmark\n\nCommand: `{command}`\n\nMachine: {json.dumps(machine())}\n\n"
-              f"Tracker parameters: {json.dumps(config_io.flatten(config))}\n\n"
-              f"Sections: {', '.join(s for s in SECTIONS if s in sections)}. "
-              f"Peers: {'run with their documented defaults' if bench_python else 'not run (no bench environment)'}"
-              f"; wall time {time.time() - started:.0f} s.\n\n")
-    atomic_write_text(out / "report.md", header + "\n".join(p[0] for p in parts.values()))
-    atomic_write_text(out / "report.json", json.dumps({
-        "command": command, "machine": machine(), "tracker_parameters": config_io.flatten(config),
-        "sections": [s for s in SECTIONS if s in sections], **{k: v[1] for k, v in parts.items()}},
-        indent=2, default=float))
-    return out / "report.md"
 
 
 def parse_sections(value: str | None) -> tuple[str, ...]:
@@ -597,6 +829,10 @@ def parse_sections(value: str | None) -> tuple[str, ...]:
 
 
 def main_args(args) -> int:
+    if getattr(args, "plots_from", None) is not None:
+        for path in plots_from_report(Path(args.plots_from)):
+            print(path)
+        return 0
     shared = Path(args.shared)
     sections = parse_sections(getattr(args, "only", None))
     if set(sections) & NEEDS_SHARED and not (shared / "data").is_dir():
