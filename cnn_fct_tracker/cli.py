@@ -485,6 +485,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--only", default=None, metavar="SECTIONS",
                        help="comma-separated subset of mot17,cv,images,detectors,speed,pso,scale,cmc (default: all); "
                             "e.g. --only scale for the tracker scale curve alone")
+    bench.add_argument("--plots-from", type=Path, default=None, metavar="REPORT.json",
+                       help="run nothing: draw the headline plots (HOTA/IDF1/IDSW, ours vs the peers) of a saved "
+                            "report.json beside it and link them from the report .md of the same name")
     bench.set_defaults(func=lambda a: __import__("cnn_fct_tracker.benchmark", fromlist=["x"]).main_args(a))
 
     tune = sub.add_parser("tune", help="choose tracker parameters leave-one-sequence-out; writes report.md/json")
