@@ -101,7 +101,7 @@ def test_ground_positions_from_camera_info_and_mounting(ros):
         ros, Parameter("use_image", value=False), Parameter("ground.enabled", value=True),
         Parameter("ground.height_m", value=2.0), Parameter("ground.pitch_deg", value=30.0),
         Parameter("ground.frame_id", value="base_footprint"))
-    info = client.create_publisher(CameraInfo, "camera_info", 10)
+    info = client.create_publisher(CameraInfo, "camera_info", 10)  # beside the image topic, "image"
     ros.wait_connected(info)
     camera = CameraInfo(width=640, height=480, distortion_model="plumb_bob", d=[0.0] * 5,
                         k=[500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0])

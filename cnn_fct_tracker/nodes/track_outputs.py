@@ -8,9 +8,9 @@
 - ``~/markers`` (``visualization_msgs/MarkerArray``, only built while someone subscribes): boxes, IDs and
   short trails for RViz / Foxglove; ``~/debug_image`` (the same drawn on the image, while someone subscribes).
 
-Ground plane: with ``ground.enabled`` the node subscribes ``camera_info`` (``sensor_msgs/CameraInfo``,
-next to the image topic as image_transport has it; remap it with the image) and maps each track's foot
-point through :class:`~cnn_fct_tracker.core.ground_plane.GroundProjector` with the ``ground.*`` mounting
+Ground plane: with ``ground.enabled`` the node subscribes ``sensor_msgs/CameraInfo`` on ``camera_info``
+beside the image topic, as image_transport's camera subscriber does (``/cam/image_raw`` ->
+``/cam/camera_info``; remapping ``image`` moves it too), and maps each track's foot point through :class:`~cnn_fct_tracker.core.ground_plane.GroundProjector` with the ``ground.*`` mounting
 parameters. Until a usable camera_info arrives every object says ``ground_valid: false``.
 """
 
@@ -61,17 +61,22 @@ class Trails:
         self._points.clear()
 
 
+def camera_info_topic(image_topic: str) -> str:
+    """Return the ``camera_info`` topic beside a resolved image topic (``/cam/image_raw`` -> ``/cam/camera_info``)."""
+    return image_topic.rstrip("/").rsplit("/", 1)[0] + "/camera_info"
+
+
 class GroundInput:
     """``camera_info`` + the ``ground.*`` parameters -> a projector (None until both are usable)."""
 
-    def __init__(self, node) -> None:
+    def __init__(self, node, image_topic: str) -> None:
         self.node = node
         self.params = common.ConfigParameters(node, MountingConfig, prefix="ground.", on_change=self._on_mounting)
         self.intrinsics: CameraIntrinsics | None = None
         self.projector: GroundProjector | None = None
         self._camera_key = None
         if self.params.config.enabled:
-            node.create_subscription(CameraInfo, "camera_info", self._on_camera_info, 10)
+            node.create_subscription(CameraInfo, camera_info_topic(image_topic), self._on_camera_info, 10)
 
     def _on_mounting(self, mounting: MountingConfig) -> None:
         if mounting.enabled and not self.params.config.enabled:
@@ -107,7 +112,7 @@ class GroundInput:
 class TrackPublishers:
     """The node's track outputs; :meth:`publish` once per answered detections message."""
 
-    def __init__(self, node, classes: list[str]) -> None:
+    def __init__(self, node, classes: list[str], image_topic: str) -> None:
         self.node = node
         self.session = uuid.uuid4().hex  # (session, id) stays unique over node restarts
         self.labels = conv.ClassLabels(classes)
@@ -119,7 +124,7 @@ class TrackPublishers:
         self.markers = node.create_lifecycle_publisher(MarkerArray, "~/markers", common.output_qos())
         self.debug = node.create_lifecycle_publisher(Image, "~/debug_image", common.output_qos())
         self.painter = TrackPainter()
-        self.ground = GroundInput(node)
+        self.ground = GroundInput(node, image_topic)
         self.trails, self.ground_trails = Trails(), Trails()
         self.last = TrackKinematics.empty()
 

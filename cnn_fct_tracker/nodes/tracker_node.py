@@ -61,7 +61,8 @@ class TrackerNode(LifecycleNode):
         self.decode = ImageInput(self, self.p["max_image_pixels"], self.counters)  # raw or compressed images
         self.tracker = self.admission = self.pairer = self.watchdog = None
         # Endpoints live as long as the node: their QoS-override parameters can be declared only once.
-        self.outputs = TrackPublishers(self, [c.strip() for c in self.p["classes"].split(",") if c.strip()])
+        self.outputs = TrackPublishers(self, [c.strip() for c in self.p["classes"].split(",") if c.strip()],
+                                       self.decode.base_topic)
         self.tracks_pub = self.outputs.tracks
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         common.link_subscription(self, Detection2DArray, "detections", self._on_detections, self.counters)

@@ -27,5 +27,7 @@ float64[16] image_covariance
 bool ground_valid
 geometry_msgs/Point ground_position    # metres in TrackedObjectArray.ground_frame_id, z = 0
 geometry_msgs/Vector3 ground_velocity  # m/s, z = 0
-# covariance of [x, y, velocity_x, velocity_y], row-major 4x4 (m², m²/s, m²/s²)
+# covariance of [x, y, velocity_x, velocity_y], row-major 4x4 (m², m²/s, m²/s²): the position and velocity
+# blocks, each the image covariance through the pixel-to-ground Jacobian; position-velocity terms are not
+# propagated (0). From the Kalman filter it is cautious: 3-9x the measured error (docs/ground_plane.md).
 float64[16] ground_covariance
