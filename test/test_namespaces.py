@@ -32,6 +32,8 @@ def stop(processes: list[subprocess.Popen]) -> str:
     """Stop the processes and return what they logged."""
     logs = []
     for process in processes:
+        if process.returncode is not None:  # stopped already (its log was read)
+            continue
         process.terminate()
         try:
             logs.append(process.communicate(timeout=20)[0])
@@ -41,8 +43,12 @@ def stop(processes: list[subprocess.Popen]) -> str:
     return "\n".join(logs)
 
 
-def get_parameters(domain_id: int, nodes: list[str], names: list[str], timeout: float = 60.0) -> dict[str, dict]:
-    """Ask each node's ``get_parameters`` service for ``names``; returns ``{node: {name: value}}``."""
+def get_parameters(domain_id: int, nodes: list[str], names: list[str], processes: list[subprocess.Popen],
+                   timeout: float = 60.0) -> dict[str, dict]:
+    """Ask each node's ``get_parameters`` service for ``names``; returns ``{node: {name: value}}``.
+
+    Fails at once, with its log, if one of the ``processes`` ends first.
+    """
     import rclpy
     from rcl_interfaces.srv import GetParameters
     from rclpy.parameter import parameter_value_to_python
@@ -58,7 +64,9 @@ def get_parameters(domain_id: int, nodes: list[str], names: list[str], timeout: 
             client = client_node.create_client(GetParameters, f"{fqn}/get_parameters")
             deadline = time.monotonic() + timeout
             while not client.service_is_ready():
-                assert time.monotonic() < deadline, f"{fqn}/get_parameters never appeared"
+                ended = [p for p in processes if p.poll() is not None]
+                assert not ended and time.monotonic() < deadline, \
+                    f"{fqn}/get_parameters never appeared:\n{stop(processes)}"
                 executor.spin_once(timeout_sec=0.2)
             future = client.call_async(GetParameters.Request(names=names))
             executor.spin_until_future_complete(future, timeout_sec=timeout)
@@ -77,7 +85,8 @@ def test_one_params_file_configures_tracker_nodes_in_two_namespaces(tmp_path):
     env = private_domain_environment()
     processes = [start_tracker(namespace, params, env) for namespace in ("/cam0", "/cam1")]
     try:
-        values = get_parameters(int(env["ROS_DOMAIN_ID"]), ["/cam0/tracker_node", "/cam1/tracker_node"], NAMES)
+        values = get_parameters(int(env["ROS_DOMAIN_ID"]), ["/cam0/tracker_node", "/cam1/tracker_node"], NAMES,
+                                processes)
     finally:
         log = stop(processes)
     # Hand-written from the file: the namespaced sections win over the common ones written before them.
@@ -103,7 +112,7 @@ def test_a_plain_section_is_dropped_for_a_namespaced_node_and_warned_about_but_t
     processes = [start_tracker("/cam0", plain, env), start_tracker("/cam1", shipped, env)]
     try:
         values = get_parameters(int(env["ROS_DOMAIN_ID"]), ["/cam0/tracker_node", "/cam1/tracker_node"],
-                                ["max_age_seconds"])
+                                ["max_age_seconds"], processes)
     finally:
         log = stop(processes)
     assert values["/cam0/tracker_node"]["max_age_seconds"] == 2.4, log  # rcl dropped the section: the default
@@ -111,3 +120,12 @@ def test_a_plain_section_is_dropped_for_a_namespaced_node_and_warned_about_but_t
     assert "'tracker_node' name tracker_node but none applies to /cam0/tracker_node" in log, log
     assert "'/**/tracker_node'" in log and "Traceback" not in log, log
     assert log.count("none applies") == 1 and "declares no such parameter" not in log, log
+
+
+def test_the_params_files_a_node_was_given_are_read_from_its_ros_arguments():
+    from cnn_fct_tracker.nodes import common
+
+    args = ["tracker_node", "--params-file", "not_ros.yaml", "--ros-args", "-r", "__ns:=/cam0", "--params-file",
+            "a.yaml", "--", "--params-file", "user.yaml", "--ros-args", "--params-file", "b.yaml", "-p", "x:=1"]
+    assert common.params_files(args) == ["a.yaml", "b.yaml"]
+    assert common.params_files(["tracker_node", "--ros-args", "--params-file"]) == []
