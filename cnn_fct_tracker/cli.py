@@ -303,32 +303,82 @@ def cmd_mot2bag(args: argparse.Namespace) -> int:
 
     options = BagOptions(storage=args.storage, start_time=args.start_time, frame_id=args.frame_id,
                          image_topic=args.image_topic, max_frames=args.max_frames,
-                         include_images=not args.no_images)
+                         include_images=not args.no_images, compressed=args.compressed,
+                         jpeg_quality=args.jpeg_quality)
     check_output(args.out, _sequence_inputs(MotSequence(args.sequence)), folder=True, what="OUT_BAG")
     with _terminate_as_exit():
         print(mot2bag(args.sequence, args.out, options))
     return 0
 
 
-def cmd_graph(args: argparse.Namespace) -> int:
-    """Play a bag through the live node graph and record the tracks (nodes as processes)."""
-    from .bags import BagError, bag_topics
-    from .graph import GraphConfig, ros_environment, run_graph
+#: Most camera pipelines ``cnn-fct graph --cameras`` runs at once (five processes each).
+MAX_CAMERAS = 16
 
-    try:
-        topics = bag_topics(args.bag)
-    except BagError as error:
-        raise ValueError(str(error)) from error
-    if args.image_topic not in topics:
-        raise ValueError(f"{args.bag} has no {args.image_topic} topic (has {sorted(topics)})")
-    config = GraphConfig(bag_path=args.bag, output_path=args.out, params_file=args.params_file,
-                         image_topic=args.image_topic, frame_rate=args.fps, start_time=args.start_time,
-                         rate=args.rate, log_dir=args.log_dir)
-    # Succeeds only if every frame of the bag was answered; the result is renamed into place only then.
+
+def _graph_outputs(args: argparse.Namespace) -> tuple[list[Path], list[str]]:
+    """Return the result file and ROS namespace of every pipeline of ``cnn-fct graph``, checking the options.
+
+    One bag without ``--cameras``: ``--out`` is the result file, root namespace. Otherwise K pipelines
+    (``--cameras K``, or one per bag) in ``/cam0 ...``, ``--out`` a folder receiving ``cam0.txt ...``.
+    """
+    bags, cameras = list(args.bag), args.cameras
+    if cameras is None and len(bags) == 1:
+        return [args.out], [""]
+    cameras = len(bags) if cameras is None else cameras
+    if not 1 <= cameras <= MAX_CAMERAS:
+        raise ValueError(f"--cameras must be in 1..{MAX_CAMERAS}, got {cameras}")
+    if len(bags) not in (1, cameras):
+        raise ValueError(f"--cameras {cameras} with {len(bags)} bags: give one bag (replayed {cameras} times) "
+                         f"or {cameras} bags")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: with several cameras it is a folder (for cam0.txt, ...), but it is a file")
+    if any(out.resolve() == Path(bag).resolve() for bag in bags):
+        raise ValueError(f"--out {out} is an input bag folder; choose another folder")
+    if not out.is_dir():
+        if not out.parent.is_dir():
+            raise ValueError(f"--out {out}: its folder {out.parent} does not exist")
+        out.mkdir()
+    return [out / f"cam{k}.txt" for k in range(cameras)], [f"/cam{k}" for k in range(cameras)]
+
+
+def cmd_graph(args: argparse.Namespace) -> int:
+    """Play bags through the live node graph and record the tracks (nodes as processes, maybe across hosts)."""
+    from .bags import BagError, bag_topics
+    from .graph import GraphConfig, place_nodes, ros_environment, run_graphs
+    from .hosts import HostsConfig
+
+    hosts = None
+    if args.hosts is not None:
+        hosts = [name.strip() for name in args.hosts.split(",")]
+        HostsConfig(tuple(hosts))  # names checked before any work
+        placement = place_nodes(hosts)
+    for bag in args.bag:
+        try:
+            topics = bag_topics(bag)
+        except BagError as error:
+            raise ValueError(str(error)) from error
+        if args.image_topic not in topics:
+            raise ValueError(f"{bag} has no {args.image_topic} topic (has {sorted(topics)})")
+    outputs, namespaces = _graph_outputs(args)
+    bags = list(args.bag) * len(outputs) if len(args.bag) == 1 else list(args.bag)
+    configs = [GraphConfig(bag_path=bag, output_path=output, params_file=args.params_file,
+                           image_topic=args.image_topic, frame_rate=args.fps, start_time=args.start_time,
+                           rate=args.rate, namespace=namespace,
+                           log_dir=Path(args.log_dir) / namespace.strip("/") if namespace else args.log_dir)
+                for bag, output, namespace in zip(bags, outputs, namespaces)]
+    # Succeeds only if every frame of every bag was answered; the results are renamed into place only then.
     with _terminate_as_exit():
-        run = run_graph(config, ros_environment(args.domain_id), timeout=args.timeout, drain=args.drain)
-    print(f"{run.output_path} written: all {run.frames} frames answered in {run.seconds:.1f} s; "
-          f"logs in {args.log_dir}")
+        runs = run_graphs(configs, ros_environment(args.domain_id), timeout=args.timeout, drain=args.drain,
+                          hosts=hosts, show_progress=True)
+    for run in runs:
+        print(f"{run.output_path} written: all {run.frames} frames answered in {run.seconds:.1f} s; "
+              f"logs in {args.log_dir}")
+    if hosts:
+        where = {host: [name for name, on in placement.items() if on == host] for host in hosts}
+        for host, link in runs[0].link_bytes.items():
+            print(f"host {host} ({', '.join(where[host])}): its link carried {link.sent} bytes out, "
+                  f"{link.received} bytes in")
     return 0
 
 
@@ -458,11 +508,21 @@ def build_parser() -> argparse.ArgumentParser:
     bag.add_argument("--image-topic", default="/camera/image_raw")
     bag.add_argument("--max-frames", type=int, default=None)
     bag.add_argument("--no-images", action="store_true", help="detections and ground truth only")
+    bag.add_argument("--compressed", nargs="?", const="jpeg", choices=("jpeg", "png"), default=None,
+                     help="images as sensor_msgs/CompressedImage on IMAGE_TOPIC/compressed (default codec: jpeg)")
+    bag.add_argument("--jpeg-quality", type=int, default=95, help="1..100, with --compressed jpeg")
     bag.set_defaults(func=cmd_mot2bag)
 
     graph = sub.add_parser("graph", help="run the node graph on a bag as processes, record the tracks")
-    graph.add_argument("bag", type=Path)
-    graph.add_argument("--out", type=Path, required=True, help="MOTChallenge result file")
+    graph.add_argument("bag", type=Path, nargs="+", help="rosbag2 folder; several: one camera pipeline each")
+    graph.add_argument("--out", type=Path, required=True,
+                       help="MOTChallenge result file; with several cameras a folder receiving cam0.txt, ...")
+    graph.add_argument("--cameras", type=int, default=None,
+                       help="K camera pipelines in ROS namespaces /cam0.. (one bag replayed K times, or K bags)")
+    graph.add_argument("--hosts", default=None,
+                       help="comma list of 1-3 host names (network namespaces, root needed): the camera host "
+                            "(player, segmentation, detection), the compute host (tracker), the consumer host "
+                            "(recorder); with two names the second runs tracker and recorder")
     graph.add_argument("--params-file", type=Path, default=None)
     graph.add_argument("--image-topic", default="/camera/image_raw")
     graph.add_argument("--fps", type=float, required=True, help="frame rate of the bag's sequence")

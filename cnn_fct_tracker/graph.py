@@ -4,6 +4,10 @@
 bag_player -> segmentation_node -> detection_node -> tracker_node -> track_recorder, each a
 separate process with the same params file, topics remapped to one another, stopped cleanly
 with SIGINT (each node's main() then destroys the node and shuts rclpy down).
+
+Several cameras: one such pipeline per ROS namespace (``/cam0``, ``/cam1``, ...; every remap is relative,
+so the pipelines never see each other's topics). Several hosts: the processes run in network namespaces
+(:mod:`cnn_fct_tracker.hosts`), placed by role (:func:`place_nodes`).
 """
 
 from __future__ import annotations
@@ -21,10 +25,13 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from .hosts import LinkBytes
 
 LOGGER = logging.getLogger(__name__)
 
@@ -123,6 +130,8 @@ class GraphConfig:
     rate : playback speed
     node_parameters : extra ``name:=value`` per executable
     log_dir : where each process's output goes
+    namespace : ROS namespace of the whole pipeline (``/cam0``; ``''``: the root). The player's topics
+        (the bag's, ``/clock``) are remapped into it, so one bag can feed several namespaces.
     """
 
     bag_path: Path
@@ -134,6 +143,51 @@ class GraphConfig:
     rate: float = 1.0
     node_parameters: dict[str, dict[str, str]] = field(default_factory=dict)
     log_dir: Path | None = None
+    namespace: str = ""
+
+    def __post_init__(self) -> None:
+        if self.namespace and not re.fullmatch(r"(/[A-Za-z][A-Za-z0-9_]*)+", self.namespace):
+            raise ValueError(f"GraphConfig.namespace must be '' or /name (letters, digits, _), got {self.namespace!r}")
+        if not self.image_topic.startswith("/"):
+            raise ValueError(f"GraphConfig.image_topic must be an absolute topic name, got {self.image_topic!r}")
+
+
+#: Roles of hosts and the executables each runs (``cnn-fct graph --hosts camera,compute,consumer``).
+ROLES = {"camera": ("bag_player", "segmentation_node", "detection_node"), "compute": ("tracker_node",),
+         "consumer": ("track_recorder",)}
+
+
+def place_nodes(hosts: Sequence[str]) -> dict[str, str]:
+    """Return the host of every executable for the given host names, in role order (camera, compute, consumer).
+
+    One host runs everything; two: the first is the camera host, the second runs the tracker and the
+    recorder; three: one role each.
+
+    Raises
+    ------
+    GraphError
+        No host, more than three, or a name given twice.
+    """
+    hosts = list(hosts)
+    if not 1 <= len(hosts) <= len(ROLES) or len(set(hosts)) != len(hosts):
+        raise GraphError(f"--hosts takes 1 to {len(ROLES)} distinct names (the {', '.join(ROLES)} hosts, in "
+                         f"that order), got {','.join(hosts) or 'none'}")
+    role_host = {role: hosts[min(index, len(hosts) - 1)] for index, role in enumerate(ROLES)}
+    return {executable: role_host[role] for role, executables in ROLES.items() for executable in executables}
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where each executable runs: a command prefix (e.g. ``ip netns exec NS``) and its environment.
+
+    Attributes
+    ----------
+    prefixes : executable -> command prefix (missing: none)
+    environments : executable -> environment (missing: the graph's)
+    """
+
+    prefixes: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    environments: dict[str, dict[str, str]] = field(default_factory=dict)
 
 
 def _command(executable: str, parameters: dict[str, str], remaps: dict[str, str],
@@ -161,14 +215,16 @@ def _latched(topic: str, side: str, depth: int = 300) -> dict[str, str]:
 def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
     """Return the command line of every process, keyed by executable name."""
     reliable = {"image_reliability": "reliable", "image_depth": "100"}
-    regions, detections, tracks = "/segmentation_node/regions", "/detection_node/detections", "/tracker_node/tracks"
+    namespace = config.namespace
+    regions, detections, tracks = (f"{namespace}/segmentation_node/regions", f"{namespace}/detection_node/detections",
+                                   f"{namespace}/tracker_node/tracks")
     links = {
         "segmentation_node": _latched(regions, "publisher"),
         # /mot/detections comes from the player, which offers volatile QoS and waits for its own matches; a deep
         # history all the same, or a burst while the node is busy (a loaded machine) overflows it.
         "detection_node": {**_latched(regions, "subscription"), **_latched(detections, "publisher"),
-                           "qos_overrides./mot/detections.subscription.history": "keep_last",
-                           "qos_overrides./mot/detections.subscription.depth": "300"},
+                           f"qos_overrides.{namespace}/mot/detections.subscription.history": "keep_last",
+                           f"qos_overrides.{namespace}/mot/detections.subscription.depth": "300"},
         "tracker_node": {**_latched(detections, "subscription"), **_latched(tracks, "publisher")},
         "track_recorder": _latched(tracks, "subscription"),
     }
@@ -176,69 +232,102 @@ def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
     # Only the regions backend subscribes to the regions: waiting for a subscriber that never comes
     # would hold the player for its whole 30 s timeout.
     backend = config.node_parameters.get("detection_node", {}).get("backend", "regions")
-    wait_for = WAIT_FOR if backend == "regions" else tuple(w for w in WAIT_FOR if not w.startswith(regions))
+    wait_for = tuple(namespace + w for w in WAIT_FOR if backend == "regions" or not w.startswith(WAIT_FOR[0]))
     for name, values in links.items():
         extra.setdefault(name, values)
+    # Relative names, resolved in the pipeline's namespace; the player's recorded (absolute) topics and every
+    # node's /clock are moved into it, so pipelines of one bag in two namespaces never meet.
+    image = config.image_topic.lstrip("/")
+    scoped = {"__ns": namespace, "/clock": "clock"} if namespace else {}
+    player_remaps = {**scoped, **({topic: topic.lstrip("/") for topic in _bag_topic_names(config.bag_path)}
+                                  if namespace else {})}
     return {
         "track_recorder": _command("track_recorder", {"output_path": str(config.output_path),
                                                       "frame_rate": str(config.frame_rate),
                                                       "start_time": str(config.start_time),
                                                       **extra.get("track_recorder", {})},
-                                   {"tracks": "/tracker_node/tracks"}, config.params_file),
+                                   {**scoped, "tracks": "tracker_node/tracks"}, config.params_file),
         "tracker_node": _command("tracker_node", {**reliable, **extra.get("tracker_node", {})},
-                                 {"detections": "/detection_node/detections", "image": config.image_topic},
+                                 {**scoped, "detections": "detection_node/detections", "image": image},
                                  config.params_file),
         "detection_node": _command("detection_node", {**reliable, **extra.get("detection_node", {})},
-                                   {"regions": "/segmentation_node/regions", "image": config.image_topic,
-                                    "detections_in": "/mot/detections"},
+                                   {**scoped, "regions": "segmentation_node/regions", "image": image,
+                                    "detections_in": "mot/detections"},
                                    config.params_file),
         "segmentation_node": _command("segmentation_node", {**reliable, **extra.get("segmentation_node", {})},
-                                      {"image": config.image_topic}, config.params_file),
+                                      {**scoped, "image": image}, config.params_file),
         "bag_player": _command("bag_player", {"bag_path": str(config.bag_path), "rate": str(config.rate),
                                               "exit_when_done": "true", "wait_for_subscribers": "2",
                                               "wait_for": ",".join(wait_for),
-                                              **extra.get("bag_player", {})}, {}, config.params_file),
+                                              **extra.get("bag_player", {})}, player_remaps, config.params_file),
     }
 
 
-#: the player starts once every link of the chain has its subscriber
+def _bag_topic_names(bag: Path) -> list[str]:
+    """Return the topics of ``bag`` (none if it cannot be read: the player then names the problem)."""
+    from .bags import BagError, bag_topics
+
+    try:
+        return sorted(bag_topics(bag))
+    except BagError:
+        return []
+
+
+#: the player starts once every link of the chain has its subscriber (names inside the pipeline's namespace)
 WAIT_FOR = ("/segmentation_node/regions=1", "/detection_node/detections=1", "/tracker_node/tracks=1")
 
 
 class Graph:
-    """Running processes of one graph; use as a context manager to be sure they stop."""
+    """Running processes of one graph; use as a context manager to be sure they stop.
 
-    def __init__(self, config: GraphConfig, env: dict[str, str] | None = None) -> None:
+    Parameters
+    ----------
+    config : what to run
+    env : environment of the processes (:func:`ros_environment` if not given)
+    placement : where each executable runs (default: here, with ``env``)
+    """
+
+    def __init__(self, config: GraphConfig, env: dict[str, str] | None = None,
+                 placement: Placement | None = None) -> None:
         self.config = config
         self.env = env or ros_environment()
+        self.placement = placement or Placement()
         self.processes: dict[str, subprocess.Popen] = {}
         self._logs = []
 
     def start(self, settle_seconds: float = 2.0) -> None:
         """Start every node but the player, give discovery a moment, then start the player."""
-        commands = graph_commands(self.config)
+        self.start_nodes()
+        time.sleep(settle_seconds)
+        self.start_player()
+
+    def start_nodes(self) -> None:
+        """Start every process but the player."""
+        for name in graph_commands(self.config):
+            if name != "bag_player":
+                self._spawn(name, f"{name}.log")
+
+    def start_player(self) -> None:
+        """Start the player (it waits until the graph is connected, then plays)."""
+        self._spawn("bag_player", "bag_player.log")
+
+    def _spawn(self, name: str, log_name: str) -> None:
         log_dir = self.config.log_dir
         if log_dir is not None:
             Path(log_dir).mkdir(parents=True, exist_ok=True)
-        for name, command in commands.items():
-            if name == "bag_player":
-                time.sleep(settle_seconds)
-            stream = open(Path(log_dir) / f"{name}.log", "w") if log_dir else subprocess.DEVNULL
-            if log_dir:
-                self._logs.append(stream)
-            self.processes[name] = subprocess.Popen(command, env=self.env, stdout=stream, stderr=subprocess.STDOUT)
+        stream = open(Path(log_dir) / log_name, "w") if log_dir else subprocess.DEVNULL
+        if log_dir:
+            self._logs.append(stream)
+        command = [*self.placement.prefixes.get(name, ()), *graph_commands(self.config)[name]]
+        self.processes[name] = subprocess.Popen(command, env=self.placement.environments.get(name, self.env),
+                                                stdout=stream, stderr=subprocess.STDOUT)
 
     def restart(self, name: str) -> None:
         """Kill one process (SIGKILL, as a crash would) and start it again with the same command."""
         process = self.processes[name]
         process.kill()
         process.wait()
-        log_dir = self.config.log_dir
-        stream = open(Path(log_dir) / f"{name}.restarted.log", "w") if log_dir else subprocess.DEVNULL
-        if log_dir:
-            self._logs.append(stream)
-        self.processes[name] = subprocess.Popen(graph_commands(self.config)[name], env=self.env, stdout=stream,
-                                                stderr=subprocess.STDOUT)
+        self._spawn(name, f"{name}.restarted.log")
 
     def wait_for_player(self, timeout: float) -> int | None:
         """Wait until the player has published everything and exited; returns its exit code.
@@ -247,14 +336,13 @@ class Graph:
         or the player is not done after ``timeout`` seconds.
         """
         player, deadline = self.processes["bag_player"], time.monotonic() + timeout
-        while time.monotonic() < deadline:
+        while True:  # polled at least once: a player already done counts even with no time left
             code = player.poll()
             if code is not None:
                 return code
-            if any(name != "bag_player" for name in self.failed()):
+            if any(name != "bag_player" for name in self.failed()) or time.monotonic() >= deadline:
                 return None
             time.sleep(0.1)
-        return None
 
     def failed(self) -> dict[str, int]:
         """Return the processes that already exited with an error code."""
@@ -295,12 +383,15 @@ class GraphRun:
     frames : frames of the bag, every one answered
     seconds : wall time of the run
     exit_codes : of every process (all 0)
+    link_bytes : on a run across hosts, how many bytes each host's link carried during the run
+        (host -> :class:`cnn_fct_tracker.hosts.LinkBytes`, the same for every camera of the run)
     """
 
     output_path: Path
     frames: int
     seconds: float
     exit_codes: dict[str, int]
+    link_bytes: dict = field(default_factory=dict)
 
 
 def header_stamp_ns(cdr: bytes) -> int:
@@ -349,7 +440,7 @@ def _recorded_stamps(report: Path) -> set[int]:
 
 
 def run_graph(config: GraphConfig, env: dict[str, str] | None = None, timeout: float = 600.0,
-              drain: float = 10.0) -> GraphRun:
+              drain: float = 10.0, hosts: Sequence[str] | None = None) -> GraphRun:
     """Play ``config.bag_path`` through the graph and write ``config.output_path`` only if every frame was answered.
 
     The recorder writes into a private temporary folder beside the output; the result is renamed into
@@ -364,47 +455,64 @@ def run_graph(config: GraphConfig, env: dict[str, str] | None = None, timeout: f
     env : environment of the processes (:func:`ros_environment` if not given)
     timeout : seconds the player may take
     drain : seconds, at most, to wait after the player for the last frames to be recorded
+    hosts : run across these hosts (network namespaces, placed by :func:`place_nodes`); None: here
 
     Raises
     ------
     GraphError
         Naming the frames that were not answered, the processes that failed and their last error line.
     """
-    output = Path(config.output_path)
-    check_destination(output)
-    expected = bag_frame_stamps(Path(config.bag_path), config.image_topic)
-    if not expected:
-        raise GraphError(f"{config.bag_path} has no messages on {config.image_topic}: nothing to track")
-    work = Path(tempfile.mkdtemp(prefix=f".{output.name}.", suffix=".partial", dir=output.parent or "."))
-    started = time.monotonic()
-    try:
-        partial, report = work / output.name, work / "recorder_report.json"
-        parameters = {name: dict(values) for name, values in config.node_parameters.items()}
-        parameters.setdefault("track_recorder", {}).update(report_path=str(report))
+    return run_graphs([config], env, timeout, drain, hosts)[0]
+
+
+@dataclass
+class _Pipeline:
+    """One camera's pipeline during a run: its graph, what it must answer, where its files go."""
+
+    config: GraphConfig
+    expected: list[int]
+    work: Path | None = None
+    graph: Graph | None = None
+
+    @property
+    def report(self) -> Path:
+        return self.work / "recorder_report.json"
+
+    @property
+    def partial(self) -> Path:
+        return self.work / Path(self.config.output_path).name
+
+    @property
+    def log_dir(self) -> Path:
+        return Path(self.config.log_dir) if self.config.log_dir is not None else self.work / "logs"
+
+    def start_graph(self, env: dict[str, str], placement: Placement | None) -> Graph:
+        """Make the graph of this pipeline, writing into its private folder (nothing started yet)."""
+        parameters = {name: dict(values) for name, values in self.config.node_parameters.items()}
+        parameters.setdefault("track_recorder", {}).update(report_path=str(self.report))
         parameters["track_recorder"].setdefault("flush_period", "0.5")
         for name in ("detection_node", "tracker_node"):  # a node that cannot configure ends the run at once
             parameters.setdefault(name, {}).setdefault("exit_on_configure_failure", "true")
-        log_dir = Path(config.log_dir) if config.log_dir is not None else work / "logs"
-        run_config = GraphConfig(**{**config.__dict__, "output_path": partial, "node_parameters": parameters,
-                                    "log_dir": log_dir})
-        graph = Graph(run_config, env)
-        player_code, failed = None, {}
-        try:
-            graph.start()
-            player_code = graph.wait_for_player(timeout)
-            deadline = time.monotonic() + drain
-            while player_code == 0 and time.monotonic() < deadline and not graph.failed():
-                if len(_recorded_stamps(report)) >= len(expected):
-                    break
-                time.sleep(0.2)
-            failed = graph.failed()  # what failed by itself, before being stopped
-        finally:
-            codes = graph.stop()
-        recorded = _recorded_stamps(report)
-        missing = [stamp for stamp in expected if stamp not in recorded]
+        run_config = GraphConfig(**{**self.config.__dict__, "output_path": self.partial,
+                                    "node_parameters": parameters, "log_dir": self.log_dir})
+        self.graph = Graph(run_config, env, placement)
+        return self.graph
+
+    def answered(self) -> int:
+        """Return how many of the expected frames the recorder holds so far."""
+        return len(_recorded_stamps(self.report) & set(self.expected))
+
+    def problems(self, player_code: int | None, failed: dict[str, int], codes: dict[str, int],
+                 unfinished: str) -> list[str]:
+        """Return what went wrong (empty: every frame answered, every process fine).
+
+        ``unfinished`` says why the player may not have finished (the timeout, or another pipeline's failure).
+        """
+        recorded = _recorded_stamps(self.report)
+        missing = [stamp for stamp in self.expected if stamp not in recorded]
         problems = []
         if player_code is None and not failed:
-            problems.append(f"bag_player did not finish within {timeout:g} s")
+            problems.append(unfinished)
         stopped_badly = {n: c for n, c in codes.items() if c != 0}
         if not failed and not missing and "track_recorder" not in stopped_badly:
             # Every frame is recorded and the recorder closed its file: a node that was slow to stop
@@ -413,21 +521,137 @@ def run_graph(config: GraphConfig, env: dict[str, str] | None = None, timeout: f
                 LOGGER.warning("%s exited with code %s after the run was complete; the result stands", name, code)
             stopped_badly = {}
         for name, code in (failed or stopped_badly).items():
-            last = _last_error(log_dir / f"{name}.log")
+            last = _last_error(self.log_dir / f"{name}.log")
             problems.append(f"{name} exited with code {code}" + (f": {last}" if last else ""))
         if missing:
             first = ", ".join(f"{stamp / 1e9:.3f}" for stamp in missing[:5])
-            problems.insert(0, f"no tracks for {len(missing)} of {len(expected)} frames (stamps {first}"
+            problems.insert(0, f"no tracks for {len(missing)} of {len(self.expected)} frames (stamps {first}"
                                f"{', ...' if len(missing) > 5 else ''} s)")
-        if problems:
-            raise GraphError(f"graph run on {config.bag_path} failed: {'; '.join(problems)} (logs in {log_dir}); "
-                             f"{output} was not written")
-        mode = stat.S_IMODE(output.stat().st_mode) if output.is_file() else 0o666 & ~_umask()
-        os.chmod(partial, mode)
-        os.replace(partial, output)
-        return GraphRun(output, len(expected), round(time.monotonic() - started, 1), codes)
+        return problems
+
+
+def _host_placement(network, env: dict[str, str]) -> Placement:
+    """Return where each executable runs on ``network`` (a :class:`cnn_fct_tracker.hosts.HostNetwork`)."""
+    hosts = place_nodes(network.config.names)
+    environment = network.environment(env)
+    return Placement(prefixes={name: tuple(network.exec_prefix(host)) for name, host in hosts.items()},
+                     environments={name: environment for name in hosts})
+
+
+def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None, timeout: float = 600.0,
+               drain: float = 10.0, hosts: Sequence[str] | None = None,
+               show_progress: bool = False) -> list[GraphRun]:
+    """Run several pipelines at once (one per camera, each in its own ROS namespace) and write every result or none.
+
+    Each pipeline behaves as in :func:`run_graph`; the results are renamed into place only when every
+    pipeline answered every frame of its bag. With ``hosts``, the processes run in network namespaces
+    joined by a private bridge (:class:`cnn_fct_tracker.hosts.HostNetwork`, removed at the end whatever
+    happens), each executable on the host :func:`place_nodes` gives it; every pipeline spans the same hosts.
+
+    Parameters
+    ----------
+    configs : one per pipeline, with distinct ``namespace`` and ``output_path`` when more than one
+    env, timeout, drain : as in :func:`run_graph` (``timeout`` is for all the players together)
+    hosts : host names, or None to run here on loopback
+    show_progress : draw a bar of the frames answered (on a terminal only)
+
+    Raises
+    ------
+    GraphError
+        Naming, per pipeline, the frames not answered and the processes that failed; nothing is written then.
+    """
+    from .progress import progress
+
+    configs = list(configs)
+    if not configs:
+        raise GraphError("no pipeline to run")
+    outputs = [Path(c.output_path) for c in configs]
+    for what, values in (("--out", [str(o.resolve()) for o in outputs]), ("namespace", [c.namespace for c in configs])):
+        if len(configs) > 1 and len(set(values)) < len(values):
+            raise GraphError(f"{len(configs)} pipelines need distinct {what} values, got {', '.join(values)}")
+    placement_check = place_nodes(hosts) if hosts else None  # a bad --hosts fails before anything is made
+    for output in outputs:
+        check_destination(output)
+    pipelines = []
+    for config in configs:
+        expected = bag_frame_stamps(Path(config.bag_path), config.image_topic)
+        if not expected:
+            raise GraphError(f"{config.bag_path} has no messages on {config.image_topic}: nothing to track")
+        pipelines.append(_Pipeline(config, expected))
+    env = env or ros_environment()
+    network = None
+    started = time.monotonic()
+    try:
+        placement = None
+        if placement_check is not None:
+            from .hosts import HostNetwork, HostsConfig
+
+            network = HostNetwork(HostsConfig(tuple(hosts))).up()
+            placement = _host_placement(network, env)
+        for pipeline, output in zip(pipelines, outputs):
+            pipeline.work = Path(tempfile.mkdtemp(prefix=f".{output.name}.", suffix=".partial",
+                                                  dir=output.parent or "."))
+            pipeline.start_graph(env, placement)
+        before = network.link_bytes() if network else {}
+        player_codes, failed, timed_out = [None] * len(pipelines), [{} for _ in pipelines], False
+        total = sum(len(p.expected) for p in pipelines)
+        try:
+            for pipeline in pipelines:
+                pipeline.graph.start_nodes()
+            time.sleep(2.0)  # discovery's moment, once for all pipelines
+            for pipeline in pipelines:
+                pipeline.graph.start_player()
+            with progress(total, "frames answered", enabled=show_progress) as bar:
+                deadline = time.monotonic() + timeout
+                while True:  # until every player is done, a node fails, or the time is up
+                    player_codes = [p.graph.processes["bag_player"].poll() for p in pipelines]
+                    bar.update_to(sum(p.answered() for p in pipelines))
+                    if all(code is not None for code in player_codes) or time.monotonic() >= deadline or \
+                            any(name != "bag_player" for p in pipelines for name in p.graph.failed()):
+                        break
+                    time.sleep(0.2)
+                timed_out = time.monotonic() >= deadline
+                deadline = time.monotonic() + drain
+                while all(code == 0 for code in player_codes) and time.monotonic() < deadline \
+                        and not any(p.graph.failed() for p in pipelines):
+                    answered = sum(p.answered() for p in pipelines)
+                    bar.update_to(answered)
+                    if answered >= total:
+                        break
+                    time.sleep(0.2)
+            failed = [p.graph.failed() for p in pipelines]  # what failed by itself, before being stopped
+        finally:
+            codes = [p.graph.stop() for p in pipelines]
+        after = network.link_bytes() if network else {}
+        link_bytes = {host: LinkBytes(after[host].sent - before[host].sent,
+                                      after[host].received - before[host].received) for host in after}
+        unfinished = f"bag_player did not finish within {timeout:g} s" if timed_out else \
+            "stopped unfinished because another pipeline failed"
+        messages = []
+        for pipeline, code, failures, stopped in zip(pipelines, player_codes, failed, codes):
+            problems = pipeline.problems(code, failures, stopped, unfinished)
+            if problems:
+                label = f"{pipeline.config.bag_path}" + (f" as {pipeline.config.namespace}"
+                                                         if pipeline.config.namespace else "")
+                messages.append(f"graph run on {label} failed: {'; '.join(problems)} (logs in {pipeline.log_dir})")
+        if messages:
+            written = f"{outputs[0]} was not written" if len(outputs) == 1 else \
+                f"none of the {len(outputs)} results was written"
+            raise GraphError(f"{'; '.join(messages)}; {written}")
+        seconds = round(time.monotonic() - started, 1)
+        runs = []
+        for pipeline, output, stopped in zip(pipelines, outputs, codes):
+            mode = stat.S_IMODE(output.stat().st_mode) if output.is_file() else 0o666 & ~_umask()
+            os.chmod(pipeline.partial, mode)
+            os.replace(pipeline.partial, output)
+            runs.append(GraphRun(output, len(pipeline.expected), seconds, stopped, link_bytes))
+        return runs
     finally:
-        shutil.rmtree(work, ignore_errors=True)
+        for pipeline in pipelines:
+            if pipeline.work is not None:
+                shutil.rmtree(pipeline.work, ignore_errors=True)
+        if network is not None:
+            network.down()
 
 
 def _umask() -> int:

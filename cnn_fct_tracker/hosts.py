@@ -1,0 +1,254 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Several hosts on one machine: Linux network namespaces joined by a bridge that exists only inside them.
+
+Each host is a network namespace with its own ``lo`` and one interface ``eth0`` (a private address of
+``HostsConfig.subnet``, a ``224.0.0.0/4`` route for DDS multicast discovery). The ``eth0`` of every host is
+one end of a veth pair whose other end is a port of a bridge in a further namespace, the switch. Nothing is
+created in the machine's own namespace: no interface, no address, no route there, so DDS traffic between the
+hosts cannot leave the machine. Needs CAP_NET_ADMIN (root) and the ``ip`` tool of iproute2
+(:func:`namespaces_unavailable` says why not).
+
+Namespaces are named ``cfh-<pid>-<token>-<host>`` (``<pid>`` of the process that made them): they are removed
+on :meth:`HostNetwork.down`, at interpreter exit (``atexit``), and by the next :func:`remove_stale` once their
+process has died (a SIGKILL skips both others).
+"""
+
+from __future__ import annotations
+
+import atexit
+import json
+import os
+import re
+import secrets
+import shutil
+import subprocess
+from dataclasses import dataclass
+
+#: First part of the name of every namespace this module makes (how :func:`remove_stale` knows its own).
+PREFIX = "cfh"
+#: The switch namespace's suffix: a host name cannot end with it (host names have no ``-``).
+SWITCH = "-switch"
+#: Most hosts one run may make.
+MAX_HOSTS = 32
+_HOST_NAME = re.compile(r"[a-z][a-z0-9_]{0,15}")
+_PRIVATE_SUBNET = re.compile(r"(10\.\d{1,3}|192\.168|172\.(1[6-9]|2\d|3[01]))\.\d{1,3}")
+_OWN = re.compile(rf"{PREFIX}-(\d+)-[0-9a-f]+-")
+
+
+class HostsError(ValueError):
+    """The hosts could not be made (no permission, no ``ip`` tool) or a command on them failed; the text says why."""
+
+
+@dataclass(frozen=True)
+class HostsConfig:
+    """Which hosts, on which private subnet.
+
+    Attributes
+    ----------
+    names : host names, 1..:data:`MAX_HOSTS` distinct, each ``[a-z][a-z0-9_]{0,15}``
+    subnet : first three octets of a private /24 (10.x.y, 172.16-31.y, 192.168.y); host i gets ``.{i + 1}``.
+        It exists only inside the namespaces, so it cannot clash with the machine's own networks.
+    """
+
+    names: tuple[str, ...]
+    subnet: str = "10.213.0"
+
+    def __post_init__(self) -> None:
+        names = tuple(self.names)
+        object.__setattr__(self, "names", names)
+        if not 1 <= len(names) <= MAX_HOSTS:
+            raise ValueError(f"HostsConfig.names: give 1 to {MAX_HOSTS} host names, got {len(names)}")
+        for name in names:
+            if not isinstance(name, str) or not _HOST_NAME.fullmatch(name):
+                raise ValueError(f"HostsConfig.names: {name!r} is not a host name (a lower-case letter, then up to "
+                                 "15 lower-case letters, digits or _)")
+        repeated = sorted({name for name in names if names.count(name) > 1})
+        if repeated:
+            raise ValueError(f"HostsConfig.names: {', '.join(repeated)} given more than once")
+        if not _PRIVATE_SUBNET.fullmatch(self.subnet) or any(int(o) > 255 for o in self.subnet.split(".")):
+            raise ValueError(f"HostsConfig.subnet must be the first three octets of a private /24 (e.g. 10.213.0), "
+                             f"got {self.subnet!r}")
+
+
+@dataclass(frozen=True)
+class LinkBytes:
+    """Byte counters of one host's link, read on the switch's side of its veth pair.
+
+    Attributes
+    ----------
+    sent : bytes the host sent into the link
+    received : bytes the link delivered to the host
+    """
+
+    sent: int
+    received: int
+
+
+def _ip(*arguments: str, check: bool = True) -> subprocess.CompletedProcess:
+    """Run ``ip ARGUMENTS``; a failure raises :class:`HostsError` with ip's own message."""
+    done = subprocess.run(["ip", *arguments], capture_output=True, text=True)
+    if check and done.returncode != 0:
+        raise HostsError(f"ip {' '.join(arguments)} failed: {done.stderr.strip() or f'exit {done.returncode}'}")
+    return done
+
+
+def _has_net_admin() -> bool:
+    try:
+        with open("/proc/self/status") as status:
+            effective = next(line.split()[1] for line in status if line.startswith("CapEff:"))
+    except (OSError, StopIteration, IndexError):
+        return os.geteuid() == 0
+    return bool(int(effective, 16) & (1 << 12))  # CAP_NET_ADMIN is capability 12
+
+
+def namespaces_unavailable() -> str:
+    """Return why network-namespace hosts cannot be made here, or ``''`` when they can.
+
+    Checks the ``ip`` tool, CAP_NET_ADMIN, and that a namespace can really be added and removed
+    (a container may hold the capability yet forbid mounting ``/run/netns``).
+    """
+    if shutil.which("ip") is None:
+        return "the ip tool of iproute2 is not installed"
+    if not _has_net_admin():
+        return "network namespaces need CAP_NET_ADMIN (root); this process does not have it"
+    probe = f"{PREFIX}-{os.getpid()}-{secrets.token_hex(3)}-probe"
+    added = _ip("netns", "add", probe, check=False)
+    if added.returncode != 0:
+        return f"ip netns add failed: {added.stderr.strip()}"
+    _ip("netns", "del", probe, check=False)
+    return ""
+
+
+def _namespaces() -> list[str]:
+    listed = _ip("netns", "list", check=False).stdout
+    return [line.split()[0] for line in listed.splitlines() if line.strip()]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale() -> list[str]:
+    """Remove the namespaces of this module whose process has died (a run killed before it could clean up).
+
+    Returns
+    -------
+    The names removed; namespaces of live processes (concurrent runs) are left alone.
+    """
+    stale = [name for name in _namespaces()
+             if (match := _OWN.match(name)) and int(match.group(1)) != os.getpid() and not _alive(int(match.group(1)))]
+    for name in stale:
+        _ip("netns", "del", name, check=False)
+    return stale
+
+
+class HostNetwork:
+    """The namespaces of one run and the bridge between them; a context manager that removes them on exit.
+
+    Parameters
+    ----------
+    config : the hosts and their subnet
+    """
+
+    def __init__(self, config: HostsConfig) -> None:
+        self.config = config
+        self._base = f"{PREFIX}-{os.getpid()}-{secrets.token_hex(3)}"
+        self._made: list[str] = []
+
+    @property
+    def switch(self) -> str:
+        """Name of the switch namespace (holds the bridge ``br0`` and one port ``p<i>`` per host)."""
+        return self._base + SWITCH
+
+    def namespace(self, host: str) -> str:
+        """Return the network namespace of ``host`` (for ``ip netns exec``)."""
+        if host not in self.config.names:
+            raise HostsError(f"no host {host!r} (hosts: {', '.join(self.config.names)})")
+        return f"{self._base}-{host}"
+
+    def address(self, host: str) -> str:
+        """Return the IPv4 address of ``host`` on its ``eth0``."""
+        return f"{self.config.subnet}.{self.config.names.index(host) + 1}"
+
+    def exec_prefix(self, host: str) -> list[str]:
+        """Return the command prefix that runs a program on ``host``."""
+        return ["ip", "netns", "exec", self.namespace(host)]
+
+    @staticmethod
+    def environment(env: dict[str, str]) -> dict[str, str]:
+        """Return ``env`` for a ROS 2 process on a host: discovery on the host's subnet, UDP only.
+
+        ``SUBNET`` (not ``LOCALHOST``) because the peers are other hosts; safe, as the subnet exists only
+        inside the namespaces. UDPv4 only: Fast DDS would otherwise carry data between processes it takes
+        to be on one machine through shared memory (``/dev/shm`` is shared), bypassing the links.
+        """
+        env = dict(env)
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+        env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
+        env.pop("ROS_STATIC_PEERS", None)
+        return env
+
+    def up(self) -> "HostNetwork":
+        """Make the switch and the hosts (removing stale namespaces of dead runs first).
+
+        Raises
+        ------
+        HostsError
+            Naming what could not be made; whatever was made is removed again.
+        """
+        reason = namespaces_unavailable()
+        if reason:
+            raise HostsError(f"cannot make the hosts {', '.join(self.config.names)}: {reason}")
+        remove_stale()
+        atexit.register(self.down)
+        try:
+            self._add(self.switch)
+            _ip("-n", self.switch, "link", "add", "br0", "type", "bridge")
+            # No snooping: the bridge then floods multicast (DDS discovery) to every port without an IGMP querier.
+            _ip("-n", self.switch, "link", "set", "br0", "type", "bridge", "mcast_snooping", "0")
+            _ip("-n", self.switch, "link", "set", "br0", "up")
+            for index, host in enumerate(self.config.names):
+                namespace = self.namespace(host)
+                self._add(namespace)
+                port = f"p{index}"
+                # Both ends are made inside the namespaces: no name is ever taken in the machine's own.
+                _ip("-n", self.switch, "link", "add", port, "type", "veth", "peer", "name", "eth0", "netns", namespace)
+                _ip("-n", self.switch, "link", "set", port, "master", "br0", "up")
+                _ip("-n", namespace, "addr", "add", f"{self.address(host)}/24", "dev", "eth0")
+                _ip("-n", namespace, "link", "set", "eth0", "up")
+                _ip("-n", namespace, "link", "set", "lo", "up")
+                _ip("-n", namespace, "route", "add", "224.0.0.0/4", "dev", "eth0")
+        except BaseException:
+            self.down()
+            raise
+        return self
+
+    def _add(self, namespace: str) -> None:
+        _ip("netns", "add", namespace)
+        self._made.append(namespace)
+
+    def down(self) -> None:
+        """Remove every namespace of this run (their veth pairs and the bridge go with them); safe to repeat."""
+        while self._made:
+            _ip("netns", "del", self._made.pop(), check=False)
+        atexit.unregister(self.down)
+
+    def link_bytes(self) -> dict[str, LinkBytes]:
+        """Return each host's link byte counters (``ip -s link`` on the switch side), keyed by host name."""
+        ports = json.loads(_ip("-n", self.switch, "-s", "-j", "link", "show").stdout)
+        stats = {port["ifname"]: port["stats64"] for port in ports if "stats64" in port}
+        # The switch's port receives what the host sends and transmits what the host receives.
+        return {host: LinkBytes(sent=int(stats[f"p{i}"]["rx"]["bytes"]), received=int(stats[f"p{i}"]["tx"]["bytes"]))
+                for i, host in enumerate(self.config.names)}
+
+    def __enter__(self) -> "HostNetwork":
+        return self.up()
+
+    def __exit__(self, *exc) -> None:
+        self.down()
