@@ -143,3 +143,26 @@ def test_a_malformed_params_file_is_refused_naming_the_file_and_the_section(tmp_
     with pytest.raises(ValueError) as error:
         config_io.load_yaml_parameters(path, "tracker_node")
     assert named in str(error.value) and str(path) in str(error.value)
+
+
+@pytest.mark.parametrize("text, node, namespace", [
+    ("tracker_node:\n  ros__parameters: {min_hits: 3}\n", "tracker_node", "cam0"),  # what rcl drops silently
+    ("/cam0/tracker_node:\n  ros__parameters: {min_hits: 3}\n/cam1/tracker_node:\n  ros__parameters: {min_hits: 4}\n",
+     "tracker_node", ""),  # the offline command line (root namespace) given a file for namespaced nodes only
+])
+def test_sections_that_name_the_node_but_do_not_apply_are_an_error_not_defaults(tmp_path, text, node, namespace):
+    path = tmp_path / "cams.yaml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match="no section applies to /.*tracker_node.*'/\\*\\*/tracker_node'"):
+        config_io.load_yaml_parameters(path, node, namespace)
+    assert config_io.load_yaml_parameters(path, "detection_node", namespace) == {}  # nothing meant for it: none
+
+
+def test_sections_for_other_namespaces_are_fine_when_one_applies(tmp_path):
+    path = tmp_path / "cams.yaml"
+    path.write_text("/cam0/tracker_node:\n  ros__parameters: {min_hits: 3}\n"
+                    "/cam1/tracker_node:\n  ros__parameters: {min_hits: 4}\n")
+    assert config_io.load_yaml_parameters(path, "tracker_node", "cam1") == {"min_hits": 4}
+    assert config_io.sections_missing_the_node(config_io.read_params_document(path), "/cam0/tracker_node") == []
+    assert config_io.sections_missing_the_node(config_io.read_params_document(path), "/cam2/tracker_node") == \
+        ["/cam0/tracker_node", "/cam1/tracker_node"]

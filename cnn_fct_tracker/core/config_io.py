@@ -200,6 +200,18 @@ def matching_sections(document: dict, fully_qualified: str, source: str = "param
     return keys
 
 
+def sections_missing_the_node(document: dict, fully_qualified: str, source: str = "parameters file") -> list[str]:
+    """Return the keys of the sections that name the node (``.../tracker_node``) if none of them applies to it.
+
+    What a section rcl silently drops looks like: ``tracker_node:`` for ``/cam0/tracker_node``. Sections
+    for the same name in other namespaces (``/cam1/tracker_node``) are intended when one of them applies.
+    """
+    name = fully_qualified.rsplit("/", 1)[-1]
+    applying = set(matching_sections(document, fully_qualified, source))
+    named = [key for key in document if key.rstrip("/").rsplit("/", 1)[-1] == name]
+    return [] if applying & set(named) else named
+
+
 def read_params_document(path: os.PathLike | str) -> dict:
     """Read a ROS 2 params file as ``{node key: {"ros__parameters": {...}}}``; errors name the file."""
     path = Path(path)
@@ -233,9 +245,16 @@ def load_yaml_parameters(path: os.PathLike | str, node_name: str, namespace: str
     Raises
     ------
     ValueError
-        The file is not valid YAML, a key is not a node name, or a section is not ``ros__parameters: {...}``.
+        The file is not valid YAML, a key is not a node name, a section is not ``ros__parameters: {...}``, or
+        sections name the node but none applies to it (:func:`sections_missing_the_node`; rcl would drop them).
     """
     document = read_params_document(path)
+    fqn = fully_qualified_name(node_name, namespace)
+    missing = sections_missing_the_node(document, fqn, str(path))
+    if missing:
+        raise ValueError(f"{path}: no section applies to {fqn}, only {', '.join(map(repr, missing))} (keys are "
+                         f"matched against the fully qualified name; '/**/{fqn.rsplit('/', 1)[-1]}' applies in every "
+                         "namespace): give the node's namespace")
     flat: dict[str, Any] = {}
 
     def walk(node: Any, prefix: str) -> None:
@@ -245,7 +264,7 @@ def load_yaml_parameters(path: os.PathLike | str, node_name: str, namespace: str
             else:
                 flat[prefix + str(key)] = value
 
-    for key in matching_sections(document, fully_qualified_name(node_name, namespace), str(path)):
+    for key in matching_sections(document, fqn, str(path)):
         section = document[key]
         params = section.get("ros__parameters", {}) if isinstance(section, dict) else None
         if not isinstance(params, dict):

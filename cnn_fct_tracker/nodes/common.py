@@ -410,20 +410,16 @@ def warn_unmatched_sections(node: Node, files: Sequence[str]) -> list[str]:
     """Warn about params-file sections meant for ``node`` by name that do not apply to it; return their keys.
 
     rcl matches a section's key against the fully qualified name, so ``tracker_node:`` is silently
-    dropped for ``/cam0/tracker_node``. A file whose sections name this node (``.../tracker_node``) but
-    of which none applies is what that looks like: sections for the node in other namespaces only
-    (``/cam1/tracker_node``) are intended, and only warned about when no section of the file applies.
+    dropped for ``/cam0/tracker_node``: see :func:`~cnn_fct_tracker.core.config_io.sections_missing_the_node`.
     """
     fqn, name = node.get_fully_qualified_name(), node.get_name()
     unmatched = []
     for path in files:
         try:
-            document = config_io.read_params_document(path)
-            applying = config_io.matching_sections(document, fqn, path)
+            named = config_io.sections_missing_the_node(config_io.read_params_document(path), fqn, path)
         except (OSError, ValueError):  # rcl read it at init; what it could not read is its error to report
             continue
-        named = [key for key in document if str(key).rstrip("/").rsplit("/", 1)[-1] == name]
-        if named and not set(named) & set(applying):
+        if named:
             unmatched += named
             node.get_logger().warning(
                 f"{path}: section(s) {', '.join(map(repr, named))} name {name} but none applies to {fqn} "
