@@ -31,14 +31,15 @@ DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "pipeline.y
 
 #: Parameters a node section of a params file may hold besides its config dataclass's fields: the node's own
 #: (read by the node, not by the command line) and rclpy's. Anything else in ``--config`` is a typo to report.
-NODE_ONLY_PARAMETERS = {
+NODE_ONLY_PARAMETERS = {  # test_nodes checks these against what the nodes declare
     "tracker_node": {"use_image", "frame_rate", "pairing_cache_size", "reset_jump", "max_detections",
-                     "max_image_pixels", "report_path"},
+                     "max_image_pixels", "report_path", "image_timeout", "classes"},
     "detection_node": {"max_image_pixels", "report_path"},
 }
-COMMON_NODE_PARAMETERS = {"use_sim_time", "autostart", "image_reliability", "image_depth"}
-NODE_PARAMETER_PREFIXES = {"tracker_node": ("qos_overrides.",),
-                           "detection_node": ("qos_overrides.", "segmentation.")}
+COMMON_NODE_PARAMETERS = {"use_sim_time", "start_type_description_service", "autostart", "exit_on_configure_failure",
+                          "image_reliability", "image_depth", "image_transport"}
+NODE_PARAMETER_PREFIXES = {"tracker_node": ("qos_overrides.", "diagnostics.", "ground."),
+                           "detection_node": ("qos_overrides.", "segmentation.", "diagnostics.")}
 
 
 def _config_file_values(path: Path, config_type: type, node_name: str) -> dict:
@@ -51,7 +52,7 @@ def _config_file_values(path: Path, config_type: type, node_name: str) -> dict:
         from .core.segmentation import SegmentationConfig
 
         allowed |= {f"segmentation.{k}" for k in config_io.flatten(SegmentationConfig())}
-        prefixes = ("qos_overrides.",)
+        prefixes = ("qos_overrides.", "diagnostics.")
     unknown = sorted(k for k in values if k not in allowed and not k.startswith(prefixes))
     if unknown:
         raise ValueError(config_io.unknown_keys_message(f"{path} [{node_name}]", unknown, sorted(allowed)))

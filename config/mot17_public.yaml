@@ -6,7 +6,7 @@
 # Cross-validated on the five MOT17 training sequences: HOTA 50.5, IDF1 59.0, IDSW 174.
 # Times are in seconds (converted with each sequence's frame rate).
 # Use: cnn-fct track SEQ --config config/mot17_public.yaml, or ros2 run ... --params-file.
-tracker_node:
+/**/tracker_node:
   ros__parameters:
     high_score_threshold: 0.7
     low_score_threshold: 0.1

@@ -306,3 +306,21 @@ def test_unwritable_report_path_is_logged_once_and_the_node_keeps_running(ros, t
     err = capfd.readouterr().err
     assert err.count("cannot write report_path") == 1 and "not_a_folder" in err
     assert tracker.report.failed
+
+
+@pytest.mark.parametrize("node_name", ["tracker_node", "detection_node"])
+def test_cli_params_files_accept_every_parameter_the_node_declares(ros, tmp_path, node_name):
+    # `cnn-fct track --config F` reads the nodes' params files: a key a node declares must not be refused there.
+    import yaml
+
+    from cnn_fct_tracker.cli import _config_file_values
+    from cnn_fct_tracker.core.detectors import DetectorConfig
+    from cnn_fct_tracker.core.tracker import TrackerConfig
+
+    node_type, config_type = {"tracker_node": (TrackerNode, TrackerConfig),
+                              "detection_node": (DetectionNode, DetectorConfig)}[node_name]
+    node = ros.add(node_type(context=ros.context))
+    values = {name: parameter.value for name, parameter in node._parameters.items()}
+    path = tmp_path / "all.yaml"
+    path.write_text(yaml.safe_dump({f"/**/{node_name}": {"ros__parameters": values}}))
+    _config_file_values(path, config_type, node_name)
