@@ -29,5 +29,10 @@ jobs:
           rm -rf pins
       - uses: ros-tooling/action-ros-ci@v0.4
         with:
-          package-name: cnn_fct_tracker
+          # cnn_fct_tracker_msgs sits inside the repository (colcon never looks into a package's folders):
+          # name its folder as a base path of its own, as the README's colcon line does.
+          package-name: cnn_fct_tracker_msgs cnn_fct_tracker
           target-ros2-distro: jazzy
+          colcon-defaults: |
+            {"build": {"base-paths": ["src", "src/${{ github.event.repository.name }}/cnn_fct_tracker_msgs"]},
+             "list": {"base-paths": ["src", "src/${{ github.event.repository.name }}/cnn_fct_tracker_msgs"]}}
