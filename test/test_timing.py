@@ -110,3 +110,19 @@ def test_pairer_releases_what_waits_without_images():
     released = pairer.release_pending()
     assert [(p.stamp_ns, p.detections, p.image) for p in released] == [(10, "a", None), (20, "b", None)]
     assert pairer.pending_count == 0
+
+
+def test_image_pairing_stops_waiting_for_images_that_do_not_come_and_resumes():
+    from cnn_fct_tracker.core.timing import ImagePairing
+
+    pairing = ImagePairing(use_image=True, cache_size=10, timeout=0.5)
+    assert pairing.add_detections(1, "d1", now=0.0) == []  # waits for its image
+    assert pairing.check(0.4) is None
+    released = pairing.check(0.6)
+    assert [(p.stamp_ns, p.detections, p.image) for p in released] == [(1, "d1", None)]
+    assert [p.image for p in pairing.add_detections(2, "d2", now=0.7)] == [None]  # straight through now
+    ready, resumed = pairing.add_image(3, "i3")
+    assert ready == [] and resumed
+    assert [(p.detections, p.image) for p in pairing.add_detections(3, "d3", now=0.8)] == [("d3", "i3")]
+    alone = ImagePairing(use_image=False, cache_size=10, timeout=0.5)
+    assert [(p.detections, p.image) for p in alone.add_detections(5, "d5", now=0.0)] == [("d5", None)]

@@ -238,3 +238,36 @@ class ImageWatchdog:
             self.waiting, self._waiting_since = False, None
             return True
         return False
+
+
+class ImagePairing:
+    """Detections paired with their image by stamp, never waiting for images that do not come.
+
+    A :class:`StampPairer` while images arrive; after ``timeout`` seconds of a detections message
+    waiting in vain (:class:`ImageWatchdog`), what waits is released without an image and
+    detections pass straight through until an image comes again. Without ``use_image`` every
+    detections message passes straight through.
+    """
+
+    def __init__(self, use_image: bool, cache_size: int, timeout: float) -> None:
+        self.use_image = use_image
+        self.pairer = StampPairer(cache_size, cache_size)
+        self.watchdog = ImageWatchdog(timeout if use_image else 0.0)
+
+    def add_image(self, stamp_ns: int, image: Any) -> tuple[list[Paired], bool]:
+        """Register an image: what is now ready, and whether this ends a detections-only spell."""
+        resumed = self.watchdog.image_arrived()
+        return self.pairer.add_image(stamp_ns, image), resumed
+
+    def add_detections(self, stamp_ns: int, detections: Any, now: float) -> list[Paired]:
+        """Register detections (``now``: the caller's monotonic clock); returns what is ready, oldest first."""
+        if not (self.use_image and self.watchdog.waiting):
+            return [Paired(stamp_ns, detections, None)]
+        ready = self.pairer.add_detections(stamp_ns, detections)
+        if self.pairer.pending_count:
+            self.watchdog.detections_arrived(now)
+        return ready
+
+    def check(self, now: float) -> list[Paired] | None:
+        """None, or (when images just timed out) every detections message that waited, released without image."""
+        return self.pairer.release_pending() if self.watchdog.check(now) else None

@@ -24,7 +24,7 @@ from ..core.admission import Action, FrameAdmission
 from ..core.detections import TrackKinematics
 from ..core.frame_stats import FrameStats
 from ..core.numeric import DEFAULT_FRAME_RATE
-from ..core.timing import ImageWatchdog, Paired, StampPairer
+from ..core.timing import ImagePairing, Paired
 from ..core.tracker import Tracker, TrackerConfig
 from . import common
 from .image_input import ImageInput
@@ -59,7 +59,7 @@ class TrackerNode(LifecycleNode):
         self.counters = self.stats.counters
         self.report = common.JsonReport(self, self.p["report_path"], self.counters)
         self.decode = ImageInput(self, self.p["max_image_pixels"], self.counters)  # raw or compressed images
-        self.tracker = self.admission = self.pairer = self.watchdog = None
+        self.tracker = self.admission = self.pairing = None
         # Endpoints live as long as the node: their QoS-override parameters can be declared only once.
         self.outputs = TrackPublishers(self, [c.strip() for c in self.p["classes"].split(",") if c.strip()],
                                        self.decode.base_topic)
@@ -80,8 +80,7 @@ class TrackerNode(LifecycleNode):
                               frame_rate=p["frame_rate"] or DEFAULT_FRAME_RATE)
             self.admission = FrameAdmission(p["frame_rate"], p["reset_jump"], p["max_detections"], self.p["use_image"],
                                             self.stats)
-            self.pairer = StampPairer(p["pairing_cache_size"], p["pairing_cache_size"])
-            self.watchdog = ImageWatchdog(p["image_timeout"] if p["use_image"] else 0.0)
+            self.pairing = ImagePairing(p["use_image"], p["pairing_cache_size"], p["image_timeout"])
         except (RuntimeError, ValueError, ImportError, OSError) as error:  # ModelLoadError is a RuntimeError
             self.get_logger().error(f"configure failed: {error}")
             return TransitionCallbackReturn.FAILURE
@@ -90,7 +89,7 @@ class TrackerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.tracker = self.admission = self.pairer = self.watchdog = None  # new_id keeps counting: IDs stay unique
+        self.tracker = self.admission = self.pairing = None  # new_id keeps counting: IDs stay unique
         return TransitionCallbackReturn.SUCCESS
 
     def _reconfigure(self, config: TrackerConfig) -> None:
@@ -100,20 +99,17 @@ class TrackerNode(LifecycleNode):
     def _on_image(self, msg: Image | CompressedImage) -> None:
         self.counters["images_in"] += 1
         if self.tracks_pub.is_activated:
-            if self.watchdog.image_arrived():
+            ready, resumed = self.pairing.add_image(conv.stamp_to_ns(msg.header.stamp), msg)
+            if resumed:
                 self.get_logger().info("images are back: pairing detections with them again")
-            for item in self.pairer.add_image(conv.stamp_to_ns(msg.header.stamp), msg):
+            for item in ready:
                 self._process(item, time.perf_counter())
 
     def _on_detections(self, msg: Detection2DArray) -> None:
         self.counters["detections_in"] += 1
         arrived, stamp_ns = time.perf_counter(), conv.stamp_to_ns(msg.header.stamp)
         if self.tracks_pub.is_activated:  # inactive: counted, not answered
-            paired = self.p["use_image"] and self.watchdog.waiting
-            ready = self.pairer.add_detections(stamp_ns, msg) if paired else [Paired(stamp_ns, msg, None)]
-            if paired and self.pairer.pending_count:
-                self.watchdog.detections_arrived(time.monotonic())
-            for item in ready:
+            for item in self.pairing.add_detections(stamp_ns, msg, time.monotonic()):
                 self._process(item, arrived)
 
     def _on_reset(self, request, response):
@@ -125,11 +121,12 @@ class TrackerNode(LifecycleNode):
         return response
 
     def _check_images(self) -> None:
-        if self.tracks_pub.is_activated and self.watchdog.check(time.monotonic()):
+        released = self.pairing.check(time.monotonic()) if self.tracks_pub.is_activated else None
+        if released is not None:
             self.counters["image_timeouts"] += 1
-            self.get_logger().warning(f"no image on {self.decode.topic} for {self.watchdog.timeout:g} s: tracking on "
-                                      "detections alone until one comes (use_image:=false makes it permanent)")
-            for item in self.pairer.release_pending():
+            self.get_logger().warning(f"no image on {self.decode.topic} for {self.p['image_timeout']:g} s: tracking "
+                                      "on detections alone until one comes (use_image:=false makes it permanent)")
+            for item in released:
                 self._process(item, time.perf_counter())
 
     def _forget(self, reason: str) -> None:
