@@ -119,6 +119,12 @@ def test_recorded_qos_is_offered_and_the_default_stays_reliable(context, tmp_pat
     assert (profile.reliability, profile.durability, profile.depth) == (ReliabilityPolicy.RELIABLE,
                                                                         DurabilityPolicy.VOLATILE, 100)
     unrecorded.destroy_node()
+    # Overridden: a graph whose nodes subscribe reliably can play a bag recorded best effort.
+    overridden = player(context, bag, qos_reliability="reliable", qos_durability="volatile")
+    profiles = {topic: publisher.qos_profile for topic, publisher in overridden.publishers_by_topic.items()}
+    assert {(q.reliability, q.durability) for q in profiles.values()} == {(ReliabilityPolicy.RELIABLE,
+                                                                          DurabilityPolicy.VOLATILE)}
+    overridden.destroy_node()
 
 
 @pytest.mark.parametrize("parameters, named", [
@@ -129,6 +135,7 @@ def test_recorded_qos_is_offered_and_the_default_stays_reliable(context, tmp_pat
     (dict(remap="/chatter:=/bad topic"), "remap entry '/bad topic' is not a topic name"),
     (dict(topics=bag_tools.MADE_UP), "has no playable topic"),
     (dict(start_offset=5.0), "start offset 5 s lies beyond the last message"),
+    (dict(qos_reliability="sometimes"), "parameter qos_reliability must be one of recorded, reliable, best_effort"),
 ])
 def test_bad_parameters_are_one_error_naming_the_entry(context, tmp_path, parameters, named):
     bag = bag_tools.write_bag(tmp_path / "bag")

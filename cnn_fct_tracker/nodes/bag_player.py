@@ -57,6 +57,10 @@ class BagPlayer(Node):
         self.publish_log_path = declare(self, "publish_log_path", "", "if set, write a JSON of wall-clock publish "
                                         "times per message stamp at exit (for latency measurement)")
         self.depth = declare(self, "qos_depth", 100, "publisher history depth", 1, 100_000)
+        self.reliability = declare(self, "qos_reliability", "recorded", "publisher reliability: the recorded one "
+                                   "(reliable if none), or this", choices=("recorded", "reliable", "best_effort"))
+        self.durability = declare(self, "qos_durability", "recorded", "publisher durability: the recorded one "
+                                  "(volatile if none), or this", choices=("recorded", "volatile", "transient_local"))
         topics = bags.parse_topic_list(declare(self, "topics", "", "comma list of the bag topics to play (empty: all)"))
         remaps = bags.parse_remaps(declare(self, "remap", "", "comma list of FROM:=TO: publish bag topic FROM on TO"))
         if not self.bag_path:
@@ -98,10 +102,12 @@ class BagPlayer(Node):
         self.get_logger().info(f"playing {sorted(self.publishers_by_topic)} from {self.bag_path} at rate {self.rate}")
 
     def _publisher(self, msg_class, topic, target: str):
-        """Publish with the recorded reliability/durability, else reliable + volatile (what our graph expects)."""
+        """Publish with the recorded reliability/durability (unless overridden), else reliable + volatile."""
+        reliability = topic.reliability or "reliable" if self.reliability == "recorded" else self.reliability
+        durability = topic.durability or "volatile" if self.durability == "recorded" else self.durability
         qos = QoSProfile(depth=int(self.depth), history=HistoryPolicy.KEEP_LAST,
-                         reliability=ReliabilityPolicy.get_from_short_key(topic.reliability or "reliable"),
-                         durability=DurabilityPolicy.get_from_short_key(topic.durability or "volatile"))
+                         reliability=ReliabilityPolicy.get_from_short_key(reliability),
+                         durability=DurabilityPolicy.get_from_short_key(durability))
         try:
             publisher = self.create_publisher(msg_class, target, qos)
         except NameValidationException as error:
