@@ -94,6 +94,20 @@ def test_topic_filter_and_remap(context, tmp_path):
     assert [m.data for m in renamed] == [f"hello {k}" for k in range(5)] and original == []
 
 
+def test_loop_plays_the_bag_again_on_its_schedule(context, tmp_path):
+    bag = bag_tools.write_bag(tmp_path / "bag", count=3, topics=(bag_tools.CHATTER,))
+    listener = rclpy.create_node("listener", context=context)
+    chatter = listen(listener, String, bag_tools.CHATTER)
+    node = player(context, bag, loop=True, rate=4.0, start_offset=0.1, wait_for=f"{bag_tools.CHATTER}=1")
+    try:
+        assert spin_until(context, [node, listener], lambda: len(chatter) >= 5)
+        assert not node.finished
+    finally:
+        node.destroy_node()
+        listener.destroy_node()
+    assert [m.data for m in chatter[:5]] == ["hello 1", "hello 2", "hello 1", "hello 2", "hello 1"]
+
+
 def test_recorded_qos_is_offered_and_the_default_stays_reliable(context, tmp_path):
     offered = {bag_tools.CHATTER: [bag_tools.qos("reliable", "transient_local")],
                bag_tools.IMAGE: [bag_tools.qos("best_effort", "volatile")]}
