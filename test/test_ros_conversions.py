@@ -113,7 +113,7 @@ def test_stamp_conversion_round_trip():
 # --- CompressedImage (image_transport's "compressed"): every format it writes, the way cv_bridge's tests do ---
 
 def smooth_frame(height=48, width=64, channels=3):
-    """A gradient with a block: what jpeg keeps well (random noise would measure only the quantiser)."""
+    """Return a gradient with a block: what jpeg keeps well (random noise would measure only the quantiser)."""
     y, x = np.mgrid[0:height, 0:width]
     planes = [(x * 255 // max(width - 1, 1)), (y * 255 // max(height - 1, 1)), ((x + y) * 255 // (width + height))]
     frame = np.dstack(planes[:channels]).astype(np.uint8)
