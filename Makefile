@@ -21,9 +21,10 @@ BENCH_ARGS ?=
 LINT_PATHS := cnn_fct_tracker test benchmarks scripts launch setup.py
 # Folders the commands write by default (cli.py's --out-dir/--work-dir/--log-dir, pytest, ruff, builds).
 OUTPUTS := demo_output bench_output robustness_output soak_output train_output tune_output graph_logs \
+	net_faults_output camera_scale_output \
 	.pytest_cache .ruff_cache .hypothesis build install log *.egg-info
 
-.PHONY: setup demo test test-quick lint bench bench-setup robustness clean
+.PHONY: setup demo test test-quick lint bench bench-setup robustness net-faults clean
 
 setup: $(STAMP)
 
@@ -56,6 +57,11 @@ lint: setup
 # Faults injected into a bag through the live graph, plus a 10,000-frame core soak (about 1 minute).
 robustness: setup
 	$(BIN)/cnn-fct robustness --out-dir robustness_output
+
+# Network faults between three hosts (network namespaces; root): link down 2 s, and 5 % loss / 50 ms delay where
+# the kernel has tc netem (docs/net_faults_report.md; about 1 minute).
+net-faults: setup
+	$(BIN)/python -m cnn_fct_tracker.net_faults --out-dir net_faults_output
 
 bench-setup: $(BENCH_STAMP)
 

@@ -25,13 +25,13 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .hosts import LinkBytes
+from .hosts import HostNetwork, HostsConfig, LinkBytes
 
 LOGGER = logging.getLogger(__name__)
 
@@ -440,7 +440,8 @@ def _recorded_stamps(report: Path) -> set[int]:
 
 
 def run_graph(config: GraphConfig, env: dict[str, str] | None = None, timeout: float = 600.0,
-              drain: float = 10.0, hosts: Sequence[str] | None = None) -> GraphRun:
+              drain: float = 10.0, hosts: Sequence[str] | None = None,
+              network_hook: Callable[[HostNetwork, int | None], None] | None = None) -> GraphRun:
     """Play ``config.bag_path`` through the graph and write ``config.output_path`` only if every frame was answered.
 
     The recorder writes into a private temporary folder beside the output; the result is renamed into
@@ -456,13 +457,14 @@ def run_graph(config: GraphConfig, env: dict[str, str] | None = None, timeout: f
     timeout : seconds the player may take
     drain : seconds, at most, to wait after the player for the last frames to be recorded
     hosts : run across these hosts (network namespaces, placed by :func:`place_nodes`); None: here
+    network_hook : with ``hosts``, what injects faults into the network (see :func:`run_graphs`)
 
     Raises
     ------
     GraphError
         Naming the frames that were not answered, the processes that failed and their last error line.
     """
-    return run_graphs([config], env, timeout, drain, hosts)[0]
+    return run_graphs([config], env, timeout, drain, hosts, network_hook=network_hook)[0]
 
 
 @dataclass
@@ -530,8 +532,8 @@ class _Pipeline:
         return problems
 
 
-def _host_placement(network, env: dict[str, str]) -> Placement:
-    """Return where each executable runs on ``network`` (a :class:`cnn_fct_tracker.hosts.HostNetwork`)."""
+def _host_placement(network: HostNetwork, env: dict[str, str]) -> Placement:
+    """Return where each executable runs on ``network``."""
     hosts = place_nodes(network.config.names)
     environment = network.environment(env)
     return Placement(prefixes={name: tuple(network.exec_prefix(host)) for name, host in hosts.items()},
@@ -539,8 +541,8 @@ def _host_placement(network, env: dict[str, str]) -> Placement:
 
 
 def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None, timeout: float = 600.0,
-               drain: float = 10.0, hosts: Sequence[str] | None = None,
-               show_progress: bool = False) -> list[GraphRun]:
+               drain: float = 10.0, hosts: Sequence[str] | None = None, show_progress: bool = False,
+               network_hook: Callable[[HostNetwork, int | None], None] | None = None) -> list[GraphRun]:
     """Run several pipelines at once (one per camera, each in its own ROS namespace) and write every result or none.
 
     Each pipeline behaves as in :func:`run_graph`; the results are renamed into place only when every
@@ -554,6 +556,9 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
     env, timeout, drain : as in :func:`run_graph` (``timeout`` is for all the players together)
     hosts : host names, or None to run here on loopback
     show_progress : draw a bar of the frames answered (on a terminal only)
+    network_hook : with ``hosts``, called as ``hook(network, None)`` once the network is up (before any process
+        starts), then ``hook(network, frames_answered)`` about five times a second while the graph runs: where
+        faults are injected (:mod:`cnn_fct_tracker.net_faults`)
 
     Raises
     ------
@@ -584,10 +589,10 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
     try:
         placement = None
         if placement_check is not None:
-            from .hosts import HostNetwork, HostsConfig
-
             network = HostNetwork(HostsConfig(tuple(hosts))).up()
             placement = _host_placement(network, env)
+            if network_hook is not None:
+                network_hook(network, None)
         for pipeline, output in zip(pipelines, outputs):
             pipeline.work = Path(tempfile.mkdtemp(prefix=f".{output.name}.", suffix=".partial",
                                                   dir=output.parent or "."))
@@ -605,7 +610,10 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
                 deadline = time.monotonic() + timeout
                 while True:  # until every player is done, a node fails, or the time is up
                     player_codes = [p.graph.processes["bag_player"].poll() for p in pipelines]
-                    bar.update_to(sum(p.answered() for p in pipelines))
+                    answered = sum(p.answered() for p in pipelines)
+                    bar.update_to(answered)
+                    if network is not None and network_hook is not None:
+                        network_hook(network, answered)
                     if all(code is not None for code in player_codes) or time.monotonic() >= deadline or \
                             any(name != "bag_player" for p in pipelines for name in p.graph.failed()):
                         break
@@ -616,6 +624,8 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
                         and not any(p.graph.failed() for p in pipelines):
                     answered = sum(p.answered() for p in pipelines)
                     bar.update_to(answered)
+                    if network is not None and network_hook is not None:
+                        network_hook(network, answered)
                     if answered >= total:
                         break
                     time.sleep(0.2)

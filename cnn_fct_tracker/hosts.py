@@ -22,6 +22,7 @@ import re
 import secrets
 import shutil
 import subprocess
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 #: First part of the name of every namespace this module makes (how :func:`remove_stale` knows its own).
@@ -84,12 +85,16 @@ class LinkBytes:
     received: int
 
 
-def _ip(*arguments: str, check: bool = True) -> subprocess.CompletedProcess:
-    """Run ``ip ARGUMENTS``; a failure raises :class:`HostsError` with ip's own message."""
-    done = subprocess.run(["ip", *arguments], capture_output=True, text=True)
+def _run(command: list[str], check: bool = True) -> subprocess.CompletedProcess:
+    """Run ``command`` (``ip``, ``tc``); a failure raises :class:`HostsError` with the tool's own message."""
+    done = subprocess.run(command, capture_output=True, text=True)
     if check and done.returncode != 0:
-        raise HostsError(f"ip {' '.join(arguments)} failed: {done.stderr.strip() or f'exit {done.returncode}'}")
+        raise HostsError(f"{' '.join(command)} failed: {done.stderr.strip() or f'exit {done.returncode}'}")
     return done
+
+
+def _ip(*arguments: str, check: bool = True) -> subprocess.CompletedProcess:
+    return _run(["ip", *arguments], check)
 
 
 def _has_net_admin() -> bool:
@@ -117,6 +122,24 @@ def namespaces_unavailable() -> str:
         return f"ip netns add failed: {added.stderr.strip()}"
     _ip("netns", "del", probe, check=False)
     return ""
+
+
+def netem_unavailable() -> str:
+    """Return why ``tc netem`` (loss, delay) cannot be applied to the hosts' links here, or ``''`` when it can.
+
+    Asked of the kernel on a namespace's ``lo``: a kernel without ``sch_netem`` answers "Specified qdisc
+    kind is unknown".
+    """
+    reason = namespaces_unavailable()
+    if reason or shutil.which("tc") is None:
+        return reason or "the tc tool of iproute2 is not installed"
+    probe = f"{PREFIX}-{os.getpid()}-{secrets.token_hex(3)}-probe"
+    _ip("netns", "add", probe)
+    try:
+        done = _run(["tc", "-n", probe, "qdisc", "add", "dev", "lo", "root", "netem", "delay", "1ms"], check=False)
+    finally:
+        _ip("netns", "del", probe, check=False)
+    return "" if done.returncode == 0 else f"tc netem is refused by this kernel: {done.stderr.strip()}"
 
 
 def _namespaces() -> list[str]:
@@ -238,6 +261,29 @@ class HostNetwork:
         while self._made:
             _ip("netns", "del", self._made.pop(), check=False)
         atexit.unregister(self.down)
+
+    def _port(self, host: str) -> str:
+        self.namespace(host)  # an unknown host is an error naming the hosts
+        return f"p{self.config.names.index(host)}"
+
+    def set_link(self, host: str, up: bool) -> None:
+        """Take the link of ``host`` down or bring it up again (its switch port: ``eth0`` loses its carrier only).
+
+        The switch's side, not ``eth0``: an interface taken down loses its routes (the multicast one too),
+        one whose peer goes down keeps them, as a host whose cable is pulled does.
+        """
+        _ip("-n", self.switch, "link", "set", self._port(host), "up" if up else "down")
+
+    def netem(self, host: str, arguments: Sequence[str]) -> None:
+        """Apply ``tc ... netem ARGUMENTS`` (e.g. ``loss 5%``) to both directions of the link of ``host``.
+
+        Raises
+        ------
+        HostsError
+            With tc's message, e.g. when the kernel has no ``sch_netem`` (:func:`netem_unavailable` says so first).
+        """
+        for namespace, device in ((self.switch, self._port(host)), (self.namespace(host), "eth0")):
+            _run(["tc", "-n", namespace, "qdisc", "replace", "dev", device, "root", "netem", *arguments])
 
     def link_bytes(self) -> dict[str, LinkBytes]:
         """Return each host's link byte counters (``ip -s link`` on the switch side), keyed by host name."""

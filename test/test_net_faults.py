@@ -1,0 +1,104 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Network faults between the hosts of a graph run (issue 14 §3): what is injected when, and that the graph recovers."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from cnn_fct_tracker import net_faults
+from cnn_fct_tracker.hosts import namespaces_unavailable
+from cnn_fct_tracker.net_faults import Injector, NetFault, markdown
+
+
+class FakeNetwork:
+    """Records what the injector asks of the network."""
+
+    def __init__(self) -> None:
+        self.config = SimpleNamespace(names=("camera", "compute"))
+        self.calls: list[tuple] = []
+
+    def netem(self, host, arguments):
+        self.calls.append(("netem", host, tuple(arguments)))
+
+    def set_link(self, host, up):
+        self.calls.append(("up" if up else "down", host))
+
+
+def test_netem_goes_on_every_link_once_the_network_is_up_and_never_again():
+    network, injector = FakeNetwork(), Injector(NetFault("loss", netem=("loss", "5%")), frames=30)
+    injector(network, None)
+    for answered in range(31):
+        injector(network, answered)
+    assert network.calls == [("netem", "camera", ("loss", "5%")), ("netem", "compute", ("loss", "5%"))]
+
+
+def test_the_link_goes_down_a_third_of_the_way_in_and_comes_back_after_its_seconds():
+    network = FakeNetwork()
+    injector = Injector(NetFault("down", down_host="camera", down_seconds=0.3), frames=30)
+    injector(network, None)
+    injector(network, 9)
+    assert network.calls == []  # 9 < 30 / 3
+    injector(network, 10)
+    assert network.calls == [("down", "camera")] and injector.down_ns and not injector.up_ns
+    injector(network, 10)
+    assert network.calls == [("down", "camera")]  # not yet 0.3 s
+    time.sleep(0.35)
+    injector(network, 10)
+    injector(network, 30)
+    assert network.calls == [("down", "camera"), ("up", "camera")]
+    assert (injector.up_ns - injector.down_ns) / 1e9 >= 0.3
+
+
+@pytest.mark.parametrize("fields, name", [(dict(name=""), "NetFault.name"),
+                                          (dict(name="x", down_host="camera"), "NetFault.down_seconds"),
+                                          (dict(name="x", down_after=1.0), "NetFault.down_after")])
+def test_a_fault_is_checked_naming_the_field(fields, name):
+    with pytest.raises(ValueError, match=name):
+        NetFault(**fields)
+
+
+def test_the_report_counts_against_the_fault_free_run_and_says_what_was_not_run():
+    rows = [{"fault": "none", "error": "", "exit_codes": {"a": 0}, "sent": 10, "images_reached_tracker": 9,
+             "images_lost": 1, "answered": 10, "frames_lost": 0, "latency_ms_p50": 20.4, "latency_ms_p95": 61.0,
+             "idsw": 3, "result_equals_fault_free": True},
+            {"fault": "loss", "error": "tc netem is refused by this kernel", "skipped": True},
+            {"fault": "down", "error": "", "exit_codes": {"a": 0}, "sent": 10, "images_reached_tracker": 5,
+             "images_lost": 5, "answered": 10, "frames_lost": 0, "latency_ms_p50": 300.0, "latency_ms_p95": 2000.0,
+             "down_s": 2.0, "recovery_s": 0.4, "idsw": 5, "result_equals_fault_free": False}]
+    lines = markdown(rows).splitlines()
+    assert lines[2] == "| none | 10 | 9 (1) | 10 (0) | 20 / 61 |  |  | +0 | yes | all 0 |"
+    assert lines[3].startswith("| loss | not run: tc netem is refused by this kernel |")
+    assert lines[4] == "| down | 10 | 5 (5) | 10 (0) | 300 / 2000 | 2.0 | 0.4 | +2 | no | all 0 |"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(bool(namespaces_unavailable()), reason=f"network namespaces unavailable: "
+                    f"{namespaces_unavailable()}")
+def test_the_graph_rides_out_the_camera_link_down_for_a_second_and_answers_every_frame(tmp_path):
+    pytest.importorskip("rclpy")
+    pytest.importorskip("rosbags")
+    from cnn_fct_tracker.bags import BagOptions, mot2bag
+    from cnn_fct_tracker.core.detectors import DetectorConfig
+    from cnn_fct_tracker.core.mot import MotSequence, format_results
+    from cnn_fct_tracker.core.pipeline import track_sequence
+    from cnn_fct_tracker.core.synth import SynthConfig, generate
+
+    frames = 50  # 2 s at 25 FPS: down after a third, for 1 s
+    sequence = generate(SynthConfig(name="NETF", num_frames=frames, num_walkers=3, seed=2, width=320, height=240),
+                        tmp_path)
+    bag = mot2bag(sequence, tmp_path / "bag", BagOptions(start_time=1.0))
+    fault = NetFault("down 1 s", down_host="camera", down_seconds=1.0)
+    row = net_faults.run_fault(fault, bag, sequence, tmp_path / "run", 25.0, frames)
+    assert row["error"] == "" and row["exit_codes"] and not any(row["exit_codes"].values()), row
+    assert row["answered"] == row["sent"] == frames and row["frames_lost"] == 0
+    assert row["down_s"] >= 1.0 and row["recovery_s"] is not None
+    # The frames sent while the link was down waited for it (reliable detections, queued, then repaired) ...
+    assert row["latency_ms_p95"] >= 500, row
+    # ... and the tracks are the offline run's: nothing lost, no identity changed.
+    offline = track_sequence(MotSequence(sequence), detector_config=DetectorConfig(backend="regions"))
+    assert (tmp_path / "run" / "tracks.txt").read_text() == format_results(offline.rows)
+    assert Path(tmp_path / "run" / "tracker.json").is_file()
