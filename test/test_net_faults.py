@@ -87,15 +87,16 @@ def test_the_graph_rides_out_the_camera_link_down_for_a_second_and_answers_every
     from cnn_fct_tracker.core.pipeline import track_sequence
     from cnn_fct_tracker.core.synth import SynthConfig, generate
 
-    frames = 50  # 2 s at 25 FPS: down after a third, for 1 s
+    frames = 100  # 4 s at 25 FPS: down for 1 s once a fifth is answered (answers lag on a loaded machine)
     sequence = generate(SynthConfig(name="NETF", num_frames=frames, num_walkers=3, seed=2, width=320, height=240),
                         tmp_path)
     bag = mot2bag(sequence, tmp_path / "bag", BagOptions(start_time=1.0))
-    fault = NetFault("down 1 s", down_host="camera", down_seconds=1.0)
+    fault = NetFault("down 1 s", down_host="camera", down_seconds=1.0, down_after=0.2)
     row = net_faults.run_fault(fault, bag, sequence, tmp_path / "run", 25.0, frames)
     assert row["error"] == "" and row["exit_codes"] and not any(row["exit_codes"].values()), row
     assert row["answered"] == row["sent"] == frames and row["frames_lost"] == 0
-    assert row["down_s"] >= 1.0 and row["recovery_s"] is not None
+    # Mid-stream: frames were published after the link came back, and answered (recovery_s is not None).
+    assert row["down_s"] >= 1.0 and row["recovery_s"] is not None, row
     # The frames sent while the link was down waited for it (reliable detections, queued, then repaired) ...
     assert row["latency_ms_p95"] >= 500, row
     # ... and the tracks are the offline run's: nothing lost, no identity changed.
