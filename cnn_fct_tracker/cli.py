@@ -345,8 +345,7 @@ def _graph_outputs(args: argparse.Namespace) -> tuple[list[Path], list[str]]:
 
 def cmd_graph(args: argparse.Namespace) -> int:
     """Play bags through the live node graph and record the tracks (nodes as processes, maybe across hosts)."""
-    from .bags import BagError, bag_topics
-    from .graph import GraphConfig, place_nodes, ros_environment, run_graphs
+    from .graph import GraphConfig, GraphError, image_input, place_nodes, ros_environment, run_graphs
     from .hosts import HostsConfig
 
     hosts = None
@@ -354,18 +353,16 @@ def cmd_graph(args: argparse.Namespace) -> int:
         hosts = [name.strip() for name in args.hosts.split(",")]
         HostsConfig(tuple(hosts))  # names checked before any work
         placement = place_nodes(hosts)
-    for bag in args.bag:
+    for bag in args.bag:  # images there, of the transport asked, before anything starts
         try:
-            topics = bag_topics(bag)
-        except BagError as error:
+            image_input(bag, args.image_topic, args.image_transport)
+        except GraphError as error:
             raise ValueError(str(error)) from error
-        if args.image_topic not in topics:
-            raise ValueError(f"{bag} has no {args.image_topic} topic (has {sorted(topics)})")
     outputs, namespaces = _graph_outputs(args)
     bags = list(args.bag) * len(outputs) if len(args.bag) == 1 else list(args.bag)
     configs = [GraphConfig(bag_path=bag, output_path=output, params_file=args.params_file,
                            image_topic=args.image_topic, frame_rate=args.fps, start_time=args.start_time,
-                           rate=args.rate, namespace=namespace,
+                           rate=args.rate, namespace=namespace, image_transport=args.image_transport,
                            log_dir=Path(args.log_dir) / namespace.strip("/") if namespace else args.log_dir)
                 for bag, output, namespace in zip(bags, outputs, namespaces)]
     # Succeeds only if every frame of every bag was answered; the results are renamed into place only then.
@@ -526,6 +523,8 @@ def build_parser() -> argparse.ArgumentParser:
                             "(recorder); with two names the second runs tracker and recorder")
     graph.add_argument("--params-file", type=Path, default=None)
     graph.add_argument("--image-topic", default="/camera/image_raw")
+    graph.add_argument("--image-transport", choices=("auto", "raw", "compressed"), default="auto",
+                       help="auto: raw images on --image-topic, else CompressedImage on IMAGE_TOPIC/compressed")
     graph.add_argument("--fps", type=float, required=True, help="frame rate of the bag's sequence")
     graph.add_argument("--start-time", type=float, default=1.0)
     graph.add_argument("--rate", type=float, default=1.0)

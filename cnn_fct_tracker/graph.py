@@ -12,6 +12,7 @@ so the pipelines never see each other's topics). Several hosts: the processes ru
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -132,6 +133,9 @@ class GraphConfig:
     log_dir : where each process's output goes
     namespace : ROS namespace of the whole pipeline (``/cam0``; ``''``: the root). The player's topics
         (the bag's, ``/clock``) are remapped into it, so one bag can feed several namespaces.
+    image_transport : ``auto`` (``raw`` if the bag has ``sensor_msgs/Image`` on ``image_topic``, else
+        ``compressed`` if it has ``CompressedImage`` on ``image_topic/compressed``), ``raw`` or ``compressed``:
+        what the image nodes subscribe (their ``image_transport`` parameter); see :func:`image_input`.
     """
 
     bag_path: Path
@@ -144,12 +148,49 @@ class GraphConfig:
     node_parameters: dict[str, dict[str, str]] = field(default_factory=dict)
     log_dir: Path | None = None
     namespace: str = ""
+    image_transport: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.image_transport not in ("auto", *IMAGE_TYPES):
+            raise ValueError(f"GraphConfig.image_transport must be auto, raw or compressed, "
+                             f"got {self.image_transport!r}")
         if self.namespace and not re.fullmatch(r"(/[A-Za-z][A-Za-z0-9_]*)+", self.namespace):
             raise ValueError(f"GraphConfig.namespace must be '' or /name (letters, digits, _), got {self.namespace!r}")
         if not self.image_topic.startswith("/"):
             raise ValueError(f"GraphConfig.image_topic must be an absolute topic name, got {self.image_topic!r}")
+
+
+#: image_transport name -> the message type the image nodes subscribe with it
+IMAGE_TYPES = {"raw": "sensor_msgs/msg/Image", "compressed": "sensor_msgs/msg/CompressedImage"}
+
+
+def image_input(bag: Path, image_topic: str, transport: str = "auto") -> tuple[str, str]:
+    """Return ``(transport, topic)`` of the camera images of ``bag``, as the image nodes will subscribe them.
+
+    Raises
+    ------
+    GraphError
+        The bag has no images there (or of another type): the message says what it has and what to pass, since
+        nodes would otherwise wait for images that never come and track nothing.
+    """
+    from .bags import BagError, bag_topics, compressed_topic
+
+    try:
+        topics = bag_topics(bag)
+    except BagError as error:
+        raise GraphError(str(error)) from error
+    candidates = {"raw": image_topic, "compressed": compressed_topic(image_topic)}
+    wanted = list(IMAGE_TYPES) if transport == "auto" else [transport]
+    for name in wanted:
+        if topics.get(candidates[name]) == IMAGE_TYPES[name]:
+            return name, candidates[name]
+    expected = " or ".join(f"{candidates[name]} ({IMAGE_TYPES[name]})" for name in wanted)
+    wrong = "".join(f"; {candidates[name]} is {topics[candidates[name]]}" for name in wanted
+                    if candidates[name] in topics)
+    images = [f"{topic} ({kind})" for topic, kind in topics.items() if kind in IMAGE_TYPES.values()]
+    hint = " (pass --image-topic, and --image-transport for a compressed stream)" if images else ""
+    raise GraphError(f"0 images to track in {bag}: expected {expected}{wrong}; the bag has "
+                     f"{', '.join(images) if images else 'no image topic'}{hint}")
 
 
 #: Roles of hosts and the executables each runs (``cnn-fct graph --hosts camera,compute,consumer``).
@@ -214,7 +255,9 @@ def _latched(topic: str, side: str, depth: int = 300) -> dict[str, str]:
 
 def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
     """Return the command line of every process, keyed by executable name."""
-    reliable = {"image_reliability": "reliable", "image_depth": "100"}
+    # Reliable images on every hop of the replay; auto (unresolved) means raw, as run_graphs resolves it first.
+    transport = "raw" if config.image_transport == "auto" else config.image_transport
+    reliable = {"image_reliability": "reliable", "image_depth": "100", "image_transport": transport}
     namespace = config.namespace
     regions, detections, tracks = (f"{namespace}/segmentation_node/regions", f"{namespace}/detection_node/detections",
                                    f"{namespace}/tracker_node/tracks")
@@ -258,6 +301,7 @@ def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
                                       {**scoped, "image": image}, config.params_file),
         "bag_player": _command("bag_player", {"bag_path": str(config.bag_path), "rate": str(config.rate),
                                               "exit_when_done": "true", "wait_for_subscribers": "2",
+                                              "qos_reliability": "reliable",  # a best-effort camera bag too
                                               "wait_for": ",".join(wait_for),
                                               **extra.get("bag_player", {})}, player_remaps, config.params_file),
     }
@@ -579,9 +623,11 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
         check_destination(output)
     pipelines = []
     for config in configs:
-        expected = bag_frame_stamps(Path(config.bag_path), config.image_topic)
+        transport, topic = image_input(Path(config.bag_path), config.image_topic, config.image_transport)
+        config = dataclasses.replace(config, image_transport=transport)
+        expected = bag_frame_stamps(Path(config.bag_path), topic)
         if not expected:
-            raise GraphError(f"{config.bag_path} has no messages on {config.image_topic}: nothing to track")
+            raise GraphError(f"{config.bag_path} has no messages on {topic}: nothing to track")
         pipelines.append(_Pipeline(config, expected))
     env = env or ros_environment()
     network = None

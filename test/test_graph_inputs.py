@@ -1,0 +1,81 @@
+# SPDX-License-Identifier: Apache-2.0
+"""What real cameras record, through the live graph: a bare .mcap, compressed images, a topic of an unknown type."""
+
+import pytest
+
+pytest.importorskip("rosbags")
+
+from cnn_fct_tracker.bags import BagOptions, mot2bag, read_bag, typestore  # noqa: E402
+from cnn_fct_tracker.core.detectors import DetectorConfig  # noqa: E402
+from cnn_fct_tracker.core.mot import MotSequence, format_results  # noqa: E402
+from cnn_fct_tracker.core.pipeline import track_sequence  # noqa: E402
+from cnn_fct_tracker.core.synth import SynthConfig, generate  # noqa: E402
+from cnn_fct_tracker.graph import GraphConfig, GraphError, image_input  # noqa: E402
+from test.bag_tools import MADE_UP, MADE_UP_TYPE, TF, bare_mcap  # noqa: E402
+
+FRAMES = 30
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    return generate(SynthConfig(name="INPUTS", num_frames=FRAMES, seed=4, scenarios=("person_occlusion",)),
+                    tmp_path_factory.mktemp("inputs"))
+
+
+def with_foreign_topics(source, target):
+    """Copy a bag adding /tf (a type this Python may lack) and a made-up type, as a robot's recording has."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    store = typestore()
+    messages = list(read_bag(source))
+    with Writer(target, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        connections = {}
+        for message in messages:
+            if message.topic not in connections:
+                connections[message.topic] = writer.add_connection(message.topic, message.msgtype, typestore=store)
+        tf = writer.add_connection(TF, "tf2_msgs/msg/TFMessage", typestore=store)
+        made_up = writer.add_connection(MADE_UP, MADE_UP_TYPE, msgdef="int32 x\n", rihs01="RIHS01_" + "0" * 64)
+        empty_tf = store.serialize_cdr(store.types["tf2_msgs/msg/TFMessage"](transforms=[]), "tf2_msgs/msg/TFMessage")
+        for message in messages:
+            writer.write(connections[message.topic], message.timestamp_ns, message.data)
+            writer.write(tf, message.timestamp_ns, empty_tf)
+            writer.write(made_up, message.timestamp_ns, b"\x00\x01\x00\x00\x07\x00\x00\x00")
+    return target
+
+
+def test_image_input_names_what_the_bag_has(scene, tmp_path):
+    raw = mot2bag(scene, tmp_path / "raw", BagOptions(start_time=1.0))
+    compressed = mot2bag(scene, tmp_path / "jpeg", BagOptions(start_time=1.0, compressed="jpeg"))
+    assert image_input(raw, "/camera/image_raw") == ("raw", "/camera/image_raw")
+    assert image_input(compressed, "/camera/image_raw") == ("compressed", "/camera/image_raw/compressed")
+    with pytest.raises(GraphError, match=r"0 images to track .*expected /camera/image_raw \(sensor_msgs/msg/Image\);"
+                       r" the bag has /camera/image_raw/compressed \(sensor_msgs/msg/CompressedImage"):
+        image_input(compressed, "/camera/image_raw", "raw")
+    with pytest.raises(GraphError, match=r"/camera/image_raw/compressed is sensor_msgs/msg/CompressedImage"):
+        image_input(compressed, "/camera/image_raw/compressed", "raw")  # the compressed topic named as raw
+    with pytest.raises(GraphError, match="the bag has /camera/image_raw"):
+        image_input(raw, "/front/image", "auto")
+    with pytest.raises(ValueError, match="image_transport"):
+        GraphConfig(bag_path=raw, output_path=tmp_path / "x.txt", image_transport="theora")
+
+
+@pytest.mark.slow
+def test_bare_mcap_with_compressed_images_and_unknown_types_plays_through_the_graph(scene, tmp_path):
+    pytest.importorskip("rclpy")
+    pytest.importorskip("vision_msgs.msg")
+    from cnn_fct_tracker.graph import run_graph
+    from test.conftest import REPO, private_domain_environment
+
+    png = mot2bag(scene, tmp_path / "png", BagOptions(start_time=1.0, compressed="png"))
+    bare = bare_mcap(with_foreign_topics(png, tmp_path / "robot"))
+    assert bare.suffix == ".mcap" and not (bare.parent / "metadata.yaml").exists()
+    result = tmp_path / "live.txt"
+    config = GraphConfig(bag_path=bare, output_path=result, params_file=REPO / "config" / "pipeline.yaml",
+                         frame_rate=25.0, start_time=1.0, log_dir=tmp_path / "logs")
+    run = run_graph(config, private_domain_environment(), timeout=300)
+    assert run.frames == FRAMES
+    # png is lossless: the same pixels as the offline run, so the same tracks, frame for frame.
+    offline = track_sequence(MotSequence(scene), detector_config=DetectorConfig(backend="regions"))
+    assert result.read_text() == format_results(offline.rows)
+    player = (tmp_path / "logs" / "bag_player.log").read_text()
+    assert f"skipping topic {TF}" in player and f"skipping topic {MADE_UP}" in player, player[-2000:]
