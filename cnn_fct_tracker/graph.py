@@ -272,10 +272,10 @@ def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
         "track_recorder": _latched(tracks, "subscription"),
     }
     extra = {name: {**links.get(name, {}), **values} for name, values in config.node_parameters.items()}
-    # Only the regions backend subscribes to the regions: waiting for a subscriber that never comes
-    # would hold the player for its whole 30 s timeout.
-    backend = config.node_parameters.get("detection_node", {}).get("backend", "regions")
-    wait_for = tuple(namespace + w for w in WAIT_FOR if backend == "regions" or not w.startswith(WAIT_FOR[0]))
+    # Only the regions backend subscribes to the regions: without it segmentation_node is not started (it would
+    # take a core for nothing) and the player does not wait for a subscriber that never comes.
+    segmenting = detection_backend(config) == "regions"
+    wait_for = tuple(namespace + w for w in WAIT_FOR if segmenting or not w.startswith(WAIT_FOR[0]))
     for name, values in links.items():
         extra.setdefault(name, values)
     # Relative names, resolved in the pipeline's namespace; the player's recorded (absolute) topics and every
@@ -284,7 +284,7 @@ def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
     scoped = {"__ns": namespace, "/clock": "clock"} if namespace else {}
     player_remaps = {**scoped, **({topic: topic.lstrip("/") for topic in _bag_topic_names(config.bag_path)}
                                   if namespace else {})}
-    return {
+    commands = {
         "track_recorder": _command("track_recorder", {"output_path": str(config.output_path),
                                                       "frame_rate": str(config.frame_rate),
                                                       "start_time": str(config.start_time),
@@ -305,6 +305,23 @@ def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
                                               "wait_for": ",".join(wait_for),
                                               **extra.get("bag_player", {})}, player_remaps, config.params_file),
     }
+    if not segmenting:
+        del commands["segmentation_node"]
+    return commands
+
+
+def detection_backend(config: GraphConfig) -> str:
+    """Return the ``backend`` detection_node will run: its node parameter, else the params file's, else ``regions``."""
+    given = config.node_parameters.get("detection_node", {}).get("backend")
+    if given is None and config.params_file is not None:
+        from .core import config_io
+
+        try:
+            given = config_io.load_yaml_parameters(config.params_file, "detection_node", config.namespace).get(
+                "backend")
+        except (OSError, ValueError):
+            given = None  # the node reads the file itself and names what is wrong with it
+    return str(given) if given is not None else "regions"
 
 
 def _bag_topic_names(bag: Path) -> list[str]:

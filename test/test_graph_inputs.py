@@ -79,3 +79,20 @@ def test_bare_mcap_with_compressed_images_and_unknown_types_plays_through_the_gr
     assert result.read_text() == format_results(offline.rows)
     player = (tmp_path / "logs" / "bag_player.log").read_text()
     assert f"skipping topic {TF}" in player and f"skipping topic {MADE_UP}" in player, player[-2000:]
+
+
+def test_segmentation_runs_only_for_the_backend_that_uses_it(scene, tmp_path):
+    # The backend may come from the params file: the player must not wait for a regions subscriber no node makes.
+    from cnn_fct_tracker.graph import graph_commands
+
+    raw = mot2bag(scene, tmp_path / "raw", BagOptions(start_time=1.0))
+    params = tmp_path / "onnx.yaml"
+    params.write_text("/**/detection_node:\n  ros__parameters:\n    backend: onnx\n    model_path: m.onnx\n")
+    onnx = graph_commands(GraphConfig(bag_path=raw, output_path=tmp_path / "r.txt", params_file=params))
+    assert "segmentation_node" not in onnx
+    wait_for = next(a for a in onnx["bag_player"] if a.startswith("wait_for:="))
+    assert "regions" not in wait_for and "/detection_node/detections=1" in wait_for
+    regions = graph_commands(GraphConfig(bag_path=raw, output_path=tmp_path / "r.txt", params_file=params,
+                                         node_parameters={"detection_node": {"backend": "regions"}}))
+    assert "segmentation_node" in regions
+    assert "/segmentation_node/regions=1" in next(a for a in regions["bag_player"] if a.startswith("wait_for:="))
