@@ -10,8 +10,9 @@
 
 Ground plane: with ``ground.enabled`` the node subscribes ``sensor_msgs/CameraInfo`` on ``camera_info``
 beside the image topic, as image_transport's camera subscriber does (``/cam/image_raw`` ->
-``/cam/camera_info``; remapping ``image`` moves it too), and maps each track's foot point through :class:`~cnn_fct_tracker.core.ground_plane.GroundProjector` with the ``ground.*`` mounting
-parameters. Until a usable camera_info arrives every object says ``ground_valid: false``.
+``/cam/camera_info``; remapping ``image`` moves it too), and maps each track's foot point through
+:class:`~cnn_fct_tracker.core.ground_plane.GroundProjector` with the ``ground.*`` mounting parameters.
+Until a usable camera_info arrives every object says ``ground_valid: false``.
 """
 
 from __future__ import annotations
