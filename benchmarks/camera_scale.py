@@ -72,18 +72,22 @@ def camera_result(published_path: Path, report_path: Path, camera: str, expected
 
 
 def measure(bag: Path, cameras: int, out: Path, fps: float, hosts: list[str] | None, expected: int,
-            timeout: float) -> dict:
+            timeout: float, settle: float) -> dict:
     """Run ``cameras`` pipelines on ``bag`` at once; return frames answered, drops and latency per camera.
 
     ``timeout`` bounds the players (all together), then the graph gets 15 s to answer what is in flight; a run
-    that does not keep up is stopped and measured (``error`` says what the graph run reported).
+    that does not keep up is stopped and measured (``error`` says what the graph run reported). Each player
+    waits ``settle`` seconds once it sees its graph connected, so that the pipelines still starting are not
+    starved by the first ones already playing (with 8 cameras, 3 players waited out their 30 s discovery
+    timeout while the other 5 played, with the default 1.5 s).
     """
     from cnn_fct_tracker.graph import GraphConfig, GraphError, ros_environment, run_graphs
 
     out.mkdir(parents=True, exist_ok=True)
     configs = []
     for k in range(cameras):
-        node_parameters = {"bag_player": {"publish_log_path": str(out / f"cam{k}_published.json")},
+        node_parameters = {"bag_player": {"publish_log_path": str(out / f"cam{k}_published.json"),
+                                          "settle": str(settle)},
                            "tracker_node": {"report_path": str(out / f"cam{k}_tracker.json")}}
         configs.append(GraphConfig(bag_path=bag, output_path=out / f"cam{k}.txt", frame_rate=fps,
                                    params_file=REPO / "config" / "pipeline.yaml", namespace=f"/cam{k}",
@@ -101,23 +105,42 @@ def measure(bag: Path, cameras: int, out: Path, fps: float, hosts: list[str] | N
     cpu = sum(getattr(cpu_after, f) - getattr(cpu_before, f) for f in ("children_user", "children_system"))
     per_camera = [camera_result(out / f"cam{k}_published.json", out / f"cam{k}_tracker.json", f"cam{k}", expected)
                   for k in range(cameras)]
-    return {"cameras": cameras, "hosts": hosts or [], "fps": fps, "frames": expected, "run_seconds": round(seconds, 1),
+    return {"cameras": cameras, "hosts": hosts or [], "fps": fps, "frames": expected, "settle_seconds": settle,
+            "run_seconds": round(seconds, 1),
             "graph_cpu_seconds": round(cpu, 1), "error": error, "load_average_1min_before": round(load_before, 2),
             "load_average_1min_after": round(os.getloadavg()[0], 2), "per_camera": per_camera}
+
+
+def active_intervals(result: dict) -> list[tuple[int, int]]:
+    """Return each answering camera's [first image published, last tracks published] span in ns."""
+    return [(c["first_published_ns"], c["last_answered_ns"]) for c in result["per_camera"]
+            if c["first_published_ns"] is not None and c["last_answered_ns"] is not None]
+
+
+def most_at_once(intervals: list[tuple[int, int]]) -> int:
+    """Return the most of ``intervals`` (ns) open at the same instant (one ending as another starts: not both)."""
+    events = sorted([(start, 1) for start, _ in intervals] + [(end, -1) for _, end in intervals])
+    open_now = most = 0
+    for _, step in events:  # at the same instant an end (-1) sorts before a start
+        open_now += step
+        most = max(most, open_now)
+    return most
 
 
 def summary(result: dict) -> dict:
     """Return one run's totals: frames, drops, answered per second (slowest, mean, total), worst latencies.
 
-    The total rate is every camera's answers over the span from the first image published by any camera to the
-    last tracks published by any; latencies are the worst camera's (None when no camera has one).
+    The total rate is the sum of the cameras' rates, each over its own span (first image published to last
+    tracks published): what the graph answered while running them; ``at_once`` is the most cameras being
+    answered at the same time (fewer than K when some started late) and ``start_spread_s`` the seconds between
+    the first camera's first image and the last camera's; latencies are the worst camera's (None when none
+    has one).
     """
     cams = result["per_camera"]
     rates = [c["answered_per_s"] for c in cams]
-    firsts = [c["first_published_ns"] for c in cams if c["first_published_ns"] is not None]
-    lasts = [c["last_answered_ns"] for c in cams if c["last_answered_ns"] is not None]
+    intervals = active_intervals(result)
     answered = sum(c["answered"] for c in cams)
-    total = answered / max((max(lasts) - min(firsts)) / 1e9, 1e-9) if firsts and lasts else 0.0
+    spread = (max(i[0] for i in intervals) - min(i[0] for i in intervals)) / 1e9 if intervals else None
 
     def worst(key: str) -> float | None:
         values = [c[key] for c in cams if c[key] is not None]
@@ -126,8 +149,10 @@ def summary(result: dict) -> dict:
     return {"cameras": result["cameras"], "where": where(result), "answered": answered,
             "published": sum(c["published"] for c in cams), "expected": sum(c["expected"] for c in cams),
             "dropped": sum(c["dropped"] for c in cams), "per_camera_min": min(rates), "per_camera_mean":
-            sum(rates) / len(rates), "total_per_s": total, "latency_ms_p50": worst("latency_ms_p50"),
-            "latency_ms_p95": worst("latency_ms_p95"), "tracker_ms_p50": worst("tracker_ms_p50")}
+            sum(rates) / len(rates), "total_per_s": sum(rates),
+            "latency_ms_p50": worst("latency_ms_p50"), "latency_ms_p95": worst("latency_ms_p95"),
+            "tracker_ms_p50": worst("tracker_ms_p50"), "start_spread_s": spread,
+            "at_once": most_at_once(intervals)}
 
 
 def where(result: dict) -> str:
@@ -143,14 +168,16 @@ def markdown(results: list[dict]) -> str:
     """Return the table of the report: one row per run (where, K), the worst camera's latency."""
     lines = ["| where | cameras | answered / published | answered per s: per camera (slowest / mean) / total | "
              "dropped | latency p50 / p95 (ms, worst camera) | tracker p50 (ms, worst camera) | "
-             "graph CPU s / wall s | load average before / after |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "at once (most) / start spread (s) | graph CPU s / wall s | load average before / after |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for result in results:
         s = summary(result)
         tracker = "-" if s["tracker_ms_p50"] is None else f"{s['tracker_ms_p50']:.1f}"
+        spread = "-" if s["start_spread_s"] is None else f"{s['at_once']} / {s['start_spread_s']:.1f}"
         lines.append(f"| {s['where']} | {s['cameras']} | {s['answered']} / {s['published']} | "
                      f"{s['per_camera_min']:.1f} / {s['per_camera_mean']:.1f} / {s['total_per_s']:.1f} | "
-                     f"{s['dropped']} | {_ms(s['latency_ms_p50'])} / {_ms(s['latency_ms_p95'])} | {tracker} | "
+                     f"{s['dropped']} | {_ms(s['latency_ms_p50'])} / {_ms(s['latency_ms_p95'])} | "
+                     f"{tracker} | {spread} | "
                      f"{result['graph_cpu_seconds']:.0f} / {result['run_seconds']:.0f} | "
                      f"{result['load_average_1min_before']:.1f} / {result['load_average_1min_after']:.1f} |")
     return "\n".join(lines)
@@ -203,6 +230,23 @@ def saturation_sentence(results: list[dict]) -> str:
     return " ".join(sentences)
 
 
+def notes(results: list[dict]) -> str:
+    """Return a sentence per run that was not K cameras at once, and per camera that lost frames."""
+    sentences = []
+    for result in results:
+        s = summary(result)
+        label = f"K = {s['cameras']} ({s['where']})"
+        if s["at_once"] < s["cameras"]:
+            late = sorted(result["per_camera"], key=lambda c: c["first_published_ns"] or 0)[s["at_once"]:]
+            sentences.append(f"{label}: at most {s['at_once']} cameras were answered at once; "
+                             f"{', '.join(c['camera'] for c in late)} started up to {s['start_spread_s']:.0f} s after "
+                             f"the first, so its total is the sum of rates measured {s['at_once']} at a time or fewer.")
+        for c in result["per_camera"]:
+            if c["dropped"]:
+                sentences.append(f"{label}: {c['camera']} answered {c['answered']} of its {c['expected']} frames.")
+    return " ".join(sentences)
+
+
 def plot(results: list[dict], path: Path) -> None:
     """Draw the scale curve: answered per s per camera and in total, latency p50/p95 and drops against K."""
     import matplotlib
@@ -219,6 +263,10 @@ def plot(results: list[dict], path: Path) -> None:
         per_camera.plot(ks, [s["per_camera_mean"] for s in rows], "o-", color=colour, label=f"{name}: mean")
         per_camera.plot(ks, [s["per_camera_min"] for s in rows], "v--", color=colour, label=f"{name}: slowest")
         total.plot(ks, [s["total_per_s"] for s in rows], "o-", color=colour, label=name)
+        for s in rows:  # a total not measured with all K at once says so on the plot
+            if s["at_once"] < s["cameras"]:
+                total.annotate(f"{s['at_once']} at once", (s["cameras"], s["total_per_s"]), fontsize=7,
+                               textcoords="offset points", xytext=(-40, 6), color=colour)
         for key, style in (("latency_ms_p50", "o-"), ("latency_ms_p95", "^--")):
             points = [(s["cameras"], s[key]) for s in rows if s[key] is not None]
             latency.plot([p[0] for p in points], [p[1] for p in points], style, color=colour,
@@ -282,13 +330,16 @@ def report_section(saved: dict, plot_name: str) -> str:
 native {", ".join(f"{f:g}" for f in fps)} FPS into K ROS namespaces at once, each a full pipeline (player,
 segmentation, regions detection, Kalman tracker on the images, recorder: 5 processes per camera), default params
 file. Answered per second = a camera's frames answered over the span from its first image published to its last
-tracks published (total: all cameras' answers over the span from the first image to the last tracks); latency =
-image published by the player → tracks published by the tracker (`graph.latency_summary`), the worst camera's;
-dropped = frames of the bag never answered (the players stop at the run's timeout, then the graph has 15 s to
-answer what is in flight). Graph CPU s = user + system time of all the run's processes (start-up included).
-Machine: {info.get("cpus", "?")} cores ({info.get("cpu", "?")}), {info.get("platform", "?")}, **shared with other
-work** (1-minute load average before and after each run in the last column), so these are one run each, not a
-controlled benchmark. Written by `benchmarks/camera_scale.py` from `docs/camera_scale.json`; reproduce with:
+tracks published; total = the sum of the cameras' rates. Latency = image published by the player → tracks
+published by the tracker (`graph.latency_summary`), the worst camera's. Dropped = frames of the bag never answered
+(the players stop at the run's timeout, then the graph has 15 s to answer what is in flight). Each player starts
+once it has seen its pipeline connected for 1.5 + K s, so that the pipelines still starting are not starved by
+those already playing (or after 30 s anyway); start spread = first image of the last camera to start − first
+image of the first; at once = the most cameras being answered at the same time. Graph CPU s = user + system
+time of all the run's processes, start-up included. Machine: {info.get("cpus", "?")} cores
+({info.get("cpu", "?")}), {info.get("platform", "?")}, **shared with other work** (1-minute load average before
+and after each run in the last column), so these are one run each, not a controlled benchmark. Written by
+`benchmarks/camera_scale.py` from `docs/camera_scale.json`; reproduce with:
 
 ```bash
 {commands}
@@ -299,7 +350,7 @@ controlled benchmark. Written by `benchmarks/camera_scale.py` from `docs/camera_
 ![K cameras at once: frames answered per camera and in total, latency, frames not answered]({plot_name})
 
 **Where it saturates** (a camera keeps pace when answered at ≥ {KEEPS_PACE:.0%} of its rate with no frame lost):
-{saturation_sentence(runs)}
+{saturation_sentence(runs)} {notes(runs)}
 
 **Past that.** The cores are the limit: every camera costs its own 5 processes, and the images are decoded,
 segmented and tracked per camera. The graph spreads over hosts unchanged (`--hosts camera,compute,consumer`: the
@@ -354,6 +405,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fps", type=float, default=25.0, help="the scene's native rate (replayed at it)")
     parser.add_argument("--hosts", default=None, help="comma list of host names (as cnn-fct graph --hosts)")
     parser.add_argument("--timeout", type=float, default=120.0, help="seconds for the players of one K (all together)")
+    parser.add_argument("--settle", type=float, default=None,
+                        help="seconds each player waits once its graph is connected (default 1.5 + K)")
     parser.add_argument("--out-dir", type=Path, default=Path("camera_scale_output"))
     parser.add_argument("--results", type=Path, default=REPO / "docs" / "camera_scale.json",
                         help="saved results this run is merged into")
@@ -371,7 +424,8 @@ def main(argv: list[str] | None = None) -> int:
     if any(not 1 <= k <= 16 for k in counts):
         print(f"camera_scale: --cameras must be in 1..16, got {args.cameras!r}", file=sys.stderr)
         return 2
-    for name, value, low in (("--frames", args.frames, 1), ("--fps", args.fps, 1e-3), ("--timeout", args.timeout, 1)):
+    for name, value, low in (("--frames", args.frames, 1), ("--fps", args.fps, 1e-3), ("--timeout", args.timeout, 1),
+                             ("--settle", 0.0 if args.settle is None else args.settle, 0.0)):
         if not value >= low:
             print(f"camera_scale: {name} must be at least {low:g}, got {value:g}", file=sys.stderr)
             return 2
@@ -404,7 +458,8 @@ def main(argv: list[str] | None = None) -> int:
             remove_earlier_output(out / name, out, "camera-scale")
     root = generate(SynthConfig(name="SCALE", num_frames=args.frames, frame_rate=args.fps, seed=0), out / "data")
     bag = mot2bag(root, out / "bag", BagOptions(start_time=1.0))
-    results = [measure(bag, k, out / f"{prefix}K{k}", args.fps, hosts, args.frames, args.timeout) for k in counts]
+    results = [measure(bag, k, out / f"{prefix}K{k}", args.fps, hosts, args.frames, args.timeout,
+                       args.settle if args.settle is not None else 1.5 + k) for k in counts]
     print(json.dumps(results, indent=2))
     print(markdown(results))
     if not args.no_save:

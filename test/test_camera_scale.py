@@ -76,24 +76,43 @@ def test_a_camera_whose_files_are_missing_answered_nothing(cs, tmp_path):
 def test_summary_and_table_take_the_slowest_mean_total_and_worst_camera(cs):
     one_host_2 = fake_runs()[1]
     s = cs.summary(one_host_2)
-    # Both start at 0; the last tracks at 100 / 20 = 5 s: 200 frames in 5 s.
-    assert (s["per_camera_min"], s["per_camera_mean"], s["total_per_s"]) == (20.0, 22.5, pytest.approx(40.0))
+    assert (s["per_camera_min"], s["per_camera_mean"], s["total_per_s"]) == (20.0, 22.5, 45.0)
     assert (s["latency_ms_p50"], s["latency_ms_p95"], s["dropped"]) == (120.0, 700.0, 0)
     table = cs.markdown(fake_runs()).splitlines()
-    assert table[3] == ("| one host (loopback) | 2 | 200 / 200 | 20.0 / 22.5 / 40.0 | 0 | 120 / 700 | 9.0 | "
+    assert table[3] == ("| one host (loopback) | 2 | 200 / 200 | 20.0 / 22.5 / 45.0 | 0 | 120 / 700 | 9.0 | 2 / 0.0 | "
                         "41 / 30 | 2.0 / 3.5 |")
     assert table[4].startswith("| 3 hosts | 2 | 190 / 200 | 18.0 / 19.0 / ")
     assert "| 10 | 800 / 1200 |" in table[4]
+
+
+def test_cameras_that_started_late_are_counted_at_once_only_where_they_overlap(cs):
+    assert cs.most_at_once([(0, 4 * S), (2 * S, 6 * S), (10 * S, 12 * S), (11 * S, 12 * S)]) == 2
+    assert cs.most_at_once([(0, 2 * S), (2 * S, 3 * S)]) == 1  # one ends as the next starts
+    assert cs.most_at_once([(0, 9 * S), (1 * S, 8 * S), (2 * S, 3 * S)]) == 3
+    late = run([camera("cam0", 100, 25.0, 40.0, 60.0), camera("cam1", 100, 20.0, 40.0, 60.0, first=20 * S)])
+    s = cs.summary(late)
+    # cam0 answered over 0..4 s, cam1 over 20..25 s: each at its own rate, never both at once.
+    assert (s["total_per_s"], s["at_once"], s["start_spread_s"]) == (45.0, 1, pytest.approx(20.0))
+    assert "| 20.0 / 22.5 / 45.0 | 0 | 40 / 60 | 9.0 | 1 / 20.0 | 41 / 30 |" in cs.markdown([late])
 
 
 def test_saturation_names_the_last_k_that_keeps_pace_and_the_first_that_does_not(cs):
     assert cs.saturation(fake_runs()) == {"one host (loopback)": (1, 2), "3 hosts": (None, 2)}
     sentence = cs.saturation_sentence(fake_runs())
     assert ("one host (loopback): every camera keeps pace up to K = 1; at K = 2 the slowest camera is answered "
-            "at 20.0 frames/s (40.0 in total), p95 latency 700 ms, 0 of 200 frames not answered.") in sentence
+            "at 20.0 frames/s (45.0 in total), p95 latency 700 ms, 0 of 200 frames not answered.") in sentence
     assert "3 hosts: at K = 2 the slowest camera is answered at 18.0 frames/s" in sentence
     assert "10 of 200 frames not answered" in sentence
     assert cs.saturation(fake_runs()[:1]) == {"one host (loopback)": (1, None)}
+
+
+def test_notes_name_a_run_not_all_at_once_and_each_camera_that_lost_frames(cs):
+    late = run([camera("cam0", 100, 25.0, 40.0, 60.0), camera("cam1", 100, 25.0, 40.0, 60.0, first=20 * S),
+                camera("cam2", 100, 25.0, 40.0, 60.0, first=S)])
+    assert cs.notes([late]) == ("K = 3 (one host (loopback)): at most 2 cameras were answered at once; cam1 started "
+                                "up to 20 s after the first, so its total is the sum of rates measured 2 at a time "
+                                "or fewer.")
+    assert cs.notes(fake_runs()) == "K = 2 (3 hosts): cam0 answered 90 of its 100 frames."
 
 
 def test_merge_replaces_a_run_of_the_same_hosts_and_k(cs):
@@ -119,7 +138,7 @@ def test_outputs_the_plot_and_a_report_section_replaced_on_every_run(cs, tmp_pat
     first = report.read_text()
     assert first.startswith("# Report\n\nEarlier sections.\n\n" + cs.SECTION_START)
     assert "![K cameras at once" in first and "(plot_camera_scale.png)" in first
-    assert "camera_scale.py --x" in first and "2 cores (Fake CPU)" in first
+    assert "camera_scale.py --x" in first and "Machine: 2 cores\n(Fake CPU), Linux" in first
     assert cs.markdown(fake_runs()) in first
     report.write_text(first + "\nA section after it.\n")
     saved["runs"] = fake_runs()[:1]
