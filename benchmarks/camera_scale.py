@@ -72,14 +72,15 @@ def camera_result(published_path: Path, report_path: Path, camera: str, expected
 
 
 def measure(bag: Path, cameras: int, out: Path, fps: float, hosts: list[str] | None, expected: int,
-            timeout: float, settle: float) -> dict:
+            timeout: float, settle: float, discovery_peers: int | None = None) -> dict:
     """Run ``cameras`` pipelines on ``bag`` at once; return frames answered, drops and latency per camera.
 
     ``timeout`` bounds the players (all together), then the graph gets 15 s to answer what is in flight; a run
     that does not keep up is stopped and measured (``error`` says what the graph run reported). Each player
     waits ``settle`` seconds once it sees its graph connected, so that the pipelines still starting are not
     starved by the first ones already playing (with 8 cameras, 3 players waited out their 30 s discovery
-    timeout while the other 5 played, with the default 1.5 s).
+    timeout while the other 5 played, with the default 1.5 s). ``discovery_peers``: run with
+    :func:`peers_profile` (one host only).
     """
     from cnn_fct_tracker.graph import GraphConfig, GraphError, ros_environment, run_graphs
 
@@ -96,7 +97,10 @@ def measure(bag: Path, cameras: int, out: Path, fps: float, hosts: list[str] | N
     cpu_before = os.times()
     started, error = time.monotonic(), ""
     try:
-        run_graphs(configs, ros_environment(), timeout=timeout, drain=15, hosts=hosts)
+        env = ros_environment()
+        if discovery_peers:
+            env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(peers_profile(out / "fastdds_peers.xml", discovery_peers))
+        run_graphs(configs, env, timeout=timeout, drain=15, hosts=hosts)
     except GraphError as failure:  # frames lost or too slow: measured, not refused
         error = str(failure)[:300]
     seconds = time.monotonic() - started
@@ -106,6 +110,7 @@ def measure(bag: Path, cameras: int, out: Path, fps: float, hosts: list[str] | N
     per_camera = [camera_result(out / f"cam{k}_published.json", out / f"cam{k}_tracker.json", f"cam{k}", expected)
                   for k in range(cameras)]
     return {"cameras": cameras, "hosts": hosts or [], "fps": fps, "frames": expected, "settle_seconds": settle,
+            "discovery_peers": discovery_peers,
             "run_seconds": round(seconds, 1),
             "graph_cpu_seconds": round(cpu, 1), "error": error, "load_average_1min_before": round(load_before, 2),
             "load_average_1min_after": round(os.getloadavg()[0], 2), "per_camera": per_camera}
@@ -156,8 +161,44 @@ def summary(result: dict) -> dict:
 
 
 def where(result: dict) -> str:
-    """Return ``one host (loopback)`` or ``N hosts``."""
-    return f"{len(result['hosts'])} hosts" if result["hosts"] else "one host (loopback)"
+    """Return ``one host (loopback)`` or ``N hosts``, with the discovery peers range when one was set."""
+    name = f"{len(result['hosts'])} hosts" if result["hosts"] else "one host (loopback)"
+    peers = result.get("discovery_peers")
+    return f"{name}, {peers} discovery peers" if peers else name
+
+
+def where_order(result: dict) -> tuple[int, int]:
+    """Sort key of :func:`where`: one host first, the default discovery before a raised one."""
+    return len(result["hosts"]), result.get("discovery_peers") or 0
+
+
+def peers_profile(path: Path, peers: int) -> Path:
+    """Write a Fast DDS XML profile letting each participant announce itself to ``peers`` local participants.
+
+    With ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, rmw_fastrtps announces a participant on 127.0.0.1 to the
+    ports of the first 32 participants only (its UDP transport's ``maxInitialPeersRange``), so past 32 processes
+    on one machine some never find each other: 8 cameras are 40. The profile adds a loopback-only UDP transport
+    with a larger range (the rmw keeps its own transports beside it).
+    """
+    path.write_text(f"""<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>udp_loopback_{peers}</transport_id>
+      <type>UDPv4</type>
+      <maxInitialPeersRange>{peers}</maxInitialPeersRange>
+      <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="loopback_{peers}_peers" is_default_profile="true">
+    <rtps>
+      <userTransports><transport_id>udp_loopback_{peers}</transport_id></userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+    </rtps>
+  </participant>
+</profiles>
+""")
+    return path
 
 
 def _ms(value: float | None) -> str:
@@ -184,13 +225,13 @@ def markdown(results: list[dict]) -> str:
 
 
 def merge(saved: list[dict], new: list[dict]) -> list[dict]:
-    """Return ``saved`` with ``new`` merged in: a run of the same hosts and K replaces the saved one.
+    """Return ``saved`` with ``new`` merged in: a run of the same where (hosts, discovery) and K replaces the saved one.
 
     Sorted by where (one host first) then K.
     """
-    rows = {(tuple(r["hosts"]), r["cameras"]): r for r in saved}
-    rows.update({(tuple(r["hosts"]), r["cameras"]): r for r in new})
-    return [rows[key] for key in sorted(rows, key=lambda key: (len(key[0]), key[0], key[1]))]
+    rows = {(where(r), r["cameras"]): r for r in saved}
+    rows.update({(where(r), r["cameras"]): r for r in new})
+    return sorted(rows.values(), key=lambda r: (where_order(r), where(r), r["cameras"]))
 
 
 def saturation(results: list[dict]) -> dict[str, tuple[int | None, int | None]]:
@@ -231,19 +272,19 @@ def saturation_sentence(results: list[dict]) -> str:
 
 
 def notes(results: list[dict]) -> str:
-    """Return a sentence per run that was not K cameras at once, and per camera that lost frames."""
+    """Return a sentence per run that was not K cameras at once or in which cameras lost frames."""
     sentences = []
     for result in results:
         s = summary(result)
         label = f"K = {s['cameras']} ({s['where']})"
         if s["at_once"] < s["cameras"]:
-            late = sorted(result["per_camera"], key=lambda c: c["first_published_ns"] or 0)[s["at_once"]:]
-            sentences.append(f"{label}: at most {s['at_once']} cameras were answered at once; "
-                             f"{', '.join(c['camera'] for c in late)} started up to {s['start_spread_s']:.0f} s after "
-                             f"the first, so its total is the sum of rates measured {s['at_once']} at a time or fewer.")
-        for c in result["per_camera"]:
-            if c["dropped"]:
-                sentences.append(f"{label}: {c['camera']} answered {c['answered']} of its {c['expected']} frames.")
+            sentences.append(f"{label}: at most {s['at_once']} of the {s['cameras']} cameras were being answered at "
+                             f"the same time (start spread {s['start_spread_s']:.0f} s), so its total adds rates "
+                             f"measured {s['at_once']} at a time or fewer.")
+        lost = [c for c in result["per_camera"] if c["dropped"]]
+        if lost:
+            sentences.append(f"{label}: frames answered by the cameras that lost some: "
+                             + ", ".join(f"{c['camera']} {c['answered']} of {c['expected']}" for c in lost) + ".")
     return " ".join(sentences)
 
 
@@ -252,29 +293,37 @@ def plot(results: list[dict], path: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
-    figure, axes = plt.subplots(2, 2, figsize=(10, 7), dpi=110)
+    figure, axes = plt.subplots(2, 2, figsize=(10, 7.4), dpi=110)
     (per_camera, total), (latency, drops) = axes
     fps = results[0]["fps"] if results else 0.0
-    names = sorted({where(r) for r in results}, key=lambda n: (n != "one host (loopback)", n))
-    for colour, name in zip(("tab:blue", "tab:orange", "tab:green", "tab:red"), names):
+    names = list(dict.fromkeys(where(r) for r in sorted(results, key=where_order)))
+    colours = dict(zip(names, ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")))
+    for name, colour in colours.items():
         rows = sorted((summary(r) for r in results if where(r) == name), key=lambda s: s["cameras"])
         ks = [s["cameras"] for s in rows]
-        per_camera.plot(ks, [s["per_camera_mean"] for s in rows], "o-", color=colour, label=f"{name}: mean")
-        per_camera.plot(ks, [s["per_camera_min"] for s in rows], "v--", color=colour, label=f"{name}: slowest")
-        total.plot(ks, [s["total_per_s"] for s in rows], "o-", color=colour, label=name)
+        per_camera.plot(ks, [s["per_camera_mean"] for s in rows], "o-", color=colour)
+        per_camera.plot(ks, [s["per_camera_min"] for s in rows], "v--", color=colour)
+        total.plot(ks, [s["total_per_s"] for s in rows], "o-", color=colour)
         for s in rows:  # a total not measured with all K at once says so on the plot
             if s["at_once"] < s["cameras"]:
                 total.annotate(f"{s['at_once']} at once", (s["cameras"], s["total_per_s"]), fontsize=7,
                                textcoords="offset points", xytext=(-40, 6), color=colour)
         for key, style in (("latency_ms_p50", "o-"), ("latency_ms_p95", "^--")):
             points = [(s["cameras"], s[key]) for s in rows if s[key] is not None]
-            latency.plot([p[0] for p in points], [p[1] for p in points], style, color=colour,
-                         label=f"{name}: {key[-3:]}")
-        drops.plot(ks, [100.0 * s["dropped"] / max(s["expected"], 1) for s in rows], "o-", color=colour, label=name)
+            latency.plot([p[0] for p in points], [p[1] for p in points], style, color=colour)
+        drops.plot(ks, [100.0 * s["dropped"] / max(s["expected"], 1) for s in rows], "o-", color=colour)
     all_k = sorted({r["cameras"] for r in results})
-    per_camera.axhline(fps, color="grey", linewidth=1, linestyle=":", label=f"camera rate {fps:g}")
-    total.plot(all_k, [k * fps for k in all_k], ":", color="grey", label="K x camera rate")
+    per_camera.axhline(fps, color="grey", linewidth=1, linestyle=":")
+    total.plot(all_k, [k * fps for k in all_k], ":", color="grey")
+
+    def key(label: str, style: str, colour: str = "black") -> Line2D:  # legend of a line style, not a series
+        return Line2D([], [], color=colour, linestyle=style.lstrip("ov^"), marker=style[0] if style[0] in "ov^" else "",
+                      label=label)
+
+    legends = {per_camera: [key("mean", "o-"), key("slowest", "v--"), key(f"camera rate {fps:g}", ":", "grey")],
+               total: [key("K x camera rate", ":", "grey")], latency: [key("p50", "o-"), key("p95", "^--")]}
     for axis, title, ylabel in ((per_camera, "Answered per camera", "frames/s"),
                                 (total, "Answered in total", "frames/s"),
                                 (latency, "Latency (worst camera)", "ms, image published -> tracks"),
@@ -285,13 +334,16 @@ def plot(results: list[dict], path: Path) -> None:
         axis.set_ylabel(ylabel)
         axis.set_title(title)
         axis.grid(True, which="both", alpha=0.3)
-        axis.legend(fontsize=7)
+        if axis in legends:
+            axis.legend(handles=legends[axis], fontsize=7, loc="upper left" if axis is not per_camera else "lower left")
+    figure.legend(handles=[Line2D([], [], color=c, marker="o", label=n) for n, c in colours.items()],
+                  loc="upper center", bbox_to_anchor=(0.5, 0.955), ncol=max(len(colours), 1), fontsize=8, frameon=False)
     latency.set_yscale("log")
     per_camera.set_ylim(bottom=0)
     total.set_ylim(bottom=0)
     drops.set_ylim(bottom=0)
     figure.suptitle(f"K camera pipelines at once, 640x480 at {fps:g} FPS (cnn-fct graph --cameras K)")
-    figure.tight_layout()
+    figure.tight_layout(rect=(0, 0, 1, 0.93))
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path)
     plt.close(figure)
@@ -357,7 +409,11 @@ segmented and tracked per camera. The graph spreads over hosts unchanged (`--hos
 same nodes, the same topics, DDS carrying the images over UDP instead of shared memory); the rows "3 hosts" are
 that placement with the hosts as network namespaces of this machine, so they share its 2 cores and show the cost
 of the network path, not the gain. On real machines the next step is a compute host per group of cameras
-(today every pipeline spans the same hosts; a placement per camera is not implemented).
+(today every pipeline spans the same hosts; a placement per camera is not implemented). On one host, past 32
+processes (more than 6 cameras) the default discovery does not connect every process: with
+`ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`, rmw_fastrtps announces each participant to the first 32 participant
+ports of 127.0.0.1 only (`maxInitialPeersRange = 32`); `--discovery-peers 64` runs the graph with a Fast DDS
+profile that raises it (a loopback-only UDP transport), so that all K pipelines start together.
 {SECTION_END}
 """
 
@@ -407,6 +463,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--timeout", type=float, default=120.0, help="seconds for the players of one K (all together)")
     parser.add_argument("--settle", type=float, default=None,
                         help="seconds each player waits once its graph is connected (default 1.5 + K)")
+    parser.add_argument("--discovery-peers", type=int, default=None,
+                        help="one host only: let each process announce itself to this many local participants "
+                        "(rmw_fastrtps's LOCALHOST discovery reaches 32)")
     parser.add_argument("--out-dir", type=Path, default=Path("camera_scale_output"))
     parser.add_argument("--results", type=Path, default=REPO / "docs" / "camera_scale.json",
                         help="saved results this run is merged into")
@@ -429,6 +488,10 @@ def main(argv: list[str] | None = None) -> int:
         if not value >= low:
             print(f"camera_scale: {name} must be at least {low:g}, got {value:g}", file=sys.stderr)
             return 2
+    if args.discovery_peers is not None and not (33 <= args.discovery_peers <= 1000 and not args.hosts):
+        print(f"camera_scale: --discovery-peers must be in 33..1000 and without --hosts (the hosts discover over "
+              f"their subnet), got {args.discovery_peers}{' with --hosts' if args.hosts else ''}", file=sys.stderr)
+        return 2
     try:
         saved = load_saved(args.results) if not args.no_save else {"machine": {}, "commands": [], "runs": []}
     except ValueError as error:
@@ -447,7 +510,7 @@ def main(argv: list[str] | None = None) -> int:
     from cnn_fct_tracker.graph import claim_output_dir, remove_earlier_output
 
     hosts = args.hosts.split(",") if args.hosts else None
-    prefix = "hosts-" if hosts else ""
+    prefix = ("hosts-" if hosts else "") + (f"peers{args.discovery_peers}-" if args.discovery_peers else "")
     try:
         out = claim_output_dir(args.out_dir, "camera-scale")
     except ValueError as error:
@@ -459,7 +522,7 @@ def main(argv: list[str] | None = None) -> int:
     root = generate(SynthConfig(name="SCALE", num_frames=args.frames, frame_rate=args.fps, seed=0), out / "data")
     bag = mot2bag(root, out / "bag", BagOptions(start_time=1.0))
     results = [measure(bag, k, out / f"{prefix}K{k}", args.fps, hosts, args.frames, args.timeout,
-                       args.settle if args.settle is not None else 1.5 + k) for k in counts]
+                       args.settle if args.settle is not None else 1.5 + k, args.discovery_peers) for k in counts]
     print(json.dumps(results, indent=2))
     print(markdown(results))
     if not args.no_save:

@@ -10,6 +10,7 @@ import json
 import runpy
 from pathlib import Path
 from types import SimpleNamespace
+from xml.etree import ElementTree
 
 import pytest
 
@@ -109,10 +110,14 @@ def test_saturation_names_the_last_k_that_keeps_pace_and_the_first_that_does_not
 def test_notes_name_a_run_not_all_at_once_and_each_camera_that_lost_frames(cs):
     late = run([camera("cam0", 100, 25.0, 40.0, 60.0), camera("cam1", 100, 25.0, 40.0, 60.0, first=20 * S),
                 camera("cam2", 100, 25.0, 40.0, 60.0, first=S)])
-    assert cs.notes([late]) == ("K = 3 (one host (loopback)): at most 2 cameras were answered at once; cam1 started "
-                                "up to 20 s after the first, so its total is the sum of rates measured 2 at a time "
+    assert cs.notes([late]) == ("K = 3 (one host (loopback)): at most 2 of the 3 cameras were being answered at "
+                                "the same time (start spread 20 s), so its total adds rates measured 2 at a time "
                                 "or fewer.")
-    assert cs.notes(fake_runs()) == "K = 2 (3 hosts): cam0 answered 90 of its 100 frames."
+    lossy = run([camera("cam0", 5, 25.0, 1.0, 2.0), camera("cam1", 100, 25.0, 1.0, 2.0),
+                 camera("cam2", 48, 25.0, 1.0, 2.0)], hosts=["a", "b"])
+    assert cs.notes([lossy]) == ("K = 3 (2 hosts): frames answered by the cameras that lost some: cam0 5 of 100, "
+                                 "cam2 48 of 100.")
+    assert cs.notes(fake_runs()) == "K = 2 (3 hosts): frames answered by the cameras that lost some: cam0 90 of 100."
 
 
 def test_merge_replaces_a_run_of_the_same_hosts_and_k(cs):
@@ -122,6 +127,26 @@ def test_merge_replaces_a_run_of_the_same_hosts_and_k(cs):
     assert [(cs.where(r), r["cameras"]) for r in merged] == [("one host (loopback)", 1), ("one host (loopback)", 2),
                                                              ("one host (loopback)", 8), ("3 hosts", 2)]
     assert merged[0] is again
+
+
+def test_a_raised_discovery_range_is_its_own_row(cs, tmp_path):
+    raised = run([camera(f"cam{k}", 90, 10.0, 1.0, 2.0) for k in range(8)])
+    raised["discovery_peers"] = 64
+    default = run([camera(f"cam{k}", 100, 10.0, 1.0, 2.0) for k in range(8)])
+    merged = cs.merge(fake_runs(), [raised, default])
+    assert [(cs.where(r), r["cameras"]) for r in merged] == [
+        ("one host (loopback)", 1), ("one host (loopback)", 2), ("one host (loopback)", 8),
+        ("one host (loopback), 64 discovery peers", 8), ("3 hosts", 2)]
+    assert "| one host (loopback), 64 discovery peers | 8 | 720 / 800 |" in cs.markdown(merged)
+    profile = ElementTree.parse(cs.peers_profile(tmp_path / "p.xml", 64)).getroot()
+    ns = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    transport = profile.find("f:transport_descriptors/f:transport_descriptor", ns)
+    assert transport.find("f:maxInitialPeersRange", ns).text == "64"
+    assert [a.text for a in transport.findall("f:interfaceWhiteList/f:address", ns)] == ["127.0.0.1"]
+    participant = profile.find("f:participant", ns)
+    assert participant.get("is_default_profile") == "true"
+    assert participant.find("f:rtps/f:userTransports/f:transport_id", ns).text == transport.find(
+        "f:transport_id", ns).text
 
 
 def test_outputs_the_plot_and_a_report_section_replaced_on_every_run(cs, tmp_path):
@@ -162,6 +187,10 @@ def test_redraw_through_main_and_bad_input_exits_2(cs, tmp_path, capsys):
     assert "--cameras must be in 1..16" in capsys.readouterr().err
     assert cs.main(["--frames", "0", *paths]) == 2
     assert "--frames must be at least 1" in capsys.readouterr().err
+    assert cs.main(["--discovery-peers", "64", "--hosts", "a,b", *paths]) == 2
+    assert "--discovery-peers must be in 33..1000 and without --hosts" in capsys.readouterr().err
+    assert cs.main(["--discovery-peers", "8", *paths]) == 2
+    assert "got 8" in capsys.readouterr().err
     results.write_text("{not json")
     assert cs.main(["--redraw", *paths]) == 2
     assert f"--results {results}: not JSON" in capsys.readouterr().err
