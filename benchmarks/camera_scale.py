@@ -6,6 +6,7 @@ params file (Otsu regions -> detection -> Kalman tracker on the images), optiona
 
     .venv/bin/python benchmarks/camera_scale.py --cameras 1,2,4,8 --frames 100 --out-dir camera_scale_output
     .venv/bin/python benchmarks/camera_scale.py --cameras 2,4 --frames 100 --hosts camera,compute,consumer
+    .venv/bin/python benchmarks/camera_scale.py --cameras 8 --discovery-peers 64   # past 32 processes on one host
     .venv/bin/python benchmarks/camera_scale.py --redraw     # the plot and report section from the saved results
 
 A run that loses frames is measured, not refused: its frames answered and its drops are the result.
