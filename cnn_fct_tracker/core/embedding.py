@@ -28,6 +28,7 @@ import numpy as np
 
 from .crops import crop_boxes
 from .model_files import ModelLoadError, open_onnx_session, readable_model
+from .onnx_input import OnnxFormatError, with_input_size
 
 LOGGER = logging.getLogger(__name__)
 EMBEDDING_BACKENDS = ("onnx", "cnn_svm")
@@ -48,6 +49,10 @@ class EmbeddingConfig:
         The ``.onnx`` network or the ``.npz`` detector model.
     threads : int
         Inference threads.
+    input_height, input_width : int
+        Run an ``onnx`` network at this crop size instead of the one its file declares (0, 0: the file's).
+        A fully convolutional re-ID network (OSNet) runs at any size: OSNet x0.25 at 192x96 costs half of
+        256x128 for the same tracking scores here (docs/benchmark_report.md).
     momentum : float
         Weight of a track's previous feature when a new crop is blended in, in [0, 1);
         0 compares literally the crops of frames t-1 and t.
@@ -79,6 +84,8 @@ class EmbeddingConfig:
     backend: str = "onnx"
     model_path: str = ""
     threads: int = 2
+    input_height: int = 0
+    input_width: int = 0
     momentum: float = 0.9
     max_distance: float = 0.4
     weight: float = 0.7
@@ -93,6 +100,14 @@ class EmbeddingConfig:
             raise ValueError(f"EmbeddingConfig.backend must be one of {EMBEDDING_BACKENDS}, got {self.backend!r}")
         if int(self.threads) != self.threads or self.threads < 1:
             raise ValueError(f"EmbeddingConfig.threads must be an integer >= 1, got {self.threads!r}")
+        for name in ("input_height", "input_width"):
+            value = getattr(self, name)
+            if int(value) != value or not (value == 0 or 16 <= value <= 2048):
+                raise ValueError(f"EmbeddingConfig.{name} must be 0 (the model's) or an integer in [16, 2048], "
+                                 f"got {value!r}")
+        if (self.input_height == 0) != (self.input_width == 0):
+            raise ValueError("EmbeddingConfig.input_height and input_width must both be 0 or both be set, got "
+                             f"{self.input_height!r} and {self.input_width!r}")
         if not 0.0 <= self.momentum < 1.0:
             raise ValueError(f"EmbeddingConfig.momentum must lie in [0, 1), got {self.momentum!r}")
         if not 0.0 < self.max_distance <= 2.0:
@@ -151,7 +166,14 @@ class OnnxReidEmbedder:
     def __init__(self, config: EmbeddingConfig) -> None:
         self.config = config
         model = readable_model(config.model_path, (".onnx",))
-        self.session = open_onnx_session(model, config.threads)
+        content = None
+        if config.input_height:
+            try:
+                content = with_input_size(model.read_bytes(), config.input_height, config.input_width)
+            except (OSError, OnnxFormatError) as error:
+                raise ModelLoadError(f"model file {model}: cannot set its input to {config.input_height}x"
+                                     f"{config.input_width}: {error}") from error
+        self.session = open_onnx_session(model, config.threads, content)
         inputs = self.session.get_inputs()
         shape = inputs[0].shape
         if len(shape) != 4 or not isinstance(shape[2], int) or not isinstance(shape[3], int) or shape[1] != 3:
@@ -167,6 +189,12 @@ class OnnxReidEmbedder:
         self.input_name = inputs[0].name
         self.height, self.width = int(shape[2]), int(shape[3])
         self.fixed_batch = shape[0] if isinstance(shape[0], int) else None
+        if content is not None:  # a network that is not fully convolutional fails here, not on the first frame
+            try:
+                self.embed(np.zeros((self.height, self.width, 3), np.uint8), np.array([[0.0, 0.0, 8.0, 16.0]]))
+            except Exception as error:  # onnxruntime's own exception types
+                raise ModelLoadError(f"model file {model} does not run at {self.height}x{self.width}: "
+                                     f"{error}") from error
 
     def embed(self, image_bgr: np.ndarray, boxes_tlwh: np.ndarray) -> np.ndarray:
         boxes = np.asarray(boxes_tlwh, dtype=np.float64).reshape(-1, 4)

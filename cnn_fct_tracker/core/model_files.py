@@ -42,8 +42,11 @@ def readable_model(path: os.PathLike | str, suffixes: tuple[str, ...]) -> Path:
     return model
 
 
-def open_onnx_session(model: Path, threads: int):
-    """Open an onnxruntime CPU session for ``model``; :class:`ModelLoadError` naming the file if it is not ONNX."""
+def open_onnx_session(model: Path, threads: int, content: bytes | None = None):
+    """Open an onnxruntime CPU session for ``model``; :class:`ModelLoadError` naming the file if it is not ONNX.
+
+    ``content``: the model's bytes as changed in memory (e.g. another input size); ``model`` then names it.
+    """
     import onnxruntime  # imported lazily: only the ONNX backends need it
 
     options = onnxruntime.SessionOptions()
@@ -51,7 +54,8 @@ def open_onnx_session(model: Path, threads: int):
     options.inter_op_num_threads = 1
     options.log_severity_level = 3
     try:
-        return onnxruntime.InferenceSession(str(model), options, providers=["CPUExecutionProvider"])
+        return onnxruntime.InferenceSession(content if content is not None else str(model), options,
+                                            providers=["CPUExecutionProvider"])
     except Exception as error:  # onnxruntime raises its own exception types for bad files
         raise ModelLoadError(f"model file {model} is not a loadable ONNX model: {error}") from error
 
