@@ -93,6 +93,8 @@
       backend: onnx
       model_path: ''
       threads: 2
+      input_height: 0
+      input_width: 0
       momentum: 0.9
       max_distance: 0.4
       weight: 0.7
