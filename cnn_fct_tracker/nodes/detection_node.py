@@ -8,6 +8,9 @@ read there, changes while configured are refused), ``activate`` subscribes ``ima
 Frames are routed as offline (``core.detection_routing``; ``cnn_svm`` segments them itself, ``segmentation.*``).
 Publishes ``~/detections`` (one per input, header copied; empty, and counted, for a frame that could not be
 decoded or detected on), ``~/label_info`` (latched), counters on ``/diagnostics``, ``report_path`` JSON at exit.
+With ``drop_when_busy`` an image that arrives while one is being detected waits alone: a newer one replaces it
+(counted in ``frames_dropped_busy``, see ``latest_only``), so a camera faster than the machine loses frames here,
+before detection, instead of latency growing in a queue.
 """
 
 from __future__ import annotations
@@ -29,10 +32,11 @@ from ..core.frame_stats import FrameStats
 from ..core.segmentation import SegmentationConfig
 from . import common
 from .image_input import ImageInput
+from .latest_only import LatestOnly
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 COUNTERS = ("inputs", "outputs", "failed_frames", "invalid_detections", "detections_over_limit", "scores_clipped",
-            "images_in", "undecodable_images")
+            "images_in", "undecodable_images", "frames_dropped_busy")
 
 
 class DetectionNode(LifecycleNode):
@@ -48,6 +52,11 @@ class DetectionNode(LifecycleNode):
         self.report = common.JsonReport(self, common.declare(
             self, "report_path", "", "if set, write the counters there as JSON when the node stops"), self.counters)
         self.decode = ImageInput(self, max_pixels, self.counters)
+        self.latest = LatestOnly(self._on_image, lambda msg: self.stats.count("frames_dropped_busy"),
+                                 lambda error: self.get_logger().error(f"detection worker: {error}")) \
+            if common.declare(self, "drop_when_busy", False, "detect only the newest image: one that arrives while "
+                              "another is detected waits alone, a newer one drops it (counted); off: every frame "
+                              "queues") else None
         self.detector = self.backend = self.subscription = None  # set by the lifecycle
         self.detections_pub = common.link_publisher(self, Detection2DArray, "~/detections", lifecycle=True)
         self.label_pub = self.create_lifecycle_publisher(LabelInfo, "~/label_info", LATCHED)
@@ -73,7 +82,7 @@ class DetectionNode(LifecycleNode):
         if self.backend in links:
             self.subscription = common.link_subscription(self, Detection2DArray, *links[self.backend], self.counters)
         else:
-            self.subscription = self.decode.subscribe(self._on_image)
+            self.subscription = self.decode.subscribe(self._on_image if self.latest is None else self.latest.put)
         header = Detection2DArray().header
         header.stamp = self.get_clock().now().to_msg()
         self.label_pub.publish(conv.label_info(header, self.params.config.score_threshold))
@@ -137,6 +146,8 @@ class DetectionNode(LifecycleNode):
         self._answer(msg.header, score)
 
     def destroy_node(self) -> None:
+        if self.latest is not None:
+            self.latest.close()
         self.report.write()
         super().destroy_node()
 

@@ -5,12 +5,14 @@
 Pairs ``detections`` with ``image`` by stamp (``core.admission``; after ``image_timeout`` seconds without an image it
 tracks detections alone until images come back); per detections message publishes ``~/tracks``, ``~/tracked_objects``
 and ``~/markers`` (see :mod:`.track_outputs`: IDs never reused, every class tracked within itself), plus
-``~/debug_image`` and ``/diagnostics``; ``~/reset`` forgets every track.
+``~/debug_image`` and ``/diagnostics``; ``~/reset`` forgets every track. With ``drop_when_busy`` detections that
+arrive while a frame is tracked wait alone, a newer message dropping them (counted, see ``latest_only``).
 """
 
 from __future__ import annotations
 
 import itertools
+import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -28,6 +30,7 @@ from ..core.timing import ImagePairing, Paired
 from ..core.tracker import Tracker, TrackerConfig
 from . import common
 from .image_input import ImageInput
+from .latest_only import LatestOnly, locked
 from .track_outputs import TrackPublishers
 
 PARAMETERS = {  # name: (default, description, min, max), read at start; the tracker's own are from TrackerConfig
@@ -42,6 +45,8 @@ PARAMETERS = {  # name: (default, description, min, max), read at start; the tra
                       "counted in image_timeouts) until images return; 0 waits for images for ever", 0.0, 3600.0),
     "classes": ("", "comma list of detection labels to track (e.g. person,car); empty tracks every class, each "
                 "within itself"),
+    "drop_when_busy": (False, "track only the newest detections: a message arriving while a frame is tracked waits "
+                       "alone, a newer one drops it (counted in frames_dropped_busy); off: every frame queues"),
 }
 
 
@@ -55,7 +60,7 @@ class TrackerNode(LifecycleNode):
         self.p["max_image_pixels"] = common.max_image_pixels(self)
         self.new_id = itertools.count(1).__next__  # no reset(): IDs keep counting over resets, never handed on
         self.stats = FrameStats(("detections_in", "tracks_out", "images_in", "undecodable_images", "incompatible_qos",
-                                 "image_timeouts", "filtered_class"))
+                                 "image_timeouts", "filtered_class", "frames_dropped_busy"))
         self.counters = self.stats.counters
         self.report = common.JsonReport(self, self.p["report_path"], self.counters)
         self.decode = ImageInput(self, self.p["max_image_pixels"], self.counters)  # raw or compressed images
@@ -65,7 +70,11 @@ class TrackerNode(LifecycleNode):
                                        self.decode.base_topic)
         self.tracks_pub = self.outputs.tracks
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        common.link_subscription(self, Detection2DArray, "detections", self._on_detections, self.counters)
+        self.lock = threading.Lock()
+        self.latest = LatestOnly(self._on_detections, lambda item: self.stats.count("frames_dropped_busy"),
+                                 lambda error: self.get_logger().error(f"tracking worker: {error}")) \
+            if self.p["drop_when_busy"] else None
+        common.link_subscription(self, Detection2DArray, "detections", self._on_detections_msg, self.counters)
         if self.p["use_image"]:
             self.decode.subscribe(self._on_image)
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -96,6 +105,7 @@ class TrackerNode(LifecycleNode):
         if self.tracker is not None:  # unconfigured: the next configure builds (and loads) from the new config
             self.tracker.reconfigure(config)  # raises ModelLoadError (refusing the change) for a bad model
 
+    @locked
     def _on_image(self, msg: Image | CompressedImage) -> None:
         self.counters["images_in"] += 1
         if self.tracks_pub.is_activated:
@@ -105,13 +115,18 @@ class TrackerNode(LifecycleNode):
             for item in ready:
                 self._process(item, time.perf_counter())
 
-    def _on_detections(self, msg: Detection2DArray) -> None:
+    def _on_detections_msg(self, msg: Detection2DArray) -> None:
         self.counters["detections_in"] += 1
-        arrived, stamp_ns = time.perf_counter(), conv.stamp_to_ns(msg.header.stamp)
+        (self._on_detections if self.latest is None else self.latest.put)((msg, time.perf_counter()))
+
+    @locked
+    def _on_detections(self, item: tuple[Detection2DArray, float]) -> None:
+        (msg, arrived), stamp_ns = item, conv.stamp_to_ns(item[0].header.stamp)
         if self.tracks_pub.is_activated:  # inactive: counted, not answered
             for item in self.pairing.add_detections(stamp_ns, msg, time.monotonic()):
                 self._process(item, arrived)
 
+    @locked
     def _on_reset(self, request, response):
         response.success = self.tracker is not None
         response.message = "tracker reset" if response.success else "not configured: nothing to reset"
@@ -120,6 +135,7 @@ class TrackerNode(LifecycleNode):
             self._forget("reset requested on ~/reset")
         return response
 
+    @locked
     def _check_images(self) -> None:
         released = self.pairing.check(time.monotonic()) if self.tracks_pub.is_activated else None
         if released is not None:
@@ -162,6 +178,8 @@ class TrackerNode(LifecycleNode):
                                                             else "inactive"))
 
     def destroy_node(self) -> None:
+        if self.latest is not None:
+            self.latest.close()
         self.report.write()
         super().destroy_node()
 
