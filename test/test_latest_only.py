@@ -40,22 +40,13 @@ def test_items_replaced_while_the_worker_is_busy_are_dropped_and_the_newest_is_p
 def test_tracker_node_dropping_when_busy_answers_or_counts_every_message(ros):
     rclpy = pytest.importorskip("rclpy")
     from rclpy.parameter import Parameter
-    from vision_msgs.msg import Detection2DArray
 
     from cnn_fct_tracker import ros_conversions as conv
     from cnn_fct_tracker.core.detections import Detections
-    from cnn_fct_tracker.nodes.tracker_node import TrackerNode
-    from test.test_nodes import RELIABLE, header
+    from test.test_nodes import detections_only_tracker, header
 
     assert rclpy is not None
-    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
-        Parameter("use_image", value=False), Parameter("min_hits", value=1), Parameter("drop_when_busy", value=True)]))
-    client = ros.node("camera")
-    received = []
-    client.create_subscription(Detection2DArray, "/tracker_node/tracks", received.append, RELIABLE)
-    publisher = client.create_publisher(Detection2DArray, "detections", RELIABLE)
-    ros.wait_connected(publisher)
-    ros.wait_connected(tracker.tracks_pub)
+    tracker, _, publisher, received = detections_only_tracker(ros, Parameter("drop_when_busy", value=True))
     frames = 40
     counters = tracker.counters
     for frame in range(frames):  # each taken by the node at once; tracked, or dropped while the worker is busy

@@ -28,10 +28,10 @@ def header(frame, fps=25.0):
     return Header(stamp=conv.ns_to_stamp(1_000_000_000 + int(frame * 1e9 / fps)), frame_id="cam")
 
 
-def detections_only_tracker(ros):
-    """Start a tracker node on detections alone (min_hits 1), a client publishing detections and collecting tracks."""
+def detections_only_tracker(ros, *parameters):
+    """Start a tracker node on detections alone (min_hits 1, plus ``parameters``): client, publisher, tracks."""
     tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
-        Parameter("use_image", value=False), Parameter("min_hits", value=1)]))
+        Parameter("use_image", value=False), Parameter("min_hits", value=1), *parameters]))
     client = ros.node("client")
     received = []
     client.create_subscription(Detection2DArray, "/tracker_node/tracks", received.append, RELIABLE)
