@@ -456,6 +456,7 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None
     with code 2, without a traceback.
     """
     from rclpy.exceptions import ParameterException
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
     rclpy.init(args=args)
     node, code = None, 0
@@ -465,6 +466,11 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _rclpy.RCLError:
+        # SIGINT shuts the context down between two waits of the executor: rclpy then fails to make the next wait
+        # set ("the given context is not valid"). That is a normal stop, not a failure (exit 0); anything else is.
+        if rclpy.ok():
+            raise
     except (ValueError, ParameterException, ConfigureFailed) as error:
         module = sys.modules.get(getattr(node_factory, "__module__", ""))  # under ``python -m``: __main__
         spec = getattr(module, "__spec__", None)
