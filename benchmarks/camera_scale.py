@@ -81,9 +81,9 @@ def measure(bag: Path, cameras: int, out: Path, fps: float, hosts: list[str] | N
     waits ``settle`` seconds once it sees its graph connected, so that the pipelines still starting are not
     starved by the first ones already playing (with 8 cameras, 3 players waited out their 30 s discovery
     timeout while the other 5 played, with the default 1.5 s). ``discovery_peers``: run with
-    :func:`peers_profile` (one host only).
+    :func:`cnn_fct_tracker.graph.loopback_peers_profile` (one host only).
     """
-    from cnn_fct_tracker.graph import GraphConfig, GraphError, ros_environment, run_graphs
+    from cnn_fct_tracker.graph import GraphConfig, GraphError, loopback_peers_profile, ros_environment, run_graphs
 
     out.mkdir(parents=True, exist_ok=True)
     configs = []
@@ -100,7 +100,8 @@ def measure(bag: Path, cameras: int, out: Path, fps: float, hosts: list[str] | N
     try:
         env = ros_environment()
         if discovery_peers:
-            env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(peers_profile(out / "fastdds_peers.xml", discovery_peers))
+            env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(loopback_peers_profile(out / "fastdds_peers.xml",
+                                                                               discovery_peers))
         run_graphs(configs, env, timeout=timeout, drain=15, hosts=hosts)
     except GraphError as failure:  # frames lost or too slow: measured, not refused
         error = str(failure)[:300]
@@ -171,35 +172,6 @@ def where(result: dict) -> str:
 def where_order(result: dict) -> tuple[int, int]:
     """Sort key of :func:`where`: one host first, the default discovery before a raised one."""
     return len(result["hosts"]), result.get("discovery_peers") or 0
-
-
-def peers_profile(path: Path, peers: int) -> Path:
-    """Write a Fast DDS XML profile letting each participant announce itself to ``peers`` local participants.
-
-    With ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, rmw_fastrtps announces a participant on 127.0.0.1 to the
-    ports of the first 32 participants only (its UDP transport's ``maxInitialPeersRange``), so past 32 processes
-    on one machine some never find each other: 8 cameras are 40. The profile adds a loopback-only UDP transport
-    with a larger range (the rmw keeps its own transports beside it).
-    """
-    path.write_text(f"""<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <transport_descriptors>
-    <transport_descriptor>
-      <transport_id>udp_loopback_{peers}</transport_id>
-      <type>UDPv4</type>
-      <maxInitialPeersRange>{peers}</maxInitialPeersRange>
-      <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
-    </transport_descriptor>
-  </transport_descriptors>
-  <participant profile_name="loopback_{peers}_peers" is_default_profile="true">
-    <rtps>
-      <userTransports><transport_id>udp_loopback_{peers}</transport_id></userTransports>
-      <useBuiltinTransports>false</useBuiltinTransports>
-    </rtps>
-  </participant>
-</profiles>
-""")
-    return path
 
 
 def _ms(value: float | None) -> str:

@@ -117,6 +117,49 @@ def ros_environment(domain_id: int | None = None) -> dict[str, str]:
     return env
 
 
+#: Participants rmw_fastrtps announces itself to on 127.0.0.1 under LOCALHOST discovery (its UDP transport's
+#: ``maxInitialPeersRange``): past this many processes on one machine some never find each other.
+LOCALHOST_PEERS = 32
+
+
+def loopback_peers_profile(path: Path, peers: int) -> Path:
+    """Write a Fast DDS XML profile letting each participant announce itself to ``peers`` local participants.
+
+    A loopback-only UDP transport (127.0.0.1) with a larger ``maxInitialPeersRange``, so that more than
+    :data:`LOCALHOST_PEERS` processes (eight cameras are 40) all discover each other; nothing leaves the machine.
+    """
+    path.write_text(f"""<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>udp_loopback_{peers}</transport_id>
+      <type>UDPv4</type>
+      <maxInitialPeersRange>{peers}</maxInitialPeersRange>
+      <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="loopback_{peers}_peers" is_default_profile="true">
+    <rtps>
+      <userTransports><transport_id>udp_loopback_{peers}</transport_id></userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+    </rtps>
+  </participant>
+</profiles>
+""")
+    return path
+
+
+def many_process_environment(env: dict[str, str], processes: int, folder: Path) -> dict[str, str]:
+    """Return ``env`` with a :func:`loopback_peers_profile` when ``processes`` exceed :data:`LOCALHOST_PEERS`.
+
+    Unchanged when the user set their own Fast DDS profile, or for fewer processes (the default transports).
+    """
+    if processes <= LOCALHOST_PEERS - 2 or "FASTRTPS_DEFAULT_PROFILES_FILE" in env:  # 2: room for the user's own
+        return env
+    profile = loopback_peers_profile(folder / "fastdds_loopback_peers.xml", processes + 8)
+    return {**env, "FASTRTPS_DEFAULT_PROFILES_FILE": str(profile)}
+
+
 @dataclass
 class GraphConfig:
     """What to run.
@@ -647,9 +690,11 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
             raise GraphError(f"{config.bag_path} has no messages on {topic}: nothing to track")
         pipelines.append(_Pipeline(config, expected))
     env = env or ros_environment()
-    network = None
+    network, profiles = None, Path(tempfile.mkdtemp(prefix="cnn-fct-dds-"))
     started = time.monotonic()
     try:
+        if not hosts:  # on hosts each namespace is a machine of its own, with few processes
+            env = many_process_environment(env, sum(len(graph_commands(p.config)) for p in pipelines), profiles)
         placement = None
         if placement_check is not None:
             network = HostNetwork(HostsConfig(tuple(hosts))).up()
@@ -725,6 +770,7 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
                 shutil.rmtree(pipeline.work, ignore_errors=True)
         if network is not None:
             network.down()
+        shutil.rmtree(profiles, ignore_errors=True)
 
 
 def _umask() -> int:

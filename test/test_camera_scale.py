@@ -138,7 +138,9 @@ def test_a_raised_discovery_range_is_its_own_row(cs, tmp_path):
         ("one host (loopback)", 1), ("one host (loopback)", 2), ("one host (loopback)", 8),
         ("one host (loopback), 64 discovery peers", 8), ("3 hosts", 2)]
     assert "| one host (loopback), 64 discovery peers | 8 | 720 / 800 |" in cs.markdown(merged)
-    profile = ElementTree.parse(cs.peers_profile(tmp_path / "p.xml", 64)).getroot()
+    from cnn_fct_tracker.graph import loopback_peers_profile
+
+    profile = ElementTree.parse(loopback_peers_profile(tmp_path / "p.xml", 64)).getroot()
     ns = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
     transport = profile.find("f:transport_descriptors/f:transport_descriptor", ns)
     assert transport.find("f:maxInitialPeersRange", ns).text == "64"

@@ -96,3 +96,17 @@ def test_segmentation_runs_only_for_the_backend_that_uses_it(scene, tmp_path):
                                          node_parameters={"detection_node": {"backend": "regions"}}))
     assert "segmentation_node" in regions
     assert "/segmentation_node/regions=1" in next(a for a in regions["bag_player"] if a.startswith("wait_for:="))
+
+
+def test_many_processes_on_one_machine_get_a_loopback_profile_with_room_for_all(tmp_path):
+    # rmw_fastrtps announces a participant to 32 local ones only: 8 cameras (40 processes) would not all meet.
+    from cnn_fct_tracker.graph import LOCALHOST_PEERS, many_process_environment
+
+    assert many_process_environment({"A": "1"}, 5 * 2, tmp_path) == {"A": "1"}  # two cameras: the defaults
+    env = many_process_environment({"A": "1"}, 5 * 8, tmp_path)
+    profile = (tmp_path / "fastdds_loopback_peers.xml").read_text()
+    assert env["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(tmp_path / "fastdds_loopback_peers.xml") and env["A"] == "1"
+    assert "<maxInitialPeersRange>48</maxInitialPeersRange>" in profile and 48 > LOCALHOST_PEERS
+    assert "<address>127.0.0.1</address>" in profile and "<useBuiltinTransports>false" in profile  # loopback only
+    mine = {"FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/my_dds.xml"}
+    assert many_process_environment(mine, 5 * 8, tmp_path) == mine  # a user's own profile is left alone
