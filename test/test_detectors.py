@@ -12,6 +12,7 @@ import pytest
 import cnn_fct_tracker.core as core
 from cnn_fct_tracker.core.detection_routing import FrameDetector
 from cnn_fct_tracker.core.detectors import DETECTOR_FACTORIES, DetectorConfig, ModelLoadError, create_detector
+from cnn_fct_tracker.core.onnx_input import encode_varint
 from cnn_fct_tracker.core.segmentation import SegmentationConfig
 from test.conftest import shared_root
 
@@ -169,21 +170,14 @@ def test_what_is_not_a_bgr_frame_is_refused_with_the_backend_named(backend, tmp_
 
 
 # -- ONNX models of another kind ----------------------------------------------------------------
-def _varint(value: int) -> bytes:
-    out = bytearray()
-    while True:
-        byte, value = value & 0x7F, value >> 7
-        out.append(byte | (0x80 if value else 0))
-        if not value:
-            return bytes(out)
 
 
 def _field(number: int, value) -> bytes:
     """One protobuf field: an int as a varint, str/bytes (and nested messages as bytes) length-delimited."""
     if isinstance(value, int):
-        return _varint(number << 3) + _varint(value)
+        return encode_varint(number << 3) + encode_varint(value)
     data = value.encode() if isinstance(value, str) else value
-    return _varint(number << 3 | 2) + _varint(len(data)) + data
+    return encode_varint(number << 3 | 2) + encode_varint(len(data)) + data
 
 
 def _value_info(name: str, shape: list) -> bytes:

@@ -5,23 +5,23 @@ import numpy as np
 import pytest
 
 from cnn_fct_tracker.core.embedding import EmbeddingConfig
-from cnn_fct_tracker.core.onnx_input import OnnxFormatError, _encode_varint, with_input_size
+from cnn_fct_tracker.core.onnx_input import OnnxFormatError, encode_varint, with_input_size
 
 
 def field(number: int, payload: bytes) -> bytes:
-    return _encode_varint(number << 3 | 2) + _encode_varint(len(payload)) + payload
+    return encode_varint(number << 3 | 2) + encode_varint(len(payload)) + payload
 
 
 def dim(value: int) -> bytes:
-    return field(1, _encode_varint(1 << 3) + _encode_varint(value))
+    return field(1, encode_varint(1 << 3) + encode_varint(value))
 
 
 def model(dims: list[int], extra_input: bytes = b"") -> bytes:
     """Build a ModelProto with ir_version, a graph holding one node-like field and inputs: what the rewrite walks."""
     shape = b"".join(dim(d) for d in dims)
-    value_info = field(1, b"images") + field(2, field(1, _encode_varint(1 << 3) + _encode_varint(1) + field(2, shape)))
+    value_info = field(1, b"images") + field(2, field(1, encode_varint(1 << 3) + encode_varint(1) + field(2, shape)))
     graph = field(1, b"a node") + field(11, value_info) + extra_input + field(12, b"output")
-    return _encode_varint(1 << 3) + _encode_varint(8) + field(7, graph) + field(8, b"opset")
+    return encode_varint(1 << 3) + encode_varint(8) + field(7, graph) + field(8, b"opset")
 
 
 def test_only_the_first_inputs_height_and_width_change():
@@ -33,7 +33,7 @@ def test_only_the_first_inputs_height_and_width_change():
 
 
 @pytest.mark.parametrize("data, message", [(model([1, 3, 8]), "3 dimensions"), (b"\x08", "truncated"),
-                                           (_encode_varint(1 << 3) + b"\x01", "no graph found"),
+                                           (encode_varint(1 << 3) + b"\x01", "no graph found"),
                                            (b"\x0b", "wire type 3")])
 def test_what_is_not_an_onnx_model_is_refused(data, message):
     with pytest.raises(OnnxFormatError, match=message):

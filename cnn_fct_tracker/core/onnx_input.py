@@ -37,7 +37,7 @@ def _varint(data: bytes, position: int) -> tuple[int, int]:
             raise OnnxFormatError("varint longer than 64 bits")
 
 
-def _encode_varint(value: int) -> bytes:
+def encode_varint(value: int) -> bytes:
     out = bytearray()
     while True:
         byte, value = value & 0x7F, value >> 7
@@ -70,7 +70,7 @@ def _fields(data: bytes) -> Iterator[tuple[int, int, int, int, int]]:
 
 
 def _length_field(number: int, payload: bytes) -> bytes:
-    return _encode_varint(number << 3 | _LENGTH) + _encode_varint(len(payload)) + payload
+    return encode_varint(number << 3 | _LENGTH) + encode_varint(len(payload)) + payload
 
 
 def _rewrite(data: bytes, number: int, change: Callable[[bytes], bytes], what: str) -> bytes:
@@ -95,7 +95,7 @@ def with_input_size(model: bytes, height: int, width: int) -> bytes:
             if number == _SHAPE_DIM and wire == _LENGTH:
                 if index in (2, 3):
                     value = height if index == 2 else width
-                    out += _length_field(_SHAPE_DIM, _encode_varint(_DIM_VALUE << 3 | _VARINT) + _encode_varint(value))
+                    out += _length_field(_SHAPE_DIM, encode_varint(_DIM_VALUE << 3 | _VARINT) + encode_varint(value))
                 else:
                     out += data[start:end]
                 index += 1
