@@ -55,6 +55,7 @@ class TrackerNode(LifecycleNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("tracker_node", **kwargs)
+        self.lock = threading.Lock()  # held by the callbacks that touch the tracker (see drop_when_busy)
         self.params = common.ConfigParameters(self, TrackerConfig, on_change=self._reconfigure)
         self.p = {name: common.declare(self, name, *spec) for name, spec in PARAMETERS.items()}
         self.p["max_image_pixels"] = common.max_image_pixels(self)
@@ -70,7 +71,6 @@ class TrackerNode(LifecycleNode):
                                        self.decode.base_topic)
         self.tracks_pub = self.outputs.tracks
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.lock = threading.Lock()
         self.latest = LatestOnly(self._on_detections, lambda item: self.stats.count("frames_dropped_busy"),
                                  lambda error: self.get_logger().error(f"tracking worker: {error}")) \
             if self.p["drop_when_busy"] else None
@@ -101,6 +101,7 @@ class TrackerNode(LifecycleNode):
         self.tracker = self.admission = self.pairing = None  # new_id keeps counting: IDs stay unique
         return TransitionCallbackReturn.SUCCESS
 
+    @locked  # not while a worker thread tracks a frame
     def _reconfigure(self, config: TrackerConfig) -> None:
         if self.tracker is not None:  # unconfigured: the next configure builds (and loads) from the new config
             self.tracker.reconfigure(config)  # raises ModelLoadError (refusing the change) for a bad model
