@@ -398,6 +398,7 @@ class Graph:
         self.placement = placement or Placement()
         self.processes: dict[str, subprocess.Popen] = {}
         self._logs = []
+        self.commands = graph_commands(config)  # once: it reads the bag's topics and the params file
 
     def start(self, settle_seconds: float = 2.0) -> None:
         """Start every node but the player, give discovery a moment, then start the player."""
@@ -407,7 +408,7 @@ class Graph:
 
     def start_nodes(self) -> None:
         """Start every process but the player."""
-        for name in graph_commands(self.config):
+        for name in self.commands:
             if name != "bag_player":
                 self._spawn(name, f"{name}.log")
 
@@ -422,7 +423,7 @@ class Graph:
         stream = open(Path(log_dir) / log_name, "w") if log_dir else subprocess.DEVNULL
         if log_dir:
             self._logs.append(stream)
-        command = [*self.placement.prefixes.get(name, ()), *graph_commands(self.config)[name]]
+        command = [*self.placement.prefixes.get(name, ()), *self.commands[name]]
         self.processes[name] = subprocess.Popen(command, env=self.placement.environments.get(name, self.env),
                                                 stdout=stream, stderr=subprocess.STDOUT)
 

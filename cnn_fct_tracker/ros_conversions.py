@@ -294,12 +294,17 @@ def _detection(header: Header, box_tlwh: np.ndarray, score: float, class_name: s
     return detection
 
 
+def _label(names: dict[int, str], class_id) -> str:
+    """Return the label of a class id (the id as text when it has none)."""
+    return names.get(int(class_id), str(int(class_id)))
+
+
 def detections_to_msg(detections: Detections, header: Header,
                       class_names: dict[int, str] | None = None) -> Detection2DArray:
     """Core detections as a ``Detection2DArray`` (centre + size boxes, one hypothesis each, empty id)."""
     names = class_names or {0: PERSON_CLASS}
     msg = Detection2DArray(header=header)
-    msg.detections = [_detection(header, box, score, names.get(int(c), str(int(c))), "")
+    msg.detections = [_detection(header, box, score, _label(names, c), "")
                       for box, score, c in zip(detections.boxes_tlwh, detections.scores, detections.class_ids)]
     return msg
 
@@ -309,7 +314,7 @@ def tracks_to_msg(tracks: TrackOutputs, header: Header,
     """Tracks as a ``Detection2DArray`` whose ``id`` is the track ID as a string."""
     names = class_names or {0: PERSON_CLASS}
     msg = Detection2DArray(header=header)
-    msg.detections = [_detection(header, box, score, names.get(int(c), str(int(c))), str(int(track_id)))
+    msg.detections = [_detection(header, box, score, _label(names, c), str(int(track_id)))
                       for track_id, box, score, c in zip(tracks.track_ids, tracks.boxes_tlwh, tracks.scores,
                                                          tracks.class_ids)]
     return msg
@@ -428,7 +433,7 @@ def tracked_objects_msg(kinematics: TrackKinematics, header: Header, session: st
     for i in range(len(kinematics)):
         x, y, w, h = (float(v) for v in kinematics.boxes_tlwh[i])
         obj = TrackedObject(id=int(kinematics.track_ids[i]), state=int(kinematics.status[i]),
-                            class_id=names.get(int(kinematics.class_ids[i]), str(int(kinematics.class_ids[i]))),
+                            class_id=_label(names, kinematics.class_ids[i]),
                             score=float(kinematics.scores[i]), age=float(kinematics.age_seconds[i]),
                             time_since_update=float(kinematics.seconds_since_update[i]),
                             hits=int(min(kinematics.hits[i], 2 ** 32 - 1)))
@@ -487,7 +492,7 @@ def markers_msg(kinematics: TrackKinematics, header: Header, trails: dict[int, n
     ground_header = Header(stamp=header.stamp, frame_id=ground.frame_id) if ground is not None else None
     for i in np.flatnonzero(kinematics.reported):
         track_id, rgb = int(kinematics.track_ids[i]), colour(kinematics.track_ids[i])
-        label = f"{track_id} {names.get(int(kinematics.class_ids[i]), str(int(kinematics.class_ids[i])))}"
+        label = f"{track_id} {_label(names, kinematics.class_ids[i])}"
         x, y, w, h = (float(v) * pixel_scale for v in kinematics.boxes_tlwh[i])
         corners = [(x, y), (x + w, y), (x + w, y + h), (x, y + h), (x, y)]
         box = add("image", header, Marker.LINE_STRIP, track_id, 0, rgb, points=[Point(x=a, y=b) for a, b in corners])

@@ -153,9 +153,12 @@ class TrackPublishers:
         self.last = kinematics
         names = self.labels.names
         self.tracks.publish(conv.tracks_to_msg(tracks, header, names))
-        ground = self.ground.estimate(kinematics)
-        self.objects.publish(conv.tracked_objects_msg(kinematics, header, self.session, names, ground))
-        if self.markers.get_subscription_count() > 0:
+        wants_objects, wants_markers = (publisher.get_subscription_count() > 0 for publisher in (self.objects,
+                                                                                                  self.markers))
+        ground = self.ground.estimate(kinematics) if wants_objects or wants_markers else None
+        if wants_objects:  # built only for someone: a replay with no planner listening pays nothing
+            self.objects.publish(conv.tracked_objects_msg(kinematics, header, self.session, names, ground))
+        if wants_markers:
             boxes = kinematics.boxes_tlwh
             trails = self.trails.update(kinematics.track_ids, boxes[:, :2] + boxes[:, 2:] / 2.0, kinematics.reported)
             ground_trails = None if ground is None else self.ground_trails.update(
