@@ -217,6 +217,22 @@ def test_osnet_tells_people_apart_on_real_frames(shared_dir, osnet):
     assert np.mean(same < EmbeddingConfig().max_distance) > 0.6
 
 
+def test_osnet_session_without_layout_transforms_gives_the_fully_optimised_features(shared_dir, osnet):
+    """The embedder skips onnxruntime's NCHWc layout pass (faster for OSNet); the features stay the same network's."""
+    import onnxruntime
+
+    from cnn_fct_tracker.core.model_files import open_onnx_session
+
+    assert osnet.session.get_session_options().graph_optimization_level == \
+        onnxruntime.GraphOptimizationLevel.ORT_ENABLE_EXTENDED
+    full = open_onnx_session(shared_dir / "models" / "osnet_x0_25_msmt17.onnx", 1)
+    assert full.get_session_options().graph_optimization_level == onnxruntime.GraphOptimizationLevel.ORT_ENABLE_ALL
+    blob = np.random.default_rng(3).normal(size=(3, 3, osnet.height, osnet.width)).astype(np.float32)
+    ours = normalise_rows(osnet.session.run(None, {osnet.input_name: blob})[0])
+    reference = normalise_rows(full.run(None, {full.get_inputs()[0].name: blob})[0])
+    np.testing.assert_allclose(ours, reference, atol=1e-5)
+
+
 @settings(max_examples=30, deadline=None)
 @given(st.lists(st.lists(st.tuples(st.floats(-40, 330), st.floats(-40, 210), st.floats(-5, 80),
                                    st.floats(-5, 120), st.floats(-0.2, 1.2)), max_size=12), min_size=1, max_size=15),

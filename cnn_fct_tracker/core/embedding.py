@@ -173,7 +173,9 @@ class OnnxReidEmbedder:
             except (OSError, OnnxFormatError) as error:
                 raise ModelLoadError(f"model file {model}: cannot set its input to {config.input_height}x"
                                      f"{config.input_width}: {error}") from error
-        self.session = open_onnx_session(model, config.threads, content)
+        # Without the NCHWc layout transforms OSNet x0.25 runs in 8 instead of 13 ms a crop at 256x128 on one
+        # AVX-512 thread (outputs equal within 3e-5; docs/realtime.md); YOLOX-nano is the other way round.
+        self.session = open_onnx_session(model, config.threads, content, layout_optimisation=False)
         inputs = self.session.get_inputs()
         shape = inputs[0].shape
         if len(shape) != 4 or not isinstance(shape[2], int) or not isinstance(shape[3], int) or shape[1] != 3:

@@ -42,16 +42,20 @@ def readable_model(path: os.PathLike | str, suffixes: tuple[str, ...]) -> Path:
     return model
 
 
-def open_onnx_session(model: Path, threads: int, content: bytes | None = None):
+def open_onnx_session(model: Path, threads: int, content: bytes | None = None, layout_optimisation: bool = True):
     """Open an onnxruntime CPU session for ``model``; :class:`ModelLoadError` naming the file if it is not ONNX.
 
     ``content``: the model's bytes as changed in memory (e.g. another input size); ``model`` then names it.
+    ``layout_optimisation``: onnxruntime's full graph optimisation (with the NCHWc layout transforms); False
+    stops at its extended level, which is faster for some networks (OSNet: docs/realtime.md) and slower for others.
     """
     import onnxruntime  # imported lazily: only the ONNX backends need it
 
     options = onnxruntime.SessionOptions()
     options.intra_op_num_threads = threads
     options.inter_op_num_threads = 1
+    if not layout_optimisation:
+        options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_ENABLE_EXTENDED
     options.log_severity_level = 3
     try:
         return onnxruntime.InferenceSession(content if content is not None else str(model), options,
