@@ -33,10 +33,26 @@ def test_features_equal_brute_force_rectangle_sums():
     matrix = MeasurementMatrix(FctConfig(num_features=20), np.random.default_rng(1))
     boxes = np.array([[5.0, 7.0, 20.0, 30.0], [50.0, 30.0, 40.0, 40.0], [-5.0, -5.0, 15.0, 15.0]])
     same_size = np.array([[5.0, 7.0, 20.0, 30.0], [12.4, 3.6, 20.0, 30.0], [70.0, 50.0, 20.0, 30.0]])
-    for batch in (boxes, same_size):  # mixed sizes, and the shared-offsets path
+    inside = np.array([[5.0, 7.0, 20.0, 30.0], [12.4, 3.6, 20.0, 30.0], [59.6, 29.5, 20.0, 30.0]])
+    for batch in (boxes, same_size, inside):  # mixed sizes, shared offsets clipped, shared offsets all inside
         features = matrix.features(integral_image(image), batch)
         for box, row in zip(batch, features):
             np.testing.assert_allclose(row, brute_force_features(matrix, grey, box), rtol=1e-10, atol=1e-9)
+
+
+def test_int32_integral_gives_the_float64_features_exactly():
+    """The frame's integral is int32 where its sums fit: the same integers, so bit-equal features on either path."""
+    rng = np.random.default_rng(4)
+    image = rng.integers(0, 256, size=(120, 160, 3), dtype=np.uint8)
+    integral = integral_image(image)
+    assert integral.dtype == np.int32 and integral[-1, -1] == cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).sum()
+    assert integral_image(image.astype(np.float32)).dtype == np.float64  # not uint8: sums need not be integers
+    reference = cv2.integral(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), sdepth=cv2.CV_64F)
+    matrix = MeasurementMatrix(FctConfig(), np.random.default_rng(5))
+    inside = np.tile([30.0, 20.0, 40.0, 80.0], (50, 1)) + np.c_[rng.uniform(-8, 8, (50, 2)), np.zeros((50, 2))]
+    resized = inside + np.c_[np.zeros((50, 2)), rng.uniform(-5, 5, (50, 2))]
+    for batch in (inside, inside + [100.0, 0.0, 0.0, 0.0], resized):  # inside, clipped, sizes differing
+        np.testing.assert_array_equal(matrix.features(integral, batch), matrix.features(reference, batch))
 
 
 def test_measurement_matrix_is_sparse_with_unit_weights():

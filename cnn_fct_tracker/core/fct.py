@@ -91,9 +91,14 @@ class FctConfig:
 
 
 def integral_image(image_bgr: np.ndarray) -> np.ndarray:
-    """(H+1, W+1) float64 integral of the grey image, computed once per frame."""
+    """(H+1, W+1) integral of the grey image, computed once per frame.
+
+    int32 when every sum fits (up to 8.4 million uint8 pixels, i.e. 4K), else float64: the same exact integers
+    either way, but half the bytes for the random gathers of :meth:`MeasurementMatrix.features` to miss in cache.
+    """
     grey = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2GRAY) if image_bgr.ndim == 3 else image_bgr
-    return cv2.integral(grey, sdepth=cv2.CV_64F)
+    exact_in_int32 = grey.dtype == np.uint8 and grey.size * 255 < 2 ** 31
+    return cv2.integral(grey, sdepth=cv2.CV_32S if exact_in_int32 else cv2.CV_64F)
 
 
 class MeasurementMatrix:
@@ -154,13 +159,28 @@ class MeasurementMatrix:
         area = ((dx1 - dx0) * (dy1 - dy0)).astype(np.float64)
         # Gathers from the flattened integral by linear index: several times faster than 2-D indexing.
         stride = width + 1
-        x0 = np.minimum(np.maximum(origin_x + dx0, 0), width)
-        x1 = np.minimum(np.maximum(origin_x + dx1, 0), width)
-        y0 = np.minimum(np.maximum(origin_y + dy0, 0), height) * stride
-        y1 = np.minimum(np.maximum(origin_y + dy1, 0), height) * stride
         flat = integral.ravel()
-        sums = flat[y1 + x1] - flat[y0 + x1] - flat[y1 + x0] + flat[y0 + x0]
-        return np.einsum("pfk,fk->pf", sums / area, self.weights)
+        if same_size and len(boxes) and origin_x.min() + dx0.min() >= 0 and origin_x.max() + dx1.max() <= width \
+                and origin_y.min() + dy0.min() >= 0 and origin_y.max() + dy1.max() <= height:
+            # Every rectangle inside the image (the common case): no clipping, so a corner's index is the box's
+            # origin plus the corner's offset, in 32 bits when the image allows.
+            index = np.int32 if flat.size < 2 ** 31 else np.int64
+            base = (origin_y * stride + origin_x).astype(index)
+
+            def corner(dy: np.ndarray, dx: np.ndarray) -> np.ndarray:
+                return flat.take(base + (dy * stride + dx).astype(index))
+        else:
+            def corner(dy: np.ndarray, dx: np.ndarray) -> np.ndarray:
+                return flat.take(np.minimum(np.maximum(origin_y + dy, 0), height) * stride
+                                 + np.minimum(np.maximum(origin_x + dx, 0), width))
+        # One corner at a time, in place: the same sums in the same order as the four-term expression, with
+        # temporaries of one corner's size (this is most of the FCT stage's time).
+        sums = corner(dy1, dx1).astype(np.float64)  # exact: integral values are integers below 2 ** 53
+        sums -= corner(dy0, dx1)
+        sums -= corner(dy1, dx0)
+        sums += corner(dy0, dx0)
+        sums /= area
+        return np.einsum("pfk,fk->pf", sums, self.weights)
 
 
 class NaiveBayes:
