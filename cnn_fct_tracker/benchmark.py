@@ -324,15 +324,34 @@ def train_dense_cross_dataset(shared: Path, out: Path) -> dict[str, tuple[Path, 
 
 
 DENSE_LABEL = "cnn_svm_dense (cross-dataset: trained on the other sequences)"
+PRETRAINED_LABEL = "cnn_svm_pretrained (SVM on YOLOX-nano features, cross-dataset)"
+
+
+def train_pretrained_cross_dataset(shared: Path, network: Path, out: Path) -> dict[str, tuple[Path, dict]]:
+    """Train the SVM on a pretrained YOLOX's features once per MOT15 sequence, on every other labelled sequence.
+
+    As ``cnn-fct train-detector --hold-out SEQ --network NET --shared SHARED`` does (defaults, 1 thread);
+    returns held-out sequence name -> (model path, training report).
+    """
+    from .core.detector_training import labelled_sequences
+    from .core.pretrained_svm_training import PretrainedSvmTrainingConfig, train_cross_dataset
+
+    models = {}
+    for name in MOT15:
+        report = train_cross_dataset(labelled_sequences(shared), name, network, out / f"pretrained_without_{name}.npz",
+                                     PretrainedSvmTrainingConfig(), evaluate=False)
+        models[name] = (Path(report["model"]), report)
+    return models
 
 
 def detector_quality(shared: Path, frames: int | None, yolox: Path | None, darknet: Path | None,
-                     cnn_svm: Path | None = None, dense: dict[str, tuple[Path, dict]] | None = None
-                     ) -> tuple[str, dict]:
+                     cnn_svm: Path | None = None, dense: dict[str, tuple[Path, dict]] | None = None,
+                     pretrained: dict[str, tuple[Path, dict]] | None = None) -> tuple[str, dict]:
     """Precision, recall, F1 (score >= 0.3) and AP@0.5 of every backend, with ms per frame.
 
-    ``dense`` maps a sequence to the dense CNN + SVM model trained without it: that row of the
-    sequence is always a sequence the model never saw (and so is the synthetic-only ``cnn_svm``).
+    ``dense`` and ``pretrained`` map a sequence to the dense / pretrained-feature CNN + SVM model
+    trained without it: that row of the sequence is always a sequence the model never saw (and so
+    is the synthetic-only ``cnn_svm``). The pretrained ones are timed with 1 and 2 threads.
     """
     backends = {"hog": DetectorConfig(backend="hog"), "regions": DetectorConfig(backend="regions")}
     if cnn_svm is not None:
@@ -359,6 +378,12 @@ def detector_quality(shared: Path, frames: int | None, yolox: Path | None, darkn
             sequence_backends[DENSE_LABEL] = DetectorConfig(backend="cnn_svm_dense", model_path=model, threads=1)
             sequence_backends[DENSE_LABEL.replace("dense", "dense_fg", 1) + ", Otsu prior"] = DetectorConfig(
                 backend="cnn_svm_dense_fg", model_path=model, threads=1)
+        if pretrained and name in pretrained:
+            model = str(pretrained[name][0])
+            sequence_backends[PRETRAINED_LABEL + ", 1 thread"] = DetectorConfig(
+                backend="cnn_svm_pretrained", model_path=model, threads=1)
+            sequence_backends[PRETRAINED_LABEL + ", 2 threads"] = DetectorConfig(
+                backend="cnn_svm_pretrained", model_path=model, threads=2)
         for label, config in sequence_backends.items():
             try:
                 detector = create_detector(config)
@@ -795,7 +820,10 @@ def _run_section(section: str, parts: dict[str, tuple[str, dict]], shared: Path,
         started_dense = time.time()
         dense = train_dense_cross_dataset(shared, out / "cnn_svm_dense")
         dense_seconds = (time.time() - started_dense) / max(1, len(dense))
-        text, data = detector_quality(shared, image_frames, yolox, darknet, cnn_svm, dense)
+        started_pretrained = time.time()
+        pretrained = train_pretrained_cross_dataset(shared, yolox, out / "cnn_svm_pretrained") if yolox else {}
+        pretrained_seconds = (time.time() - started_pretrained) / max(1, len(pretrained))
+        text, data = detector_quality(shared, image_frames, yolox, darknet, cnn_svm, dense, pretrained)
         parts["detectors"] = (
             text + "\nThe cnn_svm model: `cnn-fct train-detector` defaults (two synthetic scenes, 80 frames "
             f"each); on its held-out synthetic frames precision {training.get('precision')}, recall "
@@ -803,9 +831,13 @@ def _run_section(section: str, parts: dict[str, tuple[str, dict]], shared: Path,
             "`cnn-fct train-detector --hold-out SEQ` defaults, one model per sequence trained on every other "
             "labelled sequence (" + "; ".join(f"without {k}: {', '.join(v[1]['trained_on'])}"
                                              for k, v in dense.items())
-            + f"), about {dense_seconds:.0f} s of training each; every AP is on a sequence its model never saw.\n",
+            + f"), about {dense_seconds:.0f} s of training each; every AP is on a sequence its model never saw. "
+            "The cnn_svm_pretrained rows: `cnn-fct train-detector --hold-out SEQ --network "
+            f"{yolox.name if yolox else 'yolox_nano.onnx'}` defaults, the same protocol, about "
+            f"{pretrained_seconds:.0f} s each.\n",
             {**data, "cnn_svm_training": training,
-             "cnn_svm_dense_training": {k: v[1] for k, v in dense.items()}})
+             "cnn_svm_dense_training": {k: v[1] for k, v in dense.items()},
+             "cnn_svm_pretrained_training": {k: v[1] for k, v in pretrained.items()}})
     elif section == "speed":
         parts["speed"] = speed(config, reid)
     elif section == "pso":

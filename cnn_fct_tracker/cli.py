@@ -410,6 +410,8 @@ def cmd_train_detector(args: argparse.Namespace) -> int:
 
     given = [MotSequence(p) for p in args.sequences]
     check_output(args.out, [path for s in given for path in _sequence_inputs(s)])
+    if args.network is not None and args.hold_out is None:
+        raise ValueError("--network: trains the cnn_svm_pretrained detector, which needs --hold-out SEQ")
     if args.hold_out is not None:
         return _train_dense_detector(args, cnn_svm, given)
     if not given:
@@ -433,6 +435,8 @@ def _train_dense_detector(args: argparse.Namespace, training, given: list[MotSeq
     paths.update({s.name: Path(s.root) for s in given})  # sequences named on the command line win
     if not paths:
         raise ValueError(f"--hold-out: no labelled sequences found under --shared {args.shared} and none given")
+    if args.network is not None:
+        return _train_pretrained_detector(args, list(paths.values()))
     defaults = training.DenseTrainingConfig()
     config = training.DenseTrainingConfig(
         frames_per_sequence=defaults.frames_per_sequence if args.frames_per_sequence is None
@@ -441,6 +445,21 @@ def _train_dense_detector(args: argparse.Namespace, training, given: list[MotSeq
     # The total is known inside (a second model calibrates the scores when two datasets are trained on).
     with progress(None, f"train-detector --hold-out {args.hold_out}", unit="step") as bar:
         report = training.train_cross_dataset(list(paths.values()), args.hold_out, args.out, config,
+                                              eval_frames=args.eval_frames, on_step=bar.update_to)
+    print(json.dumps(report, indent=2))
+    return 0
+
+
+def _train_pretrained_detector(args: argparse.Namespace, paths: list[Path]) -> int:
+    """``train-detector --hold-out SEQ --network NET.onnx``: the SVM on a pretrained YOLOX's features."""
+    from .core import pretrained_svm_training as training
+
+    defaults = training.PretrainedSvmTrainingConfig()
+    config = training.PretrainedSvmTrainingConfig(
+        frames_per_sequence=defaults.frames_per_sequence if args.frames_per_sequence is None
+        else args.frames_per_sequence, seed=args.seed, threads=args.threads)
+    with progress(None, f"train-detector --hold-out {args.hold_out} --network", unit="step") as bar:
+        report = training.train_cross_dataset(paths, args.hold_out, args.network, args.out, config,
                                               eval_frames=args.eval_frames, on_step=bar.update_to)
     print(json.dumps(report, indent=2))
     return 0
@@ -569,11 +588,16 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--hold-out", default=None, metavar="SEQ",
                        help="train the dense detector (backend cnn_svm_dense) on every labelled sequence but SEQ "
                             "(a name such as PETS09-S2L1, or MOT17 for all MOT17 ones) and score it on SEQ")
+    train.add_argument("--network", type=Path, default=None, metavar="NET.onnx",
+                       help="with --hold-out: train backend cnn_svm_pretrained instead, a linear SVM on the hidden "
+                            "features of this pretrained YOLOX network (e.g. ../shared/models/yolox_nano.onnx; the "
+                            "model file holds a copy of it)")
     train.add_argument("--shared", default=os.environ.get("CNN_FCT_SHARED", "../shared"),
                        help="where the labelled sequences are found for --hold-out (data/mot15, data/mot17)")
     train.add_argument("--eval-frames", type=int, default=None, help="with --hold-out: score only the first frames")
     train.add_argument("--mining-rounds", type=int, default=2, help="with --hold-out: hard-negative mining rounds")
-    train.add_argument("--threads", type=int, default=1, help="with --hold-out: torch threads")
+    train.add_argument("--threads", type=int, default=1,
+                       help="with --hold-out: torch threads (onnxruntime threads with --network)")
     train.add_argument("--epochs", type=int, default=None, help="CNN epochs (default: 4; 12 with --hold-out)")
     train.add_argument("--frames-per-sequence", type=int, default=None,
                        help="frames used of each sequence (default: the first 80; 120 evenly spaced with --hold-out)")

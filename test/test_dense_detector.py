@@ -16,6 +16,7 @@ from cnn_fct_tracker.core import dense_detector as dd  # noqa: E402
 from cnn_fct_tracker.core import detector_training  # noqa: E402
 from cnn_fct_tracker.core.detection_routing import FrameDetector  # noqa: E402
 from cnn_fct_tracker.core.detectors import DetectorConfig, ModelLoadError, create_detector  # noqa: E402
+from test.npz_helpers import header_change, rewrite  # noqa: E402
 
 
 def random_model(seed: int = 0, **pyramid) -> dd.DenseModel:
@@ -49,23 +50,6 @@ def test_round_trip_is_pickle_free_and_exact(model_file):
     for name, value in model.cnn_state.items():
         np.testing.assert_array_equal(again.cnn_state[name], value)
     assert not list(model_file.parent.glob(".*partial*")), "the temporary file was left behind"
-
-
-def rewrite(path: Path, change) -> Path:
-    """Load the arrays of ``path``, let ``change`` edit the dict, write them back."""
-    with np.load(path, allow_pickle=False) as data:
-        arrays = {k: data[k] for k in data.files}
-    change(arrays)
-    np.savez(path, **arrays)
-    return path
-
-
-def header_change(**fields):
-    def change(arrays):
-        header = json.loads(str(arrays["header"]))
-        header.update(fields)
-        arrays["header"] = np.array(json.dumps(header))
-    return change
 
 
 @pytest.mark.parametrize("change, field", [

@@ -120,7 +120,22 @@ def random_dense_model(path: Path) -> Path:
                       np.zeros((4, FEATURE_DIM + 1), np.float32)).save(path)
 
 
+def random_pretrained_model(path: Path) -> Path:
+    """Write a cnn_svm_pretrained model with random SVM weights on the shared YOLOX-nano (skip without it)."""
+    from cnn_fct_tracker.core.onnx_graph import yolox_feature_layers
+    from cnn_fct_tracker.core.pretrained_svm import PretrainedSvmModel
+
+    if not YOLOX.is_file():
+        pytest.skip(f"{YOLOX} not found (../shared/models)")
+    network = YOLOX.read_bytes()
+    classification, regression = yolox_feature_layers(network)
+    weights = np.random.default_rng(0).normal(0, 0.1, 64 + 64 + 3).astype(np.float32)
+    return PretrainedSvmModel(network, classification, regression, weights, 0.0, np.array([-1.0, 0.0])).save(path)
+
+
 def backend_config(backend: str, tmp_path: Path) -> DetectorConfig:
+    if backend == "cnn_svm_pretrained":
+        return DetectorConfig(backend=backend, model_path=str(random_pretrained_model(tmp_path / "p.npz")), threads=1)
     if backend.startswith("cnn_svm_dense"):
         return DetectorConfig(backend=backend, model_path=str(random_dense_model(tmp_path / "d.npz")), threads=1)
     if backend == "cnn_svm":
@@ -161,7 +176,7 @@ def test_every_backend_answers_frames_of_every_size(backend, tmp_path):
             assert len(detections) == 0, f"{backend} found people in a {height} x {width} frame"
 
 
-@pytest.mark.parametrize("backend", ["hog", "cnn_svm", "onnx", "darknet"])
+@pytest.mark.parametrize("backend", ["hog", "cnn_svm", "onnx", "darknet", "cnn_svm_pretrained"])
 def test_what_is_not_a_bgr_frame_is_refused_with_the_backend_named(backend, tmp_path):
     detector = create_detector(backend_config(backend, tmp_path))
     for frame in (np.zeros((64, 64), np.uint8), np.zeros((200, 100, 3), np.float32), np.zeros((200, 100, 4), np.uint8)):

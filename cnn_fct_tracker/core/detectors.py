@@ -9,6 +9,8 @@
 ``cnn_svm_dense``  the dense CNN + SVM: a fully convolutional CNN scored by the SVM as a 1x1 convolution over
              an image pyramid (:mod:`dense_detector`; ``cnn-fct train-detector --hold-out SEQ``)
 ``cnn_svm_dense_fg``  the same with the Otsu foreground proposals as a prior (static cameras)
+``cnn_svm_pretrained``  a linear SVM on a pretrained YOLOX's hidden features (:mod:`pretrained_svm`;
+             ``cnn-fct train-detector --hold-out SEQ --network NET.onnx``)
 ``public``   not an image detector: replays ``det/det.txt`` (see :class:`cnn_fct_tracker.core.mot.DetectionTable`)
 
 All return :class:`Detections` in pixels of the input frame, class 0 = person, scores in [0, 1].
@@ -33,6 +35,8 @@ from .dense_detector import DenseCnnSvmDetector, dense_with_prior
 from .detections import Detections
 from .model_files import ModelLoadError, onnx_shape, open_onnx_session, readable_model
 from .postprocess import finish_detections, frame_holds, non_max_suppression
+from .pretrained_svm import PretrainedCnnSvmDetector
+from .yolox_decode import decode_boxes, grid, letterbox, network_input
 
 __all__ = ["BACKENDS", "DETECTOR_FACTORIES", "DarknetDetector", "Detector", "DetectorConfig", "HogDetector",
            "ModelLoadError", "RegionDetector", "YoloxOnnxDetector", "create_detector", "non_max_suppression"]
@@ -60,13 +64,14 @@ class DetectorConfig:
     ----------
     backend : str
         One of ``regions``, ``onnx``, ``darknet``, ``hog``, ``cnn_svm``, ``cnn_svm_dense``,
-        ``cnn_svm_dense_fg``, ``public``.
+        ``cnn_svm_dense_fg``, ``cnn_svm_pretrained``, ``public``.
     model_path : str
         Model file for ``onnx`` (``.onnx``), ``darknet`` (``.cfg``; the ``.weights`` beside it),
-        ``cnn_svm`` (``.npz`` from ``cnn-fct train-detector``) and ``cnn_svm_dense[_fg]`` (``.npz``
-        from ``cnn-fct train-detector --hold-out SEQ``).
+        ``cnn_svm`` (``.npz`` from ``cnn-fct train-detector``), ``cnn_svm_dense[_fg]`` (``.npz``
+        from ``cnn-fct train-detector --hold-out SEQ``) and ``cnn_svm_pretrained`` (``.npz`` from
+        ``cnn-fct train-detector --hold-out SEQ --network NET.onnx``; it holds its network).
     input_size : int
-        Network input side in pixels (square, letterboxed).
+        Network input side in pixels (square, letterboxed; ``cnn_svm_pretrained`` uses its model's).
     score_threshold : float
         Detections scoring below this are dropped (keep it low: the tracker uses low scores).
     nms_iou : float
@@ -128,17 +133,6 @@ class RegionDetector:
         return _finish(self.config, boxes, np.clip(0.3 + fill, 0.0, 1.0))
 
 
-def _letterbox(image_bgr: np.ndarray, size: int) -> tuple[np.ndarray, float]:
-    height, width = image_bgr.shape[:2]
-    ratio = min(size / height, size / width)
-    # At least one pixel on each side: a 1 x 4000 frame must not ask OpenCV for a zero-height resize.
-    resized = cv2.resize(image_bgr, (max(1, int(round(width * ratio))), max(1, int(round(height * ratio)))),
-                         interpolation=cv2.INTER_LINEAR)
-    canvas = np.full((size, size, 3), 114, np.uint8)
-    canvas[:resized.shape[0], :resized.shape[1]] = resized
-    return canvas, ratio
-
-
 class YoloxOnnxDetector:
     """YOLOX (COCO-80, person = class 0) through onnxruntime: letterbox, grid decode, NMS.
 
@@ -165,7 +159,7 @@ class YoloxOnnxDetector:
         if self.input_size != config.input_size:
             LOGGER.info("%s has a fixed input of %s; using it instead of input_size=%d", model, self.input_size,
                         config.input_size)
-        self._grid = self._make_grid(self.input_size)
+        self._grid = grid(self.input_size)
         self._check_output(model, onnx_shape(model, self.session, "output"))
 
     def _check_output(self, model, declared: list) -> None:
@@ -185,30 +179,17 @@ class YoloxOnnxDetector:
             raise ModelLoadError(f"model file {model}: not a YOLOX detector: a trial frame gave an output of "
                                  f"{output.dtype} {output.shape}, expected 1 x {rows} x C (C >= 6)")
 
-    @staticmethod
-    def _make_grid(size: int) -> tuple[np.ndarray, np.ndarray]:
-        grids, strides = [], []
-        for stride in (8, 16, 32):
-            cells = size // stride
-            ys, xs = np.meshgrid(np.arange(cells), np.arange(cells), indexing="ij")
-            grids.append(np.stack([xs, ys], axis=-1).reshape(-1, 2))
-            strides.append(np.full((cells * cells, 1), stride))
-        return np.concatenate(grids).astype(np.float32), np.concatenate(strides).astype(np.float32)
-
     def detect(self, image_bgr: np.ndarray, regions_tlwh: np.ndarray | None = None) -> Detections:
         """Letterbox, run, decode; frames under :data:`MIN_NETWORK_SIDE` px on a side give none."""
         if not frame_holds(image_bgr, MIN_NETWORK_SIDE, MIN_NETWORK_SIDE, "onnx"):
             return Detections.empty()
-        canvas, ratio = _letterbox(image_bgr, self.input_size)
-        blob = canvas.transpose(2, 0, 1)[None].astype(np.float32)
-        output = self.session.run(None, {self.input_name: blob})[0][0]
-        grid, stride = self._grid
-        centres = (output[:, :2] + grid) * stride
-        sizes = np.exp(output[:, 2:4]) * stride
+        canvas, ratio = letterbox(image_bgr, self.input_size)
+        output = self.session.run(None, {self.input_name: network_input(canvas)})[0][0]
         scores = output[:, 4] * output[:, 5]  # objectness x person
         keep = scores >= self.config.score_threshold
-        boxes_tlwh = np.concatenate([centres[keep] - sizes[keep] / 2, sizes[keep]], axis=1) / ratio
-        return _finish(self.config, boxes_tlwh.astype(np.float64), scores[keep].astype(np.float64))
+        cells, strides = self._grid
+        boxes_tlwh = decode_boxes(output[keep], cells[keep], strides[keep], ratio)
+        return _finish(self.config, boxes_tlwh, scores[keep].astype(np.float64))
 
 
 class DarknetDetector:
@@ -288,9 +269,10 @@ DETECTOR_FACTORIES: dict[str, Callable[[DetectorConfig], Detector]] = {
     "cnn_svm": CnnSvmDetector,
     "cnn_svm_dense": DenseCnnSvmDetector,
     "cnn_svm_dense_fg": dense_with_prior,
+    "cnn_svm_pretrained": PretrainedCnnSvmDetector,
 }
 BACKENDS = (*DETECTOR_FACTORIES, "public")
-MODEL_BACKENDS = frozenset({"onnx", "darknet", "cnn_svm", "cnn_svm_dense", "cnn_svm_dense_fg"})
+MODEL_BACKENDS = frozenset({"onnx", "darknet", "cnn_svm", "cnn_svm_dense", "cnn_svm_dense_fg", "cnn_svm_pretrained"})
 
 
 def create_detector(config: DetectorConfig) -> Detector:

@@ -1,0 +1,251 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The CNN + SVM on a pretrained YOLOX's features: graph surgery, model file, labels, SVM, training end to end."""
+
+import io
+import json
+from contextlib import redirect_stdout
+
+import numpy as np
+import pytest
+
+from cnn_fct_tracker.core import onnx_graph
+from cnn_fct_tracker.core.detectors import DetectorConfig, ModelLoadError, create_detector
+from cnn_fct_tracker.core.onnx_input import OnnxFormatError, encode_varint
+from cnn_fct_tracker.core.pretrained_svm import FORMAT, PretrainedSvmModel
+from test.npz_helpers import header_change, rewrite
+
+pytest.importorskip("sklearn")
+
+from cnn_fct_tracker.core import pretrained_svm_training as training  # noqa: E402
+from test.conftest import shared_root  # noqa: E402
+
+YOLOX = shared_root() / "models" / "yolox_nano.onnx"
+OSNET = shared_root() / "models" / "osnet_x0_25_msmt17.onnx"
+
+
+def _field(number: int, value) -> bytes:
+    if isinstance(value, int):
+        return encode_varint(number << 3) + encode_varint(value)
+    data = value.encode() if isinstance(value, str) else value
+    return encode_varint(number << 3 | 2) + encode_varint(len(data)) + data
+
+
+def _node(op: str, inputs: list[str], outputs: list[str]) -> bytes:
+    return b"".join(_field(1, i) for i in inputs) + b"".join(_field(2, o) for o in outputs) + _field(4, op)
+
+
+def _value_info(name: str, shape: list[int]) -> bytes:
+    dims = b"".join(_field(1, _field(1, d)) for d in shape)
+    return _field(1, name) + _field(2, _field(1, _field(1, 1) + _field(2, dims)))
+
+
+def _model(nodes: list[bytes], inputs: list[bytes], outputs: list[bytes]) -> bytes:
+    graph = b"".join(_field(1, n) for n in nodes) + _field(2, "g") + b"".join(_field(11, i) for i in inputs) \
+        + b"".join(_field(12, o) for o in outputs)
+    return _field(1, 8) + _field(7, graph) + _field(8, _field(1, "") + _field(2, 13))
+
+
+def two_step_model() -> bytes:
+    """Build x -> Relu -> h -> Neg -> y: a hidden tensor h onnxruntime does not return unless it is declared."""
+    return _model([_node("Relu", ["x"], ["h"]), _node("Neg", ["h"], ["y"])], [_value_info("x", [1, 4])],
+                  [_value_info("y", [1, 4])])
+
+
+def yolox_like_head(levels: int = 3) -> bytes:
+    """Build the node structure of a YOLOX head, per level: Concat(Conv(r), Sigmoid(Conv(r)), Sigmoid(Conv(c)))."""
+    nodes = []
+    for k in range(levels):
+        nodes += [_node("Conv", [f"reg{k}", "w"], [f"box{k}"]), _node("Conv", [f"reg{k}", "w"], [f"o{k}"]),
+                  _node("Sigmoid", [f"o{k}"], [f"os{k}"]), _node("Conv", [f"cls{k}", "w"], [f"c{k}"]),
+                  _node("Sigmoid", [f"c{k}"], [f"cs{k}"]), _node("Concat", [f"box{k}", f"os{k}", f"cs{k}"], [f"l{k}"])]
+    nodes.append(_node("Concat", ["box0", "os0"], ["decoy"]))  # a two-input Concat is no head level
+    return _model(nodes, [], [])
+
+
+# -- ONNX graph surgery ------------------------------------------------------------------------------
+def test_a_hidden_tensor_declared_as_output_is_returned_with_its_values():
+    onnxruntime = pytest.importorskip("onnxruntime")
+    model = onnx_graph.with_outputs(two_step_model(), ["h", "y"])  # y is declared already: not twice
+    assert onnx_graph.graph_outputs(model) == ["y", "h"]
+    session = onnxruntime.InferenceSession(model, providers=["CPUExecutionProvider"])
+    y, h = session.run(None, {"x": np.array([[-2.0, -0.5, 0.5, 3.0]], np.float32)})
+    np.testing.assert_array_equal(h, [[0.0, 0.0, 0.5, 3.0]])
+    np.testing.assert_array_equal(y, [[-0.0, -0.0, -0.5, -3.0]])
+
+
+def test_declaring_a_tensor_no_node_makes_is_refused_by_name():
+    with pytest.raises(OnnxFormatError, match="'nothing'"):
+        onnx_graph.with_outputs(two_step_model(), ["nothing"])
+    with pytest.raises(OnnxFormatError):
+        onnx_graph.graph_nodes(b"\x0a\xff")  # a length running past the end
+
+
+def test_the_head_features_are_found_level_by_level():
+    assert onnx_graph.yolox_feature_layers(yolox_like_head()) == (["cls0", "cls1", "cls2"], ["reg0", "reg1", "reg2"])
+    with pytest.raises(OnnxFormatError, match="no YOLOX head"):
+        onnx_graph.yolox_feature_layers(two_step_model())
+
+
+def test_the_shared_yolox_nano_head_is_found():
+    if not YOLOX.is_file():
+        pytest.skip(f"{YOLOX} not found (../shared/models)")
+    classification, regression = onnx_graph.yolox_feature_layers(YOLOX.read_bytes())
+    assert len(classification) == len(regression) == 3 and not set(classification) & set(regression)
+
+
+# -- the model file -----------------------------------------------------------------------------------
+def random_model(network: bytes, dim: int = 131) -> PretrainedSvmModel:
+    rng = np.random.default_rng(0)
+    return PretrainedSvmModel(network, ["c0", "c1", "c2"], ["r0", "r1", "r2"], rng.normal(0, 0.1, dim).astype(
+        np.float32), 0.5, np.array([-1.5, 0.25]), 416, 0.01, {"trained_on": ["X"]})
+
+
+def test_round_trip_is_pickle_free_and_exact(tmp_path):
+    model = random_model(two_step_model())
+    path = model.save(tmp_path / "p.npz")
+    with np.load(path, allow_pickle=False) as data:
+        header = json.loads(str(data["header"]))
+    assert header["format"] == FORMAT and header["trained_on"] == ["X"]
+    again = PretrainedSvmModel.load(path)
+    assert again.network == model.network and again.classification_layers == ["c0", "c1", "c2"]
+    np.testing.assert_array_equal(again.svm_weights, model.svm_weights)
+    np.testing.assert_array_equal(again.platt, model.platt)
+    assert (again.svm_bias, again.input_size, again.proposal_floor, again.metadata) == (0.5, 416, 0.01,
+                                                                                        {"trained_on": ["X"]})
+
+
+@pytest.mark.parametrize("change, field", [
+    (header_change(format="cnn_fct_tracker.cnn_svm_dense.v1"), "format"),
+    (header_change(input_size=100), "input_size"),
+    (header_change(proposal_floor=1.5), "proposal_floor"),
+    (header_change(classification_layers=["a"]), "classification_layers"),
+    (lambda a: a.update(network=np.frombuffer(b"tampered", np.uint8)), "network"),
+    (lambda a: a.update(svm_weights=np.zeros((2, 2), np.float32)), "svm_weights"),
+    (lambda a: a.update(platt=np.array([np.nan, 0.0])), "platt"),
+    (lambda a: a.update(extra=np.zeros(1)), "extra"),
+])
+def test_bad_fields_are_refused_naming_file_and_field(tmp_path, change, field):
+    path = rewrite(random_model(two_step_model()).save(tmp_path / "p.npz"), change)
+    with pytest.raises(ModelLoadError) as caught:
+        PretrainedSvmModel.load(path)
+    assert str(path) in str(caught.value) and field in str(caught.value)
+
+
+def test_a_model_whose_network_lacks_its_layers_fails_at_load(tmp_path):
+    pytest.importorskip("onnxruntime")
+    path = random_model(two_step_model()).save(tmp_path / "p.npz")
+    with pytest.raises(ModelLoadError, match="no such feature layers") as caught:
+        create_detector(DetectorConfig(backend="cnn_svm_pretrained", model_path=str(path)))
+    assert str(path) in str(caught.value)
+
+
+def test_a_dense_model_is_refused_naming_the_format(tmp_path):
+    from test.test_detectors import random_dense_model
+
+    path = random_dense_model(tmp_path / "d.npz")
+    with pytest.raises(ModelLoadError, match="format"):
+        PretrainedSvmModel.load(path)
+
+
+# -- labels, mirroring, the SVM ----------------------------------------------------------------------
+def test_candidates_are_labelled_by_their_iou_with_the_people():
+    frame = training.LabelledFrame(np.zeros((100, 100, 3), np.uint8), np.array([[10.0, 10.0, 20.0, 40.0]]))
+    # the box itself (IoU 1), shifted 4 px right (IoU 16*40 / (2*800 - 640) = 0.667), 10 px (IoU 1/3), far away
+    candidates = np.array([[10, 10, 20, 40], [14, 10, 20, 40], [20, 10, 20, 40], [60, 60, 20, 40]], float)
+    np.testing.assert_array_equal(training.candidate_labels(candidates, frame, training.PretrainedSvmTrainingConfig()),
+                                  [1, 1, 0, 0])
+    band = training.PretrainedSvmTrainingConfig(positive_iou=0.7, negative_iou=0.3)
+    np.testing.assert_array_equal(training.candidate_labels(candidates, frame, band), [1, -1, -1, 0])
+    empty = training.LabelledFrame(frame.image_bgr, np.zeros((0, 4)))
+    np.testing.assert_array_equal(training.candidate_labels(candidates, empty, band), [0, 0, 0, 0])
+
+
+def test_a_mirrored_frame_carries_its_boxes_along():
+    image = np.zeros((4, 10, 3), np.uint8)
+    image[:, 1] = 255
+    mirrored = training.LabelledFrame(image, np.array([[1.0, 0.0, 3.0, 4.0]])).mirrored()
+    assert mirrored.image_bgr[:, 8].min() == 255 and mirrored.image_bgr[:, 1].max() == 0
+    np.testing.assert_array_equal(mirrored.people_tlwh, [[6.0, 0.0, 3.0, 4.0]])  # 10 - 1 - 3
+
+
+def test_the_folded_svm_scores_raw_features_as_the_fitted_one_scores_standardised_ones():
+    rng = np.random.default_rng(3)
+    features = np.concatenate([rng.normal(0, 1, (60, 3)) * [1, 50, 0.01] + [0, 100, 5],
+                               rng.normal(4, 1, (60, 3)) * [1, 50, 0.01] + [0, 100, 5]])
+    features[:, 2] = 7.0  # a constant feature: no division by a zero spread
+    labels = np.repeat([0, 1], 60)
+    weights, bias = training.fit_standardised_svm(features, labels, 1.0, 0)
+    from cnn_fct_tracker.core.detector_training import _fit_svm
+
+    mean, scale = features.mean(axis=0), np.where(features.std(axis=0) > 1e-6, features.std(axis=0), 1.0)
+    raw_w, raw_b = _fit_svm((features - mean) / scale, labels, 1.0, 0)
+    np.testing.assert_allclose(features @ weights + bias, (features - mean) / scale @ raw_w + raw_b, rtol=1e-4,
+                               atol=1e-4)
+    assert weights[2] == 0.0 and ((features @ weights + bias > 0) == labels).mean() > 0.95
+    with pytest.raises(ValueError, match="only negative"):
+        training.fit_standardised_svm(features, np.zeros(120, int), 1.0, 0)
+
+
+@pytest.mark.parametrize("field, value", [("svm_c", 0.0), ("proposal_floor", 1.0), ("input_size", 100),
+                                          ("threads", 0), ("frames_per_sequence", 2.5), ("min_visibility", 2.0),
+                                          ("negative_iou", 0.9)])
+def test_training_config_names_the_bad_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        training.PretrainedSvmTrainingConfig(**{field: value})
+
+
+# -- with the shared network and sequences -------------------------------------------------------------
+@pytest.fixture(scope="module")
+def tud_frames():
+    from cnn_fct_tracker.core.mot import MotSequence
+
+    root = shared_root() / "data" / "mot15" / "train" / "TUD-Stadtmitte"
+    if not YOLOX.is_file() or not root.is_dir():
+        pytest.skip(f"{YOLOX} or {root} not found (../shared)")
+    return training.load_labelled_frames(MotSequence(root), 20)
+
+
+def test_a_model_trained_on_some_frames_finds_the_people_of_others(tud_frames, tmp_path):
+    """Behaviour, not the protocol: trained on 10 TUD frames, it finds most people on 10 other frames."""
+    from cnn_fct_tracker.core.detection_metrics import detection_quality
+
+    config = training.PretrainedSvmTrainingConfig(threads=1)
+    network, features = training.open_network(YOLOX, config)
+    model = training.train_pretrained_svm(tud_frames[::2], network, features, config, {"trained_on": ["TUD"]})
+    path = model.save(tmp_path / "tud.npz")
+    detector = create_detector(DetectorConfig(backend="cnn_svm_pretrained", model_path=str(path), threads=1))
+    rows = []
+    for frame in tud_frames[1::2]:
+        found = detector.detect(frame.image_bgr)
+        rows.append((found.boxes_tlwh, found.scores, frame.people_tlwh))
+    quality = detection_quality(rows)
+    assert quality.average_precision > 0.6, quality
+    assert model.metadata["positives"] > 0 and model.platt[0] < 0  # scores rise with the margin
+
+
+def test_train_detector_with_a_network_trains_without_the_held_out_sequence(tud_frames, tmp_path):
+    from cnn_fct_tracker import cli
+
+    out = tmp_path / "without_tud.npz"
+    stdout = io.StringIO()
+    with redirect_stdout(stdout):
+        code = cli.main(["--no-progress", "train-detector", "--hold-out", "TUD-Stadtmitte", "--shared",
+                         str(shared_root()), "--network", str(YOLOX), "--out", str(out), "--frames-per-sequence", "3",
+                         "--eval-frames", "4"])
+    assert code == 0
+    report = json.loads(stdout.getvalue())
+    assert "TUD-Stadtmitte" not in report["trained_on"] and report["held_out"] == ["TUD-Stadtmitte"]
+    assert report["quality"]["TUD-Stadtmitte"]["frames"] == 4 and report["backend"] == "cnn_svm_pretrained"
+    assert PretrainedSvmModel.load(out).metadata["held_out"] == ["TUD-Stadtmitte"]
+
+
+def test_train_detector_refuses_a_network_without_hold_out_or_of_another_kind(tmp_path, capsys):
+    from cnn_fct_tracker import cli
+
+    assert cli.main(["train-detector", "--network", str(YOLOX), "--out", str(tmp_path / "m.npz")]) == 2
+    assert "--hold-out" in capsys.readouterr().err
+    if not OSNET.is_file() or not shared_root().is_dir():
+        pytest.skip(f"{OSNET} not found (../shared/models)")
+    code = cli.main(["train-detector", "--hold-out", "TUD-Stadtmitte", "--shared", str(shared_root()), "--network",
+                     str(OSNET), "--out", str(tmp_path / "m.npz")])
+    assert code == 2 and str(OSNET) in capsys.readouterr().err and not (tmp_path / "m.npz").exists()
