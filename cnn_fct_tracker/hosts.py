@@ -8,6 +8,11 @@ created in the machine's own namespace: no interface, no address, no route there
 hosts cannot leave the machine. Needs CAP_NET_ADMIN (root) and the ``ip`` tool of iproute2
 (:func:`namespaces_unavailable` says why not).
 
+With ``HostsConfig.userspace_switch`` the ports are not on a kernel bridge: an impairing switch in userspace
+(:mod:`cnn_fct_tracker.impair_switch`, a process in the switch namespace) forwards between them, dropping and
+delaying frames, for kernels without ``sch_netem``; the links then get a jumbo MTU (``HostsConfig.mtu``) so that
+a 64 KB DDS fragment is one Ethernet frame, not 45.
+
 Namespaces are named ``cfh-<pid>-<token>-<host>`` (``<pid>`` of the process that made them): they are removed
 on :meth:`HostNetwork.down`, at interpreter exit (``atexit``), and by the next :func:`remove_stale` once their
 process has died (a SIGKILL skips both others).
@@ -20,10 +25,17 @@ import json
 import os
 import re
 import secrets
+import select
 import shutil
 import subprocess
+import sys
+import tempfile
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
+
+from .impair_switch import Impairment
 
 #: First part of the name of every namespace this module makes (how :func:`remove_stale` knows its own).
 PREFIX = "cfh"
@@ -31,6 +43,12 @@ PREFIX = "cfh"
 SWITCH = "-switch"
 #: Most hosts one run may make.
 MAX_HOSTS = 32
+#: The links' MTU with the userspace switch: veth's largest, so a UDP datagram of up to 65507 bytes (a DDS
+#: fragment is at most 64 KB) is one IP packet, one Ethernet frame, not 45 at 1500 (Python forwards ~10^4 frames/s).
+JUMBO_MTU = 65535
+#: How long the userspace switch may take to start (a Python interpreter importing numpy on a loaded machine).
+SWITCH_START_S = 20.0
+_REPO = Path(__file__).resolve().parent.parent
 _HOST_NAME = re.compile(r"[a-z][a-z0-9_]{0,15}")
 _PRIVATE_SUBNET = re.compile(r"(10\.\d{1,3}|192\.168|172\.(1[6-9]|2\d|3[01]))\.\d{1,3}")
 _OWN = re.compile(rf"{PREFIX}-(\d+)-[0-9a-f]+-")
@@ -49,10 +67,16 @@ class HostsConfig:
     names : host names, 1..:data:`MAX_HOSTS` distinct, each ``[a-z][a-z0-9_]{0,15}``
     subnet : first three octets of a private /24 (10.x.y, 172.16-31.y, 192.168.y); host i gets ``.{i + 1}``.
         It exists only inside the namespaces, so it cannot clash with the machine's own networks.
+    userspace_switch : None: the ports are joined by a kernel bridge; an :class:`Impairment` (``Impairment()``
+        for none): by the userspace impairing switch, which applies it to every frame between two hosts
+    mtu : the links' MTU (both ends of every veth pair), in [1280, 65535]; 0: 1500 on the kernel bridge,
+        :data:`JUMBO_MTU` with the userspace switch
     """
 
     names: tuple[str, ...]
     subnet: str = "10.213.0"
+    userspace_switch: Impairment | None = None
+    mtu: int = 0
 
     def __post_init__(self) -> None:
         names = tuple(self.names)
@@ -69,6 +93,16 @@ class HostsConfig:
         if not _PRIVATE_SUBNET.fullmatch(self.subnet) or any(int(o) > 255 for o in self.subnet.split(".")):
             raise ValueError(f"HostsConfig.subnet must be the first three octets of a private /24 (e.g. 10.213.0), "
                              f"got {self.subnet!r}")
+        if self.userspace_switch is not None and not isinstance(self.userspace_switch, Impairment):
+            raise ValueError(f"HostsConfig.userspace_switch must be None or an Impairment, got "
+                             f"{type(self.userspace_switch).__name__}")
+        if not isinstance(self.mtu, int) or not (self.mtu == 0 or 1280 <= self.mtu <= JUMBO_MTU):
+            raise ValueError(f"HostsConfig.mtu must be 0 (the default) or in [1280, {JUMBO_MTU}], got {self.mtu!r}")
+
+    @property
+    def link_mtu(self) -> int:
+        """The MTU the links get: ``mtu``, or its default for the kind of switch."""
+        return self.mtu or (1500 if self.userspace_switch is None else JUMBO_MTU)
 
 
 @dataclass(frozen=True)
@@ -95,6 +129,10 @@ def _run(command: list[str], check: bool = True) -> subprocess.CompletedProcess:
 
 def _ip(*arguments: str, check: bool = True) -> subprocess.CompletedProcess:
     return _run(["ip", *arguments], check)
+
+
+def _ns_exec(namespace: str) -> list[str]:
+    return ["ip", "netns", "exec", namespace]
 
 
 def _has_net_admin() -> bool:
@@ -183,10 +221,15 @@ class HostNetwork:
         self.config = config
         self._base = f"{PREFIX}-{os.getpid()}-{secrets.token_hex(3)}"
         self._made: list[str] = []
+        self._switch_process: subprocess.Popen | None = None
+        self._bridged = True
+        self._counts_dir: Path | None = None
+        #: What the userspace switch did (:meth:`ImpairSwitch.counts`, its CPU and wall seconds), once stopped.
+        self.switch_counts: dict = {}
 
     @property
     def switch(self) -> str:
-        """Name of the switch namespace (holds the bridge ``br0`` and one port ``p<i>`` per host)."""
+        """Name of the switch namespace (the bridge ``br0`` or the userspace switch, one port ``p<i>`` per host)."""
         return self._base + SWITCH
 
     def namespace(self, host: str) -> str:
@@ -201,7 +244,7 @@ class HostNetwork:
 
     def exec_prefix(self, host: str) -> list[str]:
         """Return the command prefix that runs a program on ``host``."""
-        return ["ip", "netns", "exec", self.namespace(host)]
+        return _ns_exec(self.namespace(host))
 
     @staticmethod
     def environment(env: dict[str, str]) -> dict[str, str]:
@@ -232,21 +275,26 @@ class HostNetwork:
         atexit.register(self.down)
         try:
             self._add(self.switch)
-            _ip("-n", self.switch, "link", "add", "br0", "type", "bridge")
-            # No snooping: the bridge then floods multicast (DDS discovery) to every port without an IGMP querier.
-            _ip("-n", self.switch, "link", "set", "br0", "type", "bridge", "mcast_snooping", "0")
-            _ip("-n", self.switch, "link", "set", "br0", "up")
+            bridged = self._bridged = self.config.userspace_switch is None
+            if bridged:
+                _ip("-n", self.switch, "link", "add", "br0", "type", "bridge")
+                # No snooping: the bridge then floods multicast (DDS discovery) to every port without an IGMP querier.
+                _ip("-n", self.switch, "link", "set", "br0", "type", "bridge", "mcast_snooping", "0")
+                _ip("-n", self.switch, "link", "set", "br0", "up")
             for index, host in enumerate(self.config.names):
                 namespace = self.namespace(host)
                 self._add(namespace)
                 port = f"p{index}"
                 # Both ends are made inside the namespaces: no name is ever taken in the machine's own.
                 _ip("-n", self.switch, "link", "add", port, "type", "veth", "peer", "name", "eth0", "netns", namespace)
-                _ip("-n", self.switch, "link", "set", port, "master", "br0", "up")
+                _ip("-n", self.switch, "link", "set", port, *(("master", "br0") if bridged else ()), "up")
+                self._set_mtu(host, self.config.link_mtu)
                 _ip("-n", namespace, "addr", "add", f"{self.address(host)}/24", "dev", "eth0")
                 _ip("-n", namespace, "link", "set", "eth0", "up")
                 _ip("-n", namespace, "link", "set", "lo", "up")
                 _ip("-n", namespace, "route", "add", "224.0.0.0/4", "dev", "eth0")
+            if not bridged:
+                self._start_switch(self.config.userspace_switch)
         except BaseException:
             self.down()
             raise
@@ -256,8 +304,86 @@ class HostNetwork:
         _ip("netns", "add", namespace)
         self._made.append(namespace)
 
+    def _set_mtu(self, host: str, mtu: int) -> None:
+        if mtu != 1500:  # 1500 is what a new veth pair has
+            _ip("-n", self.switch, "link", "set", self._port(host), "mtu", str(mtu))
+            _ip("-n", self.namespace(host), "link", "set", "eth0", "mtu", str(mtu))
+
+    def impair(self, impairment: Impairment, mtu: int = JUMBO_MTU) -> None:
+        """Put the userspace switch between the hosts with ``impairment``, in place of the bridge or a running switch.
+
+        For a network made with the kernel bridge (as ``graph.run_graphs`` makes it): its ports leave ``br0``
+        and every link gets ``mtu``. Call it before the hosts' processes start (an MTU change under a running
+        DDS participant is not what a real network does).
+
+        Raises
+        ------
+        HostsError
+            When the switch does not start (its own error), or when the network is not up.
+        """
+        if not self._made:
+            raise HostsError("impair: the network is not up")
+        self.stop_switch()
+        for host in self.config.names:
+            if self._bridged:
+                _ip("-n", self.switch, "link", "set", self._port(host), "nomaster")
+            self._set_mtu(host, mtu)
+        self._bridged = False
+        self._start_switch(impairment)
+
+    def _start_switch(self, impairment: Impairment) -> None:
+        self._counts_dir = self._counts_dir or Path(tempfile.mkdtemp(prefix="cnn-fct-switch-"))
+        ports = ",".join(self._port(host) for host in self.config.names)
+        command = [*_ns_exec(self.switch), sys.executable, "-m", "cnn_fct_tracker.impair_switch", "--ports", ports,
+                   *impairment.arguments(), "--counts", str(self._counts_dir / "counts.json")]
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(_REPO), os.environ.get("PYTHONPATH")])))
+        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+        self._switch_process = process
+        deadline = time.monotonic() + SWITCH_START_S
+        while time.monotonic() < deadline and process.poll() is None:
+            if select.select([process.stdout], [], [], 0.1)[0]:
+                if process.stdout.readline().strip() == b"ready":
+                    return
+        error = (process.stderr.read().decode(errors="replace").strip()[-400:] if process.poll() is not None
+                 else f"not ready within {SWITCH_START_S:g} s")
+        self.stop_switch()
+        raise HostsError(f"the userspace switch did not start: {error or f'exit {process.returncode}'}")
+
+    def stop_switch(self) -> dict:
+        """Stop the userspace switch (SIGTERM) and return what it did (also kept in :attr:`switch_counts`).
+
+        Returns ``{}`` when none runs. The counts of several switches of one network (:meth:`impair` again)
+        are those of the last.
+        """
+        process, self._switch_process = self._switch_process, None
+        if process is None:
+            return {}
+        if process.poll() is None:
+            process.terminate()
+            try:
+                process.wait(10)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+        for stream in (process.stdout, process.stderr):
+            stream.close()
+        counts_file = self._counts_dir / "counts.json"
+        if counts_file.is_file():
+            self.switch_counts = json.loads(counts_file.read_text()) | {"exit_code": process.returncode}
+            counts_file.unlink()
+        return self.switch_counts
+
     def down(self) -> None:
-        """Remove every namespace of this run (their veth pairs and the bridge go with them); safe to repeat."""
+        """Remove every namespace of this run (their veth pairs and the bridge go with them); safe to repeat.
+
+        The userspace switch, if any, is stopped first (its counts in :attr:`switch_counts`).
+        """
+        try:
+            self.stop_switch()
+        finally:
+            if self._counts_dir is not None:
+                shutil.rmtree(self._counts_dir, ignore_errors=True)
+                self._counts_dir = None
         while self._made:
             _ip("netns", "del", self._made.pop(), check=False)
         atexit.unregister(self.down)

@@ -3,15 +3,17 @@
 
 Each fault runs the graph across three hosts (``camera,compute,consumer``, :mod:`cnn_fct_tracker.hosts`) on
 one synthetic bag, with the tracker's images best-effort (the node's default, as from a camera driver) and
-every other link reliable. Kinds: ``tc netem`` on every link, both directions, for the whole run (5 % loss,
-50 ms ± 10 ms delay), and the camera host's link down for 2 s, once, a third of the way into the stream.
+every other link reliable. Kinds: packet loss (5 %) and delay (50 ms ± 10 ms) for the whole run, and the
+camera host's link down for 2 s, once, a third of the way into the stream. Loss and delay are ``tc netem`` on
+every link, both directions, where the kernel has ``sch_netem``; where it has not (``hosts.netem_unavailable``)
+the same rows run through the userspace impairing switch (:mod:`cnn_fct_tracker.impair_switch`, jumbo MTU, loss
+and delay once per Ethernet frame between two hosts), with a fault-free row through that switch as their reference.
 Per fault: frames sent, images that reached the tracker, frames answered and lost, latency, the time from
 the link coming back to the first fresh frame answered, ID switches against the fault-free run, exit codes::
 
     python -m cnn_fct_tracker.net_faults --out-dir net_faults_output --frames 100
 
-A kernel without ``sch_netem`` (``hosts.netem_unavailable``) gets its loss and delay rows marked as not run,
-with the kernel's answer.
+The userspace switch's counts (frames forwarded, dropped, delayed; its CPU seconds) are a second table.
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from .impair_switch import Impairment
 
 REPO = Path(__file__).resolve().parent.parent
 HOSTS = ("camera", "compute", "consumer")
@@ -38,10 +42,13 @@ class NetFault:
     down_host : host whose link is taken down once (empty: none)
     down_seconds : how long it stays down
     down_after : fraction of the frames answered before it goes down, in (0, 1)
+    impairment : the same loss or delay for the userspace switch (:mod:`cnn_fct_tracker.impair_switch`): used
+        instead of ``netem`` where the kernel has none, always when ``netem`` is empty (None: no switch)
     """
 
     name: str
     netem: tuple[str, ...] = ()
+    impairment: Impairment | None = None
     down_host: str = ""
     down_seconds: float = 0.0
     down_after: float = 1 / 3
@@ -53,11 +60,20 @@ class NetFault:
             raise ValueError(f"NetFault.down_seconds must be in (0, 60] with a down_host, got {self.down_seconds}")
         if not 0.0 < self.down_after < 1.0:
             raise ValueError(f"NetFault.down_after must be in (0, 1), got {self.down_after}")
+        if self.impairment is not None and not isinstance(self.impairment, Impairment):
+            raise ValueError(f"NetFault.impairment must be None or an Impairment, got {self.impairment!r}")
+
+    def through_switch(self, netem_missing: bool) -> bool:
+        """Whether this fault runs through the userspace switch, given whether the kernel lacks netem."""
+        return self.impairment is not None and (netem_missing or not self.netem)
 
 
-#: The faults of the report, the fault-free run first (the reference for the ID switches).
-FAULTS = (NetFault("none"), NetFault("5 % packet loss", netem=("loss", "5%")),
-          NetFault("50 ms delay, 10 ms jitter", netem=("delay", "50ms", "10ms", "distribution", "normal")),
+#: The faults of the report, the fault-free run first (the reference for the ID switches and the equal tracks).
+FAULTS = (NetFault("none"),
+          NetFault("none, userspace switch", impairment=Impairment()),
+          NetFault("5 % packet loss", netem=("loss", "5%"), impairment=Impairment(loss=0.05, seed=1)),
+          NetFault("50 ms delay, 10 ms jitter", netem=("delay", "50ms", "10ms", "distribution", "normal"),
+                   impairment=Impairment(delay_s=0.05, jitter_s=0.01, jitter="normal", seed=2)),
           NetFault("camera link down 2 s", down_host="camera", down_seconds=2.0))
 
 
@@ -69,18 +85,26 @@ class Injector:
     ----------
     fault : what to apply
     frames : frames the run answers in all (when to take the link down)
+    through_switch : apply ``fault.impairment`` with the userspace switch instead of ``fault.netem``
+    network : the network it was applied to (its ``switch_counts`` once the run is over)
     down_ns, up_ns : wall clock (``time.time_ns``) when the link went down and came back (0: not yet)
     """
 
     fault: NetFault
     frames: int
+    through_switch: bool = False
+    network: object = None
     down_ns: int = 0
     up_ns: int = 0
     _down_since: float = field(default=0.0, repr=False)
 
     def __call__(self, network, answered: int | None) -> None:
-        """Apply the fault: netem once the network is up, the link down and up by the frames answered."""
+        """Apply the fault: netem or the switch once the network is up, the link down and up by the frames answered."""
         if answered is None:
+            self.network = network
+            if self.through_switch:
+                network.impair(self.fault.impairment)
+                return
             for host in network.config.names if self.fault.netem else ():
                 network.netem(host, self.fault.netem)
             return
@@ -94,10 +118,13 @@ class Injector:
             self.up_ns = time.time_ns()
 
 
-def run_fault(fault: NetFault, bag: Path, sequence: Path, out: Path, fps: float, frames: int) -> dict:
+def run_fault(fault: NetFault, bag: Path, sequence: Path, out: Path, fps: float, frames: int,
+              through_switch: bool = False) -> dict:
     """Run the graph across :data:`HOSTS` on ``bag`` under ``fault``; return its row of the report.
 
     ``sequence`` is the bag's MOTChallenge folder (its ground truth scores the ID switches); files go to ``out``.
+    ``through_switch``: apply the fault's impairment with the userspace switch (the row then has ``switch``:
+    :func:`switch_summary` of its counts).
     """
     from .core.evaluation import evaluate
     from .graph import GraphConfig, GraphError, latency_summary, ros_environment, run_graph
@@ -109,13 +136,16 @@ def run_fault(fault: NetFault, bag: Path, sequence: Path, out: Path, fps: float,
                          node_parameters={"bag_player": {"publish_log_path": str(published)},
                                           "tracker_node": {"report_path": str(report),
                                                            "image_reliability": "best_effort"}})
-    injector, error, codes = Injector(fault, frames), "", {}
+    injector, error, codes = Injector(fault, frames, through_switch), "", {}
     try:
         codes = run_graph(config, ros_environment(), timeout=300, drain=30, hosts=HOSTS,
                           network_hook=injector).exit_codes
     except GraphError as failure:  # measured, not hidden: the row says what failed
         error = str(failure)[:400]
-    row = {"fault": fault.name, "error": error, "exit_codes": codes}
+    row = {"fault": fault.name + (", userspace switch" if through_switch and fault.netem else ""), "error": error,
+           "exit_codes": codes}
+    if through_switch and injector.network is not None and injector.network.switch_counts:
+        row["switch"] = switch_summary(injector.network.switch_counts)
     if not report.is_file() or not published.is_file():
         return row
     summary = latency_summary(published, report, config.image_topic)
@@ -132,6 +162,38 @@ def run_fault(fault: NetFault, bag: Path, sequence: Path, out: Path, fps: float,
         row["idsw"] = int(evaluate([sequence], [result]).metrics[sequence.name]["IDSW"])
         row["result_text"] = result.read_text()
     return row
+
+
+def switch_summary(counts: dict) -> dict:
+    """Return the totals of the userspace switch's ``counts`` (``HostNetwork.switch_counts``) for the report.
+
+    ``camera_to_compute``: the direction the images take (port ``p0`` to ``p1``, hosts in :data:`HOSTS` order).
+    """
+    directions = counts["directions"].values()
+    total = {key: sum(d[key] for d in directions) for key in ("forwarded", "dropped", "delayed", "bytes",
+                                                               "send_errors")}
+    images = counts["directions"].get("p0->p1", {})
+    return total | {"kernel_dropped": sum(p["kernel_dropped"] for p in counts["ports"].values()),
+                    "camera_to_compute": {key: images.get(key, 0) for key in ("forwarded", "dropped", "bytes")},
+                    "cpu_s": counts["cpu_s"], "wall_s": counts["wall_s"], "exit_code": counts.get("exit_code")}
+
+
+def switch_markdown(rows: list[dict]) -> str:
+    """Return the table of what the userspace switch did in the rows that ran through it ('' when none did)."""
+    columns = ("fault", "frames forwarded", "dropped (% of frames)", "delayed", "kernel dropped (buffer full)",
+               "send errors", "camera → compute: frames (MB), dropped", "switch CPU s / wall s (% of a core)")
+    lines = []
+    for row in rows:
+        s = row.get("switch")
+        if not s:
+            continue
+        images = s["camera_to_compute"]
+        lines.append(f"| {row['fault']} | {s['forwarded']} | {s['dropped']} "
+                     f"({100 * s['dropped'] / max(1, s['dropped'] + s['forwarded']):.1f}) | {s['delayed']} | "
+                     f"{s['kernel_dropped']} | {s['send_errors']} | {images['forwarded']} "
+                     f"({images['bytes'] / 1e6:.1f}), {images['dropped']} | {s['cpu_s']:.1f} / {s['wall_s']:.1f} "
+                     f"({100 * s['cpu_s'] / max(s['wall_s'], 1e-9):.0f}) |")
+    return "\n".join(["| " + " | ".join(columns) + " |", "|---" * len(columns) + "|", *lines]) if lines else ""
 
 
 def recovery_seconds(published: Path, report: Path, topic: str, up_ns: int) -> float | None:
@@ -194,10 +256,11 @@ def main(argv: list[str] | None = None) -> int:
     netem = netem_unavailable()
     rows = []
     for index, fault in enumerate(FAULTS):
-        if fault.netem and netem:
+        through_switch = fault.through_switch(bool(netem))
+        if fault.netem and netem and not through_switch:
             rows.append({"fault": fault.name, "error": netem, "skipped": True})
             continue
-        rows.append(run_fault(fault, bag, sequence, out / f"fault{index}", args.fps, args.frames))
+        rows.append(run_fault(fault, bag, sequence, out / f"fault{index}", args.fps, args.frames, through_switch))
     reference = rows[0].get("result_text")
     for row in rows:
         text = row.pop("result_text", None)
@@ -205,6 +268,9 @@ def main(argv: list[str] | None = None) -> int:
             row["result_equals_fault_free"] = text == reference
     print(json.dumps(rows, indent=2))
     print(markdown(rows))
+    if netem:
+        print(f"\ntc netem unavailable ({netem}): loss and delay through the userspace switch")
+    print(switch_markdown(rows))
     return 0 if all(row.get("skipped") or not row["error"] for row in rows) else 1
 
 

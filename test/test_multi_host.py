@@ -74,10 +74,20 @@ def test_a_host_list_that_does_not_fit_the_roles_is_refused_naming_the_option(na
     (dict(names=()), "HostsConfig.names"), (dict(names=("Camera",)), "HostsConfig.names"),
     (dict(names=("a-b",)), "HostsConfig.names"), (dict(names=("a", "a")), "more than once"),
     (dict(names=("a",), subnet="8.8.8"), "HostsConfig.subnet"), (dict(names=("a",), subnet="10.300.0"), "subnet"),
+    (dict(names=("a",), userspace_switch=0.05), "HostsConfig.userspace_switch"),
+    (dict(names=("a",), mtu=1000), "HostsConfig.mtu"), (dict(names=("a",), mtu=65536), "HostsConfig.mtu"),
 ])
 def test_host_configs_are_checked_naming_the_field(config, field):
     with pytest.raises(ValueError, match=field):
         HostsConfig(**config)
+
+
+def test_the_links_get_a_jumbo_mtu_with_the_userspace_switch_unless_told_otherwise():
+    from cnn_fct_tracker.impair_switch import Impairment
+
+    assert HostsConfig(("a",)).link_mtu == 1500
+    assert HostsConfig(("a",), userspace_switch=Impairment()).link_mtu == hosts_module.JUMBO_MTU == 65535
+    assert HostsConfig(("a",), userspace_switch=Impairment(), mtu=9000).link_mtu == 9000
 
 
 def test_the_cli_refuses_bad_host_names_before_any_work(bag, tmp_path, capsys):

@@ -11,7 +11,8 @@ import pytest
 
 from cnn_fct_tracker import net_faults
 from cnn_fct_tracker.hosts import namespaces_unavailable
-from cnn_fct_tracker.net_faults import Injector, NetFault, markdown
+from cnn_fct_tracker.impair_switch import Impairment
+from cnn_fct_tracker.net_faults import FAULTS, Injector, NetFault, markdown, switch_markdown, switch_summary
 
 
 class FakeNetwork:
@@ -26,6 +27,9 @@ class FakeNetwork:
 
     def set_link(self, host, up):
         self.calls.append(("up" if up else "down", host))
+
+    def impair(self, impairment):
+        self.calls.append(("impair", impairment))
 
 
 def test_netem_goes_on_every_link_once_the_network_is_up_and_never_again():
@@ -53,7 +57,40 @@ def test_the_link_goes_down_a_third_of_the_way_in_and_comes_back_after_its_secon
     assert (injector.up_ns - injector.down_ns) / 1e9 >= 0.3
 
 
+def test_through_the_switch_the_impairment_goes_in_once_in_place_of_netem():
+    impairment = Impairment(loss=0.05)
+    network = FakeNetwork()
+    injector = Injector(NetFault("loss", netem=("loss", "5%"), impairment=impairment), frames=30, through_switch=True)
+    injector(network, None)
+    for answered in range(31):
+        injector(network, answered)
+    assert network.calls == [("impair", impairment)] and injector.network is network
+
+
+def test_loss_and_delay_take_the_switch_only_where_netem_is_missing_and_the_switch_baseline_always():
+    by_name = {fault.name: fault for fault in FAULTS}
+    assert [f.through_switch(netem_missing=True) for f in FAULTS] == [False, True, True, True, False]
+    assert [f.through_switch(netem_missing=False) for f in FAULTS] == [False, True, False, False, False]
+    assert by_name["5 % packet loss"].impairment.loss == 0.05
+    delay = by_name["50 ms delay, 10 ms jitter"].impairment
+    assert (delay.delay_s, delay.jitter_s, delay.jitter) == (0.05, 0.01, "normal")
+
+
+def test_the_switch_table_sums_the_directions_and_says_its_cpu_share():
+    counts = {"directions": {"p0->p1": dict(forwarded=90, dropped=10, delayed=0, bytes=9_000_000, send_errors=0),
+                             "p1->p0": dict(forwarded=20, dropped=0, delayed=0, bytes=2000, send_errors=1)},
+              "ports": {"p0": dict(kernel_dropped=2), "p1": dict(kernel_dropped=0)}, "cpu_s": 3.0, "wall_s": 12.0,
+              "exit_code": 0}
+    summary = switch_summary(counts)
+    assert (summary["forwarded"], summary["dropped"], summary["kernel_dropped"], summary["send_errors"]) == \
+        (110, 10, 2, 1)
+    lines = switch_markdown([{"fault": "none"}, {"fault": "loss", "switch": summary}]).splitlines()
+    assert len(lines) == 3 and lines[2] == "| loss | 110 | 10 (8.3) | 0 | 2 | 1 | 90 (9.0), 10 | 3.0 / 12.0 (25) |"
+    assert switch_markdown([{"fault": "none"}]) == ""
+
+
 @pytest.mark.parametrize("fields, name", [(dict(name=""), "NetFault.name"),
+                                          (dict(name="x", impairment=0.05), "NetFault.impairment"),
                                           (dict(name="x", down_host="camera"), "NetFault.down_seconds"),
                                           (dict(name="x", down_after=1.0), "NetFault.down_after")])
 def test_a_fault_is_checked_naming_the_field(fields, name):
@@ -103,3 +140,29 @@ def test_the_graph_rides_out_the_camera_link_down_for_a_second_and_answers_every
     offline = track_sequence(MotSequence(sequence), detector_config=DetectorConfig(backend="regions"))
     assert (tmp_path / "run" / "tracks.txt").read_text() == format_results(offline.rows)
     assert Path(tmp_path / "run" / "tracker.json").is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(bool(namespaces_unavailable()), reason=f"network namespaces unavailable: "
+                    f"{namespaces_unavailable()}")
+def test_through_the_lossy_delaying_userspace_switch_the_graph_answers_every_frame_and_exits_0(tmp_path):
+    pytest.importorskip("rclpy")
+    pytest.importorskip("rosbags")
+    from cnn_fct_tracker.bags import BagOptions, mot2bag
+    from cnn_fct_tracker.core.synth import SynthConfig, generate
+
+    frames = 50
+    sequence = generate(SynthConfig(name="NETS", num_frames=frames, num_walkers=3, seed=2, width=320, height=240),
+                        tmp_path)
+    bag = mot2bag(sequence, tmp_path / "bag", BagOptions(start_time=1.0))
+    fault = NetFault("loss and delay", impairment=Impairment(loss=0.05, delay_s=0.02, jitter_s=0.005, seed=4))
+    row = net_faults.run_fault(fault, bag, sequence, tmp_path / "run", 25.0, frames, through_switch=True)
+    assert row["error"] == "" and row["exit_codes"] and not any(row["exit_codes"].values()), row
+    # Reliable detections are repaired, so every frame is answered; some best-effort images may be lost.
+    assert row["answered"] == row["sent"] == frames and row["frames_lost"] == 0, row
+    switch = row["switch"]
+    assert switch["exit_code"] == 0 and switch["dropped"] > 0 and switch["delayed"] == switch["forwarded"]
+    assert 0.02 < switch["dropped"] / (switch["dropped"] + switch["forwarded"]) < 0.1, switch
+    # At the jumbo MTU a 230,400-byte image is a few frames, not 160: the images crossed the switch.
+    assert switch["camera_to_compute"]["bytes"] >= row["images_reached_tracker"] * 320 * 240 * 3, switch
+    assert row["latency_ms_p50"] >= 20, row  # the image's frames were held 20 ± 5 ms on their way to the tracker
