@@ -167,50 +167,66 @@ class FeatureNetwork:
         self.output_names = [self.session.get_outputs()[0].name, *classification_layers, *regression_layers]
         self.input_size = input_size
         self.cells, self.strides = grid(input_size)
-        self.levels = np.concatenate([np.full((input_size // s) ** 2, i) for i, s in enumerate(STRIDES)])
         self.label = label
+        # Row offset of each level in the network's output (finest first), for gathering a cell's features.
+        self.offsets = np.cumsum([0] + [(input_size // stride) ** 2 for stride in STRIDES])
         try:
-            _, _, features = self.run(np.full((input_size, input_size, 3), 114, np.uint8))
-        except ModelLoadError:
-            raise
+            outputs = self._forward(np.full((input_size, input_size, 3), 114, np.uint8))[0]
         except Exception as error:  # onnxruntime's own exception types: the network does not run on a frame
             raise ModelLoadError(f"model file {label}: its network does not run on a {input_size} x {input_size} "
                                  f"frame: {error}") from error
-        self.feature_dim = features.shape[1]
+        self.feature_dim = self._check(outputs)
 
-    def run(self, image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Return every cell's box (R, 4) tlwh in frame pixels, network person score (R,) and feature (R, D)."""
+    def _forward(self, image_bgr: np.ndarray) -> tuple[list[np.ndarray], float]:
         canvas, ratio = letterbox(image_bgr, self.input_size)
-        outputs = self.session.run(self.output_names, {self.input_name: network_input(canvas)})
-        rows = len(self.cells)
+        return self.session.run(self.output_names, {self.input_name: network_input(canvas)}), ratio
+
+    def _check(self, outputs: list[np.ndarray]) -> int:
+        """Check the shapes of one run's outputs (once, at load); return the feature size D."""
+        rows, levels = len(self.cells), len(STRIDES)
         output = np.asarray(outputs[0])
-        if output.ndim != 3 or output.shape[1] != rows or output.shape[2] < 6:
+        if output.ndim != 3 or output.shape[:2] != (1, rows) or output.shape[2] < 6:
             raise ModelLoadError(f"model file {self.label}: its network gave an output of {output.shape}, expected "
                                  f"1 x {rows} x C (C >= 6) at input {self.input_size}")
-        levels = len(STRIDES)
-        per_level = []
+        channels = []
         for index in range(levels):
             maps = [np.asarray(outputs[1 + index]), np.asarray(outputs[1 + levels + index])]
             side = self.input_size // STRIDES[index]
-            if any(m.ndim != 4 or m.shape[2:] != (side, side) for m in maps):
+            if any(m.ndim != 4 or m.shape[0] != 1 or m.shape[2:] != (side, side) for m in maps):
                 raise ModelLoadError(f"model file {self.label}: feature layers of level {index} have shapes "
                                      f"{[m.shape for m in maps]}, expected 1 x C x {side} x {side}")
-            per_level.append(np.concatenate([m[0].reshape(m.shape[1], -1).T for m in maps], axis=1))
-        if len({p.shape[1] for p in per_level}) != 1:
+            channels.append(maps[0].shape[1] + maps[1].shape[1])
+        if len(set(channels)) != 1:
             raise ModelLoadError(f"model file {self.label}: feature layers differ in channels between levels "
-                                 f"({[p.shape[1] for p in per_level]})")
-        features = np.concatenate([np.concatenate(per_level), np.eye(levels, dtype=np.float32)[self.levels]], axis=1)
-        output = output[0]
-        scores = output[:, 4] * output[:, 5]  # objectness x person: the proposal gate only
-        return decode_boxes(output, self.cells, self.strides, ratio), scores.astype(np.float64), features
+                                 f"({channels})")
+        return channels[0] + levels
 
     def candidates(self, image_bgr: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray]:
-        """Boxes (N, 4) tlwh and features (N, D) of the cells whose network score is at least ``floor``."""
-        boxes, scores, features = self.run(image_bgr)
+        """Boxes (N, 4) tlwh in frame pixels and features (N, D) of the cells whose network score reaches ``floor``.
+
+        The network's person score (objectness x class 0) only selects the cells; the features of those
+        cells alone are gathered (about 50 of 3549 at 416), level by level.
+        """
+        outputs, ratio = self._forward(image_bgr)
+        output = outputs[0][0]
+        scores = output[:, 4] * output[:, 5]
         keep = np.flatnonzero(scores >= floor)
         if len(keep) > MAX_CANDIDATES:
-            keep = keep[np.argpartition(-scores[keep], MAX_CANDIDATES)[:MAX_CANDIDATES]]
-        return boxes[keep], features[keep]
+            keep = np.sort(keep[np.argpartition(-scores[keep], MAX_CANDIDATES)[:MAX_CANDIDATES]])
+        levels = len(STRIDES)
+        features = np.zeros((len(keep), self.feature_dim), np.float32)
+        level_of = np.searchsorted(self.offsets, keep, side="right") - 1
+        for index in range(levels):
+            rows = np.flatnonzero(level_of == index)
+            if not len(rows):
+                continue
+            cells = keep[rows] - self.offsets[index]
+            classification, regression = outputs[1 + index][0], outputs[1 + levels + index][0]
+            split = classification.shape[0]
+            features[rows, :split] = classification.reshape(split, -1)[:, cells].T
+            features[rows, split:-levels] = regression.reshape(regression.shape[0], -1)[:, cells].T
+            features[rows, self.feature_dim - levels + index] = 1.0
+        return decode_boxes(output[keep], self.cells[keep], self.strides[keep], ratio), features
 
 
 class PretrainedCnnSvmDetector:
