@@ -252,11 +252,14 @@ class HostNetwork:
 
         ``SUBNET`` (not ``LOCALHOST``) because the peers are other hosts; safe, as the subnet exists only
         inside the namespaces. UDPv4 only: Fast DDS would otherwise carry data between processes it takes
-        to be on one machine through shared memory (``/dev/shm`` is shared), bypassing the links.
+        to be on one machine through shared memory (``/dev/shm`` is shared), bypassing the links. Options given
+        for it are kept (``UDPv4?sockets_size=4194304``: Fast DDS's socket buffers; the namespaces' kernel
+        defaults, 208 KB, are read-only there, inherited from the machine's).
         """
         env = dict(env)
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
-        env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
+        transports = env.get("FASTDDS_BUILTIN_TRANSPORTS", "")
+        env["FASTDDS_BUILTIN_TRANSPORTS"] = transports if transports.startswith("UDPv4?") else "UDPv4"
         env.pop("ROS_STATIC_PEERS", None)
         return env
 

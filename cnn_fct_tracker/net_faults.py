@@ -119,12 +119,12 @@ class Injector:
 
 
 def run_fault(fault: NetFault, bag: Path, sequence: Path, out: Path, fps: float, frames: int,
-              through_switch: bool = False) -> dict:
+              through_switch: bool = False, socket_bytes: int = 0) -> dict:
     """Run the graph across :data:`HOSTS` on ``bag`` under ``fault``; return its row of the report.
 
     ``sequence`` is the bag's MOTChallenge folder (its ground truth scores the ID switches); files go to ``out``.
     ``through_switch``: apply the fault's impairment with the userspace switch (the row then has ``switch``:
-    :func:`switch_summary` of its counts).
+    :func:`switch_summary` of its counts). ``socket_bytes``: Fast DDS's UDP socket buffers (0: the kernel's default).
     """
     from .core.evaluation import evaluate
     from .graph import GraphConfig, GraphError, latency_summary, ros_environment, run_graph
@@ -137,8 +137,11 @@ def run_fault(fault: NetFault, bag: Path, sequence: Path, out: Path, fps: float,
                                           "tracker_node": {"report_path": str(report),
                                                            "image_reliability": "best_effort"}})
     injector, error, codes = Injector(fault, frames, through_switch), "", {}
+    environment = ros_environment()
+    if socket_bytes:
+        environment["FASTDDS_BUILTIN_TRANSPORTS"] = f"UDPv4?sockets_size={socket_bytes}"
     try:
-        codes = run_graph(config, ros_environment(), timeout=300, drain=30, hosts=HOSTS,
+        codes = run_graph(config, environment, timeout=300, drain=30, hosts=HOSTS,
                           network_hook=injector).exit_codes
     except GraphError as failure:  # measured, not hidden: the row says what failed
         error = str(failure)[:400]
@@ -175,7 +178,8 @@ def switch_summary(counts: dict) -> dict:
     images = counts["directions"].get("p0->p1", {})
     return total | {"kernel_dropped": sum(p["kernel_dropped"] for p in counts["ports"].values()),
                     "camera_to_compute": {key: images.get(key, 0) for key in ("forwarded", "dropped", "bytes")},
-                    "cpu_s": counts["cpu_s"], "wall_s": counts["wall_s"], "exit_code": counts.get("exit_code")}
+                    "held_at_stop": counts["held_at_stop"], "cpu_s": counts["cpu_s"], "wall_s": counts["wall_s"],
+                    "exit_code": counts.get("exit_code")}
 
 
 def switch_markdown(rows: list[dict]) -> str:
@@ -233,6 +237,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out-dir", type=Path, default=Path("net_faults_output"))
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--fps", type=float, default=25.0)
+    parser.add_argument("--dds-socket-bytes", type=int, default=0,
+                        help="Fast DDS's UDP socket buffers on the hosts (0: the kernel's default)")
     args = parser.parse_args(argv)
     from .bags import BagOptions, mot2bag
     from .core.synth import SynthConfig, generate
@@ -243,6 +249,8 @@ def main(argv: list[str] | None = None) -> int:
         reason = namespaces_unavailable()
         if reason:
             raise ValueError(f"network namespaces unavailable: {reason}")
+        if not 0 <= args.dds_socket_bytes <= 1 << 30:
+            raise ValueError(f"--dds-socket-bytes must be in [0, 2**30], got {args.dds_socket_bytes}")
         out = claim_output_dir(args.out_dir, "net-faults")
         for name in ("data", "bag", *(f"fault{k}" for k in range(len(FAULTS)))):
             if (out / name).exists():
@@ -260,7 +268,8 @@ def main(argv: list[str] | None = None) -> int:
         if fault.netem and netem and not through_switch:
             rows.append({"fault": fault.name, "error": netem, "skipped": True})
             continue
-        rows.append(run_fault(fault, bag, sequence, out / f"fault{index}", args.fps, args.frames, through_switch))
+        rows.append(run_fault(fault, bag, sequence, out / f"fault{index}", args.fps, args.frames, through_switch,
+                              args.dds_socket_bytes))
     reference = rows[0].get("result_text")
     for row in rows:
         text = row.pop("result_text", None)

@@ -90,6 +90,14 @@ def test_the_links_get_a_jumbo_mtu_with_the_userspace_switch_unless_told_otherwi
     assert HostsConfig(("a",), userspace_switch=Impairment(), mtu=9000).link_mtu == 9000
 
 
+def test_host_processes_use_udp_only_and_keep_options_given_for_it():
+    network = HostNetwork(HostsConfig(("a",)))
+    assert network.environment({"FASTDDS_BUILTIN_TRANSPORTS": "SHM"})["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4"
+    sized = network.environment({"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4?sockets_size=4194304"})
+    assert sized["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4?sockets_size=4194304"
+    assert sized["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
+
+
 def test_the_cli_refuses_bad_host_names_before_any_work(bag, tmp_path, capsys):
     out = tmp_path / "res.txt"
     assert main(["graph", str(bag), "--fps", "25", "--hosts", "camera,Compute", "--out", str(out)]) == 2

@@ -80,13 +80,21 @@ def test_the_switch_table_sums_the_directions_and_says_its_cpu_share():
     counts = {"directions": {"p0->p1": dict(forwarded=90, dropped=10, delayed=0, bytes=9_000_000, send_errors=0),
                              "p1->p0": dict(forwarded=20, dropped=0, delayed=0, bytes=2000, send_errors=1)},
               "ports": {"p0": dict(kernel_dropped=2), "p1": dict(kernel_dropped=0)}, "cpu_s": 3.0, "wall_s": 12.0,
-              "exit_code": 0}
+              "exit_code": 0, "held_at_stop": 3}
     summary = switch_summary(counts)
     assert (summary["forwarded"], summary["dropped"], summary["kernel_dropped"], summary["send_errors"]) == \
         (110, 10, 2, 1)
+    assert summary["held_at_stop"] == 3
     lines = switch_markdown([{"fault": "none"}, {"fault": "loss", "switch": summary}]).splitlines()
     assert len(lines) == 3 and lines[2] == "| loss | 110 | 10 (8.3) | 0 | 2 | 1 | 90 (9.0), 10 | 3.0 / 12.0 (25) |"
     assert switch_markdown([{"fault": "none"}]) == ""
+
+
+@pytest.mark.skipif(bool(namespaces_unavailable()), reason="the namespaces are checked first")
+def test_a_socket_size_out_of_range_is_refused_naming_the_option(tmp_path, capsys):
+    assert net_faults.main(["--out-dir", str(tmp_path / "out"), "--dds-socket-bytes", "-1"]) == 2
+    assert "--dds-socket-bytes must be in [0, 2**30], got -1" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize("fields, name", [(dict(name=""), "NetFault.name"),
@@ -161,7 +169,8 @@ def test_through_the_lossy_delaying_userspace_switch_the_graph_answers_every_fra
     # Reliable detections are repaired, so every frame is answered; some best-effort images may be lost.
     assert row["answered"] == row["sent"] == frames and row["frames_lost"] == 0, row
     switch = row["switch"]
-    assert switch["exit_code"] == 0 and switch["dropped"] > 0 and switch["delayed"] == switch["forwarded"]
+    assert switch["exit_code"] == 0 and switch["dropped"] > 0  # every frame kept was held, then sent (or not yet)
+    assert switch["delayed"] == switch["forwarded"] + switch["send_errors"] + switch["held_at_stop"], switch
     assert 0.02 < switch["dropped"] / (switch["dropped"] + switch["forwarded"]) < 0.1, switch
     # At the jumbo MTU a 230,400-byte image is a few frames, not 160: the images crossed the switch.
     assert switch["camera_to_compute"]["bytes"] >= row["images_reached_tracker"] * 320 * 240 * 3, switch
