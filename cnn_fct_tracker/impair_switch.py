@@ -15,9 +15,9 @@ Run in the switch namespace (the hosts' links at a jumbo MTU so that a 64 KB DDS
     ip netns exec SWITCH python -m cnn_fct_tracker.impair_switch --ports p0,p1,p2 --loss 0.05 \
         --delay-ms 50 --jitter-ms 10 --jitter normal --seed 0 --counts counts.json
 
-On SIGTERM it writes what it did as JSON to ``--counts`` (frames forwarded / dropped / delayed per direction,
-frames the kernel dropped before the switch read them, its own CPU seconds) and exits 0. It prints ``ready``
-once its sockets are bound.
+On SIGTERM (or once the process that started it has died) it writes what it did as JSON to ``--counts``
+(frames forwarded / dropped / delayed per direction, frames the kernel dropped before the switch read them,
+its own CPU seconds) and exits 0. It prints ``ready`` once its sockets are bound.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ import argparse
 import heapq
 import json
 import math
+import os
 import resource
 import select
 import signal
@@ -366,12 +367,14 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as error:
         print(f"impair_switch: error: {error}", file=sys.stderr)
         return 2
-    stop = []
+    stop, parent = [], os.getppid()
     signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
     signal.signal(signal.SIGINT, lambda *_: stop.append(True))
     print("ready", flush=True)
     started = time.monotonic()
-    serve(switch, lambda: bool(stop))
+    # Also stops when the process that started it dies unawares (SIGKILL): a namespace whose name is removed
+    # lives on while a process is in it, so an orphaned switch would keep its ports and itself running.
+    serve(switch, lambda: bool(stop) or os.getppid() != parent)
     for index, port in enumerate(ports):
         switch.port_counts[index].kernel_dropped += kernel_drops(port)
     usage = resource.getrusage(resource.RUSAGE_SELF)
