@@ -97,7 +97,7 @@ def test_the_shared_yolox_nano_head_is_found():
 def random_model(network: bytes, dim: int = 131) -> PretrainedSvmModel:
     rng = np.random.default_rng(0)
     return PretrainedSvmModel(network, ["c0", "c1", "c2"], ["r0", "r1", "r2"], rng.normal(0, 0.1, dim).astype(
-        np.float32), 0.5, np.array([-1.5, 0.25]), 416, 0.01, {"trained_on": ["X"]})
+        np.float32), 0.5, np.array([-1.5, 0.25]), 416, 0.01, score_feature=True, metadata={"trained_on": ["X"]})
 
 
 def test_round_trip_is_pickle_free_and_exact(tmp_path):
@@ -110,14 +110,15 @@ def test_round_trip_is_pickle_free_and_exact(tmp_path):
     assert again.network == model.network and again.classification_layers == ["c0", "c1", "c2"]
     np.testing.assert_array_equal(again.svm_weights, model.svm_weights)
     np.testing.assert_array_equal(again.platt, model.platt)
-    assert (again.svm_bias, again.input_size, again.proposal_floor, again.metadata) == (0.5, 416, 0.01,
-                                                                                        {"trained_on": ["X"]})
+    assert (again.svm_bias, again.input_size, again.proposal_floor, again.score_feature, again.metadata) == (
+        0.5, 416, 0.01, True, {"trained_on": ["X"]})
 
 
 @pytest.mark.parametrize("change, field", [
     (header_change(format="cnn_fct_tracker.cnn_svm_dense.v1"), "format"),
     (header_change(input_size=100), "input_size"),
     (header_change(proposal_floor=1.5), "proposal_floor"),
+    (header_change(score_feature="yes"), "score_feature"),
     (header_change(classification_layers=["a"]), "classification_layers"),
     (lambda a: a.update(network=np.frombuffer(b"tampered", np.uint8)), "network"),
     (lambda a: a.update(svm_weights=np.zeros((2, 2), np.float32)), "svm_weights"),
@@ -221,6 +222,27 @@ def test_a_model_trained_on_some_frames_finds_the_people_of_others(tud_frames, t
     quality = detection_quality(rows)
     assert quality.average_precision > 0.6, quality
     assert model.metadata["positives"] > 0 and model.platt[0] < 0  # scores rise with the margin
+
+
+def test_the_score_feature_is_the_logit_of_the_networks_person_score(tud_frames):
+    from cnn_fct_tracker.core.pretrained_svm import FeatureNetwork
+    from cnn_fct_tracker.core.yolox_decode import letterbox, network_input
+
+    network = YOLOX.read_bytes()
+    classification, regression = onnx_graph.yolox_feature_layers(network)
+    plain = FeatureNetwork(network, classification, regression, 416, 1, "yolox")
+    scored = FeatureNetwork(network, classification, regression, 416, 1, "yolox", score_feature=True)
+    image = tud_frames[0].image_bgr
+    boxes, features = plain.candidates(image, 0.05)
+    boxes_too, with_score = scored.candidates(image, 0.05)
+    assert scored.feature_dim == plain.feature_dim + 1 == 64 + 64 + 3 + 1 and len(boxes) > 0
+    np.testing.assert_array_equal(boxes, boxes_too)
+    np.testing.assert_array_equal(with_score[:, :-1], features)
+    output = plain.session.run(None, {plain.input_name: network_input(letterbox(image, 416)[0])})[0][0]
+    person = output[:, 4] * output[:, 5]
+    expected = np.sort(person[person >= 0.05])
+    np.testing.assert_allclose(np.sort(1 / (1 + np.exp(-with_score[:, -1]))), expected, rtol=1e-5)
+    assert (features[:, -3:].sum(axis=1) == 1).all()  # each candidate on exactly one level
 
 
 def test_train_detector_with_a_network_trains_without_the_held_out_sequence(tud_frames, tmp_path):

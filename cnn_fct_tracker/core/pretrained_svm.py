@@ -41,8 +41,8 @@ FORMAT = "cnn_fct_tracker.cnn_svm_pretrained.v1"
 MIN_SIDE = STRIDES[0]
 #: At most this many candidates (the best by the network's score) are scored per frame.
 MAX_CANDIDATES = 2000
-_HEADER_KEYS = ("format", "input_size", "proposal_floor", "classification_layers", "regression_layers",
-                "network_sha256")
+_HEADER_KEYS = ("format", "input_size", "proposal_floor", "score_feature", "classification_layers",
+                "regression_layers", "network_sha256")
 
 
 def _sha256(data: bytes) -> str:
@@ -62,6 +62,7 @@ class PretrainedSvmModel:
     platt : (2,) float, score = 1 / (1 + exp(a * margin + b))
     input_size : network input side in pixels
     proposal_floor : cells whose network score is below this are not scored
+    score_feature : the network's person score (its logit) is one more feature of a cell, D + 1
     metadata : JSON-serialisable training record
     """
 
@@ -73,6 +74,7 @@ class PretrainedSvmModel:
     platt: np.ndarray
     input_size: int = 416
     proposal_floor: float = 0.01
+    score_feature: bool = False
     metadata: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -89,6 +91,7 @@ class PretrainedSvmModel:
     def header(self) -> dict:
         """Return the JSON header: format, input, layers, the network's SHA-256, then the metadata."""
         return {"format": FORMAT, "input_size": self.input_size, "proposal_floor": self.proposal_floor,
+                "score_feature": bool(self.score_feature),
                 "classification_layers": list(self.classification_layers),
                 "regression_layers": list(self.regression_layers), "network_sha256": _sha256(self.network),
                 **self.metadata}
@@ -136,12 +139,15 @@ class PretrainedSvmModel:
                                  f"got {size!r}")
         if isinstance(floor, bool) or not isinstance(floor, (int, float)) or not 0.0 <= floor < 1.0:
             raise ModelLoadError(f"{path}: field 'header': proposal_floor must be a number in [0, 1), got {floor!r}")
+        score_feature = header.get("score_feature", False)
+        if not isinstance(score_feature, bool):
+            raise ModelLoadError(f"{path}: field 'header': score_feature must be true or false, got {score_feature!r}")
         weights = npz_field(path, arrays, "svm_weights", shape=(None,))
         bias = npz_field(path, arrays, "svm_bias", shape=())
         platt = npz_field(path, arrays, "platt", shape=(2,))
         metadata = {k: v for k, v in header.items() if k not in _HEADER_KEYS}
         return cls(network, layers["classification_layers"], layers["regression_layers"], weights.astype(np.float32),
-                   float(bias), platt.astype(np.float64), int(size), float(floor), metadata)
+                   float(bias), platt.astype(np.float64), int(size), float(floor), score_feature, metadata)
 
 
 class FeatureNetwork:
@@ -154,10 +160,11 @@ class FeatureNetwork:
     input_size : network input side in pixels
     threads : onnxruntime intra-op threads
     label : names the model in errors (a path)
+    score_feature : append the logit of the network's person score to each cell's feature
     """
 
     def __init__(self, network: bytes, classification_layers: list[str], regression_layers: list[str],
-                 input_size: int, threads: int, label: str) -> None:
+                 input_size: int, threads: int, label: str, score_feature: bool = False) -> None:
         try:
             content = with_outputs(network, list(classification_layers) + list(regression_layers))
         except OnnxFormatError as error:
@@ -168,6 +175,7 @@ class FeatureNetwork:
         self.input_size = input_size
         self.cells, self.strides = grid(input_size)
         self.label = label
+        self.score_feature = score_feature
         # Row offset of each level in the network's output (finest first), for gathering a cell's features.
         self.offsets = np.cumsum([0] + [(input_size // stride) ** 2 for stride in STRIDES])
         try:
@@ -175,7 +183,7 @@ class FeatureNetwork:
         except Exception as error:  # onnxruntime's own exception types: the network does not run on a frame
             raise ModelLoadError(f"model file {label}: its network does not run on a {input_size} x {input_size} "
                                  f"frame: {error}") from error
-        self.feature_dim = self._check(outputs)
+        self.feature_dim = self._check(outputs) + int(score_feature)
 
     def _forward(self, image_bgr: np.ndarray) -> tuple[list[np.ndarray], float]:
         canvas, ratio = letterbox(image_bgr, self.input_size)
@@ -215,6 +223,7 @@ class FeatureNetwork:
             keep = np.sort(keep[np.argpartition(-scores[keep], MAX_CANDIDATES)[:MAX_CANDIDATES]])
         levels = len(STRIDES)
         features = np.zeros((len(keep), self.feature_dim), np.float32)
+        one_hot = self.feature_dim - levels - int(self.score_feature)  # first column of the level one-hot
         level_of = np.searchsorted(self.offsets, keep, side="right") - 1
         for index in range(levels):
             rows = np.flatnonzero(level_of == index)
@@ -224,8 +233,11 @@ class FeatureNetwork:
             classification, regression = outputs[1 + index][0], outputs[1 + levels + index][0]
             split = classification.shape[0]
             features[rows, :split] = classification.reshape(split, -1)[:, cells].T
-            features[rows, split:-levels] = regression.reshape(regression.shape[0], -1)[:, cells].T
-            features[rows, self.feature_dim - levels + index] = 1.0
+            features[rows, split:one_hot] = regression.reshape(regression.shape[0], -1)[:, cells].T
+            features[rows, one_hot + index] = 1.0
+        if self.score_feature:
+            chosen = np.clip(scores[keep], 1e-6, 1 - 1e-6)
+            features[:, -1] = np.log(chosen / (1 - chosen))
         return decode_boxes(output[keep], self.cells[keep], self.strides[keep], ratio), features
 
 
@@ -244,7 +256,7 @@ class PretrainedCnnSvmDetector:
         self.model = PretrainedSvmModel.load(config.model_path)
         model = self.model
         self.network = FeatureNetwork(model.network, model.classification_layers, model.regression_layers,
-                                      model.input_size, config.threads, str(config.model_path))
+                                      model.input_size, config.threads, str(config.model_path), model.score_feature)
         if self.network.feature_dim != len(model.svm_weights):
             raise ModelLoadError(f"{config.model_path}: field 'svm_weights' has {len(model.svm_weights)} values, "
                                  f"its network gives {self.network.feature_dim} features a cell")

@@ -64,6 +64,8 @@ class PretrainedSvmTrainingConfig:
         count), in [0, 1].
     mirror : bool
         Also train on each frame mirrored left-right.
+    score_feature : bool
+        Give the SVM the network's own person score (its logit) as one more feature.
     input_size : int
         Network input side in pixels (a multiple of 32; the network's own if it fixes one).
     seed : int
@@ -78,6 +80,7 @@ class PretrainedSvmTrainingConfig:
     negative_iou: float = 0.5
     min_visibility: float = 0.4
     mirror: bool = True
+    score_feature: bool = False
     input_size: int = 416
     seed: int = 0
     threads: int = 1
@@ -218,7 +221,8 @@ def open_network(network_path: os.PathLike | str, config: PretrainedSvmTrainingC
                              ) from error
     if len(classification) != 3:
         raise ModelLoadError(f"model file {path}: a YOLOX head of {len(classification)} levels, expected 3")
-    return network, FeatureNetwork(network, classification, regression, config.input_size, config.threads, str(path))
+    return network, FeatureNetwork(network, classification, regression, config.input_size, config.threads, str(path),
+                                   config.score_feature)
 
 
 def train_pretrained_svm(frames: list[LabelledFrame], network: bytes, feature_network: FeatureNetwork,
@@ -229,7 +233,7 @@ def train_pretrained_svm(frames: list[LabelledFrame], network: bytes, feature_ne
     weights, bias = fit_standardised_svm(features, labels, config.svm_c, config.seed)
     layers = feature_network.output_names[1:]
     model = PretrainedSvmModel(network, layers[:3], layers[3:], weights, bias, np.array([-1.0, 0.0]),
-                               feature_network.input_size, config.proposal_floor,
+                               feature_network.input_size, config.proposal_floor, feature_network.score_feature,
                                {**(metadata or {}), "candidates": int(len(labels)), "positives": int(labels.sum()),
                                 "svm_c": config.svm_c, "mirror": config.mirror,
                                 "frames_per_sequence": config.frames_per_sequence})
