@@ -62,7 +62,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     parameters = {"detection_node": {"backend": "onnx", "model_path": str(models / "yolox_nano.onnx"), "threads": "1"},
                   "tracker_node": {"use_fct": "true", "use_pso": "true", "use_memory": "true", "use_cnn": "true",
+                                   # One thread a session, the crops split over two sessions (the same
+                                   # features; the network's half of a frame on both cores: docs/realtime.md).
                                    "embedding.backend": "onnx", "embedding.threads": "1",
+                                   "embedding.parallel_sessions": "2",
                                    "embedding.model_path": str(models / "osnet_x0_25_msmt17.onnx")}}
     for item in args.set:
         node, _, assignment = item.partition(":")

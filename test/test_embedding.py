@@ -1,6 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """CNN appearance on crop pairs: crops, distances, the tracker's use of them, the OSNet backend."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -56,7 +58,8 @@ def test_cosine_distance_of_unit_rows():
     ({"weight": 1.5}, "weight"), ({"refresh_interval": 0}, "refresh_interval"), ({"gate_threshold": 0.0},
                                                                                 "gate_threshold"),
     ({"threads": 0}, "threads"), ({"max_batch": 0}, "max_batch"), ({"clean_iou": -0.1}, "clean_iou"),
-    ({"max_crops_per_frame": -1}, "max_crops_per_frame")])
+    ({"max_crops_per_frame": -1}, "max_crops_per_frame"), ({"parallel_sessions": 0}, "parallel_sessions"),
+    ({"parallel_sessions": 1.5}, "parallel_sessions"), ({"parallel_sessions": 17}, "parallel_sessions")])
 def test_config_errors_name_the_field(kwargs, field):
     with pytest.raises(ValueError, match=f"EmbeddingConfig.{field}"):
         EmbeddingConfig(**kwargs)
@@ -231,6 +234,40 @@ def test_osnet_session_without_layout_transforms_gives_the_fully_optimised_featu
     ours = normalise_rows(osnet.session.run(None, {osnet.input_name: blob})[0])
     reference = normalise_rows(full.run(None, {full.get_inputs()[0].name: blob})[0])
     np.testing.assert_allclose(ours, reference, atol=1e-5)
+
+
+@pytest.mark.parametrize("max_batch, worker_calls", [(32, 6), (2, 7)])
+def test_osnet_parallel_sessions_give_the_single_session_bits_and_use_another_thread(shared_dir, max_batch,
+                                                                                    worker_calls):
+    """The crops split over two sessions on two threads come back in order with exactly one session's features."""
+    import threading
+
+    from cnn_fct_tracker.core.mot import MotSequence
+
+    path = shared_dir / "models" / "osnet_x0_25_msmt17.onnx"
+    if not path.is_file():
+        pytest.skip(f"{path} not found")
+    config = EmbeddingConfig(model_path=str(path), threads=1, input_height=64, input_width=32, max_batch=max_batch)
+    single = OnnxReidEmbedder(config)
+    parallel = OnnxReidEmbedder(dataclasses.replace(config, parallel_sessions=2))
+    callers = []
+    worker_session = parallel._sessions[1]
+
+    class Spy:
+        def run(self, *args, **kwargs):
+            callers.append(threading.get_ident())
+            return worker_session.run(*args, **kwargs)
+
+    parallel._sessions[1] = Spy()
+    sequence = MotSequence(shared_dir / "data" / "mot15" / "train" / "TUD-Stadtmitte")
+    image = dict(sequence.frames(1, 1))[1]
+    boxes = sequence.ground_truth().boxes_tlwh[:7]
+    for count in range(1, 8):
+        np.testing.assert_array_equal(parallel.embed(image, boxes[:count]), single.embed(image, boxes[:count]))
+    assert callers and threading.get_ident() not in callers  # the second session ran, on the worker thread
+    # Pieces alternate between the sessions: one crop stays on the caller, 2-6 crops give the worker one piece
+    # (at max_batch 2: 7 crops are 4 pieces, 2 of them the worker's).
+    assert len(callers) == worker_calls
 
 
 @settings(max_examples=30, deadline=None)

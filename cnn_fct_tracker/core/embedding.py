@@ -21,6 +21,7 @@ Two backends:
 from __future__ import annotations
 
 import logging
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -48,7 +49,12 @@ class EmbeddingConfig:
     model_path : str
         The ``.onnx`` network or the ``.npz`` detector model.
     threads : int
-        Inference threads.
+        Inference threads (of each session).
+    parallel_sessions : int
+        ``onnx``: the crops of one call are split over this many sessions of the network, each run on its
+        own thread (onnxruntime releases the GIL), so a frame's crops use several cores; 1 runs them all on
+        the calling thread. Each crop's feature is the same bits either way (the network treats the crops
+        of a batch independently); docs/realtime.md measures 2 with ``threads`` 1 in the live graph.
     input_height, input_width : int
         Run an ``onnx`` network at this crop size instead of the one its file declares (0, 0: the file's).
         A fully convolutional re-ID network (OSNet) runs at any size: OSNet x0.25 at 192x96 costs half of
@@ -84,6 +90,7 @@ class EmbeddingConfig:
     backend: str = "onnx"
     model_path: str = ""
     threads: int = 2
+    parallel_sessions: int = 1
     input_height: int = 0
     input_width: int = 0
     momentum: float = 0.9
@@ -98,8 +105,9 @@ class EmbeddingConfig:
     def __post_init__(self) -> None:
         if self.backend not in EMBEDDING_BACKENDS:
             raise ValueError(f"EmbeddingConfig.backend must be one of {EMBEDDING_BACKENDS}, got {self.backend!r}")
-        if int(self.threads) != self.threads or self.threads < 1:
-            raise ValueError(f"EmbeddingConfig.threads must be an integer >= 1, got {self.threads!r}")
+        for name in ("threads", "parallel_sessions"):
+            if int(getattr(self, name)) != getattr(self, name) or getattr(self, name) < 1:
+                raise ValueError(f"EmbeddingConfig.{name} must be an integer >= 1, got {getattr(self, name)!r}")
         for name in ("input_height", "input_width"):
             value = getattr(self, name)
             if int(value) != value or not (value == 0 or 16 <= value <= 2048):
@@ -125,8 +133,8 @@ class EmbeddingConfig:
             raise ValueError(f"EmbeddingConfig.max_batch must be an integer >= 1, got {self.max_batch!r}")
         if not 0.0 <= self.clean_iou <= 1.0:
             raise ValueError(f"EmbeddingConfig.clean_iou must lie in [0, 1], got {self.clean_iou!r}")
-        for name, bound in (("threads", 256), ("refresh_interval", 1_000_000), ("max_crops_per_frame", 10_000),
-                            ("max_batch", 4096)):
+        for name, bound in (("threads", 256), ("parallel_sessions", 16), ("refresh_interval", 1_000_000),
+                            ("max_crops_per_frame", 10_000), ("max_batch", 4096)):
             if getattr(self, name) > bound:  # threads and batches are allocated up front; crops per frame
                 raise ValueError(f"EmbeddingConfig.{name} must be <= {bound}, got {getattr(self, name)!r}")
 
@@ -176,6 +184,11 @@ class OnnxReidEmbedder:
         # Without the NCHWc layout transforms OSNet x0.25 runs in 8 instead of 13 ms a crop at 256x128 on one
         # AVX-512 thread (outputs equal within 3e-5; docs/realtime.md); YOLOX-nano is the other way round.
         self.session = open_onnx_session(model, config.threads, content, layout_optimisation=False)
+        # The other sessions and one worker thread for each; the calling thread runs the first session.
+        self._sessions = [self.session] + [open_onnx_session(model, config.threads, content, layout_optimisation=False)
+                                           for _ in range(config.parallel_sessions - 1)]
+        self._workers = (ThreadPoolExecutor(len(self._sessions) - 1, thread_name_prefix="reid")
+                         if len(self._sessions) > 1 else None)
         inputs = self.session.get_inputs()
         shape = inputs[0].shape
         if len(shape) != 4 or not isinstance(shape[2], int) or not isinstance(shape[3], int) or shape[1] != 3:
@@ -199,22 +212,43 @@ class OnnxReidEmbedder:
                                      f"{error}") from error
 
     def embed(self, image_bgr: np.ndarray, boxes_tlwh: np.ndarray) -> np.ndarray:
+        """Return (N, D) float32 unit features of the (N, 4) ``boxes_tlwh`` crops of ``image_bgr``."""
         boxes = np.asarray(boxes_tlwh, dtype=np.float64).reshape(-1, 4)
         if len(boxes) == 0:
             return np.zeros((0, 0), np.float32)
         batch = self.fixed_batch or self.config.max_batch
-        features = []
-        for start in range(0, len(boxes), batch):
-            crops = crop_batch(image_bgr, boxes[start:start + batch], self.height, self.width)
+        pieces = -(-len(boxes) // batch)
+        if not self.fixed_batch:  # enough pieces for every session, none above max_batch
+            pieces = max(pieces, min(len(self._sessions), len(boxes)))
+        splits = np.array_split(np.arange(len(boxes)), pieces) if not self.fixed_batch else [
+            np.arange(start, min(start + batch, len(boxes))) for start in range(0, len(boxes), batch)]
+        # Piece i goes to session i mod S; each session runs its pieces in order on its own thread.
+        shares = [splits[k::len(self._sessions)] for k in range(len(self._sessions))]
+        futures = [self._workers.submit(self._run_pieces, session, image_bgr, boxes, share)
+                   for session, share in zip(self._sessions[1:], shares[1:]) if share]
+        results = self._run_pieces(self.session, image_bgr, boxes, shares[0])
+        for future in futures:
+            results += future.result()
+        features = np.empty((len(boxes), results[0][1].shape[1]), np.float32)
+        for indices, output in results:
+            features[indices] = output
+        return normalise_rows(features)
+
+    def _run_pieces(self, session, image_bgr: np.ndarray, boxes: np.ndarray,
+                    pieces: list[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Return (indices, (n, D) raw features) for each piece of ``boxes`` (indices into it), run by ``session``."""
+        results = []
+        for indices in pieces:
+            crops = crop_batch(image_bgr, boxes[indices], self.height, self.width)
             # (x / 255 - mean) / std as one multiply and one subtract, in place, channels first.
             blob = np.ascontiguousarray(crops[..., ::-1].transpose(0, 3, 1, 2), dtype=np.float32)
             blob *= _SCALE[:, None, None]
             blob -= _OFFSET[:, None, None]
             if self.fixed_batch and len(blob) < self.fixed_batch:
                 blob = np.concatenate([blob, np.zeros((self.fixed_batch - len(blob),) + blob.shape[1:], blob.dtype)])
-            output = self.session.run(None, {self.input_name: blob})[0]
-            features.append(np.asarray(output, np.float32).reshape(len(blob), -1)[:len(crops)])
-        return normalise_rows(np.concatenate(features))
+            output = session.run(None, {self.input_name: blob})[0]
+            results.append((indices, np.asarray(output, np.float32).reshape(len(blob), -1)[:len(indices)]))
+        return results
 
 
 class CnnSvmEmbedder:
