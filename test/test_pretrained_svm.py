@@ -169,6 +169,21 @@ def test_a_mirrored_frame_carries_its_boxes_along():
     np.testing.assert_array_equal(mirrored.people_tlwh, [[6.0, 0.0, 3.0, 4.0]])  # 10 - 1 - 3
 
 
+def test_a_zoomed_view_enlarges_the_people_it_keeps_and_drops_the_ones_it_cuts():
+    image = np.zeros((100, 200, 3), np.uint8)
+    image[0:10, 0:10] = 200  # the small person's pixels
+    frame = training.LabelledFrame(image, np.array([[90.0, 40.0, 20.0, 40.0], [0.0, 0.0, 10.0, 10.0]]))
+    rng = np.random.default_rng(0)
+    views = [frame.zoomed(rng, 2.0) for _ in range(20)]
+    assert all(v.image_bgr.shape == image.shape for v in views)
+    for view in views:  # each crop is 100 x 50 px; a person is kept only if >= 60 % of its box is inside
+        for x, y, w, h in view.people_tlwh:
+            assert 0 <= x and 0 <= y and x + w <= 200 + 1e-9 and y + h <= 100 + 1e-9
+    small = [v for v in views if len(v.people_tlwh) and np.allclose(v.people_tlwh[0], [0, 0, 20, 20])]
+    assert small, "the corner person was never zoomed"
+    assert small[0].image_bgr[:18, :18].min() == 200 and small[0].image_bgr[25:, 25:].max() == 0  # 2x, bilinear
+
+
 def test_the_folded_svm_scores_raw_features_as_the_fitted_one_scores_standardised_ones():
     rng = np.random.default_rng(3)
     features = np.concatenate([rng.normal(0, 1, (60, 3)) * [1, 50, 0.01] + [0, 100, 5],
@@ -189,7 +204,7 @@ def test_the_folded_svm_scores_raw_features_as_the_fitted_one_scores_standardise
 
 @pytest.mark.parametrize("field, value", [("svm_c", 0.0), ("proposal_floor", 1.0), ("input_size", 100),
                                           ("threads", 0), ("frames_per_sequence", 2.5), ("min_visibility", 2.0),
-                                          ("negative_iou", 0.9)])
+                                          ("negative_iou", 0.9), ("zoom", 0.5), ("zoom_views", -1)])
 def test_training_config_names_the_bad_field(field, value):
     with pytest.raises(ValueError, match=field):
         training.PretrainedSvmTrainingConfig(**{field: value})

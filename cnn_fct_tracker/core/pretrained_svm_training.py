@@ -66,6 +66,9 @@ class PretrainedSvmTrainingConfig:
         Also train on each frame mirrored left-right.
     score_feature : bool
         Give the SVM the network's own person score (its logit) as one more feature.
+    zoom_views, zoom : int, float
+        Also train on this many crops of each frame around one of its people, 1/zoom of the frame
+        resized to its size (people ``zoom`` times taller: a closer camera), >= 0 and in [1, 8].
     input_size : int
         Network input side in pixels (a multiple of 32; the network's own if it fixes one).
     seed : int
@@ -81,12 +84,15 @@ class PretrainedSvmTrainingConfig:
     min_visibility: float = 0.4
     mirror: bool = True
     score_feature: bool = False
+    zoom_views: int = 0
+    zoom: float = 2.0
     input_size: int = 416
     seed: int = 0
     threads: int = 1
 
     def __post_init__(self) -> None:
-        for name, low, high in (("frames_per_sequence", 1, 100_000), ("threads", 1, 8), ("input_size", 32, 2048)):
+        for name, low, high in (("frames_per_sequence", 1, 100_000), ("threads", 1, 8), ("input_size", 32, 2048),
+                                ("zoom_views", 0, 16)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not low <= value <= high:
                 raise ValueError(f"PretrainedSvmTrainingConfig.{name} must be an integer in [{low}, {high}], "
@@ -95,6 +101,8 @@ class PretrainedSvmTrainingConfig:
             raise ValueError(f"PretrainedSvmTrainingConfig.input_size must be a multiple of 32, got {self.input_size}")
         if not (isinstance(self.svm_c, (int, float)) and np.isfinite(self.svm_c) and self.svm_c > 0):
             raise ValueError(f"PretrainedSvmTrainingConfig.svm_c must be a finite number > 0, got {self.svm_c!r}")
+        if not (isinstance(self.zoom, (int, float)) and 1.0 <= self.zoom <= 8.0):
+            raise ValueError(f"PretrainedSvmTrainingConfig.zoom must be a number in [1, 8], got {self.zoom!r}")
         if not 0.0 <= self.proposal_floor < 1.0:
             raise ValueError(f"PretrainedSvmTrainingConfig.proposal_floor must lie in [0, 1), "
                              f"got {self.proposal_floor!r}")
@@ -123,6 +131,35 @@ class LabelledFrame:
             return out
 
         return LabelledFrame(np.ascontiguousarray(self.image_bgr[:, ::-1]), flip(self.people_tlwh))
+
+    def zoomed(self, rng: np.random.Generator, zoom: float, min_inside: float = 0.6) -> "LabelledFrame":
+        """Return a 1/zoom crop around one of its people (jittered), resized back to the frame's size.
+
+        People appear ``zoom`` times taller, as on a closer camera. A person less than ``min_inside`` of
+        whose box lies in the crop is not among the crop's people (cut in the frame, as a low-visibility one).
+        """
+        import cv2
+
+        height, width = self.image_bgr.shape[:2]
+        crop_w, crop_h = max(1, int(round(width / zoom))), max(1, int(round(height / zoom)))
+        people = np.asarray(self.people_tlwh, float).reshape(-1, 4)
+        if len(people):
+            x, y, w, h = people[rng.integers(len(people))]
+            cx, cy = x + w / 2 + rng.uniform(-0.25, 0.25) * crop_w, y + h / 2 + rng.uniform(-0.25, 0.25) * crop_h
+        else:
+            cx, cy = rng.uniform(0, width), rng.uniform(0, height)
+        x0 = int(np.clip(round(cx - crop_w / 2), 0, width - crop_w))
+        y0 = int(np.clip(round(cy - crop_h / 2), 0, height - crop_h))
+        image = cv2.resize(self.image_bgr[y0:y0 + crop_h, x0:x0 + crop_w], (width, height),
+                           interpolation=cv2.INTER_LINEAR)
+        x1, y1 = np.maximum(people[:, 0], x0), np.maximum(people[:, 1], y0)
+        x2 = np.minimum(people[:, 0] + people[:, 2], x0 + crop_w)
+        y2 = np.minimum(people[:, 1] + people[:, 3], y0 + crop_h)
+        inside = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None) / np.maximum(people[:, 2] * people[:, 3], 1e-9)
+        keep = inside >= min_inside
+        sx, sy = width / crop_w, height / crop_h
+        boxes = np.stack([(x1 - x0) * sx, (y1 - y0) * sy, (x2 - x1) * sx, (y2 - y1) * sy], axis=1)[keep]
+        return LabelledFrame(image, boxes.reshape(-1, 4))
 
 
 def load_labelled_frames(sequence, limit: int, min_visibility: float = 0.0) -> list[LabelledFrame]:
@@ -154,10 +191,13 @@ def candidate_labels(boxes_tlwh: np.ndarray, frame: LabelledFrame, config: Pretr
 
 def training_samples(network: FeatureNetwork, frames: list[LabelledFrame], config: PretrainedSvmTrainingConfig
                      ) -> tuple[np.ndarray, np.ndarray]:
-    """(M, D) features and (M,) 0/1 labels of the labelled candidates of ``frames`` (and their mirrors)."""
+    """(M, D) features and (M,) 0/1 labels of the labelled candidates of ``frames`` (their mirrors, zoomed crops)."""
     features, labels = [], []
+    rng = np.random.default_rng(config.seed)
     for frame in frames:
-        for view in (frame, frame.mirrored()) if config.mirror else (frame,):
+        views = [frame, frame.mirrored()] if config.mirror else [frame]
+        views += [views[k % len(views)].zoomed(rng, config.zoom) for k in range(config.zoom_views)]
+        for view in views:
             boxes, cell_features = network.candidates(view.image_bgr, config.proposal_floor)
             label = candidate_labels(boxes, view, config)
             features.append(cell_features[label >= 0])
@@ -235,7 +275,8 @@ def train_pretrained_svm(frames: list[LabelledFrame], network: bytes, feature_ne
     model = PretrainedSvmModel(network, layers[:3], layers[3:], weights, bias, np.array([-1.0, 0.0]),
                                feature_network.input_size, config.proposal_floor, feature_network.score_feature,
                                {**(metadata or {}), "candidates": int(len(labels)), "positives": int(labels.sum()),
-                                "svm_c": config.svm_c, "mirror": config.mirror,
+                                "svm_c": config.svm_c, "mirror": config.mirror, "zoom_views": config.zoom_views,
+                                "zoom": config.zoom,
                                 "frames_per_sequence": config.frames_per_sequence})
     model.platt = np.asarray(calibrate(_Margins(feature_network, model), frames), float)
     return model
