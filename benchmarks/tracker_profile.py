@@ -22,7 +22,8 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-HOOKS = ("prepare", "pair_costs", "after_pass", "learn", "recover", "on_lost", "identify", "on_birth", "end_frame")
+HOOKS = ("prepare", "pair_costs", "after_pass", "learn", "recover", "on_lost", "identify", "on_birth", "end_frame",
+         "catch_up")
 
 
 def timed(function, totals: dict, key: str):
@@ -43,6 +44,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seq", default="TUD-Stadtmitte", help="a sequence of shared/data/mot15/train")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a tracker parameter")
     parser.add_argument("--out-dir", type=Path, default=Path("profile_output"))
+    parser.add_argument("--defer-learning", action="store_true",
+                        help="Tracker.defer_learning (the FCT updates at the next frame's start; same md5 expected)")
     args = parser.parse_args(argv)
     models = args.shared / "models"
     seq_dir = args.shared / "data" / "mot15" / "train" / args.seq
@@ -81,6 +84,8 @@ def main(argv: list[str] | None = None) -> int:
 
     def build_timed(tracker: Tracker) -> None:
         build(tracker)
+        if args.defer_learning:
+            tracker.defer_learning = True
         for stage in tracker.stages:
             for hook in HOOKS:
                 setattr(stage, hook, timed(getattr(stage, hook), totals, f"{stage.name}.{hook}"))

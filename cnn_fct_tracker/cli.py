@@ -33,7 +33,8 @@ DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "pipeline.y
 #: (read by the node, not by the command line) and rclpy's. Anything else in ``--config`` is a typo to report.
 NODE_ONLY_PARAMETERS = {  # test_nodes checks these against what the nodes declare
     "tracker_node": {"use_image", "frame_rate", "pairing_cache_size", "reset_jump", "max_detections",
-                     "max_image_pixels", "report_path", "image_timeout", "classes", "drop_when_busy"},
+                     "max_image_pixels", "report_path", "image_timeout", "classes", "drop_when_busy",
+                     "defer_learning"},
     "detection_node": {"max_image_pixels", "report_path", "drop_when_busy"},
 }
 COMMON_NODE_PARAMETERS = {"use_sim_time", "start_type_description_service", "autostart", "exit_on_configure_failure",

@@ -99,3 +99,23 @@ def random_stream(seed=5, objects=60, frames=80):
 def test_dense_random_stream_is_unchanged(name, expected, config):
     digest, _ = run(random_stream(), config, False)
     assert digest == expected, f"{name}: result hash {digest} != golden {expected}"
+
+
+@pytest.mark.parametrize("name", ["fct_appearance_memory", "all_components_cnn"])
+def test_deferred_fct_learning_gives_the_golden_result(scene, name):
+    """With defer_learning the FCT updates wait for the next frame (or catch_up): the same result file."""
+    expected, config, with_images = GOLDEN[name]
+    embedder = MeanColourEmbedder() if config.use_cnn else None
+    tracker = Tracker(config, IdCounter(), embedder=embedder, frame_rate=25.0)
+    tracker.defer_learning = True
+    fct = tracker.stage("fct")
+    rows, pending = [], 0
+    for index, detections, image in scene:
+        rows.append((index, tracker.update(detections, image=image)))
+        pending += bool(fct._pending)
+        if index % 2:  # as the node does after publishing; the other frames catch up in the next update
+            tracker.catch_up()
+            assert not fct._pending
+    text = format_results(rows) + f"recovered={tracker.stats['recovered']} recalled={tracker.stats['recalled']}"
+    assert hashlib.sha256(text.encode()).hexdigest()[:16] == expected
+    assert pending >= len(scene) - 5  # the updates really were put off

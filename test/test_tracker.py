@@ -231,3 +231,23 @@ def test_kinematics_report_status_age_and_velocity_per_second():
     tracker.update(dets([112 + 2, 50, 20, 40], [0, 200, 10, 20]))
     state = tracker.kinematics()
     assert state.status.tolist() == [1, 1] and state.reported.tolist() == [True, True]
+
+
+def test_deferred_learning_updates_the_fct_models_only_at_catch_up():
+    image = np.random.default_rng(0).integers(0, 255, (200, 300, 3), dtype=np.uint8)
+    now, later = Tracker(TrackerConfig(use_fct=True, min_hits=1)), Tracker(TrackerConfig(use_fct=True, min_hits=1))
+    later.defer_learning = True
+    assert later.defer_learning and not now.defer_learning
+    for step in range(3):
+        for tracker in (now, later):
+            tracker.update(dets([100 + 2 * step, 50, 20, 40]), image=image)
+        models = [tracker.table.objects["fct_model"][0].classifier for tracker in (now, later)]
+        assert not np.array_equal(models[0].mu_pos, models[1].mu_pos)  # the last update is still pending
+        later.catch_up()
+        np.testing.assert_array_equal(models[0].mu_pos, models[1].mu_pos)
+        np.testing.assert_array_equal(models[0].sigma_neg, models[1].sigma_neg)
+    later.defer_learning = False  # switching off catches up and learns at once again
+    for tracker in (now, later):
+        tracker.update(dets([110, 50, 20, 40]), image=image)
+    np.testing.assert_array_equal(now.table.objects["fct_model"][0].classifier.mu_pos,
+                                  later.table.objects["fct_model"][0].classifier.mu_pos)

@@ -116,6 +116,11 @@ class FctStage(Stage):
         self.min_recovery_score = min_recovery_score
         self.stats = stats
         self.integral: np.ndarray | None = None
+        # With defer_learning the model updates of a frame wait in _pending until catch_up (the tracker's next
+        # update at the latest): the frame's tracks go out 2-3 ms earlier. Nothing reads those models in between
+        # (the hold searches only unmatched tracks; reid_score catches up first), so the tracks are the same.
+        self.defer_learning = False
+        self._pending: list[tuple[CompressiveAppearance, np.ndarray, np.ndarray]] = []
 
     def attach(self, table: TrackTable) -> None:
         table.add_object_column("fct_model")
@@ -127,6 +132,7 @@ class FctStage(Stage):
     def pair_costs(self, frame: Frame, table: TrackTable, pairs: PairCosts) -> None:
         if self.integral is None or self.appearance_weight <= 0 or not len(pairs.cost):
             return
+        self.catch_up()
         similarity = np.full(len(pairs.cost), 0.5)  # no model: neither for nor against
         boxes = frame.detections.boxes_tlwh[pairs.detection_indices]
         models = table.objects["fct_model"]
@@ -145,7 +151,18 @@ class FctStage(Stage):
             if models[row] is None:
                 models[row] = CompressiveAppearance(self.config,
                                                     np.random.default_rng([self.seed, int(table.track_id[row])]))
-            models[row].update(self.integral, box)
+            if self.defer_learning:  # the model object, not its row: rows move when the table is compacted
+                self._pending.append((models[row], self.integral, box))
+            else:
+                models[row].update(self.integral, box)
+
+    def catch_up(self) -> None:
+        pending, self._pending = self._pending, []
+        for model, integral, box in pending:  # each model's updates in their order; models are independent
+            model.update(integral, box)
+
+    def reset(self) -> None:
+        self._pending = []
 
     def learn(self, frame: Frame, table: TrackTable, matched: Matched) -> None:
         table.coasted[matched.rows] = 0
@@ -188,5 +205,6 @@ class FctStage(Stage):
         return table.objects["fct_model"][row]
 
     def reid_score(self, kept: object | None, frame: Frame, detection_index: int) -> float | None:
+        self.catch_up()  # a kept model may be a matched track's (a revived identity still in the memory)
         scores = fct_similarity(kept, self.integral, frame.detections.boxes_tlwh[detection_index][None])
         return None if scores is None else float(scores[0])

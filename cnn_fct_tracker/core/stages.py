@@ -203,6 +203,9 @@ class Stage:
     def reset(self) -> None:
         """Forget everything learnt (the tracker was reset)."""
 
+    def catch_up(self) -> None:
+        """Finish the learning this stage put off until after the frame's outputs (see ``Tracker.defer_learning``)."""
+
 
 def default_passes(first_match_iou: float, second_match_iou: float, tentative_match_iou: float,
                    fuse_score: bool, iou_buffer: float = 0.0, height_iou: bool = False,

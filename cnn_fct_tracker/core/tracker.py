@@ -57,9 +57,33 @@ class Tracker:
         self.frame_count = 0
         self.stats = {"recovered": 0, "recalled": 0}  # tracks held by appearance, IDs handed back
         self.stages: list[Stage] = []
+        self._defer_learning = False
         self._build()
 
+    @property
+    def defer_learning(self) -> bool:
+        """Put off the learning that nothing reads before the next frame (FCT model updates) until :meth:`catch_up`.
+
+        The next :meth:`update` calls it first, so the tracks are the same; a caller that publishes them and then
+        calls :meth:`catch_up` answers 2-3 ms earlier. Off by default.
+        """
+        return self._defer_learning
+
+    @defer_learning.setter
+    def defer_learning(self, value: bool) -> None:
+        self.catch_up()
+        self._defer_learning = bool(value)
+        for stage in self.stages:
+            if hasattr(stage, "defer_learning"):
+                stage.defer_learning = self._defer_learning
+
+    def catch_up(self) -> None:
+        """Finish the learning put off by :attr:`defer_learning` (a no-op when nothing is pending)."""
+        for stage in self.stages:
+            stage.catch_up()
+
     def _build(self) -> None:
+        self.catch_up()  # the pending updates belong to the stages about to be replaced
         self.kalman = KalmanFilter(self.config.kalman)
         self.passes: tuple[Pass, ...] = build_passes(self.config)
         self.max_age_frames = max(1, seconds_to_frames(self.config.max_age_seconds, self._frame_rate))
@@ -68,6 +92,8 @@ class Tracker:
                                    self.kalman)
         for stage in self.stages:
             stage.attach(self.table)
+            if hasattr(stage, "defer_learning"):
+                stage.defer_learning = self._defer_learning
         # Only stages that override after_pass are asked after each pass (the hot path stays as it was).
         self._movers = [stage for stage in self.stages if type(stage).after_pass is not Stage.after_pass]
 
@@ -140,6 +166,7 @@ class Tracker:
         """
         if not np.isfinite(dt) or dt <= 0:
             raise ValueError(f"Tracker.update: dt must be a positive finite number of frames, got {dt!r}")
+        self.catch_up()
         self.frame_count += 1
         frame = Frame.of(self.frame_count, detections.subset(detections.valid_mask()), image, dt,
                          self.config.high_score_threshold, self.config.low_score_threshold)

@@ -47,6 +47,8 @@ PARAMETERS = {  # name: (default, description, min, max), read at start; the tra
                 "within itself"),
     "drop_when_busy": (False, "track only the newest detections: a message arriving while a frame is tracked waits "
                        "alone, a newer one drops it (counted in frames_dropped_busy); off: every frame queues"),
+    "defer_learning": (True, "publish a frame's tracks before its FCT model updates (done right after, the same "
+                       "tracks either way): answers 2-3 ms earlier"),
 }
 
 
@@ -93,6 +95,7 @@ class TrackerNode(LifecycleNode):
         except (RuntimeError, ValueError, ImportError, OSError) as error:  # ModelLoadError is a RuntimeError
             self.get_logger().error(f"configure failed: {error}")
             return TransitionCallbackReturn.FAILURE
+        tracker.defer_learning = p["defer_learning"]
         self.tracker = tracker
         self.get_logger().info("configured" + (f" with {config.embedding.model_path}" if config.use_cnn else ""))
         return TransitionCallbackReturn.SUCCESS
@@ -171,6 +174,7 @@ class TrackerNode(LifecycleNode):
         done = time.perf_counter()
         self.report.frame(stamp_ns, (done - started) * 1e3)
         self.stats.record_frame((done - started) * 1e3, (done - arrived) * 1e3)
+        self.tracker.catch_up()  # the learning put off until the tracks were out (defer_learning)
 
     def _publish_diagnostics(self) -> None:
         self.report.write(only_if_new_frames=True)  # also while running, so a test harness can wait for frames
