@@ -93,6 +93,7 @@
       backend: onnx
       model_path: ''
       threads: 2
+      parallel_sessions: 1
       input_height: 0
       input_width: 0
       momentum: 0.9
