@@ -10,9 +10,10 @@ import pytest
 
 from cnn_fct_tracker.core import onnx_graph
 from cnn_fct_tracker.core.detectors import DetectorConfig, ModelLoadError, create_detector
-from cnn_fct_tracker.core.onnx_input import OnnxFormatError, encode_varint
+from cnn_fct_tracker.core.onnx_input import OnnxFormatError
 from cnn_fct_tracker.core.pretrained_svm import FORMAT, PretrainedSvmModel
 from test.npz_helpers import header_change, rewrite
+from test.test_detectors import _field
 
 pytest.importorskip("sklearn")
 
@@ -21,13 +22,6 @@ from test.conftest import shared_root  # noqa: E402
 
 YOLOX = shared_root() / "models" / "yolox_nano.onnx"
 OSNET = shared_root() / "models" / "osnet_x0_25_msmt17.onnx"
-
-
-def _field(number: int, value) -> bytes:
-    if isinstance(value, int):
-        return encode_varint(number << 3) + encode_varint(value)
-    data = value.encode() if isinstance(value, str) else value
-    return encode_varint(number << 3 | 2) + encode_varint(len(data)) + data
 
 
 def _node(op: str, inputs: list[str], outputs: list[str]) -> bytes:

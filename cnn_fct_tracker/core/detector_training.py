@@ -462,8 +462,6 @@ def _calibrate(scorer, frames: list[tuple[np.ndarray, np.ndarray]], rng: np.rand
     first), so that a score is the chance of a true positive among what the detector outputs, not
     among the balanced training windows (where it would be far too high).
     """
-    from sklearn.linear_model import LogisticRegression
-
     from .detection_metrics import _greedy_matches
     from .postprocess import non_max_suppression
 
@@ -477,9 +475,18 @@ def _calibrate(scorer, frames: list[tuple[np.ndarray, np.ndarray]], rng: np.rand
         keep = non_max_suppression(boxes, margin, 0.6, 300)
         margins.append(margin[keep])
         hits.append(_greedy_matches(boxes[keep], margin[keep], np.asarray(gt, float).reshape(-1, 4), 0.5))
-    margins, hits = np.concatenate(margins), np.concatenate(hits)
-    if hits.all() or not hits.any():  # nothing to calibrate against: the training-window default
-        return -2.0, 0.0
+    return fit_platt(np.concatenate(margins), np.concatenate(hits), (-2.0, 0.0))  # fallback: the window default
+
+
+def fit_platt(margins: np.ndarray, hits: np.ndarray, fallback: tuple[float, float]) -> tuple[float, float]:
+    """Platt pair (a, b), score = 1 / (1 + exp(a * margin + b)), of (N,) margins and (N,) bool hits.
+
+    ``fallback`` when there is nothing to calibrate against (every box a hit, or none).
+    """
+    from sklearn.linear_model import LogisticRegression
+
+    if hits.all() or not hits.any():
+        return fallback
     platt = LogisticRegression().fit(margins[:, None], hits)
     return -float(platt.coef_[0, 0]), -float(platt.intercept_[0])
 

@@ -119,7 +119,6 @@ class FctStage(Stage):
         # With defer_learning the model updates of a frame wait in _pending until catch_up (the tracker's next
         # update at the latest): the frame's tracks go out 2-3 ms earlier. Nothing reads those models in between
         # (the hold searches only unmatched tracks; reid_score catches up first), so the tracks are the same.
-        self.defer_learning = False
         self._pending: list[tuple[CompressiveAppearance, np.ndarray, np.ndarray]] = []
 
     def attach(self, table: TrackTable) -> None:

@@ -31,6 +31,7 @@ import numpy as np
 
 from .detections import Detections
 from .model_files import ModelLoadError, load_npz, npz_field, npz_json_header, open_onnx_session, save_npz
+from .numeric import logistic
 from .onnx_graph import with_outputs
 from .onnx_input import OnnxFormatError
 from .postprocess import finish_detections, frame_holds
@@ -241,6 +242,13 @@ class FeatureNetwork:
         return decode_boxes(output[keep], self.cells[keep], self.strides[keep], ratio), features
 
 
+def svm_margins(network: FeatureNetwork, model: PretrainedSvmModel, image_bgr: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Return ``network``'s candidate boxes (N, 4) tlwh in frame pixels and ``model``'s SVM margins (N,) of them."""
+    boxes, features = network.candidates(image_bgr, model.proposal_floor)
+    return boxes, (features @ model.svm_weights + model.svm_bias).astype(np.float64)
+
+
 class PretrainedCnnSvmDetector:
     """The ``cnn_svm_pretrained`` backend: YOLOX features -> linear SVM -> Platt -> NMS.
 
@@ -263,13 +271,12 @@ class PretrainedCnnSvmDetector:
 
     def margins(self, image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Candidate boxes (N, 4) tlwh in frame pixels and their SVM margins (N,)."""
-        boxes, features = self.network.candidates(image_bgr, self.model.proposal_floor)
-        return boxes, (features @ self.model.svm_weights + self.model.svm_bias).astype(np.float64)
+        return svm_margins(self.network, self.model, image_bgr)
 
     def score(self, margins: np.ndarray) -> np.ndarray:
         """Platt-scaled scores in [0, 1] of SVM margins."""
         a, b = self.model.platt
-        return 1.0 / (1.0 + np.exp(np.clip(a * margins + b, -50.0, 50.0)))
+        return logistic(-(a * margins + b))
 
     def detect(self, image_bgr: np.ndarray, regions_tlwh: np.ndarray | None = None) -> Detections:
         """Detect people in one (H, W, 3) uint8 frame; frames under :data:`MIN_SIDE` px on a side give none."""

@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import os
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Callable
 
@@ -29,6 +30,7 @@ from .detector_training import (
     _frames_with_images,
     dataset_group,
     evaluate_detector,
+    fit_platt,
     person_boxes,
     split_hold_out,
 )
@@ -37,7 +39,7 @@ from .model_files import ModelLoadError, readable_model
 from .onnx_graph import yolox_feature_layers
 from .onnx_input import OnnxFormatError
 from .postprocess import non_max_suppression
-from .pretrained_svm import FeatureNetwork, PretrainedSvmModel
+from .pretrained_svm import FeatureNetwork, PretrainedSvmModel, svm_margins
 
 LOGGER = logging.getLogger(__name__)
 
@@ -220,8 +222,6 @@ def fit_standardised_svm(features: np.ndarray, labels: np.ndarray, c: float, see
 def calibrate(detector_margins: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], frames: list[LabelledFrame],
               nms_iou: float = 0.6) -> tuple[float, float]:
     """Platt pair (a, b) from the post-NMS boxes of ``frames``: a box is a hit if it matches a gt person at IoU 0.5."""
-    from sklearn.linear_model import LogisticRegression
-
     from .detection_metrics import _greedy_matches
 
     margins, hits = [], []
@@ -231,22 +231,7 @@ def calibrate(detector_margins: Callable[[np.ndarray], tuple[np.ndarray, np.ndar
         margins.append(margin[keep])
         hits.append(_greedy_matches(boxes[keep], margin[keep], np.asarray(frame.people_tlwh, float).reshape(-1, 4),
                                     0.5))
-    margins, hits = np.concatenate(margins), np.concatenate(hits)
-    if hits.all() or not hits.any():  # nothing to calibrate against
-        return -1.0, 0.0
-    platt = LogisticRegression().fit(margins[:, None], hits)
-    return -float(platt.coef_[0, 0]), -float(platt.intercept_[0])
-
-
-class _Margins:
-    """An unsaved model's margins on a frame, for calibration (the detector without a file)."""
-
-    def __init__(self, network: FeatureNetwork, model: PretrainedSvmModel) -> None:
-        self.network, self.model = network, model
-
-    def __call__(self, image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        boxes, features = self.network.candidates(image_bgr, self.model.proposal_floor)
-        return boxes, (features @ self.model.svm_weights + self.model.svm_bias).astype(np.float64)
+    return fit_platt(np.concatenate(margins), np.concatenate(hits), (-1.0, 0.0))
 
 
 def open_network(network_path: os.PathLike | str, config: PretrainedSvmTrainingConfig
@@ -278,7 +263,7 @@ def train_pretrained_svm(frames: list[LabelledFrame], network: bytes, feature_ne
                                 "svm_c": config.svm_c, "mirror": config.mirror, "zoom_views": config.zoom_views,
                                 "zoom": config.zoom,
                                 "frames_per_sequence": config.frames_per_sequence})
-    model.platt = np.asarray(calibrate(_Margins(feature_network, model), frames), float)
+    model.platt = np.asarray(calibrate(partial(svm_margins, feature_network, model), frames), float)
     return model
 
 
@@ -334,7 +319,7 @@ def train_cross_dataset(sequence_paths: list, hold_out: str, network_path: os.Pa
     if len(by_group) >= 2:
         calibration, rest = next(iter(by_group)), list(by_group)[1:]
         sub = train_pretrained_svm([f for g in rest for f in by_group[g]], network, feature_network, config)
-        model.platt = np.asarray(calibrate(_Margins(feature_network, sub), by_group[calibration]), float)
+        model.platt = np.asarray(calibrate(partial(svm_margins, feature_network, sub), by_group[calibration]), float)
         model.metadata["platt_calibrated_on"] = calibration
         model.metadata["platt_model_trained_on"] = rest
     step()

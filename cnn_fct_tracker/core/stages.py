@@ -142,10 +142,14 @@ class Stage:
         Short name, also the key of what the stage keeps of a lost track (:meth:`keep`).
     needs_image : bool
         The stage uses the frame's pixels.
+    defer_learning : bool
+        Put off the learning nothing reads before the next frame until :meth:`catch_up` (set by the tracker,
+        ``Tracker.defer_learning``; a stage with nothing to put off ignores it).
     """
 
     name = "stage"
     needs_image = False
+    defer_learning = False
 
     def attach(self, table: TrackTable) -> None:
         """Add the columns this stage owns to ``table``."""

@@ -74,8 +74,7 @@ class Tracker:
         self.catch_up()
         self._defer_learning = bool(value)
         for stage in self.stages:
-            if hasattr(stage, "defer_learning"):
-                stage.defer_learning = self._defer_learning
+            stage.defer_learning = self._defer_learning
 
     def catch_up(self) -> None:
         """Finish the learning put off by :attr:`defer_learning` (a no-op when nothing is pending)."""
@@ -92,8 +91,7 @@ class Tracker:
                                    self.kalman)
         for stage in self.stages:
             stage.attach(self.table)
-            if hasattr(stage, "defer_learning"):
-                stage.defer_learning = self._defer_learning
+            stage.defer_learning = self._defer_learning
         # Only stages that override after_pass are asked after each pass (the hot path stays as it was).
         self._movers = [stage for stage in self.stages if type(stage).after_pass is not Stage.after_pass]
 
