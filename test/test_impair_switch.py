@@ -228,11 +228,13 @@ def _root_links() -> list[str]:
 
 _ECHO = """
 import socket, sys
-s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(('0.0.0.0', 5000)); s.settimeout(8)
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(('0.0.0.0', 5000))
+s.settimeout(40)  # the client's first ping may take its 20 tries (ARP and pings lost at loss 0.5): not 8 s
 count = 0
 try:
     while True:
         data, peer = s.recvfrom(70000)
+        s.settimeout(8)  # once the client is through, 8 s of silence means it is done
         if data.startswith(b'ping'):
             s.sendto(data, peer)
         count += data == b'data'
@@ -266,6 +268,20 @@ for k in range(20):  # one of them ends the echo (it waits 8 s for more otherwis
     s.sendto(b'done', (server, 5000)); time.sleep(0.01)
 print(' '.join(f'{r:.4f}' for r in rtts))
 """
+
+
+def _static_neighbours(network: HostNetwork) -> None:
+    """Give each host a permanent ARP entry for the other, so that no address resolution crosses the switch."""
+    import json
+
+    def mac(host: str) -> str:
+        shown = subprocess.run(["ip", "-n", network.namespace(host), "-j", "link", "show", "eth0"],
+                               capture_output=True, text=True, check=True).stdout
+        return json.loads(shown)[0]["address"]
+
+    for host, other in (("a", "b"), ("b", "a")):
+        subprocess.run(["ip", "-n", network.namespace(host), "neigh", "replace", network.address(other), "lladdr",
+                        mac(other), "dev", "eth0", "nud", "permanent"], check=True)
 
 
 def _exchange(network: HostNetwork, burst: int) -> tuple[list[float], int]:
@@ -306,6 +322,7 @@ def test_half_of_the_datagrams_are_lost_through_a_switch_with_loss_one_half():
     network = HostNetwork(HostsConfig(("a", "b"))).up()  # a kernel bridge first, as graph runs make it
     try:
         network.impair(Impairment(loss=0.5, seed=3))
+        _static_neighbours(network)  # this counts datagrams: ARP at loss 0.5 could stall the handshake for good
         _, received = _exchange(network, burst=1000)
     finally:
         network.down()
