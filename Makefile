@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 SETUP_INPUTS := requirements/ros.txt requirements/ros-build.txt requirements/python.txt \
-	requirements/no-deps.txt setup.py scripts/build_interfaces.sh \
+	requirements/no-deps.txt setup.py tools/setup.py scripts/build_interfaces.sh \
 	$(wildcard cnn_fct_tracker_msgs/msg/*.msg) cnn_fct_tracker_msgs/CMakeLists.txt
 SETUP_HASH := $(shell cat $(SETUP_INPUTS) | sha256sum | cut -c1-16)
 STAMP := $(VENV)/.setup-$(SETUP_HASH)
@@ -18,7 +18,7 @@ BENCH_STAMP := $(BENCH_VENV)/.setup-$(shell cat requirements/bench.txt | sha256s
 BENCH_ARGS ?=
 
 # What `make lint` checks: the folders of test/test_lint.py's LINTED (keep the two the same).
-LINT_PATHS := cnn_fct_tracker test benchmarks scripts launch setup.py
+LINT_PATHS := cnn_fct_tracker test tools scripts launch setup.py
 # Folders the commands write by default (cli.py's --out-dir/--work-dir/--log-dir, pytest, ruff, builds).
 OUTPUTS := demo_output bench_output robustness_output soak_output train_output tune_output graph_logs \
 	net_faults_output camera_scale_output \
@@ -35,6 +35,7 @@ $(STAMP):
 	$(PIP) install -q --no-deps -r requirements/no-deps.txt
 	bash scripts/build_interfaces.sh $(VENV)
 	$(PIP) install -q --no-deps --no-build-isolation -e .
+	$(PIP) install -q --no-deps --no-build-isolation -e tools
 	@touch $@
 
 demo: setup
@@ -56,12 +57,12 @@ lint: setup
 
 # Faults injected into a bag through the live graph, plus a 10,000-frame core soak (about 1 minute).
 robustness: setup
-	$(BIN)/cnn-fct robustness --out-dir robustness_output
+	$(BIN)/cnn-fct-lab robustness --out-dir robustness_output
 
 # Network faults between three hosts (network namespaces; root): link down 2 s, and 5 % loss / 50 ms delay where
 # the kernel has tc netem (docs/net_faults_report.md; about 1 minute).
 net-faults: setup
-	$(BIN)/python -m cnn_fct_tracker.net_faults --out-dir net_faults_output
+	$(BIN)/cnn-fct-lab net-faults --out-dir net_faults_output
 
 bench-setup: $(BENCH_STAMP)
 
@@ -73,7 +74,7 @@ $(BENCH_STAMP):
 
 # Our tracker and the peers on the same detections; writes bench_output/report.md and report.json.
 bench: setup bench-setup
-	$(BIN)/cnn-fct bench --out-dir bench_output --bench-python $(BENCH_VENV)/bin/python $(BENCH_ARGS)
+	$(BIN)/cnn-fct-lab bench --out-dir bench_output --bench-python $(BENCH_VENV)/bin/python $(BENCH_ARGS)
 
 # Every output folder the commands create; never the venvs.
 clean:

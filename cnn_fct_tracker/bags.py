@@ -28,7 +28,7 @@ from typing import Collection, Iterator
 
 import numpy as np
 
-from .core.mot import MotSequence
+from .core.data.mot import MotSequence
 
 LOGGER = logging.getLogger(__name__)
 IMAGE_TOPIC = "/camera/image_raw"

@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from .core import config_io
-from .core.detectors import BACKENDS, DetectorConfig, ModelLoadError
-from .core.mot import MotFormatError, MotSequence, check_output, load_results, write_results
-from .core.synth import SCENARIOS, SynthConfig, generate
-from .core.tracker import TrackerConfig
+from .core.data.mot import MotFormatError, MotSequence, check_output, load_results, write_results
+from .core.data.synth import SCENARIOS, SynthConfig, generate
+from .core.detection.detectors import BACKENDS, DetectorConfig, ModelLoadError
+from .core.tracking.tracker import TrackerConfig
 from .progress import PROGRESS_ENV, progress, progress_enabled
 
 LOGGER = logging.getLogger("cnn_fct_tracker")
@@ -50,7 +50,7 @@ def _config_file_values(path: Path, config_type: type, node_name: str) -> dict:
     allowed = known | NODE_ONLY_PARAMETERS.get(node_name, set()) | COMMON_NODE_PARAMETERS
     prefixes = NODE_PARAMETER_PREFIXES.get(node_name, ())
     if node_name == "detection_node":
-        from .core.segmentation import SegmentationConfig
+        from .core.detection.segmentation import SegmentationConfig
 
         allowed |= {f"segmentation.{k}" for k in config_io.flatten(SegmentationConfig())}
         prefixes = ("qos_overrides.", "diagnostics.")
@@ -177,7 +177,7 @@ def cmd_synth(args: argparse.Namespace) -> int:
 
 
 def cmd_track(args: argparse.Namespace) -> int:
-    from .core.pipeline import track_sequence
+    from .core.runtime.pipeline import track_sequence
 
     sequence = MotSequence(args.sequence)
     check_output(args.out, _sequence_inputs(sequence) + [args.config, args.model, args.reid_model])
@@ -203,7 +203,7 @@ def _result_files(sequences: list[MotSequence], results: list[Path]) -> list[Pat
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from .core.evaluation import evaluate, write_evaluation
+    from .core.data.evaluation import evaluate, write_evaluation
 
     sequences = [MotSequence(p) for p in args.sequences]
     results = _result_files(sequences, args.results)
@@ -232,7 +232,7 @@ def tracks_by_frame(result_path: Path, max_frame: int | None = None) -> dict[int
 
 
 def cmd_overlay(args: argparse.Namespace) -> int:
-    from .core.overlay import write_overlay_video
+    from .core.data.overlay import write_overlay_video
 
     sequence = MotSequence(args.sequence)
     check_output(args.out, _sequence_inputs(sequence) + [args.results])
@@ -253,8 +253,8 @@ def cmd_overlay(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     """Synth -> mot2bag -> live node graph (separate processes over DDS) -> eval -> overlay."""
     from .bags import BagOptions, mot2bag
-    from .core.evaluation import evaluate, write_evaluation
-    from .core.overlay import write_overlay_video
+    from .core.data.evaluation import evaluate, write_evaluation
+    from .core.data.overlay import write_overlay_video
     from .graph import GraphConfig, claim_output_dir, latency_summary, remove_earlier_output, ros_environment, run_graph
 
     # A folder this command did not write is refused whole; in its own, it replaces its earlier outputs.
@@ -387,7 +387,7 @@ PARAMS_HEADER = ("# Defaults of every stage, one section per node, written by `c
 
 def default_params_text() -> str:
     """Return the default params file: every stage's defaults."""
-    from .core.segmentation import SegmentationConfig
+    from .core.detection.segmentation import SegmentationConfig
 
     return config_io.params_file_text({"segmentation_node": SegmentationConfig(),
                                        "detection_node": DetectorConfig(),
@@ -398,7 +398,7 @@ def cmd_params(args: argparse.Namespace) -> int:
     text = default_params_text()
     if args.out:
         check_output(args.out)
-        from .core.mot import atomic_write_text
+        from .core.data.mot import atomic_write_text
         atomic_write_text(args.out, text)
     else:
         print(text, end="")
@@ -407,7 +407,7 @@ def cmd_params(args: argparse.Namespace) -> int:
 
 def cmd_train_detector(args: argparse.Namespace) -> int:
     """Train a CNN + SVM detector; report its quality on frames (or, with --hold-out, a sequence) it never saw."""
-    from .core import detector_training as cnn_svm  # training moved out of the model module
+    from .core.training import detector_training as cnn_svm
 
     given = [MotSequence(p) for p in args.sequences]
     check_output(args.out, [path for s in given for path in _sequence_inputs(s)])
@@ -453,7 +453,7 @@ def _train_dense_detector(args: argparse.Namespace, training, given: list[MotSeq
 
 def _train_pretrained_detector(args: argparse.Namespace, paths: list[Path]) -> int:
     """``train-detector --hold-out SEQ --network NET.onnx``: the SVM on a pretrained YOLOX's features."""
-    from .core import pretrained_svm_training as training
+    from .core.training import pretrained_svm_training as training
 
     defaults = training.PretrainedSvmTrainingConfig()
     config = training.PretrainedSvmTrainingConfig(
@@ -568,7 +568,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--plots-from", type=Path, default=None, metavar="REPORT.json",
                        help="run nothing: draw the headline plots (HOTA/IDF1/IDSW, ours vs the peers) of a saved "
                             "report.json beside it and link them from the report .md of the same name")
-    bench.set_defaults(func=lambda a: __import__("cnn_fct_tracker.benchmark", fromlist=["x"]).main_args(a))
+    bench.set_defaults(func=lambda a: __import__("cnn_fct_lab.benchmark", fromlist=["x"]).main_args(a))
 
     tune = sub.add_parser("tune", help="choose tracker parameters leave-one-sequence-out; writes report.md/json")
     tune.add_argument("sequences", nargs="+", help="MOTChallenge sequence folders with det/det.txt and gt")
@@ -580,7 +580,7 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--objective", choices=("HOTA", "IDF1"), default="HOTA")
     tune.add_argument("--preset-out", type=Path, default=None,
                       help="write the shipped choice as a params file (tracker_node section)")
-    tune.set_defaults(func=lambda a: __import__("cnn_fct_tracker.tuning", fromlist=["x"]).main_args(a))
+    tune.set_defaults(func=lambda a: __import__("cnn_fct_lab.tuning", fromlist=["x"]).main_args(a))
 
     train = sub.add_parser("train-detector", help="train the CNN + SVM detector; writes one .npz model")
     train.add_argument("sequences", type=Path, nargs="*",
@@ -615,7 +615,7 @@ def build_parser() -> argparse.ArgumentParser:
     soak.add_argument("--rate-test", action="store_true",
                       help="also replay 300 frames of 640x480 at 30 FPS with 20 walkers through the live graph")
     _add_domain_option(soak)
-    soak.set_defaults(func=lambda a: __import__("cnn_fct_tracker.soak", fromlist=["x"]).main_args(a))
+    soak.set_defaults(func=lambda a: __import__("cnn_fct_lab.soak", fromlist=["x"]).main_args(a))
 
     robust = sub.add_parser("robustness", help="faults injected into a bag through the live graph, plus a core "
                                                "soak; writes robustness.md/json")
@@ -623,7 +623,7 @@ def build_parser() -> argparse.ArgumentParser:
     robust.add_argument("--soak-frames", type=int, default=10_000, help="frames through the core tracker (0: skip)")
     robust.add_argument("--no-live", action="store_true", help="skip the live fault-bag run")
     _add_domain_option(robust)
-    robust.set_defaults(func=lambda a: __import__("cnn_fct_tracker.robustness", fromlist=["x"]).main_args(a))
+    robust.set_defaults(func=lambda a: __import__("cnn_fct_lab.robustness", fromlist=["x"]).main_args(a))
 
     params = sub.add_parser("params", help="print (or write) the default ROS 2 params file of every node")
     params.add_argument("--out", type=Path, default=None)

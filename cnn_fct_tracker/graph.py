@@ -6,8 +6,8 @@ separate process with the same params file, topics remapped to one another, stop
 with SIGINT (each node's main() then destroys the node and shuts rclpy down).
 
 Several cameras: one such pipeline per ROS namespace (``/cam0``, ``/cam1``, ...; every remap is relative,
-so the pipelines never see each other's topics). Several hosts: the processes run in network namespaces
-(:mod:`cnn_fct_tracker.hosts`), placed by role (:func:`place_nodes`).
+so the pipelines never see each other's topics). Where the processes run is a :class:`Deployment`: this machine
+by default; the lab (``tools/cnn_fct_lab``) has one that runs them in network namespaces as separate hosts.
 """
 
 from __future__ import annotations
@@ -26,13 +26,12 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
-
-from .hosts import HostNetwork, HostsConfig, LinkBytes
 
 LOGGER = logging.getLogger(__name__)
 
@@ -236,30 +235,6 @@ def image_input(bag: Path, image_topic: str, transport: str = "auto") -> tuple[s
                      f"{', '.join(images) if images else 'no image topic'}{hint}")
 
 
-#: Roles of hosts and the executables each runs (``cnn-fct graph --hosts camera,compute,consumer``).
-ROLES = {"camera": ("bag_player", "segmentation_node", "detection_node"), "compute": ("tracker_node",),
-         "consumer": ("track_recorder",)}
-
-
-def place_nodes(hosts: Sequence[str]) -> dict[str, str]:
-    """Return the host of every executable for the given host names, in role order (camera, compute, consumer).
-
-    One host runs everything; two: the first is the camera host, the second runs the tracker and the
-    recorder; three: one role each.
-
-    Raises
-    ------
-    GraphError
-        No host, more than three, or a name given twice.
-    """
-    hosts = list(hosts)
-    if not 1 <= len(hosts) <= len(ROLES) or len(set(hosts)) != len(hosts):
-        raise GraphError(f"--hosts takes 1 to {len(ROLES)} distinct names (the {', '.join(ROLES)} hosts, in "
-                         f"that order), got {','.join(hosts) or 'none'}")
-    role_host = {role: hosts[min(index, len(hosts) - 1)] for index, role in enumerate(ROLES)}
-    return {executable: role_host[role] for role, executables in ROLES.items() for executable in executables}
-
-
 @dataclass(frozen=True)
 class Placement:
     """Where each executable runs: a command prefix (e.g. ``ip netns exec NS``) and its environment.
@@ -272,6 +247,27 @@ class Placement:
 
     prefixes: dict[str, tuple[str, ...]] = field(default_factory=dict)
     environments: dict[str, dict[str, str]] = field(default_factory=dict)
+
+
+class Deployment(Protocol):
+    """Where a graph run's processes run, when not all on this machine's loopback (the default).
+
+    :func:`run_graphs` calls ``up`` once before any process starts, ``tick`` about five times a second while the
+    graph runs (with the frames answered so far; where faults are injected), ``traffic`` once the processes have
+    stopped, and ``down`` at the end whatever happens.
+    """
+
+    def up(self, env: dict[str, str]) -> Placement:
+        """Make the place (e.g. network namespaces) and return where each executable runs in it."""
+
+    def tick(self, answered: int) -> None:
+        """Act while the graph runs (e.g. inject a fault), given the frames answered so far."""
+
+    def traffic(self) -> dict:
+        """Return what the run carried between its places (e.g. bytes per host link), for :class:`GraphRun`."""
+
+    def down(self) -> None:
+        """Remove what ``up`` made."""
 
 
 def _command(executable: str, parameters: dict[str, str], remaps: dict[str, str],
@@ -488,8 +484,8 @@ class GraphRun:
     frames : frames of the bag, every one answered
     seconds : wall time of the run
     exit_codes : of every process (all 0)
-    link_bytes : on a run across hosts, how many bytes each host's link carried during the run
-        (host -> :class:`cnn_fct_tracker.hosts.LinkBytes`, the same for every camera of the run)
+    link_bytes : on a run with a :class:`Deployment`, what its ``traffic()`` returned (e.g. bytes per host link,
+        the same for every camera of the run); empty on this machine
     """
 
     output_path: Path
@@ -545,8 +541,7 @@ def _recorded_stamps(report: Path) -> set[int]:
 
 
 def run_graph(config: GraphConfig, env: dict[str, str] | None = None, timeout: float = 600.0,
-              drain: float = 10.0, hosts: Sequence[str] | None = None,
-              network_hook: Callable[[HostNetwork, int | None], None] | None = None) -> GraphRun:
+              drain: float = 10.0, deployment: Deployment | None = None) -> GraphRun:
     """Play ``config.bag_path`` through the graph and write ``config.output_path`` only if every frame was answered.
 
     The recorder writes into a private temporary folder beside the output; the result is renamed into
@@ -561,15 +556,14 @@ def run_graph(config: GraphConfig, env: dict[str, str] | None = None, timeout: f
     env : environment of the processes (:func:`ros_environment` if not given)
     timeout : seconds the player may take
     drain : seconds, at most, to wait after the player for the last frames to be recorded
-    hosts : run across these hosts (network namespaces, placed by :func:`place_nodes`); None: here
-    network_hook : with ``hosts``, what injects faults into the network (see :func:`run_graphs`)
+    deployment : where the processes run (see :func:`run_graphs`); None: here, on loopback
 
     Raises
     ------
     GraphError
         Naming the frames that were not answered, the processes that failed and their last error line.
     """
-    return run_graphs([config], env, timeout, drain, hosts, network_hook=network_hook)[0]
+    return run_graphs([config], env, timeout, drain, deployment=deployment)[0]
 
 
 @dataclass
@@ -637,33 +631,21 @@ class _Pipeline:
         return problems
 
 
-def _host_placement(network: HostNetwork, env: dict[str, str]) -> Placement:
-    """Return where each executable runs on ``network``."""
-    hosts = place_nodes(network.config.names)
-    environment = network.environment(env)
-    return Placement(prefixes={name: tuple(network.exec_prefix(host)) for name, host in hosts.items()},
-                     environments={name: environment for name in hosts})
-
-
 def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None, timeout: float = 600.0,
-               drain: float = 10.0, hosts: Sequence[str] | None = None, show_progress: bool = False,
-               network_hook: Callable[[HostNetwork, int | None], None] | None = None) -> list[GraphRun]:
+               drain: float = 10.0, deployment: Deployment | None = None,
+               show_progress: bool = False) -> list[GraphRun]:
     """Run several pipelines at once (one per camera, each in its own ROS namespace) and write every result or none.
 
     Each pipeline behaves as in :func:`run_graph`; the results are renamed into place only when every
-    pipeline answered every frame of its bag. With ``hosts``, the processes run in network namespaces
-    joined by a private bridge (:class:`cnn_fct_tracker.hosts.HostNetwork`, removed at the end whatever
-    happens), each executable on the host :func:`place_nodes` gives it; every pipeline spans the same hosts.
+    pipeline answered every frame of its bag. With a ``deployment``, the processes run where it places them
+    (every pipeline the same way) and what it made is removed at the end whatever happens.
 
     Parameters
     ----------
     configs : one per pipeline, with distinct ``namespace`` and ``output_path`` when more than one
     env, timeout, drain : as in :func:`run_graph` (``timeout`` is for all the players together)
-    hosts : host names, or None to run here on loopback
+    deployment : where the processes run (:class:`Deployment`), or None to run here on loopback
     show_progress : draw a bar of the frames answered (on a terminal only)
-    network_hook : with ``hosts``, called as ``hook(network, None)`` once the network is up (before any process
-        starts), then ``hook(network, frames_answered)`` about five times a second while the graph runs: where
-        faults are injected (:mod:`cnn_fct_tracker.net_faults`)
 
     Raises
     ------
@@ -679,7 +661,6 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
     for what, values in (("--out", [str(o.resolve()) for o in outputs]), ("namespace", [c.namespace for c in configs])):
         if len(configs) > 1 and len(set(values)) < len(values):
             raise GraphError(f"{len(configs)} pipelines need distinct {what} values, got {', '.join(values)}")
-    placement_check = place_nodes(hosts) if hosts else None  # a bad --hosts fails before anything is made
     for output in outputs:
         check_destination(output)
     pipelines = []
@@ -691,22 +672,19 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
             raise GraphError(f"{config.bag_path} has no messages on {topic}: nothing to track")
         pipelines.append(_Pipeline(config, expected))
     env = env or ros_environment()
-    network, profiles = None, Path(tempfile.mkdtemp(prefix="cnn-fct-dds-"))
+    deployed, profiles = False, Path(tempfile.mkdtemp(prefix="cnn-fct-dds-"))
     started = time.monotonic()
     try:
-        if not hosts:  # on hosts each namespace is a machine of its own, with few processes
-            env = many_process_environment(env, sum(len(graph_commands(p.config)) for p in pipelines), profiles)
         placement = None
-        if placement_check is not None:
-            network = HostNetwork(HostsConfig(tuple(hosts))).up()
-            placement = _host_placement(network, env)
-            if network_hook is not None:
-                network_hook(network, None)
+        if deployment is None:  # elsewhere each place is a machine of its own, with few processes
+            env = many_process_environment(env, sum(len(graph_commands(p.config)) for p in pipelines), profiles)
+        else:
+            deployed = True
+            placement = deployment.up(env)
         for pipeline, output in zip(pipelines, outputs):
             pipeline.work = Path(tempfile.mkdtemp(prefix=f".{output.name}.", suffix=".partial",
                                                   dir=output.parent or "."))
             pipeline.start_graph(env, placement)
-        before = network.link_bytes() if network else {}
         player_codes, failed, timed_out = [None] * len(pipelines), [{} for _ in pipelines], False
         total = sum(len(p.expected) for p in pipelines)
         try:
@@ -721,8 +699,8 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
                     player_codes = [p.graph.processes["bag_player"].poll() for p in pipelines]
                     answered = sum(p.answered() for p in pipelines)
                     bar.update_to(answered)
-                    if network is not None and network_hook is not None:
-                        network_hook(network, answered)
+                    if deployment is not None:
+                        deployment.tick(answered)
                     if all(code is not None for code in player_codes) or time.monotonic() >= deadline or \
                             any(name != "bag_player" for p in pipelines for name in p.graph.failed()):
                         break
@@ -733,17 +711,15 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
                         and not any(p.graph.failed() for p in pipelines):
                     answered = sum(p.answered() for p in pipelines)
                     bar.update_to(answered)
-                    if network is not None and network_hook is not None:
-                        network_hook(network, answered)
+                    if deployment is not None:
+                        deployment.tick(answered)
                     if answered >= total:
                         break
                     time.sleep(0.2)
             failed = [p.graph.failed() for p in pipelines]  # what failed by itself, before being stopped
         finally:
             codes = [p.graph.stop() for p in pipelines]
-        after = network.link_bytes() if network else {}
-        link_bytes = {host: LinkBytes(after[host].sent - before[host].sent,
-                                      after[host].received - before[host].received) for host in after}
+        link_bytes = deployment.traffic() if deployment is not None else {}
         unfinished = f"bag_player did not finish within {timeout:g} s" if timed_out else \
             "stopped unfinished because another pipeline failed"
         messages = []
@@ -769,8 +745,8 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
         for pipeline in pipelines:
             if pipeline.work is not None:
                 shutil.rmtree(pipeline.work, ignore_errors=True)
-        if network is not None:
-            network.down()
+        if deployed:
+            deployment.down()
         shutil.rmtree(profiles, ignore_errors=True)
 
 

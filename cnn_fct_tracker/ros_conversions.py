@@ -28,7 +28,7 @@ from vision_msgs.msg import (
 from .core.detections import Detections, TrackKinematics, TrackOutputs
 
 if TYPE_CHECKING:
-    from .core.ground_plane import GroundEstimates
+    from .core.tracking.ground_plane import GroundEstimates
 
 #: encoding -> (numpy dtype, channels)
 ENCODINGS: dict[str, tuple[np.dtype, int]] = {

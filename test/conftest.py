@@ -54,7 +54,7 @@ def shared_dir() -> Path:
 @pytest.fixture(scope="session")
 def synth_sequence(tmp_path_factory) -> Path:
     """Generate a small synthetic sequence with every scenario, once per test session."""
-    from cnn_fct_tracker.core.synth import SynthConfig, generate
+    from cnn_fct_tracker.core.data.synth import SynthConfig, generate
 
     return generate(SynthConfig(name="SYNTH-TEST", num_frames=60, seed=3), tmp_path_factory.mktemp("synth"))
 

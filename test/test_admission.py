@@ -7,10 +7,10 @@ import sys
 import numpy as np
 import pytest
 
-from cnn_fct_tracker.core.admission import ADMISSION_COUNTERS, Action, FrameAdmission, empty_tracks
 from cnn_fct_tracker.core.detections import Detections, SanitizeReport, TrackOutputs
-from cnn_fct_tracker.core.frame_stats import FrameStats
-from cnn_fct_tracker.core.timing import StampEvent
+from cnn_fct_tracker.core.runtime.admission import ADMISSION_COUNTERS, Action, FrameAdmission, empty_tracks
+from cnn_fct_tracker.core.runtime.frame_stats import FrameStats
+from cnn_fct_tracker.core.runtime.timing import StampEvent
 
 PERIOD = 40_000_000  # 25 FPS in ns
 START = 1_000_000_000
@@ -46,7 +46,7 @@ def run(admission, frames, size=SIZE):
 
 
 def test_admission_and_stats_import_without_ros():
-    code = ("import sys, cnn_fct_tracker.core.admission, cnn_fct_tracker.core.frame_stats\n"
+    code = ("import sys, cnn_fct_tracker.core.runtime.admission, cnn_fct_tracker.core.runtime.frame_stats\n"
             "print(sorted(m for m in sys.modules if m.split('.')[0] == 'rclpy' or m.endswith('_msgs')))")
     completed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert completed.stdout.strip() == "[]"

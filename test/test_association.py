@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
 import numpy as np
 
-from cnn_fct_tracker.core.association import linear_assignment
+from cnn_fct_tracker.core.tracking.association import linear_assignment
 
 
 def test_optimal_assignment_and_threshold():

@@ -23,7 +23,7 @@ from cnn_fct_tracker.bags import (  # noqa: E402
     select_topics,
     typestore,
 )
-from cnn_fct_tracker.core.mot import MotSequence  # noqa: E402
+from cnn_fct_tracker.core.data.mot import MotSequence  # noqa: E402
 from test import bag_tools  # noqa: E402
 
 

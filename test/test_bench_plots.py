@@ -5,10 +5,10 @@ import json
 from pathlib import Path
 
 import pytest
+from cnn_fct_lab import benchmark
 
-from cnn_fct_tracker import benchmark
 from cnn_fct_tracker.cli import main
-from cnn_fct_tracker.core.evaluation import COMBINED
+from cnn_fct_tracker.core.data.evaluation import COMBINED
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -109,7 +109,7 @@ def test_plots_from_needs_the_markdown_beside_it(tmp_path, capsys):
 
 def test_a_bench_run_links_its_plots_from_its_report(tmp_path):
     """The moving-camera section alone on short scenes: its plot is written and linked from report.md."""
-    from cnn_fct_tracker.core.tracker import TrackerConfig
+    from cnn_fct_tracker.core.tracking.tracker import TrackerConfig
 
     report = benchmark.run_benchmark(tmp_path / "no_shared", tmp_path / "out", None, TrackerConfig(),
                                      image_frames=12, sections=("cmc",))

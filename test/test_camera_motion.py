@@ -7,7 +7,12 @@ import cv2
 import numpy as np
 import pytest
 
-from cnn_fct_tracker.core.camera_motion import (
+from cnn_fct_tracker.core.data.evaluation import evaluate
+from cnn_fct_tracker.core.data.mot import MotSequence, write_results
+from cnn_fct_tracker.core.data.synth import SCENARIOS, SynthConfig, generate
+from cnn_fct_tracker.core.detections import Detections
+from cnn_fct_tracker.core.runtime.pipeline import track_sequence
+from cnn_fct_tracker.core.tracking.camera_motion import (
     FAILURES,
     IDENTITY,
     CameraMotionConfig,
@@ -15,16 +20,11 @@ from cnn_fct_tracker.core.camera_motion import (
     apply_affine,
     state_transform,
 )
-from cnn_fct_tracker.core.camera_motion_stage import CameraMotionStage
-from cnn_fct_tracker.core.detections import Detections
-from cnn_fct_tracker.core.evaluation import evaluate
-from cnn_fct_tracker.core.mot import MotSequence, write_results
-from cnn_fct_tracker.core.pipeline import track_sequence
-from cnn_fct_tracker.core.stage_factory import build_stages
-from cnn_fct_tracker.core.stages import Frame
-from cnn_fct_tracker.core.synth import SCENARIOS, SynthConfig, generate
-from cnn_fct_tracker.core.track_table import TrackTable
-from cnn_fct_tracker.core.tracker import Tracker, TrackerConfig
+from cnn_fct_tracker.core.tracking.camera_motion_stage import CameraMotionStage
+from cnn_fct_tracker.core.tracking.stage_factory import build_stages
+from cnn_fct_tracker.core.tracking.stages import Frame
+from cnn_fct_tracker.core.tracking.track_table import TrackTable
+from cnn_fct_tracker.core.tracking.tracker import Tracker, TrackerConfig
 
 
 def textured(width=640, height=480, seed=0):
@@ -230,7 +230,7 @@ def test_a_moving_camera_world_too_large_is_refused_naming_the_fields(tmp_path):
 
 
 def test_the_bench_section_measures_with_and_without_compensation(tmp_path):
-    from cnn_fct_tracker import benchmark
+    from cnn_fct_lab import benchmark
 
     assert "cmc" in benchmark.SECTIONS and benchmark.parse_sections("cmc") == ("cmc",)
     text, data = benchmark.moving_camera(tmp_path, TrackerConfig(), 12)
@@ -241,7 +241,7 @@ def test_the_bench_section_measures_with_and_without_compensation(tmp_path):
 
 def test_the_stage_applies_a_known_motion_to_a_hand_built_table_by_hand():
     """A zoom by 1.5 about the origin plus a shift of (10, -4), given to the stage as its estimate."""
-    from cnn_fct_tracker.core.camera_motion import MotionEstimate
+    from cnn_fct_tracker.core.tracking.camera_motion import MotionEstimate
 
     matrix = np.array([[1.5, 0.0, 10.0], [0.0, 1.5, -4.0]])
     stage = CameraMotionStage(CameraMotionConfig())

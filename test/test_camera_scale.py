@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""``benchmarks/camera_scale.py`` on fake results: per-camera numbers, table, saturation, plot and report section.
+"""``tools/benchmarks/camera_scale.py`` on fake results: per-camera numbers, table, saturation, plot and report section.
 
 No graph is run (no DDS): the measurement itself is ``cnn-fct graph --cameras K``, tested in test_cameras.py.
 """
@@ -14,14 +14,14 @@ from xml.etree import ElementTree
 
 import pytest
 
-CAMERA_SCALE = Path(__file__).resolve().parent.parent / "benchmarks" / "camera_scale.py"
+CAMERA_SCALE = Path(__file__).resolve().parent.parent / "tools" / "benchmarks" / "camera_scale.py"
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 S = 1_000_000_000  # ns per second
 
 
 @pytest.fixture(scope="module")
 def cs():
-    """``benchmarks/camera_scale.py``'s functions (it is a script, not part of the package)."""
+    """``tools/benchmarks/camera_scale.py``'s functions (it is a script, not part of the package)."""
     return SimpleNamespace(**runpy.run_path(str(CAMERA_SCALE), run_name="camera_scale_under_test"))
 
 

@@ -12,11 +12,12 @@ pytest.importorskip("rclpy")
 pytest.importorskip("vision_msgs.msg")
 pytest.importorskip("rosbags")
 
+from cnn_fct_lab.hosts import namespaces_unavailable  # noqa: E402
+
 from cnn_fct_tracker.bags import BagOptions, mot2bag  # noqa: E402
 from cnn_fct_tracker.cli import main  # noqa: E402
-from cnn_fct_tracker.core.synth import SynthConfig, generate  # noqa: E402
+from cnn_fct_tracker.core.data.synth import SynthConfig, generate  # noqa: E402
 from cnn_fct_tracker.graph import GraphConfig, GraphError, graph_commands, run_graph, run_graphs  # noqa: E402
-from cnn_fct_tracker.hosts import namespaces_unavailable  # noqa: E402
 from test.conftest import REPO, private_domain_environment  # noqa: E402
 
 FRAMES = 20

@@ -9,9 +9,10 @@ import pytest
 pytest.importorskip("torch")
 pytest.importorskip("sklearn")
 
-from cnn_fct_tracker.core import cnn_svm, detector_training  # noqa: E402
-from cnn_fct_tracker.core.detectors import DetectorConfig, ModelLoadError, create_detector  # noqa: E402
-from cnn_fct_tracker.core.mot import MotSequence  # noqa: E402
+from cnn_fct_tracker.core.data.mot import MotSequence  # noqa: E402
+from cnn_fct_tracker.core.detection import cnn_svm  # noqa: E402
+from cnn_fct_tracker.core.detection.detectors import DetectorConfig, ModelLoadError, create_detector  # noqa: E402
+from cnn_fct_tracker.core.training import detector_training  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -20,10 +20,10 @@ from sensor_msgs.msg import CompressedImage, Image  # noqa: E402
 from vision_msgs.msg import Detection2DArray  # noqa: E402
 
 from cnn_fct_tracker import ros_conversions as conv  # noqa: E402
-from cnn_fct_tracker.core.detection_routing import FrameDetector  # noqa: E402
+from cnn_fct_tracker.core.detection.detection_routing import FrameDetector  # noqa: E402
+from cnn_fct_tracker.core.detection.detectors import DetectorConfig  # noqa: E402
+from cnn_fct_tracker.core.detection.segmentation import SegmentationConfig, Segmenter  # noqa: E402
 from cnn_fct_tracker.core.detections import Detections  # noqa: E402
-from cnn_fct_tracker.core.detectors import DetectorConfig  # noqa: E402
-from cnn_fct_tracker.core.segmentation import SegmentationConfig, Segmenter  # noqa: E402
 from cnn_fct_tracker.nodes.detection_node import DetectionNode  # noqa: E402
 from cnn_fct_tracker.nodes.segmentation_node import SegmentationNode  # noqa: E402
 from cnn_fct_tracker.nodes.tracker_node import TrackerNode  # noqa: E402

@@ -2,9 +2,9 @@
 import pytest
 
 from cnn_fct_tracker.core import config_io
-from cnn_fct_tracker.core.detectors import DetectorConfig
-from cnn_fct_tracker.core.segmentation import SegmentationConfig
-from cnn_fct_tracker.core.tracker import TrackerConfig
+from cnn_fct_tracker.core.detection.detectors import DetectorConfig
+from cnn_fct_tracker.core.detection.segmentation import SegmentationConfig
+from cnn_fct_tracker.core.tracking.tracker import TrackerConfig
 from test.conftest import REPO
 
 

@@ -7,8 +7,8 @@ import cnn_fct_tracker.core as core
 
 
 def test_core_imports_without_rclpy_or_messages():
-    modules = [f"cnn_fct_tracker.core.{m.name}" for m in pkgutil.iter_modules(core.__path__)]
-    assert "cnn_fct_tracker.core.tracker" in modules
+    modules = [m.name for m in pkgutil.walk_packages(core.__path__, prefix="cnn_fct_tracker.core.")]
+    assert "cnn_fct_tracker.core.tracking.tracker" in modules and "cnn_fct_tracker.core.boxes" in modules
     code = (
         "import sys\n"
         + "".join(f"import {m}\n" for m in modules)

@@ -12,10 +12,10 @@ import pytest
 pytest.importorskip("torch")
 pytest.importorskip("sklearn")
 
-from cnn_fct_tracker.core import dense_detector as dd  # noqa: E402
-from cnn_fct_tracker.core import detector_training  # noqa: E402
-from cnn_fct_tracker.core.detection_routing import FrameDetector  # noqa: E402
-from cnn_fct_tracker.core.detectors import DetectorConfig, ModelLoadError, create_detector  # noqa: E402
+from cnn_fct_tracker.core.detection import dense_detector as dd  # noqa: E402
+from cnn_fct_tracker.core.detection.detection_routing import FrameDetector  # noqa: E402
+from cnn_fct_tracker.core.detection.detectors import DetectorConfig, ModelLoadError, create_detector  # noqa: E402
+from cnn_fct_tracker.core.training import detector_training  # noqa: E402
 from test.npz_helpers import header_change, rewrite  # noqa: E402
 
 
@@ -81,7 +81,7 @@ def test_bad_fields_are_refused_naming_file_and_field(model_file, change, field)
 
 
 def test_window_model_and_dense_model_refuse_each_other(model_file, tmp_path):
-    from cnn_fct_tracker.core.cnn_svm import CnnSvmModel
+    from cnn_fct_tracker.core.detection.cnn_svm import CnnSvmModel
 
     with pytest.raises(ModelLoadError, match="format"):
         CnnSvmModel.load(model_file)
@@ -178,7 +178,7 @@ def test_labelled_sequences_are_found_in_the_shared_layout(tmp_path):
 
 @pytest.fixture(scope="module")
 def two_sequences(tmp_path_factory):
-    from cnn_fct_tracker.core.synth import SynthConfig, generate
+    from cnn_fct_tracker.core.data.synth import SynthConfig, generate
 
     root = tmp_path_factory.mktemp("seqs")
     return [generate(SynthConfig(name=name, seed=seed, num_frames=3, width=160, height=120, num_walkers=3),
@@ -221,9 +221,9 @@ def test_training_on_a_sequence_with_missing_images_says_so(tmp_path, caplog):
     import logging
     import shutil
 
-    from cnn_fct_tracker.core.detector_training import _frames_with_images
-    from cnn_fct_tracker.core.mot import MotSequence
-    from cnn_fct_tracker.core.synth import SynthConfig, generate
+    from cnn_fct_tracker.core.data.mot import MotSequence
+    from cnn_fct_tracker.core.data.synth import SynthConfig, generate
+    from cnn_fct_tracker.core.training.detector_training import _frames_with_images
 
     root = generate(SynthConfig(name="FEW", num_frames=6, num_walkers=1, seed=2), tmp_path / "few")
     sequence = MotSequence(root)

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from cnn_fct_tracker.core.detection_metrics import average_precision, centre_rmse, detection_quality
+from cnn_fct_tracker.core.data.detection_metrics import average_precision, centre_rmse, detection_quality
 
 
 def test_precision_recall_ap_by_hand():

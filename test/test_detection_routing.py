@@ -16,11 +16,11 @@ from rclpy.parameter import Parameter  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 
 from cnn_fct_tracker import ros_conversions as conv  # noqa: E402
-from cnn_fct_tracker.core.detectors import DetectorConfig  # noqa: E402
-from cnn_fct_tracker.core.mot import MotSequence  # noqa: E402
-from cnn_fct_tracker.core.pipeline import track_sequence  # noqa: E402
-from cnn_fct_tracker.core.segmentation import SegmentationConfig  # noqa: E402
-from cnn_fct_tracker.core.synth import SynthConfig, generate  # noqa: E402
+from cnn_fct_tracker.core.data.mot import MotSequence  # noqa: E402
+from cnn_fct_tracker.core.data.synth import SynthConfig, generate  # noqa: E402
+from cnn_fct_tracker.core.detection.detectors import DetectorConfig  # noqa: E402
+from cnn_fct_tracker.core.detection.segmentation import SegmentationConfig  # noqa: E402
+from cnn_fct_tracker.core.runtime.pipeline import track_sequence  # noqa: E402
 from cnn_fct_tracker.nodes.detection_node import DetectionNode  # noqa: E402
 from cnn_fct_tracker.nodes.segmentation_node import SegmentationNode  # noqa: E402
 
@@ -63,7 +63,7 @@ def test_cnn_svm_offline_and_in_the_node_give_identical_detections(context, narr
         for k, image in narrow_sequence.frames(1, FRAMES):
             node._on_image(conv.numpy_to_image(image, "bgr8", header(k)))
         assert [conv.detections_to_msg(d, header(k)) for k, d in enumerate(offline, 1)] == published
-        from cnn_fct_tracker.core.segmentation import Segmenter
+        from cnn_fct_tracker.core.detection.segmentation import Segmenter
 
         segmenter = Segmenter(segmentation)
         proposals = [len(segmenter.process(image).boxes_tlwh) for _, image in narrow_sequence.frames(1, FRAMES)]

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 import cnn_fct_tracker.core as core
-from cnn_fct_tracker.core.detection_routing import FrameDetector
-from cnn_fct_tracker.core.detectors import DETECTOR_FACTORIES, DetectorConfig, ModelLoadError, create_detector
-from cnn_fct_tracker.core.onnx_input import encode_varint
-from cnn_fct_tracker.core.segmentation import SegmentationConfig
+from cnn_fct_tracker.core.detection.detection_routing import FrameDetector
+from cnn_fct_tracker.core.detection.detectors import DETECTOR_FACTORIES, DetectorConfig, ModelLoadError, create_detector
+from cnn_fct_tracker.core.detection.onnx_input import encode_varint
+from cnn_fct_tracker.core.detection.segmentation import SegmentationConfig
 from test.conftest import shared_root
 
 MODELS = shared_root() / "models"
@@ -78,8 +78,8 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 def test_the_core_has_no_import_cycle():
     graph = core_import_graph()
-    assert "cnn_fct_tracker.core.detectors" in graph and "cnn_fct_tracker.core.cnn_svm" in graph
-    assert "cnn_fct_tracker.core.detectors" not in graph["cnn_fct_tracker.core.cnn_svm"]
+    assert "cnn_fct_tracker.core.detection.detectors" in graph and "cnn_fct_tracker.core.detection.cnn_svm" in graph
+    assert "cnn_fct_tracker.core.detection.detectors" not in graph["cnn_fct_tracker.core.detection.cnn_svm"]
     cycle = find_cycle(graph)
     assert cycle is None, "import cycle in the core: " + " -> ".join(m.rsplit(".", 1)[-1] for m in cycle)
 
@@ -91,8 +91,9 @@ def test_the_cycle_finder_finds_cycles():
 
 def test_every_detector_module_imports_on_its_own():
     # Each module alone, in a fresh interpreter: an import cycle hidden by import order shows up here.
-    for module in ("cnn_svm", "detectors", "detection_routing", "detector_training", "model_files", "postprocess",
-                   "crops", "embedding", "pipeline"):
+    for module in ("detection.cnn_svm", "detection.detectors", "detection.detection_routing",
+                   "training.detector_training", "model_files", "detection.postprocess", "crops",
+                   "appearance.embedding", "runtime.pipeline"):
         subprocess.run([sys.executable, "-c", f"import cnn_fct_tracker.core.{module}"], check=True)
 
 
@@ -100,7 +101,7 @@ def test_every_detector_module_imports_on_its_own():
 def random_cnn_svm_model(path: Path) -> Path:
     """Write a cnn_svm model with random weights (what the frame-size tests need: any working model)."""
     torch = pytest.importorskip("torch")
-    from cnn_fct_tracker.core.cnn_svm import CnnSvmModel, build_cnn
+    from cnn_fct_tracker.core.detection.cnn_svm import CnnSvmModel, build_cnn
 
     torch.manual_seed(0)
     state = {k: v.numpy().copy() for k, v in build_cnn().state_dict().items()}
@@ -111,7 +112,7 @@ def random_cnn_svm_model(path: Path) -> Path:
 def random_dense_model(path: Path) -> Path:
     """Write a cnn_svm_dense model with random weights (any working model)."""
     torch = pytest.importorskip("torch")
-    from cnn_fct_tracker.core.dense_detector import FEATURE_DIM, DenseModel, build_dense_cnn
+    from cnn_fct_tracker.core.detection.dense_detector import FEATURE_DIM, DenseModel, build_dense_cnn
 
     torch.manual_seed(0)
     state = {k: v.numpy().copy() for k, v in build_dense_cnn().state_dict().items()}
@@ -122,8 +123,8 @@ def random_dense_model(path: Path) -> Path:
 
 def random_pretrained_model(path: Path) -> Path:
     """Write a cnn_svm_pretrained model with random SVM weights on the shared YOLOX-nano (skip without it)."""
-    from cnn_fct_tracker.core.onnx_graph import yolox_feature_layers
-    from cnn_fct_tracker.core.pretrained_svm import PretrainedSvmModel
+    from cnn_fct_tracker.core.detection.onnx_graph import yolox_feature_layers
+    from cnn_fct_tracker.core.detection.pretrained_svm import PretrainedSvmModel
 
     if not YOLOX.is_file():
         pytest.skip(f"{YOLOX} not found (../shared/models)")

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """Diagnostics levels: OK -> WARN -> ERROR from the rates of a node's counters over a recent window, and back.
 
-The decision (``core/health.py``) on scripted counters and clocks with hand-computed fractions; then a real
+The decision (``core/runtime/health.py``) on scripted counters and clocks with hand-computed fractions; then a real
 tracker_node answering stale (out-of-order) frames, its level read from ``/diagnostics``.
 """
 
@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from cnn_fct_tracker.core.health import DiagnosticsConfig, HealthMonitor, Level, judge_window
+from cnn_fct_tracker.core.runtime.health import DiagnosticsConfig, HealthMonitor, Level, judge_window
 
 
 class Clock:

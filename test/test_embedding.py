@@ -8,9 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cnn_fct_tracker.core.detections import Detections
-from cnn_fct_tracker.core.detectors import ModelLoadError
-from cnn_fct_tracker.core.embedding import (
+from cnn_fct_tracker.core.appearance.embedding import (
     EmbeddingConfig,
     OnnxReidEmbedder,
     cosine_distance,
@@ -18,7 +16,9 @@ from cnn_fct_tracker.core.embedding import (
     crop_batch,
     normalise_rows,
 )
-from cnn_fct_tracker.core.tracker import Tracker, TrackerConfig
+from cnn_fct_tracker.core.detection.detectors import ModelLoadError
+from cnn_fct_tracker.core.detections import Detections
+from cnn_fct_tracker.core.tracking.tracker import Tracker, TrackerConfig
 
 
 class MeanColourEmbedder:
@@ -200,7 +200,7 @@ def osnet(shared_dir):
 
 def test_osnet_tells_people_apart_on_real_frames(shared_dir, osnet):
     """TUD-Stadtmitte: a person's crops 5 frames apart are nearer than crops of two different people."""
-    from cnn_fct_tracker.core.mot import MotSequence
+    from cnn_fct_tracker.core.data.mot import MotSequence
 
     sequence = MotSequence(shared_dir / "data" / "mot15" / "train" / "TUD-Stadtmitte")
     gt = sequence.ground_truth()
@@ -242,7 +242,7 @@ def test_osnet_parallel_sessions_give_the_single_session_bits_and_use_another_th
     """The crops split over two sessions on two threads come back in order with exactly one session's features."""
     import threading
 
-    from cnn_fct_tracker.core.mot import MotSequence
+    from cnn_fct_tracker.core.data.mot import MotSequence
 
     path = shared_dir / "models" / "osnet_x0_25_msmt17.onnx"
     if not path.is_file():

@@ -10,8 +10,8 @@ import math
 
 import pytest
 
-from cnn_fct_tracker.core.evaluation import COMBINED, evaluate
-from cnn_fct_tracker.core.mot import SequenceInfo, write_seqinfo
+from cnn_fct_tracker.core.data.evaluation import COMBINED, evaluate
+from cnn_fct_tracker.core.data.mot import SequenceInfo, write_seqinfo
 
 GT_ROWS = [  # two pedestrians far apart, three frames
     (1, 1, 0, 0, 10, 20), (2, 1, 0, 0, 10, 20), (3, 1, 0, 0, 10, 20),

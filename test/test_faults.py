@@ -8,9 +8,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from cnn_fct_tracker.core.data.mot import MotFormatError, load_detections
 from cnn_fct_tracker.core.detections import Detections, sanitize
-from cnn_fct_tracker.core.mot import MotFormatError, load_detections
-from cnn_fct_tracker.core.tracker import Tracker, TrackerConfig
+from cnn_fct_tracker.core.tracking.tracker import Tracker, TrackerConfig
 
 
 def test_sanitize_counts_every_kind_of_bad_detection():

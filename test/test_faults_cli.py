@@ -27,14 +27,14 @@ from hypothesis import strategies as st
 from cnn_fct_tracker import cli
 from cnn_fct_tracker.cli import main
 from cnn_fct_tracker.core import config_io
-from cnn_fct_tracker.core.detectors import DetectorConfig
-from cnn_fct_tracker.core.embedding import EmbeddingConfig
-from cnn_fct_tracker.core.fct import FctConfig
-from cnn_fct_tracker.core.memory import MemoryConfig
-from cnn_fct_tracker.core.pso import PsoConfig
-from cnn_fct_tracker.core.segmentation import SegmentationConfig
-from cnn_fct_tracker.core.synth import SynthConfig
-from cnn_fct_tracker.core.tracker import TrackerConfig
+from cnn_fct_tracker.core.appearance.embedding import EmbeddingConfig
+from cnn_fct_tracker.core.data.synth import SynthConfig
+from cnn_fct_tracker.core.detection.detectors import DetectorConfig
+from cnn_fct_tracker.core.detection.segmentation import SegmentationConfig
+from cnn_fct_tracker.core.tracking.fct import FctConfig
+from cnn_fct_tracker.core.tracking.memory import MemoryConfig
+from cnn_fct_tracker.core.tracking.pso import PsoConfig
+from cnn_fct_tracker.core.tracking.tracker import TrackerConfig
 from test.conftest import REPO
 from test.fault_tools import changes, copy_sequence, refused, snapshot, tracked_result
 
@@ -60,10 +60,10 @@ def _no_work(*args, **kwargs):
 def _command(name, seq, result, out, monkeypatch):
     """Return the argv of ``name`` writing to ``out``; the work itself is patched to fail if it starts."""
     import cnn_fct_tracker.bags as bags
-    import cnn_fct_tracker.core.detector_training as training
-    import cnn_fct_tracker.core.evaluation as evaluation
-    import cnn_fct_tracker.core.overlay as overlay
-    import cnn_fct_tracker.core.pipeline as pipeline
+    import cnn_fct_tracker.core.data.evaluation as evaluation
+    import cnn_fct_tracker.core.data.overlay as overlay
+    import cnn_fct_tracker.core.runtime.pipeline as pipeline
+    import cnn_fct_tracker.core.training.detector_training as training
 
     monkeypatch.setattr(pipeline, "track_sequence", _no_work)
     monkeypatch.setattr(evaluation, "evaluate", _no_work)
@@ -154,7 +154,7 @@ def test_temporaries_are_unique_and_never_follow_a_planted_symlink(seq, result, 
 def test_an_interrupted_run_leaves_no_temporary(seq, result, tmp_path, capsys, monkeypatch, command, interrupt):
     if command == "mot2bag":
         pytest.importorskip("rosbags")
-    from cnn_fct_tracker.core import mot, synth
+    from cnn_fct_tracker.core.data import mot, synth
 
     calls = {"n": 0, "armed": command != "synth"}
     real_read, real_encode = mot.MotSequence.read_frame, synth.cv2.imencode

@@ -18,8 +18,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cnn_fct_tracker.cli import main
-from cnn_fct_tracker.core.evaluation import evaluate
-from cnn_fct_tracker.core.mot import (
+from cnn_fct_tracker.core.data.evaluation import evaluate
+from cnn_fct_tracker.core.data.mot import (
     MAX_FRAME_RATE,
     MAX_IMAGE_SIDE,
     MAX_SEQUENCE_LENGTH,
@@ -272,7 +272,7 @@ def test_snapshot_sees_a_change(tmp_path):
 
 
 def test_the_overlay_writer_refuses_a_frame_of_another_size_and_leaves_nothing(tmp_path):
-    from cnn_fct_tracker.core.overlay import write_overlay_video
+    from cnn_fct_tracker.core.data.overlay import write_overlay_video
 
     frames = [(1, np.zeros((48, 64, 3), np.uint8)), (2, np.zeros((48, 64, 3), np.uint8)),
               (3, np.zeros((40, 64, 3), np.uint8))]

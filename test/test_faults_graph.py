@@ -25,7 +25,7 @@ pytest.importorskip("rosbags")
 from cnn_fct_tracker import graph  # noqa: E402
 from cnn_fct_tracker.bags import BagOptions, mot2bag  # noqa: E402
 from cnn_fct_tracker.cli import main  # noqa: E402
-from cnn_fct_tracker.core.synth import SynthConfig, generate  # noqa: E402
+from cnn_fct_tracker.core.data.synth import SynthConfig, generate  # noqa: E402
 from test.conftest import REPO  # noqa: E402
 from test.fault_tools import changes, refused, snapshot  # noqa: E402
 
@@ -229,9 +229,9 @@ def test_a_domain_id_out_of_range_is_refused_by_name(bag, tmp_path, capsys, comm
 
 
 def test_two_concurrent_graph_runs_do_not_cross_talk(tmp_path):
-    from cnn_fct_tracker.core.detectors import DetectorConfig
-    from cnn_fct_tracker.core.mot import MotSequence, format_results
-    from cnn_fct_tracker.core.pipeline import track_sequence
+    from cnn_fct_tracker.core.data.mot import MotSequence, format_results
+    from cnn_fct_tracker.core.detection.detectors import DetectorConfig
+    from cnn_fct_tracker.core.runtime.pipeline import track_sequence
 
     env = {k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"}  # as a user runs it: no domain set
     runs = []

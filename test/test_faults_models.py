@@ -7,9 +7,9 @@ A detector given as the re-ID network, non-finite weights in a CNN + SVM model. 
 import numpy as np
 import pytest
 
-from cnn_fct_tracker.core.detectors import DetectorConfig, ModelLoadError, create_detector
-from cnn_fct_tracker.core.embedding import EmbeddingConfig, OnnxReidEmbedder
-from cnn_fct_tracker.core.tracker import Tracker, TrackerConfig
+from cnn_fct_tracker.core.appearance.embedding import EmbeddingConfig, OnnxReidEmbedder
+from cnn_fct_tracker.core.detection.detectors import DetectorConfig, ModelLoadError, create_detector
+from cnn_fct_tracker.core.tracking.tracker import Tracker, TrackerConfig
 from test.test_detectors import YOLOX, onnx_model, random_cnn_svm_model
 
 DETECTOR_SHAPED = {  # input, output: what a re-ID network's (N, D) features are not

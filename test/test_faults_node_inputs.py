@@ -18,8 +18,8 @@ from sensor_msgs.msg import Image  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from cnn_fct_tracker import ros_conversions as conv  # noqa: E402
+from cnn_fct_tracker.core.detection.detectors import DETECTOR_FACTORIES  # noqa: E402
 from cnn_fct_tracker.core.detections import Detections  # noqa: E402
-from cnn_fct_tracker.core.detectors import DETECTOR_FACTORIES  # noqa: E402
 from test.test_nodes import detections_only_tracker, header, paired_tracker  # noqa: E402
 
 PERSON = Detections.from_tlwh([[20.0, 10.0, 10.0, 20.0]], [0.9])

@@ -3,7 +3,13 @@ import cv2
 import numpy as np
 import pytest
 
-from cnn_fct_tracker.core.fct import CompressiveAppearance, FctConfig, MeasurementMatrix, NaiveBayes, integral_image
+from cnn_fct_tracker.core.tracking.fct import (
+    CompressiveAppearance,
+    FctConfig,
+    MeasurementMatrix,
+    NaiveBayes,
+    integral_image,
+)
 
 
 def brute_force_features(matrix, grey, box):

@@ -11,11 +11,11 @@ import hashlib
 import numpy as np
 import pytest
 
+from cnn_fct_tracker.core.appearance.embedding import crop_batch, normalise_rows
+from cnn_fct_tracker.core.data.mot import MotSequence, format_results
+from cnn_fct_tracker.core.data.synth import SynthConfig, generate
 from cnn_fct_tracker.core.detections import Detections
-from cnn_fct_tracker.core.embedding import crop_batch, normalise_rows
-from cnn_fct_tracker.core.mot import MotSequence, format_results
-from cnn_fct_tracker.core.synth import SynthConfig, generate
-from cnn_fct_tracker.core.tracker import IdCounter, Tracker, TrackerConfig
+from cnn_fct_tracker.core.tracking.tracker import IdCounter, Tracker, TrackerConfig
 
 
 class MeanColourEmbedder:

@@ -6,10 +6,10 @@ import pytest
 pytest.importorskip("rosbags")
 
 from cnn_fct_tracker.bags import BagOptions, mot2bag, read_bag, typestore  # noqa: E402
-from cnn_fct_tracker.core.detectors import DetectorConfig  # noqa: E402
-from cnn_fct_tracker.core.mot import MotSequence, format_results  # noqa: E402
-from cnn_fct_tracker.core.pipeline import track_sequence  # noqa: E402
-from cnn_fct_tracker.core.synth import SynthConfig, generate  # noqa: E402
+from cnn_fct_tracker.core.data.mot import MotSequence, format_results  # noqa: E402
+from cnn_fct_tracker.core.data.synth import SynthConfig, generate  # noqa: E402
+from cnn_fct_tracker.core.detection.detectors import DetectorConfig  # noqa: E402
+from cnn_fct_tracker.core.runtime.pipeline import track_sequence  # noqa: E402
 from cnn_fct_tracker.graph import GraphConfig, GraphError, image_input  # noqa: E402
 from test.bag_tools import MADE_UP, MADE_UP_TYPE, TF, bare_mcap  # noqa: E402
 

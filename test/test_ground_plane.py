@@ -10,13 +10,18 @@ import cv2
 import numpy as np
 import pytest
 
-from cnn_fct_tracker.core.ground_plane import CameraIntrinsics, GroundProjector, MountingConfig, foot_point_from_kalman
-from cnn_fct_tracker.core.ground_scene import (
+from cnn_fct_tracker.core.data.ground_scene import (
     back_project_detections,
     back_project_tracks,
     band_errors,
     reference_camera,
     walker_scene,
+)
+from cnn_fct_tracker.core.tracking.ground_plane import (
+    CameraIntrinsics,
+    GroundProjector,
+    MountingConfig,
+    foot_point_from_kalman,
 )
 
 PINHOLE = CameraIntrinsics(width=640, height=480, K=[[500.0, 0.0, 320.5], [0.0, 510.0, 240.25], [0.0, 0.0, 1.0]])

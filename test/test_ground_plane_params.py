@@ -13,7 +13,7 @@ import rclpy
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo
 
-from cnn_fct_tracker.core.ground_plane import CameraIntrinsics, GroundProjector, MountingConfig
+from cnn_fct_tracker.core.tracking.ground_plane import CameraIntrinsics, GroundProjector, MountingConfig
 from cnn_fct_tracker.nodes.common import ConfigParameters
 
 #: Camera 1.5 m up looking straight ahead along +x (optical z = base x, x = -y, y = -z).

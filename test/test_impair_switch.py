@@ -16,9 +16,8 @@ import time
 
 import numpy as np
 import pytest
-
-from cnn_fct_tracker.hosts import HostNetwork, HostsConfig, HostsError, namespaces_unavailable
-from cnn_fct_tracker.impair_switch import PACKET_OUTGOING, Impairment, ImpairSwitch, complete_checksum, serve
+from cnn_fct_lab.hosts import HostNetwork, HostsConfig, HostsError, namespaces_unavailable
+from cnn_fct_lab.impair_switch import PACKET_OUTGOING, Impairment, ImpairSwitch, complete_checksum, serve
 
 UNAVAILABLE = namespaces_unavailable()
 needs_namespaces = pytest.mark.skipif(bool(UNAVAILABLE), reason=f"network namespaces unavailable: {UNAVAILABLE}")

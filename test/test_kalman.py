@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter as FilterpyKalman
 
-from cnn_fct_tracker.core.kalman import KalmanConfig, KalmanFilter
+from cnn_fct_tracker.core.tracking.kalman import KalmanConfig, KalmanFilter
 
 
 def _filterpy_reference(kf: KalmanFilter, mean, covariance, dt):

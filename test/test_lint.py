@@ -15,7 +15,7 @@ from test.conftest import REPO
 
 # What ament_lint would check for an ament_python package: the package, its tests, the benchmark
 # drivers, the scripts, the launch files and setup.py.
-LINTED = ("cnn_fct_tracker", "test", "benchmarks", "scripts", "launch", "setup.py")
+LINTED = ("cnn_fct_tracker", "test", "tools", "scripts", "launch", "setup.py")
 
 
 def ruff_command() -> list[str]:

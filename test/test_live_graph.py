@@ -15,10 +15,10 @@ pytest.importorskip("vision_msgs.msg")
 pytest.importorskip("rosbags")
 
 from cnn_fct_tracker.bags import BagOptions, mot2bag, read_bag  # noqa: E402
-from cnn_fct_tracker.core.detectors import DetectorConfig  # noqa: E402
-from cnn_fct_tracker.core.mot import MotSequence, format_results  # noqa: E402
-from cnn_fct_tracker.core.pipeline import track_sequence  # noqa: E402
-from cnn_fct_tracker.core.synth import SynthConfig, generate  # noqa: E402
+from cnn_fct_tracker.core.data.mot import MotSequence, format_results  # noqa: E402
+from cnn_fct_tracker.core.data.synth import SynthConfig, generate  # noqa: E402
+from cnn_fct_tracker.core.detection.detectors import DetectorConfig  # noqa: E402
+from cnn_fct_tracker.core.runtime.pipeline import track_sequence  # noqa: E402
 from cnn_fct_tracker.graph import Graph, GraphConfig  # noqa: E402
 from test.conftest import REPO, private_domain_environment  # noqa: E402
 

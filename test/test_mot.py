@@ -5,8 +5,7 @@ import cv2
 import numpy as np
 import pytest
 
-from cnn_fct_tracker.core.detections import TrackOutputs
-from cnn_fct_tracker.core.mot import (
+from cnn_fct_tracker.core.data.mot import (
     MotFormatError,
     MotSequence,
     SequenceInfo,
@@ -17,6 +16,7 @@ from cnn_fct_tracker.core.mot import (
     write_results,
     write_seqinfo,
 )
+from cnn_fct_tracker.core.detections import TrackOutputs
 
 
 def write(path, text):
@@ -142,7 +142,7 @@ def test_results_written_atomically_and_read_back(tmp_path):
 
 
 def test_an_existing_file_keeps_its_mode_and_a_failed_write_leaves_it(tmp_path, monkeypatch):
-    from cnn_fct_tracker.core.mot import atomic_write_text
+    from cnn_fct_tracker.core.data.mot import atomic_write_text
 
     path = tmp_path / "res.txt"
     path.write_text("old")
@@ -156,7 +156,7 @@ def test_an_existing_file_keeps_its_mode_and_a_failed_write_leaves_it(tmp_path, 
 
 
 def test_check_output_refuses_what_cannot_or_must_not_be_written(tmp_path):
-    from cnn_fct_tracker.core.mot import check_output
+    from cnn_fct_tracker.core.data.mot import check_output
 
     (tmp_path / "file").write_text("x")
     (tmp_path / "folder").mkdir()
@@ -201,7 +201,7 @@ def test_detections_and_ground_truth_beyond_seqlength_or_with_duplicate_ids(tmp_
 
 
 def test_a_percent_sign_in_seqinfo_is_a_character_not_an_interpolation(tmp_path):
-    from cnn_fct_tracker.core.mot import read_seqinfo
+    from cnn_fct_tracker.core.data.mot import read_seqinfo
 
     path = tmp_path / "seqinfo.ini"
     path.write_text("[Sequence]\nname=A%B\nimDir=img1\nframeRate=%\nseqLength=3\nimWidth=10\nimHeight=10\n")

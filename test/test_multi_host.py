@@ -17,12 +17,20 @@ pytest.importorskip("rclpy")
 pytest.importorskip("vision_msgs.msg")
 pytest.importorskip("rosbags")
 
-from cnn_fct_tracker import hosts as hosts_module  # noqa: E402
+from cnn_fct_lab import hosts as hosts_module  # noqa: E402
+from cnn_fct_lab.hosts import (  # noqa: E402,E501
+    HostDeployment,
+    HostNetwork,
+    HostsConfig,
+    HostsError,
+    place_nodes,
+    remove_stale,
+)
+
 from cnn_fct_tracker.bags import BagOptions, mot2bag  # noqa: E402
 from cnn_fct_tracker.cli import main  # noqa: E402
-from cnn_fct_tracker.core.synth import SynthConfig, generate  # noqa: E402
-from cnn_fct_tracker.graph import GraphConfig, GraphError, place_nodes, run_graph  # noqa: E402
-from cnn_fct_tracker.hosts import HostNetwork, HostsConfig, HostsError, remove_stale  # noqa: E402
+from cnn_fct_tracker.core.data.synth import SynthConfig, generate  # noqa: E402
+from cnn_fct_tracker.graph import GraphConfig, GraphError, run_graph  # noqa: E402
 from test.conftest import REPO, private_domain_environment  # noqa: E402
 
 UNAVAILABLE = hosts_module.namespaces_unavailable()
@@ -66,7 +74,7 @@ def test_nodes_are_placed_by_role_in_the_order_of_the_host_names(names, expected
 
 @pytest.mark.parametrize("names", [[], ["a", "b", "c", "d"], ["a", "a"]])
 def test_a_host_list_that_does_not_fit_the_roles_is_refused_naming_the_option(names):
-    with pytest.raises(GraphError, match="--hosts takes 1 to 3 distinct names"):
+    with pytest.raises(HostsError, match="--hosts takes 1 to 3 distinct names"):
         place_nodes(names)
 
 
@@ -83,7 +91,7 @@ def test_host_configs_are_checked_naming_the_field(config, field):
 
 
 def test_the_links_get_a_jumbo_mtu_with_the_userspace_switch_unless_told_otherwise():
-    from cnn_fct_tracker.impair_switch import Impairment
+    from cnn_fct_lab.impair_switch import Impairment
 
     assert HostsConfig(("a",)).link_mtu == 1500
     assert HostsConfig(("a",), userspace_switch=Impairment()).link_mtu == hosts_module.JUMBO_MTU == 65535
@@ -158,7 +166,7 @@ def test_the_graph_across_three_hosts_gives_the_single_host_result_and_its_image
     single = run_graph(_config(bag, tmp_path / "single.txt", tmp_path / "logs_single"),
                        private_domain_environment(), timeout=120, drain=15)
     multi = run_graph(_config(bag, tmp_path / "multi.txt", tmp_path / "logs_multi"), private_domain_environment(),
-                      timeout=120, drain=15, hosts=["camera", "compute", "consumer"])
+                      timeout=120, drain=15, deployment=HostDeployment(["camera", "compute", "consumer"]))
     assert single.frames == multi.frames == FRAMES
     assert multi.output_path.read_text() == single.output_path.read_text() != ""
     image_bytes = FRAMES * WIDTH * HEIGHT * 3  # bgr8
@@ -177,6 +185,7 @@ def test_a_failed_run_across_hosts_removes_its_namespaces_and_writes_nothing(bag
     config = _config(bag, out, tmp_path / "logs")
     config.node_parameters = {"detection_node": {"backend": "onnx", "model_path": str(tmp_path / "missing.onnx")}}
     with pytest.raises(GraphError, match="detection_node exited with code") as error:
-        run_graph(config, private_domain_environment(), timeout=120, drain=5, hosts=["camera", "compute"])
+        run_graph(config, private_domain_environment(), timeout=120, drain=5,
+                  deployment=HostDeployment(["camera", "compute"]))
     assert "missing.onnx" in str(error.value) and f"{out} was not written" in str(error.value)
     assert not out.exists() and _own_namespaces() == []

@@ -8,11 +8,10 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
-
-from cnn_fct_tracker import net_faults
-from cnn_fct_tracker.hosts import namespaces_unavailable
-from cnn_fct_tracker.impair_switch import Impairment
-from cnn_fct_tracker.net_faults import FAULTS, Injector, NetFault, markdown, switch_markdown, switch_summary
+from cnn_fct_lab import net_faults
+from cnn_fct_lab.hosts import namespaces_unavailable
+from cnn_fct_lab.impair_switch import Impairment
+from cnn_fct_lab.net_faults import FAULTS, Injector, NetFault, markdown, switch_markdown, switch_summary
 
 
 class FakeNetwork:
@@ -127,10 +126,10 @@ def test_the_graph_rides_out_the_camera_link_down_for_a_second_and_answers_every
     pytest.importorskip("rclpy")
     pytest.importorskip("rosbags")
     from cnn_fct_tracker.bags import BagOptions, mot2bag
-    from cnn_fct_tracker.core.detectors import DetectorConfig
-    from cnn_fct_tracker.core.mot import MotSequence, format_results
-    from cnn_fct_tracker.core.pipeline import track_sequence
-    from cnn_fct_tracker.core.synth import SynthConfig, generate
+    from cnn_fct_tracker.core.data.mot import MotSequence, format_results
+    from cnn_fct_tracker.core.data.synth import SynthConfig, generate
+    from cnn_fct_tracker.core.detection.detectors import DetectorConfig
+    from cnn_fct_tracker.core.runtime.pipeline import track_sequence
 
     frames = 100  # 4 s at 25 FPS: down for 1 s once a fifth is answered (answers lag on a loaded machine)
     sequence = generate(SynthConfig(name="NETF", num_frames=frames, num_walkers=3, seed=2, width=320, height=240),
@@ -157,7 +156,7 @@ def test_through_the_lossy_delaying_userspace_switch_the_graph_answers_every_fra
     pytest.importorskip("rclpy")
     pytest.importorskip("rosbags")
     from cnn_fct_tracker.bags import BagOptions, mot2bag
-    from cnn_fct_tracker.core.synth import SynthConfig, generate
+    from cnn_fct_tracker.core.data.synth import SynthConfig, generate
 
     frames = 50
     sequence = generate(SynthConfig(name="NETS", num_frames=frames, num_walkers=3, seed=2, width=320, height=240),

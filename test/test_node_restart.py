@@ -15,7 +15,7 @@ pytest.importorskip("vision_msgs.msg")
 pytest.importorskip("rosbags")
 
 from cnn_fct_tracker.bags import BagOptions, mot2bag  # noqa: E402
-from cnn_fct_tracker.core.synth import SynthConfig, generate  # noqa: E402
+from cnn_fct_tracker.core.data.synth import SynthConfig, generate  # noqa: E402
 from cnn_fct_tracker.graph import Graph, GraphConfig  # noqa: E402
 from test.conftest import REPO, private_domain_environment  # noqa: E402
 

@@ -314,8 +314,8 @@ def test_cli_params_files_accept_every_parameter_the_node_declares(ros, tmp_path
     import yaml
 
     from cnn_fct_tracker.cli import _config_file_values
-    from cnn_fct_tracker.core.detectors import DetectorConfig
-    from cnn_fct_tracker.core.tracker import TrackerConfig
+    from cnn_fct_tracker.core.detection.detectors import DetectorConfig
+    from cnn_fct_tracker.core.tracking.tracker import TrackerConfig
 
     node_type, config_type = {"tracker_node": (TrackerNode, TrackerConfig),
                               "detection_node": (DetectionNode, DetectorConfig)}[node_name]

@@ -4,12 +4,12 @@
 import numpy as np
 import pytest
 
-from cnn_fct_tracker.core.association import _height_overlap
 from cnn_fct_tracker.core.detections import Detections
-from cnn_fct_tracker.core.observation_stage import DirectionStage
-from cnn_fct_tracker.core.stages import Matched, PairCosts, default_passes
-from cnn_fct_tracker.core.track_table import TrackState
-from cnn_fct_tracker.core.tracker import Tracker, TrackerConfig
+from cnn_fct_tracker.core.tracking.association import _height_overlap
+from cnn_fct_tracker.core.tracking.observation_stage import DirectionStage
+from cnn_fct_tracker.core.tracking.stages import Matched, PairCosts, default_passes
+from cnn_fct_tracker.core.tracking.track_table import TrackState
+from cnn_fct_tracker.core.tracking.tracker import Tracker, TrackerConfig
 from test.test_stages import frame_of, table_of
 
 
@@ -141,7 +141,7 @@ def test_consensus_shift_carries_a_hidden_person_along_with_the_camera():
 
 
 def test_consensus_shift_needs_three_matches_and_moves_only_free_confirmed_and_lost_rows():
-    from cnn_fct_tracker.core.observation_stage import ConsensusShiftStage
+    from cnn_fct_tracker.core.tracking.observation_stage import ConsensusShiftStage
 
     states = [TrackState.CONFIRMED] * 3 + [TrackState.LOST, TrackState.TENTATIVE, TrackState.CONFIRMED]
     table = table_of([[100.0 * k, 0, 20, 40] for k in range(6)], states)
@@ -156,7 +156,7 @@ def test_consensus_shift_needs_three_matches_and_moves_only_free_confirmed_and_l
 
 
 def test_confidence_boost_moves_low_score_detections_on_a_track_into_the_confident_pass():
-    from cnn_fct_tracker.core.observation_stage import ConfidenceBoostStage
+    from cnn_fct_tracker.core.tracking.observation_stage import ConfidenceBoostStage
 
     table = table_of([[100, 100, 20, 40], [300, 100, 20, 40]], [TrackState.CONFIRMED, TrackState.TENTATIVE])
     frame = frame_of([[101, 100, 20, 40], [301, 100, 20, 40], [500, 100, 20, 40], [100, 300, 20, 40]],
@@ -169,7 +169,7 @@ def test_confidence_boost_moves_low_score_detections_on_a_track_into_the_confide
 
 
 def test_widening_gate_grows_with_the_frames_a_track_went_unmatched():
-    from cnn_fct_tracker.core.observation_stage import WideningGateStage
+    from cnn_fct_tracker.core.tracking.observation_stage import WideningGateStage
 
     table = table_of([[100, 100, 20, 40], [300, 100, 20, 40]], [TrackState.CONFIRMED, TrackState.LOST])
     table.time_since_update[:] = [1.0, 5.0]

@@ -4,8 +4,8 @@
 import numpy as np
 import pytest
 
-from cnn_fct_tracker.core.embedding import EmbeddingConfig
-from cnn_fct_tracker.core.onnx_input import OnnxFormatError, encode_varint, with_input_size
+from cnn_fct_tracker.core.appearance.embedding import EmbeddingConfig
+from cnn_fct_tracker.core.detection.onnx_input import OnnxFormatError, encode_varint, with_input_size
 
 
 def field(number: int, payload: bytes) -> bytes:
@@ -49,13 +49,13 @@ def test_config_names_the_field(kwargs, field_name):
 
 
 def test_the_reid_network_runs_at_another_size(shared_dir, tmp_path):
-    from cnn_fct_tracker.core.embedding import OnnxReidEmbedder
+    from cnn_fct_tracker.core.appearance.embedding import OnnxReidEmbedder
     from cnn_fct_tracker.core.model_files import ModelLoadError
 
     path = shared_dir / "models" / "osnet_x0_25_msmt17.onnx"
     if not path.is_file():
         pytest.skip(f"{path} not found")
-    from cnn_fct_tracker.core.mot import MotSequence
+    from cnn_fct_tracker.core.data.mot import MotSequence
 
     sequence = MotSequence(shared_dir / "data" / "mot15" / "train" / "TUD-Stadtmitte")
     _, image = next(iter(sequence.frames(1, 1)))

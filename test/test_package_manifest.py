@@ -25,7 +25,7 @@ ROSDEP_KEYS = {
 }
 # No rosdep key: documented in package.xml's comment and installed by .github/workflows/ros.yml.
 UNDECLARABLE = {"trackeval"}
-FIRST_PARTY = {"cnn_fct_tracker", "test"}
+FIRST_PARTY = {"cnn_fct_tracker", "cnn_fct_lab", "test"}
 
 
 def third_party_imports(*folders: str) -> dict[str, str]:

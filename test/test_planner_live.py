@@ -24,7 +24,7 @@ from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from cnn_fct_tracker import ros_conversions as conv  # noqa: E402
 from cnn_fct_tracker.bags import BagOptions, mot2bag  # noqa: E402
-from cnn_fct_tracker.core.synth import SynthConfig, generate  # noqa: E402
+from cnn_fct_tracker.core.data.synth import SynthConfig, generate  # noqa: E402
 from cnn_fct_tracker.graph import WAIT_FOR, Graph, GraphConfig, bag_frame_stamps  # noqa: E402
 from test.conftest import REPO, private_domain_environment  # noqa: E402
 

@@ -8,16 +8,16 @@ from contextlib import redirect_stdout
 import numpy as np
 import pytest
 
-from cnn_fct_tracker.core import onnx_graph
-from cnn_fct_tracker.core.detectors import DetectorConfig, ModelLoadError, create_detector
-from cnn_fct_tracker.core.onnx_input import OnnxFormatError
-from cnn_fct_tracker.core.pretrained_svm import FORMAT, PretrainedSvmModel
+from cnn_fct_tracker.core.detection import onnx_graph
+from cnn_fct_tracker.core.detection.detectors import DetectorConfig, ModelLoadError, create_detector
+from cnn_fct_tracker.core.detection.onnx_input import OnnxFormatError
+from cnn_fct_tracker.core.detection.pretrained_svm import FORMAT, PretrainedSvmModel
 from test.npz_helpers import header_change, rewrite
 from test.test_detectors import _field
 
 pytest.importorskip("sklearn")
 
-from cnn_fct_tracker.core import pretrained_svm_training as training  # noqa: E402
+from cnn_fct_tracker.core.training import pretrained_svm_training as training  # noqa: E402
 from test.conftest import shared_root  # noqa: E402
 
 YOLOX = shared_root() / "models" / "yolox_nano.onnx"
@@ -185,7 +185,7 @@ def test_the_folded_svm_scores_raw_features_as_the_fitted_one_scores_standardise
     features[:, 2] = 7.0  # a constant feature: no division by a zero spread
     labels = np.repeat([0, 1], 60)
     weights, bias = training.fit_standardised_svm(features, labels, 1.0, 0)
-    from cnn_fct_tracker.core.detector_training import _fit_svm
+    from cnn_fct_tracker.core.training.detector_training import _fit_svm
 
     mean, scale = features.mean(axis=0), np.where(features.std(axis=0) > 1e-6, features.std(axis=0), 1.0)
     raw_w, raw_b = _fit_svm((features - mean) / scale, labels, 1.0, 0)
@@ -207,7 +207,7 @@ def test_training_config_names_the_bad_field(field, value):
 # -- with the shared network and sequences -------------------------------------------------------------
 @pytest.fixture(scope="module")
 def tud_frames():
-    from cnn_fct_tracker.core.mot import MotSequence
+    from cnn_fct_tracker.core.data.mot import MotSequence
 
     root = shared_root() / "data" / "mot15" / "train" / "TUD-Stadtmitte"
     if not YOLOX.is_file() or not root.is_dir():
@@ -217,7 +217,7 @@ def tud_frames():
 
 def test_a_model_trained_on_some_frames_finds_the_people_of_others(tud_frames, tmp_path):
     """Behaviour, not the protocol: trained on 10 TUD frames, it finds most people on 10 other frames."""
-    from cnn_fct_tracker.core.detection_metrics import detection_quality
+    from cnn_fct_tracker.core.data.detection_metrics import detection_quality
 
     config = training.PretrainedSvmTrainingConfig(threads=1)
     network, features = training.open_network(YOLOX, config)
@@ -234,8 +234,8 @@ def test_a_model_trained_on_some_frames_finds_the_people_of_others(tud_frames, t
 
 
 def test_the_score_feature_is_the_logit_of_the_networks_person_score(tud_frames):
-    from cnn_fct_tracker.core.pretrained_svm import FeatureNetwork
-    from cnn_fct_tracker.core.yolox_decode import letterbox, network_input
+    from cnn_fct_tracker.core.detection.pretrained_svm import FeatureNetwork
+    from cnn_fct_tracker.core.detection.yolox_decode import letterbox, network_input
 
     network = YOLOX.read_bytes()
     classification, regression = onnx_graph.yolox_feature_layers(network)

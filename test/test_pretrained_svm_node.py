@@ -12,8 +12,8 @@ from sensor_msgs.msg import Image  # noqa: E402
 from vision_msgs.msg import Detection2DArray  # noqa: E402
 
 from cnn_fct_tracker import ros_conversions as conv  # noqa: E402
-from cnn_fct_tracker.core.detection_routing import FrameDetector  # noqa: E402
-from cnn_fct_tracker.core.detectors import DetectorConfig  # noqa: E402
+from cnn_fct_tracker.core.detection.detection_routing import FrameDetector  # noqa: E402
+from cnn_fct_tracker.core.detection.detectors import DetectorConfig  # noqa: E402
 from cnn_fct_tracker.nodes.detection_node import DetectionNode  # noqa: E402
 from test.conftest import shared_root  # noqa: E402
 from test.test_detectors import random_pretrained_model  # noqa: E402

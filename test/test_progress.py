@@ -195,8 +195,8 @@ def test_a_terminal_with_a_size_gets_a_bar_that_fits(terminal, monkeypatch):
 
 
 def test_track_sequence_reports_every_frame_done(synth_sequence):
-    from cnn_fct_tracker.core.mot import MotSequence
-    from cnn_fct_tracker.core.pipeline import track_sequence
+    from cnn_fct_tracker.core.data.mot import MotSequence
+    from cnn_fct_tracker.core.runtime.pipeline import track_sequence
 
     seen: list[int] = []
     run = track_sequence(MotSequence(synth_sequence), max_frames=7, on_frame=seen.append)
@@ -206,8 +206,8 @@ def test_track_sequence_reports_every_frame_done(synth_sequence):
 def test_dense_training_reports_its_steps(tmp_path):
     """One first epoch, one mining round with one fine-tuning epoch: 1 + 1 * (1 + 1) = 3 steps, one model."""
     pytest.importorskip("torch")
-    from cnn_fct_tracker.core import detector_training
-    from cnn_fct_tracker.core.synth import SynthConfig, generate
+    from cnn_fct_tracker.core.data.synth import SynthConfig, generate
+    from cnn_fct_tracker.core.training import detector_training
 
     roots = [generate(SynthConfig(name=name, seed=seed, num_frames=2, width=160, height=120, num_walkers=3),
                       tmp_path) for name, seed in (("SEQ-A", 1), ("SEQ-B", 2))]

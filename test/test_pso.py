@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from cnn_fct_tracker.core.pso import PsoConfig, optimise, optimise_box
+from cnn_fct_tracker.core.tracking.pso import PsoConfig, optimise, optimise_box
 
 
 def test_finds_the_optimum_of_a_known_function_with_a_fixed_seed():

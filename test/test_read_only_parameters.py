@@ -19,10 +19,10 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 from cnn_fct_tracker.core import config_io  # noqa: E402
-from cnn_fct_tracker.core.detectors import DetectorConfig  # noqa: E402
-from cnn_fct_tracker.core.health import DiagnosticsConfig  # noqa: E402
-from cnn_fct_tracker.core.segmentation import SegmentationConfig  # noqa: E402
-from cnn_fct_tracker.core.tracker import TrackerConfig  # noqa: E402
+from cnn_fct_tracker.core.detection.detectors import DetectorConfig  # noqa: E402
+from cnn_fct_tracker.core.detection.segmentation import SegmentationConfig  # noqa: E402
+from cnn_fct_tracker.core.runtime.health import DiagnosticsConfig  # noqa: E402
+from cnn_fct_tracker.core.tracking.tracker import TrackerConfig  # noqa: E402
 from cnn_fct_tracker.nodes import common  # noqa: E402
 from cnn_fct_tracker.nodes.detection_node import DetectionNode  # noqa: E402
 from cnn_fct_tracker.nodes.segmentation_node import SegmentationNode  # noqa: E402

@@ -10,12 +10,12 @@ from pathlib import Path
 
 import pytest
 
-from cnn_fct_tracker.core.detectors import DetectorConfig
-from cnn_fct_tracker.core.embedding import EmbeddingConfig
-from cnn_fct_tracker.core.evaluation import evaluate
-from cnn_fct_tracker.core.mot import MotSequence, write_results
-from cnn_fct_tracker.core.pipeline import track_sequence
-from cnn_fct_tracker.core.tracker import TrackerConfig
+from cnn_fct_tracker.core.appearance.embedding import EmbeddingConfig
+from cnn_fct_tracker.core.data.evaluation import evaluate
+from cnn_fct_tracker.core.data.mot import MotSequence, write_results
+from cnn_fct_tracker.core.detection.detectors import DetectorConfig
+from cnn_fct_tracker.core.runtime.pipeline import track_sequence
+from cnn_fct_tracker.core.tracking.tracker import TrackerConfig
 
 pytestmark = pytest.mark.slow
 

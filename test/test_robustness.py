@@ -12,9 +12,10 @@ pytest.importorskip("rclpy")
 pytest.importorskip("vision_msgs.msg")
 pytest.importorskip("rosbags")
 
+from cnn_fct_lab.robustness import FaultPlan, inject_faults, live_fault_run  # noqa: E402
+
 from cnn_fct_tracker.bags import DETECTIONS_TOPIC, IMAGE_TOPIC, BagOptions, mot2bag, read_bag, typestore  # noqa: E402
-from cnn_fct_tracker.core.synth import SynthConfig, generate  # noqa: E402
-from cnn_fct_tracker.robustness import FaultPlan, inject_faults, live_fault_run  # noqa: E402
+from cnn_fct_tracker.core.data.synth import SynthConfig, generate  # noqa: E402
 from test.conftest import private_domain_environment  # noqa: E402
 
 pytestmark = pytest.mark.slow

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The re-ID peers of ``benchmarks/run_peers.py`` and how ``cnn-fct bench`` asks for them (no peer is run)."""
+"""The re-ID peers of ``tools/benchmarks/run_peers.py`` and how ``cnn-fct bench`` asks for them (no peer is run)."""
 
 from __future__ import annotations
 
@@ -10,15 +10,14 @@ import sys
 from pathlib import Path
 
 import pytest
+from cnn_fct_lab import benchmark
 
-from cnn_fct_tracker import benchmark
-
-RUN_PEERS = Path(__file__).resolve().parent.parent / "benchmarks" / "run_peers.py"
+RUN_PEERS = Path(__file__).resolve().parent.parent / "tools" / "benchmarks" / "run_peers.py"
 
 
 @pytest.fixture(scope="module")
 def run_peers():
-    """Import ``benchmarks/run_peers.py`` as a module (it is a script, not part of the package)."""
+    """Import ``tools/benchmarks/run_peers.py`` as a module (it is a script, not part of the package)."""
     spec = importlib.util.spec_from_file_location("run_peers_under_test", RUN_PEERS)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -41,7 +40,7 @@ def test_reid_peer_without_weights_names_the_option(run_peers, tmp_path):
 
 
 def test_a_failing_peer_is_reported_not_fatal(tmp_path):
-    from cnn_fct_tracker.core.synth import SynthConfig, generate
+    from cnn_fct_tracker.core.data.synth import SynthConfig, generate
 
     root = generate(SynthConfig(name="PEERS", num_frames=3, num_walkers=2), tmp_path / "data")
     completed = subprocess.run([sys.executable, str(RUN_PEERS), str(root), str(tmp_path / "out"),

@@ -7,9 +7,8 @@ import json
 
 import numpy as np
 import pytest
-
-from cnn_fct_tracker import benchmark
-from cnn_fct_tracker.scale_bench import (
+from cnn_fct_lab import benchmark
+from cnn_fct_lab.scale_bench import (
     OURS,
     PeerWorker,
     ScaleDetections,

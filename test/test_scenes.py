@@ -4,12 +4,12 @@
 import numpy as np
 import pytest
 
+from cnn_fct_tracker.core.data.evaluation import evaluate
+from cnn_fct_tracker.core.data.mot import MotSequence, write_results
+from cnn_fct_tracker.core.data.synth import SynthConfig, generate
 from cnn_fct_tracker.core.detections import Detections
-from cnn_fct_tracker.core.evaluation import evaluate
-from cnn_fct_tracker.core.mot import MotSequence, write_results
-from cnn_fct_tracker.core.pipeline import track_sequence
-from cnn_fct_tracker.core.synth import SynthConfig, generate
-from cnn_fct_tracker.core.tracker import Tracker, TrackerConfig
+from cnn_fct_tracker.core.runtime.pipeline import track_sequence
+from cnn_fct_tracker.core.tracking.tracker import Tracker, TrackerConfig
 
 FULL = TrackerConfig(use_fct=True, use_pso=True, use_memory=True)
 

@@ -4,19 +4,19 @@
 import numpy as np
 import pytest
 
-from cnn_fct_tracker.core.association import assign_pairs, linear_assignment
+from cnn_fct_tracker.core.appearance.embedding import EmbeddingConfig, normalise_rows
 from cnn_fct_tracker.core.boxes import DENSE_PAIR_LIMIT, iou_matrix, iou_pairs, tlwh_to_xyah
 from cnn_fct_tracker.core.detections import Detections
-from cnn_fct_tracker.core.embedding import EmbeddingConfig, normalise_rows
-from cnn_fct_tracker.core.embedding_stage import EmbeddingStage
-from cnn_fct_tracker.core.fct_stage import FctStage, GridSearch, PsoSearch
-from cnn_fct_tracker.core.kalman import KalmanFilter
-from cnn_fct_tracker.core.memory import MemoryConfig
-from cnn_fct_tracker.core.memory_stage import MemoryStage
-from cnn_fct_tracker.core.stage_factory import build_stages
-from cnn_fct_tracker.core.stages import Frame, Matched, PairCosts, Pass, Stage
-from cnn_fct_tracker.core.track_table import TrackState, TrackTable
-from cnn_fct_tracker.core.tracker import Tracker, TrackerConfig
+from cnn_fct_tracker.core.tracking.association import assign_pairs, linear_assignment
+from cnn_fct_tracker.core.tracking.embedding_stage import EmbeddingStage
+from cnn_fct_tracker.core.tracking.fct_stage import FctStage, GridSearch, PsoSearch
+from cnn_fct_tracker.core.tracking.kalman import KalmanFilter
+from cnn_fct_tracker.core.tracking.memory import MemoryConfig
+from cnn_fct_tracker.core.tracking.memory_stage import MemoryStage
+from cnn_fct_tracker.core.tracking.stage_factory import build_stages
+from cnn_fct_tracker.core.tracking.stages import Frame, Matched, PairCosts, Pass, Stage
+from cnn_fct_tracker.core.tracking.track_table import TrackState, TrackTable
+from cnn_fct_tracker.core.tracking.tracker import Tracker, TrackerConfig
 
 
 def table_of(boxes_tlwh, states, ids=None):
@@ -251,7 +251,7 @@ def test_needs_image_follows_the_stages(switches, needs_image):
 def test_buffered_iou_lets_a_fast_mover_overlap_its_prediction():
     table = table_of([[0, 0, 20, 40]], [TrackState.CONFIRMED])
     frame = frame_of([[24, 0, 20, 40]], [0.9])  # moved more than its width: plain IoU 0
-    from cnn_fct_tracker.core.association import PredictedTracks, match_pass
+    from cnn_fct_tracker.core.tracking.association import PredictedTracks, match_pass
 
     predicted = PredictedTracks(table, KalmanFilter())
     plain = Pass("confident", (TrackState.CONFIRMED,), "high", 0.1)

@@ -4,8 +4,8 @@ import hashlib
 import numpy as np
 import pytest
 
-from cnn_fct_tracker.core.mot import MotSequence
-from cnn_fct_tracker.core.synth import SynthConfig, generate
+from cnn_fct_tracker.core.data.mot import MotSequence
+from cnn_fct_tracker.core.data.synth import SynthConfig, generate
 
 
 def digest(root):

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
 import pytest
 
-from cnn_fct_tracker.core.timing import FrameClock, StampEvent, StampPairer
+from cnn_fct_tracker.core.runtime.timing import FrameClock, StampEvent, StampPairer
 
 MS40 = 40_000_000
 
@@ -83,7 +83,7 @@ def test_pairer_answers_every_detections_message_of_a_stamp_sent_twice_in_any_or
 
 
 def test_image_watchdog_times_out_only_while_detections_wait_in_vain():
-    from cnn_fct_tracker.core.timing import ImageWatchdog
+    from cnn_fct_tracker.core.runtime.timing import ImageWatchdog
 
     watchdog = ImageWatchdog(0.5)
     assert not watchdog.check(100.0)  # nothing waits: no clock running, however long the start takes
@@ -113,7 +113,7 @@ def test_pairer_releases_what_waits_without_images():
 
 
 def test_image_pairing_stops_waiting_for_images_that_do_not_come_and_resumes():
-    from cnn_fct_tracker.core.timing import ImagePairing
+    from cnn_fct_tracker.core.runtime.timing import ImagePairing
 
     pairing = ImagePairing(use_image=True, cache_size=10, timeout=0.5)
     assert pairing.add_detections(1, "d1", now=0.0) == []  # waits for its image

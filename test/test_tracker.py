@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from cnn_fct_tracker.core.detections import Detections
-from cnn_fct_tracker.core.tracker import IdCounter, Tracker, TrackerConfig, TrackState
+from cnn_fct_tracker.core.tracking.tracker import IdCounter, Tracker, TrackerConfig, TrackState
 
 
 def dets(*boxes, score=0.9):
@@ -162,7 +162,7 @@ def test_states_progress():
 
 
 def test_kalman_reference_rate_makes_a_slow_camera_frame_count_as_its_real_time():
-    from cnn_fct_tracker.core.kalman import KalmanConfig
+    from cnn_fct_tracker.core.tracking.kalman import KalmanConfig
 
     box = [100, 100, 20, 40]
     scaled = Tracker(TrackerConfig(min_hits=1, kalman=KalmanConfig(reference_frame_rate=30.0)), frame_rate=10.0)
@@ -194,7 +194,7 @@ def test_tracks_stay_within_their_class():
 
 
 def test_lost_identity_is_given_back_only_to_its_class():
-    from cnn_fct_tracker.core.memory import MemoryConfig
+    from cnn_fct_tracker.core.tracking.memory import MemoryConfig
 
     config = TrackerConfig(min_hits=1, max_age_seconds=1 / 30, use_memory=True, memory=MemoryConfig(
         max_age_seconds=10.0, min_similarity=0.1, max_speed=100.0))

@@ -6,10 +6,10 @@ import sys
 
 import numpy as np
 import pytest
+from cnn_fct_lab.tuning import candidates_from_grid, load_grid, tune
 
-from cnn_fct_tracker.core.evaluation import combine, evaluate
-from cnn_fct_tracker.core.synth import SynthConfig, generate
-from cnn_fct_tracker.tuning import candidates_from_grid, load_grid, tune
+from cnn_fct_tracker.core.data.evaluation import combine, evaluate
+from cnn_fct_tracker.core.data.synth import SynthConfig, generate
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +78,7 @@ def test_cli_writes_the_shipped_choice_as_a_params_file_the_cli_reads_back(two_s
     assert done.returncode == 0, done.stderr
     assert "cross-validated" in preset.read_text() and (tmp_path / "out" / "report.md").is_file()
     from cnn_fct_tracker.core import config_io
-    from cnn_fct_tracker.core.tracker import TrackerConfig
+    from cnn_fct_tracker.core.tracking.tracker import TrackerConfig
 
     config = config_io.build(TrackerConfig, config_io.load_yaml_parameters(preset, "tracker_node"))
     assert config.max_age_seconds in (0.04, 2.4, TrackerConfig().max_age_seconds)
@@ -98,9 +98,10 @@ def test_cli_refuses_an_unknown_grid_parameter_before_any_work(two_scenes, tmp_p
 def test_the_shipped_preset_is_a_valid_params_file_that_differs_only_in_tuned_parameters():
     from pathlib import Path
 
+    from cnn_fct_lab.tuning import DEFAULT_GRID
+
     from cnn_fct_tracker.core import config_io
-    from cnn_fct_tracker.core.tracker import TrackerConfig
-    from cnn_fct_tracker.tuning import DEFAULT_GRID
+    from cnn_fct_tracker.core.tracking.tracker import TrackerConfig
 
     preset = Path(__file__).resolve().parent.parent / "config" / "mot17_public.yaml"
     config = config_io.build(TrackerConfig, config_io.load_yaml_parameters(preset, "tracker_node"))
@@ -109,9 +110,10 @@ def test_the_shipped_preset_is_a_valid_params_file_that_differs_only_in_tuned_pa
 
 
 def test_a_detector_runs_once_and_every_candidate_tracks_its_detections(two_scenes, tmp_path):
-    from cnn_fct_tracker.core.detectors import DetectorConfig
-    from cnn_fct_tracker.core.mot import MotSequence
-    from cnn_fct_tracker.tuning import detect_once
+    from cnn_fct_lab.tuning import detect_once
+
+    from cnn_fct_tracker.core.data.mot import MotSequence
+    from cnn_fct_tracker.core.detection.detectors import DetectorConfig
 
     files = detect_once(two_scenes, DetectorConfig(backend="regions"), tmp_path)
     assert sorted(files) == sorted(MotSequence(s).name for s in two_scenes)

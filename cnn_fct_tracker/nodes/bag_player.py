@@ -22,7 +22,7 @@ from rosgraph_msgs.msg import Clock
 
 from .. import bags
 from .. import ros_conversions as conv
-from ..core.mot import atomic_write_text
+from ..core.data.mot import atomic_write_text
 from .common import declare, run
 
 

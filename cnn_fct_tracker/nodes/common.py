@@ -20,9 +20,9 @@ from rclpy.qos import HistoryPolicy, QoSPolicyKind, QoSProfile, ReliabilityPolic
 from rclpy.qos_overriding_options import QoSOverridingOptions
 
 from ..core import config_io
-from ..core.frame_stats import SequenceGaps
-from ..core.health import DiagnosticsConfig, HealthMonitor, Level
-from ..core.mot import atomic_write_text
+from ..core.data.mot import atomic_write_text
+from ..core.runtime.frame_stats import SequenceGaps
+from ..core.runtime.health import DiagnosticsConfig, HealthMonitor, Level
 
 
 def declare(node: Node, name: str, default: Any, description: str, minimum: float | None = None,
@@ -203,7 +203,7 @@ def publisher_events(node: Node, topic: str) -> PublisherEventCallbacks:
 
 
 def diagnostics_monitor(node: Node) -> HealthMonitor:
-    """Return the :class:`~cnn_fct_tracker.core.health.HealthMonitor` of ``node``, made on first use.
+    """Return the :class:`~cnn_fct_tracker.core.runtime.health.HealthMonitor` of ``node``, made on first use.
 
     The first call declares its thresholds, the fields of ``DiagnosticsConfig`` as ``diagnostics.*``
     parameters (validated, and changeable at run time: a change applies from the next status on).

@@ -25,11 +25,11 @@ from sensor_msgs.msg import CompressedImage, Image
 from vision_msgs.msg import Detection2DArray, LabelInfo
 
 from .. import ros_conversions as conv
-from ..core.detection_routing import FrameDetector, Proposals
+from ..core.detection.detection_routing import FrameDetector, Proposals
+from ..core.detection.detectors import DetectorConfig, ModelLoadError
+from ..core.detection.segmentation import SegmentationConfig
 from ..core.detections import Detections, sanitize
-from ..core.detectors import DetectorConfig, ModelLoadError
-from ..core.frame_stats import FrameStats
-from ..core.segmentation import SegmentationConfig
+from ..core.runtime.frame_stats import FrameStats
 from . import common
 from .image_input import ImageInput
 from .latest_only import LatestOnly

@@ -15,8 +15,8 @@ from sensor_msgs.msg import CompressedImage, Image
 from vision_msgs.msg import Detection2DArray
 
 from .. import ros_conversions as conv
+from ..core.detection.segmentation import SegmentationConfig, Segmenter
 from ..core.detections import Detections
-from ..core.segmentation import SegmentationConfig, Segmenter
 from .common import ConfigParameters, link_publisher, max_image_pixels, output_qos, run
 from .image_input import ImageInput
 

@@ -11,7 +11,7 @@
 Ground plane: with ``ground.enabled`` the node subscribes ``sensor_msgs/CameraInfo`` on ``camera_info``
 beside the image topic, as image_transport's camera subscriber does (``/cam/image_raw`` ->
 ``/cam/camera_info``; remapping ``image`` moves it too), and maps each track's foot point through
-:class:`~cnn_fct_tracker.core.ground_plane.GroundProjector` with the ``ground.*`` mounting parameters.
+:class:`~cnn_fct_tracker.core.tracking.ground_plane.GroundProjector` with the ``ground.*`` mounting parameters.
 Until a usable camera_info arrives every object says ``ground_valid: false``.
 """
 
@@ -26,15 +26,15 @@ from vision_msgs.msg import Detection2DArray
 from visualization_msgs.msg import MarkerArray
 
 from .. import ros_conversions as conv
+from ..core.data.overlay import TrackPainter
 from ..core.detections import TrackKinematics, TrackOutputs
-from ..core.ground_plane import (
+from ..core.tracking.ground_plane import (
     CameraIntrinsics,
     GroundEstimates,
     GroundProjector,
     MountingConfig,
     foot_point_from_kalman,
 )
-from ..core.overlay import TrackPainter
 from . import common
 
 TRAIL_LENGTH = 30  # positions per trail: about a second at camera rate

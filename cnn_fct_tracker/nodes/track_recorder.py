@@ -14,7 +14,7 @@ from rclpy.serialization import serialize_message
 from vision_msgs.msg import Detection2DArray
 
 from .. import ros_conversions as conv
-from ..core.mot import write_results
+from ..core.data.mot import write_results
 from .common import JsonReport, declare, link_subscription, run
 
 

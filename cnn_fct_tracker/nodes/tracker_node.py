@@ -22,12 +22,12 @@ from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection2DArray
 
 from .. import ros_conversions as conv
-from ..core.admission import Action, FrameAdmission
 from ..core.detections import TrackKinematics
-from ..core.frame_stats import FrameStats
 from ..core.numeric import DEFAULT_FRAME_RATE
-from ..core.timing import ImagePairing, Paired
-from ..core.tracker import Tracker, TrackerConfig
+from ..core.runtime.admission import Action, FrameAdmission
+from ..core.runtime.frame_stats import FrameStats
+from ..core.runtime.timing import ImagePairing, Paired
+from ..core.tracking.tracker import Tracker, TrackerConfig
 from . import common
 from .image_input import ImageInput
 from .latest_only import LatestOnly, locked

@@ -1,0 +1,398 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The dense CNN + SVM person detector: a fully convolutional CNN scored by a linear SVM as a 1x1 convolution.
+
+The classic dense sliding-window CNN + SVM. A small CNN of *valid* (unpadded) convolutions maps a
+:data:`WINDOW` (40 x 16 px, person aspect 0.4) crop to one :data:`FEATURE_DIM`-d feature; run on a
+whole image it gives that feature for every window at a stride of :data:`STRIDE` (8) px, exactly
+(no padding, so the feature at cell ``(i, j)`` is the feature of the crop whose top-left corner is
+``(8 j, 8 i)``: ``test_dense_detector`` checks it against a brute-force sliding window). The
+linear SVM (hinge loss, scikit-learn) and a linear box regression are applied to that feature map
+as 1x1 convolutions, in the same pass; one pass per level of an image pyramid covers people from
+``min_height`` to ``max_height`` of the frame height. Platt scaling maps the SVM margin to a score
+in [0, 1]; NMS (:mod:`postprocess`) keeps the best boxes. Nothing depends on foreground
+segmentation; the ``cnn_svm_dense_fg`` backend adds the Otsu proposals as a prior (a margin bonus
+for windows centred in a foreground region), for static cameras.
+
+The model file is an ``.npz`` of plain arrays and a JSON header (:data:`FORMAT`), loaded with
+``allow_pickle=False`` and checked field by field (:mod:`model_files`). Training is in
+:mod:`detector_training` (``cnn-fct train-detector --hold-out SEQ``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..detections import Detections
+from ..model_files import ModelLoadError, load_npz, npz_field, npz_json_header, save_npz
+from .postprocess import finish_detections, frame_holds
+
+FORMAT = "cnn_fct_tracker.cnn_svm_dense.v1"
+#: Window (height, width) in pixels of a pyramid level: the CNN's receptive field.
+WINDOW = (40, 16)
+#: Stride of the feature map in pixels of a pyramid level.
+STRIDE = 8
+#: Channels of the three strided convolutions and of the window convolution (= the feature size).
+CHANNELS = (8, 16, 32, 64)
+FEATURE_DIM = CHANNELS[-1]
+#: A window of a level is ``WINDOW`` wide and high; its box in the frame has this width / height.
+WINDOW_ASPECT = WINDOW[1] / WINDOW[0]
+#: Levels are never enlarged beyond this factor (a frame too small for the window at it answers empty).
+MAX_UPSCALE = 1.25
+#: Margin added to windows centred inside a foreground region (``cnn_svm_dense_fg``).
+PRIOR_MARGIN = 0.5
+#: torch threads of the backend, whatever ``DetectorConfig.threads`` says (more spin-wait on shared cores).
+MAX_TORCH_THREADS = 1
+#: At most this many pyramid levels.
+MAX_LEVELS = 16
+#: At most this many windows (the best by margin) go to NMS per frame.
+MAX_CANDIDATES = 500
+
+
+def _torch():
+    import torch  # imported lazily: only this backend and training need it
+
+    return torch
+
+
+def build_dense_cnn(channels: tuple[int, ...] = CHANNELS):
+    """Build the fully convolutional feature extractor (torch): (N, 3, H, W) -> (N, D, h, w), D = ``channels[-1]``.
+
+    Valid convolutions: 4x4/2, 3x3/2, 3x3/2 (receptive field 16 px, stride 8), then a 4x1 window
+    convolution (receptive field 40 x 16 = :data:`WINDOW`); ReLU after each. A 40 x 16 crop gives
+    a 1 x 1 map.
+    """
+    nn = _torch().nn
+    c1, c2, c3, d = channels
+    return nn.Sequential(nn.Conv2d(3, c1, 4, 2), nn.ReLU(), nn.Conv2d(c1, c2, 3, 2), nn.ReLU(),
+                         nn.Conv2d(c2, c3, 3, 2), nn.ReLU(), nn.Conv2d(c3, d, (4, 1)), nn.ReLU())
+
+
+def to_input(image_bgr: np.ndarray) -> np.ndarray:
+    """(1, 3, H, W) float32 BGR in [-0.5, 0.5] of one (H, W, 3) uint8 BGR image (or (N, 3, H, W) of (N, H, W, 3))."""
+    batch = image_bgr[None] if image_bgr.ndim == 3 else image_bgr
+    out = np.empty((batch.shape[0], 3, batch.shape[1], batch.shape[2]), np.float32)
+    np.multiply(batch.transpose(0, 3, 1, 2), np.float32(1.0 / 255.0), out=out, dtype=np.float32)
+    out -= np.float32(0.5)
+    return out
+
+
+def window_crops(image_bgr: np.ndarray, boxes_tlwh: np.ndarray) -> np.ndarray:
+    """(N, 40, 16, 3) uint8 crops of (N, 4) boxes resized to :data:`WINDOW` (border replicated outside the image)."""
+    from ..crops import crop_boxes
+
+    return crop_boxes(image_bgr, boxes_tlwh, WINDOW[0], WINDOW[1], border=64, interpolation=cv2.INTER_AREA)
+
+
+def pyramid_scales(frame_height: int, frame_width: int, min_height: float, max_height: float,
+                   step: float) -> list[float]:
+    """Scales of the pyramid levels, largest first: a person ``min_height`` .. ``max_height`` of the frame height.
+
+    A level at scale ``s`` finds people of ``WINDOW[0] / s`` px; scales above :data:`MAX_UPSCALE`
+    and levels smaller than the window are left out (a frame too small gives no level).
+    """
+    scales = []
+    scale = WINDOW[0] / (min_height * frame_height)
+    smallest = WINDOW[0] / (max_height * frame_height)
+    while scale >= smallest * 0.999 and len(scales) < MAX_LEVELS:
+        if scale <= MAX_UPSCALE and frame_height * scale >= WINDOW[0] and frame_width * scale >= WINDOW[1]:
+            scales.append(scale)
+        scale /= step
+    return scales
+
+
+def pyramid_levels(image_bgr: np.ndarray, scales: list[float]) -> list[np.ndarray]:
+    """Resize the frame to each of ``scales``: a Gaussian octave pyramid (``pyrDown``), then a bilinear resize.
+
+    Each level comes from the octave whose scale is the nearest at or above it (a ratio in (0.5, 1]),
+    so a bilinear resize does not alias; 30 times faster than ``INTER_AREA`` on 640 x 480.
+    Sizes are ``round(W s) x round(H s)``, at least the window.
+    """
+    height, width = image_bgr.shape[:2]
+    octaves, out = [image_bgr], []
+    for scale in scales:
+        octave = max(0, int(np.floor(np.log2(1.0 / scale) + 1e-9)))
+        while len(octaves) <= octave:
+            octaves.append(cv2.pyrDown(octaves[-1]))
+        size = (max(WINDOW[1], int(round(width * scale))), max(WINDOW[0], int(round(height * scale))))
+        base = octaves[octave]
+        out.append(base if base.shape[1::-1] == size else cv2.resize(base, size, interpolation=cv2.INTER_LINEAR))
+    return out
+
+
+@dataclass
+class DenseModel:
+    """A trained dense detector: CNN weights, SVM hyperplane, Platt pair, box regression, pyramid range.
+
+    Attributes
+    ----------
+    cnn_state : name -> array, the weights of :func:`build_dense_cnn`
+    svm_weights : (D,) float32
+    svm_bias : float
+    platt : (2,) float, score = 1 / (1 + exp(a * margin + b))
+    box_regression : (4, D + 1) float32, (dx, dy, log dw, log dh) of the box from [feature, 1]
+    min_height, max_height : person heights covered, fractions of the frame height
+    scale_step : ratio of two neighbouring pyramid levels (> 1)
+    metadata : JSON-serialisable training record (sequences trained on, held out, counts)
+    """
+
+    cnn_state: dict[str, np.ndarray]
+    svm_weights: np.ndarray
+    svm_bias: float
+    platt: np.ndarray
+    box_regression: np.ndarray
+    min_height: float = 0.09
+    max_height: float = 0.7
+    scale_step: float = 2 ** 0.5
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.min_height <= self.max_height <= 2.0:
+            raise ValueError(f"DenseModel: need 0 < min_height <= max_height <= 2, got {self.min_height}, "
+                             f"{self.max_height}")
+        if not 1.05 <= self.scale_step <= 4.0:
+            raise ValueError(f"DenseModel.scale_step must lie in [1.05, 4], got {self.scale_step}")
+
+    def header(self) -> dict:
+        """Return the JSON header: format, geometry and pyramid range, then the metadata."""
+        return {"format": FORMAT, "window": list(WINDOW), "stride": STRIDE, "channels": list(CHANNELS),
+                "min_height": self.min_height, "max_height": self.max_height, "scale_step": self.scale_step,
+                **self.metadata}
+
+    def save(self, path: os.PathLike | str) -> Path:
+        """Write the model as a pickle-free ``.npz``, atomically (a unique temporary file, then a rename)."""
+        arrays = {f"cnn.{k}": np.asarray(v, np.float32) for k, v in self.cnn_state.items()}
+        arrays.update(svm_weights=np.asarray(self.svm_weights, np.float32), svm_bias=np.array(float(self.svm_bias)),
+                      platt=np.asarray(self.platt, np.float64).reshape(2),
+                      box_regression=np.asarray(self.box_regression, np.float32),
+                      header=np.array(json.dumps(self.header())))
+        return save_npz(path, arrays)
+
+    @classmethod
+    def load(cls, path: os.PathLike | str) -> "DenseModel":
+        """Read and check a model written by :meth:`save`.
+
+        Raises
+        ------
+        ModelLoadError
+            Naming the file and the field: missing, not an ``.npz``, another format (a ``cnn_svm``
+            window model included), a geometry other than this module's, a field of the wrong
+            dtype or shape, NaN/inf values, CNN weights that are not :func:`build_dense_cnn`'s.
+        """
+        path = Path(path)
+        arrays = load_npz(path)
+        header = npz_json_header(path, arrays)
+        if header.get("format") != FORMAT:
+            raise ModelLoadError(f"{path}: not a {FORMAT} model (field 'header': format {header.get('format')!r}; "
+                                 "window models of `cnn-fct train-detector` without --hold-out are backend cnn_svm)")
+        for key, expected in (("window", list(WINDOW)), ("stride", STRIDE), ("channels", list(CHANNELS))):
+            if header.get(key) != expected:
+                raise ModelLoadError(f"{path}: field 'header': {key} is {header.get(key)!r}, this detector needs "
+                                     f"{expected!r}")
+        pyramid = {}
+        for key, low, high in (("min_height", 1e-3, 2.0), ("max_height", 1e-3, 2.0), ("scale_step", 1.05, 4.0)):
+            value = header.get(key)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
+                raise ModelLoadError(f"{path}: field 'header': {key} must be a number in [{low}, {high}], "
+                                     f"got {value!r}")
+            pyramid[key] = float(value)
+        if pyramid["min_height"] > pyramid["max_height"]:
+            raise ModelLoadError(f"{path}: field 'header': min_height {pyramid['min_height']} exceeds max_height "
+                                 f"{pyramid['max_height']}")
+        weights = npz_field(path, arrays, "svm_weights", shape=(FEATURE_DIM,))
+        bias = npz_field(path, arrays, "svm_bias", shape=())
+        platt = npz_field(path, arrays, "platt", shape=(2,))
+        regression = npz_field(path, arrays, "box_regression", shape=(4, FEATURE_DIM + 1))
+        expected = {k: tuple(v.shape) for k, v in build_dense_cnn().state_dict().items()}
+        state = {}
+        for name, shape in expected.items():
+            state[name] = npz_field(path, arrays, f"cnn.{name}", shape=shape)
+        extra = sorted(k for k in arrays if k.startswith("cnn.") and k[4:] not in expected)
+        if extra:
+            raise ModelLoadError(f"{path}: field {extra[0]!r} is not a weight of the dense detector CNN")
+        unknown = sorted(set(arrays) - {f"cnn.{k}" for k in expected}
+                         - {"svm_weights", "svm_bias", "platt", "box_regression", "header"})
+        if unknown:
+            raise ModelLoadError(f"{path}: field {unknown[0]!r} is not part of a {FORMAT} model")
+        metadata = {k: v for k, v in header.items()
+                    if k not in ("format", "window", "stride", "channels", "min_height", "max_height", "scale_step")}
+        return cls(state, weights, float(bias), platt.astype(np.float64), regression, metadata=metadata, **pyramid)
+
+
+def _regressed_boxes(windows_tlwh: np.ndarray, deltas: np.ndarray) -> np.ndarray:
+    """(N, 4) boxes from (N, 4) windows and (N, 4) deltas (dx, dy in window heights; log dw, log dh)."""
+    x, y, w, h = windows_tlwh.T
+    cx = x + w / 2 + deltas[:, 0] * h
+    cy = y + h / 2 + deltas[:, 1] * h
+    ww = w * np.exp(np.clip(deltas[:, 2], -1.0, 1.0))
+    hh = h * np.exp(np.clip(deltas[:, 3], -1.0, 1.0))
+    return np.stack([cx - ww / 2, cy - hh / 2, ww, hh], axis=1)
+
+
+class DenseScorer:
+    """The CNN with the SVM and the box regression appended as 1x1 convolutions (torch CPU, ``threads``)."""
+
+    def __init__(self, model: DenseModel, threads: int = 1) -> None:
+        torch = _torch()
+        torch.set_num_threads(threads)
+        self.model = model
+        self.features = build_dense_cnn()
+        self.features.load_state_dict({k: torch.from_numpy(np.array(v, np.float32))
+                                       for k, v in model.cnn_state.items()})
+        self.features.eval()
+        head = torch.nn.Conv2d(FEATURE_DIM, 5, 1)
+        weight = np.concatenate([np.asarray(model.svm_weights, np.float32)[None],
+                                 np.asarray(model.box_regression, np.float32)[:, :FEATURE_DIM]])
+        bias = np.concatenate([[model.svm_bias], np.asarray(model.box_regression)[:, FEATURE_DIM]]).astype(np.float32)
+        with torch.no_grad():
+            head.weight.copy_(torch.from_numpy(weight[:, :, None, None]))
+            head.bias.copy_(torch.from_numpy(bias))
+        self.net = torch.nn.Sequential(self.features, head).eval()
+        self._frozen = None
+
+    def _inference_net(self):
+        """Return the CNN + SVM + regression traced and frozen by torch.jit (faster on CPU); eager if that fails."""
+        if self._frozen is None:
+            torch = _torch()
+            try:
+                with torch.no_grad(), warnings.catch_warnings():
+                    warnings.simplefilter("ignore", DeprecationWarning)  # torch.jit: measured faster than eager
+                    traced = torch.jit.trace(self.net, torch.zeros(1, 3, WINDOW[0] * 2, WINDOW[1] * 2))
+                    self._frozen = torch.jit.optimize_for_inference(torch.jit.freeze(traced))
+            except Exception:  # noqa: BLE001 - torch.jit's errors vary by version; the eager net gives the same maps
+                self._frozen = self.net
+        return self._frozen
+
+    def feature_map(self, level_bgr: np.ndarray) -> np.ndarray:
+        """(D, h, w) CNN features of every window of one (H, W, 3) uint8 level, h = (H - 40) // 8 + 1."""
+        torch = _torch()
+        with torch.no_grad():
+            return self.features(torch.from_numpy(to_input(level_bgr))).numpy()[0]
+
+    def maps(self, level_bgr: np.ndarray) -> np.ndarray:
+        """(5, h, w): SVM margin, then the four box deltas, of every window of one level."""
+        torch = _torch()
+        with torch.no_grad():
+            return self._inference_net()(torch.from_numpy(to_input(level_bgr))).numpy()[0]
+
+    def window_features(self, crops_bgr: np.ndarray) -> np.ndarray:
+        """(N, D) features of (N, 40, 16, 3) uint8 window crops."""
+        torch = _torch()
+        out = []
+        with torch.no_grad():
+            for start in range(0, len(crops_bgr), 1024):
+                out.append(self.features(torch.from_numpy(to_input(crops_bgr[start:start + 1024]))).numpy()[:, :, 0, 0])
+        return np.concatenate(out) if out else np.zeros((0, FEATURE_DIM), np.float32)
+
+    def score(self, margins: np.ndarray) -> np.ndarray:
+        """Platt score in [0, 1] of SVM margins."""
+        a, b = self.model.platt
+        return 1.0 / (1.0 + np.exp(np.clip(a * margins + b, -50, 50)))
+
+    def margin_for(self, score: float) -> float:
+        """Return the SVM margin whose Platt score is ``score`` (windows below it need not be decoded)."""
+        a, b = self.model.platt
+        score = min(max(score, 1e-6), 1 - 1e-6)
+        if a >= 0:  # a degenerate Platt fit (score not rising with the margin): decode everything
+            return -np.inf
+        return (np.log(1.0 / score - 1.0) - b) / a
+
+    def windows(self, image_bgr: np.ndarray, min_margin: float = -np.inf, prior_tlwh: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Every window of the pyramid scoring at least ``min_margin``.
+
+        Returns
+        -------
+        windows_tlwh : (N, 4) the windows in frame pixels
+        boxes_tlwh : (N, 4) the regressed boxes
+        margins : (N,) SVM margins (with the foreground prior added when ``prior_tlwh`` is given)
+        levels : (N, 3) int: level index, row, column of each window in its level's feature map
+        """
+        height, width = image_bgr.shape[:2]
+        model = self.model
+        out_windows, out_deltas, out_margins, out_cells = [], [], [], []
+        scales = pyramid_scales(height, width, model.min_height, model.max_height, model.scale_step)
+        for index, level in enumerate(pyramid_levels(image_bgr, scales)):
+            maps = self.maps(level)
+            sx, sy = level.shape[1] / width, level.shape[0] / height
+            margins = maps[0]
+            if prior_tlwh is not None and len(prior_tlwh):
+                margins = margins + PRIOR_MARGIN * _inside_regions(margins.shape, sx, sy, prior_tlwh)
+            rows, cols = np.nonzero(margins >= min_margin)
+            windows = np.stack([cols * STRIDE / sx, rows * STRIDE / sy, np.full(len(rows), WINDOW[1] / sx),
+                                np.full(len(rows), WINDOW[0] / sy)], axis=1).astype(np.float64)
+            out_windows.append(windows)
+            out_deltas.append(maps[1:, rows, cols].T.astype(np.float64))
+            out_margins.append(margins[rows, cols].astype(np.float64))
+            out_cells.append(np.stack([np.full(len(rows), index), rows, cols], axis=1))
+        if not out_windows:
+            empty = np.zeros((0, 4))
+            return empty, empty, np.zeros(0), np.zeros((0, 3), np.int64)
+        windows = np.concatenate(out_windows)
+        return (windows, _regressed_boxes(windows, np.concatenate(out_deltas)), np.concatenate(out_margins),
+                np.concatenate(out_cells).astype(np.int64))
+
+
+def _inside_regions(shape: tuple[int, int], sx: float, sy: float, regions_tlwh: np.ndarray) -> np.ndarray:
+    """(h, w) 1.0 where the centre of a level's window lies inside one of the (N, 4) frame regions."""
+    rows, cols = shape
+    cx = (np.arange(cols) * STRIDE + WINDOW[1] / 2) / sx
+    cy = (np.arange(rows) * STRIDE + WINDOW[0] / 2) / sy
+    inside = np.zeros(shape, bool)
+    for x, y, w, h in np.asarray(regions_tlwh, float).reshape(-1, 4):
+        inside |= ((cy >= y) & (cy <= y + h))[:, None] & ((cx >= x) & (cx <= x + w))[None, :]
+    return inside.astype(np.float32)
+
+
+def load_scorer(path: os.PathLike | str, threads: int = 1) -> DenseScorer:
+    """Load a :class:`DenseScorer` from the model file ``path``; :class:`ModelLoadError` naming it otherwise."""
+    model = DenseModel.load(path)
+    try:
+        return DenseScorer(model, threads)
+    except RuntimeError as error:  # torch: weights that do not fit although their shapes were checked
+        raise ModelLoadError(f"{path}: CNN weights do not fit ({error})") from error
+
+
+class DenseCnnSvmDetector:
+    """The ``cnn_svm_dense`` backend: image pyramid -> dense CNN features -> SVM (1x1 conv) -> Platt -> NMS.
+
+    Parameters
+    ----------
+    config : DetectorConfig
+        ``model_path`` (the ``.npz`` of ``cnn-fct train-detector --hold-out``) and the post-processing
+        fields. ``threads`` is capped at :data:`MAX_TORCH_THREADS` (1): on 2 loaded cores, 2 torch
+        threads took 647 ms a 640 x 480 frame against 10.3 ms for 1 (docs/benchmark_report.md).
+    use_prior : bool
+        Add :data:`PRIOR_MARGIN` to windows centred in the given foreground regions
+        (``cnn_svm_dense_fg``; the regions come from :mod:`detection_routing`).
+    """
+
+    def __init__(self, config, use_prior: bool = False) -> None:
+        self.config = config
+        self.use_prior = use_prior
+        self.scorer = load_scorer(config.model_path, min(config.threads, MAX_TORCH_THREADS))
+
+    def detect(self, image_bgr: np.ndarray, regions_tlwh: np.ndarray | None = None) -> Detections:
+        """Detect people in one (H, W, 3) uint8 frame; frames smaller than the window give none."""
+        if not frame_holds(image_bgr, int(np.ceil(WINDOW[0] / MAX_UPSCALE)), int(np.ceil(WINDOW[1] / MAX_UPSCALE)),
+                           "cnn_svm_dense"):
+            return Detections.empty()
+        config = self.config
+        prior = regions_tlwh if self.use_prior else None
+        _, boxes, margins, _ = self.scorer.windows(image_bgr, self.scorer.margin_for(config.score_threshold), prior)
+        if len(margins) > MAX_CANDIDATES:
+            best = np.argpartition(-margins, MAX_CANDIDATES)[:MAX_CANDIDATES]
+            boxes, margins = boxes[best], margins[best]
+        return finish_detections(boxes, self.scorer.score(margins), config.score_threshold, config.nms_iou,
+                                 config.max_detections)
+
+
+def dense_with_prior(config) -> DenseCnnSvmDetector:
+    """Build the ``cnn_svm_dense_fg`` backend: the dense detector with the foreground prior."""
+    return DenseCnnSvmDetector(config, use_prior=True)

@@ -1,0 +1,288 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The CNN + SVM detector on a pretrained CNN: YOLOX-nano's hidden features classified by a linear SVM.
+
+The paper's detection stage is a CNN feature extractor with an SVM classifier. Here the CNN is a
+pretrained YOLOX network (``../shared/models/yolox_nano.onnx``, COCO) with its output layers set
+aside: for each cell of its three head levels (strides 8, 16, 32) it gives the last hidden maps of
+its classification and regression branches (64 + 64 channels on YOLOX-nano,
+:func:`onnx_graph.yolox_feature_layers`) and the box it regresses there. A linear SVM trained
+on our labelled people (hinge loss, scikit-learn; :mod:`pretrained_svm_training`) scores every
+cell's feature ``[classification, regression, level one-hot]``, i.e. a 1x1 convolution over the
+feature maps; Platt scaling maps the margin to a score in [0, 1]; NMS keeps the best boxes.
+
+The network's own person score (objectness x class) is used only as a proposal gate: cells below
+``proposal_floor`` (0.01) are not scored, which keeps about 50 candidates of the 3549 cells of a
+416 x 416 input. Whether the SVM says person or not is the SVM's alone.
+
+The model file is an ``.npz`` of plain arrays and a JSON header (:data:`FORMAT`): the SVM, the Platt
+pair, the layer names and the network itself (its ONNX bytes, so that a model is always used with
+the CNN it was trained on), loaded with ``allow_pickle=False`` and checked field by field.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..detections import Detections
+from ..model_files import ModelLoadError, load_npz, npz_field, npz_json_header, open_onnx_session, save_npz
+from ..numeric import logistic
+from .onnx_graph import with_outputs
+from .onnx_input import OnnxFormatError
+from .postprocess import finish_detections, frame_holds
+from .yolox_decode import STRIDES, decode_boxes, grid, letterbox, network_input
+
+FORMAT = "cnn_fct_tracker.cnn_svm_pretrained.v1"
+#: Frames smaller than the finest grid cell on a side give no detections (as the ``onnx`` backend).
+MIN_SIDE = STRIDES[0]
+#: At most this many candidates (the best by the network's score) are scored per frame.
+MAX_CANDIDATES = 2000
+_HEADER_KEYS = ("format", "input_size", "proposal_floor", "score_feature", "classification_layers",
+                "regression_layers", "network_sha256")
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+@dataclass
+class PretrainedSvmModel:
+    """A trained ``cnn_svm_pretrained`` detector.
+
+    Attributes
+    ----------
+    network : bytes, the feature CNN (a YOLOX ONNX file)
+    classification_layers, regression_layers : names of the hidden maps of each head level, finest first
+    svm_weights : (D,) float32, D = classification + regression channels + one per level
+    svm_bias : float
+    platt : (2,) float, score = 1 / (1 + exp(a * margin + b))
+    input_size : network input side in pixels
+    proposal_floor : cells whose network score is below this are not scored
+    score_feature : the network's person score (its logit) is one more feature of a cell, D + 1
+    metadata : JSON-serialisable training record
+    """
+
+    network: bytes
+    classification_layers: list[str]
+    regression_layers: list[str]
+    svm_weights: np.ndarray
+    svm_bias: float
+    platt: np.ndarray
+    input_size: int = 416
+    proposal_floor: float = 0.01
+    score_feature: bool = False
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        levels = len(STRIDES)
+        if len(self.classification_layers) != levels or len(self.regression_layers) != levels:
+            raise ValueError(f"PretrainedSvmModel: one classification and one regression layer per level "
+                             f"({levels}), got {len(self.classification_layers)} and {len(self.regression_layers)}")
+        if not 32 <= self.input_size <= 2048 or self.input_size % 32:
+            raise ValueError(f"PretrainedSvmModel.input_size must be a multiple of 32 in [32, 2048], "
+                             f"got {self.input_size}")
+        if not 0.0 <= self.proposal_floor < 1.0:
+            raise ValueError(f"PretrainedSvmModel.proposal_floor must lie in [0, 1), got {self.proposal_floor}")
+
+    def header(self) -> dict:
+        """Return the JSON header: format, input, layers, the network's SHA-256, then the metadata."""
+        return {"format": FORMAT, "input_size": self.input_size, "proposal_floor": self.proposal_floor,
+                "score_feature": bool(self.score_feature),
+                "classification_layers": list(self.classification_layers),
+                "regression_layers": list(self.regression_layers), "network_sha256": _sha256(self.network),
+                **self.metadata}
+
+    def save(self, path: os.PathLike | str) -> Path:
+        """Write the model as a pickle-free ``.npz``, atomically."""
+        return save_npz(path, {"network": np.frombuffer(self.network, np.uint8),
+                               "svm_weights": np.asarray(self.svm_weights, np.float32),
+                               "svm_bias": np.array(float(self.svm_bias)),
+                               "platt": np.asarray(self.platt, np.float64).reshape(2),
+                               "header": np.array(json.dumps(self.header()))})
+
+    @classmethod
+    def load(cls, path: os.PathLike | str) -> "PretrainedSvmModel":
+        """Read and check a model written by :meth:`save`.
+
+        Raises
+        ------
+        ModelLoadError
+            Naming the file and the field: not an ``.npz``, another format, a network whose bytes do
+            not match the recorded SHA-256, a field missing or of the wrong dtype, shape or value.
+        """
+        path = Path(path)
+        arrays = load_npz(path)
+        header = npz_json_header(path, arrays)
+        if header.get("format") != FORMAT:
+            raise ModelLoadError(f"{path}: not a {FORMAT} model (field 'header': format {header.get('format')!r}; "
+                                 "`cnn-fct train-detector --hold-out SEQ --network NET.onnx` writes one)")
+        unknown = sorted(set(arrays) - {"network", "svm_weights", "svm_bias", "platt", "header"})
+        if unknown:
+            raise ModelLoadError(f"{path}: field {unknown[0]!r} is not part of a {FORMAT} model")
+        network = npz_field(path, arrays, "network", shape=(None,), kind="u").astype(np.uint8).tobytes()
+        if header.get("network_sha256") != _sha256(network):
+            raise ModelLoadError(f"{path}: field 'network' does not match the SHA-256 its header records")
+        layers = {}
+        for key in ("classification_layers", "regression_layers"):
+            value = header.get(key)
+            if not isinstance(value, list) or len(value) != len(STRIDES) or not all(isinstance(v, str) for v in value):
+                raise ModelLoadError(f"{path}: field 'header': {key} must be a list of {len(STRIDES)} layer names, "
+                                     f"got {value!r}")
+            layers[key] = value
+        size, floor = header.get("input_size"), header.get("proposal_floor")
+        if isinstance(size, bool) or not isinstance(size, int) or not 32 <= size <= 2048 or size % 32:
+            raise ModelLoadError(f"{path}: field 'header': input_size must be a multiple of 32 in [32, 2048], "
+                                 f"got {size!r}")
+        if isinstance(floor, bool) or not isinstance(floor, (int, float)) or not 0.0 <= floor < 1.0:
+            raise ModelLoadError(f"{path}: field 'header': proposal_floor must be a number in [0, 1), got {floor!r}")
+        score_feature = header.get("score_feature", False)
+        if not isinstance(score_feature, bool):
+            raise ModelLoadError(f"{path}: field 'header': score_feature must be true or false, got {score_feature!r}")
+        weights = npz_field(path, arrays, "svm_weights", shape=(None,))
+        bias = npz_field(path, arrays, "svm_bias", shape=())
+        platt = npz_field(path, arrays, "platt", shape=(2,))
+        metadata = {k: v for k, v in header.items() if k not in _HEADER_KEYS}
+        return cls(network, layers["classification_layers"], layers["regression_layers"], weights.astype(np.float32),
+                   float(bias), platt.astype(np.float64), int(size), float(floor), score_feature, metadata)
+
+
+class FeatureNetwork:
+    """The YOLOX network run for its boxes, its person score and its hidden features at every cell.
+
+    Parameters
+    ----------
+    network : bytes of the ONNX model
+    classification_layers, regression_layers : hidden maps per level, finest first
+    input_size : network input side in pixels
+    threads : onnxruntime intra-op threads
+    label : names the model in errors (a path)
+    score_feature : append the logit of the network's person score to each cell's feature
+    """
+
+    def __init__(self, network: bytes, classification_layers: list[str], regression_layers: list[str],
+                 input_size: int, threads: int, label: str, score_feature: bool = False) -> None:
+        try:
+            content = with_outputs(network, list(classification_layers) + list(regression_layers))
+        except OnnxFormatError as error:
+            raise ModelLoadError(f"model file {label}: its network has no such feature layers ({error})") from error
+        self.session = open_onnx_session(Path(label), threads, content)
+        self.input_name = self.session.get_inputs()[0].name
+        self.output_names = [self.session.get_outputs()[0].name, *classification_layers, *regression_layers]
+        self.input_size = input_size
+        self.cells, self.strides = grid(input_size)
+        self.label = label
+        self.score_feature = score_feature
+        # Row offset of each level in the network's output (finest first), for gathering a cell's features.
+        self.offsets = np.cumsum([0] + [(input_size // stride) ** 2 for stride in STRIDES])
+        try:
+            outputs = self._forward(np.full((input_size, input_size, 3), 114, np.uint8))[0]
+        except Exception as error:  # onnxruntime's own exception types: the network does not run on a frame
+            raise ModelLoadError(f"model file {label}: its network does not run on a {input_size} x {input_size} "
+                                 f"frame: {error}") from error
+        self.feature_dim = self._check(outputs) + int(score_feature)
+
+    def _forward(self, image_bgr: np.ndarray) -> tuple[list[np.ndarray], float]:
+        canvas, ratio = letterbox(image_bgr, self.input_size)
+        return self.session.run(self.output_names, {self.input_name: network_input(canvas)}), ratio
+
+    def _check(self, outputs: list[np.ndarray]) -> int:
+        """Check the shapes of one run's outputs (once, at load); return the feature size D."""
+        rows, levels = len(self.cells), len(STRIDES)
+        output = np.asarray(outputs[0])
+        if output.ndim != 3 or output.shape[:2] != (1, rows) or output.shape[2] < 6:
+            raise ModelLoadError(f"model file {self.label}: its network gave an output of {output.shape}, expected "
+                                 f"1 x {rows} x C (C >= 6) at input {self.input_size}")
+        channels = []
+        for index in range(levels):
+            maps = [np.asarray(outputs[1 + index]), np.asarray(outputs[1 + levels + index])]
+            side = self.input_size // STRIDES[index]
+            if any(m.ndim != 4 or m.shape[0] != 1 or m.shape[2:] != (side, side) for m in maps):
+                raise ModelLoadError(f"model file {self.label}: feature layers of level {index} have shapes "
+                                     f"{[m.shape for m in maps]}, expected 1 x C x {side} x {side}")
+            channels.append(maps[0].shape[1] + maps[1].shape[1])
+        if len(set(channels)) != 1:
+            raise ModelLoadError(f"model file {self.label}: feature layers differ in channels between levels "
+                                 f"({channels})")
+        return channels[0] + levels
+
+    def candidates(self, image_bgr: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray]:
+        """Boxes (N, 4) tlwh in frame pixels and features (N, D) of the cells whose network score reaches ``floor``.
+
+        The network's person score (objectness x class 0) only selects the cells; the features of those
+        cells alone are gathered (about 50 of 3549 at 416), level by level.
+        """
+        outputs, ratio = self._forward(image_bgr)
+        output = outputs[0][0]
+        scores = output[:, 4] * output[:, 5]
+        keep = np.flatnonzero(scores >= floor)
+        if len(keep) > MAX_CANDIDATES:
+            keep = np.sort(keep[np.argpartition(-scores[keep], MAX_CANDIDATES)[:MAX_CANDIDATES]])
+        levels = len(STRIDES)
+        features = np.zeros((len(keep), self.feature_dim), np.float32)
+        one_hot = self.feature_dim - levels - int(self.score_feature)  # first column of the level one-hot
+        level_of = np.searchsorted(self.offsets, keep, side="right") - 1
+        for index in range(levels):
+            rows = np.flatnonzero(level_of == index)
+            if not len(rows):
+                continue
+            cells = keep[rows] - self.offsets[index]
+            classification, regression = outputs[1 + index][0], outputs[1 + levels + index][0]
+            split = classification.shape[0]
+            features[rows, :split] = classification.reshape(split, -1)[:, cells].T
+            features[rows, split:one_hot] = regression.reshape(regression.shape[0], -1)[:, cells].T
+            features[rows, one_hot + index] = 1.0
+        if self.score_feature:
+            chosen = np.clip(scores[keep], 1e-6, 1 - 1e-6)
+            features[:, -1] = np.log(chosen / (1 - chosen))
+        return decode_boxes(output[keep], self.cells[keep], self.strides[keep], ratio), features
+
+
+def svm_margins(network: FeatureNetwork, model: PretrainedSvmModel, image_bgr: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Return ``network``'s candidate boxes (N, 4) tlwh in frame pixels and ``model``'s SVM margins (N,) of them."""
+    boxes, features = network.candidates(image_bgr, model.proposal_floor)
+    return boxes, (features @ model.svm_weights + model.svm_bias).astype(np.float64)
+
+
+class PretrainedCnnSvmDetector:
+    """The ``cnn_svm_pretrained`` backend: YOLOX features -> linear SVM -> Platt -> NMS.
+
+    Parameters
+    ----------
+    config : DetectorConfig
+        ``model_path`` (the ``.npz`` of ``cnn-fct train-detector --hold-out SEQ --network NET.onnx``),
+        ``threads`` and the post-processing fields; the input size is the model's.
+    """
+
+    def __init__(self, config) -> None:
+        self.config = config
+        self.model = PretrainedSvmModel.load(config.model_path)
+        model = self.model
+        self.network = FeatureNetwork(model.network, model.classification_layers, model.regression_layers,
+                                      model.input_size, config.threads, str(config.model_path), model.score_feature)
+        if self.network.feature_dim != len(model.svm_weights):
+            raise ModelLoadError(f"{config.model_path}: field 'svm_weights' has {len(model.svm_weights)} values, "
+                                 f"its network gives {self.network.feature_dim} features a cell")
+
+    def margins(self, image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Candidate boxes (N, 4) tlwh in frame pixels and their SVM margins (N,)."""
+        return svm_margins(self.network, self.model, image_bgr)
+
+    def score(self, margins: np.ndarray) -> np.ndarray:
+        """Platt-scaled scores in [0, 1] of SVM margins."""
+        a, b = self.model.platt
+        return logistic(-(a * margins + b))
+
+    def detect(self, image_bgr: np.ndarray, regions_tlwh: np.ndarray | None = None) -> Detections:
+        """Detect people in one (H, W, 3) uint8 frame; frames under :data:`MIN_SIDE` px on a side give none."""
+        if not frame_holds(image_bgr, MIN_SIDE, MIN_SIDE, "cnn_svm_pretrained"):
+            return Detections.empty()
+        boxes, margins = self.margins(image_bgr)
+        config = self.config
+        return finish_detections(boxes, self.score(margins), config.score_threshold, config.nms_iou,
+                                 config.max_detections)
