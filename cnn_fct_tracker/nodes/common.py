@@ -52,6 +52,11 @@ def declare(node: Node, name: str, default: Any, description: str, minimum: floa
     return value
 
 
+def declare_spec(node: Node, spec) -> Any:
+    """Declare one :class:`cnn_fct_tracker.node_parameters.ParameterSpec` (see :func:`declare`); return its value."""
+    return declare(node, spec.name, spec.default, spec.description, spec.minimum, spec.maximum, spec.choices)
+
+
 def max_image_pixels(node: Node) -> int:
     """Declare ``max_image_pixels``: an image with more is refused before its pixels are copied (bounded memory)."""
     from ..ros_conversions import DEFAULT_MAX_PIXELS

@@ -28,28 +28,11 @@ from ..core.runtime.admission import Action, FrameAdmission
 from ..core.runtime.frame_stats import FrameStats
 from ..core.runtime.timing import ImagePairing, Paired
 from ..core.tracking.tracker import Tracker, TrackerConfig
+from ..node_parameters import TRACKER_NODE
 from . import common
 from .image_input import ImageInput
 from .latest_only import LatestOnly, locked
 from .track_outputs import TrackPublishers
-
-PARAMETERS = {  # name: (default, description, min, max), read at start; the tracker's own are from TrackerConfig
-    "use_image": (True, "pair detections with their image by stamp (for appearance features and the debug image)"),
-    "frame_rate": (0.0, "frames per second: turns stamp gaps and the tracker's times (seconds) into frames; "
-                   "0 infers it from the stamps", 0.0, 1e3),
-    "pairing_cache_size": (30, "images and detections kept waiting for their partner (bounded)", 1, 10_000),
-    "reset_jump": (1.0, "seconds: a larger step back in stamps resets the tracker, a smaller is stale", 0.0, 1e5),
-    "max_detections": (500, "detections kept per frame, best first; the rest are counted in diagnostics", 0, 100_000),
-    "report_path": ("", "if set, write per-frame timing and the counters there as JSON, once a second and at exit"),
-    "image_timeout": (0.5, "seconds without any image after which detections are tracked without one (logged, "
-                      "counted in image_timeouts) until images return; 0 waits for images for ever", 0.0, 3600.0),
-    "classes": ("", "comma list of detection labels to track (e.g. person,car); empty tracks every class, each "
-                "within itself"),
-    "drop_when_busy": (False, "track only the newest detections: a message arriving while a frame is tracked waits "
-                       "alone, a newer one drops it (counted in frames_dropped_busy); off: every frame queues"),
-    "defer_learning": (True, "publish a frame's tracks before its FCT model updates (done right after, the same "
-                       "tracks either way): answers 2-3 ms earlier"),
-}
 
 
 class TrackerNode(LifecycleNode):
@@ -59,7 +42,7 @@ class TrackerNode(LifecycleNode):
         super().__init__("tracker_node", **kwargs)
         self.lock = threading.Lock()  # held by the callbacks that touch the tracker (see drop_when_busy)
         self.params = common.ConfigParameters(self, TrackerConfig, on_change=self._reconfigure)
-        self.p = {name: common.declare(self, name, *spec) for name, spec in PARAMETERS.items()}
+        self.p = {name: common.declare_spec(self, spec) for name, spec in TRACKER_NODE.items()}
         self.p["max_image_pixels"] = common.max_image_pixels(self)
         self.new_id = itertools.count(1).__next__  # no reset(): IDs keep counting over resets, never handed on
         self.stats = FrameStats(("detections_in", "tracks_out", "images_in", "undecodable_images", "incompatible_qos",

@@ -1,0 +1,113 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The nodes' own parameters (besides their config dataclasses' fields), written once, without ROS.
+
+A node declares each :class:`ParameterSpec` of its table as a described, read-only ROS parameter
+(``nodes.parameters.declare_spec``); the command line reads the same tables to know which keys of a params file's
+node section are the node's and not a typo (:func:`allowed_names`). Nothing here imports rclpy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+#: Pixels of the largest image a node accepts (bigger ones are refused before their pixels are copied).
+DEFAULT_MAX_PIXELS = 4096 * 4096
+#: The image transports an image input subscribes with.
+IMAGE_TRANSPORTS = ("raw", "compressed")
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One node parameter read at start.
+
+    Attributes
+    ----------
+    name : the ROS parameter name
+    default : its default (its type is the parameter's type)
+    description : what it does, as ``ros2 param describe`` shows it
+    minimum, maximum : bounds of a number (None: unbounded)
+    choices : the values a string may take (None: any)
+    """
+
+    name: str
+    default: Any
+    description: str
+    minimum: float | None = None
+    maximum: float | None = None
+    choices: tuple[str, ...] | None = None
+
+
+def _table(*specs: ParameterSpec) -> dict[str, ParameterSpec]:
+    return {spec.name: spec for spec in specs}
+
+
+#: Every lifecycle node: start-up behaviour.
+LIFECYCLE = _table(
+    ParameterSpec("exit_on_configure_failure", False,
+                  "exit (code 2) when the autostart configure fails, instead of waiting unconfigured"),
+    ParameterSpec("autostart", True, "configure and activate at start"),
+)
+
+#: Every node with an image input (:mod:`cnn_fct_tracker.nodes.image_input`).
+IMAGE_INPUT = _table(
+    ParameterSpec("max_image_pixels", DEFAULT_MAX_PIXELS, "images with more pixels are refused (bounded memory)",
+                  1, 1 << 30),
+    ParameterSpec("image_transport", "raw", "raw: sensor_msgs/Image on 'image'; compressed: sensor_msgs/"
+                  "CompressedImage (jpeg/png) on the resolved 'image' topic + '/compressed', as image_transport "
+                  "names it", choices=IMAGE_TRANSPORTS),
+    ParameterSpec("image_reliability", "best_effort", "QoS reliability of image subscriptions",
+                  choices=("best_effort", "reliable")),
+    ParameterSpec("image_depth", 1, "QoS depth of image subscriptions (1 keeps the newest)", 1, 10_000),
+)
+
+TRACKER_NODE = _table(
+    ParameterSpec("use_image", True,
+                  "pair detections with their image by stamp (for appearance features and the debug image)"),
+    ParameterSpec("frame_rate", 0.0, "frames per second: turns stamp gaps and the tracker's times (seconds) into "
+                  "frames; 0 infers it from the stamps", 0.0, 1e3),
+    ParameterSpec("pairing_cache_size", 30, "images and detections kept waiting for their partner (bounded)",
+                  1, 10_000),
+    ParameterSpec("reset_jump", 1.0, "seconds: a larger step back in stamps resets the tracker, a smaller is stale",
+                  0.0, 1e5),
+    ParameterSpec("max_detections", 500, "detections kept per frame, best first; the rest are counted in "
+                  "diagnostics", 0, 100_000),
+    ParameterSpec("report_path", "", "if set, write per-frame timing and the counters there as JSON, once a second "
+                  "and at exit"),
+    ParameterSpec("image_timeout", 0.5, "seconds without any image after which detections are tracked without one "
+                  "(logged, counted in image_timeouts) until images return; 0 waits for images for ever",
+                  0.0, 3600.0),
+    ParameterSpec("classes", "", "comma list of detection labels to track (e.g. person,car); empty tracks every "
+                  "class, each within itself"),
+    ParameterSpec("drop_when_busy", False, "track only the newest detections: a message arriving while a frame is "
+                  "tracked waits alone, a newer one drops it (counted in frames_dropped_busy); off: every frame "
+                  "queues"),
+    ParameterSpec("defer_learning", True, "publish a frame's tracks before its FCT model updates (done right after, "
+                  "the same tracks either way): answers 2-3 ms earlier"),
+)
+
+DETECTION_NODE = _table(
+    ParameterSpec("report_path", "", "if set, write the counters there as JSON when the node stops"),
+    ParameterSpec("drop_when_busy", False, "detect only the newest image: one that arrives while another is "
+                  "detected waits alone, a newer one drops it (counted); off: every frame queues"),
+)
+
+#: Parameters every node has without declaring them itself (rclpy's).
+IMPLICIT = frozenset({"use_sim_time", "start_type_description_service"})
+
+#: Node -> its own parameter tables (besides its config dataclasses).
+NODE_TABLES = {
+    "tracker_node": (TRACKER_NODE, IMAGE_INPUT, LIFECYCLE),
+    "detection_node": (DETECTION_NODE, IMAGE_INPUT, LIFECYCLE),
+}
+
+#: Node -> prefixes of parameter families declared elsewhere (QoS overrides, diagnostics thresholds, ground plane).
+NODE_PREFIXES = {
+    "tracker_node": ("qos_overrides.", "diagnostics.", "ground."),
+    "detection_node": ("qos_overrides.", "diagnostics."),
+}
+
+
+def node_only_names(node_name: str) -> set[str]:
+    """Return the names of ``node_name``'s own parameters (its tables and rclpy's), not its config fields."""
+    return {name for table in NODE_TABLES.get(node_name, ()) for name in table} | set(IMPLICIT)
