@@ -22,6 +22,7 @@ from .core import config_io
 from .core.data.mot import MotFormatError, MotSequence, check_output, load_results, write_results
 from .core.data.synth import SCENARIOS, SynthConfig, generate
 from .core.detection.detectors import BACKENDS, DetectorConfig, ModelLoadError
+from .core.tracking.components import COMPONENTS, components_overrides  # noqa: F401 (re-exported)
 from .core.tracking.tracker import TrackerConfig
 from .progress import PROGRESS_ENV, progress, progress_enabled
 
@@ -74,20 +75,6 @@ def _stage_config(args: argparse.Namespace, config_type: type, node_name: str, o
         key, value = assignment.split("=", 1)
         values[key] = value
     return config_io.build(config_type, values)
-
-
-COMPONENTS = ("kalman", "fct", "cnn", "pso", "memory", "cmc")
-
-
-def components_overrides(components: str | None) -> list[str]:
-    """``kalman,fct,cnn,pso,memory,cmc`` as tracker parameter overrides (kalman is always on)."""
-    if components is None:
-        return []
-    chosen = {c.strip() for c in components.split(",") if c.strip()}
-    unknown = chosen - set(COMPONENTS)
-    if unknown:
-        raise ValueError(f"--components: unknown {sorted(unknown)}; choose from {','.join(COMPONENTS)}")
-    return [f"use_{name}={name in chosen}" for name in ("fct", "cnn", "pso", "memory", "cmc")]
 
 
 def _tracker_config(args: argparse.Namespace) -> TrackerConfig:

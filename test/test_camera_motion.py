@@ -256,7 +256,7 @@ def test_the_stage_applies_a_known_motion_to_a_hand_built_table_by_hand():
 
 
 def test_the_cli_components_switch_cmc():
-    from cnn_fct_tracker.cli import components_overrides
+    from cnn_fct_tracker.core.tracking.components import components_overrides
 
     assert "use_cmc=True" in components_overrides("kalman,cmc")
     assert "use_cmc=False" in components_overrides("kalman,fct")

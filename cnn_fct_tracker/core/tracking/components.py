@@ -1,0 +1,28 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The method's components by name (``--components kalman,fct,cnn,pso,memory,cmc``) as tracker parameters."""
+
+from __future__ import annotations
+
+#: Component names the command line takes; kalman is always on.
+COMPONENTS = ("kalman", "fct", "cnn", "pso", "memory", "cmc")
+
+
+def components_overrides(components: str | None) -> list[str]:
+    """Return ``NAME=VALUE`` tracker parameter overrides switching on exactly the named components.
+
+    Parameters
+    ----------
+    components : comma list of :data:`COMPONENTS` names, or None (no overrides: as configured)
+
+    Raises
+    ------
+    ValueError
+        Naming the unknown components and the known ones.
+    """
+    if components is None:
+        return []
+    chosen = {c.strip() for c in components.split(",") if c.strip()}
+    unknown = chosen - set(COMPONENTS)
+    if unknown:
+        raise ValueError(f"--components: unknown {sorted(unknown)}; choose from {','.join(COMPONENTS)}")
+    return [f"use_{name}={name in chosen}" for name in ("fct", "cnn", "pso", "memory", "cmc")]
