@@ -27,7 +27,7 @@ class DetectionQuality:
     ground_truth: int
 
 
-def _greedy_matches(det_boxes: np.ndarray, det_scores: np.ndarray, gt_boxes: np.ndarray, iou_threshold: float
+def greedy_matches(det_boxes: np.ndarray, det_scores: np.ndarray, gt_boxes: np.ndarray, iou_threshold: float
                     ) -> np.ndarray:
     """(N,) bool: each detection, in descending score order, takes the best free gt box (PASCAL VOC)."""
     order = np.argsort(-det_scores, kind="stable")
@@ -61,7 +61,7 @@ def detection_quality(frames: list[tuple[np.ndarray, np.ndarray, np.ndarray]], i
         det_boxes = np.asarray(det_boxes, float).reshape(-1, 4)
         det_scores = np.asarray(det_scores, float).reshape(-1)
         total_gt += len(gt_boxes)
-        hits.append(_greedy_matches(det_boxes, det_scores, np.asarray(gt_boxes, float).reshape(-1, 4),
+        hits.append(greedy_matches(det_boxes, det_scores, np.asarray(gt_boxes, float).reshape(-1, 4),
                                     iou_threshold))
         scores.append(det_scores)
     scores = np.concatenate(scores) if scores else np.zeros(0)

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .mot import MotFormatError, MotSequence, _check_ids, _parse_table, atomic_write_text
+from .mot import MotFormatError, MotSequence, atomic_write_text, check_ids, parse_table
 
 LOGGER = logging.getLogger(__name__)
 
@@ -68,8 +68,8 @@ class EvaluationResult:
 
 def _clean_copy(source: Path, destination: Path, columns: tuple[int, ...], max_frame: int) -> int:
     """Parse ``source`` strictly and write it for TrackEval with dense IDs; return its column count."""
-    table, line_numbers = _parse_table(source, columns, max_frame)
-    _check_ids(source, table, line_numbers)
+    table, line_numbers = parse_table(source, columns, max_frame)
+    check_ids(source, table, line_numbers)
     width = table.shape[1] if len(table) else columns[0]
     if len(table):
         table = table.copy()

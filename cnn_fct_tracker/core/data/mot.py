@@ -35,7 +35,8 @@ MAX_IMAGE_SIDE = 16_384
 MIN_FRAME_RATE, MAX_FRAME_RATE = 0.01, 1000.0
 #: Track and ground-truth IDs are floats in the text files; beyond 2**53 they are no longer exact integers.
 MAX_ID = 2 ** 53
-_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,127}$")
+#: A plain sequence or folder name (no path separators): what seqinfo.ini and the synthetic scenes may use.
+SEQUENCE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,127}$")
 _EXTENSION = re.compile(r"^\.[A-Za-z0-9]{1,8}$")
 
 
@@ -115,10 +116,10 @@ def check_sequence_info(info: SequenceInfo, path: os.PathLike | str = "seqinfo.i
     MotFormatError
         On the first field out of range.
     """
-    if not _NAME.match(info.name):
+    if not SEQUENCE_NAME.match(info.name):
         raise MotFormatError(path, f"key 'name' = {info.name!r} is not a plain sequence name (letters, digits, "
                                    "'._+-', at most 128 characters, no path separators)")
-    if not _NAME.match(info.image_dir):
+    if not SEQUENCE_NAME.match(info.image_dir):
         raise MotFormatError(path, f"key 'imDir' = {info.image_dir!r} is not a plain folder name")
     if not _EXTENSION.match(info.image_ext):
         raise MotFormatError(path, f"key 'imExt' = {info.image_ext!r} is not a file extension like '.jpg'")
@@ -144,10 +145,10 @@ def write_seqinfo(path: os.PathLike | str, info: SequenceInfo) -> None:
 
 # -- text tables -----------------------------------------------------------------------------
 def _parse_rows(path: Path, allowed_columns: tuple[int, ...], max_frame: int | None = None) -> np.ndarray:
-    return _parse_table(path, allowed_columns, max_frame)[0]
+    return parse_table(path, allowed_columns, max_frame)[0]
 
 
-def _parse_table(path: Path, allowed_columns: tuple[int, ...],
+def parse_table(path: Path, allowed_columns: tuple[int, ...],
                  max_frame: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Parse a MOTChallenge text table strictly; return ``(rows (N, C), line numbers (N,))``."""
     if not path.is_file():
@@ -194,7 +195,7 @@ def _parse_table(path: Path, allowed_columns: tuple[int, ...],
     return np.asarray(rows, dtype=np.float64), np.asarray(line_numbers, dtype=np.int64)
 
 
-def _check_ids(path: Path, table: np.ndarray, line_numbers: np.ndarray) -> None:
+def check_ids(path: Path, table: np.ndarray, line_numbers: np.ndarray) -> None:
     """Refuse non-integer or huge IDs (column 2) and an ID used twice in one frame, naming the line."""
     if len(table) == 0:
         return
@@ -248,7 +249,7 @@ def load_detections(path: os.PathLike | str, max_frame: int | None = None) -> De
     dropped with a warning that counts them: each would otherwise start a second track on the same person.
     """
     path = Path(path)
-    table, line_numbers = _parse_table(path, (7, 10), max_frame)
+    table, line_numbers = parse_table(path, (7, 10), max_frame)
     if len(table):
         _, first = np.unique(table, axis=0, return_index=True)
         if len(first) < len(table):
@@ -293,8 +294,8 @@ def load_ground_truth(path: os.PathLike | str, max_frame: int | None = None) -> 
     IDs must be integers, unique within a frame; frames beyond ``max_frame`` (``seqLength``) are an error.
     """
     path = Path(path)
-    table, line_numbers = _parse_table(path, (9, 10), max_frame)
-    _check_ids(path, table, line_numbers)
+    table, line_numbers = parse_table(path, (9, 10), max_frame)
+    check_ids(path, table, line_numbers)
     order = np.lexsort((table[:, 1], table[:, 0]))
     table = table[order]
     columns = table.shape[1] if len(table) else 9
@@ -556,8 +557,8 @@ def load_results(path: os.PathLike | str, max_frame: int | None = None
 
     IDs must be integers, unique within a frame; frames beyond ``max_frame`` (``seqLength``) are an error.
     """
-    table, line_numbers = _parse_table(Path(path), (6, 7, 9, 10), max_frame)
-    _check_ids(Path(path), table, line_numbers)
+    table, line_numbers = parse_table(Path(path), (6, 7, 9, 10), max_frame)
+    check_ids(Path(path), table, line_numbers)
     if len(table) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 4)), np.zeros(0)
     scores = table[:, 6] if table.shape[1] > 6 else np.ones(len(table))

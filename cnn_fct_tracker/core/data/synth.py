@@ -32,7 +32,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .mot import _NAME, SequenceInfo, atomic_write_text, write_seqinfo
+from .mot import SEQUENCE_NAME, SequenceInfo, atomic_write_text, write_seqinfo
 
 SCENARIOS = ("person_occlusion", "occluder", "appear_disappear", "illumination", "shake", "scale_rotation")
 #: Upper bounds of the size parameters: a scene stays something a laptop renders in minutes.
@@ -87,7 +87,7 @@ class SynthConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scenarios", tuple(self.scenarios))
-        if not isinstance(self.name, str) or not _NAME.match(self.name):
+        if not isinstance(self.name, str) or not SEQUENCE_NAME.match(self.name):
             raise ValueError(f"SynthConfig.name must be a plain folder name (letters, digits, '._+-'), "
                              f"got {self.name!r}")
         for name, bound in (("num_frames", MAX_FRAMES), ("width", MAX_SIDE), ("height", MAX_SIDE),

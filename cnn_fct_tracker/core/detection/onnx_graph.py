@@ -12,7 +12,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .onnx_input import _LENGTH, _MODEL_GRAPH, _VARINT, OnnxFormatError, _fields, _length_field, _rewrite, encode_varint
+from .onnx_input import MODEL_GRAPH
+from .protobuf_wire import (
+    LENGTH_DELIMITED,
+    VARINT,
+    OnnxFormatError,
+    encode_varint,
+    length_field,
+    message_fields,
+    rewrite_field,
+)
 
 # Field numbers of onnx.proto3: GraphProto.node / .output, NodeProto.input / .output / .op_type,
 # ValueInfoProto.name / .type, TypeProto.tensor_type, TypeProto.Tensor.elem_type; TensorProto FLOAT.
@@ -32,15 +41,15 @@ class Node:
 
 def _strings(data: bytes, number: int) -> list[str]:
     try:
-        return [data[payload:end].decode() for field, wire, _, payload, end in _fields(data)
-                if field == number and wire == _LENGTH]
+        return [data[payload:end].decode() for field, wire, _, payload, end in message_fields(data)
+                if field == number and wire == LENGTH_DELIMITED]
     except UnicodeDecodeError as error:
         raise OnnxFormatError(f"a tensor or operator name is not UTF-8 ({error})") from error
 
 
 def _graph(model: bytes) -> bytes:
-    for number, wire, _, payload, end in _fields(bytes(model)):
-        if number == _MODEL_GRAPH and wire == _LENGTH:
+    for number, wire, _, payload, end in message_fields(bytes(model)):
+        if number == MODEL_GRAPH and wire == LENGTH_DELIMITED:
             return bytes(model)[payload:end]
     raise OnnxFormatError("no graph found")
 
@@ -54,8 +63,8 @@ def graph_nodes(model: bytes) -> list[Node]:
         The bytes are not the protobuf of an ONNX model.
     """
     graph, nodes = _graph(model), []
-    for number, wire, _, payload, end in _fields(graph):
-        if number == _GRAPH_NODE and wire == _LENGTH:
+    for number, wire, _, payload, end in message_fields(graph):
+        if number == _GRAPH_NODE and wire == LENGTH_DELIMITED:
             body = graph[payload:end]
             op_type = _strings(body, _NODE_OP_TYPE)
             nodes.append(Node(op_type[0] if op_type else "", tuple(_strings(body, _NODE_INPUT)),
@@ -66,8 +75,8 @@ def graph_nodes(model: bytes) -> list[Node]:
 def graph_outputs(model: bytes) -> list[str]:
     """Return the names of the model's declared outputs."""
     graph = _graph(model)
-    return [_strings(graph[payload:end], _VALUE_NAME)[0] for number, wire, _, payload, end in _fields(graph)
-            if number == _GRAPH_OUTPUT and wire == _LENGTH]
+    return [_strings(graph[payload:end], _VALUE_NAME)[0] for number, wire, _, payload, end in message_fields(graph)
+            if number == _GRAPH_OUTPUT and wire == LENGTH_DELIMITED]
 
 
 def with_outputs(model: bytes, names: list[str]) -> bytes:
@@ -83,12 +92,12 @@ def with_outputs(model: bytes, names: list[str]) -> bytes:
     if missing:
         raise OnnxFormatError(f"no node of the network outputs {missing}")
     declared = set(graph_outputs(model))
-    element = encode_varint(_TENSOR_ELEM_TYPE << 3 | _VARINT) + encode_varint(_FLOAT)
-    value_type = _length_field(_TYPE_TENSOR, element)
-    extra = b"".join(_length_field(_GRAPH_OUTPUT, _length_field(_VALUE_NAME, name.encode())
-                                   + _length_field(_VALUE_TYPE, value_type))
+    element = encode_varint(_TENSOR_ELEM_TYPE << 3 | VARINT) + encode_varint(_FLOAT)
+    value_type = length_field(_TYPE_TENSOR, element)
+    extra = b"".join(length_field(_GRAPH_OUTPUT, length_field(_VALUE_NAME, name.encode())
+                                   + length_field(_VALUE_TYPE, value_type))
                      for name in dict.fromkeys(names) if name not in declared)
-    return _rewrite(bytes(model), _MODEL_GRAPH, lambda graph: graph + extra, "graph")
+    return rewrite_field(bytes(model), MODEL_GRAPH, lambda graph: graph + extra, "graph")
 
 
 def yolox_feature_layers(model: bytes) -> tuple[list[str], list[str]]:

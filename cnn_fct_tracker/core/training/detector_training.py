@@ -462,7 +462,7 @@ def _calibrate(scorer, frames: list[tuple[np.ndarray, np.ndarray]], rng: np.rand
     first), so that a score is the chance of a true positive among what the detector outputs, not
     among the balanced training windows (where it would be far too high).
     """
-    from ..data.detection_metrics import _greedy_matches
+    from ..data.detection_metrics import greedy_matches
     from ..detection.postprocess import non_max_suppression
 
     margins, hits = [], []
@@ -474,7 +474,7 @@ def _calibrate(scorer, frames: list[tuple[np.ndarray, np.ndarray]], rng: np.rand
             boxes, margin = boxes[best], margin[best]
         keep = non_max_suppression(boxes, margin, 0.6, 300)
         margins.append(margin[keep])
-        hits.append(_greedy_matches(boxes[keep], margin[keep], np.asarray(gt, float).reshape(-1, 4), 0.5))
+        hits.append(greedy_matches(boxes[keep], margin[keep], np.asarray(gt, float).reshape(-1, 4), 0.5))
     return fit_platt(np.concatenate(margins), np.concatenate(hits), (-2.0, 0.0))  # fallback: the window default
 
 

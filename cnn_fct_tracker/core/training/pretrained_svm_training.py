@@ -222,14 +222,14 @@ def fit_standardised_svm(features: np.ndarray, labels: np.ndarray, c: float, see
 def calibrate(detector_margins: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], frames: list[LabelledFrame],
               nms_iou: float = 0.6) -> tuple[float, float]:
     """Platt pair (a, b) from the post-NMS boxes of ``frames``: a box is a hit if it matches a gt person at IoU 0.5."""
-    from ..data.detection_metrics import _greedy_matches
+    from ..data.detection_metrics import greedy_matches
 
     margins, hits = [], []
     for frame in frames:
         boxes, margin = detector_margins(frame.image_bgr)
         keep = non_max_suppression(boxes, margin, nms_iou, 300)
         margins.append(margin[keep])
-        hits.append(_greedy_matches(boxes[keep], margin[keep], np.asarray(frame.people_tlwh, float).reshape(-1, 4),
+        hits.append(greedy_matches(boxes[keep], margin[keep], np.asarray(frame.people_tlwh, float).reshape(-1, 4),
                                     0.5))
     return fit_platt(np.concatenate(margins), np.concatenate(hits), (-1.0, 0.0))
 
