@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Flat ``name -> value`` views of the per-stage config dataclasses, and YAML loading.
+"""Flat ``name -> value`` views of the per-stage config dataclasses, YAML loading, and a stage's config from both.
 
 Nested dataclasses flatten with dots (``kalman.position_std``), which is also how the nodes
 name their ROS parameters, so one YAML file (``/**/<node>: ros__parameters: ...``) configures
@@ -14,6 +14,7 @@ import math
 import os
 import re
 import typing
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -293,3 +294,90 @@ def params_file_text(stages: dict[str, Any], header: str = "") -> str:
     """
     document = {f"/**/{node}": {"ros__parameters": nest(flatten(config))} for node, config in stages.items()}
     return header + yaml.safe_dump(document, sort_keys=False)
+
+
+# -- a stage's config from a params file and NAME=VALUE overrides (what the command line and the lab read) -----------
+def params_file_values(path: os.PathLike | str, config_type: type, node_name: str) -> dict[str, Any]:
+    """Return the fields of ``config_type`` that the ``node_name`` section(s) of a params file set.
+
+    The section may hold more than the config's fields: the node's own parameters and rclpy's
+    (:func:`cnn_fct_tracker.node_parameters.node_only_names`), its parameter families (``qos_overrides.``, ...)
+    and, for ``detection_node``, its ``segmentation.<SegmentationConfig field>`` keys; those are left out.
+
+    Raises
+    ------
+    ValueError
+        Naming the file, the section and every other key (with its close matches): a typo rcl would ignore.
+    """
+    from ..node_parameters import NODE_PREFIXES, node_only_names
+
+    values = load_yaml_parameters(path, node_name)
+    known = set(flatten(config_type()))
+    allowed = known | node_only_names(node_name)
+    if node_name == "detection_node":
+        from .detection.segmentation import SegmentationConfig
+
+        allowed |= {f"segmentation.{key}" for key in flatten(SegmentationConfig())}
+    prefixes = NODE_PREFIXES.get(node_name, ())
+    unknown = sorted(key for key in values if key not in allowed and not key.startswith(prefixes))
+    if unknown:
+        raise ValueError(unknown_keys_message(f"{path} [{node_name}]", unknown, sorted(allowed)))
+    return {key: value for key, value in values.items() if key in known}
+
+
+def stage_config(config_type: type, node_name: str, params_file: os.PathLike | str | None,
+                 overrides: Sequence[str] = ()) -> Any:
+    """Return ``config_type`` from the ``node_name`` section of ``params_file`` (if any), then ``NAME=VALUE``s.
+
+    The file is checked alone first, so that its errors name it (a node reads it alone too); an override
+    replaces the file's value of its key.
+
+    Raises
+    ------
+    ValueError
+        A key that is not a parameter, a value of the wrong type or out of range, an override without ``=``.
+    """
+    values: dict[str, Any] = {}
+    if params_file:
+        values.update(params_file_values(params_file, config_type, node_name))
+        try:
+            build(config_type, values)
+        except ValueError as error:
+            raise ValueError(f"{params_file} [{node_name}]: {error}") from None
+    for assignment in overrides:
+        if "=" not in assignment:
+            raise ValueError(f"expected NAME=VALUE, got {assignment!r}")
+        key, value = assignment.split("=", 1)
+        values[key] = value
+    return build(config_type, values)
+
+
+def tracker_config_from(params_file: os.PathLike | str | None = None, components: str | None = None,
+                        reid_model: os.PathLike | str | None = None, overrides: Sequence[str] = ()) -> Any:
+    """Return the ``TrackerConfig`` of a params file's ``tracker_node`` section, components, re-ID model, overrides.
+
+    Parameters
+    ----------
+    params_file : ROS 2 params file, or None for the defaults
+    components : comma list of :data:`cnn_fct_tracker.core.tracking.components.COMPONENTS`, or None (as configured)
+    reid_model : the cnn component's appearance model (``embedding.model_path``), or None (as configured)
+    overrides : ``NAME=VALUE`` tracker parameters, applied last
+    """
+    from .tracking.components import components_overrides
+    from .tracking.tracker import TrackerConfig
+
+    reid = [f"embedding.model_path={reid_model}"] if reid_model else []
+    return stage_config(TrackerConfig, "tracker_node", params_file,
+                        components_overrides(components) + reid + list(overrides))
+
+
+def detector_config_from(params_file: os.PathLike | str | None = None, backend: str = "public",
+                         model: os.PathLike | str | None = None, overrides: Sequence[str] = ()) -> Any:
+    """Return the ``DetectorConfig`` of a params file's ``detection_node`` section, a backend, a model, overrides.
+
+    ``backend`` and ``model`` (``model_path``, if given) replace the file's; ``overrides`` (``NAME=VALUE``) come last.
+    """
+    from .detection.detectors import DetectorConfig
+
+    chosen = [f"backend={backend}"] + ([f"model_path={model}"] if model else [])
+    return stage_config(DetectorConfig, "detection_node", params_file, chosen + list(overrides))

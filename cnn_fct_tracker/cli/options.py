@@ -1,0 +1,110 @@
+# SPDX-License-Identifier: Apache-2.0
+"""What several verbs share: tracker and detector options, ``--domain-id``, SIGTERM as exit, ``--no-progress``.
+
+Also the inputs of a sequence, which an output must not be (:func:`sequence_inputs`).
+
+The verbs turn their arguments into typed values here (:func:`tracker_config`, :func:`detector_config`); the
+library functions they call never see an ``argparse`` namespace.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import signal
+from pathlib import Path
+
+from ..core import config_io
+from ..core.data.mot import MotSequence
+from ..core.detection.detectors import BACKENDS, DetectorConfig
+from ..core.tracking.tracker import TrackerConfig
+from ..progress import PROGRESS_ENV, progress_enabled
+
+#: The shipped params file (every stage's defaults), where the source tree has one.
+DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "config" / "pipeline.yaml"
+
+
+def default_config() -> Path | None:
+    """Return :data:`DEFAULT_CONFIG` if it exists (a source checkout), else None."""
+    return DEFAULT_CONFIG if DEFAULT_CONFIG.is_file() else None
+
+
+def add_tracker_options(parser: argparse.ArgumentParser) -> None:
+    """Add the options that choose the tracker's parameters and the detections it tracks."""
+    parser.add_argument("--config", type=Path, default=None,
+                        help="ROS 2 params file; the tracker_node section is used (default: none)")
+    parser.add_argument("--set", action="append", metavar="NAME=VALUE",
+                        help="override one tracker parameter, e.g. --set max_age_seconds=2 (repeatable)")
+    parser.add_argument("--components", default=None,
+                        help="comma list of kalman,fct,cnn,pso,memory,cmc (default: as configured; kalman only)")
+    parser.add_argument("--reid-model", default=None,
+                        help="appearance model for the cnn component: a re-ID .onnx (e.g. OSNet) or a "
+                             "train-detector .npz with --set embedding.backend=cnn_svm")
+    parser.add_argument("--detector", default="public", choices=BACKENDS,
+                        help="detection backend (default: public, the sequence's det/det.txt)")
+    parser.add_argument("--model", default=None, help="model file for the onnx and darknet backends")
+    parser.add_argument("--detector-set", action="append", metavar="NAME=VALUE",
+                        help="override one detector parameter, e.g. --detector-set score_threshold=0.2")
+
+
+def tracker_config(args: argparse.Namespace) -> TrackerConfig:
+    """Return the tracker config of :func:`add_tracker_options`' options."""
+    return config_io.tracker_config_from(args.config, args.components, args.reid_model, args.set or [])
+
+
+def detector_config(args: argparse.Namespace) -> DetectorConfig:
+    """Return the detector config of :func:`add_tracker_options`' options."""
+    return config_io.detector_config_from(args.config, args.detector, args.model, args.detector_set or [])
+
+
+def add_domain_option(parser: argparse.ArgumentParser) -> None:
+    """Add ``--domain-id`` to a command that starts a node graph."""
+    parser.add_argument("--domain-id", type=int, default=None,
+                        help="ROS_DOMAIN_ID of the graph (default: ROS_DOMAIN_ID if set, else a free random one, so "
+                             "that concurrent runs never cross-talk); DDS stays on loopback either way")
+
+
+def sequence_inputs(sequence: MotSequence) -> list[Path]:
+    """Return the files and folders a command reads from a sequence (an output must be none of them)."""
+    return [sequence.root / "seqinfo.ini", sequence.det_path, sequence.gt_path, sequence.image_dir,
+            sequence.video_path]
+
+
+@contextlib.contextmanager
+def terminate_as_exit():
+    """Turn SIGTERM into ``SystemExit`` while the block runs, so that its ``finally`` clean-ups run."""
+    def handler(signum, frame):
+        raise SystemExit(128 + signum)
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+@contextlib.contextmanager
+def progress_switch(off: bool):
+    """Check ``CNN_FCT_PROGRESS``; with ``off`` (``--no-progress``) set it to 0 while the command runs.
+
+    The variable, not an argument, so that every bar of the command is off, in this process and in the
+    processes it starts, without each command passing a flag down.
+    """
+    progress_enabled()  # a bad value is an error naming the variable, before any work
+    if not off:
+        yield
+        return
+    previous = os.environ.get(PROGRESS_ENV)
+    os.environ[PROGRESS_ENV] = "0"
+    try:
+        yield
+    finally:
+        if previous is None:
+            os.environ.pop(PROGRESS_ENV, None)
+        else:
+            os.environ[PROGRESS_ENV] = previous

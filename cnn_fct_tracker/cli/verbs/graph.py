@@ -1,0 +1,100 @@
+# SPDX-License-Identifier: Apache-2.0
+"""``cnn-fct graph``: play bags through the live node graph on this machine and record the tracks.
+
+One bag: one pipeline in the root namespace. Several cameras (``--cameras K`` or K bags): one pipeline each in
+``/cam0 ...``. The lab's ``cnn-fct-lab graph`` takes the same arguments plus ``--hosts`` (:func:`run_pipelines`).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..options import add_domain_option, terminate_as_exit
+
+HELP = "run the node graph on a bag as processes, record the tracks"
+
+#: Most camera pipelines ``cnn-fct graph --cameras`` runs at once (five processes each).
+MAX_CAMERAS = 16
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the verb's arguments."""
+    parser.add_argument("bag", type=Path, nargs="+", help="rosbag2 folder; several: one camera pipeline each")
+    parser.add_argument("--out", type=Path, required=True,
+                        help="MOTChallenge result file; with several cameras a folder receiving cam0.txt, ...")
+    parser.add_argument("--cameras", type=int, default=None,
+                        help="K camera pipelines in ROS namespaces /cam0.. (one bag replayed K times, or K bags)")
+    parser.add_argument("--params-file", type=Path, default=None)
+    parser.add_argument("--image-topic", default="/camera/image_raw")
+    parser.add_argument("--image-transport", choices=("auto", "raw", "compressed"), default="auto",
+                        help="auto: raw images on --image-topic, else CompressedImage on IMAGE_TOPIC/compressed")
+    parser.add_argument("--fps", type=float, required=True, help="frame rate of the bag's sequence")
+    parser.add_argument("--start-time", type=float, default=1.0)
+    parser.add_argument("--rate", type=float, default=1.0)
+    parser.add_argument("--timeout", type=float, default=600.0)
+    parser.add_argument("--drain", type=float, default=10.0,
+                        help="at most this many seconds to wait, after the last message, for the last frames")
+    parser.add_argument("--log-dir", type=Path, default=Path("graph_logs"))
+    add_domain_option(parser)
+
+
+def graph_outputs(bags: list[Path], cameras: int | None, out: Path) -> tuple[list[Path], list[str]]:
+    """Return the result file and ROS namespace of every pipeline, checking the options.
+
+    One bag without ``cameras``: ``out`` is the result file, root namespace. Otherwise K pipelines
+    (``cameras``, or one per bag) in ``/cam0 ...``, ``out`` a folder receiving ``cam0.txt ...`` (made here).
+    """
+    if cameras is None and len(bags) == 1:
+        return [out], [""]
+    cameras = len(bags) if cameras is None else cameras
+    if not 1 <= cameras <= MAX_CAMERAS:
+        raise ValueError(f"--cameras must be in 1..{MAX_CAMERAS}, got {cameras}")
+    if len(bags) not in (1, cameras):
+        raise ValueError(f"--cameras {cameras} with {len(bags)} bags: give one bag (replayed {cameras} times) "
+                         f"or {cameras} bags")
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: with several cameras it is a folder (for cam0.txt, ...), but it is a file")
+    if any(out.resolve() == Path(bag).resolve() for bag in bags):
+        raise ValueError(f"--out {out} is an input bag folder; choose another folder")
+    if not out.is_dir():
+        if not out.parent.is_dir():
+            raise ValueError(f"--out {out}: its folder {out.parent} does not exist")
+        out.mkdir()
+    return [out / f"cam{k}.txt" for k in range(cameras)], [f"/cam{k}" for k in range(cameras)]
+
+
+def run_pipelines(args: argparse.Namespace, deployment=None) -> list:
+    """Run the pipelines of :func:`add_arguments`' options where ``deployment`` places them (None: here).
+
+    Prints one line per result written; returns the ``GraphRun`` of every pipeline.
+    """
+    from ...graph import GraphConfig, GraphError, image_input, ros_environment, run_graphs
+
+    for bag in args.bag:  # images there, of the transport asked, before anything starts
+        try:
+            image_input(bag, args.image_topic, args.image_transport)
+        except GraphError as error:
+            raise ValueError(str(error)) from error
+    outputs, namespaces = graph_outputs(list(args.bag), args.cameras, args.out)
+    bags = list(args.bag) * len(outputs) if len(args.bag) == 1 else list(args.bag)
+    configs = [GraphConfig(bag_path=bag, output_path=output, params_file=args.params_file,
+                           image_topic=args.image_topic, frame_rate=args.fps, start_time=args.start_time,
+                           rate=args.rate, namespace=namespace, image_transport=args.image_transport,
+                           log_dir=Path(args.log_dir) / namespace.strip("/") if namespace else args.log_dir)
+                for bag, output, namespace in zip(bags, outputs, namespaces)]
+    # Succeeds only if every frame of every bag was answered; the results are renamed into place only then.
+    with terminate_as_exit():
+        runs = run_graphs(configs, ros_environment(args.domain_id), timeout=args.timeout, drain=args.drain,
+                          deployment=deployment, show_progress=True)
+    for graph_run in runs:
+        print(f"{graph_run.output_path} written: all {graph_run.frames} frames answered in "
+              f"{graph_run.seconds:.1f} s; logs in {args.log_dir}")
+    return runs
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the pipelines here; print the results written."""
+    run_pipelines(args)
+    return 0
