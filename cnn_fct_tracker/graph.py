@@ -1,9 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Start the node graph as processes (what launch/pipeline.launch.py does, for installs without ros2launch).
+"""Run the node graph on a bag as processes (what launch/pipeline.launch.py does, for installs without ros2launch).
 
-bag_player -> segmentation_node -> detection_node -> tracker_node -> track_recorder, each a
-separate process with the same params file, topics remapped to one another, stopped cleanly
-with SIGINT (each node's main() then destroys the node and shuts rclpy down).
+The processes are :mod:`.graph_processes`' (player, segmentation, detection, tracker, recorder); a run succeeds,
+and writes its result, only when every frame of the bag was answered.
 
 Several cameras: one such pipeline per ROS namespace (``/cam0``, ``/cam1``, ...; every remap is relative,
 so the pipelines never see each other's topics). Where the processes run is a :class:`Deployment`: this machine
@@ -16,463 +15,40 @@ import dataclasses
 import json
 import logging
 import os
-import random
 import re
 import shutil
-import signal
 import stat
 import struct
-import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
 
-import numpy as np
+from .dds import (  # noqa: F401 (re-exported: what graph runs need)
+    DOMAINS,
+    LOCALHOST_PEERS,
+    MAX_DOMAIN_ID,
+    loopback_peers_profile,
+    many_process_environment,
+    reserve_domain,
+    ros_environment,
+)
+from .graph_processes import (  # noqa: F401 (re-exported)
+    NODES,
+    WAIT_FOR,
+    Deployment,
+    Graph,
+    GraphConfig,
+    GraphError,
+    Placement,
+    detection_backend,
+    graph_commands,
+    image_input,
+)
+from .run_outputs import claim_output_dir, latency_summary, remove_earlier_output, umask  # noqa: F401
 
 LOGGER = logging.getLogger(__name__)
-
-#: executable -> Python module (the console scripts in setup.py run the same mains)
-NODES = {
-    "bag_player": "cnn_fct_tracker.nodes.bag_player",
-    "segmentation_node": "cnn_fct_tracker.nodes.segmentation_node",
-    "detection_node": "cnn_fct_tracker.nodes.detection_node",
-    "tracker_node": "cnn_fct_tracker.nodes.tracker_node",
-    "track_recorder": "cnn_fct_tracker.nodes.track_recorder",
-}
-
-
-class GraphError(ValueError):
-    """A graph run that did not answer every frame (or could not run); the text says what was missing and why."""
-
-
-#: Domains a ``cnn-fct`` run picks from (all valid on Linux with Fast DDS's default ports).
-DOMAINS = range(1, 102)
-#: The highest ROS_DOMAIN_ID a user may ask for.
-MAX_DOMAIN_ID = 232
-_HELD_DOMAINS: list[int] = []  # lock-file descriptors, held until this process exits
-
-
-def reserve_domain(lock_dir: Path | None = None) -> int:
-    """Pick a random ROS domain no other ``cnn-fct`` run on this machine holds, and hold it while this process lives.
-
-    Each domain has a lock file in the temporary folder (an advisory ``flock``, released by the kernel when
-    the process ends, however it ends), so two concurrent runs never share a domain and cross-talk.
-
-    Raises
-    ------
-    GraphError
-        Every domain of :data:`DOMAINS` is held.
-    """
-    import fcntl
-
-    folder = Path(lock_dir or tempfile.gettempdir())
-    candidates = list(DOMAINS)
-    random.SystemRandom().shuffle(candidates)
-    for domain in candidates:
-        try:  # O_NOFOLLOW: a planted symlink is skipped, never followed
-            descriptor = os.open(folder / f"cnn_fct_tracker.ros_domain.{domain}.lock",
-                                 os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW, 0o600)
-        except OSError:
-            continue
-        try:
-            fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(descriptor)
-            continue
-        _HELD_DOMAINS.append(descriptor)
-        return domain
-    raise GraphError(f"every ROS domain {DOMAINS.start}-{DOMAINS.stop - 1} is held by another cnn-fct run")
-
-
-def ros_environment(domain_id: int | None = None) -> dict[str, str]:
-    """Return this process's environment with DDS confined to loopback, on a ROS domain of its own.
-
-    The domain is ``domain_id`` if given, else ``ROS_DOMAIN_ID`` if the user set it, else a free one
-    (:func:`reserve_domain`): two runs on one machine then never see each other's nodes.
-
-    Raises
-    ------
-    ValueError
-        ``domain_id`` (or ``ROS_DOMAIN_ID``) is not an integer in 0..232.
-    """
-    env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    if domain_id is None and env.get("ROS_DOMAIN_ID", "").strip():
-        given, source = env["ROS_DOMAIN_ID"].strip(), "ROS_DOMAIN_ID"
-    else:
-        given, source = (domain_id if domain_id is not None else reserve_domain()), "--domain-id"
-    try:
-        domain = int(given)
-    except ValueError:
-        domain = -1
-    if not 0 <= domain <= MAX_DOMAIN_ID:
-        raise ValueError(f"{source} must be an integer in 0..{MAX_DOMAIN_ID}, got {given!r}")
-    env["ROS_DOMAIN_ID"] = str(domain)
-    env.setdefault("PYTHONUNBUFFERED", "1")
-    return env
-
-
-#: Participants rmw_fastrtps announces itself to on 127.0.0.1 under LOCALHOST discovery (its UDP transport's
-#: ``maxInitialPeersRange``): past this many processes on one machine some never find each other.
-LOCALHOST_PEERS = 32
-
-
-def loopback_peers_profile(path: Path, peers: int) -> Path:
-    """Write a Fast DDS XML profile letting each participant announce itself to ``peers`` local participants.
-
-    A loopback-only UDP transport (127.0.0.1) with a larger ``maxInitialPeersRange``, so that more than
-    :data:`LOCALHOST_PEERS` processes (eight cameras are 40) all discover each other; nothing leaves the machine.
-    """
-    path.write_text(f"""<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <transport_descriptors>
-    <transport_descriptor>
-      <transport_id>udp_loopback_{peers}</transport_id>
-      <type>UDPv4</type>
-      <maxInitialPeersRange>{peers}</maxInitialPeersRange>
-      <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
-    </transport_descriptor>
-  </transport_descriptors>
-  <participant profile_name="loopback_{peers}_peers" is_default_profile="true">
-    <rtps>
-      <userTransports><transport_id>udp_loopback_{peers}</transport_id></userTransports>
-      <useBuiltinTransports>false</useBuiltinTransports>
-    </rtps>
-  </participant>
-</profiles>
-""")
-    return path
-
-
-def many_process_environment(env: dict[str, str], processes: int, folder: Path) -> dict[str, str]:
-    """Return ``env`` with a :func:`loopback_peers_profile` when ``processes`` exceed :data:`LOCALHOST_PEERS`.
-
-    Unchanged when the user set their own Fast DDS profile, or for fewer processes (the default transports).
-    """
-    if processes <= LOCALHOST_PEERS - 2 or "FASTRTPS_DEFAULT_PROFILES_FILE" in env:  # 2: room for the user's own
-        return env
-    profile = loopback_peers_profile(folder / "fastdds_loopback_peers.xml", processes + 8)
-    return {**env, "FASTRTPS_DEFAULT_PROFILES_FILE": str(profile)}
-
-
-@dataclass
-class GraphConfig:
-    """What to run.
-
-    Attributes
-    ----------
-    bag_path : path of the input bag (from ``cnn-fct mot2bag``)
-    output_path : MOTChallenge result file the recorder writes
-    params_file : ROS 2 params file passed to every node (optional)
-    image_topic : camera topic in the bag
-    frame_rate, start_time : of the bag's stamps (for the recorder's frame numbers)
-    rate : playback speed
-    node_parameters : extra ``name:=value`` per executable
-    log_dir : where each process's output goes
-    namespace : ROS namespace of the whole pipeline (``/cam0``; ``''``: the root). The player's topics
-        (the bag's, ``/clock``) are remapped into it, so one bag can feed several namespaces.
-    image_transport : ``auto`` (``raw`` if the bag has ``sensor_msgs/Image`` on ``image_topic``, else
-        ``compressed`` if it has ``CompressedImage`` on ``image_topic/compressed``), ``raw`` or ``compressed``:
-        what the image nodes subscribe (their ``image_transport`` parameter); see :func:`image_input`.
-    """
-
-    bag_path: Path
-    output_path: Path
-    params_file: Path | None = None
-    image_topic: str = "/camera/image_raw"
-    frame_rate: float = 25.0
-    start_time: float = 1.0
-    rate: float = 1.0
-    node_parameters: dict[str, dict[str, str]] = field(default_factory=dict)
-    log_dir: Path | None = None
-    namespace: str = ""
-    image_transport: str = "auto"
-
-    def __post_init__(self) -> None:
-        if self.image_transport not in ("auto", *IMAGE_TYPES):
-            raise ValueError(f"GraphConfig.image_transport must be auto, raw or compressed, "
-                             f"got {self.image_transport!r}")
-        if self.namespace and not re.fullmatch(r"(/[A-Za-z][A-Za-z0-9_]*)+", self.namespace):
-            raise ValueError(f"GraphConfig.namespace must be '' or /name (letters, digits, _), got {self.namespace!r}")
-        if not self.image_topic.startswith("/"):
-            raise ValueError(f"GraphConfig.image_topic must be an absolute topic name, got {self.image_topic!r}")
-
-
-#: image_transport name -> the message type the image nodes subscribe with it
-IMAGE_TYPES = {"raw": "sensor_msgs/msg/Image", "compressed": "sensor_msgs/msg/CompressedImage"}
-
-
-def image_input(bag: Path, image_topic: str, transport: str = "auto") -> tuple[str, str]:
-    """Return ``(transport, topic)`` of the camera images of ``bag``, as the image nodes will subscribe them.
-
-    Raises
-    ------
-    GraphError
-        The bag has no images there (or of another type): the message says what it has and what to pass, since
-        nodes would otherwise wait for images that never come and track nothing.
-    """
-    from .bags import BagError, bag_topics, compressed_topic
-
-    try:
-        topics = bag_topics(bag)
-    except BagError as error:
-        raise GraphError(str(error)) from error
-    candidates = {"raw": image_topic, "compressed": compressed_topic(image_topic)}
-    wanted = list(IMAGE_TYPES) if transport == "auto" else [transport]
-    for name in wanted:
-        if topics.get(candidates[name]) == IMAGE_TYPES[name]:
-            return name, candidates[name]
-    expected = " or ".join(f"{candidates[name]} ({IMAGE_TYPES[name]})" for name in wanted)
-    wrong = "".join(f"; {candidates[name]} is {topics[candidates[name]]}" for name in wanted
-                    if candidates[name] in topics)
-    images = [f"{topic} ({kind})" for topic, kind in topics.items() if kind in IMAGE_TYPES.values()]
-    hint = " (pass --image-topic, and --image-transport for a compressed stream)" if images else ""
-    raise GraphError(f"0 images to track in {bag}: expected {expected}{wrong}; the bag has "
-                     f"{', '.join(images) if images else 'no image topic'}{hint}")
-
-
-@dataclass(frozen=True)
-class Placement:
-    """Where each executable runs: a command prefix (e.g. ``ip netns exec NS``) and its environment.
-
-    Attributes
-    ----------
-    prefixes : executable -> command prefix (missing: none)
-    environments : executable -> environment (missing: the graph's)
-    """
-
-    prefixes: dict[str, tuple[str, ...]] = field(default_factory=dict)
-    environments: dict[str, dict[str, str]] = field(default_factory=dict)
-
-
-class Deployment(Protocol):
-    """Where a graph run's processes run, when not all on this machine's loopback (the default).
-
-    :func:`run_graphs` calls ``up`` once before any process starts, ``tick`` about five times a second while the
-    graph runs (with the frames answered so far; where faults are injected), ``traffic`` once the processes have
-    stopped, and ``down`` at the end whatever happens.
-    """
-
-    def up(self, env: dict[str, str]) -> Placement:
-        """Make the place (e.g. network namespaces) and return where each executable runs in it."""
-
-    def tick(self, answered: int) -> None:
-        """Act while the graph runs (e.g. inject a fault), given the frames answered so far."""
-
-    def traffic(self) -> dict:
-        """Return what the run carried between its places (e.g. bytes per host link), for :class:`GraphRun`."""
-
-    def down(self) -> None:
-        """Remove what ``up`` made."""
-
-
-def _command(executable: str, parameters: dict[str, str], remaps: dict[str, str],
-             params_file: Path | None) -> list[str]:
-    command = [sys.executable, "-m", NODES[executable], "--ros-args"]
-    if params_file is not None:
-        command += ["--params-file", str(params_file)]
-    for name, value in parameters.items():
-        command += ["-p", f"{name}:={value}"]
-    for source, target in remaps.items():
-        command += ["-r", f"{source}:={target}"]
-    return command
-
-
-def _latched(topic: str, side: str, depth: int = 300) -> dict[str, str]:
-    """QoS overrides making one side of a frame link transient-local with a deep history.
-
-    A node that matches its peer a moment after the first frames (discovery is pairwise, and
-    no one process sees when the others have matched) then still receives them.
-    """
-    prefix = f"qos_overrides.{topic}.{side}"
-    return {f"{prefix}.durability": "transient_local", f"{prefix}.history": "keep_last", f"{prefix}.depth": str(depth)}
-
-
-def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
-    """Return the command line of every process, keyed by executable name."""
-    # Reliable images on every hop of the replay; auto (unresolved) means raw, as run_graphs resolves it first.
-    transport = "raw" if config.image_transport == "auto" else config.image_transport
-    reliable = {"image_reliability": "reliable", "image_depth": "100", "image_transport": transport}
-    namespace = config.namespace
-    regions, detections, tracks = (f"{namespace}/segmentation_node/regions", f"{namespace}/detection_node/detections",
-                                   f"{namespace}/tracker_node/tracks")
-    links = {
-        "segmentation_node": _latched(regions, "publisher"),
-        # /mot/detections comes from the player, which offers volatile QoS and waits for its own matches; a deep
-        # history all the same, or a burst while the node is busy (a loaded machine) overflows it.
-        "detection_node": {**_latched(regions, "subscription"), **_latched(detections, "publisher"),
-                           f"qos_overrides.{namespace}/mot/detections.subscription.history": "keep_last",
-                           f"qos_overrides.{namespace}/mot/detections.subscription.depth": "300"},
-        "tracker_node": {**_latched(detections, "subscription"), **_latched(tracks, "publisher")},
-        "track_recorder": _latched(tracks, "subscription"),
-    }
-    extra = {name: {**links.get(name, {}), **values} for name, values in config.node_parameters.items()}
-    # Only the regions backend subscribes to the regions: without it segmentation_node is not started (it would
-    # take a core for nothing) and the player does not wait for a subscriber that never comes.
-    segmenting = detection_backend(config) == "regions"
-    wait_for = tuple(namespace + w for w in WAIT_FOR if segmenting or not w.startswith(WAIT_FOR[0]))
-    for name, values in links.items():
-        extra.setdefault(name, values)
-    # Relative names, resolved in the pipeline's namespace; the player's recorded (absolute) topics and every
-    # node's /clock are moved into it, so pipelines of one bag in two namespaces never meet.
-    image = config.image_topic.lstrip("/")
-    scoped = {"__ns": namespace, "/clock": "clock"} if namespace else {}
-    player_remaps = {**scoped, **({topic: topic.lstrip("/") for topic in _bag_topic_names(config.bag_path)}
-                                  if namespace else {})}
-    commands = {
-        "track_recorder": _command("track_recorder", {"output_path": str(config.output_path),
-                                                      "frame_rate": str(config.frame_rate),
-                                                      "start_time": str(config.start_time),
-                                                      **extra.get("track_recorder", {})},
-                                   {**scoped, "tracks": "tracker_node/tracks"}, config.params_file),
-        "tracker_node": _command("tracker_node", {**reliable, **extra.get("tracker_node", {})},
-                                 {**scoped, "detections": "detection_node/detections", "image": image},
-                                 config.params_file),
-        "detection_node": _command("detection_node", {**reliable, **extra.get("detection_node", {})},
-                                   {**scoped, "regions": "segmentation_node/regions", "image": image,
-                                    "detections_in": "mot/detections"},
-                                   config.params_file),
-        "segmentation_node": _command("segmentation_node", {**reliable, **extra.get("segmentation_node", {})},
-                                      {**scoped, "image": image}, config.params_file),
-        "bag_player": _command("bag_player", {"bag_path": str(config.bag_path), "rate": str(config.rate),
-                                              "exit_when_done": "true", "wait_for_subscribers": "2",
-                                              "qos_reliability": "reliable",  # a best-effort camera bag too
-                                              "wait_for": ",".join(wait_for),
-                                              **extra.get("bag_player", {})}, player_remaps, config.params_file),
-    }
-    if not segmenting:
-        del commands["segmentation_node"]
-    return commands
-
-
-def detection_backend(config: GraphConfig) -> str:
-    """Return the ``backend`` detection_node will run: its node parameter, else the params file's, else ``regions``."""
-    given = config.node_parameters.get("detection_node", {}).get("backend")
-    if given is None and config.params_file is not None:
-        from .core import config_io
-
-        try:
-            given = config_io.load_yaml_parameters(config.params_file, "detection_node", config.namespace).get(
-                "backend")
-        except (OSError, ValueError):
-            given = None  # the node reads the file itself and names what is wrong with it
-    return str(given) if given is not None else "regions"
-
-
-def _bag_topic_names(bag: Path) -> list[str]:
-    """Return the topics of ``bag`` (none if it cannot be read: the player then names the problem)."""
-    from .bags import BagError, bag_topics
-
-    try:
-        return sorted(bag_topics(bag))
-    except BagError:
-        return []
-
-
-#: the player starts once every link of the chain has its subscriber (names inside the pipeline's namespace)
-WAIT_FOR = ("/segmentation_node/regions=1", "/detection_node/detections=1", "/tracker_node/tracks=1")
-
-
-class Graph:
-    """Running processes of one graph; use as a context manager to be sure they stop.
-
-    Parameters
-    ----------
-    config : what to run
-    env : environment of the processes (:func:`ros_environment` if not given)
-    placement : where each executable runs (default: here, with ``env``)
-    """
-
-    def __init__(self, config: GraphConfig, env: dict[str, str] | None = None,
-                 placement: Placement | None = None) -> None:
-        self.config = config
-        self.env = env or ros_environment()
-        self.placement = placement or Placement()
-        self.processes: dict[str, subprocess.Popen] = {}
-        self._logs = []
-        self.commands = graph_commands(config)  # once: it reads the bag's topics and the params file
-
-    def start(self, settle_seconds: float = 2.0) -> None:
-        """Start every node but the player, give discovery a moment, then start the player."""
-        self.start_nodes()
-        time.sleep(settle_seconds)
-        self.start_player()
-
-    def start_nodes(self) -> None:
-        """Start every process but the player."""
-        for name in self.commands:
-            if name != "bag_player":
-                self._spawn(name, f"{name}.log")
-
-    def start_player(self) -> None:
-        """Start the player (it waits until the graph is connected, then plays)."""
-        self._spawn("bag_player", "bag_player.log")
-
-    def _spawn(self, name: str, log_name: str) -> None:
-        log_dir = self.config.log_dir
-        if log_dir is not None:
-            Path(log_dir).mkdir(parents=True, exist_ok=True)
-        stream = open(Path(log_dir) / log_name, "w") if log_dir else subprocess.DEVNULL
-        if log_dir:
-            self._logs.append(stream)
-        command = [*self.placement.prefixes.get(name, ()), *self.commands[name]]
-        self.processes[name] = subprocess.Popen(command, env=self.placement.environments.get(name, self.env),
-                                                stdout=stream, stderr=subprocess.STDOUT)
-
-    def restart(self, name: str) -> None:
-        """Kill one process (SIGKILL, as a crash would) and start it again with the same command."""
-        process = self.processes[name]
-        process.kill()
-        process.wait()
-        self._spawn(name, f"{name}.restarted.log")
-
-    def wait_for_player(self, timeout: float) -> int | None:
-        """Wait until the player has published everything and exited; returns its exit code.
-
-        Returns early, with None, when another process fails first (nothing could be answered any more)
-        or the player is not done after ``timeout`` seconds.
-        """
-        player, deadline = self.processes["bag_player"], time.monotonic() + timeout
-        while True:  # polled at least once: a player already done counts even with no time left
-            code = player.poll()
-            if code is not None:
-                return code
-            if any(name != "bag_player" for name in self.failed()) or time.monotonic() >= deadline:
-                return None
-            time.sleep(0.1)
-
-    def failed(self) -> dict[str, int]:
-        """Return the processes that already exited with an error code."""
-        return {n: p.returncode for n, p in self.processes.items() if p.poll() not in (None, 0)}
-
-    def stop(self, timeout: float = 20.0) -> dict[str, int]:
-        """SIGINT every process, wait, kill what hangs; returns the exit codes."""
-        for process in self.processes.values():
-            if process.poll() is None:
-                process.send_signal(signal.SIGINT)
-        codes = {}
-        for name, process in self.processes.items():
-            try:
-                codes[name] = process.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                codes[name] = process.wait()
-                LOGGER.warning("%s did not stop on SIGINT and was killed", name)
-        for stream in self._logs:
-            stream.close()
-        return codes
-
-    def __enter__(self) -> "Graph":
-        self.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
 
 @dataclass(frozen=True)
 class GraphRun:
@@ -736,7 +312,7 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
         seconds = round(time.monotonic() - started, 1)
         runs = []
         for pipeline, output, stopped in zip(pipelines, outputs, codes):
-            mode = stat.S_IMODE(output.stat().st_mode) if output.is_file() else 0o666 & ~_umask()
+            mode = stat.S_IMODE(output.stat().st_mode) if output.is_file() else 0o666 & ~umask()
             os.chmod(pipeline.partial, mode)
             os.replace(pipeline.partial, output)
             runs.append(GraphRun(output, len(pipeline.expected), seconds, stopped, link_bytes))
@@ -748,64 +324,3 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
         if deployed:
             deployment.down()
         shutil.rmtree(profiles, ignore_errors=True)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def claim_output_dir(path: Path, command: str) -> Path:
-    """Make ``path`` the output folder of ``cnn-fct COMMAND``, refusing a non-empty folder it did not write.
-
-    The command leaves a marker file ``.cnn-fct-COMMAND`` in the folder; a later run of the same command
-    may then replace what is in it (its own earlier outputs). A folder that is not empty and has no marker
-    is someone else's: refused, nothing in it touched.
-
-    Raises
-    ------
-    ValueError
-        Naming the folder and why (not a folder, or not empty without the marker).
-    """
-    path = Path(path)
-    marker = path / f".cnn-fct-{command}"
-    if path.is_symlink() or (path.exists() and not path.is_dir()):
-        raise ValueError(f"--out-dir {path}: exists and is not a folder")
-    if path.is_dir() and any(path.iterdir()) and not marker.is_file():
-        raise ValueError(f"--out-dir {path}: folder is not empty and was not written by cnn-fct {command} "
-                         f"(no {marker.name} in it); nothing was changed, choose an empty or new folder")
-    path.mkdir(parents=True, exist_ok=True)
-    if not marker.is_file():
-        marker.write_text(f"written by cnn-fct {command}; a later run of it may replace this folder's contents\n")
-    return path
-
-
-def remove_earlier_output(path: Path, folder: Path, command: str) -> None:
-    """Delete ``path``, an earlier output of ``command`` inside its claimed ``folder`` (see :func:`claim_output_dir`).
-
-    Only a path inside a folder that carries the command's marker is ever deleted, and never through a symlink.
-    """
-    path, folder = Path(path), Path(folder)
-    if not (folder / f".cnn-fct-{command}").is_file() or path.parent.resolve() != folder.resolve():
-        raise ValueError(f"{path}: not an output of cnn-fct {command} in {folder}; not deleting it")
-    if path.is_symlink() or path.is_file():
-        path.unlink()
-    elif path.is_dir():
-        shutil.rmtree(path)
-
-
-def latency_summary(player_log: Path, tracker_report: Path, image_topic: str) -> dict:
-    """Median and p95 of frame-in (player publishes the image) to tracks-published latency, in ms."""
-    published = {int(k): v for k, v in json.loads(player_log.read_text()).get(image_topic, {}).items()}
-    report = json.loads(tracker_report.read_text())
-    latencies = [(wall - published[stamp]) / 1e6 for stamp, wall, _ in report["frames"] if stamp in published]
-    processing = [ms for _, _, ms in report["frames"]]
-    if not latencies:
-        raise ValueError(f"no frame of {tracker_report} matches a published image in {player_log}")
-    return {"frames_published": len(published), "tracks_messages": len(report["frames"]),
-            "latency_ms_median": round(float(np.median(latencies)), 2),
-            "latency_ms_p95": round(float(np.percentile(latencies, 95)), 2),
-            "tracker_processing_ms_median": round(float(np.median(processing)), 3),
-            "tracker_processing_ms_p95": round(float(np.percentile(processing, 95)), 3),
-            "counters": report["counters"]}

@@ -22,7 +22,7 @@ pytest.importorskip("rclpy")
 pytest.importorskip("vision_msgs.msg")
 pytest.importorskip("rosbags")
 
-from cnn_fct_tracker import graph  # noqa: E402
+from cnn_fct_tracker import dds, graph  # noqa: E402
 from cnn_fct_tracker.bags import BagOptions, mot2bag  # noqa: E402
 from cnn_fct_tracker.cli import main  # noqa: E402
 from cnn_fct_tracker.core.data.synth import SynthConfig, generate  # noqa: E402
@@ -189,25 +189,25 @@ def test_an_earlier_output_folder_is_reused_and_only_its_own_outputs_are_deleted
 
 
 def test_runs_reserve_different_domains_across_processes_and_release_them(tmp_path, monkeypatch):
-    monkeypatch.setattr(graph, "DOMAINS", range(40, 42))
+    monkeypatch.setattr(dds, "DOMAINS", range(40, 42))
     holder = subprocess.Popen([sys.executable, "-c", (
-        "import sys, time; from pathlib import Path; import cnn_fct_tracker.graph as g; g.DOMAINS = range(40, 42); "
+        "import sys, time; from pathlib import Path; import cnn_fct_tracker.dds as g; g.DOMAINS = range(40, 42); "
         "print(g.reserve_domain(Path(sys.argv[1])), flush=True); time.sleep(60)"), str(tmp_path)],
         stdout=subprocess.PIPE, text=True)
     try:
         held = int(holder.stdout.readline())
-        mine = graph.reserve_domain(tmp_path)
+        mine = dds.reserve_domain(tmp_path)
         assert {held, mine} == {40, 41}
-        with pytest.raises(graph.GraphError, match="every ROS domain 40-41 is held"):
-            graph.reserve_domain(tmp_path)
+        with pytest.raises(dds.DomainError, match="every ROS domain 40-41 is held"):
+            dds.reserve_domain(tmp_path)
     finally:
         holder.kill()
         holder.wait()
-    assert graph.reserve_domain(tmp_path) == held  # released when its process ended
+    assert dds.reserve_domain(tmp_path) == held  # released when its process ended
 
 
 def test_the_domain_is_the_one_given_else_the_users_else_a_reserved_one(monkeypatch, tmp_path):
-    monkeypatch.setattr(graph, "reserve_domain", lambda: 77)
+    monkeypatch.setattr(dds, "reserve_domain", lambda: 77)
     monkeypatch.setenv("ROS_DOMAIN_ID", "12")
     assert graph.ros_environment(5)["ROS_DOMAIN_ID"] == "5"
     assert graph.ros_environment()["ROS_DOMAIN_ID"] == "12"
