@@ -12,7 +12,7 @@ pytest.importorskip("sklearn")
 from cnn_fct_tracker.core.data.mot import MotSequence  # noqa: E402
 from cnn_fct_tracker.core.detection import cnn_svm  # noqa: E402
 from cnn_fct_tracker.core.detection.detectors import DetectorConfig, ModelLoadError, create_detector  # noqa: E402
-from cnn_fct_tracker.core.training import detector_training  # noqa: E402
+from cnn_fct_tracker.core.training import cnn_svm_training as detector_training  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -190,13 +190,13 @@ def test_train_detector_hold_out_trains_only_on_the_others(two_sequences, tmp_pa
     from cnn_fct_tracker import cli
 
     loaded = []
-    original = detector_training._load_frames
+    original = detector_training.load_frames
 
     def recording(sequence, limit, min_visibility):
         loaded.append(sequence.name)
         return original(sequence, limit, min_visibility)
 
-    monkeypatch.setattr(detector_training, "_load_frames", recording)
+    monkeypatch.setattr(detector_training, "load_frames", recording)
     out = tmp_path / "m.npz"
     stdout = io.StringIO()
     with redirect_stdout(stdout):
@@ -223,7 +223,7 @@ def test_training_on_a_sequence_with_missing_images_says_so(tmp_path, caplog):
 
     from cnn_fct_tracker.core.data.mot import MotSequence
     from cnn_fct_tracker.core.data.synth import SynthConfig, generate
-    from cnn_fct_tracker.core.training.detector_training import _frames_with_images
+    from cnn_fct_tracker.core.training.hold_out import frames_with_images as _frames_with_images
 
     root = generate(SynthConfig(name="FEW", num_frames=6, num_walkers=1, seed=2), tmp_path / "few")
     sequence = MotSequence(root)

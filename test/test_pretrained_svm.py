@@ -185,7 +185,7 @@ def test_the_folded_svm_scores_raw_features_as_the_fitted_one_scores_standardise
     features[:, 2] = 7.0  # a constant feature: no division by a zero spread
     labels = np.repeat([0, 1], 60)
     weights, bias = training.fit_standardised_svm(features, labels, 1.0, 0)
-    from cnn_fct_tracker.core.training.detector_training import _fit_svm
+    from cnn_fct_tracker.core.training.hold_out import fit_linear_svm as _fit_svm
 
     mean, scale = features.mean(axis=0), np.where(features.std(axis=0) > 1e-6, features.std(axis=0), 1.0)
     raw_w, raw_b = _fit_svm((features - mean) / scale, labels, 1.0, 0)

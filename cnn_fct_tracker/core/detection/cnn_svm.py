@@ -6,7 +6,7 @@ people from background; Platt scaling maps the SVM margin to a score in [0, 1]; 
 best windows. Candidates are the segmentation proposals (widened to a person's aspect ratio,
 with a few jittered copies) or, where there are none, multi-scale sliding windows; which of the
 two a frame gets is decided in :mod:`detection_routing`, the same offline and in ``detection_node``.
-Training (``cnn-fct train-detector``) lives in :mod:`detector_training`.
+Training (``cnn-fct train-detector``) lives in :mod:`..training.cnn_svm_training`.
 
 The model file is an ``.npz`` of plain arrays (CNN weights, SVM weights, Platt parameters and a
 JSON header), loaded with ``allow_pickle=False`` and checked field by field

@@ -15,7 +15,7 @@ for windows centred in a foreground region), for static cameras.
 
 The model file is an ``.npz`` of plain arrays and a JSON header (:data:`FORMAT`), loaded with
 ``allow_pickle=False`` and checked field by field (:mod:`model_files`). Training is in
-:mod:`detector_training` (``cnn-fct train-detector --hold-out SEQ``).
+:mod:`..training.detector_training` (``cnn-fct train-detector --hold-out SEQ``).
 """
 
 from __future__ import annotations

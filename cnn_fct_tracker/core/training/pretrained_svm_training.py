@@ -30,13 +30,13 @@ from ..detection.onnx_input import OnnxFormatError
 from ..detection.postprocess import non_max_suppression
 from ..detection.pretrained_svm import FeatureNetwork, PretrainedSvmModel, svm_margins
 from ..model_files import ModelLoadError, readable_model
-from .detector_training import (
-    _fit_svm,
-    _frame_indices,
-    _frames_with_images,
+from .hold_out import (
     dataset_group,
     evaluate_detector,
+    fit_linear_svm,
     fit_platt,
+    frame_indices,
+    frames_with_images,
     person_boxes,
     split_hold_out,
 )
@@ -171,7 +171,7 @@ def load_labelled_frames(sequence, limit: int, min_visibility: float = 0.0) -> l
     negative (measured: AP 0.835 against 0.799 with such candidates left out, TUD-Stadtmitte held out).
     """
     gt = sequence.ground_truth()
-    wanted = set(_frame_indices(_frames_with_images(sequence), limit).tolist())
+    wanted = set(frame_indices(frames_with_images(sequence), limit).tolist())
     if not wanted:
         raise ValueError(f"{sequence.root}: no images to train on")
     return [LabelledFrame(image, person_boxes(gt, k, min_visibility))
@@ -214,7 +214,7 @@ def fit_standardised_svm(features: np.ndarray, labels: np.ndarray, c: float, see
                          f"({len(labels)}): nothing to separate")
     mean, scale = features.mean(axis=0), features.std(axis=0)
     scale = np.where(scale > 1e-6, scale, 1.0)  # constant features (a level never seen) carry no weight
-    weights, bias = _fit_svm((features - mean) / scale, labels, c, seed)
+    weights, bias = fit_linear_svm((features - mean) / scale, labels, c, seed)
     folded = (weights / scale).astype(np.float32)
     return folded, float(bias - folded @ mean)
 
@@ -279,7 +279,7 @@ def train_cross_dataset(sequence_paths: list, hold_out: str, network_path: os.Pa
 
     Parameters
     ----------
-    sequence_paths : labelled MOTChallenge sequence folders (:func:`detector_training.labelled_sequences`)
+    sequence_paths : labelled MOTChallenge sequence folders (:func:`.hold_out.labelled_sequences`)
     hold_out : a sequence name, or ``MOT17`` for every MOT17 sequence
     network_path : the YOLOX ONNX file whose features the SVM classifies
     out : path of the ``.npz`` model
