@@ -2,7 +2,8 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-SETUP_INPUTS := requirements/ros.txt requirements/ros-build.txt requirements/python.txt \
+SETUP_INPUTS := requirements/ros.txt requirements/ros-build.txt requirements/runtime.txt \
+	requirements/training.txt requirements/dev.txt \
 	requirements/no-deps.txt setup.py tools/setup.py scripts/build_interfaces.sh \
 	$(wildcard cnn_fct_tracker_msgs/msg/*.msg) cnn_fct_tracker_msgs/CMakeLists.txt
 SETUP_HASH := $(shell cat $(SETUP_INPUTS) | sha256sum | cut -c1-16)
@@ -31,7 +32,8 @@ setup: $(STAMP)
 $(STAMP):
 	@rm -f $(VENV)/.setup-*
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(PIP) install -q -r requirements/ros.txt -r requirements/ros-build.txt -r requirements/python.txt
+	$(PIP) install -q -r requirements/ros.txt -r requirements/ros-build.txt -r requirements/runtime.txt \
+		-r requirements/training.txt -r requirements/dev.txt
 	$(PIP) install -q --no-deps -r requirements/no-deps.txt
 	bash scripts/build_interfaces.sh $(VENV)
 	$(PIP) install -q --no-deps --no-build-isolation -e .

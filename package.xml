@@ -30,33 +30,38 @@
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
 
-  <!-- Python, required: the core and the nodes. rosbags (bag_player, track_recorder, cnn-fct bag) has
-       no system package: its rosdep key installs it with pip. -->
+  <!-- Python, runtime: the core, the nodes and the user's CLI verbs. rosbags (bag_player, track_recorder,
+       cnn-fct mot2bag/graph) and onnxruntime (the ONNX detector backends, cnn_svm_pretrained and the re-ID
+       network) have no system package: their rosdep keys install them with pip. tqdm draws the CLI's progress
+       bars (imported only on a terminal).
+       Not declarable: TrackEval (cnn-fct eval, the evaluation tests) has no rosdep key. Install it with
+       pip, without its dependencies (it pins an opencv-python that shadows python3-opencv), plus
+       tabulate; .github/workflows/ros.yml shows how. -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
-
-  <!-- Python, optional (imported lazily, only by the feature that needs them; the rest runs without):
-       torch and scikit-learn train the CNN + SVM detector (cnn-fct train-detector), torch runs its
-       cnn_svm backend; onnxruntime runs the ONNX detector backends and the ONNX re-identification
-       embedder; matplotlib draws the plots of cnn-fct bench.
-       Not declarable: TrackEval (cnn-fct eval, the evaluation tests) has no rosdep key. Install it with
-       pip, without its dependencies (it pins an opencv-python that shadows python3-opencv), plus
-       tabulate; .github/workflows/ros.yml shows how. -->
-  <exec_depend>python3-sklearn</exec_depend>
-  <exec_depend>python3-torch</exec_depend>
   <exec_depend>python3-onnxruntime-pip</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
+
+  <!-- Python, training only: torch and scikit-learn train the CNN + SVM detectors (cnn-fct train-detector)
+       and torch runs the two torch-based backends (cnn_svm, cnn_svm_dense); both are imported lazily, only
+       there. A robot that runs the ONNX backends does not install them; a training machine asks for them:
+       CNN_FCT_TRAINING=1 rosdep install ... (the condition is read from the environment, REP 149). -->
+  <exec_depend condition="$CNN_FCT_TRAINING == 1">python3-torch</exec_depend>
+  <exec_depend condition="$CNN_FCT_TRAINING == 1">python3-sklearn</exec_depend>
 
   <!-- Tests: pytest with hypothesis; filterpy is the independent Kalman reference of test_kalman;
-       ruff is the linter of test_lint (pin: requirements/python.txt). -->
+       ruff is the linter of test_lint (pins: requirements/dev.txt); torch and scikit-learn for the training
+       tests; matplotlib for the tests of the lab's bench plots (tools/cnn_fct_lab, not installed on a robot). -->
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-filterpy-pip</test_depend>
   <test_depend>python3-ruff-pip</test_depend>
+  <test_depend>python3-torch</test_depend>
+  <test_depend>python3-sklearn</test_depend>
+  <test_depend>python3-matplotlib</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

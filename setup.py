@@ -24,15 +24,17 @@ setup(
         "scipy>=1.10",
         "opencv-python-headless>=4.10,<5",
         "PyYAML>=6",
+        "onnxruntime",
+        "rosbags",
+        "tqdm",
     ],
     extras_require={
         # trackeval declares a dependency on opencv-python (5.x, without HOG); `make setup`
         # installs it with --no-deps beside opencv-python-headless<5. Install it the same way.
         "eval": ["matplotlib", "pillow", "tabulate"],
-        "detect": ["torch", "scikit-learn", "onnxruntime"],
-        "bags": ["rosbags"],
+        # Training (cnn-fct train-detector) and the torch-based backends cnn_svm / cnn_svm_dense.
+        "train": ["torch", "scikit-learn"],
         "test": ["pytest", "hypothesis", "filterpy", "ruff==0.8.6"],
-        "bench": ["boxmot==25.0.0", "trackers==2.6.1"],
     },
     zip_safe=True,
     maintainer="cnn_fct_tracker developers",

@@ -21,7 +21,7 @@ LINTED = ("cnn_fct_tracker", "test", "tools", "scripts", "launch", "setup.py")
 def ruff_command() -> list[str]:
     """Return the command that runs the ruff installed beside this interpreter (the pinned one)."""
     if importlib.util.find_spec("ruff") is None:
-        pytest.fail("ruff is not installed: pip install the version pinned in requirements/python.txt")
+        pytest.fail("ruff is not installed: pip install the version pinned in requirements/dev.txt")
     return [sys.executable, "-m", "ruff"]
 
 

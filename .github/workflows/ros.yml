@@ -19,12 +19,12 @@ jobs:
           path: pins
       - name: Python packages rosdep cannot provide, or would not pin
         run: |
-          pins=$(grep -E '^(rosbags|onnxruntime|ruff|tabulate|hypothesis)==' pins/requirements/python.txt)
+          pins=$(grep -hE '^(rosbags|onnxruntime|ruff|tabulate|hypothesis)==' pins/requirements/runtime.txt pins/requirements/dev.txt)
           python3 -m pip install --break-system-packages $pins
           # Without their dependencies: trackeval declares opencv-python (5.x), which would shadow python3-opencv;
           # filterpy's (numpy, scipy, matplotlib) are rosdep keys of package.xml.
           python3 -m pip install --break-system-packages --no-deps $(grep -E '^trackeval==' pins/requirements/no-deps.txt) \
-            $(grep -E '^filterpy==' pins/requirements/python.txt)
+            $(grep -E '^filterpy==' pins/requirements/dev.txt)
           python3 -m ruff --version
           rm -rf pins
       - uses: ros-tooling/action-ros-ci@v0.4
