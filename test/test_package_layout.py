@@ -70,3 +70,28 @@ def test_requirements_say_which_tier_each_pin_is():
     assert {"numpy", "opencv-python-headless", "onnxruntime", "rosbags"} <= runtime
     assert training == {"torch", "scikit-learn"}
     assert "matplotlib" in dev and not runtime & (training | dev)
+
+
+def test_the_public_api_is_reexported_lazily_and_without_ros():
+    import subprocess
+    import sys
+
+    code = ("import sys, cnn_fct_tracker as c\n"
+            "assert 'cnn_fct_tracker.core.tracking.tracker' not in sys.modules  # lazy: nothing imported yet\n"
+            "for name in c.__all__:\n"
+            "    getattr(c, name)\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'rclpy' or m.endswith('_msgs')))\n")
+    completed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert completed.stdout.strip() == "[]"
+
+
+def test_the_public_api_tracks_a_person():
+    import numpy as np
+
+    from cnn_fct_tracker import Detections, Tracker, TrackerConfig
+
+    tracker = Tracker(TrackerConfig(), frame_rate=25.0)
+    for frame in range(5):
+        tracks = tracker.update(Detections([[10.0 + 2 * frame, 20, 40, 90]], [0.9], [0]))
+    assert len(tracks) == 1 and tracks.track_ids[0] == 1
+    np.testing.assert_allclose(tracks.boxes_tlwh[0], [18, 20, 40, 90], atol=1.0)
