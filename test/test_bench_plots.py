@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 from cnn_fct_lab import benchmark
+from cnn_fct_lab.cli import main
 
-from cnn_fct_tracker.cli import main
 from cnn_fct_tracker.core.data.evaluation import COMBINED
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

@@ -12,6 +12,7 @@ pytest.importorskip("rclpy")
 pytest.importorskip("vision_msgs.msg")
 pytest.importorskip("rosbags")
 
+from cnn_fct_lab.cli import main as lab_main  # noqa: E402
 from cnn_fct_lab.hosts import namespaces_unavailable  # noqa: E402
 
 from cnn_fct_tracker.bags import BagOptions, mot2bag  # noqa: E402
@@ -139,7 +140,7 @@ def test_two_cameras_from_two_bags_across_two_hosts_each_give_their_own_single_c
                                      params_file=params, namespace=f"/cam{k}"),
                          private_domain_environment(), timeout=120, drain=15) for k, b in enumerate((bag, other))]
     out = tmp_path / "cameras"
-    code = main(["graph", str(bag), str(other), "--hosts", "camera,compute", "--fps", "25", "--out", str(out),
+    code = lab_main(["graph", str(bag), str(other), "--hosts", "camera,compute", "--fps", "25", "--out", str(out),
                  "--params-file", str(params), "--log-dir", str(tmp_path / "logs"), "--drain", "15"])
     captured = capsys.readouterr()
     assert code == 0, captured.err

@@ -3,6 +3,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from cnn_fct_tracker.cli import main
 
 
@@ -46,3 +48,40 @@ def test_console_script_runs():
     completed = subprocess.run([sys.executable, "-m", "cnn_fct_tracker.cli", "--help"], capture_output=True,
                                text=True, check=True)
     assert "synth" in completed.stdout and "demo" in completed.stdout
+
+
+RUNTIME_VERBS = ("synth", "track", "eval", "overlay", "mot2bag", "graph", "train-detector", "params", "demo")
+LAB_VERBS = ("bench", "tune", "soak", "robustness", "net-faults", "graph")
+
+
+def _verbs_in_help(module: str) -> list[str]:
+    completed = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, check=True)
+    usage = completed.stdout.split("{", 1)[1].split("}", 1)[0]  # usage: PROG [-h] ... {verb,verb,...} ...
+    return usage.split(",")
+
+
+def test_the_runtime_help_lists_the_runtime_verbs_and_the_lab_help_the_lab_verbs():
+    assert _verbs_in_help("cnn_fct_tracker.cli") == list(RUNTIME_VERBS)
+    assert _verbs_in_help("cnn_fct_lab.cli") == list(LAB_VERBS)
+
+
+def test_every_verb_module_has_help_arguments_and_run():
+    from cnn_fct_lab.cli import VERBS as LAB
+
+    from cnn_fct_tracker.cli.verbs import VERBS
+
+    assert tuple(VERBS) == RUNTIME_VERBS and tuple(LAB) == LAB_VERBS
+    for verb in [*VERBS.values(), *LAB.values()]:
+        assert verb.HELP and callable(verb.add_arguments) and callable(verb.run), verb.__name__
+
+
+def test_graph_takes_hosts_only_in_the_lab(tmp_path, capsys):
+    from cnn_fct_lab.cli import main as lab_main
+
+    with pytest.raises(SystemExit) as exited:  # an option it does not know: argparse's usage error
+        main(["graph", str(tmp_path), "--fps", "25", "--out", str(tmp_path / "r.txt"), "--hosts", "a"])
+    assert exited.value.code == 2 and "unrecognized arguments: --hosts a" in capsys.readouterr().err
+    # The lab checks the host names before anything else (the bag folder here is not even a bag).
+    assert lab_main(["graph", str(tmp_path), "--fps", "25", "--out", str(tmp_path / "r.txt"), "--hosts", "a,A"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cnn-fct-lab graph: error: ") and "'A' is not a host name" in err

@@ -43,7 +43,7 @@ def test_every_field_is_documented(node, config_type):
 
 
 def test_params_file_is_the_generated_one():
-    from cnn_fct_tracker.cli import default_params_text
+    from cnn_fct_tracker.cli.verbs.params import default_params_text
 
     assert (REPO / "config" / "pipeline.yaml").read_text() == default_params_text(), \
         "regenerate with: cnn-fct params --out config/pipeline.yaml"

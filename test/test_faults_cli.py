@@ -24,8 +24,10 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cnn_fct_tracker import cli
 from cnn_fct_tracker.cli import main
+from cnn_fct_tracker.cli.verbs import params as params_verb
+from cnn_fct_tracker.cli.verbs import synth as synth_verb
+from cnn_fct_tracker.cli.verbs import train_detector as train_verb
 from cnn_fct_tracker.core import config_io
 from cnn_fct_tracker.core.appearance.embedding import EmbeddingConfig
 from cnn_fct_tracker.core.data.synth import SynthConfig
@@ -70,8 +72,9 @@ def _command(name, seq, result, out, monkeypatch):
     monkeypatch.setattr(overlay, "write_overlay_video", _no_work)
     monkeypatch.setattr(bags, "mot2bag", _no_work)
     monkeypatch.setattr(training, "train_on_sequences", _no_work)
-    monkeypatch.setattr(cli, "generate", _no_work)
-    monkeypatch.setattr(cli, "default_params_text", lambda: "x: 1\n")
+    monkeypatch.setattr(synth_verb, "generate", _no_work)
+    monkeypatch.setattr(train_verb, "generate", _no_work)
+    monkeypatch.setattr(params_verb, "default_params_text", lambda: "x: 1\n")
     return {"track": ["track", seq, "--out", out],
             "eval": ["eval", seq, "--results", result, "--json", out],
             "overlay": ["overlay", seq, result, "--out", out],
@@ -328,7 +331,7 @@ def test_config_file_fuzz_either_a_valid_config_or_an_error_naming_a_key(tmp_pat
     path = tmp_path_factory.mktemp("config") / "params.yaml"
     path.write_text(yaml.safe_dump({"tracker_node": {"ros__parameters": config_io.nest(values)}}))
     try:
-        flat = cli._config_file_values(path, TrackerConfig, "tracker_node")
+        flat = config_io.params_file_values(path, TrackerConfig, "tracker_node")
         config = config_io.build(TrackerConfig, flat)
     except ValueError as error:
         assert any(key.split(".")[-1] in str(error) for key in values), (values, error)

@@ -18,6 +18,7 @@ pytest.importorskip("vision_msgs.msg")
 pytest.importorskip("rosbags")
 
 from cnn_fct_lab import hosts as hosts_module  # noqa: E402
+from cnn_fct_lab.cli import main as lab_main  # noqa: E402
 from cnn_fct_lab.hosts import (  # noqa: E402,E501
     HostDeployment,
     HostNetwork,
@@ -28,7 +29,6 @@ from cnn_fct_lab.hosts import (  # noqa: E402,E501
 )
 
 from cnn_fct_tracker.bags import BagOptions, mot2bag  # noqa: E402
-from cnn_fct_tracker.cli import main  # noqa: E402
 from cnn_fct_tracker.core.data.synth import SynthConfig, generate  # noqa: E402
 from cnn_fct_tracker.graph import GraphConfig, GraphError, run_graph  # noqa: E402
 from test.conftest import REPO, private_domain_environment  # noqa: E402
@@ -108,7 +108,7 @@ def test_host_processes_use_udp_only_and_keep_options_given_for_it():
 
 def test_the_cli_refuses_bad_host_names_before_any_work(bag, tmp_path, capsys):
     out = tmp_path / "res.txt"
-    assert main(["graph", str(bag), "--fps", "25", "--hosts", "camera,Compute", "--out", str(out)]) == 2
+    assert lab_main(["graph", str(bag), "--fps", "25", "--hosts", "camera,Compute", "--out", str(out)]) == 2
     error = capsys.readouterr().err
     assert "'Compute' is not a host name" in error and "Traceback" not in error and not out.exists()
 

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The re-ID peers of ``tools/benchmarks/run_peers.py`` and how ``cnn-fct bench`` asks for them (no peer is run)."""
+"""The re-ID peers of ``tools/benchmarks/run_peers.py`` and how ``cnn-fct-lab bench`` asks for them (no peer is run)."""
 
 from __future__ import annotations
 

@@ -78,7 +78,7 @@ FAKE = {
     "warmup_frames": 10, "repeats": 3,
     "unavailable": {"boxmot_ocsort": "ModuleNotFoundError: No module named 'boxmot'"},
     "machine": {"cpu_model": "Test CPU", "cpus": 2, "python": "3.11", "numpy": "2.0"},
-    "command": "cnn-fct bench --only scale",
+    "command": "cnn-fct-lab bench --only scale",
 }
 
 
@@ -90,7 +90,7 @@ def test_report_from_fake_timings(tmp_path):
     assert rows["1000"] == ["20", "40.00", "50.00", "0.80"]
     assert rows["growth 50→1000"][1:3] == ["40.0×", "25.0×"]
     assert "boxmot_ocsort (ModuleNotFoundError" in text
-    assert "Test CPU" in text and "`cnn-fct bench --only scale`" in text
+    assert "Test CPU" in text and "`cnn-fct-lab bench --only scale`" in text
     assert (tmp_path / "scale.png").stat().st_size > 0
 
 
@@ -101,7 +101,7 @@ def test_bench_writes_report_md_and_json_for_scale_alone(tmp_path, monkeypatch):
 
     monkeypatch.setattr(benchmark, "run_scale", fake_run_scale)
     report = benchmark.run_benchmark(tmp_path / "shared", tmp_path / "out", None, benchmark.TrackerConfig(),
-                                     command="cnn-fct bench --only scale", sections=("scale",))
+                                     command="cnn-fct-lab bench --only scale", sections=("scale",))
     text = report.read_text()
     assert "Tracker scale" in text and "MOT17" not in text
     data = json.loads((tmp_path / "out" / "report.json").read_text())

@@ -72,7 +72,7 @@ def test_cli_writes_the_shipped_choice_as_a_params_file_the_cli_reads_back(two_s
     grid = tmp_path / "grid.yaml"
     grid.write_text("max_age_seconds: [0.04, 2.4]\n")
     preset = tmp_path / "preset.yaml"
-    done = subprocess.run([sys.executable, "-m", "cnn_fct_tracker.cli", "tune", *map(str, two_scenes), "--grid",
+    done = subprocess.run([sys.executable, "-m", "cnn_fct_lab.cli", "tune", *map(str, two_scenes), "--grid",
                            str(grid), "--out-dir", str(tmp_path / "out"), "--preset-out", str(preset)],
                           capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
@@ -88,7 +88,7 @@ def test_cli_refuses_an_unknown_grid_parameter_before_any_work(two_scenes, tmp_p
     grid = tmp_path / "grid.yaml"
     grid.write_text("max_agee_seconds: [1, 2]\n")
     out = tmp_path / "out"
-    done = subprocess.run([sys.executable, "-m", "cnn_fct_tracker.cli", "tune", *map(str, two_scenes), "--grid",
+    done = subprocess.run([sys.executable, "-m", "cnn_fct_lab.cli", "tune", *map(str, two_scenes), "--grid",
                            str(grid), "--out-dir", str(out)], capture_output=True, text=True)
     assert done.returncode == 2, done.stderr
     assert "max_agee_seconds" in done.stderr and "max_age_seconds" in done.stderr and "Traceback" not in done.stderr

@@ -1,10 +1,10 @@
 # SPDX-License-Identifier: Apache-2.0
-"""``cnn-fct bench``: our tracker against ByteTrack, OC-SORT and SORT on the same detections.
+"""``cnn-fct-lab bench``: our tracker against ByteTrack, OC-SORT and SORT on the same detections.
 
 Also the component ablation, detector quality, speed, the tracker scale curve (10 to 1000
 objects, :mod:`cnn_fct_lab.scale_bench`) and camera-motion compensation on synthetic
 moving-camera scenes; writes ``report.md`` and ``report.json``. ``--only``
-runs a subset of :data:`SECTIONS`, e.g. ``cnn-fct bench --only scale`` for the scale curve alone.
+runs a subset of :data:`SECTIONS`, e.g. ``cnn-fct-lab bench --only scale`` for the scale curve alone.
 
 Peers run in a separate Python environment (``make bench`` creates ``.venv-bench``) through
 ``tools/benchmarks/run_peers.py``, because they bring their own torch/torchvision/opencv. Every
@@ -19,7 +19,6 @@ import logging
 import os
 import platform
 import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Callable
@@ -701,7 +700,7 @@ def replace_plots_section(markdown: str, section: str) -> str:
 
 
 def plots_from_report(json_path: Path, markdown_path: Path | None = None) -> list[Path]:
-    """``cnn-fct bench --plots-from REPORT.json``: the headline plots of a saved bench, without re-running it.
+    """``cnn-fct-lab bench --plots-from REPORT.json``: the headline plots of a saved bench, without re-running it.
 
     The PNGs are written beside ``json_path`` and linked from ``markdown_path`` (default: the ``.md`` of the
     same name beside it), whose headline-plots section is replaced (or added, see :func:`replace_plots_section`).
@@ -722,7 +721,7 @@ def plots_from_report(json_path: Path, markdown_path: Path | None = None) -> lis
     sections, origin = latest_sections(report) if isinstance(report, dict) else ({}, {})
     if not sections:
         raise ValueError(f"--plots-from {json_path}: none of the sections {', '.join(PLOTTED_SECTIONS)} found")
-    note = (f"Drawn by `cnn-fct bench --plots-from {json_path}` from {json_path.name}: "
+    note = (f"Drawn by `cnn-fct-lab bench --plots-from {json_path}` from {json_path.name}: "
             + "; ".join(f"{name} ({where})" for name, where in origin.items()) + ".")
     try:
         text, paths = write_headline_plots(sections, json_path.parent, note)
@@ -872,21 +871,33 @@ def parse_sections(value: str | None) -> tuple[str, ...]:
     return chosen
 
 
-def main_args(args) -> int:
-    if getattr(args, "plots_from", None) is not None:
-        for path in plots_from_report(Path(args.plots_from)):
-            print(path)
-        return 0
-    shared = Path(args.shared)
-    sections = parse_sections(getattr(args, "only", None))
+def bench(shared: Path, out_dir: Path, *, bench_python: Path | None = None, params_file: Path | None = None,
+          frames: int | None = None, image_frames: int | None = None, only: str | None = None,
+          command: str = "cnn-fct-lab bench") -> Path:
+    """Run the benchmark (``cnn-fct-lab bench``); return the path of its ``report.md``.
+
+    Parameters
+    ----------
+    shared : the shared data folder (``data/mot17``, ...; needed by the sections of :data:`NEEDS_SHARED`)
+    out_dir : where the report and the runs go
+    bench_python : python of the environment with the peers installed (None: no peer rows)
+    params_file : ROS 2 params file whose ``tracker_node`` section is our tracker's configuration (None: defaults)
+    frames, image_frames : only the first frames of the MOT17 and of the image sequences (None: all)
+    only : comma list of :data:`SECTIONS` (None: all of them)
+    command : the command line, recorded in the report
+
+    Raises
+    ------
+    ValueError
+        An unknown section, missing shared data or bench python, a bad params file; before any work.
+    """
+    shared = Path(shared)
+    sections = parse_sections(only)
     if set(sections) & NEEDS_SHARED and not (shared / "data").is_dir():
         raise ValueError(f"shared data not found at {shared} (pass --shared or set CNN_FCT_SHARED)")
-    bench_python = Path(args.bench_python) if args.bench_python else None
+    bench_python = Path(bench_python) if bench_python else None
     if bench_python is not None and not bench_python.is_file():
         raise ValueError(f"bench python {bench_python} not found (make bench creates .venv-bench)")
-    config = config_io.build(TrackerConfig, {k: v for k, v in config_io.load_yaml_parameters(
-        args.config, "tracker_node").items()}) if args.config else TrackerConfig()
-    report = run_benchmark(shared, Path(args.out_dir), bench_python, config, args.frames, args.image_frames,
-                           command=" ".join(["cnn-fct"] + sys.argv[1:]), sections=sections)
-    print(report)
-    return 0
+    config = config_io.tracker_config_from(params_file)
+    return run_benchmark(shared, Path(out_dir), bench_python, config, frames, image_frames, command=command,
+                         sections=sections)

@@ -11,7 +11,7 @@ and delay once per Ethernet frame between two hosts), with a fault-free row thro
 Per fault: frames sent, images that reached the tracker, frames answered and lost, latency, the time from
 the link coming back to the first fresh frame answered, ID switches against the fault-free run, exit codes::
 
-    python -m cnn_fct_lab.net_faults --out-dir net_faults_output --frames 100
+    cnn-fct-lab net-faults --out-dir net_faults_output --frames 100
 
 The userspace switch's counts (frames forwarded, dropped, delayed; its CPU seconds) are a second table.
 """
@@ -232,36 +232,37 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m cnn_fct_lab.net_faults``: run every fault of :data:`FAULTS`, print JSON and a table."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the options of ``cnn-fct-lab net-faults`` (and ``python -m cnn_fct_lab.net_faults``)."""
     parser.add_argument("--out-dir", type=Path, default=Path("net_faults_output"))
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--fps", type=float, default=25.0)
     parser.add_argument("--dds-socket-bytes", type=int, default=0,
                         help="Fast DDS's UDP socket buffers on the hosts (0: the kernel's default)")
-    args = parser.parse_args(argv)
+
+
+def run_net_faults(out_dir: Path, *, frames=100, fps=25.0, dds_socket_bytes=0) -> tuple[list[dict], str]:
+    """Run every fault of :data:`FAULTS` on one synthetic bag (``frames`` at ``fps``) into ``out_dir``.
+
+    Returns the rows and why ``tc netem`` is unavailable ('' if it is). Raises ``ValueError`` before any run: no
+    network namespaces, a bad option, an output folder this command did not write.
+    """
     from cnn_fct_tracker.bags import BagOptions, mot2bag
     from cnn_fct_tracker.core.data.synth import SynthConfig, generate
     from cnn_fct_tracker.graph import claim_output_dir, remove_earlier_output
 
     from .hosts import namespaces_unavailable, netem_unavailable
 
-    try:
-        reason = namespaces_unavailable()
-        if reason:
-            raise ValueError(f"network namespaces unavailable: {reason}")
-        if not 0 <= args.dds_socket_bytes <= 1 << 30:
-            raise ValueError(f"--dds-socket-bytes must be in [0, 2**30], got {args.dds_socket_bytes}")
-        out = claim_output_dir(args.out_dir, "net-faults")
-        for name in ("data", "bag", *(f"fault{k}" for k in range(len(FAULTS)))):
-            if (out / name).exists():
-                remove_earlier_output(out / name, out, "net-faults")
-        sequence = generate(SynthConfig(name="NETF", num_frames=args.frames, frame_rate=args.fps, seed=0),
-                            out / "data")
-    except ValueError as error:
-        print(f"net_faults: error: {error}", file=sys.stderr)
-        return 2
+    reason = namespaces_unavailable()
+    if reason:
+        raise ValueError(f"network namespaces unavailable: {reason}")
+    if not 0 <= dds_socket_bytes <= 1 << 30:
+        raise ValueError(f"--dds-socket-bytes must be in [0, 2**30], got {dds_socket_bytes}")
+    out = claim_output_dir(Path(out_dir), "net-faults")
+    for name in ("data", "bag", *(f"fault{k}" for k in range(len(FAULTS)))):
+        if (out / name).exists():
+            remove_earlier_output(out / name, out, "net-faults")
+    sequence = generate(SynthConfig(name="NETF", num_frames=frames, frame_rate=fps, seed=0), out / "data")
     bag = mot2bag(sequence, out / "bag", BagOptions(start_time=1.0))
     netem = netem_unavailable()
     rows = []
@@ -270,19 +271,43 @@ def main(argv: list[str] | None = None) -> int:
         if fault.netem and netem and not through_switch:
             rows.append({"fault": fault.name, "error": netem, "skipped": True})
             continue
-        rows.append(run_fault(fault, bag, sequence, out / f"fault{index}", args.fps, args.frames, through_switch,
-                              args.dds_socket_bytes))
+        rows.append(run_fault(fault, bag, sequence, out / f"fault{index}", fps, frames, through_switch,
+                              dds_socket_bytes))
     reference = rows[0].get("result_text")
     for row in rows:
         text = row.pop("result_text", None)
         if text is not None:
             row["result_equals_fault_free"] = text == reference
-    print(json.dumps(rows, indent=2))
-    print(markdown(rows))
+    return rows, netem
+
+
+def report_text(rows: list[dict], netem: str) -> str:
+    """Return what the command prints: the rows as JSON, the faults' table and the userspace switch's."""
+    parts = [json.dumps(rows, indent=2), markdown(rows)]
     if netem:
-        print(f"\ntc netem unavailable ({netem}): loss and delay through the userspace switch")
-    print(switch_markdown(rows))
-    return 0 if all(row.get("skipped") or not row["error"] for row in rows) else 1
+        parts.append(f"\ntc netem unavailable ({netem}): loss and delay through the userspace switch")
+    parts.append(switch_markdown(rows))
+    return "\n".join(parts)
+
+
+def all_ran(rows: list[dict]) -> bool:
+    """Tell whether every fault not skipped ran without error (exit code 0)."""
+    return all(row.get("skipped") or not row["error"] for row in rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m cnn_fct_lab.net_faults`` (as ``cnn-fct-lab net-faults``): run every fault, print JSON and tables."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        rows, netem = run_net_faults(args.out_dir, frames=args.frames, fps=args.fps,
+                                     dds_socket_bytes=args.dds_socket_bytes)
+    except ValueError as error:
+        print(f"net_faults: error: {error}", file=sys.stderr)
+        return 2
+    print(report_text(rows, netem))
+    return 0 if all_ran(rows) else 1
 
 
 if __name__ == "__main__":

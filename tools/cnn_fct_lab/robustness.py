@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""``cnn-fct robustness``: faults injected into a bag and played through the live node graph.
+"""``cnn-fct-lab robustness``: faults injected into a bag and played through the live node graph.
 
 Then a core soak. Writes a report of the cases tried, which were survived, frames in vs out, and
 memory and latency over time.
@@ -285,29 +285,40 @@ def _report_markdown(result: dict, command: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main_args(args) -> int:
+def run_robustness(out_dir: Path, *, soak_frames: int = 10_000, live: bool = True,
+                   domain_id: int | None = None) -> tuple[Path, bool]:
+    """Run the robustness checks (``cnn-fct-lab robustness``) into ``out_dir``.
+
+    Parameters
+    ----------
+    soak_frames : frames through the core tracker (0: no core soak)
+    live : play the fault bag through the live graph
+    domain_id : ROS domain of the live run (None: as :func:`cnn_fct_tracker.graph.ros_environment` chooses)
+
+    Returns
+    -------
+    The path of ``robustness.md`` (``robustness.json`` beside it) and whether the graph survived the faults.
+    """
     from cnn_fct_tracker.graph import claim_output_dir, ros_environment
 
     from .soak import core_soak
 
-    out = claim_output_dir(Path(args.out_dir), "robustness")
+    out = claim_output_dir(Path(out_dir), "robustness")
     plan = FaultPlan()
     result: dict = {"plan": asdict(plan)}
     # Cases: the fault bag's (all played in one run, so they are done together) and the core soak.
-    cases = (0 if args.no_live else len(plan.cases())) + (1 if args.soak_frames else 0)
+    cases = (len(plan.cases()) if live else 0) + (1 if soak_frames else 0)
     with progress(cases, "robustness", unit="case") as bar:
-        if not args.no_live:
+        if live:
             bar.set_postfix(now="fault bag")
-            result["fault_bag"] = live_fault_run(out / "fault_bag_run", plan, env=ros_environment(args.domain_id))
+            result["fault_bag"] = live_fault_run(out / "fault_bag_run", plan, env=ros_environment(domain_id))
             bar.update(len(plan.cases()))
-        if args.soak_frames:
+        if soak_frames:
             bar.set_postfix(now="core soak")
-            with progress(args.soak_frames, "core soak", leave=False) as frames:
-                result["core_soak"] = core_soak(args.soak_frames, on_frame=frames.update_to)
+            with progress(soak_frames, "core soak", leave=False) as frames:
+                result["core_soak"] = core_soak(soak_frames, on_frame=frames.update_to)
             bar.update()
-    command = "cnn-fct robustness " + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items()
-                                                if k in ("out_dir", "soak_frames"))
+    command = f"cnn-fct-lab robustness --out-dir {out_dir} --soak-frames {soak_frames}"
     atomic_write_text(out / "robustness.json", json.dumps(result, indent=2, default=str))
     atomic_write_text(out / "robustness.md", _report_markdown(result, command))
-    print(out / "robustness.md")
-    return 0 if result.get("fault_bag", {}).get("survived", True) else 1
+    return out / "robustness.md", bool(result.get("fault_bag", {}).get("survived", True))

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""``cnn-fct soak``: long runs.
+"""``cnn-fct-lab soak``: long runs.
 
 Memory after warm-up and latency at the start and at the end, for the core tracker (a synthetic
 detection stream) and for the live node graph (a looping bag).
@@ -160,19 +160,27 @@ def _live_with_progress(description: str, out: Path, frames: int, fps: float, **
         return live_run(out, frames, fps=fps, on_second=lambda done: bar.update_to(min(done, seconds)), **options)
 
 
-def main_args(args) -> int:
+def run_soak(out_dir: Path, *, frames: int = 10_000, live_frames: int = 0, rate_test: bool = False,
+             domain_id: int | None = None) -> dict:
+    """Run the soak (``cnn-fct-lab soak``) into ``out_dir``; write and return its ``soak.json`` content.
+
+    Parameters
+    ----------
+    frames : frames through the core tracker
+    live_frames : frames through the live graph (0: no live run)
+    rate_test : also replay 300 frames of 640x480 at 30 FPS with 20 walkers through the live graph
+    domain_id : ROS domain of the live runs (None: as :func:`cnn_fct_tracker.graph.ros_environment` chooses)
+    """
     from cnn_fct_tracker.graph import claim_output_dir, ros_environment
 
-    out = claim_output_dir(Path(args.out_dir), "soak")
-    env = ros_environment(args.domain_id) if args.live_frames or args.rate_test else None
-    with progress(args.frames, "soak core") as bar:
-        result = {"core": core_soak(args.frames, on_frame=bar.update_to)}
-    if args.live_frames:
-        result["live"] = _live_with_progress("soak live", out / "live", args.live_frames, 25.0, loop_frames=200,
-                                             env=env)
-    if args.rate_test:
+    out = claim_output_dir(Path(out_dir), "soak")
+    env = ros_environment(domain_id) if live_frames or rate_test else None
+    with progress(frames, "soak core") as bar:
+        result = {"core": core_soak(frames, on_frame=bar.update_to)}
+    if live_frames:
+        result["live"] = _live_with_progress("soak live", out / "live", live_frames, 25.0, loop_frames=200, env=env)
+    if rate_test:
         result["live_30fps_20_walkers"] = _live_with_progress("soak 30 FPS", out / "rate", 300, 30.0, walkers=20,
                                                               env=env)
     atomic_write_text(out / "soak.json", json.dumps(result, indent=2))
-    print(json.dumps(result, indent=2))
-    return 0
+    return result

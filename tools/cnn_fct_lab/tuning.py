@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Leave-one-sequence-out choice of tracker parameters (``cnn-fct tune``).
+"""Leave-one-sequence-out choice of tracker parameters (``cnn-fct-lab tune``).
 
 Every candidate parameter set is tracked and scored once per sequence; then, for each sequence
 in turn, the candidate with the best combined score on the *other* sequences is chosen and
@@ -16,8 +16,8 @@ import json
 import logging
 import os
 import platform
-import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -280,30 +280,48 @@ def _pick(metrics: dict[str, float]) -> dict[str, float]:
     return {m: float(metrics[m]) for m in REPORTED}
 
 
-def main_args(args) -> int:
-    """Run ``cnn-fct tune``: write ``report.md`` and ``report.json`` to ``--out-dir``."""
-    from cnn_fct_tracker.cli import _detector_config, _tracker_config
+def run_tuning(sequences: list[Path], out_dir: Path, *, params_file: Path | None = None,
+               components: str | None = None, reid_model: str | None = None, overrides: Sequence[str] = (),
+               detector: str = "public", model: str | None = None, detector_overrides: Sequence[str] = (),
+               grid_path: Path | None = None, budget: int = 40, seed: int = 0, objective: str = "HOTA",
+               preset_out: Path | None = None, command: str = "cnn-fct-lab tune") -> TuningReport:
+    """Tune (``cnn-fct-lab tune``): write ``report.md`` and ``report.json`` to ``out_dir``; return the report.
 
-    sequence_dirs = [Path(p) for p in args.sequences]
-    base = _tracker_config(args)
-    detector_config = _detector_config(args)
-    grid = load_grid(Path(args.grid)) if args.grid else None
-    out_dir = Path(args.out_dir)
-    inputs = [*sequence_dirs] + ([Path(args.config)] if args.config else [])
-    for path in [out_dir / "report.md", out_dir / "report.json"] + ([Path(args.preset_out)] if args.preset_out else []):
+    Parameters
+    ----------
+    sequences : MotChallenge sequence folders with ground truth
+    params_file, components, reid_model, overrides : the tracker parameters the candidates start from, as
+        :func:`cnn_fct_tracker.core.config_io.tracker_config_from` reads them
+    detector, model, detector_overrides : the detections tracked (``public``: each sequence's det/det.txt), as
+        :func:`cnn_fct_tracker.core.config_io.detector_config_from` reads them; others are detected once, here
+    grid_path : YAML mapping of parameter -> values (None: :data:`DEFAULT_GRID`)
+    budget, seed, objective : as in :func:`tune`
+    preset_out : if set, the shipped choice is written there as a params file (``tracker_node`` section)
+    command : the command line, recorded in the report
+
+    Raises
+    ------
+    ValueError
+        A bad parameter, grid or destination, before any tracking.
+    """
+    sequence_dirs = [Path(p) for p in sequences]
+    base = config_io.tracker_config_from(params_file, components, reid_model, overrides)
+    detector_config = config_io.detector_config_from(params_file, detector, model, detector_overrides)
+    grid = load_grid(Path(grid_path)) if grid_path else None
+    out_dir = Path(out_dir)
+    inputs = [*sequence_dirs] + ([Path(params_file)] if params_file else [])
+    for path in [out_dir / "report.md", out_dir / "report.json"] + ([Path(preset_out)] if preset_out else []):
         check_output(path, inputs)  # before hours of work, not after
     out_dir.mkdir(parents=True, exist_ok=True)
     detections = detect_once(sequence_dirs, detector_config, out_dir) if detector_config.backend != "public" else None
-    report = tune(sequence_dirs, out_dir, base, grid, args.budget, args.seed, args.objective,
-                  command=" ".join(["cnn-fct"] + sys.argv[1:]), detections=detections)
+    report = tune(sequence_dirs, out_dir, base, grid, budget, seed, objective, command=command,
+                  detections=detections)
     atomic_write_text(out_dir / "report.md", report.to_markdown())
     atomic_write_text(out_dir / "report.json", report.to_json() + "\n")
-    if args.preset_out:
+    if preset_out:
         cv = report.cross_validated
         header = (f"# Tracker parameters chosen by leave-one-sequence-out tuning:\n#   {report.command}\n"
                   f"# cross-validated on {', '.join(report.sequences)}: HOTA {100 * cv['HOTA']:.1f}, "
                   f"IDF1 {100 * cv['IDF1']:.1f}, IDSW {cv['IDSW']:.0f}\n")
-        atomic_write_text(args.preset_out, config_io.params_file_text({"tracker_node": report.shipped_config},
-                                                                      header))
-    print(report.to_markdown())
-    return 0
+        atomic_write_text(preset_out, config_io.params_file_text({"tracker_node": report.shipped_config}, header))
+    return report

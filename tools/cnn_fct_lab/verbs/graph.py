@@ -1,0 +1,37 @@
+# SPDX-License-Identifier: Apache-2.0
+"""``cnn-fct-lab graph``: ``cnn-fct graph`` with ``--hosts``, the graph spread over network-namespace hosts."""
+
+from __future__ import annotations
+
+import argparse
+
+from cnn_fct_tracker.cli.verbs import graph as runtime_graph
+
+from ..hosts import HostDeployment, HostsConfig
+
+HELP = "run the node graph on a bag as processes, maybe across hosts (network namespaces), record the tracks"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``cnn-fct graph``'s arguments and ``--hosts``."""
+    runtime_graph.add_arguments(parser)
+    parser.add_argument("--hosts", default=None,
+                        help="comma list of 1-3 host names (network namespaces, root needed): the camera host "
+                             "(player, segmentation, detection), the compute host (tracker), the consumer host "
+                             "(recorder); with two names the second runs tracker and recorder")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the pipelines (across the hosts, if given); print the results and the bytes each host's link carried."""
+    deployment = None
+    if args.hosts is not None:
+        hosts = [name.strip() for name in args.hosts.split(",")]
+        HostsConfig(tuple(hosts))  # names checked before any work
+        deployment = HostDeployment(hosts)
+    runs = runtime_graph.run_pipelines(args, deployment)
+    if deployment is not None:
+        where = {host: [name for name, on in deployment.placement.items() if on == host] for host in deployment.hosts}
+        for host, link in runs[0].link_bytes.items():
+            print(f"host {host} ({', '.join(where[host])}): its link carried {link.sent} bytes out, "
+                  f"{link.received} bytes in")
+    return 0
