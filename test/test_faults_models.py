@@ -48,3 +48,41 @@ def test_non_finite_svm_weights_are_refused_naming_file_and_field(tmp_path, fiel
     with pytest.raises(ModelLoadError) as error:
         create_detector(DetectorConfig(backend="cnn_svm", model_path=str(bad)))
     assert str(bad) in str(error.value) and field in str(error.value)
+
+
+def _header_model(path, header_text: str):
+    np.savez(path, header=np.array(header_text))
+    return path
+
+
+def test_a_header_nested_100000_deep_is_refused_naming_file_and_field(tmp_path):
+    from cnn_fct_tracker.core.model_files import load_npz, npz_json_header
+
+    path = _header_model(tmp_path / "deep.npz", "[" * 100_000 + "]" * 100_000)
+    with pytest.raises(ModelLoadError, match="nests 100000 levels deep") as error:
+        npz_json_header(path, load_npz(path))
+    assert str(path) in str(error.value) and "'header'" in str(error.value)
+    # brackets inside strings do not count, and an ordinary header still loads
+    fine = _header_model(tmp_path / "fine.npz", '{"format": "[[[[", "layers": [[1, 2], {"a": [3]}]}')
+    assert npz_json_header(fine, load_npz(fine))["format"] == "[[[["
+
+
+def test_a_small_archive_that_would_inflate_past_the_bound_is_refused_before_decompressing(tmp_path, monkeypatch):
+    import tracemalloc
+
+    from cnn_fct_tracker.core import model_files
+
+    bomb = tmp_path / "bomb.npz"
+    np.savez_compressed(bomb, weights=np.zeros(64 * 1024 * 1024, np.uint8))  # 64 MB of zeros, ~65 KB on disk
+    assert bomb.stat().st_size < 1024 * 1024
+    monkeypatch.setattr(model_files, "MAX_NPZ_BYTES", 16 * 1024 * 1024)
+    tracemalloc.start()
+    try:
+        with pytest.raises(ModelLoadError, match="would take 64 MB decompressed") as error:
+            model_files.load_npz(bomb)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert str(bomb) in str(error.value) and peak < 8 * 1024 * 1024  # refused from the directory, not after reading
+    with pytest.raises(ModelLoadError, match="would take"):
+        create_detector(DetectorConfig(backend="cnn_svm", model_path=str(bomb)))

@@ -19,6 +19,14 @@ from typing import Any
 
 import numpy as np
 
+#: Most bytes an ``.npz`` model may hold once decompressed (the package's largest, a CNN + SVM on YOLOX-nano's
+#: features with the network's bytes inside, is under 5 MB): a small archive that would inflate past this is refused
+#: from its directory, before anything is decompressed.
+MAX_NPZ_BYTES = 256 * 1024 * 1024
+#: Longest JSON header an ``.npz`` model may hold, and how deep its values may nest.
+MAX_HEADER_CHARS = 1024 * 1024
+MAX_HEADER_DEPTH = 32
+
 
 class ModelLoadError(RuntimeError):
     """A model file is missing, unreadable or of the wrong kind; the message names the file (and the field)."""
@@ -89,6 +97,7 @@ def load_npz(path: os.PathLike | str) -> dict[str, np.ndarray]:
     path = Path(path)
     if not path.is_file():
         raise ModelLoadError(f"model file not found: {path}")
+    _check_inflated_size(path)
     try:
         data = np.load(path, allow_pickle=False)
         if not hasattr(data, "files"):  # a bare .npy array, not an archive of named fields
@@ -100,6 +109,20 @@ def load_npz(path: os.PathLike | str) -> dict[str, np.ndarray]:
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as error:
         # ValueError is also what numpy raises for an object array when pickles are refused.
         raise ModelLoadError(f"{path}: not a readable .npz model ({error})") from error
+
+
+def _check_inflated_size(path: Path) -> None:
+    """Refuse an archive whose members would decompress past :data:`MAX_NPZ_BYTES` (read from its directory)."""
+    if not zipfile.is_zipfile(path):
+        return  # np.load says what it is instead (a bare .npy, or not numpy at all)
+    try:
+        with zipfile.ZipFile(path) as archive:
+            inflated = sum(member.file_size for member in archive.infolist())
+    except (OSError, zipfile.BadZipFile, ValueError) as error:
+        raise ModelLoadError(f"{path}: not a readable .npz model ({error})") from error
+    if inflated > MAX_NPZ_BYTES:
+        raise ModelLoadError(f"{path}: its arrays would take {inflated / 2**20:.0f} MB decompressed, more than the "
+                             f"{MAX_NPZ_BYTES / 2**20:.0f} MB a model file may hold; not a model of this package")
 
 
 def npz_field(path: os.PathLike | str, arrays: dict[str, np.ndarray], name: str,
@@ -138,14 +161,42 @@ def npz_field(path: os.PathLike | str, arrays: dict[str, np.ndarray], name: str,
 
 def npz_json_header(path: os.PathLike | str, arrays: dict[str, np.ndarray], name: str = "header") -> dict:
     """Return the JSON object stored as a 0-d text array ``name``; :class:`ModelLoadError` naming file and field."""
-    text = npz_field(path, arrays, name, shape=(), kind="U")
+    text = str(npz_field(path, arrays, name, shape=(), kind="U"))
+    if len(text) > MAX_HEADER_CHARS:
+        raise ModelLoadError(f"{path}: field {name!r} holds {len(text)} characters, more than the "
+                             f"{MAX_HEADER_CHARS} a model header may")
+    # Bound the nesting before the parser recurses into it: brackets opened and not closed, outside strings.
+    opened = max(_bracket_depths(text), default=0)
+    if opened > MAX_HEADER_DEPTH:
+        raise ModelLoadError(f"{path}: field {name!r} nests {opened} levels deep, more than the {MAX_HEADER_DEPTH} "
+                             "a model header may")
     try:
-        header = json.loads(str(text))
-    except json.JSONDecodeError as error:
+        header = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as error:
         raise ModelLoadError(f"{path}: field {name!r} is not JSON ({error})") from error
     if not isinstance(header, dict):
         raise ModelLoadError(f"{path}: field {name!r} is a JSON {type(header).__name__}, expected an object")
     return header
+
+
+def _bracket_depths(text: str):
+    """Yield the bracket depth after each ``[`` or ``{`` of a JSON text (brackets inside strings not counted)."""
+    depth, in_string, escaped = 0, False, False
+    for character in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif character == "\\":
+                escaped = True
+            elif character == '"':
+                in_string = False
+        elif character == '"':
+            in_string = True
+        elif character in "[{":
+            depth += 1
+            yield depth
+        elif character in "]}":
+            depth -= 1
 
 
 def save_npz(path: os.PathLike | str, arrays: dict[str, np.ndarray]) -> Path:
