@@ -53,18 +53,19 @@ def changes(before: dict, after: dict, allowed: tuple[Path, ...] = ()) -> list[s
 
 
 def refused(capsys, argv: list, *named: object, trees: tuple[Path, ...] = (), outputs: tuple[Path, ...] = (),
-            own: tuple[Path, ...] = ()) -> str:
+            own: tuple[Path, ...] = (), main=main) -> str:
     """Run ``cnn-fct argv``; check exit 2, one error line naming ``named``, no traceback, ``trees`` unchanged.
 
     Returns the error text. ``outputs`` are the run's own outputs, which must not exist afterwards; changes
-    under ``own`` (the run's output folder) are allowed.
+    under ``own`` (the run's output folder) are allowed. ``main``: the command line's (``cnn_fct_lab.cli.main``
+    for ``cnn-fct-lab``'s verbs).
     """
     before = snapshot(*trees)
     code = main([str(a) for a in argv])
     err = capsys.readouterr().err
     assert code == 2, err
     assert "Traceback" not in err
-    lines = [line for line in err.splitlines() if line.startswith("cnn-fct ")]
+    lines = [line for line in err.splitlines() if line.startswith(("cnn-fct ", "cnn-fct-lab "))]
     assert len(lines) == 1, err
     for name in named:
         assert str(name) in lines[0], (name, err)

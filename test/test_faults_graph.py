@@ -22,6 +22,8 @@ pytest.importorskip("rclpy")
 pytest.importorskip("vision_msgs.msg")
 pytest.importorskip("rosbags")
 
+from cnn_fct_lab.cli import main as lab_main  # noqa: E402
+
 from cnn_fct_tracker import dds, graph  # noqa: E402
 from cnn_fct_tracker.bags import BagOptions, mot2bag  # noqa: E402
 from cnn_fct_tracker.cli import main  # noqa: E402
@@ -32,6 +34,8 @@ from test.fault_tools import changes, refused, snapshot  # noqa: E402
 pytestmark = pytest.mark.slow
 
 FRAMES = 20
+#: The verbs below that are cnn-fct-lab's (the others are cnn-fct's).
+LAB_VERBS = ("soak", "robustness")
 
 
 @pytest.fixture(scope="module")
@@ -164,7 +168,8 @@ def _foreign_folder(tmp_path: Path, variant: str) -> Path:
 def test_a_graph_command_refuses_an_out_dir_it_did_not_write_and_changes_nothing(tmp_path, capsys, command,
                                                                                    variant):
     folder = _foreign_folder(tmp_path, variant)
-    refused(capsys, [*command, "--out-dir", folder], folder, trees=(tmp_path,))
+    refused(capsys, [*command, "--out-dir", folder], folder, trees=(tmp_path,),
+            main=lab_main if command[0] in LAB_VERBS else main)
 
 
 def test_an_earlier_output_folder_is_reused_and_only_its_own_outputs_are_deleted(tmp_path):
@@ -225,7 +230,8 @@ def test_the_domain_is_the_one_given_else_the_users_else_a_reserved_one(monkeypa
 def test_a_domain_id_out_of_range_is_refused_by_name(bag, tmp_path, capsys, command):
     argv = [str(bag) if a == "BAG" else str(tmp_path / "r.txt") if a == "OUT" else str(tmp_path / "d") if a == "DIR"
             else a for a in command]
-    refused(capsys, [*argv, "--domain-id", "999"], "--domain-id", "999", trees=(tmp_path,), own=(tmp_path / "d",))
+    refused(capsys, [*argv, "--domain-id", "999"], "--domain-id", "999", trees=(tmp_path,), own=(tmp_path / "d",),
+            main=lab_main if command[0] in LAB_VERBS else main)
 
 
 def test_two_concurrent_graph_runs_do_not_cross_talk(tmp_path):
