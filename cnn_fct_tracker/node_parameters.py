@@ -92,6 +92,43 @@ DETECTION_NODE = _table(
                   "detected waits alone, a newer one drops it (counted); off: every frame queues"),
 )
 
+BAG_PLAYER = _table(
+    ParameterSpec("bag_path", "", "rosbag2 folder, or bare .mcap / .db3 file, to play"),
+    ParameterSpec("rate", 1.0, "playback speed factor", 1e-3, 1e3),
+    ParameterSpec("loop", False, "start again at the end"),
+    ParameterSpec("start_offset", 0.0, "seconds into the bag to start from", 0.0, 1e9),
+    ParameterSpec("publish_clock", True, "publish the bag time on /clock"),
+    ParameterSpec("wait_for_subscribers", 0, "wait (up to 30 s) until some topic has this many subscribers before "
+                  "playing", 0, 1000),
+    ParameterSpec("wait_for", "", "comma list of TOPIC=N: before playing, wait (up to 30 s) until each TOPIC has a "
+                  "publisher and N subscribers, so a whole graph is connected"),
+    ParameterSpec("settle", 1.5, "seconds to wait after the graph is seen complete, for the other nodes' endpoints "
+                  "to match each other", 0.0, 60.0),
+    ParameterSpec("exit_when_done", False, "exit the process after the last message (ignored with loop)"),
+    ParameterSpec("publish_log_path", "", "if set, write a JSON of wall-clock publish times per message stamp at "
+                  "exit (for latency measurement)"),
+    ParameterSpec("qos_depth", 100, "publisher history depth", 1, 100_000),
+    ParameterSpec("qos_reliability", "recorded", "publisher reliability: the recorded one (reliable if none), or "
+                  "this", choices=("recorded", "reliable", "best_effort")),
+    ParameterSpec("qos_durability", "recorded", "publisher durability: the recorded one (volatile if none), or this",
+                  choices=("recorded", "volatile", "transient_local")),
+    ParameterSpec("topics", "", "comma list of the bag topics to play (empty: all)"),
+    ParameterSpec("remap", "", "comma list of FROM:=TO: publish bag topic FROM on TO"),
+)
+
+TRACK_RECORDER = _table(
+    ParameterSpec("output_path", "", "MOTChallenge result file to write"),
+    ParameterSpec("frame_rate", 0.0, "frames per second of the source; 0 numbers messages in arrival order",
+                  0.0, 1e3),
+    ParameterSpec("start_time", 1.0, "stamp of frame 1, in seconds", 0.0, 2.0 ** 32),
+    # Bounded below: a period of 0 would make an idle recorder spin a core.
+    ParameterSpec("flush_period", 2.0, "seconds between rewrites of the file", 0.05, 3600.0),
+    ParameterSpec("bag_path", "", "if set, also record the tracks into this new rosbag2 folder"),
+    ParameterSpec("bag_storage", "mcap", "storage of bag_path", choices=("mcap", "sqlite3")),
+    ParameterSpec("report_path", "", "if set, write the stamps of every tracks message received there as JSON "
+                  "(frames), at each flush and at exit"),
+)
+
 #: Parameters every node has without declaring them itself (rclpy's).
 IMPLICIT = frozenset({"use_sim_time", "start_type_description_service"})
 
@@ -99,12 +136,18 @@ IMPLICIT = frozenset({"use_sim_time", "start_type_description_service"})
 NODE_TABLES = {
     "tracker_node": (TRACKER_NODE, IMAGE_INPUT, LIFECYCLE),
     "detection_node": (DETECTION_NODE, IMAGE_INPUT, LIFECYCLE),
+    "segmentation_node": (IMAGE_INPUT,),
+    "bag_player": (BAG_PLAYER,),
+    "track_recorder": (TRACK_RECORDER,),
 }
 
 #: Node -> prefixes of parameter families declared elsewhere (QoS overrides, diagnostics thresholds, ground plane).
 NODE_PREFIXES = {
     "tracker_node": ("qos_overrides.", "diagnostics.", "ground."),
     "detection_node": ("qos_overrides.", "diagnostics."),
+    "segmentation_node": ("qos_overrides.",),
+    "bag_player": (),
+    "track_recorder": ("qos_overrides.",),
 }
 
 

@@ -26,6 +26,7 @@ from vision_msgs.msg import (
 )
 
 from .core.detections import Detections, TrackKinematics, TrackOutputs
+from .node_parameters import DEFAULT_MAX_PIXELS
 
 if TYPE_CHECKING:
     from .core.tracking.ground_plane import GroundEstimates
@@ -42,7 +43,6 @@ ENCODINGS: dict[str, tuple[np.dtype, int]] = {
     "mono16": (np.dtype(np.uint16), 1),
     "16UC1": (np.dtype(np.uint16), 1),
 }
-DEFAULT_MAX_PIXELS = 4096 * 4096
 PERSON_CLASS = "person"
 
 

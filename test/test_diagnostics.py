@@ -121,7 +121,7 @@ class DiagnosticsHarness:
         from rclpy.parameter import Parameter
         from vision_msgs.msg import Detection2DArray
 
-        from cnn_fct_tracker.nodes import common
+        from cnn_fct_tracker.nodes.qos import output_qos
         from cnn_fct_tracker.nodes.tracker_node import TrackerNode
 
         values = {"use_image": False, "diagnostics.window_seconds": 1.0, **parameters}
@@ -131,7 +131,7 @@ class DiagnosticsHarness:
         self.statuses = []
         self.client.create_subscription(DiagnosticArray, "/diagnostics", lambda m: self.statuses.extend(
             s for s in m.status if s.name == "/tracker_node"), 10)
-        self.publisher = self.client.create_publisher(Detection2DArray, "detections", common.output_qos())
+        self.publisher = self.client.create_publisher(Detection2DArray, "detections", output_qos())
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.tracker)
         self.executor.add_node(self.client)

@@ -14,7 +14,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo
 
 from cnn_fct_tracker.core.tracking.ground_plane import CameraIntrinsics, GroundProjector, MountingConfig
-from cnn_fct_tracker.nodes.common import ConfigParameters
+from cnn_fct_tracker.nodes.parameters import ConfigParameters
 
 #: Camera 1.5 m up looking straight ahead along +x (optical z = base x, x = -y, y = -z).
 LEVEL = [0.0, 0.0, 1.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.5, 0.0, 0.0, 0.0, 1.0]

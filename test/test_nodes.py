@@ -269,9 +269,12 @@ def test_tracker_node_lifecycle_cycle_and_reset_while_unconfigured(ros):
     publisher.publish(one)
     assert ros.spin_until(lambda: len(received) == 1)
     assert tracker.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+    # Inactive: not subscribed (the one lifecycle of both nodes), so what is published is neither heard nor answered.
+    assert tracker.inputs == [] and ros.spin_until(lambda: publisher.get_subscription_count() == 0)
     one.header = header(1)
-    publisher.publish(one)  # inactive: counted, not answered
-    assert ros.spin_until(lambda: tracker.counters["detections_in"] == 2)
+    publisher.publish(one)
+    ros.spin_until(lambda: False, timeout=0.3)
+    assert tracker.counters["detections_in"] == 1 and len(received) == 1
     assert tracker.trigger_cleanup() == TransitionCallbackReturn.SUCCESS and tracker.tracker is None
     reset = client.create_client(Trigger, "/tracker_node/reset")
     assert ros.spin_until(reset.service_is_ready)
@@ -281,6 +284,7 @@ def test_tracker_node_lifecycle_cycle_and_reset_while_unconfigured(ros):
     # configure again (the QoS-override parameters are not declared twice), and it answers again
     assert tracker.trigger_configure() == TransitionCallbackReturn.SUCCESS
     assert tracker.trigger_activate() == TransitionCallbackReturn.SUCCESS
+    ros.wait_connected(publisher)  # subscribed again on activate
     one.header = header(2)
     publisher.publish(one)
     assert ros.spin_until(lambda: len(received) == 2)
@@ -308,19 +312,55 @@ def test_unwritable_report_path_is_logged_once_and_the_node_keeps_running(ros, t
     assert tracker.report.failed
 
 
-@pytest.mark.parametrize("node_name", ["tracker_node", "detection_node"])
-def test_cli_params_files_accept_every_parameter_the_node_declares(ros, tmp_path, node_name):
-    # `cnn-fct track --config F` reads the nodes' params files: a key a node declares must not be refused there.
-    import yaml
+NODE_TYPES = {"tracker_node": "TrackerNode", "detection_node": "DetectionNode", "segmentation_node": "SegmentationNode",
+              "bag_player": "BagPlayer", "track_recorder": "TrackRecorder"}
 
-    from cnn_fct_tracker.cli import _config_file_values
+
+def config_names(node_name: str) -> set[str]:
+    """Return the parameters of ``node_name``'s config dataclasses (prefixed as the node declares them)."""
+    from cnn_fct_tracker.core import config_io
     from cnn_fct_tracker.core.detection.detectors import DetectorConfig
+    from cnn_fct_tracker.core.detection.segmentation import SegmentationConfig
     from cnn_fct_tracker.core.tracking.tracker import TrackerConfig
 
-    node_type, config_type = {"tracker_node": (TrackerNode, TrackerConfig),
-                              "detection_node": (DetectionNode, DetectorConfig)}[node_name]
-    node = ros.add(node_type(context=ros.context))
-    values = {name: parameter.value for name, parameter in node._parameters.items()}
-    path = tmp_path / "all.yaml"
-    path.write_text(yaml.safe_dump({f"/**/{node_name}": {"ros__parameters": values}}))
-    _config_file_values(path, config_type, node_name)
+    configs = {"tracker_node": [("", TrackerConfig)], "segmentation_node": [("", SegmentationConfig)],
+               "detection_node": [("", DetectorConfig), ("segmentation.", SegmentationConfig)]}
+    return {prefix + name for prefix, config in configs.get(node_name, []) for name in config_io.flatten(config())}
+
+
+@pytest.mark.parametrize("node_name", sorted(NODE_TYPES))
+def test_node_parameters_name_exactly_what_each_node_declares(ros, tmp_path, node_name):
+    # node_parameters is what the command line reads a params file's node section with (config_io.params_file_values):
+    # config fields + node_only_names + the prefixed families must be exactly what the node declares, nothing else.
+    import importlib
+
+    from cnn_fct_tracker import node_parameters
+
+    needed = {"bag_player": {"bag_path": str(bag_with_one_topic(tmp_path))},
+              "track_recorder": {"output_path": str(tmp_path / "tracks.txt")}}.get(node_name, {})
+    module = importlib.import_module(f"cnn_fct_tracker.nodes.{node_name}")
+    node = ros.add(getattr(module, NODE_TYPES[node_name])(context=ros.context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in needed.items()]))
+    declared = set(node._parameters)
+    families = {name for name in declared if name.startswith(node_parameters.NODE_PREFIXES[node_name])}
+    assert declared - families == config_names(node_name) | node_parameters.node_only_names(node_name)
+    if node_name in ("tracker_node", "detection_node"):  # the command line reads their sections
+        import yaml
+
+        from cnn_fct_tracker.core import config_io
+        from cnn_fct_tracker.core.detection.detectors import DetectorConfig
+        from cnn_fct_tracker.core.tracking.tracker import TrackerConfig
+
+        values = {name: parameter.value for name, parameter in node._parameters.items()}
+        path = tmp_path / "all.yaml"
+        path.write_text(yaml.safe_dump({f"/**/{node_name}": {"ros__parameters": values}}))
+        config_type = TrackerConfig if node_name == "tracker_node" else DetectorConfig
+        config_io.params_file_values(path, config_type, node_name)  # accepts every one (raises on an unknown key)
+
+
+def bag_with_one_topic(tmp_path):
+    """Write a small rosbag2 folder for bag_player to load; return its path."""
+    pytest.importorskip("rosbags")
+    from test import bag_tools
+
+    return bag_tools.write_bag(tmp_path / "bag")

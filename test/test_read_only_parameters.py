@@ -23,8 +23,9 @@ from cnn_fct_tracker.core.detection.detectors import DetectorConfig  # noqa: E40
 from cnn_fct_tracker.core.detection.segmentation import SegmentationConfig  # noqa: E402
 from cnn_fct_tracker.core.runtime.health import DiagnosticsConfig  # noqa: E402
 from cnn_fct_tracker.core.tracking.tracker import TrackerConfig  # noqa: E402
-from cnn_fct_tracker.nodes import common  # noqa: E402
+from cnn_fct_tracker.node_parameters import IMPLICIT  # noqa: E402
 from cnn_fct_tracker.nodes.detection_node import DetectionNode  # noqa: E402
+from cnn_fct_tracker.nodes.parameters import ConfigParameters  # noqa: E402
 from cnn_fct_tracker.nodes.segmentation_node import SegmentationNode  # noqa: E402
 from cnn_fct_tracker.nodes.tracker_node import TrackerNode  # noqa: E402
 
@@ -69,9 +70,9 @@ def test_set_parameters_on_a_start_only_parameter_is_refused_and_on_a_tracker_co
 
 
 def config_parameter_names(node) -> set[str]:
-    """Names the node's :class:`~cnn_fct_tracker.nodes.common.ConfigParameters` validate and apply on a set."""
+    """Names the node's :class:`~cnn_fct_tracker.nodes.parameters.ConfigParameters` validate and apply on a set."""
     owners = [getattr(callback, "__self__", None) for callback in node._on_set_parameters_callbacks]
-    return {o.prefix + name for o in owners if isinstance(o, common.ConfigParameters) for name in o.names}
+    return {o.prefix + name for o in owners if isinstance(o, ConfigParameters) for name in o.names}
 
 
 NODES = [
@@ -88,7 +89,7 @@ def test_every_parameter_but_the_config_fields_is_read_only(context, node_type, 
     try:
         dynamic = config_parameter_names(node)
         assert {prefix + name for prefix, config in configs for name in config_io.flatten(config())} <= dynamic
-        names = set(node._parameters) - common.IMPLICIT_PARAMETERS
+        names = set(node._parameters) - IMPLICIT
         writable = {name for name in names if not node.describe_parameter(name).read_only}
         assert writable == dynamic, (writable - dynamic, dynamic - writable)
         start_only = names - dynamic

@@ -23,7 +23,9 @@ from rosgraph_msgs.msg import Clock
 from .. import bags
 from .. import ros_conversions as conv
 from ..core.data.mot import atomic_write_text
-from .common import declare, run
+from ..node_parameters import BAG_PLAYER
+from .parameters import declare_table
+from .startup import run
 
 
 def message_class(type_name: str):
@@ -40,48 +42,28 @@ class BagPlayer(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("bag_player", **kwargs)
-        self.bag_path = declare(self, "bag_path", "", "rosbag2 folder, or bare .mcap / .db3 file, to play")
-        self.rate = declare(self, "rate", 1.0, "playback speed factor", 1e-3, 1e3)
-        self.loop = declare(self, "loop", False, "start again at the end")
-        self.start_offset = declare(self, "start_offset", 0.0, "seconds into the bag to start from", 0.0, 1e9)
-        self.publish_clock = declare(self, "publish_clock", True, "publish the bag time on /clock")
-        self.wait_for_subscribers = declare(self, "wait_for_subscribers", 0, "wait (up to 30 s) until some topic "
-                                            "has this many subscribers before playing", 0, 1000)
-        self.wait_for = bags.parse_wait_for(declare(
-            self, "wait_for", "", "comma list of TOPIC=N: before playing, wait (up to 30 s) until each TOPIC has a "
-            "publisher and N subscribers, so a whole graph is connected"))
-        self.settle = declare(self, "settle", 1.5, "seconds to wait after the graph is seen complete, for the "
-                              "other nodes' endpoints to match each other", 0.0, 60.0)
-        self.exit_when_done = declare(self, "exit_when_done", False, "exit the process after the last message "
-                                      "(ignored with loop)")
-        self.publish_log_path = declare(self, "publish_log_path", "", "if set, write a JSON of wall-clock publish "
-                                        "times per message stamp at exit (for latency measurement)")
-        self.depth = declare(self, "qos_depth", 100, "publisher history depth", 1, 100_000)
-        self.reliability = declare(self, "qos_reliability", "recorded", "publisher reliability: the recorded one "
-                                   "(reliable if none), or this", choices=("recorded", "reliable", "best_effort"))
-        self.durability = declare(self, "qos_durability", "recorded", "publisher durability: the recorded one "
-                                  "(volatile if none), or this", choices=("recorded", "volatile", "transient_local"))
-        topics = bags.parse_topic_list(declare(self, "topics", "", "comma list of the bag topics to play (empty: all)"))
-        remaps = bags.parse_remaps(declare(self, "remap", "", "comma list of FROM:=TO: publish bag topic FROM on TO"))
+        self.p = p = declare_table(self, BAG_PLAYER)
+        self.bag_path, self.wait_for = p["bag_path"], bags.parse_wait_for(p["wait_for"])
+        topics, remaps = bags.parse_topic_list(p["topics"]), bags.parse_remaps(p["remap"])
         if not self.bag_path:
             raise ValueError("bag_player: parameter bag_path is required")
         self.publishers_by_topic = {}
-        self.clock_pub = self.create_publisher(Clock, "/clock", 10) if self.publish_clock else None
+        self.clock_pub = self.create_publisher(Clock, "/clock", 10) if p["publish_clock"] else None
         self.published, self.finished, self.playback = 0, False, None
         self.skipped: dict[str, str] = {}  # bag topic -> its type, not installed here
         self.publish_times: dict[str, dict[int, int]] = {}
-        self._load(topics, remaps)
-        self.gate, self._start_wall = bags.StartGate(self.settle, time.monotonic()), None
+        self._load(topics, remaps, p["start_offset"])
+        self.gate, self._start_wall = bags.StartGate(self.p["settle"], time.monotonic()), None
         self.create_timer(0.002, self._tick)
 
     def _graph_ready(self) -> bool:
-        if self.wait_for_subscribers and max(p.get_subscription_count() for p in self.publishers_by_topic.values()) \
-                < self.wait_for_subscribers:
+        wanted = self.p["wait_for_subscribers"]
+        if wanted and max(pub.get_subscription_count() for pub in self.publishers_by_topic.values()) < wanted:
             return False
         return all(self.count_subscribers(topic) >= n and self.count_publishers(topic) >= 1
                    for topic, n in self.wait_for.items())
 
-    def _load(self, topics: list[str], remaps: dict[str, str]) -> None:
+    def _load(self, topics: list[str], remaps: dict[str, str], start_offset: float) -> None:
         try:
             info = bags.bag_info(self.bag_path)
             for name, target in bags.select_topics(info, topics, remaps).items():
@@ -96,16 +78,18 @@ class BagPlayer(Node):
             if not self.publishers_by_topic:
                 raise ValueError(f"bag_player: {self.bag_path} has no playable topic (of {sorted(info)}; "
                                  f"types not installed: {sorted(set(self.skipped.values()))})")
-            self.playback = bags.Playback(self.bag_path, self.publishers_by_topic, int(round(self.start_offset * 1e9)))
+            self.playback = bags.Playback(self.bag_path, self.publishers_by_topic, int(round(start_offset * 1e9)))
         except bags.BagError as error:
             raise ValueError(str(error)) from error
-        self.get_logger().info(f"playing {sorted(self.publishers_by_topic)} from {self.bag_path} at rate {self.rate}")
+        self.get_logger().info(f"playing {sorted(self.publishers_by_topic)} from {self.bag_path} at rate "
+                               f"{self.p['rate']}")
 
     def _publisher(self, msg_class, topic, target: str):
         """Publish with the recorded reliability/durability (unless overridden), else reliable + volatile."""
-        reliability = topic.reliability or "reliable" if self.reliability == "recorded" else self.reliability
-        durability = topic.durability or "volatile" if self.durability == "recorded" else self.durability
-        qos = QoSProfile(depth=int(self.depth), history=HistoryPolicy.KEEP_LAST,
+        reliability, durability = self.p["qos_reliability"], self.p["qos_durability"]
+        reliability = topic.reliability or "reliable" if reliability == "recorded" else reliability
+        durability = topic.durability or "volatile" if durability == "recorded" else durability
+        qos = QoSProfile(depth=int(self.p["qos_depth"]), history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.get_from_short_key(reliability),
                          durability=DurabilityPolicy.get_from_short_key(durability))
         try:
@@ -121,7 +105,7 @@ class BagPlayer(Node):
         if self.finished:
             # Linger before exiting: DDS sends reliable samples asynchronously, and a process that
             # exits right after its last publish can take that sample with it.
-            if self.exit_when_done and time.monotonic() - self._finished_at > 1.0:
+            if self.p["exit_when_done"] and time.monotonic() - self._finished_at > 1.0:
                 raise SystemExit(0)
             return
         if self._start_wall is None:
@@ -130,22 +114,22 @@ class BagPlayer(Node):
             if self.gate.timed_out:
                 self.get_logger().warning("graph not connected after 30 s; playing anyway")
             self._start_wall = time.monotonic()
-        elapsed_bag_ns = (time.monotonic() - self._start_wall) * self.rate * 1e9
+        elapsed_bag_ns = (time.monotonic() - self._start_wall) * self.p["rate"] * 1e9
         try:
             for message in self.playback.due(elapsed_bag_ns):
                 if self.clock_pub is not None:
                     self.clock_pub.publish(Clock(clock=conv.ns_to_stamp(message.timestamp_ns)))
                 self.publishers_by_topic[message.topic].publish(message.data)
-                if self.publish_log_path:
+                if self.p["publish_log_path"]:
                     self.publish_times.setdefault(message.topic, {})[message.timestamp_ns] = time.time_ns()
                 self.published += 1
-            if self.playback.exhausted and self.loop:
+            if self.playback.exhausted and self.p["loop"]:
                 self.playback.rewind()
                 self._start_wall = time.monotonic()
         except bags.BagError as error:  # damage further into the bag than its start: found only now
             self.get_logger().fatal(f"stopped after {self.published} messages: {error}")
             raise SystemExit(2) from None
-        if self.playback.exhausted and not self.loop:
+        if self.playback.exhausted and not self.p["loop"]:
             self.finished = True
             self._finished_at = time.monotonic()
             self.get_logger().info(f"finished: {self.published} messages published")
@@ -153,8 +137,8 @@ class BagPlayer(Node):
     def destroy_node(self) -> None:
         if self.playback is not None:
             self.playback.close()
-        if self.publish_log_path:
-            atomic_write_text(self.publish_log_path, json.dumps(self.publish_times))
+        if self.p["publish_log_path"]:
+            atomic_write_text(self.p["publish_log_path"], json.dumps(self.publish_times))
         super().destroy_node()
 
 

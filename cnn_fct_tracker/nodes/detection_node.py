@@ -3,8 +3,9 @@
 
 ``configure`` loads the model (one that does not load fails it with a log line naming the file; parameters are
 read there, changes while configured are refused), ``activate`` subscribes ``image`` (``image/compressed`` with
-``image_transport:=compressed``, see ``image_input``), ``regions`` (backend
-``regions``) or ``detections_in`` (``public``: recorded detections, checked and relayed); ``autostart`` does both.
+``image_transport:=compressed``, see ``image_input``), ``regions`` (backend ``regions``) or ``detections_in``
+(``public``: recorded detections, checked and relayed), ``deactivate`` unsubscribes (see ``lifecycle``);
+``autostart`` configures and activates.
 Frames are routed as offline (``core.detection_routing``; ``cnn_svm`` segments them itself, ``segmentation.*``).
 Publishes ``~/detections`` (one per input, header copied; empty, and counted, for a frame that could not be
 decoded or detected on), ``~/label_info`` (latched), counters on ``/diagnostics``, ``report_path`` JSON at exit.
@@ -18,8 +19,7 @@ from __future__ import annotations
 import time
 from typing import Callable
 
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CompressedImage, Image
 from vision_msgs.msg import Detection2DArray, LabelInfo
@@ -29,40 +29,40 @@ from ..core.detection.detection_routing import FrameDetector, Proposals
 from ..core.detection.detectors import DetectorConfig, ModelLoadError
 from ..core.detection.segmentation import SegmentationConfig
 from ..core.detections import Detections, sanitize
-from ..core.runtime.frame_stats import FrameStats
-from . import common
+from ..node_parameters import DETECTION_NODE
+from .decoding import log_dropped, read_detections
 from .image_input import ImageInput
-from .latest_only import LatestOnly
+from .lifecycle import LifecycleAdapter, autostart
+from .parameters import ConfigParameters, declare_table
+from .qos import link_publisher, link_subscription
+from .reports import JsonReport
+from .startup import run
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 COUNTERS = ("inputs", "outputs", "failed_frames", "invalid_detections", "detections_over_limit", "scores_clipped",
             "images_in", "undecodable_images", "frames_dropped_busy")
 
 
-class DetectionNode(LifecycleNode):
+class DetectionNode(LifecycleAdapter):
     """See the module docstring."""
 
     def __init__(self, **kwargs) -> None:
-        super().__init__("detection_node", **kwargs)
-        self.params = common.ConfigParameters(self, DetectorConfig, on_change=self._unconfigured)
-        self.segmentation = common.ConfigParameters(self, SegmentationConfig, "segmentation.", self._unconfigured)
-        max_pixels = common.max_image_pixels(self)
-        self.stats = FrameStats(COUNTERS)
-        self.counters = self.stats.counters
-        self.report = common.JsonReport(self, common.declare(
-            self, "report_path", "", "if set, write the counters there as JSON when the node stops"), self.counters)
-        self.decode = ImageInput(self, max_pixels, self.counters)
-        self.latest = LatestOnly(self._on_image, lambda msg: self.stats.count("frames_dropped_busy"),
-                                 lambda error: self.get_logger().error(f"detection worker: {error}")) \
-            if common.declare(self, "drop_when_busy", False, "detect only the newest image: one that arrives while "
-                              "another is detected waits alone, a newer one drops it (counted); off: every frame "
-                              "queues") else None
-        self.detector = self.backend = self.subscription = None  # set by the lifecycle
-        self.detections_pub = common.link_publisher(self, Detection2DArray, "~/detections", lifecycle=True)
+        super().__init__("detection_node", COUNTERS, **kwargs)
+        self.params = ConfigParameters(self, DetectorConfig, on_change=self._unconfigured)
+        self.segmentation = ConfigParameters(self, SegmentationConfig, "segmentation.", self._unconfigured)
+        self.decode = ImageInput(self, self.counters)
+        p = declare_table(self, DETECTION_NODE)
+        self.report = JsonReport(self, p["report_path"], self.counters)
+        self.latest = self.newest_only(self._on_image, "detection") if p["drop_when_busy"] else None
+        self.detector = self.backend = None  # set by the lifecycle
+        self.detections_pub = link_publisher(self, Detection2DArray, "~/detections", lifecycle=True)
         self.label_pub = self.create_lifecycle_publisher(LabelInfo, "~/label_info", LATCHED)
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(1.0, lambda: self.diagnostics_pub.publish(common.counters_status(self, self.stats.summary())))
-        common.autostart(self)
+        autostart(self)
+
+    @property
+    def subscription(self):
+        """The input subscription while active, else None."""
+        return self.inputs[0] if self.inputs else None
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         config = self.params.config
@@ -76,27 +76,21 @@ class DetectionNode(LifecycleNode):
         self.get_logger().info(f"configured backend {config.backend!r} {config.model_path}".rstrip())
         return TransitionCallbackReturn.SUCCESS
 
-    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        result = super().on_activate(state)
+    def subscribe(self) -> list:
         links = {"public": ("detections_in", self._on_public), "regions": ("regions", self._on_regions)}
         if self.backend in links:
-            self.subscription = common.link_subscription(self, Detection2DArray, *links[self.backend], self.counters)
-        else:
-            self.subscription = self.decode.subscribe(self._on_image if self.latest is None else self.latest.put)
+            return [link_subscription(self, Detection2DArray, *links[self.backend], self.counters)]
+        return [self.decode.subscribe(self._on_image if self.latest is None else self.latest.put)]
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        result = super().on_activate(state)
         header = Detection2DArray().header
         header.stamp = self.get_clock().now().to_msg()
         self.label_pub.publish(conv.label_info(header, self.params.config.score_threshold))
         return result
 
-    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        if self.subscription is not None:
-            self.destroy_subscription(self.subscription)
-            self.subscription = self.decode.subscription = None
-        return super().on_deactivate(state)
-
-    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+    def release(self) -> None:
         self.detector = self.backend = None
-        return TransitionCallbackReturn.SUCCESS
 
     def _unconfigured(self, config) -> None:
         if self.backend is not None:  # the backend was built from the old values: a change would do nothing
@@ -120,12 +114,12 @@ class DetectionNode(LifecycleNode):
 
     def _checked(self, msg: Detection2DArray, class_ids: dict | None = None, max_count: int | None = None):
         """Read the boxes of ``msg``, dropping (and counting) what is unusable: NaN, negative sizes."""
-        raw = common.read_detections(self, msg, class_ids)
+        raw = read_detections(self, msg, class_ids)
         if len(raw) == 0 and len(msg.detections):
             self.counters["invalid_detections"] += len(msg.detections)  # unreadable as a whole
         detections, report = sanitize(raw, max_count=max_count)
         self.stats.count_sanitized(report)
-        common.log_dropped(self, report, conv.stamp_to_ns(msg.header.stamp))
+        log_dropped(self, report, conv.stamp_to_ns(msg.header.stamp))
         return detections
 
     def _on_image(self, msg: Image | CompressedImage) -> None:
@@ -145,15 +139,10 @@ class DetectionNode(LifecycleNode):
             return self.detector.from_proposals(Proposals(regions.boxes_tlwh, regions.scores))
         self._answer(msg.header, score)
 
-    def destroy_node(self) -> None:
-        if self.latest is not None:
-            self.latest.close()
-        self.report.write()
-        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> None:
-    common.run(DetectionNode, args)
+    run(DetectionNode, args)
 
 
 if __name__ == "__main__":

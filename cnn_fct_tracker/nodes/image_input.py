@@ -16,14 +16,14 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
-import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import CompressedImage, Image
 
-from .. import ros_conversions as conv
-from . import common
+from ..node_parameters import IMAGE_INPUT
+from .decoding import ImageDecoder
+from .parameters import declare_table
+from .qos import image_qos, subscription_events
 
-TRANSPORTS = ("raw", "compressed")
 MESSAGE_TYPES = {"raw": Image, "compressed": CompressedImage}
 TYPE_NAMES = {"raw": "sensor_msgs/msg/Image", "compressed": "sensor_msgs/msg/CompressedImage"}
 #: seconds between looks at the graph for publishers of the other transport (a local cache lookup: cheap)
@@ -35,85 +35,39 @@ def transport_topic(base_topic: str, transport: str) -> str:
     return base_topic if transport == "raw" else base_topic.rstrip("/") + "/" + transport
 
 
-class ImageInput(common.ImageDecoder):
-    """Declares ``image_transport``, subscribes to the image topic of that transport, decodes to BGR.
+class ImageInput(ImageDecoder):
+    """Declares the image input's parameters (``node_parameters.IMAGE_INPUT``), subscribes, decodes to BGR.
 
-    Called like :class:`~cnn_fct_tracker.nodes.common.ImageDecoder` (``decode(msg)`` gives (H, W, 3) uint8 BGR
+    Called like :class:`~cnn_fct_tracker.nodes.decoding.ImageDecoder` (``decode(msg)`` gives (H, W, 3) uint8 BGR
     or None, counted in ``counters["undecodable_images"]``) for either message type.
 
     Parameters
     ----------
     node : rclpy Node
-    max_pixels : int
-        Images with more pixels are refused (for compressed ones, from the jpeg/png header, before decoding).
     counters : dict, optional
         The node's counters (``undecodable_images``, ``incompatible_qos``).
     topic : str
         The raw (base) topic name, relative as the node's other topics.
     """
 
-    def __init__(self, node: Node, max_pixels: int, counters: dict[str, int] | None = None,
-                 topic: str = "image") -> None:
-        super().__init__(node, max_pixels, counters)
-        self.transport = common.declare(
-            node, "image_transport", "raw", "raw: sensor_msgs/Image on 'image'; compressed: sensor_msgs/"
-            "CompressedImage (jpeg/png) on the resolved 'image' topic + '/compressed', as image_transport names it",
-            choices=TRANSPORTS)
-        self.qos = common.image_qos(node)
+    def __init__(self, node: Node, counters: dict[str, int] | None = None, topic: str = "image") -> None:
+        self.parameters = declare_table(node, IMAGE_INPUT)
+        super().__init__(node, self.parameters["max_image_pixels"], counters)
+        self.transport = self.parameters["image_transport"]
+        self.qos = image_qos(self.parameters["image_reliability"], self.parameters["image_depth"])
         self.base_topic = node.resolve_topic_name(topic)
         self.topic = transport_topic(self.base_topic, self.transport)
         self.msg_type = MESSAGE_TYPES[self.transport]
         self.subscription = None
-        self._last: tuple[Any, np.ndarray | None] = (None, None)  # the message size() decoded, and its pixels
         self._warned: set[str] = set()
         node.create_timer(WATCH_PERIOD, self.check_publishers)
 
-    @property
-    def compressed(self) -> bool:
-        return self.transport == "compressed"
-
     def subscribe(self, callback: Callable[[Any], None]):
-        """Subscribe ``callback`` to the images (``Image`` or ``CompressedImage``, see ``msg_type``)."""
+        """Subscribe ``callback`` to the images (``Image`` or ``CompressedImage``, see ``msg_type``); return it."""
         self.subscription = self.node.create_subscription(
             self.msg_type, self.topic, callback, self.qos,
-            event_callbacks=common.subscription_events(self.node, self.topic, self.counters))
+            event_callbacks=subscription_events(self.node, self.topic, self.counters))
         return self.subscription
-
-    def unsubscribe(self) -> None:
-        """Destroy the subscription, if any (a lifecycle node deactivating)."""
-        if self.subscription is not None:
-            self.node.destroy_subscription(self.subscription)
-            self.subscription = None
-
-    def __call__(self, msg) -> np.ndarray | None:
-        """Decode ``msg`` (either type) to (H, W, 3) uint8 BGR pixels, or None (counted and logged)."""
-        if not isinstance(msg, CompressedImage):
-            return super().__call__(msg)
-        self.frames_in += 1
-        try:
-            return conv.compressed_image_to_bgr(msg, self.max_pixels)
-        except conv.ConversionError as error:
-            return self._failed(error)
-
-    def size(self, msg) -> tuple[int, int] | None:
-        """Return ``(width, height)`` of an image that decodes, or None (counted and logged).
-
-        A raw image is checked without copying its pixels; a compressed one is decoded (only that says
-        whether it decodes) and its pixels kept for :meth:`pixels`, so it is decoded once.
-        """
-        if not isinstance(msg, CompressedImage):
-            return super().size(msg)
-        pixels = self(msg)
-        self._last = (msg, pixels)
-        return None if pixels is None else (int(pixels.shape[1]), int(pixels.shape[0]))
-
-    def pixels(self, msg) -> np.ndarray:
-        """(H, W, 3) uint8 BGR of a message :meth:`size` accepted (decoded only now for a raw one)."""
-        if msg is self._last[0] and self._last[1] is not None:
-            return self._last[1]
-        if isinstance(msg, CompressedImage):
-            return conv.compressed_image_to_bgr(msg, self.max_pixels)
-        return conv.image_to_bgr(msg, self.max_pixels)
 
     def check_publishers(self) -> list[str]:
         """Warn (once each) about images this subscription cannot see; return the new warnings.
@@ -121,8 +75,8 @@ class ImageInput(common.ImageDecoder):
         Only while nothing of the node's own type is published on its topic: a camera publishing every
         transport (as image_transport's publisher does) needs no warning.
         """
-        if self.subscription is None:
-            return []
+        if not any(subscription is self.subscription for subscription in self.node.subscriptions):
+            return []  # not subscribed (yet, or a lifecycle node's inactive: destroyed)
         own = self.node.get_publishers_info_by_topic(self.topic)
         if any(info.topic_type == TYPE_NAMES[self.transport] for info in own):
             return []

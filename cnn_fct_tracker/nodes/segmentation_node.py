@@ -17,8 +17,10 @@ from vision_msgs.msg import Detection2DArray
 from .. import ros_conversions as conv
 from ..core.detection.segmentation import SegmentationConfig, Segmenter
 from ..core.detections import Detections
-from .common import ConfigParameters, link_publisher, max_image_pixels, output_qos, run
 from .image_input import ImageInput
+from .parameters import ConfigParameters
+from .qos import link_publisher, output_qos
+from .startup import run
 
 FOREGROUND = {0: "foreground"}
 
@@ -29,9 +31,8 @@ class SegmentationNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("segmentation_node", **kwargs)
         self.params = ConfigParameters(self, SegmentationConfig, on_change=self._reconfigure)
-        self.max_pixels = max_image_pixels(self)
         self.segmenter = Segmenter(self.params.config)
-        self.decode = ImageInput(self, self.max_pixels)
+        self.decode = ImageInput(self)
         self.mask_pub = self.create_publisher(Image, "~/mask", output_qos())
         self.regions_pub = link_publisher(self, Detection2DArray, "~/regions")
         self.decode.subscribe(self._on_image)

@@ -15,7 +15,11 @@ from vision_msgs.msg import Detection2DArray
 
 from .. import ros_conversions as conv
 from ..core.data.mot import write_results
-from .common import JsonReport, declare, link_subscription, run
+from ..node_parameters import TRACK_RECORDER
+from .parameters import declare_table
+from .qos import link_subscription
+from .reports import JsonReport
+from .startup import run
 
 
 class TrackRecorder(Node):
@@ -23,27 +27,19 @@ class TrackRecorder(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("track_recorder", **kwargs)
-        self.output_path = declare(self, "output_path", "", "MOTChallenge result file to write")
-        self.frame_rate = declare(self, "frame_rate", 0.0, "frames per second of the source; 0 numbers messages in "
-                                  "arrival order", 0.0, 1e3)
-        self.start_time = declare(self, "start_time", 1.0, "stamp of frame 1, in seconds", 0.0, 2.0 ** 32)
-        # Bounded below: a period of 0 would make an idle recorder spin a core.
-        flush = declare(self, "flush_period", 2.0, "seconds between rewrites of the file", 0.05, 3600.0)
-        bag_path = declare(self, "bag_path", "", "if set, also record the tracks into this new rosbag2 folder")
-        bag_storage = declare(self, "bag_storage", "mcap", "storage of bag_path", choices=("mcap", "sqlite3"))
-        self.report = JsonReport(self, declare(self, "report_path", "", "if set, write the stamps of every tracks "
-                                               "message received there as JSON (frames), at each flush and at exit"),
-                                 lambda: {"messages": self.messages, **self.counters})
+        p = declare_table(self, TRACK_RECORDER)
+        self.output_path, self.frame_rate, self.start_time = p["output_path"], p["frame_rate"], p["start_time"]
+        self.report = JsonReport(self, p["report_path"], lambda: {"messages": self.messages, **self.counters})
         self.counters: dict[str, int] = {}  # lost_messages: tracks that never reached the recorder
         if not self.output_path:
             raise ValueError("track_recorder: parameter output_path is required")
         self.bag = None
-        if bag_path:
+        if p["bag_path"]:
             from rosbags.rosbag2 import StoragePlugin, Writer
 
             from ..bags import typestore
 
-            self.bag = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP if bag_storage == "mcap"
+            self.bag = Writer(p["bag_path"], version=9, storage_plugin=StoragePlugin.MCAP if p["bag_storage"] == "mcap"
                               else StoragePlugin.SQLITE3)
             self.bag.open()
             self.bag_connection = self.bag.add_connection("/tracks", "vision_msgs/msg/Detection2DArray",
@@ -52,7 +48,7 @@ class TrackRecorder(Node):
         self.messages = 0
         self._dirty = False
         link_subscription(self, Detection2DArray, "tracks", self._on_tracks, self.counters)
-        self.create_timer(float(flush), self.flush)
+        self.create_timer(float(p["flush_period"]), self.flush)
 
     def _on_tracks(self, msg: Detection2DArray) -> None:
         self.messages += 1

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """A node's health level (OK, WARN, ERROR) from the rates of its counters over a recent window.
 
-ROS-free: the nodes publish the result on ``/diagnostics`` (``nodes/common.counters_status``). The
+ROS-free: the nodes publish the result on ``/diagnostics`` (``nodes/reports.counters_status``). The
 counters only grow, so a level judged on totals would never recover; :class:`HealthMonitor` keeps
 their values over the last ``window_seconds`` and :func:`judge_window` judges what happened in that
 window:
