@@ -25,6 +25,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .core.output_paths import write_destination
 from .dds import (  # noqa: F401 (re-exported: what graph runs need)
     DOMAINS,
     LOCALHOST_PEERS,
@@ -233,7 +234,7 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
     configs = list(configs)
     if not configs:
         raise GraphError("no pipeline to run")
-    outputs = [Path(c.output_path) for c in configs]
+    outputs = [write_destination(c.output_path) for c in configs]  # through a symlink, keeping it
     for what, values in (("--out", [str(o.resolve()) for o in outputs]), ("namespace", [c.namespace for c in configs])):
         if len(configs) > 1 and len(set(values)) < len(values):
             raise GraphError(f"{len(configs)} pipelines need distinct {what} values, got {', '.join(values)}")

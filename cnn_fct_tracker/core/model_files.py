@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from .output_paths import write_destination
+
 #: Most bytes an ``.npz`` model may hold once decompressed (the package's largest, a CNN + SVM on YOLOX-nano's
 #: features with the network's bytes inside, is under 5 MB): a small archive that would inflate past this is refused
 #: from its directory, before anything is decompressed.
@@ -205,7 +207,7 @@ def save_npz(path: os.PathLike | str, arrays: dict[str, np.ndarray]) -> Path:
     The temporary never follows a planted name and is removed on every exit path; the file gets the
     mode ``open()`` would give it.
     """
-    path = Path(path)
+    path = write_destination(path)  # through a symlink, keeping it
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".partial.npz", dir=path.parent)
     try:

@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 from ..detections import Detections, TrackOutputs
+from ..output_paths import write_destination
 
 VIDEO_EXTENSIONS = (".avi", ".mp4", ".mkv", ".mov", ".webm")
 LOGGER = logging.getLogger(__name__)
@@ -516,9 +517,10 @@ def file_mode_for(path: Path) -> int:
 def atomic_write_text(path: os.PathLike | str, text: str) -> None:
     """Write ``text`` to ``path`` via a temporary file in the same folder and a rename.
 
-    A crash mid-write leaves the old file (or none), never a truncated one. An existing file keeps its mode.
+    A crash mid-write leaves the old file (or none), never a truncated one. An existing file keeps its mode; a
+    symlink stays a symlink, its target rewritten (:func:`~cnn_fct_tracker.core.output_paths.write_destination`).
     """
-    path = Path(path)
+    path = write_destination(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     mode = file_mode_for(path)
     handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)

@@ -13,6 +13,7 @@ from typing import Iterable
 import cv2
 import numpy as np
 
+from ..output_paths import write_destination
 from .mot import MotFormatError, file_mode_for
 
 
@@ -79,7 +80,7 @@ def write_overlay_video(path: os.PathLike | str, frames: Iterable[tuple[int, np.
     removed on every other exit (an error, a frame of another size, KeyboardInterrupt, SystemExit). An
     existing ``path`` keeps its mode.
     """
-    path = Path(path)
+    path = write_destination(path)  # through a symlink, keeping it
     path.parent.mkdir(parents=True, exist_ok=True)
     mode = file_mode_for(path)
     painter = TrackPainter()
