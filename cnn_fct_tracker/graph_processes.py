@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The processes of one node graph: what each runs (:func:`graph_commands`), where (:class:`Placement`), and
-:class:`Graph`, which starts and stops them.
+"""The processes of one node graph: what each runs, where, and the :class:`Graph` that starts and stops them.
+
+:func:`graph_commands` gives each process's command line, :class:`Placement` where it runs.
 
 bag_player -> segmentation_node -> detection_node -> tracker_node -> track_recorder, each a
 separate process with the same params file, topics remapped to one another, stopped cleanly
@@ -192,7 +193,12 @@ def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
     extra = {name: {**links.get(name, {}), **values} for name, values in config.node_parameters.items()}
     # Only the regions backend subscribes to the regions: without it segmentation_node is not started (it would
     # take a core for nothing) and the player does not wait for a subscriber that never comes.
-    segmenting = detection_backend(config) == "regions"
+    backend = detection_backend(config)
+    segmenting = backend == "regions"
+    # The busiest topic's subscribers: the images go to the tracker and to the detector or the segmentation; with
+    # the public backend only the tracker takes them (detection_node relays the bag's detections), so waiting for a
+    # second would hold the player for the full 30 s.
+    busiest = "1" if backend == "public" else "2"
     wait_for = tuple(namespace + w for w in WAIT_FOR if segmenting or not w.startswith(WAIT_FOR[0]))
     for name, values in links.items():
         extra.setdefault(name, values)
@@ -218,7 +224,7 @@ def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
         "segmentation_node": _command("segmentation_node", {**reliable, **extra.get("segmentation_node", {})},
                                       {**scoped, "image": image}, config.params_file),
         "bag_player": _command("bag_player", {"bag_path": str(config.bag_path), "rate": str(config.rate),
-                                              "exit_when_done": "true", "wait_for_subscribers": "2",
+                                              "exit_when_done": "true", "wait_for_subscribers": busiest,
                                               "qos_reliability": "reliable",  # a best-effort camera bag too
                                               "wait_for": ",".join(wait_for),
                                               **extra.get("bag_player", {})}, player_remaps, config.params_file),

@@ -110,3 +110,19 @@ def test_many_processes_on_one_machine_get_a_loopback_profile_with_room_for_all(
     assert "<address>127.0.0.1</address>" in profile and "<useBuiltinTransports>false" in profile  # loopback only
     mine = {"FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/my_dds.xml"}
     assert many_process_environment(mine, 5 * 8, tmp_path) == mine  # a user's own profile is left alone
+
+
+def test_with_the_public_backend_the_player_waits_for_one_image_subscriber_not_two(tmp_path):
+    # Only the tracker takes the images then: waiting for a second subscriber held every public run 30 s.
+    from cnn_fct_tracker.graph_processes import GraphConfig, graph_commands
+
+    bag = tmp_path / "bag"
+    bag.mkdir()
+
+    def waited(backend: str) -> str:
+        config = GraphConfig(bag_path=bag, output_path=tmp_path / "r.txt", frame_rate=25.0,
+                             node_parameters={"detection_node": {"backend": backend}})
+        command = graph_commands(config)["bag_player"]
+        return next(arg.split(":=")[1] for arg in command if arg.startswith("wait_for_subscribers:="))
+
+    assert waited("public") == "1" and waited("onnx") == "2" and waited("regions") == "2"
