@@ -15,34 +15,21 @@
     second_match_iou: 0.5
     tentative_match_iou: 0.3
     fuse_score: true
-    iou_buffer: 0.0
-    height_iou: false
-    observation_pass: false
-    direction_weight: 0.0
-    reupdate_after_gap: false
     consensus_shift: true
-    confidence_boost_iou: 0.0
-    gate_growth: 0.0
-    score_aware_age: false
     min_hits: 2
     max_age_seconds: 2.0
     gate_threshold: 9.4877
     max_tracks: 1000
     report_detection_box: true
     use_fct: false
-    use_pso: false
     use_memory: false
     use_cnn: false
     use_cmc: false
-    appearance_weight: 0.0
-    max_coast_seconds: 0.2
-    min_recovery_score: 0.1
     seed: 0
     kalman:
       position_std: 0.05
       velocity_std: 0.00625
       aspect_std: 0.1
-      reference_frame_rate: 0.0
     fct:
       num_features: 64
       min_rects: 2
@@ -57,15 +44,19 @@
       fine_radius: 10.0
       fine_step: 1.0
       min_box_side: 6
-    pso:
-      num_particles: 30
-      iterations: 10
-      inertia: 0.7298
-      cognitive: 1.49618
-      social: 1.49618
-      position_spread: 0.25
-      size_spread: 0.08
-      max_velocity: 0.2
+      appearance_weight: 0.0
+      max_coast_seconds: 0.2
+      min_recovery_score: 0.1
+      search: grid
+      pso:
+        num_particles: 30
+        iterations: 10
+        inertia: 0.7298
+        cognitive: 1.49618
+        social: 1.49618
+        position_spread: 0.25
+        size_spread: 0.08
+        max_velocity: 0.2
     memory:
       max_entries: 200
       max_age_seconds: 12.0
@@ -77,6 +68,9 @@
       backend: onnx
       model_path: ''
       threads: 2
+      parallel_sessions: 1
+      input_height: 0
+      input_width: 0
       momentum: 0.9
       max_distance: 0.4
       weight: 0.7

@@ -146,13 +146,13 @@ def hand_table():
 def test_the_stage_moves_every_track_by_the_estimate():
     world = textured()
     shift = (15.0, -6.0)
-    stage = CameraMotionStage(CameraMotionConfig(), stats := {})
+    stage = CameraMotionStage(CameraMotionConfig())
     table = hand_table()
     stage.prepare(frame_of(world), table)  # first frame: nothing moves
     np.testing.assert_array_equal(table.mean, hand_table().mean)
     stage.prepare(frame_of(cv2.warpAffine(world, similarity(0, 1, shift), (640, 480),
                                           borderMode=cv2.BORDER_REFLECT)), table)
-    assert stage.last.ok and stats == {"cmc_estimated": 1, "cmc_identity": 1}
+    assert stage.last.ok and stage.counters() == {"cmc_estimated": 1, "cmc_identity": 1}
     moved = hand_table().mean
     moved[:, :2] += shift
     np.testing.assert_allclose(table.mean, moved, atol=0.3)  # velocities, aspect, height: as they were
@@ -170,16 +170,17 @@ def test_the_stage_leaves_the_table_alone_without_an_estimate():
     stage.prepare(frame_of(np.full((480, 640, 3), 90, np.uint8)), table)
     np.testing.assert_array_equal(table.mean, hand_table().mean)
     np.testing.assert_array_equal(table.covariance, hand_table().covariance)
-    assert stage.stats["cmc_identity"] == 2
+    assert stage.counters()["cmc_identity"] == 2
 
 
 def test_the_factory_puts_compensation_first_and_keeps_its_estimator():
-    stats = {"recovered": 0, "recalled": 0}
-    stages = build_stages(TrackerConfig(use_cmc=True, use_fct=True, use_memory=True), None, stats)
+    stages = build_stages(TrackerConfig(use_cmc=True, use_fct=True, use_memory=True))
     assert [s.name for s in stages][0] == "cmc" and isinstance(stages[0], CameraMotionStage)
-    again = build_stages(TrackerConfig(use_cmc=True, max_age_seconds=30 / 30), None, stats, previous=stages)
+    again = build_stages(TrackerConfig(use_cmc=True, max_age_seconds=30 / 30), previous=stages)
     assert again[0].estimator is stages[0].estimator
-    assert build_stages(TrackerConfig(), None, stats) == []
+    changed = build_stages(TrackerConfig(use_cmc=True, cmc=CameraMotionConfig(downscale=2.0)), previous=stages)
+    assert changed[0].estimator is not stages[0].estimator  # other settings: a new estimator
+    assert build_stages(TrackerConfig()) == []
     assert Tracker(TrackerConfig(use_cmc=True)).needs_image
 
 
@@ -252,7 +253,7 @@ def test_the_stage_applies_a_known_motion_to_a_hand_built_table_by_hand():
                                             [460.0, 296.0, 0.5, 150.0, -1.5, 1.5, 0.0, 0.0]])
     scale = np.diag([1.5, 1.5, 1.0, 1.5, 1.5, 1.5, 1.0, 1.5])
     np.testing.assert_allclose(table.covariance, [scale @ scale, 2 * scale @ scale])
-    assert table.track_id.tolist() == [1, 2] and stage.stats["cmc_estimated"] == 1
+    assert table.track_id.tolist() == [1, 2] and stage.counters()["cmc_estimated"] == 1
 
 
 def test_the_cli_components_switch_cmc():

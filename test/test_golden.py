@@ -15,6 +15,7 @@ from cnn_fct_tracker.core.appearance.embedding import crop_batch, normalise_rows
 from cnn_fct_tracker.core.data.mot import MotSequence, format_results
 from cnn_fct_tracker.core.data.synth import SynthConfig, generate
 from cnn_fct_tracker.core.detections import Detections
+from cnn_fct_tracker.core.tracking.fct import FctConfig
 from cnn_fct_tracker.core.tracking.tracker import IdCounter, Tracker, TrackerConfig
 
 
@@ -51,12 +52,15 @@ GOLDEN = {
     "detections_only_gaps": ("3bc8c3aee0ea8568", TrackerConfig(min_hits=3, max_age_seconds=20 / 25,
                                                 gate_threshold=float("inf"), report_detection_box=False,
                                                 fuse_score=False), False),
-    "fct_pso_memory": ("d5a9a98c2d57184a", TrackerConfig(use_fct=True, use_pso=True, use_memory=True,
-                                                         max_age_seconds=3 / 25, max_coast_seconds=2 / 25), True),
-    "fct_appearance_memory": ("932c1609dd3f8b44", TrackerConfig(use_fct=True, use_memory=True, appearance_weight=0.3,
+    "fct_pso_memory": ("d5a9a98c2d57184a", TrackerConfig(use_fct=True, use_memory=True, max_age_seconds=3 / 25,
+                                                         fct=FctConfig(search="pso", max_coast_seconds=2 / 25)), True),
+    "fct_appearance_memory": ("932c1609dd3f8b44", TrackerConfig(use_fct=True, use_memory=True,
+                                                                fct=FctConfig(appearance_weight=0.3),
                                                                 max_age_seconds=4 / 25), True),
-    "all_components_cnn": ("00888b518eaf181d", TrackerConfig(use_fct=True, use_pso=True, use_memory=True, use_cnn=True,
-                                                             max_age_seconds=3 / 25, max_coast_seconds=2 / 25), True),
+    "all_components_cnn": ("00888b518eaf181d", TrackerConfig(use_fct=True, use_memory=True, use_cnn=True,
+                                                             max_age_seconds=3 / 25,
+                                                             fct=FctConfig(search="pso", max_coast_seconds=2 / 25)),
+                           True),
     "memory_histogram_only": ("d9441deb1dab8aac", TrackerConfig(use_memory=True, max_age_seconds=3 / 25), True),
     "cnn_memory_budget": ("cab725d908037b55", TrackerConfig(use_cnn=True, use_memory=True, max_tracks=6,
                                              embedding=TrackerConfig().embedding.__class__(max_crops_per_frame=2)),

@@ -15,6 +15,7 @@ from cnn_fct_tracker.core.data.evaluation import evaluate
 from cnn_fct_tracker.core.data.mot import MotSequence, write_results
 from cnn_fct_tracker.core.detection.detectors import DetectorConfig
 from cnn_fct_tracker.core.runtime.pipeline import track_sequence
+from cnn_fct_tracker.core.tracking.fct import FctConfig
 from cnn_fct_tracker.core.tracking.tracker import TrackerConfig
 
 pytestmark = pytest.mark.slow
@@ -48,7 +49,7 @@ def test_full_image_pipeline_on_tud_at_or_above_baseline(tmp_path, shared_dir):
     yolox, osnet = models / "yolox_nano.onnx", models / "osnet_x0_25_msmt17.onnx"
     if not (yolox.is_file() and osnet.is_file()):
         pytest.skip(f"{yolox} or {osnet} not found")
-    config = TrackerConfig(use_fct=True, use_pso=True, use_memory=True, use_cnn=True,
+    config = TrackerConfig(use_fct=True, use_memory=True, use_cnn=True, fct=FctConfig(search="pso"),
                            embedding=EmbeddingConfig(model_path=str(osnet)))
     metrics = run_and_evaluate(tmp_path, shared_dir / "data" / "mot15" / "train" / "TUD-Stadtmitte", config,
                                DetectorConfig(backend="onnx", model_path=str(yolox)))

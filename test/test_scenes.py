@@ -9,9 +9,10 @@ from cnn_fct_tracker.core.data.mot import MotSequence, write_results
 from cnn_fct_tracker.core.data.synth import SynthConfig, generate
 from cnn_fct_tracker.core.detections import Detections
 from cnn_fct_tracker.core.runtime.pipeline import track_sequence
+from cnn_fct_tracker.core.tracking.fct import FctConfig
 from cnn_fct_tracker.core.tracking.tracker import Tracker, TrackerConfig
 
-FULL = TrackerConfig(use_fct=True, use_pso=True, use_memory=True)
+FULL = TrackerConfig(use_fct=True, use_memory=True, fct=FctConfig(search="pso"))
 
 
 def metrics_of(tmp_path, scenario, config, frames=120):

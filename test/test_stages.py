@@ -9,11 +9,12 @@ from cnn_fct_tracker.core.boxes import DENSE_PAIR_LIMIT, iou_matrix, iou_pairs, 
 from cnn_fct_tracker.core.detections import Detections
 from cnn_fct_tracker.core.tracking.association import assign_pairs, linear_assignment
 from cnn_fct_tracker.core.tracking.embedding_stage import EmbeddingStage
+from cnn_fct_tracker.core.tracking.fct import FctConfig
 from cnn_fct_tracker.core.tracking.fct_stage import FctStage, GridSearch, PsoSearch
 from cnn_fct_tracker.core.tracking.kalman import KalmanFilter
 from cnn_fct_tracker.core.tracking.memory import MemoryConfig
 from cnn_fct_tracker.core.tracking.memory_stage import MemoryStage
-from cnn_fct_tracker.core.tracking.stage_factory import build_stages
+from cnn_fct_tracker.core.tracking.stage_factory import LEARNING_DEFERRERS, REID_CUES, STAGE_ORDER, build_stages
 from cnn_fct_tracker.core.tracking.stages import Frame, Matched, PairCosts, Pass, Stage
 from cnn_fct_tracker.core.tracking.track_table import TrackState, TrackTable
 from cnn_fct_tracker.core.tracking.tracker import Tracker, TrackerConfig
@@ -176,7 +177,9 @@ def test_learning_skips_crops_that_show_two_people():
 
 
 # -- the memory stage --------------------------------------------------------------------------
-class VetoStage(Stage):
+class VetoStage:
+    """A hand-made re-identification cue (the memory's ReidCue protocol): no Stage needed."""
+
     name = "veto"
 
     def __init__(self, score=None, veto=False):
@@ -197,32 +200,31 @@ def _memory_scene(cue):
     image = np.full((120, 200, 3), 90, np.uint8)
     image[10:70, 20:44] = (40, 40, 220)
     table = table_of([[20, 10, 24, 60]], [TrackState.CONFIRMED], ids=[7])
-    stats = {"recalled": 0}
-    stage = MemoryStage(MemoryConfig(), [cue], stats)
+    stage = MemoryStage(MemoryConfig(), [cue])
     stage.attach(table)
     frame = frame_of([[20, 10, 24, 60]], [0.9], index=3, image=image)
     stage.learn(frame, table, Matched(np.array([0]), np.array([0]), np.zeros(1, bool)))
     stage.on_lost(frame, table, np.array([0]))
-    return stage, frame_of([[21, 10, 24, 60]], [0.9], index=5, image=image), stats
+    return stage, frame_of([[21, 10, 24, 60]], [0.9], index=5, image=image)
 
 
 def test_memory_keeps_the_cues_of_a_lost_track_and_hands_its_id_back():
     cue = VetoStage(score=0.9)
-    stage, later, stats = _memory_scene(cue)
-    assert cue.kept == [7] and 7 in stage.store
+    stage, later = _memory_scene(cue)
+    assert cue.kept == [7] and 7 in stage.store and stage.store._entries[7].cues == {"veto": "kept"}
     assert stage.identify(later, TrackTable(), np.array([0])) == [7]
-    assert stats["recalled"] == 1 and 7 not in stage.store
+    assert stage.counters() == {"recalled": 1} and 7 not in stage.store
 
 
 def test_a_cue_stage_vetoes_the_recall_and_a_weak_cue_outvotes_the_histogram():
-    stage, later, stats = _memory_scene(VetoStage(score=1.0, veto=True))
-    assert stage.identify(later, TrackTable(), np.array([0])) == [None] and stats["recalled"] == 0
-    stage, later, _ = _memory_scene(VetoStage(score=0.0))  # (1 + 0) / 2 < min_similarity 0.75
+    stage, later = _memory_scene(VetoStage(score=1.0, veto=True))
+    assert stage.identify(later, TrackTable(), np.array([0])) == [None] and stage.counters() == {"recalled": 0}
+    stage, later = _memory_scene(VetoStage(score=0.0))  # (1 + 0) / 2 < min_similarity 0.75
     assert stage.identify(later, TrackTable(), np.array([0])) == [None]
 
 
 def test_a_track_that_comes_back_by_itself_is_forgotten():
-    stage, later, _ = _memory_scene(VetoStage())
+    stage, later = _memory_scene(VetoStage())
     table = table_of([[20, 10, 24, 60]], [TrackState.LOST], ids=[7])
     stage.attach(table)
     stage.learn(later, table, Matched(np.array([0]), np.array([0]), np.array([True])))
@@ -231,15 +233,58 @@ def test_a_track_that_comes_back_by_itself_is_forgotten():
 
 # -- the factory -------------------------------------------------------------------------------
 def test_the_factory_builds_only_the_switched_on_stages_and_pso_lives_inside_fct():
-    stats = {"recovered": 0, "recalled": 0}
-    assert build_stages(TrackerConfig(), None, stats) == []
-    stages = build_stages(TrackerConfig(use_fct=True, use_pso=True, use_memory=True), None, stats)
+    assert build_stages(TrackerConfig()) == []
+    stages = build_stages(TrackerConfig(use_fct=True, use_memory=True, fct=FctConfig(search="pso")))
     assert [s.name for s in stages] == ["fct", "memory"]
     assert isinstance(stages[0], FctStage) and isinstance(stages[0].search, PsoSearch)
-    assert isinstance(build_stages(TrackerConfig(use_fct=True), None, stats)[0].search, GridSearch)
+    assert isinstance(build_stages(TrackerConfig(use_fct=True))[0].search, GridSearch)
     assert stages[1].cues == [stages[0]]  # the memory asks FCT for its cue
-    again = build_stages(TrackerConfig(use_memory=True), None, stats, previous=stages)
+    again = build_stages(TrackerConfig(use_memory=True), previous=stages)
     assert again[0].store is stages[1].store  # a reconfigured tracker keeps its memory
+
+
+EVERY_STAGE = TrackerConfig(use_cmc=True, consensus_shift=True, use_fct=True, use_cnn=True, use_memory=True)
+
+
+def test_the_tracker_runs_its_stages_in_the_declared_order():
+    tracker = Tracker(EVERY_STAGE, embedder=CountingEmbedder())
+    assert [type(stage) for stage in tracker.stages] == list(STAGE_ORDER)  # every kind, each once, in that order
+    assert [s.name for s in tracker.stages] == ["cmc", "consensus_shift", "fct", "cnn", "memory"]
+    calls = []
+    for stage in tracker.stages:
+        stage.prepare = lambda frame, table, name=stage.name: calls.append(name)
+    tracker.update(Detections.from_tlwh(np.array([[10.0, 10, 20, 40]]), np.array([0.9])),
+                   image=np.zeros((100, 100, 3), np.uint8))
+    assert calls == [kind.name for kind in STAGE_ORDER]
+    switched = Tracker(TrackerConfig(use_memory=True, use_cmc=True))
+    assert [type(s) for s in switched.stages] == [k for k in STAGE_ORDER if k.name in ("cmc", "memory")]
+
+
+def test_the_memory_is_handed_the_reid_cues_and_only_fct_defers_learning():
+    tracker = Tracker(EVERY_STAGE, embedder=CountingEmbedder())
+    by_name = {stage.name: stage for stage in tracker.stages}
+    memory = by_name["memory"]
+    assert memory.cues == [by_name["fct"], by_name["cnn"]]  # REID_CUES, in that order; not the camera or the shift
+    assert [type(cue) for cue in memory.cues] == list(REID_CUES) and memory.motion is by_name["cmc"]
+    for cue in memory.cues:  # the ReidCue protocol
+        assert callable(cue.keep) and callable(cue.reid_score) and callable(cue.reid_veto)
+    assert LEARNING_DEFERRERS == (FctStage,) and tracker._deferrers == (by_name["fct"],)
+    tracker.defer_learning = True
+    assert by_name["fct"].defer_learning and not hasattr(by_name["memory"], "defer_learning")
+    for name in ("cmc", "consensus_shift", "cnn", "memory"):
+        assert not hasattr(by_name[name], "catch_up")
+
+
+def test_stages_keep_the_per_frame_hooks_only_and_count_for_themselves():
+    hooks = {name for name, value in vars(Stage).items() if callable(value) and not name.startswith("_")}
+    assert hooks == {"attach", "prepare", "pair_costs", "after_pass", "learn", "recover", "on_lost", "identify",
+                     "on_birth", "end_frame", "reset", "counters"}
+    tracker = Tracker(TrackerConfig(min_hits=1))
+    assert tracker.stats == {"cmc_estimated": 0, "cmc_identity": 0, "recovered": 0, "recalled": 0}
+    counted = Tracker(TrackerConfig(use_memory=True, min_hits=1, max_age_seconds=1 / 30))
+    counted.stage("memory").recalled = 2
+    counted.frame_rate = 10.0  # a rebuild: the new stages start again, the totals go on
+    assert counted.stage("memory").recalled == 0 and counted.stats["recalled"] == 2
 
 
 @pytest.mark.parametrize("switches, needs_image", [
@@ -248,31 +293,16 @@ def test_needs_image_follows_the_stages(switches, needs_image):
     assert Tracker(TrackerConfig(**switches), embedder=CountingEmbedder()).needs_image is needs_image
 
 
-def test_buffered_iou_lets_a_fast_mover_overlap_its_prediction():
-    table = table_of([[0, 0, 20, 40]], [TrackState.CONFIRMED])
-    frame = frame_of([[24, 0, 20, 40]], [0.9])  # moved more than its width: plain IoU 0
-    from cnn_fct_tracker.core.tracking.association import PredictedTracks, match_pass
-
-    predicted = PredictedTracks(table, KalmanFilter())
-    plain = Pass("confident", (TrackState.CONFIRMED,), "high", 0.1)
-    buffered = Pass("confident", (TrackState.CONFIRMED,), "high", 0.1, iou_buffer=0.3)
-    args = (np.array([0]), np.array([0]), predicted, np.inf, [])
-    assert len(match_pass(frame, table, plain, *args)) == 0
-    # Buffered by 0.3: 8 x 64 px shared, IoU 512 / 3584 = 0.14.
-    assert match_pass(frame, table, buffered, *args).tolist() == [[0, 0]]
-
-
 def test_a_moving_camera_moves_the_remembered_boxes_too():
     from types import SimpleNamespace
 
     motion = SimpleNamespace(last=SimpleNamespace(ok=True, matrix=np.array([[2.0, 0.0, 10.0], [0.0, 2.0, -5.0]])))
-    stage, later, _ = _memory_scene(VetoStage())
+    stage, later = _memory_scene(VetoStage())
     stage.motion = motion
     stage.prepare(later, TrackTable())
     entry = next(iter(stage.store._entries.values()))
     # Centre (32, 40) -> (74, 75), size doubled: (48, 120).
     np.testing.assert_allclose(entry.box_tlwh, [74 - 24, 75 - 60, 48, 120])
-    stages = build_stages(TrackerConfig(use_cmc=True, use_fct=True, use_memory=True), None,
-                          {"recovered": 0, "recalled": 0})
+    stages = build_stages(TrackerConfig(use_cmc=True, use_fct=True, use_memory=True))
     assert [s.name for s in stages] == ["cmc", "fct", "memory"]
     assert stages[2].motion is stages[0] and stages[2].cues == [stages[1]]

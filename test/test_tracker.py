@@ -138,11 +138,24 @@ def test_track_count_is_bounded():
     ({"first_match_iou": 1.5}, "first_match_iou"),
     ({"max_age_seconds": 0}, "max_age_seconds"),
     ({"max_age_seconds": float("inf")}, "max_age_seconds"),
-    ({"max_coast_seconds": -0.1}, "max_coast_seconds"),
+    ({"gate_threshold": 0.0}, "TrackerConfig.gate_threshold"),
 ])
 def test_config_errors_name_the_field(kwargs, field):
     with pytest.raises(ValueError, match=field):
         TrackerConfig(**kwargs)
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"max_coast_seconds": -0.1}, "FctConfig.max_coast_seconds"),
+    ({"appearance_weight": 1.5}, "FctConfig.appearance_weight"),
+    ({"min_recovery_score": float("nan")}, "FctConfig.min_recovery_score"),
+    ({"search": "annealing"}, "FctConfig.search must be one of grid, pso"),
+])
+def test_the_fct_hold_settings_are_fct_config_fields(kwargs, field):
+    from cnn_fct_tracker.core.tracking.fct import FctConfig
+
+    with pytest.raises(ValueError, match=field):
+        FctConfig(**kwargs)
 
 
 def test_dt_must_be_positive():
@@ -159,25 +172,6 @@ def test_states_progress():
     assert tracker.table.state[0] == TrackState.CONFIRMED
     tracker.update(Detections.empty())
     assert tracker.table.state[0] == TrackState.LOST
-
-
-def test_kalman_reference_rate_makes_a_slow_camera_frame_count_as_its_real_time():
-    from cnn_fct_tracker.core.tracking.kalman import KalmanConfig
-
-    box = [100, 100, 20, 40]
-    scaled = Tracker(TrackerConfig(min_hits=1, kalman=KalmanConfig(reference_frame_rate=30.0)), frame_rate=10.0)
-    per_frame = Tracker(TrackerConfig(min_hits=1), frame_rate=10.0)
-    for tracker in (scaled, per_frame):
-        tracker.update(dets(box))
-    start = scaled.table.covariance.copy()
-    scaled.update(Detections.empty())
-    per_frame.update(Detections.empty())
-    expected = scaled.kalman.predict(scaled.table.mean, start, 3.0)[1]  # velocities start at zero: same mean
-    assert scaled.motion_time_scale == 3.0 and per_frame.motion_time_scale == 1.0
-    assert np.allclose(scaled.table.covariance, expected)
-    assert scaled.table.covariance[0, 0, 0] > per_frame.table.covariance[0, 0, 0]
-    with pytest.raises(ValueError, match="reference_frame_rate"):
-        KalmanConfig(reference_frame_rate=-1.0)
 
 
 def test_tracks_stay_within_their_class():

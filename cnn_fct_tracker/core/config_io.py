@@ -133,12 +133,19 @@ def build(config_type: type, values: dict[str, Any], prefix: str = "", owner: st
 
     Values are converted with :func:`coerce`; unknown keys (top-level or nested, ``fct.num_featurs``)
     raise ``ValueError`` naming them and their close matches. Errors name the dotted key under ``owner``
-    (default: the top-level class), e.g. ``TrackerConfig.fct.num_features``.
+    (default: the top-level class), e.g. ``TrackerConfig.fct.num_features``. A key the class lists in its
+    ``RETIRED_KEYS`` (``{key or "section.": why}``: an earlier version's name) is refused with that reason.
     """
     owner = owner or config_type.__name__
     if not prefix:
         known = list(flatten(config_type()))
         unknown = sorted(set(values) - set(known))
+        retired: dict[str, str] = getattr(config_type, "RETIRED_KEYS", {})
+        reasons = [retired[key] if key in retired else next(
+            (f"{key}: {why}" for old, why in retired.items() if old.endswith(".") and key.startswith(old)), None)
+            for key in unknown]
+        if any(reasons):
+            raise ValueError(f"{config_type.__name__}: {'; '.join(dict.fromkeys(r for r in reasons if r))}")
         if unknown:
             raise ValueError(unknown_keys_message(config_type.__name__, unknown, known))
     hints = typing.get_type_hints(config_type)

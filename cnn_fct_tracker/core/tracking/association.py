@@ -154,19 +154,6 @@ class PredictedTracks:
         return mahalanobis_pairs(*self._projection, measurements_xyah, rows[pair_rows], pair_cols)
 
 
-def _buffered(boxes_xyxy: np.ndarray, buffer: float) -> np.ndarray:
-    """Return (N, 4) boxes grown by ``buffer`` times their width and height on every side (C-BIoU)."""
-    size = boxes_xyxy[:, 2:] - boxes_xyxy[:, :2]
-    return np.concatenate([boxes_xyxy[:, :2] - buffer * size, boxes_xyxy[:, 2:] + buffer * size], axis=1)
-
-
-def _height_overlap(a_xyxy: np.ndarray, b_xyxy: np.ndarray) -> np.ndarray:
-    """Return the (K,) overlap of paired boxes' vertical extents over their union, in [0, 1]."""
-    inter = np.minimum(a_xyxy[:, 3], b_xyxy[:, 3]) - np.maximum(a_xyxy[:, 1], b_xyxy[:, 1])
-    union = np.maximum(a_xyxy[:, 3], b_xyxy[:, 3]) - np.minimum(a_xyxy[:, 1], b_xyxy[:, 1])
-    return np.clip(inter, 0.0, None) / np.maximum(union, 1e-9)
-
-
 def match_pass(frame: Frame, table: TrackTable, association: Pass, rows: np.ndarray, candidates: np.ndarray,
                predicted: PredictedTracks, gate_threshold: float, stages: Sequence[Stage]) -> np.ndarray:
     """One association pass: IoU candidates, the stages' costs, the Mahalanobis gate, the assignment.
@@ -193,21 +180,12 @@ def match_pass(frame: Frame, table: TrackTable, association: Pass, rows: np.ndar
     from .stages import PairCosts
 
     boxes = frame.detections.boxes_tlwh[candidates]
-    track_xyxy, detection_xyxy = predicted.boxes_xyxy[rows], tlwh_to_xyxy(boxes)
-    if association.observed_boxes:  # the last matched detection; a track never matched since birth has none
-        observed = tlwh_to_xyxy(table.detection_box[rows])
-        track_xyxy = np.where(np.isfinite(observed[:, :1]), observed, track_xyxy)
-        gate_threshold = np.inf
-    if association.iou_buffer > 0:
-        track_xyxy, detection_xyxy = (_buffered(b, association.iou_buffer) for b in (track_xyxy, detection_xyxy))
-    pair_rows, pair_cols, iou = iou_pairs(track_xyxy, detection_xyxy, association.min_iou)
+    pair_rows, pair_cols, iou = iou_pairs(predicted.boxes_xyxy[rows], tlwh_to_xyxy(boxes), association.min_iou)
     # Tracks stay within their class: a third-party detector's car never continues a person's track.
     same_class = table.class_id[rows[pair_rows]] == frame.detections.class_ids[candidates[pair_cols]]
     if not same_class.all():
         pair_rows, pair_cols, iou = pair_rows[same_class], pair_cols[same_class], iou[same_class]
     similarity = iou * frame.detections.scores[candidates][pair_cols] if association.fuse_score else iou
-    if association.height_iou:
-        similarity = similarity * _height_overlap(track_xyxy[pair_rows], detection_xyxy[pair_cols])
     pairs = PairCosts(rows, candidates, pair_rows, pair_cols, iou, 1.0 - similarity, np.full(len(iou), gate_threshold))
     if association.stage_costs:
         for stage in stages:

@@ -24,8 +24,8 @@ class CameraMotionStage(Stage):
     Parameters
     ----------
     config : CameraMotionConfig
-    stats : dict, optional
-        Tracker counters; ``cmc_estimated`` and ``cmc_identity`` (frames left uncompensated) are added.
+    estimator : CameraMotionEstimator, optional
+        One to carry on with (its previous frame), when it has the same settings; a new one by default.
 
     Attributes
     ----------
@@ -39,14 +39,17 @@ class CameraMotionStage(Stage):
 
     name = "cmc"
     needs_image = True
+    COUNTERS = ("cmc_estimated", "cmc_identity")  # frames compensated, frames left uncompensated
 
-    def __init__(self, config: CameraMotionConfig, stats: dict[str, int] | None = None) -> None:
-        self.estimator = CameraMotionEstimator(config)
-        self.stats = stats if stats is not None else {}
-        self.stats.setdefault("cmc_estimated", 0)
-        self.stats.setdefault("cmc_identity", 0)
+    def __init__(self, config: CameraMotionConfig, estimator: CameraMotionEstimator | None = None) -> None:
+        self.estimator = estimator if estimator is not None and estimator.config == config \
+            else CameraMotionEstimator(config)
+        self.estimated = self.identity = 0
         self.last: MotionEstimate | None = None
         self.estimate_ms: list[float] = []
+
+    def counters(self) -> dict[str, int]:
+        return {"cmc_estimated": self.estimated, "cmc_identity": self.identity}
 
     def prepare(self, frame: Frame, table: TrackTable) -> None:
         """Estimate the camera motion into ``frame`` and apply it to every row's Kalman state."""
@@ -56,9 +59,9 @@ class CameraMotionStage(Stage):
         if len(self.estimate_ms) > 10000:
             del self.estimate_ms[:5000]
         if not self.last.ok:
-            self.stats["cmc_identity"] += 1
+            self.identity += 1
             return
-        self.stats["cmc_estimated"] += 1
+        self.estimated += 1
         if len(table):
             mean, covariance = apply_affine(table.mean, table.covariance, self.last.matrix)
             table.set("mean", mean)

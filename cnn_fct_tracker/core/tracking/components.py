@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-#: Component names the command line takes; kalman is always on.
+#: Component names the command line takes; kalman is always on, pso is the FCT hold's search (``fct.search``).
 COMPONENTS = ("kalman", "fct", "cnn", "pso", "memory", "cmc")
 
 
@@ -17,7 +17,8 @@ def components_overrides(components: str | None) -> list[str]:
     Raises
     ------
     ValueError
-        Naming the unknown components and the known ones.
+        Naming the unknown components and the known ones, or ``pso`` without ``fct`` (the swarm searches
+        with the FCT classifier).
     """
     if components is None:
         return []
@@ -25,4 +26,7 @@ def components_overrides(components: str | None) -> list[str]:
     unknown = chosen - set(COMPONENTS)
     if unknown:
         raise ValueError(f"--components: unknown {sorted(unknown)}; choose from {','.join(COMPONENTS)}")
-    return [f"use_{name}={name in chosen}" for name in ("fct", "cnn", "pso", "memory", "cmc")]
+    if "pso" in chosen and "fct" not in chosen:
+        raise ValueError("--components: pso needs fct (it is the FCT hold's search, fct.search: pso)")
+    return [f"use_{name}={name in chosen}" for name in ("fct", "cnn", "memory", "cmc")] + [
+        f"fct.search={'pso' if 'pso' in chosen else 'grid'}"]

@@ -19,7 +19,7 @@ from .track_table import TrackState, TrackTable
 
 
 class EmbeddingStage(Stage):
-    """See the module docstring.
+    """See the module docstring; also a :class:`.ReidCue` for the identity memory.
 
     Parameters
     ----------
@@ -45,6 +45,12 @@ class EmbeddingStage(Stage):
     def attach(self, table: TrackTable) -> None:
         table.add_column("has_embedding", (), bool, False)
         table.add_column("embedded_frame", (), np.int64, 0)
+
+    @staticmethod
+    def forget_features(table: TrackTable) -> None:
+        """Mark every track's feature stale: another network's features do not compare with the new one's."""
+        if table.has("has_embedding"):
+            table.has_embedding[:] = False
 
     def _store(self, table: TrackTable, rows: np.ndarray, features: np.ndarray) -> None:
         if not table.has("embedding"):  # sized by the first feature the network gives

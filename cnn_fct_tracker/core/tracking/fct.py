@@ -13,19 +13,26 @@ within ``positive_radius`` of the target, negatives from the ring ``negative_inn
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+
+from ..validation import MAX_SECONDS, check_choice, check_range
+from .pso import PsoConfig
 
 #: Upper bounds of the size parameters (``num_features = 1e8`` would allocate and loop for hours).
 MAX_FEATURES = 4096
 MAX_SEARCH_CANDIDATES = 100_000
 
 
+#: How a held track is looked for: FCT's own coarse-to-fine grid, or the coarse grid then a particle swarm.
+SEARCHES = ("grid", "pso")
+
+
 @dataclass(frozen=True)
 class FctConfig:
-    """Parameters of the compressive appearance model.
+    """Parameters of the compressive appearance model and of the FCT stage's hold.
 
     Attributes
     ----------
@@ -47,6 +54,18 @@ class FctConfig:
         Second search stage around the coarse optimum.
     min_box_side : int
         Boxes smaller than this (pixels) are not modelled.
+    appearance_weight : float
+        Weight of the FCT appearance cost against the IoU cost in the first stage, in [0, 1].
+        Off by default: the ablation in docs/benchmark_report.md found it did not help.
+    max_coast_seconds : float
+        Seconds in a row a track may be held by the search without a detection (0: never held).
+    min_recovery_score : float
+        Smallest FCT log-likelihood ratio (per feature) at which a held box is accepted.
+    search : str
+        How a held track is looked for: ``grid`` (FCT's fine grid) or ``pso`` (the coarse grid, then
+        Particle Swarm Optimisation with ``pso``: the paper's refinement).
+    pso : PsoConfig
+        Swarm parameters of ``search: pso``.
     """
 
     num_features: int = 64
@@ -62,32 +81,37 @@ class FctConfig:
     fine_radius: float = 10.0
     fine_step: float = 1.0
     min_box_side: int = 6
+    appearance_weight: float = 0.0
+    max_coast_seconds: float = 0.2
+    min_recovery_score: float = 0.1
+    search: str = "grid"
+    pso: PsoConfig = field(default_factory=PsoConfig)
 
     def __post_init__(self) -> None:
-        if self.num_features < 1:
-            raise ValueError(f"FctConfig.num_features must be >= 1, got {self.num_features}")
-        if not 1 <= self.min_rects <= self.max_rects:
-            raise ValueError(f"FctConfig.min_rects ({self.min_rects}) must be >= 1 and <= max_rects ({self.max_rects})")
-        if not 0.0 <= self.learning_rate < 1.0:
-            raise ValueError(f"FctConfig.learning_rate must lie in [0, 1), got {self.learning_rate}")
-        if not 0 < self.positive_radius < self.negative_inner_radius < self.negative_outer_radius:
-            raise ValueError("FctConfig: need 0 < positive_radius < negative_inner_radius < negative_outer_radius")
-        for name in ("coarse_step", "fine_step", "coarse_radius", "fine_radius"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"FctConfig.{name} must be > 0, got {getattr(self, name)}")
-        if self.max_negatives < 1 or self.min_box_side < 1:
-            raise ValueError("FctConfig.max_negatives and FctConfig.min_box_side must be >= 1")
-        # Upper bounds: every one of these sizes a per-track, per-frame array (features x samples or candidates).
-        for name, bound in (("num_features", MAX_FEATURES), ("max_rects", 64), ("max_negatives", 10_000),
-                            ("min_box_side", 10_000), ("positive_radius", 50.0), ("negative_outer_radius", 1000.0),
-                            ("coarse_radius", 1000.0), ("fine_radius", 1000.0)):
-            if not getattr(self, name) <= bound:
-                raise ValueError(f"FctConfig.{name} must be <= {bound}, got {getattr(self, name)}")
+        owner = "FctConfig"
+        # Upper bounds: every size here sizes a per-track, per-frame array (features x samples or candidates).
+        for name, high in (("num_features", MAX_FEATURES), ("max_rects", 64), ("max_negatives", 10_000),
+                           ("min_box_side", 10_000)):
+            check_range(owner, name, getattr(self, name), low=1, integer=True)
+            check_range(owner, name, getattr(self, name), high=high)
+        check_range(owner, "min_rects", self.min_rects, low=1, high=self.max_rects, integer=True, high_name="max_rects")
+        check_range(owner, "learning_rate", self.learning_rate, low=0.0, high=1.0, high_open=True)
+        check_range(owner, "positive_radius", self.positive_radius, low=0.0, high=50.0, low_open=True)
+        check_range(owner, "negative_inner_radius", self.negative_inner_radius, low=self.positive_radius,
+                    low_open=True, low_name="positive_radius")
+        check_range(owner, "negative_outer_radius", self.negative_outer_radius, low=self.negative_inner_radius,
+                    high=1000.0, low_open=True, low_name="negative_inner_radius")
         for radius, step in (("coarse_radius", "coarse_step"), ("fine_radius", "fine_step")):
+            check_range(owner, radius, getattr(self, radius), low=0.0, high=1000.0, low_open=True)
+            check_range(owner, step, getattr(self, step), low=0.0, low_open=True)
             side = 2 * getattr(self, radius) / getattr(self, step) + 1
             if side * side > MAX_SEARCH_CANDIDATES:
                 raise ValueError(f"FctConfig.{step} = {getattr(self, step)} with {radius} = {getattr(self, radius)} "
                                  f"makes ~{side * side:.0f} search candidates (at most {MAX_SEARCH_CANDIDATES})")
+        check_range(owner, "appearance_weight", self.appearance_weight, low=0.0, high=1.0)
+        check_range(owner, "max_coast_seconds", self.max_coast_seconds, low=0.0, high=MAX_SECONDS, unit=" seconds")
+        check_range(owner, "min_recovery_score", self.min_recovery_score)
+        check_choice(owner, "search", self.search, SEARCHES)
 
 
 def integral_image(image_bgr: np.ndarray) -> np.ndarray:

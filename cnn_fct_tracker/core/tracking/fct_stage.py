@@ -4,7 +4,7 @@
 Per-track FCT models, an appearance cost, and the hold that keeps a confirmed track through
 missed detections by searching for it (grid or PSO).
 
-PSO is this stage's search strategy (:class:`PsoSearch`), so "PSO needs FCT" is structure.
+PSO is this stage's search strategy (``fct.search: pso``, :class:`PsoSearch`), so "PSO needs FCT" is structure.
 """
 
 from __future__ import annotations
@@ -75,6 +75,11 @@ class PsoSearch:
         return result.box_tlwh, float(model.score(integral, result.box_tlwh[None])[0])
 
 
+def search_for(config: FctConfig, seed: int) -> SearchStrategy:
+    """Return the search ``config.search`` names: :class:`PsoSearch` with ``config.pso``, or :class:`GridSearch`."""
+    return PsoSearch(config.pso, seed) if config.search == "pso" else GridSearch()
+
+
 def fct_similarity(model: CompressiveAppearance | None, integral: np.ndarray | None,
                    boxes_tlwh: np.ndarray) -> np.ndarray | None:
     """(N,) FCT log-likelihood ratio per feature squashed to (0, 1); None without a trained model."""
@@ -84,42 +89,51 @@ def fct_similarity(model: CompressiveAppearance | None, integral: np.ndarray | N
 
 
 class FctStage(Stage):
-    """See the module docstring.
+    """See the module docstring; also a :class:`.ReidCue` for the identity memory and a :class:`.DeferredLearner`.
 
     Parameters
     ----------
     config : FctConfig
+        The models' parameters and the hold's (``appearance_weight``, ``min_recovery_score``).
     search : SearchStrategy
         How a held track is looked for (:class:`GridSearch` or :class:`PsoSearch`).
     seed : int
         Seeds each track's measurement matrix and negative sampling with ``(seed, track_id)``.
-    appearance_weight : float
-        Weight of ``1 - similarity`` against the IoU cost in passes with stage costs (0: off).
     max_coast_frames : int
-        Frames in a row a track may be held without a detection.
-    min_recovery_score : float
-        Smallest log-likelihood ratio per feature at which a found box is accepted.
-    stats : dict
-        ``stats["recovered"]`` counts held track-frames.
+        Frames in a row a track may be held without a detection (``config.max_coast_seconds`` at the input's rate).
+
+    Attributes
+    ----------
+    defer_learning : bool
+        Put the model updates off until :meth:`catch_up` (set by ``Tracker.defer_learning``).
     """
 
     name = "fct"
     needs_image = True
+    COUNTERS = ("recovered",)  # held track-frames
 
-    def __init__(self, config: FctConfig, search: SearchStrategy, seed: int, appearance_weight: float,
-                 max_coast_frames: int, min_recovery_score: float, stats: dict[str, int]) -> None:
+    def __init__(self, config: FctConfig, search: SearchStrategy, seed: int, max_coast_frames: int) -> None:
         self.config = config
         self.search = search
         self.seed = seed
-        self.appearance_weight = appearance_weight
+        self.appearance_weight = config.appearance_weight
         self.max_coast_frames = max_coast_frames
-        self.min_recovery_score = min_recovery_score
-        self.stats = stats
+        self.min_recovery_score = config.min_recovery_score
+        self.recovered = 0
+        self.defer_learning = False
         self.integral: np.ndarray | None = None
         # With defer_learning the model updates of a frame wait in _pending until catch_up (the tracker's next
         # update at the latest): the frame's tracks go out 2-3 ms earlier. Nothing reads those models in between
         # (the hold searches only unmatched tracks; reid_score catches up first), so the tracks are the same.
         self._pending: list[tuple[CompressiveAppearance, np.ndarray, np.ndarray]] = []
+
+    @property
+    def pso_history(self) -> list[np.ndarray]:
+        """The best fitness per iteration of the most recent swarms (empty with the grid search)."""
+        return list(self.search.history) if isinstance(self.search, PsoSearch) else []
+
+    def counters(self) -> dict[str, int]:
+        return {"recovered": self.recovered}
 
     def attach(self, table: TrackTable) -> None:
         table.add_object_column("fct_model")
@@ -156,6 +170,7 @@ class FctStage(Stage):
                 models[row].update(self.integral, box)
 
     def catch_up(self) -> None:
+        """Apply the model updates put off by :attr:`defer_learning`, in their order."""
         pending, self._pending = self._pending, []
         for model, integral, box in pending:  # each model's updates in their order; models are independent
             model.update(integral, box)
@@ -197,7 +212,7 @@ class FctStage(Stage):
             table.held_box[row] = box
             table.coasted[row] += 1
             held.append(row)
-            self.stats["recovered"] += 1
+            self.recovered += 1
         return np.asarray(held, dtype=np.int64)
 
     def keep(self, table: TrackTable, row: int) -> object | None:
@@ -207,3 +222,6 @@ class FctStage(Stage):
         self.catch_up()  # a kept model may be a matched track's (a revived identity still in the memory)
         scores = fct_similarity(kept, self.integral, frame.detections.boxes_tlwh[detection_index][None])
         return None if scores is None else float(scores[0])
+
+    def reid_veto(self, kept: object | None, frame: Frame, detection_index: int) -> bool:
+        return False  # a likelihood ratio is evidence for, never proof against

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..validation import check_range
+
 
 @dataclass(frozen=True)
 class KalmanConfig:
@@ -27,30 +29,18 @@ class KalmanConfig:
         Standard deviation of velocity, as a fraction of box height, per unit time.
     aspect_std : float
         Measurement standard deviation of the aspect ratio (absolute).
-    reference_frame_rate : float
-        The frame rate at which "unit time" is one frame: at another rate a frame counts as
-        ``reference_frame_rate / frame_rate`` units, so the process noise grows with real elapsed
-        time (a 7 FPS frame is four times as uncertain as a 30 FPS one). 0: one frame is one unit
-        whatever the rate.
+
+    The unit of time is one frame, whatever the frame rate (a noise per real second was judged
+    and not kept: docs/tuning_report.md).
     """
 
     position_std: float = 1.0 / 20.0
     velocity_std: float = 1.0 / 160.0
     aspect_std: float = 1e-1
-    reference_frame_rate: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("position_std", "velocity_std", "aspect_std"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value <= 0:
-                raise ValueError(f"KalmanConfig.{name} must be a positive finite number, got {value!r}")
-        if not (np.isfinite(self.reference_frame_rate) and 0 <= self.reference_frame_rate <= 1000):
-            raise ValueError("KalmanConfig.reference_frame_rate must lie in [0, 1000] frames per second (0: per "
-                             f"frame), got {self.reference_frame_rate!r}")
-
-    def time_scale(self, frame_rate: float) -> float:
-        """Return the motion-model units one frame at ``frame_rate`` lasts (1 without a reference rate)."""
-        return self.reference_frame_rate / frame_rate if self.reference_frame_rate > 0 else 1.0
+            check_range("KalmanConfig", name, getattr(self, name), low=0.0, low_open=True)
 
 
 _DIAG4, _DIAG8 = np.arange(4), np.arange(8)

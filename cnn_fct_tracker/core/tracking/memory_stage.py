@@ -2,24 +2,31 @@
 """The identity memory as a tracker stage.
 
 Confirmed tracks that turn lost are remembered, and a newborn that looks like one of them
-(colour histogram, plus the cues of the other appearance stages) and is where it could be gets
+(colour histogram, plus the re-identification cues of the appearance stages it is given) and is where it could be gets
 the old ID back.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Protocol
 
 import numpy as np
 
 from ..numeric import DEFAULT_FRAME_RATE
-from .camera_motion import affine_boxes_tlwh
+from .camera_motion import MotionEstimate, affine_boxes_tlwh
 from .memory import IdentityMemory, MemoryConfig, MemoryEntry, colour_histogram
-from .stages import Frame, Matched, Stage
+from .stages import Frame, Matched, ReidCue, Stage
 from .track_table import TrackTable
 
 #: A track's running colour histogram: this much of the old one plus HISTOGRAM_RATE of the newest crop's.
 HISTOGRAM_KEEP, HISTOGRAM_RATE = 0.8, 0.2
+
+
+class CameraMotion(Protocol):
+    """This frame's camera-motion estimate (the camera-motion stage, which runs before the memory)."""
+
+    last: MotionEstimate | None
 
 
 class MemoryStage(Stage):
@@ -28,39 +35,40 @@ class MemoryStage(Stage):
     Parameters
     ----------
     config : MemoryConfig
-    cues : sequence of Stage
-        Stages whose :meth:`Stage.keep` goes into an entry and whose :meth:`Stage.reid_score` and
-        :meth:`Stage.reid_veto` judge a newborn against it.
-    stats : dict
-        ``stats["recalled"]`` counts IDs handed back.
+    cues : sequence of ReidCue
+        The appearance stages whose :meth:`~.ReidCue.keep` goes into an entry and whose
+        :meth:`~.ReidCue.reid_score` and :meth:`~.ReidCue.reid_veto` judge a newborn against it.
     store : IdentityMemory, optional
         Entries to carry on with (a reconfigured tracker keeps its memory).
-    motion : Stage, optional
-        A camera-motion stage that runs first; its ``last`` estimate moves the remembered boxes too, so a
-        moving camera does not leave them where the person was in an older frame's pixels.
+    motion : CameraMotion, optional
+        The camera-motion stage; its ``last`` estimate moves the remembered boxes too, so a moving
+        camera does not leave them where the person was in an older frame's pixels.
     frame_rate : float
         Frames per second of the input (the memory's times are in seconds).
     """
 
     name = "memory"
     needs_image = True
+    COUNTERS = ("recalled",)  # IDs handed back
 
-    def __init__(self, config: MemoryConfig, cues: Sequence[Stage], stats: dict[str, int],
-                 store: IdentityMemory | None = None, motion: Stage | None = None,
-                 frame_rate: float = DEFAULT_FRAME_RATE) -> None:
+    def __init__(self, config: MemoryConfig, cues: Sequence[ReidCue] = (), store: IdentityMemory | None = None,
+                 motion: CameraMotion | None = None, frame_rate: float = DEFAULT_FRAME_RATE) -> None:
         self.store = store if store is not None else IdentityMemory(config, frame_rate)
         self.store.reconfigure(config, frame_rate)
         self.cues = list(cues)
         self.motion = motion
-        self.stats = stats
+        self.recalled = 0
         self._newborn_histograms: list[np.ndarray | None] = []
+
+    def counters(self) -> dict[str, int]:
+        return {"recalled": self.recalled}
 
     def attach(self, table: TrackTable) -> None:
         table.add_column("histogram", (128,), np.float32, 0.0)
         table.add_column("has_histogram", (), bool, False)
 
     def prepare(self, frame: Frame, table: TrackTable) -> None:
-        estimate = getattr(self.motion, "last", None)
+        estimate = self.motion.last if self.motion is not None else None
         if estimate is not None and estimate.ok:
             self.store.move(lambda boxes: affine_boxes_tlwh(boxes, estimate.matrix))
 
@@ -105,7 +113,7 @@ class MemoryStage(Stage):
 
             recalled = self.store.recall(boxes[d], histogram, frame.index, cue, veto)
             if recalled is not None:
-                self.stats["recalled"] += 1
+                self.recalled += 1
             identities.append(recalled)
         return identities
 

@@ -14,6 +14,8 @@ from typing import Callable
 
 import numpy as np
 
+from ..validation import check_range
+
 
 @dataclass(frozen=True)
 class PsoConfig:
@@ -47,16 +49,11 @@ class PsoConfig:
     max_velocity: float = 0.2
 
     def __post_init__(self) -> None:
-        if self.num_particles < 2 or self.iterations < 1:
-            raise ValueError(f"PsoConfig: num_particles must be >= 2 and iterations >= 1, got "
-                             f"{self.num_particles}, {self.iterations}")
-        for name, bound in (("num_particles", 10_000), ("iterations", 10_000)):
-            if getattr(self, name) > bound:  # each is a loop or an array dimension, per track and frame
-                raise ValueError(f"PsoConfig.{name} must be <= {bound}, got {getattr(self, name)}")
+        # Each size is a loop or an array dimension, per track and frame.
+        check_range("PsoConfig", "num_particles", self.num_particles, low=2, high=10_000, integer=True)
+        check_range("PsoConfig", "iterations", self.iterations, low=1, high=10_000, integer=True)
         for name in ("inertia", "cognitive", "social", "position_spread", "size_spread", "max_velocity"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value < 0:
-                raise ValueError(f"PsoConfig.{name} must be a finite number >= 0, got {value!r}")
+            check_range("PsoConfig", name, getattr(self, name), low=0.0)
 
 
 @dataclass(frozen=True)

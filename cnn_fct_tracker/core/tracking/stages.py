@@ -1,15 +1,19 @@
 # SPDX-License-Identifier: Apache-2.0
 """The interface between the tracker's orchestration and the parts of the method it can switch on.
 
-A :class:`Stage` is one cue or component (FCT, the CNN appearance, the identity memory); every
-hook is optional, and the tracker calls them at fixed points of its five phases (predict,
-associate, update, prune, spawn; see docs/architecture.md). Association passes are data
-(:class:`Pass`), so adding a pass or letting a stage add costs to one is configuration, not surgery.
+A :class:`Stage` is one cue or component (FCT, the CNN appearance, the identity memory); its
+per-frame hooks are optional, and the tracker calls them at fixed points of its five phases
+(predict, associate, update, prune, spawn; see docs/architecture.md). What only some stages do is a
+protocol, wired once by :mod:`.stage_factory`: a :class:`ReidCue` judges a newborn against a lost
+identity for the identity memory it is handed to, a :class:`DeferredLearner` can put its learning
+off until after the frame's outputs. Association passes are data (:class:`Pass`), so adding a pass
+or letting a stage add costs to one is configuration, not surgery.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -67,15 +71,9 @@ class Pass:
         Multiply the IoU by the detection score, so that confident detections win ties.
     stage_costs : bool
         Let the stages add to, veto or relax the pairs' costs (:meth:`Stage.pair_costs`).
-    iou_buffer : float
-        Grow both boxes by this fraction of their size on every side before measuring the overlap
-        (buffered IoU); 0 is plain IoU.
-    height_iou : bool
-        Multiply the IoU by the overlap of the two boxes' vertical extents (Hybrid-SORT's
-        height-modulated IoU): people side by side overlap less than people one behind the other.
-    observed_boxes : bool
-        Match the track's last observed box (its last matched detection) instead of its prediction,
-        without the Mahalanobis gate (OC-SORT's observation-centric recovery).
+    moves_tracks : bool
+        After this pass the stages may move the tracks it left (:meth:`Stage.after_pass`); the
+        later passes then meet them where they were moved.
     """
 
     name: str
@@ -84,9 +82,7 @@ class Pass:
     min_iou: float
     fuse_score: bool = False
     stage_costs: bool = False
-    iou_buffer: float = 0.0
-    height_iou: bool = False
-    observed_boxes: bool = False
+    moves_tracks: bool = False
 
     def __post_init__(self) -> None:
         if self.detections not in ("high", "low"):
@@ -134,22 +130,20 @@ class Matched:
 
 
 class Stage:
-    """A switchable part of the tracker; subclasses override the hooks they need.
+    """A switchable part of the tracker; subclasses override the per-frame hooks they need.
 
     Attributes
     ----------
     name : str
-        Short name, also the key of what the stage keeps of a lost track (:meth:`keep`).
+        Short name (``Tracker.stage(name)``), also the key of what a :class:`ReidCue` keeps of a lost track.
     needs_image : bool
         The stage uses the frame's pixels.
-    defer_learning : bool
-        Put off the learning nothing reads before the next frame until :meth:`catch_up` (set by the tracker,
-        ``Tracker.defer_learning``; a stage with nothing to put off ignores it).
     """
 
     name = "stage"
     needs_image = False
-    defer_learning = False
+    #: The names of :meth:`counters`, every one 0 before the stage has counted anything.
+    COUNTERS: tuple[str, ...] = ()
 
     def attach(self, table: TrackTable) -> None:
         """Add the columns this stage owns to ``table``."""
@@ -160,11 +154,11 @@ class Stage:
     def pair_costs(self, frame: Frame, table: TrackTable, pairs: PairCosts) -> None:
         """Add to, veto (``inf``) or relax (``pairs.gate``) the costs of a pass with ``stage_costs``."""
 
-    def after_pass(self, frame: Frame, table: TrackTable, association: Pass, pairs: np.ndarray,
-                   free_rows: np.ndarray) -> bool:
-        """See a pass's (K, 2) ``(row, detection index)`` pairs; return True after moving some ``free_rows``' states.
+    def after_pass(self, frame: Frame, table: TrackTable, pairs: np.ndarray, free_rows: np.ndarray) -> bool:
+        """See the (K, 2) ``(row, detection index)`` pairs of a pass with ``moves_tracks``.
 
-        The tracker then predicts the boxes of the later passes again.
+        Return True after moving some ``free_rows``' states: the tracker then predicts the boxes of
+        the later passes again.
         """
         return False
 
@@ -182,18 +176,6 @@ class Stage:
     def on_lost(self, frame: Frame, table: TrackTable, rows: np.ndarray) -> None:
         """``rows`` are confirmed tracks turning lost in this frame."""
 
-    def keep(self, table: TrackTable, row: int) -> object | None:
-        """Return what a remembered identity keeps of this stage's view of ``row`` (None: nothing)."""
-        return None
-
-    def reid_score(self, kept: object | None, frame: Frame, detection_index: int) -> float | None:
-        """Return the similarity in [0, 1] of a kept identity to a newborn's detection; None: no opinion."""
-        return None
-
-    def reid_veto(self, kept: object | None, frame: Frame, detection_index: int) -> bool:
-        """Say whether this stage is sure the newborn is not the kept identity."""
-        return False
-
     def identify(self, frame: Frame, table: TrackTable, detection_indices: np.ndarray) -> list[int | None]:
         """Return the kept identity (track ID) each newborn detection is, or None; one per detection."""
         return [None] * len(detection_indices)
@@ -205,37 +187,52 @@ class Stage:
         """Last hook of a frame (e.g. forget old identities)."""
 
     def reset(self) -> None:
-        """Forget everything learnt (the tracker was reset)."""
+        """Forget everything learnt (the tracker was reset); the counters go on."""
+
+    def counters(self) -> dict[str, int]:
+        """Return what this stage counted since it was built, by the names in :attr:`COUNTERS`."""
+        return {}
+
+
+class ReidCue(Protocol):
+    """An appearance stage's say on whether a newborn is a lost identity (handed to the identity memory)."""
+
+    name: str
+
+    def keep(self, table: TrackTable, row: int) -> object | None:
+        """Return what a remembered identity keeps of this cue's view of ``row`` (None: nothing)."""
+
+    def reid_score(self, kept: object | None, frame: Frame, detection_index: int) -> float | None:
+        """Return the similarity in [0, 1] of a kept identity to a newborn's detection; None: no opinion."""
+
+    def reid_veto(self, kept: object | None, frame: Frame, detection_index: int) -> bool:
+        """Say whether this cue is sure the newborn is not the kept identity."""
+
+
+class DeferredLearner(Protocol):
+    """A stage whose learning can wait until after the frame's outputs (``Tracker.defer_learning``)."""
+
+    defer_learning: bool
 
     def catch_up(self) -> None:
-        """Finish the learning this stage put off until after the frame's outputs (see ``Tracker.defer_learning``)."""
+        """Finish the learning put off while ``defer_learning`` is set (a no-op when nothing is pending)."""
 
 
 def default_passes(first_match_iou: float, second_match_iou: float, tentative_match_iou: float,
-                   fuse_score: bool, iou_buffer: float = 0.0, height_iou: bool = False,
-                   observation_pass: bool = False, shifted_pass: bool = False) -> tuple[Pass, ...]:
-    """ByteTrack's two stages plus the tentative pass (and OC-SORT's recovery pass, when asked).
+                   fuse_score: bool, shifted_pass: bool = False) -> tuple[Pass, ...]:
+    """ByteTrack's two stages plus the tentative pass (and the consensus shift's pass, when asked).
 
     Confident detections first against confirmed and lost tracks (with the stages' costs); then
     the low-score detections against the confirmed tracks still unmatched, so that partly
     occluded people (whose detections score low) keep their IDs. With ``shifted_pass``, right after
     the first, the confident detections left meet the tracks left again, once a stage has moved them
-    (the consensus camera shift); with ``observation_pass``, the
-    confident detections left against the last observed boxes of the confirmed and lost tracks
-    left; tentative tracks only take the confident detections left over.
+    (the consensus camera shift); tentative tracks only take the confident detections left over.
     """
-    passes = [
-        Pass("confident", (TrackState.CONFIRMED, TrackState.LOST), "high", first_match_iou,
-             fuse_score=fuse_score, stage_costs=True, iou_buffer=iou_buffer, height_iou=height_iou),
-    ]
+    passes = [Pass("confident", (TrackState.CONFIRMED, TrackState.LOST), "high", first_match_iou,
+                   fuse_score=fuse_score, stage_costs=True, moves_tracks=shifted_pass)]
     if shifted_pass:
         passes.append(Pass("shifted", (TrackState.CONFIRMED, TrackState.LOST), "high", first_match_iou,
-                           fuse_score=fuse_score, iou_buffer=iou_buffer, height_iou=height_iou))
-    passes += [
-        Pass("low_score", (TrackState.CONFIRMED,), "low", second_match_iou, height_iou=height_iou),
-    ]
-    if observation_pass:
-        passes.append(Pass("observed", (TrackState.CONFIRMED, TrackState.LOST), "high", first_match_iou,
-                           height_iou=height_iou, observed_boxes=True))
-    passes.append(Pass("tentative", (TrackState.TENTATIVE,), "high", tentative_match_iou))
+                           fuse_score=fuse_score))
+    passes += [Pass("low_score", (TrackState.CONFIRMED,), "low", second_match_iou),
+               Pass("tentative", (TrackState.TENTATIVE,), "high", tentative_match_iou)]
     return tuple(passes)

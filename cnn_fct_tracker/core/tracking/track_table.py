@@ -158,14 +158,14 @@ class TrackTable:
             mask |= self.state == int(other)
         return mask
 
-    def predict(self, kalman: KalmanFilter, dt: float, time_scale: float = 1.0) -> None:
-        """Every row's Kalman state moved ``dt`` frames (``dt * time_scale`` motion-model units) ahead.
+    def predict(self, kalman: KalmanFilter, dt: float) -> None:
+        """Every row's Kalman state moved ``dt`` frames ahead.
 
         Held boxes belong to the frame they were found in, so they are cleared.
         """
         mean = self.mean.copy()
         mean[self.state != CONFIRMED, 7] = 0.0  # a lost track's height velocity is unreliable
-        self.mean, self.covariance = kalman.predict(mean, self.covariance, dt * time_scale)
+        self.mean, self.covariance = kalman.predict(mean, self.covariance, dt)
         self.time_since_update = self.time_since_update + dt
         self.age = self.age + dt
         self.held_box[:] = np.nan
@@ -220,12 +220,8 @@ class TrackTable:
         return TrackOutputs(self.track_id[shown].copy(), boxes[shown], self.score[shown].copy(),
                             self.class_id[shown].copy())
 
-    def kinematics(self, report_detection_box: bool, frame_rate: float, time_scale: float = 1.0) -> TrackKinematics:
-        """Every kept row's state in pixels and seconds (see :class:`TrackKinematics`).
-
-        ``frame_rate`` turns frames into seconds; ``time_scale`` (motion-model units per frame) turns
-        the Kalman velocities into per-frame ones first.
-        """
+    def kinematics(self, report_detection_box: bool, frame_rate: float) -> TrackKinematics:
+        """Every kept row's state in pixels and seconds (:class:`TrackKinematics`) at ``frame_rate`` frames/s."""
         keep = self.state != REMOVED
         shown, boxes = self._reported(report_detection_box)
         status = np.full(len(self), int(TrackStatus.LOST), dtype=np.int64)
@@ -233,7 +229,7 @@ class TrackTable:
         confirmed = self.state == CONFIRMED
         status[confirmed & (self.time_since_update == 0)] = TrackStatus.CONFIRMED
         status[confirmed & (self.time_since_update > 0)] = TrackStatus.COASTING
-        per_second = np.r_[np.ones(4), np.full(4, time_scale * frame_rate)]
+        per_second = np.r_[np.ones(4), np.full(4, frame_rate)]
         return TrackKinematics(
             self.track_id[keep].copy(), status[keep], self.class_id[keep].copy(), self.score[keep].copy(),
             boxes[keep], shown[keep], self.age[keep] / frame_rate, self.time_since_update[keep] / frame_rate,

@@ -11,14 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..appearance.embedding import Embedder
 from ..boxes import tlwh_to_xyah, tlwh_to_xyxy
 from ..detections import Detections, TrackKinematics, TrackOutputs
 from ..numeric import DEFAULT_FRAME_RATE, check_frame_rate, seconds_to_frames
 from .association import PredictedTracks, match_pass
 from .kalman import KalmanFilter
-from .stage_factory import build_passes, build_stages, load_embedder
-from .stages import Frame, Matched, Pass, Stage
+from .stage_factory import Assembly, Embedder, assemble
+from .stages import DeferredLearner, Frame, Matched, Stage
 from .track_table import CONFIRMED, LOST, REMOVED, TENTATIVE, IdCounter, TrackState, TrackTable
 from .tracker_config import TrackerConfig
 
@@ -34,7 +33,7 @@ class Tracker:
     id_counter : callable returning int, optional
         Source of new track IDs; a fresh :class:`IdCounter` starting at 1 by default.
     embedder : Embedder, optional
-        The CNN appearance model for ``use_cnn``; built from ``config.embedding`` when not given.
+        The appearance network the configuration's stages use; loaded from the configuration when not given.
     frame_rate : float
         Frames per second of the input, to turn the configuration's seconds into frames (the
         sequence's ``frameRate``; the node's parameter or the rate of the stamps). Settable later.
@@ -42,7 +41,7 @@ class Tracker:
     Raises
     ------
     ModelLoadError
-        ``use_cnn`` is set, no embedder is given and ``config.embedding`` names no usable model.
+        The configuration needs a network, none is given and the configuration names no usable model.
     ValueError
         ``frame_rate`` is not in (0, 1000].
     """
@@ -51,18 +50,17 @@ class Tracker:
                  embedder: Embedder | None = None, frame_rate: float = DEFAULT_FRAME_RATE) -> None:
         self.config = config or TrackerConfig()
         self._frame_rate = check_frame_rate(frame_rate, "Tracker frame_rate")
-        self.embedder = embedder if embedder is not None else load_embedder(self.config)
         self.id_counter = id_counter if id_counter is not None else IdCounter()
         self.table = TrackTable()
         self.frame_count = 0
-        self.stats = {"recovered": 0, "recalled": 0}  # tracks held by appearance, IDs handed back
-        self.stages: list[Stage] = []
         self._defer_learning = False
-        self._build()
+        self._assembly: Assembly | None = None
+        self._deferrers: tuple[DeferredLearner, ...] = ()
+        self._build(embedder=embedder)
 
     @property
     def defer_learning(self) -> bool:
-        """Put off the learning that nothing reads before the next frame (FCT model updates) until :meth:`catch_up`.
+        """Put off the learning that nothing reads before the next frame (model updates) until :meth:`catch_up`.
 
         The next :meth:`update` calls it first, so the tracks are the same; a caller that publishes them and then
         calls :meth:`catch_up` answers 2-3 ms earlier. Off by default.
@@ -73,27 +71,24 @@ class Tracker:
     def defer_learning(self, value: bool) -> None:
         self.catch_up()
         self._defer_learning = bool(value)
-        for stage in self.stages:
+        for stage in self._deferrers:
             stage.defer_learning = self._defer_learning
 
     def catch_up(self) -> None:
         """Finish the learning put off by :attr:`defer_learning` (a no-op when nothing is pending)."""
-        for stage in self.stages:
+        for stage in self._deferrers:
             stage.catch_up()
 
-    def _build(self) -> None:
+    def _build(self, assembly: Assembly | None = None, embedder: Embedder | None = None) -> None:
+        """Take ``assembly``; by default, assemble the configuration at the frame rate, carrying on from the last."""
         self.catch_up()  # the pending updates belong to the stages about to be replaced
-        self.kalman = KalmanFilter(self.config.kalman)
-        self.passes: tuple[Pass, ...] = build_passes(self.config)
-        self.max_age_frames = max(1, seconds_to_frames(self.config.max_age_seconds, self._frame_rate))
-        self.motion_time_scale = self.config.kalman.time_scale(self._frame_rate)
-        self.stages = build_stages(self.config, self.embedder, self.stats, self.stages, self._frame_rate,
-                                   self.kalman)
-        for stage in self.stages:
-            stage.attach(self.table)
+        if assembly is None:
+            assembly = assemble(self.config, self.table, self._frame_rate, self._assembly, embedder)
+        self._assembly, self._deferrers = assembly, assembly.deferrers  # found once, not asked every frame
+        for stage in self._deferrers:
             stage.defer_learning = self._defer_learning
-        # Only stages that override after_pass are asked after each pass (the hot path stays as it was).
-        self._movers = [stage for stage in self.stages if type(stage).after_pass is not Stage.after_pass]
+        self.kalman = KalmanFilter(self.config.kalman)
+        self.max_age_frames = max(1, seconds_to_frames(self.config.max_age_seconds, self._frame_rate))
 
     @property
     def frame_rate(self) -> float:
@@ -110,7 +105,7 @@ class Tracker:
     @property
     def needs_image(self) -> bool:
         """True when a stage uses the frame's pixels."""
-        return any(stage.needs_image for stage in self.stages)
+        return self._assembly.needs_image
 
     @property
     def track_count(self) -> int:
@@ -118,24 +113,27 @@ class Tracker:
         return len(self.table)
 
     @property
-    def pso_history(self) -> list[np.ndarray]:
-        """The best fitness per iteration of the most recent swarms (empty without PSO)."""
-        return [h for stage in self.stages for h in getattr(getattr(stage, "search", None), "history", ())]
+    def stages(self) -> tuple[Stage, ...]:
+        """The stages switched on, in the order their hooks run (``stage_factory.STAGE_ORDER``)."""
+        return self._assembly.stages
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """What the stages counted since the tracker was made, by counter name (0 for a stage switched off)."""
+        return self._assembly.counters()
 
     def stage(self, name: str) -> Stage | None:
         """Return the stage called ``name``, or None when it is switched off."""
-        return next((s for s in self.stages if s.name == name), None)
+        return self._assembly.stage(name)
 
     def reconfigure(self, config: TrackerConfig) -> None:
-        """Apply new parameters at run time; tracks, IDs and the identity memory are kept.
+        """Apply new parameters at run time; tracks, IDs and what the stages carry on (kept identities) are kept.
 
-        The CNN model is (re)loaded first, so a bad ``embedding`` leaves the tracker as it was.
+        A network the new configuration needs is loaded first, so a bad one leaves the tracker as it was.
         """
-        embedder = load_embedder(config, self.embedder, self.config)
-        if embedder is not self.embedder and self.table.has("has_embedding"):
-            self.table.has_embedding[:] = False  # another network's features do not compare
-        self.config, self.embedder = config, embedder
-        self._build()
+        assembly = assemble(config, self.table, self._frame_rate, self._assembly)
+        self.config = config
+        self._build(assembly)
 
     def reset(self) -> None:
         """Forget every track and restart ID numbering (when the counter supports it)."""
@@ -168,7 +166,7 @@ class Tracker:
         self.frame_count += 1
         frame = Frame.of(self.frame_count, detections.subset(detections.valid_mask()), image, dt,
                          self.config.high_score_threshold, self.config.low_score_threshold)
-        self.table.predict(self.kalman, dt, self.motion_time_scale)
+        self.table.predict(self.kalman, dt)
         for stage in self.stages:
             stage.prepare(frame, self.table)
         pairs, free_tracks, free_detections = self._associate(frame)
@@ -182,7 +180,7 @@ class Tracker:
 
     def kinematics(self) -> TrackKinematics:
         """Every kept track after the last :meth:`update`: status, age, Kalman state per second (for planners)."""
-        return self.table.kinematics(self.config.report_detection_box, self._frame_rate, self.motion_time_scale)
+        return self.table.kinematics(self.config.report_detection_box, self._frame_rate)
 
     def _associate(self, frame: Frame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Run every pass on what the earlier ones left: (K, 2) pairs, unmatched track and detection masks."""
@@ -190,7 +188,7 @@ class Tracker:
         free_detections = np.ones(len(frame.detections), dtype=bool)
         found = [np.zeros((0, 2), dtype=np.int64)]
         predicted = PredictedTracks(self.table, self.kalman)
-        for association in self.passes:
+        for association in self._assembly.passes:
             rows = (free_tracks & self.table.in_state(*association.track_states)).nonzero()[0]
             pool = frame.high if association.detections == "high" else frame.low
             candidates = pool[free_detections[pool]]
@@ -200,9 +198,8 @@ class Tracker:
                                self.config.gate_threshold, self.stages)
             free_tracks[pairs[:, 0]] = free_detections[pairs[:, 1]] = False
             found.append(pairs)
-            moved = [stage.after_pass(frame, self.table, association, pairs, free_tracks.nonzero()[0])
-                     for stage in self._movers]
-            if any(moved):
+            if association.moves_tracks and any([stage.after_pass(frame, self.table, pairs, free_tracks.nonzero()[0])
+                                                 for stage in self.stages]):
                 predicted = PredictedTracks(self.table, self.kalman)
         return np.concatenate(found), free_tracks, free_detections
 
@@ -230,11 +227,8 @@ class Tracker:
         for stage in self.stages:
             stage.on_lost(frame, table, lost.nonzero()[0])
         table.state[lost] = LOST
-        age_limit = self.max_age_frames
-        if self.config.score_aware_age:
-            age_limit = age_limit * np.minimum(1.0, table.score / max(self.config.high_score_threshold, 1e-9))
         removed = ~matched & ((table.state == TENTATIVE) | (
-            (table.state == LOST) & (table.time_since_update > age_limit)))
+            (table.state == LOST) & (table.time_since_update > self.max_age_frames)))
         table.state[removed] = REMOVED
         left = frame.high[free_detections[frame.high]]
         return left[frame.detections.scores[left] >= self.config.new_track_score_threshold]

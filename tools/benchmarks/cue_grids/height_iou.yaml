@@ -1,1 +1,0 @@
-height_iou: [true]

@@ -1,1 +1,0 @@
-kalman.reference_frame_rate: [30.0]

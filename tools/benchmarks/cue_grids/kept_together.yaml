@@ -1,2 +1,0 @@
-consensus_shift: [true, false]
-height_iou: [true, false]

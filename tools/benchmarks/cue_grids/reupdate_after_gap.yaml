@@ -1,1 +1,0 @@
-reupdate_after_gap: [true]

@@ -1,1 +1,0 @@
-score_aware_age: [true]
