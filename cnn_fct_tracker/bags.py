@@ -19,6 +19,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -125,6 +126,19 @@ class BagOptions:
                              f"stamp), got {self.start_time}")
         if self.max_frames is not None and self.max_frames < 1:
             raise ValueError(f"BagOptions.max_frames must be >= 1, got {self.max_frames}")
+        if not isinstance(self.image_topic, str) or not ABSOLUTE_TOPIC.fullmatch(self.image_topic):
+            raise ValueError(f"BagOptions.image_topic must be an absolute ROS topic name (/name/name: letters, digits "
+                             f"and _, each name starting with a letter), got {self.image_topic!r}")
+        if not isinstance(self.frame_id, str) or not FRAME_ID.fullmatch(self.frame_id):
+            raise ValueError(f"BagOptions.frame_id must be a tf frame name (letters, digits, _ and /, no spaces), "
+                             f"got {self.frame_id!r}")
+
+
+#: A fully qualified ROS topic name, as rcl validates it: /-separated names of letters, digits and _, each starting
+#: with a letter or _ (not a digit), no empty name, no trailing /.
+ABSOLUTE_TOPIC = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+")
+#: A tf frame id: what tf2 accepts and a launch file can write (no spaces, no leading /).
+FRAME_ID = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_/.-]{0,255}")
 
 
 def frame_stamp_ns(frame_index: int, frame_rate: float, start_time: float) -> int:

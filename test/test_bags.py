@@ -286,3 +286,14 @@ def test_start_gate_waits_for_a_settled_graph_or_the_timeout():
     for bad in ("/a", "/a=x", "=3", "/a=-1"):
         with pytest.raises(ValueError, match=f"wait_for entry {bad!r} is not TOPIC=N"):
             parse_wait_for(bad)
+
+
+@pytest.mark.parametrize("field, value, named", [
+    ("image_topic", "bad topic!", "BagOptions.image_topic"), ("image_topic", "camera/image", "BagOptions.image_topic"),
+    ("image_topic", "/camera//image", "BagOptions.image_topic"), ("image_topic", "/camera/1image", "image_topic"),
+    ("image_topic", "/camera/", "image_topic"), ("frame_id", "my camera", "BagOptions.frame_id"),
+    ("frame_id", "", "BagOptions.frame_id")])
+def test_names_ros_would_refuse_are_refused_naming_the_option(field, value, named):
+    with pytest.raises(ValueError, match=named):
+        BagOptions(**{field: value})
+    assert BagOptions(image_topic="/cam0/image_raw", frame_id="cam0_optical_frame").image_topic == "/cam0/image_raw"
