@@ -86,3 +86,18 @@ def test_a_small_archive_that_would_inflate_past_the_bound_is_refused_before_dec
     assert str(bomb) in str(error.value) and peak < 8 * 1024 * 1024  # refused from the directory, not after reading
     with pytest.raises(ModelLoadError, match="would take"):
         create_detector(DetectorConfig(backend="cnn_svm", model_path=str(bomb)))
+
+
+@pytest.mark.parametrize("trainer", ["windows", "dense", "pretrained"])
+def test_a_model_output_not_named_npz_is_refused_before_any_training(tmp_path, trainer):
+    from cnn_fct_tracker.core.training import cnn_svm_training, detector_training, pretrained_svm_training
+
+    out = tmp_path / "x.onnx"
+    with pytest.raises(ValueError, match=r"x\.onnx: a trained model is written as an \.npz file"):
+        if trainer == "windows":
+            cnn_svm_training.train_on_sequences([], out)
+        elif trainer == "dense":
+            detector_training.train_cross_dataset([tmp_path / "none"], "none", out)
+        else:
+            pretrained_svm_training.train_cross_dataset([tmp_path / "none"], "none", tmp_path / "n.onnx", out)
+    assert not out.exists()

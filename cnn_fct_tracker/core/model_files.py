@@ -201,6 +201,20 @@ def _bracket_depths(text: str):
             depth -= 1
 
 
+def check_npz_output(path: os.PathLike | str, what: str = "--out") -> Path:
+    """Refuse, before any training, a model output whose name does not end in ``.npz`` (the only format written).
+
+    Raises
+    ------
+    ValueError
+        Naming ``what`` and the path: e.g. ``--out x.onnx`` would be an ``.npz`` under another format's name.
+    """
+    path = Path(path)
+    if path.suffix.lower() != ".npz":
+        raise ValueError(f"{what} {path}: a trained model is written as an .npz file; give a name ending in .npz")
+    return path
+
+
 def save_npz(path: os.PathLike | str, arrays: dict[str, np.ndarray]) -> Path:
     """Write arrays as a pickle-free ``.npz``, atomically: a unique temporary file beside ``path``, then a rename.
 

@@ -18,6 +18,7 @@ from ..data.detection_metrics import detection_quality
 from ..detection.cnn_svm import CROP_HEIGHT, CROP_WIDTH, CnnSvmModel, build_cnn, crops
 from ..detection.detection_routing import FrameDetector
 from ..detection.detectors import DetectorConfig
+from ..model_files import check_npz_output
 from .hold_out import frames_with_images
 
 LOGGER = logging.getLogger(__name__)
@@ -137,6 +138,7 @@ def train_on_sequences(sequences: list, out: os.PathLike | str, frames_per_seque
     seed : for the windows and the fit
     on_step : called after each CNN epoch with (epochs done, epochs in all)
     """
+    check_npz_output(out)
     if not 0.0 <= holdout < 1.0:
         raise ValueError(f"train_on_sequences: holdout must lie in [0, 1), got {holdout!r}")
     if isinstance(epochs, bool) or int(epochs) != epochs or epochs < 1:

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..boxes import iou_matrix, tlwh_to_xyxy
 from ..detection.detectors import DetectorConfig
+from ..model_files import check_npz_output
 from .cnn_svm_training import train_on_sequences  # noqa: F401 (``train-detector`` without --hold-out)
 from .hold_out import (  # noqa: F401 (labelled_sequences: re-exported for train-detector)
     dataset_group,
@@ -363,6 +364,7 @@ def train_cross_dataset(sequence_paths: list, hold_out: str, out: os.PathLike | 
     """
     from ..data.mot import MotSequence
 
+    check_npz_output(out)
     train_paths, held_paths = split_hold_out([Path(p) for p in sequence_paths], hold_out)
     by_group: dict[str, list] = {}
     for path in train_paths:

@@ -29,7 +29,7 @@ from ..detection.onnx_graph import yolox_feature_layers
 from ..detection.onnx_input import OnnxFormatError
 from ..detection.postprocess import non_max_suppression
 from ..detection.pretrained_svm import FeatureNetwork, PretrainedSvmModel, svm_margins
-from ..model_files import ModelLoadError, readable_model
+from ..model_files import ModelLoadError, check_npz_output, readable_model
 from .hold_out import (
     dataset_group,
     evaluate_detector,
@@ -294,6 +294,7 @@ def train_cross_dataset(sequence_paths: list, hold_out: str, network_path: os.Pa
     """
     from ..data.mot import MotSequence
 
+    check_npz_output(out)
     network, feature_network = open_network(network_path, config)
     train_paths, held_paths = split_hold_out([Path(p) for p in sequence_paths], hold_out)
     steps = len(train_paths) + 2 + (1 if evaluate else 0)
