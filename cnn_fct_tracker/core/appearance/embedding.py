@@ -30,6 +30,7 @@ import numpy as np
 from ..crops import crop_boxes
 from ..detection.onnx_input import OnnxFormatError, with_input_size
 from ..model_files import ModelLoadError, open_onnx_session, readable_model
+from ..validation import check_choice, check_range
 
 LOGGER = logging.getLogger(__name__)
 EMBEDDING_BACKENDS = ("onnx", "cnn_svm")
@@ -103,40 +104,26 @@ class EmbeddingConfig:
     clean_iou: float = 0.3
 
     def __post_init__(self) -> None:
-        if self.backend not in EMBEDDING_BACKENDS:
-            raise ValueError(f"EmbeddingConfig.backend must be one of {EMBEDDING_BACKENDS}, got {self.backend!r}")
-        for name in ("threads", "parallel_sessions"):
-            if int(getattr(self, name)) != getattr(self, name) or getattr(self, name) < 1:
-                raise ValueError(f"EmbeddingConfig.{name} must be an integer >= 1, got {getattr(self, name)!r}")
+        owner = "EmbeddingConfig"
+        check_choice(owner, "backend", self.backend, EMBEDDING_BACKENDS)
+        # Threads and batches are allocated up front; crops per frame bound the cost of a frame.
+        for name, high in (("threads", 256), ("parallel_sessions", 16), ("refresh_interval", 1_000_000),
+                           ("max_batch", 4096)):
+            check_range(owner, name, getattr(self, name), low=1, high=high, integer=True)
+        check_range(owner, "max_crops_per_frame", self.max_crops_per_frame, low=0, high=10_000, integer=True,
+                    unit=" (0: no limit)")
         for name in ("input_height", "input_width"):
-            value = getattr(self, name)
-            if int(value) != value or not (value == 0 or 16 <= value <= 2048):
-                raise ValueError(f"EmbeddingConfig.{name} must be 0 (the model's) or an integer in [16, 2048], "
-                                 f"got {value!r}")
+            if getattr(self, name) != 0:
+                check_range(owner, name, getattr(self, name), low=16, high=2048, integer=True,
+                            unit=" (or 0: the model's)")
         if (self.input_height == 0) != (self.input_width == 0):
             raise ValueError("EmbeddingConfig.input_height and input_width must both be 0 or both be set, got "
                              f"{self.input_height!r} and {self.input_width!r}")
-        if not 0.0 <= self.momentum < 1.0:
-            raise ValueError(f"EmbeddingConfig.momentum must lie in [0, 1), got {self.momentum!r}")
-        if not 0.0 < self.max_distance <= 2.0:
-            raise ValueError(f"EmbeddingConfig.max_distance must lie in (0, 2], got {self.max_distance!r}")
-        if not 0.0 <= self.weight <= 1.0:
-            raise ValueError(f"EmbeddingConfig.weight must lie in [0, 1], got {self.weight!r}")
-        if not self.gate_threshold > 0:
-            raise ValueError(f"EmbeddingConfig.gate_threshold must be > 0, got {self.gate_threshold!r}")
-        if int(self.refresh_interval) != self.refresh_interval or self.refresh_interval < 1:
-            raise ValueError(f"EmbeddingConfig.refresh_interval must be an integer >= 1, got {self.refresh_interval!r}")
-        if int(self.max_crops_per_frame) != self.max_crops_per_frame or self.max_crops_per_frame < 0:
-            raise ValueError("EmbeddingConfig.max_crops_per_frame must be an integer >= 0, "
-                             f"got {self.max_crops_per_frame!r}")
-        if int(self.max_batch) != self.max_batch or self.max_batch < 1:
-            raise ValueError(f"EmbeddingConfig.max_batch must be an integer >= 1, got {self.max_batch!r}")
-        if not 0.0 <= self.clean_iou <= 1.0:
-            raise ValueError(f"EmbeddingConfig.clean_iou must lie in [0, 1], got {self.clean_iou!r}")
-        for name, bound in (("threads", 256), ("parallel_sessions", 16), ("refresh_interval", 1_000_000),
-                            ("max_crops_per_frame", 10_000), ("max_batch", 4096)):
-            if getattr(self, name) > bound:  # threads and batches are allocated up front; crops per frame
-                raise ValueError(f"EmbeddingConfig.{name} must be <= {bound}, got {getattr(self, name)!r}")
+        check_range(owner, "momentum", self.momentum, low=0.0, high=1.0, high_open=True)
+        check_range(owner, "max_distance", self.max_distance, low=0.0, high=2.0, low_open=True)
+        check_range(owner, "weight", self.weight, low=0.0, high=1.0)
+        check_range(owner, "gate_threshold", self.gate_threshold, low=0.0, low_open=True, allow_inf=True)
+        check_range(owner, "clean_iou", self.clean_iou, low=0.0, high=1.0)
 
 
 class Embedder(Protocol):

@@ -32,6 +32,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..validation import check_range
 from .mot import SEQUENCE_NAME, SequenceInfo, atomic_write_text, write_seqinfo
 
 SCENARIOS = ("person_occlusion", "occluder", "appear_disappear", "illumination", "shake", "scale_rotation")
@@ -87,39 +88,25 @@ class SynthConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scenarios", tuple(self.scenarios))
+        owner = "SynthConfig"
         if not isinstance(self.name, str) or not SEQUENCE_NAME.match(self.name):
             raise ValueError(f"SynthConfig.name must be a plain folder name (letters, digits, '._+-'), "
                              f"got {self.name!r}")
-        for name, bound in (("num_frames", MAX_FRAMES), ("width", MAX_SIDE), ("height", MAX_SIDE),
-                            ("num_walkers", MAX_WALKERS)):
-            if getattr(self, name) > bound:
-                raise ValueError(f"SynthConfig.{name} must be <= {bound}, got {getattr(self, name)}")
-        if not self.det_false_positives <= MAX_FALSE_POSITIVES:
-            raise ValueError(f"SynthConfig.det_false_positives must be <= {MAX_FALSE_POSITIVES}, "
-                             f"got {self.det_false_positives}")
-        if not 0 <= self.seed < 2 ** 63:
-            raise ValueError(f"SynthConfig.seed must lie in [0, 2**63), got {self.seed}")
         unknown = [s for s in self.scenarios if s not in SCENARIOS + OPT_IN_SCENARIOS]
         if unknown:
             raise ValueError(f"SynthConfig.scenarios: unknown {unknown}; "
                              f"choose from {list(SCENARIOS + OPT_IN_SCENARIOS)}")
-        for name in ("num_frames", "width", "height"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"SynthConfig.{name} must be >= 1, got {getattr(self, name)}")
-        if self.width < 160 or self.height < 120:
-            raise ValueError(f"SynthConfig: frame {self.width}x{self.height} too small (min 160x120)")
-        if self.num_walkers < 0:
-            raise ValueError(f"SynthConfig.num_walkers must be >= 0, got {self.num_walkers}")
-        if not 0.01 <= self.frame_rate <= 1000:
-            raise ValueError(f"SynthConfig.frame_rate must lie in [0.01, 1000], got {self.frame_rate}")
+        check_range(owner, "seed", self.seed, low=0, high=2 ** 63, high_open=True, integer=True)
+        check_range(owner, "num_frames", self.num_frames, low=1, high=MAX_FRAMES, integer=True)
+        check_range(owner, "width", self.width, low=160, high=MAX_SIDE, integer=True, unit=" pixels")
+        check_range(owner, "height", self.height, low=120, high=MAX_SIDE, integer=True, unit=" pixels")
+        check_range(owner, "num_walkers", self.num_walkers, low=0, high=MAX_WALKERS, integer=True)
+        check_range(owner, "frame_rate", self.frame_rate, low=0.01, high=1000.0)
         for name in ("det_miss_rate", "det_min_visibility"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"SynthConfig.{name} must lie in [0, 1], got {getattr(self, name)}")
-        for name in ("det_position_noise", "det_false_positives"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"SynthConfig.{name} must be >= 0, got {getattr(self, name)}")
-        if not 1 <= self.jpeg_quality <= 100:
-            raise ValueError(f"SynthConfig.jpeg_quality must lie in [1, 100], got {self.jpeg_quality}")
+            check_range(owner, name, getattr(self, name), low=0.0, high=1.0)
+        check_range(owner, "det_position_noise", self.det_position_noise, low=0.0)
+        check_range(owner, "det_false_positives", self.det_false_positives, low=0.0, high=MAX_FALSE_POSITIVES)
+        check_range(owner, "jpeg_quality", self.jpeg_quality, low=1, high=100, integer=True)
 
 
 @dataclass

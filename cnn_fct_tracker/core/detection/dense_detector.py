@@ -31,6 +31,7 @@ import numpy as np
 
 from ..detections import Detections
 from ..model_files import ModelLoadError, load_npz, npz_field, npz_json_header, save_npz
+from ..validation import check_range
 from .postprocess import finish_detections, frame_holds
 
 FORMAT = "cnn_fct_tracker.cnn_svm_dense.v1"
@@ -153,11 +154,10 @@ class DenseModel:
     metadata: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.min_height <= self.max_height <= 2.0:
-            raise ValueError(f"DenseModel: need 0 < min_height <= max_height <= 2, got {self.min_height}, "
-                             f"{self.max_height}")
-        if not 1.05 <= self.scale_step <= 4.0:
-            raise ValueError(f"DenseModel.scale_step must lie in [1.05, 4], got {self.scale_step}")
+        check_range("DenseModel", "max_height", self.max_height, low=0.0, high=2.0, low_open=True)
+        check_range("DenseModel", "min_height", self.min_height, low=0.0, high=self.max_height, low_open=True,
+                    high_name="max_height")
+        check_range("DenseModel", "scale_step", self.scale_step, low=1.05, high=4.0)
 
     def header(self) -> dict:
         """Return the JSON header: format, geometry and pyramid range, then the metadata."""

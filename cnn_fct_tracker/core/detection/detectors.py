@@ -32,6 +32,7 @@ import numpy as np
 
 from ..detections import Detections
 from ..model_files import ModelLoadError, onnx_shape, open_onnx_session, readable_model
+from ..validation import check_choice, check_range
 from .cnn_svm import CnnSvmDetector
 from .dense_detector import DenseCnnSvmDetector, dense_with_prior
 from .postprocess import finish_detections, frame_holds, non_max_suppression
@@ -91,22 +92,19 @@ class DetectorConfig:
     threads: int = 2
 
     def __post_init__(self) -> None:
-        if self.backend not in BACKENDS:
-            raise ValueError(f"DetectorConfig.backend must be one of {BACKENDS}, got {self.backend!r}")
+        owner = "DetectorConfig"
+        check_choice(owner, "backend", self.backend, BACKENDS)
         if self.backend in MODEL_BACKENDS and not self.model_path:
             raise ValueError(f"DetectorConfig.model_path is required for backend {self.backend!r}")
-        if not 32 <= self.input_size <= MAX_INPUT_SIZE or self.input_size % 32:
+        check_range(owner, "input_size", self.input_size, low=32, high=MAX_INPUT_SIZE, integer=True,
+                    kind="a multiple of 32")
+        if self.input_size % 32:
             raise ValueError(f"DetectorConfig.input_size must be a multiple of 32 in [32, {MAX_INPUT_SIZE}], "
                              f"got {self.input_size}")
-        if not 0.0 <= self.score_threshold <= 1.0:
-            raise ValueError(f"DetectorConfig.score_threshold must lie in [0, 1], got {self.score_threshold}")
-        if not 0.0 < self.nms_iou <= 1.0:
-            raise ValueError(f"DetectorConfig.nms_iou must lie in (0, 1], got {self.nms_iou}")
-        if not 1 <= self.max_detections <= MAX_DETECTIONS:
-            raise ValueError(f"DetectorConfig.max_detections must lie in [1, {MAX_DETECTIONS}], "
-                             f"got {self.max_detections}")
-        if not 1 <= self.threads <= MAX_THREADS:
-            raise ValueError(f"DetectorConfig.threads must lie in [1, {MAX_THREADS}], got {self.threads}")
+        check_range(owner, "score_threshold", self.score_threshold, low=0.0, high=1.0)
+        check_range(owner, "nms_iou", self.nms_iou, low=0.0, high=1.0, low_open=True)
+        check_range(owner, "max_detections", self.max_detections, low=1, high=MAX_DETECTIONS, integer=True)
+        check_range(owner, "threads", self.threads, low=1, high=MAX_THREADS, integer=True)
 
 
 def _finish(config: DetectorConfig, boxes_tlwh: np.ndarray, scores: np.ndarray) -> Detections:

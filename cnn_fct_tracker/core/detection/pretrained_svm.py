@@ -32,6 +32,7 @@ import numpy as np
 from ..detections import Detections
 from ..model_files import ModelLoadError, load_npz, npz_field, npz_json_header, open_onnx_session, save_npz
 from ..numeric import logistic
+from ..validation import check_range
 from .onnx_graph import with_outputs
 from .onnx_input import OnnxFormatError
 from .postprocess import finish_detections, frame_holds
@@ -83,11 +84,12 @@ class PretrainedSvmModel:
         if len(self.classification_layers) != levels or len(self.regression_layers) != levels:
             raise ValueError(f"PretrainedSvmModel: one classification and one regression layer per level "
                              f"({levels}), got {len(self.classification_layers)} and {len(self.regression_layers)}")
-        if not 32 <= self.input_size <= 2048 or self.input_size % 32:
+        check_range("PretrainedSvmModel", "input_size", self.input_size, low=32, high=2048, integer=True,
+                    kind="a multiple of 32")
+        if self.input_size % 32:
             raise ValueError(f"PretrainedSvmModel.input_size must be a multiple of 32 in [32, 2048], "
                              f"got {self.input_size}")
-        if not 0.0 <= self.proposal_floor < 1.0:
-            raise ValueError(f"PretrainedSvmModel.proposal_floor must lie in [0, 1), got {self.proposal_floor}")
+        check_range("PretrainedSvmModel", "proposal_floor", self.proposal_floor, low=0.0, high=1.0, high_open=True)
 
     def header(self) -> dict:
         """Return the JSON header: format, input, layers, the network's SHA-256, then the metadata."""

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..validation import check_choice, check_range
+
 BACKGROUND_MODELS = ("approx_median", "running_average", "frame_difference")
 
 
@@ -98,27 +100,19 @@ class SegmentationConfig:
     warmup_frames: int = 5
 
     def __post_init__(self) -> None:
-        if self.background_model not in BACKGROUND_MODELS:
-            raise ValueError(f"SegmentationConfig.background_model must be one of {BACKGROUND_MODELS}, "
-                             f"got {self.background_model!r}")
-        if not 0.0 < self.learning_rate <= 1.0:
-            raise ValueError(f"SegmentationConfig.learning_rate must lie in (0, 1], got {self.learning_rate}")
-        if not 0 <= self.min_threshold <= 255:
-            raise ValueError(f"SegmentationConfig.min_threshold must lie in [0, 255], got {self.min_threshold}")
-        for name in ("blur_kernel", "open_kernel", "close_kernel", "min_area", "warmup_frames"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"SegmentationConfig.{name} must be >= 0, got {getattr(self, name)}")
-        for name, bound in (("blur_kernel", 255), ("open_kernel", 255), ("close_kernel", 255),
-                            ("min_area", 100_000_000), ("warmup_frames", 1_000_000)):
-            if getattr(self, name) > bound:  # kernels cost side^2 per pixel
-                raise ValueError(f"SegmentationConfig.{name} must be <= {bound}, got {getattr(self, name)}")
+        owner = "SegmentationConfig"
+        check_choice(owner, "background_model", self.background_model, BACKGROUND_MODELS)
+        check_range(owner, "learning_rate", self.learning_rate, low=0.0, high=1.0, low_open=True)
+        check_range(owner, "min_threshold", self.min_threshold, low=0, high=255)
+        # Kernels cost side^2 per pixel.
+        for name, high in (("blur_kernel", 255), ("open_kernel", 255), ("close_kernel", 255),
+                           ("min_area", 100_000_000), ("warmup_frames", 1_000_000)):
+            check_range(owner, name, getattr(self, name), low=0, high=high)
         if self.blur_kernel > 1 and self.blur_kernel % 2 == 0:
             raise ValueError(f"SegmentationConfig.blur_kernel must be odd, got {self.blur_kernel}")
-        if not 0.0 < self.max_area_fraction <= 1.0:
-            raise ValueError(f"SegmentationConfig.max_area_fraction must lie in (0, 1], got {self.max_area_fraction}")
-        if not 0.0 < self.min_aspect <= self.max_aspect:
-            raise ValueError(f"SegmentationConfig.min_aspect ({self.min_aspect}) must be > 0 and <= "
-                             f"max_aspect ({self.max_aspect})")
+        check_range(owner, "max_area_fraction", self.max_area_fraction, low=0.0, high=1.0, low_open=True)
+        check_range(owner, "min_aspect", self.min_aspect, low=0.0, high=self.max_aspect, low_open=True,
+                    high_name="max_aspect")
 
 
 @dataclass(frozen=True)

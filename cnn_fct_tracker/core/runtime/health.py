@@ -26,11 +26,12 @@ Example
 from __future__ import annotations
 
 import enum
-import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
+
+from ..validation import check_range
 
 
 class Level(enum.IntEnum):
@@ -76,22 +77,19 @@ class DiagnosticsConfig:
     latency_error_ms: float = 1000.0
 
     def __post_init__(self) -> None:
-        def check(name: str, ok: bool, condition: str) -> None:
-            if not ok:
-                raise ValueError(f"DiagnosticsConfig.{name} must be {condition}, got {getattr(self, name)!r}")
-
+        owner = "DiagnosticsConfig"
         for name, value in vars(self).items():
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"DiagnosticsConfig.{name} must be a finite number, got {value!r}")
-        check("window_seconds", 0.0 < self.window_seconds <= 3600.0, "> 0 and <= 3600 seconds")
-        check("min_frames", isinstance(self.min_frames, int) and 1 <= self.min_frames <= 1_000_000,
-              "an integer >= 1 and <= 1000000")
+            check_range(owner, name, value)
+        check_range(owner, "window_seconds", self.window_seconds, low=0.0, low_open=True)
+        check_range(owner, "window_seconds", self.window_seconds, high=3600.0, unit=" seconds")
+        check_range(owner, "min_frames", self.min_frames, low=1, high=1_000_000, integer=True)
         for rule in RULES:
             warn, error = f"{rule.prefix}_warn", f"{rule.prefix}_error"
-            check(warn, 0.0 <= getattr(self, warn) <= 1.0, "a fraction in [0, 1]")
-            check(error, getattr(self, warn) <= getattr(self, error) <= 1.0, f"in [{warn}, 1]")
-        check("latency_warn_ms", self.latency_warn_ms > 0.0, "> 0")
-        check("latency_error_ms", self.latency_error_ms >= self.latency_warn_ms, ">= latency_warn_ms")
+            check_range(owner, warn, getattr(self, warn), low=0.0, high=1.0, kind="a fraction")
+            check_range(owner, error, getattr(self, error), low=getattr(self, warn), high=1.0, low_name=warn)
+        check_range(owner, "latency_warn_ms", self.latency_warn_ms, low=0.0, low_open=True)
+        check_range(owner, "latency_error_ms", self.latency_error_ms, low=self.latency_warn_ms,
+                    low_name="latency_warn_ms")
 
 
 @dataclass(frozen=True)

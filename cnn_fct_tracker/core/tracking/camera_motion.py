@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..validation import check_range
+
 IDENTITY = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
 #: Why an estimate is the identity (the keys of :attr:`CameraMotionEstimator.counts` besides ``estimated``).
@@ -70,27 +72,19 @@ class CameraMotionConfig:
     border: float = 0.02
 
     def __post_init__(self) -> None:
-        if not np.isfinite(self.downscale) or self.downscale < 1.0:
-            raise ValueError(f"CameraMotionConfig.downscale must be a finite number >= 1, got {self.downscale!r}")
-        for name in ("max_corners", "min_inliers"):
-            value = getattr(self, name)
-            if int(value) != value or value < 3:
-                raise ValueError(f"CameraMotionConfig.{name} must be an integer >= 3, got {value!r}")
-        if self.min_inliers > self.max_corners:
-            raise ValueError(f"CameraMotionConfig.min_inliers ({self.min_inliers}) must not exceed "
-                             f"max_corners ({self.max_corners})")
-        if not 0.0 < self.quality_level < 1.0:
-            raise ValueError(f"CameraMotionConfig.quality_level must lie in (0, 1), got {self.quality_level!r}")
+        owner = "CameraMotionConfig"
+        check_range(owner, "downscale", self.downscale, low=1.0)
+        check_range(owner, "max_corners", self.max_corners, low=3, integer=True)
+        check_range(owner, "min_inliers", self.min_inliers, low=3, high=self.max_corners, integer=True,
+                    high_name="max_corners")
+        check_range(owner, "quality_level", self.quality_level, low=0.0, high=1.0, low_open=True, high_open=True)
         for name in ("min_distance", "ransac_threshold", "max_scale_change"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value <= 0:
-                raise ValueError(f"CameraMotionConfig.{name} must be a positive finite number, got {value!r}")
-        if int(self.flow_window) != self.flow_window or self.flow_window < 3 or self.flow_window % 2 == 0:
+            check_range(owner, name, getattr(self, name), low=0.0, low_open=True)
+        check_range(owner, "flow_window", self.flow_window, low=3, integer=True, kind="an odd integer")
+        if self.flow_window % 2 == 0:
             raise ValueError(f"CameraMotionConfig.flow_window must be an odd integer >= 3, got {self.flow_window!r}")
-        if int(self.flow_levels) != self.flow_levels or not 0 <= self.flow_levels <= 8:
-            raise ValueError(f"CameraMotionConfig.flow_levels must be an integer in [0, 8], got {self.flow_levels!r}")
-        if not 0.0 <= self.border < 0.5:
-            raise ValueError(f"CameraMotionConfig.border must lie in [0, 0.5), got {self.border!r}")
+        check_range(owner, "flow_levels", self.flow_levels, low=0, high=8, integer=True)
+        check_range(owner, "border", self.border, low=0.0, high=0.5, high_open=True)
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..validation import check_range
+
 #: CameraInfo distortion models handled, with the number of coefficients each takes ("": none).
 DISTORTION_MODELS = {"": (0,), "plumb_bob": (5,), "rational_polynomial": (8,)}
 
@@ -37,10 +39,6 @@ _REPROJECTION_TOLERANCE_PX = 0.05
 _ROTATION_TOLERANCE = 5e-3
 
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
-
-
-def _is_number(value: object) -> bool:
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
 
 def _finite_vector(values: object, owner: str) -> np.ndarray:
@@ -83,8 +81,8 @@ class CameraIntrinsics:
     def __post_init__(self) -> None:
         for name in ("width", "height"):
             value = getattr(self, name)
-            if not _is_number(value) or int(value) != value or not 0 < value <= 100_000:
-                raise ValueError(f"CameraIntrinsics.{name} must be a positive whole number of pixels, got {value!r}")
+            check_range("CameraIntrinsics", name, value, low=0, high=100_000, low_open=True, integer=True,
+                        unit=" pixels")
             object.__setattr__(self, name, int(value))
         k = _finite_vector(self.K, "CameraIntrinsics.K")
         if k.size != 9:
@@ -221,11 +219,7 @@ class MountingConfig:
                   "yaw_deg": (-180.0, 180.0, True), "x_m": (-1000.0, 1000.0, True), "y_m": (-1000.0, 1000.0, True),
                   "max_range_m": (0.0, 10_000.0, False)}
         for name, (low, high, closed) in bounds.items():
-            value = getattr(self, name)
-            inside = _is_number(value) and math.isfinite(value) and (low <= value if closed else low < value)
-            if not (inside and value <= high):
-                raise ValueError(f"MountingConfig.{name} must be a number in {'[' if closed else '('}{low:g}, "
-                                 f"{high:g}], got {value!r}")
+            check_range("MountingConfig", name, getattr(self, name), low=low, high=high, low_open=not closed)
         values = _finite_vector(self.transform, "MountingConfig.transform")
         if values.size not in (0, 16):
             raise ValueError(f"MountingConfig.transform must have 16 numbers (a row-major 4x4) or none, "

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from ..numeric import DEFAULT_FRAME_RATE, seconds_to_frames
+from ..validation import MAX_SECONDS, check_range
 
 
 @dataclass(frozen=True)
@@ -49,16 +50,15 @@ class MemoryConfig:
     max_scale_change: float = 1.6
 
     def __post_init__(self) -> None:
-        if not 1 <= self.max_entries <= 100_000:  # every entry is compared with every new track
-            raise ValueError(f"MemoryConfig.max_entries must lie in [1, 100000], got {self.max_entries}")
-        if not (np.isfinite(self.max_age_seconds) and 0 < self.max_age_seconds <= 86_400):
-            raise ValueError(f"MemoryConfig.max_age_seconds must lie in (0, 86400] seconds, got {self.max_age_seconds}")
-        if not np.isfinite(self.max_speed):
-            raise ValueError(f"MemoryConfig.max_speed must be finite, got {self.max_speed}")
-        if not 0.0 <= self.min_similarity <= 1.0:
-            raise ValueError(f"MemoryConfig.min_similarity must lie in [0, 1], got {self.min_similarity}")
-        if self.max_speed < 0 or self.position_margin < 0 or self.max_scale_change < 1:
-            raise ValueError("MemoryConfig: max_speed and position_margin must be >= 0, max_scale_change >= 1")
+        owner = "MemoryConfig"
+        # Every entry is compared with every new track.
+        check_range(owner, "max_entries", self.max_entries, low=1, high=100_000, integer=True)
+        check_range(owner, "max_age_seconds", self.max_age_seconds, low=0.0, high=MAX_SECONDS, low_open=True,
+                    unit=" seconds")
+        check_range(owner, "min_similarity", self.min_similarity, low=0.0, high=1.0)
+        check_range(owner, "max_speed", self.max_speed, low=0.0)
+        check_range(owner, "position_margin", self.position_margin, low=0.0)
+        check_range(owner, "max_scale_change", self.max_scale_change, low=1.0)
 
 
 HIST_BINS = (8, 4, 4)
