@@ -105,7 +105,8 @@ def track_sequence(sequence: MotSequence, config: TrackerConfig | None = None,
         if on_frame is not None:
             on_frame(len(run.rows))
     run.tracker_ms, run.detector_ms = np.asarray(tracker_ms), np.asarray(detector_ms)
-    run.pso_fitness, run.stats = list(tracker.pso_history), dict(tracker.stats)
+    search = tracker.stage("fct")  # the PSO's fitness history lives with the FCT search that runs it
+    run.pso_fitness, run.stats = list(search.pso_history) if search is not None else [], dict(tracker.stats)
     LOGGER.info("%s: %d frames, tracker median %.3f ms/frame, detector median %.3f ms/frame", sequence.name,
                 len(run.rows), float(np.median(run.tracker_ms)) if tracker_ms else 0.0,
                 float(np.median(run.detector_ms)) if detector_ms else 0.0)
