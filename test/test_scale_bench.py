@@ -96,7 +96,7 @@ def test_report_from_fake_timings(tmp_path):
 
 def test_bench_writes_report_md_and_json_for_scale_alone(tmp_path, monkeypatch):
     def fake_run_scale(out, config, bench_python, command=""):
-        assert not (config.use_fct or config.use_pso or config.use_memory or config.use_cnn or config.use_cmc)
+        assert not (config.use_fct or config.use_memory or config.use_cnn or config.use_cmc)
         return scale_report(FAKE, out), FAKE
 
     monkeypatch.setattr(benchmark, "run_scale", fake_run_scale)

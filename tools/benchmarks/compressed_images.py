@@ -109,7 +109,7 @@ def graph_runs(args: argparse.Namespace) -> None:
     sequence = MotSequence(args.sequence)
     # kalman,fct,pso,memory as in make demo; a pairing cache deeper than the sequence, so that no frame loses its
     # image while the detector lags (runs would then differ by timing, not by transport)
-    tracker = {"use_fct": "true", "use_pso": "true", "use_memory": "true", "pairing_cache_size": "1000"}
+    tracker = {"use_fct": "true", "fct.search": "pso", "use_memory": "true", "pairing_cache_size": "1000"}
     detector = {"backend": args.detector, **({"model_path": str(args.model.resolve())} if args.model else {})}
     for name in args.runs.split(","):
         raw = name.startswith("raw")

@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"realtime_graph: {seq_dir} or {models / 'yolox_nano.onnx'} not found (--shared)", file=sys.stderr)
         return 2
     parameters = {"detection_node": {"backend": "onnx", "model_path": str(models / "yolox_nano.onnx"), "threads": "1"},
-                  "tracker_node": {"use_fct": "true", "use_pso": "true", "use_memory": "true", "use_cnn": "true",
+                  "tracker_node": {"use_fct": "true", "fct.search": "pso", "use_memory": "true", "use_cnn": "true",
                                    # One thread a session, the crops split over two sessions (the same
                                    # features; the network's half of a frame on both cores: docs/realtime.md).
                                    "embedding.backend": "onnx", "embedding.threads": "1",

@@ -83,13 +83,14 @@ def main(argv: list[str] | None = None) -> int:
     totals: dict[str, float] = collections.defaultdict(float)
     build = Tracker._build
 
-    def build_timed(tracker: Tracker) -> None:
-        build(tracker)
+    def build_timed(tracker: Tracker, *args, **kwargs) -> None:
+        build(tracker, *args, **kwargs)
         if args.defer_learning:
             tracker.defer_learning = True
         for stage in tracker.stages:
-            for hook in HOOKS:
-                setattr(stage, hook, timed(getattr(stage, hook), totals, f"{stage.name}.{hook}"))
+            for hook in HOOKS:  # catch_up: only the stages that defer their learning (FCT) have it
+                if callable(getattr(stage, hook, None)):
+                    setattr(stage, hook, timed(getattr(stage, hook), totals, f"{stage.name}.{hook}"))
             session = getattr(getattr(stage, "embedder", None), "session", None)
             if session is not None:
                 stage.embedder.embed = timed(stage.embedder.embed, totals, "cnn: crops + network")

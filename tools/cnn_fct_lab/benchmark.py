@@ -41,6 +41,7 @@ from cnn_fct_tracker.core.detection.segmentation import Segmenter
 from cnn_fct_tracker.core.detections import Detections
 from cnn_fct_tracker.core.runtime.pipeline import track_sequence
 from cnn_fct_tracker.core.tracking.camera_motion import CameraMotionConfig, CameraMotionEstimator
+from cnn_fct_tracker.core.tracking.fct import FctConfig
 from cnn_fct_tracker.core.tracking.tracker import Tracker, TrackerConfig
 from cnn_fct_tracker.progress import progress
 
@@ -51,15 +52,15 @@ REPO = Path(__file__).resolve().parents[2]
 MOT17 = ("MOT17-02-FRCNN", "MOT17-04-FRCNN", "MOT17-05-FRCNN", "MOT17-09-FRCNN", "MOT17-11-FRCNN")
 MOT15 = ("PETS09-S2L1", "TUD-Stadtmitte")
 PEERS = ("boxmot_bytetrack", "boxmot_ocsort", "trackers_sort", "trackers_bytetrack", "trackers_ocsort")
-FULL = {"use_fct": True, "use_pso": True, "use_memory": True, "use_cnn": True}
-ABLATION = {"skeleton": {}, "+fct": {"use_fct": True}, "+fct+pso": {"use_fct": True, "use_pso": True},
-            "+fct+pso+memory": {"use_fct": True, "use_pso": True, "use_memory": True},
+FULL = {"use_fct": True, "fct.search": "pso", "use_memory": True, "use_cnn": True}
+ABLATION = {"skeleton": {}, "+fct": {"use_fct": True}, "+fct+pso": {"use_fct": True, "fct.search": "pso"},
+            "+fct+pso+memory": {"use_fct": True, "fct.search": "pso", "use_memory": True},
             "+cnn": {"use_cnn": True},
             "+cnn, literal crop pair (momentum 0)": {"use_cnn": True, "embedding.momentum": 0.0},
             "full (+fct+pso+memory+cnn)": FULL,
             "full, CNN on every detection": {**FULL, "embedding.refresh_interval": 1,
                                              "embedding.max_crops_per_frame": 0}}
-MOTION_ONLY = {"use_fct": False, "use_pso": False, "use_memory": False, "use_cnn": False}
+MOTION_ONLY = {"use_fct": False, "use_memory": False, "use_cnn": False}
 NEEDS_CNN = {name for name, overrides in ABLATION.items() if overrides.get("use_cnn")}
 TABLE_METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW", "FP", "FN")
 #: The parts of the report, in order (``cnn-fct bench --only scale,speed`` runs a subset).
@@ -738,7 +739,7 @@ def pso_fitness_plot(out: Path) -> tuple[str, dict]:
     from cnn_fct_tracker.core.data.synth import SynthConfig, generate
 
     root = generate(SynthConfig(name="PSO", num_frames=150), out / "pso_data")
-    run = track_sequence(MotSequence(root), TrackerConfig(use_fct=True, use_pso=True))
+    run = track_sequence(MotSequence(root), TrackerConfig(use_fct=True, fct=FctConfig(search="pso")))
     if not run.pso_fitness:
         return "#### PSO fitness over iterations\n\nNo swarm ran.\n", {}
     # Fitness is relative to the swarm's start, so swarms on different targets can be averaged.
