@@ -123,9 +123,9 @@ def test_a_plain_section_is_dropped_for_a_namespaced_node_and_warned_about_but_t
 
 
 def test_the_params_files_a_node_was_given_are_read_from_its_ros_arguments():
-    from cnn_fct_tracker.nodes import common
+    from cnn_fct_tracker.nodes import startup
 
     args = ["tracker_node", "--params-file", "not_ros.yaml", "--ros-args", "-r", "__ns:=/cam0", "--params-file",
             "a.yaml", "--", "--params-file", "user.yaml", "--ros-args", "--params-file", "b.yaml", "-p", "x:=1"]
-    assert common.params_files(args) == ["a.yaml", "b.yaml"]
-    assert common.params_files(["tracker_node", "--ros-args", "--params-file"]) == []
+    assert startup.params_files(args) == ["a.yaml", "b.yaml"]
+    assert startup.params_files(["tracker_node", "--ros-args", "--params-file"]) == []
