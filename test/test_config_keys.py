@@ -87,3 +87,19 @@ def test_the_range_check_refuses_what_is_not_a_number_and_takes_what_is_inside()
         check_range("Owner", "field", float("nan"), low=0.0, low_open=True, allow_inf=True)
     check_range("Owner", "field", 0.0, low=0.0, high=1.0)
     check_range("Owner", "field", 1.0, low=0.0, high=1.0)
+
+
+def test_an_old_params_file_is_refused_by_the_cli_naming_the_new_key(tmp_path, capsys):
+    from cnn_fct_tracker.cli import main
+
+    old = tmp_path / "old.yaml"
+    old.write_text("tracker_node:\n  ros__parameters:\n    use_fct: true\n    use_pso: true\n")
+    with pytest.raises(ValueError, match=r"old\.yaml \[tracker_node\]: use_pso was replaced by fct.search: pso"):
+        config_io.params_file_values(old, TrackerConfig, "tracker_node")
+    from cnn_fct_tracker import SynthConfig, generate
+
+    sequence = generate(SynthConfig(num_frames=3, num_walkers=1), tmp_path / "data")
+    assert main(["track", str(sequence), "--out", str(tmp_path / "r.txt"), "--config", str(old)]) == 2
+    error = capsys.readouterr().err
+    assert "use_pso was replaced by fct.search: pso" in error and "Traceback" not in error
+    assert not (tmp_path / "r.txt").exists()

@@ -128,6 +128,19 @@ def coerce(owner: str, key: str, field_type: Any, value: Any, default: Any = Non
     return value
 
 
+def retired_reasons(config_type: type, keys: Sequence[str]) -> list[str]:
+    """Return why each of ``keys`` that ``config_type.RETIRED_KEYS`` lists is no longer a parameter (once each).
+
+    ``RETIRED_KEYS`` maps an earlier version's key, or a section prefix ending in ``.``, to the reason and the key
+    that replaced it; keys it does not list give nothing.
+    """
+    retired: dict[str, str] = getattr(config_type, "RETIRED_KEYS", {})
+    reasons = [retired[key] if key in retired else next(
+        (f"{key}: {why}" for old, why in retired.items() if old.endswith(".") and key.startswith(old)), None)
+        for key in keys]
+    return list(dict.fromkeys(reason for reason in reasons if reason))
+
+
 def build(config_type: type, values: dict[str, Any], prefix: str = "", owner: str | None = None) -> Any:
     """Instantiate ``config_type`` from a flat dict.
 
@@ -140,12 +153,9 @@ def build(config_type: type, values: dict[str, Any], prefix: str = "", owner: st
     if not prefix:
         known = list(flatten(config_type()))
         unknown = sorted(set(values) - set(known))
-        retired: dict[str, str] = getattr(config_type, "RETIRED_KEYS", {})
-        reasons = [retired[key] if key in retired else next(
-            (f"{key}: {why}" for old, why in retired.items() if old.endswith(".") and key.startswith(old)), None)
-            for key in unknown]
-        if any(reasons):
-            raise ValueError(f"{config_type.__name__}: {'; '.join(dict.fromkeys(r for r in reasons if r))}")
+        reasons = retired_reasons(config_type, unknown)
+        if reasons:
+            raise ValueError(f"{config_type.__name__}: {'; '.join(reasons)}")
         if unknown:
             raise ValueError(unknown_keys_message(config_type.__name__, unknown, known))
     hints = typing.get_type_hints(config_type)
@@ -327,6 +337,9 @@ def params_file_values(path: os.PathLike | str, config_type: type, node_name: st
         allowed |= {f"segmentation.{key}" for key in flatten(SegmentationConfig())}
     prefixes = NODE_PREFIXES.get(node_name, ())
     unknown = sorted(key for key in values if key not in allowed and not key.startswith(prefixes))
+    reasons = retired_reasons(config_type, unknown)  # an older version's key: say what replaced it
+    if reasons:
+        raise ValueError(f"{path} [{node_name}]: {'; '.join(reasons)}")
     if unknown:
         raise ValueError(unknown_keys_message(f"{path} [{node_name}]", unknown, sorted(allowed)))
     return {key: value for key, value in values.items() if key in known}

@@ -16,6 +16,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from ..core import config_io
+from ..core.config_io import retired_reasons
+from ..core.tracking.tracker_config import TrackerConfig
 from ..node_parameters import IMPLICIT
 from .lifecycle import ConfigureFailed
 
@@ -68,6 +70,8 @@ def warn_unknown_parameters(node: Node, files: Sequence[str] = ()) -> list[str]:
     for name in unknown:
         close = difflib.get_close_matches(name, declared, n=3, cutoff=0.6)
         hint = f"; did you mean {' or '.join(close)}?" if close else ""
+        retired = retired_reasons(TrackerConfig, [name])  # an older version's key: say what replaced it
+        hint = f"; {retired[0]}" if retired else hint
         node.get_logger().warning(f"parameter {name!r} is set but {node.get_name()} declares no such parameter; "
                                   f"it is ignored{hint}")
     warn_unmatched_sections(node, files)
