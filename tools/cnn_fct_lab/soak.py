@@ -49,8 +49,16 @@ def core_soak(frames: int = 10_000, warmup: int = 1000, config: TrackerConfig | 
 
     Memory is the process's resident set (tracemalloc would slow every allocation and make the
     latency drift it is meant to detect). ``on_frame`` is called after each frame with the frames done
-    (outside the timed update).
+    (outside the timed update). A run shorter than two warm-ups measures with a warm-up of half its frames.
+
+    Raises
+    ------
+    ValueError
+        ``frames`` < 2 (no warm-up and window to compare), naming ``--frames``.
     """
+    if isinstance(frames, bool) or not isinstance(frames, int) or frames < 2:
+        raise ValueError(f"--frames must be an integer >= 2 (a warm-up and a window to compare), got {frames!r}")
+    warmup = max(1, min(warmup, frames // 2))
     tracker = Tracker(config)
     ms, memory, series = [], {}, []
     for index, detections in enumerate(detection_stream(frames), start=1):
