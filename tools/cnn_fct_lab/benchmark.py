@@ -63,7 +63,7 @@ ABLATION = {"skeleton": {}, "+fct": {"use_fct": True}, "+fct+pso": {"use_fct": T
 MOTION_ONLY = {"use_fct": False, "use_memory": False, "use_cnn": False}
 NEEDS_CNN = {name for name, overrides in ABLATION.items() if overrides.get("use_cnn")}
 TABLE_METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW", "FP", "FN")
-#: The parts of the report, in order (``cnn-fct bench --only scale,speed`` runs a subset).
+#: The parts of the report, in order (``cnn-fct-lab bench --only scale,speed`` runs a subset).
 SECTIONS = ("mot17", "cv", "images", "detectors", "speed", "pso", "scale", "cmc")
 #: The order the sections run in, and appear in the report.
 RUN_ORDER = ("mot17", "cv", "images", "detectors", "speed", "pso", "cmc", "scale")
@@ -764,7 +764,7 @@ def pso_fitness_plot(out: Path) -> tuple[str, dict]:
 
 
 def cross_validation(shared: Path, out: Path, config: TrackerConfig, command: str) -> tuple[str, dict]:
-    """Leave-one-sequence-out tuning over the five MOT17 sequences (what ``cnn-fct tune`` does)."""
+    """Leave-one-sequence-out tuning over the five MOT17 sequences (what ``cnn-fct-lab tune`` does)."""
     from .tuning import tune
 
     sequence_dirs = [shared / "data" / "mot17" / "train" / s for s in MOT17]

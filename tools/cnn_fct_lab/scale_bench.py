@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Tracker scale curve for ``cnn-fct bench``: median ms/frame of the tracker core at 10 to 1000 objects.
+"""Tracker scale curve for ``cnn-fct-lab bench``: median ms/frame of the tracker core at 10 to 1000 objects.
 
 Our tracker (detections only) and the peers (Roboflow ``trackers`` ByteTrack and SORT, boxmot
 ByteTrack and OC-SORT) run on the same synthetic detections: constant-velocity pedestrians at a
