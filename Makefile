@@ -26,7 +26,7 @@ OUTPUTS := demo_output bench_output robustness_output soak_output train_output t
 	net_faults_output camera_scale_output \
 	.pytest_cache .ruff_cache .hypothesis build install log *.egg-info
 
-.PHONY: setup demo test test-quick lint bench bench-setup robustness net-faults clean
+.PHONY: setup demo test test-quick lint models bench bench-setup robustness net-faults clean
 
 setup: $(STAMP)
 
@@ -57,6 +57,12 @@ test-quick: setup
 lint: setup
 	@status=0; $(BIN)/python -m ruff check --no-cache $(LINT_PATHS) || status=1; \
 	$(BIN)/python -m pytest -q -p no:cacheprovider test/test_copyright.py || status=1; exit $$status
+
+# The known networks (YOLOX-nano, OSNet x0.25, Yolo-Fastest; pinned SHA-256) into the model store
+# (CNN_FCT_MODELS, default ~/.cache/cnn_fct_tracker/models) from ../shared/models (SHARED=DIR to change).
+SHARED ?= ../shared
+models: setup
+	$(BIN)/cnn-fct models install --from $(SHARED)/models
 
 # Faults injected into a bag through the live graph, plus a 10,000-frame core soak (about 1 minute).
 robustness: setup

@@ -50,7 +50,7 @@ def test_console_script_runs():
     assert "synth" in completed.stdout and "demo" in completed.stdout
 
 
-RUNTIME_VERBS = ("synth", "track", "eval", "overlay", "mot2bag", "graph", "train-detector", "params", "demo")
+RUNTIME_VERBS = ("synth", "track", "eval", "overlay", "mot2bag", "graph", "train-detector", "params", "models", "demo")
 LAB_VERBS = ("bench", "tune", "soak", "robustness", "net-faults", "graph")
 
 

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from .model_store import resolve_model
 from .output_paths import write_destination
 
 #: Most bytes an ``.npz`` model may hold once decompressed (the package's largest, a CNN + SVM on YOLOX-nano's
@@ -37,12 +38,18 @@ class ModelLoadError(RuntimeError):
 def readable_model(path: os.PathLike | str, suffixes: tuple[str, ...]) -> Path:
     """Return ``path`` as a :class:`Path` if it is a readable file ending in one of ``suffixes``.
 
+    ``path`` may be a model store name (:mod:`.model_store`: ``yolox_nano``), which means that model's installed
+    file; a name that is not installed is refused naming the command that installs it.
+
     Raises
     ------
     ModelLoadError
         Naming the file: not found, wrong suffix or not readable.
     """
-    model = Path(path)
+    try:  # a store name (yolox_nano) means its installed file; anything else is a path
+        model = resolve_model(str(path))
+    except FileNotFoundError as error:
+        raise ModelLoadError(str(error)) from None
     if not model.is_file():
         raise ModelLoadError(f"model file not found: {model}")
     if model.suffix.lower() not in suffixes:

@@ -1,0 +1,34 @@
+# SPDX-License-Identifier: Apache-2.0
+"""``cnn-fct models install --from DIR|URL`` and ``cnn-fct models list``: the named models' store."""
+
+from __future__ import annotations
+
+import argparse
+
+from ...core import model_store
+
+HELP = "install the known networks (pinned SHA-256) into the model store, or list it"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the verb's sub-commands: ``install`` and ``list``."""
+    sub = parser.add_subparsers(dest="models_command", required=True)
+    install = sub.add_parser("install", help="copy the known networks from a folder or an http(s) address")
+    install.add_argument("--from", dest="source", required=True, metavar="DIR|URL",
+                         help="a folder holding the model files (e.g. ../shared/models) or an http(s) base address")
+    install.add_argument("names", nargs="*", metavar="NAME",
+                         help=f"models to install (default: all of {', '.join(model_store.KNOWN_MODELS)})")
+    sub.add_parser("list", help="the known models, whether each is installed, and where")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Install or list; print where the store is."""
+    if args.models_command == "install":
+        for path in model_store.install(args.source, args.names):
+            print(f"installed {path}")
+        return 0
+    print(f"model store: {model_store.store_dir()} (set {model_store.STORE_ENV} to move it)")
+    for row in model_store.listing():
+        where = row["path"] if row["installed"] else "not installed"
+        print(f"{row['name']:<20} {where}  -- {row['description']}")
+    return 0
