@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Build the interface packages that have no PyPI wheel into a venv prefix, with the ament_cmake +
 # rosidl toolchain that `make setup` pip-installs: vision_msgs (third_party_msgs/vision_msgs; skipped
-# when `import vision_msgs.msg` already works, e.g. on a real Jazzy install) and this repository's
-# cnn_fct_tracker_msgs (rebuilt whenever its definitions change).
+# when its Detection3DArray already imports, e.g. on a real Jazzy install; an older venv build without
+# the 3-D messages is rebuilt), tf2_msgs (third_party_msgs/tf2_msgs, /tf and /tf_static; skipped when
+# `import tf2_msgs.msg` works) and this repository's cnn_fct_tracker_msgs (rebuilt whenever its
+# definitions change).
 set -euo pipefail
 venv=${1:?usage: build_interfaces.sh VENV_DIR}
 venv=$(cd "$venv" && pwd)
@@ -36,8 +38,11 @@ build() {
   "$py" -c "import $name.msg" || { echo "$name built but does not import" >&2; exit 1; }
 }
 
-if ! "$py" -c "import vision_msgs.msg" 2>/dev/null; then
+if ! "$py" -c "from vision_msgs.msg import Detection3DArray" 2>/dev/null; then
   build vision_msgs "$here/third_party_msgs/vision_msgs"
+fi
+if ! "$py" -c "import tf2_msgs.msg" 2>/dev/null; then
+  build tf2_msgs "$here/third_party_msgs/tf2_msgs"
 fi
 # Ours is rebuilt when its definitions change (the stamp holds their hash), not only when it is missing.
 digest=$(cat "$here"/cnn_fct_tracker_msgs/msg/*.msg "$here"/cnn_fct_tracker_msgs/CMakeLists.txt | sha256sum | cut -c1-16)

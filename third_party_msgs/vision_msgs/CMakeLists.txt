@@ -19,6 +19,9 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Detection2DArray.msg"
   "msg/VisionClass.msg"
   "msg/LabelInfo.msg"
+  "msg/BoundingBox3D.msg"
+  "msg/Detection3D.msg"
+  "msg/Detection3DArray.msg"
   DEPENDENCIES std_msgs geometry_msgs
 )
 
