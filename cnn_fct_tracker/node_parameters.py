@@ -145,7 +145,7 @@ NODE_TABLES = {
 NODE_PREFIXES = {
     "tracker_node": ("qos_overrides.", "diagnostics.", "ground."),
     "detection_node": ("qos_overrides.", "diagnostics."),
-    "segmentation_node": ("qos_overrides.",),
+    "segmentation_node": ("qos_overrides.", "diagnostics."),
     "bag_player": (),
     "track_recorder": ("qos_overrides.",),
 }

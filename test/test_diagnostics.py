@@ -108,6 +108,91 @@ def test_thresholds_are_validated_naming_the_field(values, named):
     assert named in str(error.value)
 
 
+def test_an_input_that_stops_goes_warn_then_error_naming_the_topic_and_recovers_when_it_returns():
+    health, clock = monitor(window_seconds=5.0, input_stale_warn_seconds=3.0, input_stale_error_seconds=10.0)
+    clock.now = 1.0
+    health.watch("detections_in", "/detections")  # listening from 1 s on
+    arrived = 0
+    for second in range(2, 6):  # 10 messages a second, up to 5 s
+        arrived += 10
+        clock.now = float(second)
+        assert health.judge({"detections_in": arrived}).level is Level.OK
+    clock.now = 8.0  # the last ones arrived before the judgement at 5 s: 3 s of silence is not > 3 s
+    assert health.judge({"detections_in": arrived}).level is Level.OK
+    clock.now = 8.5
+    warn = health.judge({"detections_in": arrived})
+    assert warn.level is Level.WARN and warn.measures["input_silent_seconds"] == 3.5
+    assert warn.problems == ("stale input: no message on /detections for 3.5 s (since the last one) > 3 s",)
+    clock.now = 15.5
+    error = health.judge({"detections_in": arrived})
+    assert error.level is Level.ERROR
+    assert error.problems == ("stale input: no message on /detections for 10.5 s (since the last one) > 10 s",)
+    clock.now = 16.0  # one arrives: fine again
+    assert health.judge({"detections_in": arrived + 1}).level is Level.OK
+
+
+def test_an_input_that_never_comes_is_stale_from_when_the_node_started_listening_and_not_while_it_does_not():
+    health, clock = monitor(input_stale_warn_seconds=2.0, input_stale_error_seconds=0.0)  # 0: never ERROR
+    clock.now = 100.0  # idle (not listening) for 100 s: nothing to say
+    assert health.judge({"inputs": 0}).level is Level.OK and health.judge({"inputs": 0}).measures == {}
+    health.watch("inputs", "/camera/image_raw")
+    clock.now = 102.5
+    result = health.judge({"inputs": 0})
+    assert result.level is Level.WARN and result.problems == (
+        "stale input: no message on /camera/image_raw for 2.5 s (none yet) > 2 s",)
+    clock.now = 1000.0
+    assert health.judge({"inputs": 0}).level is Level.WARN  # never ERROR with input_stale_error_seconds 0
+    health.unwatch()  # deactivated: not listening, not judged
+    assert health.judge({"inputs": 0}).level is Level.OK and health.watched_topic is None
+
+
+def test_a_rate_well_below_the_expected_one_warns_naming_both_over_a_full_window_only():
+    health, clock = monitor(window_seconds=4.0, expected_rate=10.0, rate_warn_fraction=0.5)
+    health.watch("images_in", "/camera/image_raw")
+    images = 0
+    for second in range(1, 13):
+        images += 10 if second <= 6 else 3  # 10 Hz, then 3 Hz from 6 s on
+        clock.now = float(second)
+        result = health.judge({"images_in": images})
+        if second < 4:  # the window is not full yet: the rate is not judged
+            assert "window_input_rate_hz" not in result.measures and result.level is Level.OK, second
+        elif second <= 7:  # (10 * k + 3 * j) / 4 s >= 5 Hz
+            assert result.level is Level.OK, (second, result)
+    assert result.measures["window_input_rate_hz"] == 3.0 and result.level is Level.WARN
+    assert result.problems == ("low input rate: 3 Hz on /camera/image_raw in the last 4 s < 50% of the expected "
+                               "10 Hz",)
+    quiet = DiagnosticsConfig(window_seconds=4.0)  # expected_rate 0: no expectation, any rate is fine
+    health.reconfigure(quiet)
+    clock.now = 13.0
+    assert health.judge({"images_in": images + 3}).level is Level.OK
+
+
+def test_a_stale_input_is_not_also_reported_as_a_low_rate():
+    health, clock = monitor(window_seconds=2.0, expected_rate=25.0, input_stale_warn_seconds=1.0,
+                            input_stale_error_seconds=5.0)
+    health.watch("detections_in", "/detections")
+    clock.now, count = 1.0, 25
+    health.judge({"detections_in": count})
+    for now in (2.0, 3.0, 4.0):
+        clock.now = now
+        result = health.judge({"detections_in": count})
+    assert result.level is Level.WARN and len(result.problems) == 1 and result.problems[0].startswith("stale input")
+
+
+@pytest.mark.parametrize("values, named", [
+    ({"input_stale_warn_seconds": -1.0}, "DiagnosticsConfig.input_stale_warn_seconds must be in [0, 3600]"),
+    ({"input_stale_warn_seconds": 5.0, "input_stale_error_seconds": 2.0},
+     "DiagnosticsConfig.input_stale_error_seconds must be in [input_stale_warn_seconds, 3600] seconds (0: never)"),
+    ({"expected_rate": -5.0}, "DiagnosticsConfig.expected_rate must be in [0, 10000] Hz"),
+    ({"rate_warn_fraction": 0.0}, "DiagnosticsConfig.rate_warn_fraction must be a fraction in (0, 1]"),
+])
+def test_the_input_thresholds_are_validated_naming_the_field(values, named):
+    with pytest.raises(ValueError) as error:
+        DiagnosticsConfig(**values)
+    assert named in str(error.value)
+    DiagnosticsConfig(input_stale_warn_seconds=5.0, input_stale_error_seconds=0.0)  # 0: never ERROR, allowed
+
+
 # A real node --------------------------------------------------------------------------------------------------
 
 
@@ -164,6 +249,17 @@ class DiagnosticsHarness:
         levels = [(ord(s.level), s.message) for s in self.statuses[-5:]]
         raise AssertionError(f"no {level.name} status within {timeout} s; last: {levels}")
 
+    def wait_for(self, level: Level, text: str, timeout: float = 20.0):
+        """Spin, publishing nothing, until a status of ``level`` whose message holds ``text`` comes."""
+        deadline, seen = time.monotonic() + timeout, len(self.statuses)
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+            found = [s for s in self.statuses[seen:] if ord(s.level) == level and text in s.message]
+            if found:
+                return found[0]
+        levels = [(ord(s.level), s.message) for s in self.statuses[-5:]]
+        raise AssertionError(f"no {level.name} status with {text!r} within {timeout} s; last: {levels}")
+
     def close(self) -> None:
         self.executor.shutdown()
         self.tracker.destroy_node()
@@ -217,3 +313,47 @@ def test_thresholds_are_parameters_validated_at_start_and_changeable_at_run_time
     assert not refused.successful and "DiagnosticsConfig.stale_warn must be a fraction" in refused.reason
     assert node.tracker.set_parameters([Parameter("diagnostics.stale_error", value=0.9)])[0].successful
     assert node.run_until([False, True], Level.WARN).message.endswith("> 5%")  # the same 50 %, now below 90 %
+
+
+def test_a_tracker_node_whose_detections_stop_goes_warn_then_error_naming_the_topic_and_back_to_ok(harness):
+    node = harness(**{"diagnostics.input_stale_warn_seconds": 1.0, "diagnostics.input_stale_error_seconds": 3.0})
+    ok = node.run_until([False], Level.OK)  # frames flowing
+    assert float(values_of(ok)["input_silent_seconds"]) <= 1.0
+    started = time.monotonic()
+    warn = node.wait_for(Level.WARN, "stale input")  # the detections stop
+    assert warn.message.startswith("tracking: stale input: no message on /detections for ") and \
+        warn.message.endswith("(since the last one) > 1 s"), warn.message
+    error = node.wait_for(Level.ERROR, "stale input")
+    assert error.message.endswith("> 3 s") and time.monotonic() - started >= 2.0, error.message
+    assert node.run_until([False], Level.OK).message == "tracking"  # they are back
+
+
+def test_a_segmentation_node_without_images_says_so_naming_its_image_topic(context):
+    pytest.importorskip("sensor_msgs.msg")
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from cnn_fct_tracker.nodes.segmentation_node import SegmentationNode
+
+    node = SegmentationNode(context=context, parameter_overrides=[
+        Parameter("diagnostics.input_stale_warn_seconds", value=0.5)])
+    client = rclpy.create_node("segmentation_client", context=context)
+    statuses = []
+    client.create_subscription(DiagnosticArray, "/diagnostics", lambda m: statuses.extend(
+        s for s in m.status if s.name == "/segmentation_node"), 10)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    executor.add_node(client)
+    try:
+        deadline = time.monotonic() + 15.0
+        while time.monotonic() < deadline and not any(ord(s.level) == Level.WARN for s in statuses):
+            executor.spin_once(timeout_sec=0.05)
+        warn = next(s for s in statuses if ord(s.level) == Level.WARN)
+        assert "stale input: no message on /image for " in warn.message and "(none yet) > 0.5 s" in warn.message
+        assert values_of(warn)["images_in"] == "0"
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        client.destroy_node()

@@ -79,7 +79,7 @@ NODES = [
     (TrackerNode, [], [("", TrackerConfig), ("diagnostics.", DiagnosticsConfig)]),
     (DetectionNode, [Parameter("backend", value="public")],
      [("", DetectorConfig), ("segmentation.", SegmentationConfig), ("diagnostics.", DiagnosticsConfig)]),
-    (SegmentationNode, [], [("", SegmentationConfig)]),  # it publishes no /diagnostics: no thresholds
+    (SegmentationNode, [], [("", SegmentationConfig), ("diagnostics.", DiagnosticsConfig)]),
 ]
 
 

@@ -20,7 +20,7 @@ from ..core.runtime.frame_stats import FrameStats
 from ..node_parameters import LIFECYCLE
 from .latest_only import LatestOnly
 from .parameters import declare_table
-from .reports import counters_status, diagnostics_monitor
+from .reports import counters_status, diagnostics_monitor, watch_input
 
 
 class ConfigureFailed(RuntimeError):
@@ -48,7 +48,8 @@ def autostart(node: LifecycleNode) -> None:
 class LifecycleAdapter(LifecycleNode):
     """A lifecycle node whose input subscriptions exist only while it is active (see the module docstring).
 
-    It counts into ``stats`` (a ``FrameStats`` of ``counters``) and publishes them on ``/diagnostics`` once a second.
+    It counts into ``stats`` (a ``FrameStats`` of ``counters``) and publishes them on ``/diagnostics`` once a second;
+    while active, its first input subscription is judged there too (stale, low rate: ``reports.watch_input``).
     A subclass implements ``on_configure``, :meth:`subscribe` and :meth:`release`; it may set ``latest``
     (:meth:`newest_only`) and ``report`` (a ``reports.JsonReport``), closed and written when the node is destroyed.
     """
@@ -83,6 +84,8 @@ class LifecycleAdapter(LifecycleNode):
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         result = super().on_activate(state)  # the lifecycle publishers first: an input may be answered at once
         self.inputs = list(self.subscribe())
+        if self.inputs:  # the first is the input judged stale or slow on /diagnostics
+            watch_input(self, self.counters, self.inputs[0])
         return result
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -95,6 +98,7 @@ class LifecycleAdapter(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _unsubscribe(self) -> None:
+        diagnostics_monitor(self).unwatch()  # not listening: its input is not stale
         for subscription in self.inputs:
             self.destroy_subscription(subscription)
         self.inputs = []

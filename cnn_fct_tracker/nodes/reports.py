@@ -6,12 +6,12 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 from rclpy.node import Node
 
 from ..core.data.mot import atomic_write_text
-from ..core.runtime.health import DiagnosticsConfig, HealthMonitor, Level
+from ..core.runtime.health import ARRIVALS, DiagnosticsConfig, HealthMonitor, Level
 from .parameters import ConfigParameters
 
 
@@ -32,19 +32,33 @@ def diagnostics_monitor(node: Node) -> HealthMonitor:
     return monitor
 
 
+def watch_input(node: Node, counters: Mapping[str, int], subscription) -> str:
+    """Have the node's health monitor judge ``subscription``'s input from now on: stale, and its rate.
+
+    Its arrivals are the first counter of ``core.runtime.health.ARRIVALS`` the node has (``detections_in`` on
+    tracker_node, ``inputs`` on detection_node, ``images_in`` on segmentation_node); returns that counter.
+    """
+    counter = next(name for name in ARRIVALS if name in counters)
+    diagnostics_monitor(node).watch(counter, subscription.topic_name, counters.get(counter, 0))
+    return counter
+
+
 def counters_status(node: Node, counters: dict[str, Any], message: str = "running"):
     """Build a ``DiagnosticArray`` with one status named after ``node`` carrying ``counters`` as key/values.
 
     Its level is judged by the node's :func:`diagnostics_monitor` from how the counters grew over the
-    last ``diagnostics.window_seconds`` (dropped, undecodable and stale fractions, latency p95), so it
-    goes back to OK when the node recovers; the message then says what crossed which threshold
-    (``"tracking: dropped 12% of frames in the last 5 s > 5%"``). The fractions judged are added to
-    the key/values as ``window_<name>_fraction``.
+    last ``diagnostics.window_seconds`` (dropped, undecodable and stale fractions, latency p95) and, for the
+    input it watches (:func:`watch_input`), how long nothing arrived and the rate, so it goes back to OK when the
+    node recovers; the message then says what crossed which threshold (``"tracking: dropped 12% of frames in the
+    last 5 s > 5%"``, ``"tracking: stale input: no message on /detections for 3.5 s (since the last one) > 3 s"``).
+    The fractions judged are added to the key/values as ``window_<name>_fraction``, with the input's
+    ``input_silent_seconds`` and ``window_input_rate_hz``.
     """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
     judgement = diagnostics_monitor(node).judge(counters)
-    values = {**counters, **{f"window_{name}_fraction": round(v, 4) for name, v in judgement.fractions.items()}}
+    values = {**counters, **{f"window_{name}_fraction": round(v, 4) for name, v in judgement.fractions.items()},
+              **judgement.measures}
     text = message if judgement.level is Level.OK else f"{message}: {'; '.join(judgement.problems)}"
     status = DiagnosticStatus(level=bytes([int(judgement.level)]), name=node.get_fully_qualified_name(),
                               message=text, hardware_id="cnn_fct_tracker",
