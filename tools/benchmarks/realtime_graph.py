@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import sys
 from pathlib import Path
 
@@ -54,6 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     from cnn_fct_tracker.core.data.evaluation import evaluate
     from cnn_fct_tracker.core.data.mot import MotSequence
     from cnn_fct_tracker.graph import GraphConfig, GraphError, latency_summary, ros_environment, run_graphs
+    from cnn_fct_tracker.run_outputs import claim_output_dir
 
     seq_dir = args.shared / "data" / "mot15" / "train" / args.seq
     models = args.shared / "models"
@@ -74,9 +76,18 @@ def main(argv: list[str] | None = None) -> int:
             print(f"realtime_graph: --set {item!r} is not detection_node|tracker_node:NAME=VALUE", file=sys.stderr)
             return 2
         parameters[node][name] = value
-    out = args.out_dir / args.seq / args.tag
-    out.mkdir(parents=True, exist_ok=True)
-    bag = args.out_dir / args.seq / "bag"
+    # The out-dir is this script's (a marker file); a run of the same tag replaces its earlier files, the bag is
+    # reused, results.jsonl gathers every run. A folder someone else filled is refused whole.
+    try:
+        root = claim_output_dir(args.out_dir, "realtime-graph")
+    except ValueError as refused:
+        print(f"realtime_graph: {refused}", file=sys.stderr)
+        return 2
+    out = root / args.seq / args.tag
+    if out.is_dir() and not out.is_symlink():
+        shutil.rmtree(out)  # this script's earlier run of the tag, inside its own claimed folder
+    out.mkdir(parents=True)
+    bag = root / args.seq / "bag"
     if not bag.exists():
         mot2bag(seq_dir, bag, BagOptions(start_time=1.0))
     sequence = MotSequence(seq_dir)
@@ -114,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         result.update(HOTA=round(metrics["HOTA"] * 100, 1), IDF1=round(metrics["IDF1"] * 100, 1),
                       IDSW=int(metrics["IDSW"]))
     print(json.dumps(result))
-    with (args.out_dir / "results.jsonl").open("a") as stream:
+    with (root / "results.jsonl").open("a") as stream:
         stream.write(json.dumps(result) + "\n")
     return 0
 
