@@ -15,6 +15,7 @@ from cnn_fct_tracker.core.detection.detectors import DETECTOR_FACTORIES, Detecto
 from cnn_fct_tracker.core.detection.onnx_input import encode_varint
 from cnn_fct_tracker.core.detection.segmentation import SegmentationConfig
 from test.conftest import shared_root
+from test.test_import_cycles import find_cycle
 
 MODELS = shared_root() / "models"
 YOLOX, DARKNET, OSNET = MODELS / "yolox_nano.onnx", MODELS / "yolo-fastest-1.1_body.cfg", \
@@ -52,28 +53,6 @@ def core_import_graph() -> dict[str, set[str]]:
                 targets.update(f"{base}.{alias.name}" for alias in node.names)  # "from . import x"
         graph[name] = {t for t in targets if t in modules and t != name}
     return graph
-
-
-def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
-    """Return one cycle of ``graph`` as a path whose first and last module are the same, or None."""
-    state, stack = {}, []
-
-    def visit(module: str) -> list[str] | None:
-        state[module] = "open"
-        stack.append(module)
-        for target in sorted(graph[module]):
-            if state.get(target) == "open":
-                return stack[stack.index(target):] + [target]
-            if target not in state and (cycle := visit(target)):
-                return cycle
-        state[module] = "done"
-        stack.pop()
-        return None
-
-    for module in sorted(graph):
-        if module not in state and (cycle := visit(module)):
-            return cycle
-    return None
 
 
 def test_the_core_has_no_import_cycle():
