@@ -278,6 +278,11 @@ class GroundEstimates:
     valid : (K,) bool array
         The ray hit the ground in front of the camera, below the horizon and within ``max_range_m``.
     frame_id : str
+    positions_z : (K,) float array, optional
+        Height of each point in ``frame_id``; None: 0, the points are on its ground plane (the base frame's).
+        Set when the estimates were carried into another frame (``ground_motion.GroundMotion``).
+    covariance_xyz : (K, 3, 3) float array, optional
+        Covariance of (x, y, z) in ``frame_id``; None: ``position_covariance`` with a zero z row and column.
     """
 
     positions_xy: np.ndarray
@@ -286,9 +291,26 @@ class GroundEstimates:
     velocity_covariance: np.ndarray
     valid: np.ndarray
     frame_id: str
+    positions_z: np.ndarray | None = None
+    covariance_xyz: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.valid)
+
+    @property
+    def positions_xyz(self) -> np.ndarray:
+        """(K, 3) points in ``frame_id``, metres (NaN where not ``valid``)."""
+        z = np.where(self.valid, 0.0, np.nan) if self.positions_z is None else self.positions_z
+        return np.column_stack([self.positions_xy, z])
+
+    @property
+    def position_covariance_xyz(self) -> np.ndarray:
+        """(K, 3, 3) covariance of :attr:`positions_xyz`, m² (the flat floor: no z variance of its own)."""
+        if self.covariance_xyz is not None:
+            return self.covariance_xyz
+        covariance = np.zeros((len(self), 3, 3))
+        covariance[:, :2, :2] = self.position_covariance
+        return covariance
 
 
 def _rows(values: object, count: int | None, shape: tuple[int, ...], owner: str) -> np.ndarray:
@@ -311,12 +333,16 @@ class GroundProjector:
     intrinsics : CameraIntrinsics
     mounting : MountingConfig
         Its ``enabled`` flag is the caller's business; the projector always projects.
+    base_T_optical : (4, 4) array, optional
+        The camera's pose in the base frame when known otherwise (from tf at the image's stamp); it replaces the
+        mounting's angles or transform, whose ``frame_id`` and ``max_range_m`` still apply. None: the mounting's.
     """
 
-    def __init__(self, intrinsics: CameraIntrinsics, mounting: MountingConfig) -> None:
+    def __init__(self, intrinsics: CameraIntrinsics, mounting: MountingConfig,
+                 base_T_optical: np.ndarray | None = None) -> None:
         self.intrinsics = intrinsics
         self.mounting = mounting
-        pose = mounting.base_T_optical()
+        pose = mounting.base_T_optical() if base_T_optical is None else np.asarray(base_T_optical, dtype=np.float64)
         self._rotation = pose[:3, :3]  # base_R_optical: columns are the optical axes in the base frame
         self._centre = pose[:3, 3]
         self._k_inverse = np.linalg.inv(intrinsics.K)
