@@ -62,6 +62,10 @@
   <test_depend>python3-torch</test_depend>
   <test_depend>python3-sklearn</test_depend>
   <test_depend>python3-matplotlib</test_depend>
+  <!-- test_workspace resolves the README's rosdep paths with catkin_pkg (rosdep's package discovery);
+       test_launch reads setup.py's data_files through setuptools. -->
+  <test_depend>python3-catkin-pkg</test_depend>
+  <test_depend>python3-setuptools</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

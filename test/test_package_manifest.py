@@ -22,6 +22,8 @@ ROSDEP_KEYS = {
     "pytest": "python3-pytest",
     "hypothesis": "python3-hypothesis",
     "filterpy": "python3-filterpy-pip",
+    "catkin_pkg": "python3-catkin-pkg",
+    "setuptools": "python3-setuptools",
 }
 # No rosdep key: documented in package.xml's comment and installed by .github/workflows/ros.yml.
 UNDECLARABLE = {"trackeval"}

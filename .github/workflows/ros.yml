@@ -14,19 +14,27 @@ jobs:
       - uses: ros-tooling/setup-ros@v0.7
         with:
           required-ros-distributions: jazzy
+      # The README's workspace: the repository cloned as src/cnn_fct_tracker.
       - uses: actions/checkout@v4
         with:
-          path: pins
+          path: readme_ws/src/cnn_fct_tracker
+      - name: The README's rosdep line resolves every key of both packages
+        working-directory: readme_ws
+        run: |
+          rosdep update --rosdistro jazzy
+          rosdep install --rosdistro jazzy --from-paths src src/cnn_fct_tracker/cnn_fct_tracker_msgs --ignore-src -y \
+            --simulate
       - name: Python packages rosdep cannot provide, or would not pin
         run: |
-          pins=$(grep -hE '^(rosbags|onnxruntime|ruff|tabulate|hypothesis)==' pins/requirements/runtime.txt pins/requirements/dev.txt)
+          pins=$(grep -hE '^(rosbags|onnxruntime|ruff|tabulate|hypothesis)==' readme_ws/src/cnn_fct_tracker/requirements/runtime.txt readme_ws/src/cnn_fct_tracker/requirements/dev.txt)
           python3 -m pip install --break-system-packages $pins
           # Without their dependencies: trackeval declares opencv-python (5.x), which would shadow python3-opencv;
           # filterpy's (numpy, scipy, matplotlib) are rosdep keys of package.xml.
-          python3 -m pip install --break-system-packages --no-deps $(grep -E '^trackeval==' pins/requirements/no-deps.txt) \
-            $(grep -E '^filterpy==' pins/requirements/dev.txt)
+          python3 -m pip install --break-system-packages --no-deps \
+            $(grep -E '^trackeval==' readme_ws/src/cnn_fct_tracker/requirements/no-deps.txt) \
+            $(grep -E '^filterpy==' readme_ws/src/cnn_fct_tracker/requirements/dev.txt)
           python3 -m ruff --version
-          rm -rf pins
+          rm -rf readme_ws
       - uses: ros-tooling/action-ros-ci@v0.4
         with:
           # cnn_fct_tracker_msgs sits inside the repository (colcon never looks into a package's folders):
