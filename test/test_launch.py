@@ -325,17 +325,20 @@ def test_params_file_and_launch_arguments_name_only_declared_parameters(pipeline
     finally:
         rclpy.shutdown(context=context)
     assert values == {name: value for name, value in launched.items() if name not in undeclared}
-    if undeclared == ["ground.target_frame"] and not _mounting_has("target_frame"):
+    if undeclared == ["ground.target_frame"] and not _known_parameter("ground.target_frame"):
         pytest.skip("ground.target_frame is not declared by tracker_node yet (the tf change adds it)")
     assert not undeclared
 
 
-def _mounting_has(field: str) -> bool:
+def _known_parameter(name: str) -> bool:
+    """Tell whether ``name`` is a tracker_node setting (node_parameters) or a MountingConfig field (ground.*)."""
     from dataclasses import fields
 
+    from cnn_fct_tracker import node_parameters
     from cnn_fct_tracker.core.tracking.ground_plane import MountingConfig
 
-    return field in {f.name for f in fields(MountingConfig)}
+    own = any(name in table for table in node_parameters.NODE_TABLES["tracker_node"])
+    return own or name in {f"ground.{field.name}" for field in fields(MountingConfig)}
 
 
 def test_readme_states_the_network_exposure():
