@@ -22,6 +22,10 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>vision_msgs</exec_depend>
+  <!-- tf (ground.target_frame): tf2_ros's buffer and listener where installed; without it (a PyPI venv) the node
+       reads /tf and /tf_static itself, as tf2_msgs/TFMessage (built by scripts/build_interfaces.sh there). -->
+  <exec_depend>tf2_msgs</exec_depend>
+  <exec_depend>tf2_ros_py</exec_depend>
   <!-- This repository's interface package (cnn_fct_tracker_msgs/): the tracked-objects messages. -->
   <exec_depend>cnn_fct_tracker_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>

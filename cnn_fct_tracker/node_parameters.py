@@ -86,6 +86,23 @@ TRACKER_NODE = _table(
                   "the same tracks either way): answers 2-3 ms earlier"),
 )
 
+#: tracker_node's ground-plane input (``nodes/ground_input.py``), beside the ``ground.*`` fields of ``MountingConfig``.
+#: Not in :data:`NODE_TABLES`: the ``ground.`` family of :data:`NODE_PREFIXES` covers them.
+GROUND_INPUT = _table(
+    ParameterSpec("ground.target_frame", "", "frame to give ground positions and velocities in (e.g. odom, map), at "
+                  "the image's stamp, the robot's own motion removed: the camera's pose from tf (ground.frame_id <- "
+                  "the image's frame_id; the ground.* mounting where tf has no such transform) and target_frame <- "
+                  "ground.frame_id from tf (/tf, /tf_static); empty: in ground.frame_id from the mounting, no tf"),
+    ParameterSpec("ground.tf_timeout", 2.0, "seconds a transform ground.target_frame needs may be missing before "
+                  "/diagnostics warns naming the frames (positions meanwhile in ground.frame_id)", 0.0, 3600.0),
+    ParameterSpec("ground.tf_tolerance", 0.1, "seconds a transform lookup may extrapolate past the newest /tf sample "
+                  "(or before the oldest) at the last two samples' rate", 0.0, 10.0),
+    ParameterSpec("ground.camera_info_timeout", 3.0, "seconds after activation without a usable camera_info before "
+                  "/diagnostics warns naming the topic (with ground.enabled)", 0.0, 3600.0),
+    ParameterSpec("ground.velocity_window", 1.0, "seconds of a track's positions in ground.target_frame whose "
+                  "least-squares slope is its velocity there", 0.1, 10.0),
+)
+
 DETECTION_NODE = _table(
     ParameterSpec("report_path", "", "if set, write the counters there as JSON when the node stops"),
     ParameterSpec("drop_when_busy", False, "detect only the newest image: one that arrives while another is "

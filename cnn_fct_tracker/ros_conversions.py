@@ -286,9 +286,10 @@ def _detection(header: Header, box_tlwh: np.ndarray, score: float, class_name: s
     bbox.center.position.y = y + h / 2.0
     bbox.size_x, bbox.size_y = w, h
     detection.bbox = bbox
+    # The pose is left at its default (position 0, identity, covariance 0): vision_msgs means a 3-D pose there, and
+    # the box (in pixels) is in bbox. Positions on the ground are detections_3d_msg's.
     hypothesis = ObjectHypothesisWithPose()
     hypothesis.hypothesis = ObjectHypothesis(class_id=class_name, score=float(score))
-    hypothesis.pose.pose.position.x, hypothesis.pose.pose.position.y = x + w / 2.0, y + h / 2.0
     detection.results = [hypothesis]
     detection.id = object_id
     return detection
@@ -429,6 +430,7 @@ def tracked_objects_msg(kinematics: TrackKinematics, header: Header, session: st
     names = class_names or {0: PERSON_CLASS}
     msg = TrackedObjectArray(header=header, session=session, ground_frame_id=ground.frame_id if ground else "")
     image_covariance = kinematics.covariance[:, _IMAGE_STATE][:, :, _IMAGE_STATE]
+    heights = ground.positions_xyz[:, 2] if ground is not None else None  # 0 in the base frame
     objects = []
     for i in range(len(kinematics)):
         x, y, w, h = (float(v) for v in kinematics.boxes_tlwh[i])
@@ -446,13 +448,49 @@ def tracked_objects_msg(kinematics: TrackKinematics, header: Header, session: st
         position = ground.positions_xy[i] if valid else (np.nan, np.nan)
         velocity = ground.velocities_xy[i] if valid else (np.nan, np.nan)
         obj.ground_position.x, obj.ground_position.y = float(position[0]), float(position[1])
-        obj.ground_position.z = 0.0 if valid else float("nan")
+        obj.ground_position.z = float(heights[i]) if valid else float("nan")
         obj.ground_velocity.x, obj.ground_velocity.y = float(velocity[0]), float(velocity[1])
         obj.ground_velocity.z = 0.0 if valid else float("nan")
         obj.ground_covariance = _flat4(_ground_covariance(ground, i)) if valid else _NAN4
         objects.append(obj)
     msg.objects = objects
     return msg
+
+
+#: Variance (rad²) given to the orientation of a Detection3D's pose: a person's heading is not estimated.
+UNKNOWN_ROTATION_VARIANCE = 1e6
+
+
+def detections_3d_msg(kinematics: TrackKinematics, header: Header, ground: GroundEstimates,
+                      class_names: dict[int, str] | None = None):
+    """Return the reported tracks with a ground position as a ``vision_msgs/Detection3DArray`` (``~/detections_3d``).
+
+    The header is the image's stamp with ``frame_id`` the ground frame (``ground.frame_id``: the target frame, or
+    the base frame). Per track: ``id`` the track ID; ``results[0]`` its label and score, ``pose.pose.position`` the
+    foot point (z: the floor's height in that frame, 0 in the base frame), orientation identity;
+    ``pose.covariance`` (6x6 over x, y, z, rotation about x, y, z) the position covariance in its 3x3 block and
+    :data:`UNKNOWN_ROTATION_VARIANCE` on the rotation diagonal (the heading is not estimated). ``bbox`` is centred
+    on the foot point with size 0: the person's extent is not estimated.
+    """
+    from vision_msgs.msg import Detection3D, Detection3DArray
+
+    names = class_names or {0: PERSON_CLASS}
+    frame_header = Header(stamp=header.stamp, frame_id=ground.frame_id)
+    points, covariances = ground.positions_xyz, ground.position_covariance_xyz
+    detections = []
+    for i in np.flatnonzero(kinematics.reported & ground.valid):
+        hypothesis = ObjectHypothesisWithPose()
+        hypothesis.hypothesis = ObjectHypothesis(class_id=_label(names, kinematics.class_ids[i]),
+                                                 score=float(kinematics.scores[i]))
+        position = hypothesis.pose.pose.position
+        position.x, position.y, position.z = (float(v) for v in points[i])
+        covariance = np.diag([0.0, 0.0, 0.0] + [UNKNOWN_ROTATION_VARIANCE] * 3)
+        covariance[:3, :3] = covariances[i]
+        hypothesis.pose.covariance = [float(v) for v in covariance.reshape(36)]
+        detection = Detection3D(header=frame_header, results=[hypothesis], id=str(int(kinematics.track_ids[i])))
+        detection.bbox.center.position = position
+        detections.append(detection)
+    return Detection3DArray(header=frame_header, detections=detections)
 
 
 def markers_msg(kinematics: TrackKinematics, header: Header, trails: dict[int, np.ndarray],

@@ -139,7 +139,12 @@ def test_lookup_watch_reports_what_failed_longer_than_its_bound():
     assert watch.problems() == []
     now[0] = 2.5
     assert watch.problems() == ["no transform odom <- base_link for 2.5 s (still unknown)"]
+    watch.failed("map <- odom", "no transform map <- odom at 1.000 s: map <- odom at 1.000 s would extrapolate")
+    now[0] = 5.0  # the reason's own "no transform map <- odom" is not said twice
+    assert watch.problems()[0] == "no transform map <- odom for 2.5 s (map <- odom at 1.000 s would extrapolate)"
     watch.succeeded("odom <- base_link")
+    assert [line.split(" for ")[0] for line in watch.problems()] == ["no transform map <- odom"]
+    watch.clear()
     assert watch.problems() == []
 
 

@@ -24,6 +24,7 @@ ROSDEP_KEYS = {
     "filterpy": "python3-filterpy-pip",
     "catkin_pkg": "python3-catkin-pkg",
     "setuptools": "python3-setuptools",
+    "tf2_ros": "tf2_ros_py",  # the Python tf2_ros is geometry2's tf2_ros_py package
 }
 # No rosdep key: documented in package.xml's comment and installed by .github/workflows/ros.yml.
 UNDECLARABLE = {"trackeval"}

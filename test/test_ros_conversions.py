@@ -103,6 +103,53 @@ def test_tracks_carry_their_ids_as_strings():
     msg = conv.tracks_to_msg(tracks, Header())
     assert [d.id for d in msg.detections] == ["7", "42"]
     assert conv.msg_to_tracks(msg).track_ids.tolist() == [7, 42]
+    for detection in msg.detections:  # the box is in bbox; the 3-D pose (vision_msgs: in space) stays empty
+        pose = detection.results[0].pose
+        assert (pose.pose.position.x, pose.pose.position.y, pose.pose.position.z) == (0.0, 0.0, 0.0)
+        assert not np.any(pose.covariance) and (detection.bbox.center.position.x, detection.bbox.size_y) == (2.5, 4.0)
+
+
+def test_detections_3d_are_the_reported_tracks_with_a_ground_position_in_its_frame():
+    from builtin_interfaces.msg import Time
+
+    from cnn_fct_tracker.core.detections import TrackKinematics
+    from cnn_fct_tracker.core.tracking.ground_plane import GroundEstimates
+
+    count = 4
+    kinematics = TrackKinematics(
+        track_ids=np.array([3, 5, 8, 9]), status=np.array([1, 1, 2, 3]), class_ids=np.array([0, 1, 0, 0]),
+        scores=np.array([0.9, 0.8, 0.7, 0.6]), boxes_tlwh=np.ones((count, 4)),
+        reported=np.array([True, True, True, False]), age_seconds=np.ones(count), seconds_since_update=np.zeros(count),
+        hits=np.ones(count, int), mean_xyah=np.zeros((count, 8)), covariance=np.tile(np.eye(8), (count, 1, 1)))
+    covariance_xyz = np.tile(np.diag([0.04, 0.09, 0.0]), (count, 1, 1))
+    covariance_xyz[:, 0, 1] = covariance_xyz[:, 1, 0] = 0.01
+    ground = GroundEstimates(
+        positions_xy=np.array([[5.0, 1.0], [np.nan, np.nan], [7.0, -2.0], [9.0, 0.0]]),
+        position_covariance=covariance_xyz[:, :2, :2], velocities_xy=np.zeros((count, 2)),
+        velocity_covariance=np.zeros((count, 2, 2)), valid=np.array([True, False, True, True]), frame_id="odom",
+        positions_z=np.array([0.02, np.nan, 0.0, 0.0]), covariance_xyz=covariance_xyz)
+    header = Header(stamp=Time(sec=12, nanosec=5), frame_id="camera_optical_frame")
+    msg = conv.detections_3d_msg(kinematics, header, ground, {0: "person", 1: "car"})
+    assert msg.header.frame_id == "odom" and msg.header.stamp == header.stamp
+    # Track 5 has no ground position and track 9 is not reported (lost): neither is there.
+    assert [d.id for d in msg.detections] == ["3", "8"]
+    first = msg.detections[0]
+    assert first.header == msg.header and first.results[0].hypothesis.class_id == "person"
+    assert first.results[0].hypothesis.score == pytest.approx(0.9)
+    position = first.results[0].pose.pose.position
+    assert (position.x, position.y, position.z) == (5.0, 1.0, 0.02)
+    covariance = np.array(first.results[0].pose.covariance).reshape(6, 6)
+    np.testing.assert_array_equal(covariance[:3, :3], covariance_xyz[0])
+    np.testing.assert_array_equal(covariance[3:, 3:], np.eye(3) * conv.UNKNOWN_ROTATION_VARIANCE)
+    assert not covariance[:3, 3:].any() and first.results[0].pose.pose.orientation.w == 1.0
+    assert (first.bbox.center.position.x, first.bbox.size.x, first.bbox.size.z) == (5.0, 0.0, 0.0)
+    # The base frame's estimates (no positions_z): z = 0, covariance of x and y only.
+    flat = GroundEstimates(ground.positions_xy, ground.position_covariance, ground.velocities_xy,
+                           ground.velocity_covariance, ground.valid, "base_link")
+    base = conv.detections_3d_msg(kinematics, header, flat)
+    assert base.header.frame_id == "base_link" and base.detections[1].results[0].pose.pose.position.z == 0.0
+    assert np.array(base.detections[0].results[0].pose.covariance).reshape(6, 6)[:3, :3].tolist() == \
+        covariance_xyz[0].tolist()
 
 
 def test_stamp_conversion_round_trip():

@@ -329,8 +329,13 @@ class LookupWatch:
     def problems(self) -> list[str]:
         """One line per lookup failing for longer than the timeout: how long, and the last reason."""
         now = self.clock()
-        return [f"no transform {key} for {now - since:.1f} s ({reason})" for key, (since, reason)
-                in sorted(self._failing.items()) if now - since > self.timeout]
+        lines = []
+        for key, (since, reason) in sorted(self._failing.items()):
+            if now - since > self.timeout:
+                if reason.startswith(f"no transform {key}") and ": " in reason:  # the frames are named already
+                    reason = reason.split(": ", 1)[1]
+                lines.append(f"no transform {key} for {now - since:.1f} s ({reason})")
+        return lines
 
     def clear(self) -> None:
         """Forget every failure."""

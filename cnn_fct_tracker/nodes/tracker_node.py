@@ -45,8 +45,9 @@ class TrackerNode(LifecycleAdapter):
         self.decode = ImageInput(self, self.counters)  # raw or compressed images
         self.session: TrackingSession | None = None  # while configured
         # Endpoints live as long as the node: their QoS-override parameters can be declared only once.
-        self.outputs = TrackPublishers(self, self.p["classes"], self.decode.base_topic)
+        self.outputs = TrackPublishers(self, self.p["classes"], self.decode)
         self.tracks_pub = self.outputs.tracks
+        self.diagnostics_pub = self.outputs.with_ground_problems(self.diagnostics_pub)  # no camera_info/tf: WARN
         self.latest = self.newest_only(self._on_detections, "tracking") if self.p["drop_when_busy"] else None
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_timer(0.05, self._check_images)
@@ -69,7 +70,7 @@ class TrackerNode(LifecycleAdapter):
     def subscribe(self) -> list:
         inputs = [link_subscription(self, Detection2DArray, "detections", self._on_detections_msg, self.counters)]
         return inputs + ([self.decode.subscribe(self._on_image)] if self.p["use_image"] else []) \
-            + self.outputs.ground.subscribe()  # camera_info with ground.enabled
+            + self.outputs.ground.subscribe()  # camera_info (+ /tf, /tf_static with ground.target_frame)
 
     def release(self) -> None:
         self.session = None  # new_id keeps counting: IDs stay unique
