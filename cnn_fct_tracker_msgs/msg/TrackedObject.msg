@@ -22,12 +22,19 @@ float64 velocity_height     # px/s of the box height
 float64[16] image_covariance
 
 # Ground plane, from the box's foot point (bottom centre), when the camera geometry is known
-# (camera_info received and the mounting set). ground_valid false: unknown geometry, or the foot point
-# is at or above the horizon or out of range; the fields are then NaN, never zeros pretending to be data.
+# (camera_info received and the mounting set, or tf with ground.target_frame). ground_valid false: unknown
+# geometry, or the foot point is at or above the horizon or out of range; the fields are then NaN, never zeros
+# pretending to be data. The same positions, for the reported tracks, are on ~/detections_3d.
 bool ground_valid
-geometry_msgs/Point ground_position    # metres in TrackedObjectArray.ground_frame_id, z = 0
-geometry_msgs/Vector3 ground_velocity  # m/s, z = 0
+# metres in TrackedObjectArray.ground_frame_id; z = 0 in ground.frame_id (the floor under the robot), in a
+# target frame the floor's height there (0 for odom on a flat floor)
+geometry_msgs/Point ground_position
+# m/s in that frame, z = 0. In ground.frame_id: the Kalman image velocity through the pixel-to-ground Jacobian
+# (relative to the robot). In a target frame: the slope of the track's own positions there over
+# ground.velocity_window (the robot's motion removed; a track younger than a quarter of it: the chain rule).
+geometry_msgs/Vector3 ground_velocity
 # covariance of [x, y, velocity_x, velocity_y], row-major 4x4 (m², m²/s, m²/s²): the position and velocity
-# blocks, each the image covariance through the pixel-to-ground Jacobian; position-velocity terms are not
-# propagated (0). From the Kalman filter it is cautious: 3-9x the measured error (docs/ground_plane.md).
+# blocks, each the image covariance through the pixel-to-ground Jacobian (in a target frame: the position block
+# turned into it, the velocity block the slope's); position-velocity terms are not propagated (0). From the
+# Kalman filter it is cautious: 3-9x the measured error (docs/ground_plane.md).
 float64[16] ground_covariance

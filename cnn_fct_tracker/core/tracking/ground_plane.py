@@ -169,6 +169,10 @@ class MountingConfig:
       y down — in the base frame); its 16 numbers, row by row, are ``transform``. Do not put the
       optical frame's RPY into the angles: it includes the fixed (-90°, 0, -90°) optical rotation.
 
+    With tracker_node's ``ground.target_frame`` set, the node takes the camera's pose from tf itself at each
+    image's stamp (``GroundProjector``'s ``base_T_optical``); these numbers are then only the fallback for an
+    image frame tf has no transform for.
+
     Attributes
     ----------
     enabled : bool
