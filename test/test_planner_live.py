@@ -1,8 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """A planner-side subscriber on the live graph: every TrackedObject field filled, or explicitly invalid.
 
-bag_player -> segmentation -> detection -> tracker (ground plane on, camera_info from this test) as
-processes over DDS on loopback; this process subscribes ``~/tracked_objects``, ``~/tracks`` and ``~/markers``.
+bag_player -> segmentation -> detection -> tracker (ground plane on, camera_info from this test) as processes over
+DDS on loopback; this process subscribes ``~/tracked_objects``, ``~/tracks``, ``~/detections_3d`` and ``~/markers``.
 """
 
 import math
@@ -19,7 +19,7 @@ msgs = pytest.importorskip("cnn_fct_tracker_msgs.msg")
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import CameraInfo  # noqa: E402
-from vision_msgs.msg import Detection2DArray  # noqa: E402
+from vision_msgs.msg import Detection2DArray, Detection3DArray  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from cnn_fct_tracker import ros_conversions as conv  # noqa: E402
@@ -65,7 +65,8 @@ def test_planner_subscriber_gets_every_field_from_the_live_graph(tmp_path):
     env = private_domain_environment()
     ground = {"ground.enabled": "true", "ground.height_m": "3.0", "ground.pitch_deg": "20.0",
               "ground.frame_id": "base_footprint", "use_cnn": "false"}
-    wait_for = ",".join([*WAIT_FOR, "/tracker_node/tracked_objects=1", "/tracker_node/markers=1"])
+    wait_for = ",".join([*WAIT_FOR, "/tracker_node/tracked_objects=1", "/tracker_node/markers=1",
+                         "/tracker_node/detections_3d=1"])
     config = GraphConfig(bag_path=bag, output_path=tmp_path / "live.txt", params_file=REPO / "config" / "pipeline.yaml",
                          frame_rate=25.0, start_time=1.0, log_dir=tmp_path / "logs",
                          node_parameters={"tracker_node": ground, "bag_player": {"wait_for": wait_for}})
@@ -75,13 +76,15 @@ def test_planner_subscriber_gets_every_field_from_the_live_graph(tmp_path):
     executor = SingleThreadedExecutor(context=context)
     planner = rclpy.create_node("planner", context=context)
     executor.add_node(planner)
-    got = {"objects": [], "tracks": [], "markers": []}
+    got = {"objects": [], "tracks": [], "markers": [], "3d": []}
     reliable = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
     planner.create_subscription(msgs.TrackedObjectArray, "/tracker_node/tracked_objects", got["objects"].append,
                                 reliable)
     planner.create_subscription(Detection2DArray, "/tracker_node/tracks", got["tracks"].append, reliable)
     planner.create_subscription(MarkerArray, "/tracker_node/markers", got["markers"].append, reliable)
-    info = planner.create_publisher(CameraInfo, "/camera/camera_info", 10)  # beside /camera/image_raw
+    planner.create_subscription(Detection3DArray, "/tracker_node/detections_3d", got["3d"].append, reliable)
+    # Beside /camera/image_raw, with the QoS of the images (the graph subscribes them reliable: so is camera_info).
+    info = planner.create_publisher(CameraInfo, "/camera/camera_info", 10)
     camera = CameraInfo(width=640, height=480, distortion_model="plumb_bob", d=[0.0] * 5,
                         k=[500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0])
     planner.create_timer(0.1, lambda: info.publish(camera))
@@ -120,4 +123,19 @@ def test_planner_subscriber_gets_every_field_from_the_live_graph(tmp_path):
         if valid:
             assert objects.ground_frame_id == "base_footprint"
     assert TrackedObject.STATE_CONFIRMED in states and valid > 0
+    # The standard 3-D output: per frame with ground positions, the reported tracks among them, in the ground frame.
+    objects_at = {conv.stamp_to_ns(m.header.stamp): m for m in got["objects"]}
+    assert got["3d"] and all(a.header.frame_id == "base_footprint" for a in got["3d"])
+    for array in got["3d"]:
+        objects = objects_at[conv.stamp_to_ns(array.header.stamp)]
+        placed = {str(o.id): o for o in objects.objects if o.ground_valid and o.state in (
+            TrackedObject.STATE_CONFIRMED, TrackedObject.STATE_COASTING)}
+        assert {d.id for d in array.detections} == set(placed)
+        for detection in array.detections:
+            position = detection.results[0].pose.pose.position
+            assert (position.x, position.y) == (placed[detection.id].ground_position.x,
+                                                placed[detection.id].ground_position.y)
+    assert sum(len(a.detections) for a in got["3d"]) > 0
+    # ~/tracks: the box in bbox, no pose pretending to be 3-D.
+    assert all(d.results[0].pose.pose.position.x == 0.0 for m in got["tracks"] for d in m.detections)
     assert any(m.ns == "ground" for array in got["markers"] for m in array.markers)
