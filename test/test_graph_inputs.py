@@ -78,7 +78,11 @@ def test_bare_mcap_with_compressed_images_and_unknown_types_plays_through_the_gr
     offline = track_sequence(MotSequence(scene), detector_config=DetectorConfig(backend="regions"))
     assert result.read_text() == format_results(offline.rows)
     player = (tmp_path / "logs" / "bag_player.log").read_text()
-    assert f"skipping topic {TF}" in player and f"skipping topic {MADE_UP}" in player, player[-2000:]
+    import importlib.util
+
+    # /tf is skipped only where tf2_msgs is missing (build_interfaces.sh builds it into the venv).
+    has_tf2_msgs = importlib.util.find_spec("tf2_msgs") is not None
+    assert (f"skipping topic {TF}" in player) != has_tf2_msgs and f"skipping topic {MADE_UP}" in player, player[-2000:]
 
 
 def test_segmentation_runs_only_for_the_backend_that_uses_it(scene, tmp_path):
