@@ -19,6 +19,7 @@ transform that maps a point given in ``source`` into ``target`` (``p_target = R 
 from __future__ import annotations
 
 import bisect
+import threading
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -210,6 +211,8 @@ class TransformBuffer:
         How far past the newest (or before the oldest) sample of a dynamic edge a lookup may go; 0: never.
     max_samples : int
         History bound per edge whatever the stamps (bounded memory against a flood of stamps).
+
+    Safe to fill from one thread (a ``/tf`` callback) while another looks up (a ``drop_when_busy`` worker).
     """
 
     def __init__(self, cache_seconds: float = 10.0, max_extrapolation_seconds: float = 0.0,
@@ -221,6 +224,7 @@ class TransformBuffer:
         self.max_extrapolation_ns = int(max_extrapolation_seconds * NS_PER_S)
         self.max_samples = int(max_samples)
         self._edges: dict[str, _Edge] = {}
+        self._lock = threading.Lock()
 
     def set_transform(self, parent: str, child: str, stamp_ns: int, transform: Transform,
                       static: bool = False) -> None:
@@ -232,18 +236,24 @@ class TransformBuffer:
         parent, child = _frame(parent), _frame(child)
         if parent == child:
             raise ValueError(f"a transform from frame {child!r} to itself cannot be stored")
-        edge = self._edges.get(child)
-        if edge is None or edge.parent != parent or edge.static != static:
-            edge = self._edges[child] = _Edge(parent, static)
-        edge.add(int(stamp_ns), transform, self.cache_ns, self.max_samples)
+        with self._lock:
+            edge = self._edges.get(child)
+            if edge is None or edge.parent != parent or edge.static != static:
+                edge = self._edges[child] = _Edge(parent, static)
+            edge.add(int(stamp_ns), transform, self.cache_ns, self.max_samples)
 
     def frames(self) -> set[str]:
         """Every frame named so far, as parent or child."""
+        with self._lock:
+            return self._frames()
+
+    def _frames(self) -> set[str]:
         return set(self._edges) | {edge.parent for edge in self._edges.values()}
 
     def clear(self) -> None:
         """Forget every transform."""
-        self._edges.clear()
+        with self._lock:
+            self._edges.clear()
 
     def _chain(self, frame: str) -> list[str]:
         """``frame`` and its ancestors up to its root."""
@@ -275,7 +285,11 @@ class TransformBuffer:
         target, source = _frame(target), _frame(source)
         if target == source:
             return Transform()
-        known = self.frames()
+        with self._lock:
+            return self._lookup(target, source, stamp_ns)
+
+    def _lookup(self, target: str, source: str, stamp_ns: int | None) -> Transform:
+        known = self._frames()
         for frame in (target, source):
             if frame not in known:
                 listed = ", ".join(sorted(known)[:12]) or "none yet"
