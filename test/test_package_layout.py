@@ -95,3 +95,11 @@ def test_the_public_api_tracks_a_person():
         tracks = tracker.update(Detections([[10.0 + 2 * frame, 20, 40, 90]], [0.9], [0]))
     assert len(tracks) == 1 and tracks.track_ids[0] == 1
     np.testing.assert_allclose(tracks.boxes_tlwh[0], [18, 20, 40, 90], atol=1.0)
+
+
+def test_the_readme_is_a_front_door():
+    text = (REPO / "README.md").read_text()
+    assert len(text.splitlines()) <= 300, "README over 300 lines: details belong in docs/"
+    for needed in ("make demo", "make test", "## Contents", "from cnn_fct_tracker import", "ros2 launch", "ros2 run",
+                   "docs/benchmark_report.md"):
+        assert needed in text, f"README lacks {needed!r}"
