@@ -59,10 +59,17 @@ lint: setup
 	$(BIN)/python -m pytest -q -p no:cacheprovider test/test_copyright.py || status=1; exit $$status
 
 # The known networks (YOLOX-nano, OSNet x0.25, Yolo-Fastest; pinned SHA-256) into the model store
-# (CNN_FCT_MODELS, default ~/.cache/cnn_fct_tracker/models) from ../shared/models (SHARED=DIR to change).
+# (CNN_FCT_MODELS, default ~/.cache/cnn_fct_tracker/models) from ../shared/models (SHARED=DIR to change), then the
+# deployable CNN + SVM (store name cnn_svm_pretrained) trained on every labelled sequence of $(SHARED), its Platt
+# scaling out of fold (about a minute on 2 cores); kept if already there (delete the file to retrain).
 SHARED ?= ../shared
 models: setup
 	$(BIN)/cnn-fct models install --from $(SHARED)/models
+	@out="$$($(BIN)/python -c 'from cnn_fct_tracker.core.model_store import trained_path; \
+	print(trained_path("cnn_svm_pretrained"))')"; \
+	if [ -f "$$out" ]; then echo "kept $$out (delete it to retrain)"; else \
+	$(BIN)/cnn-fct train-detector --network yolox_nano --all --shared $(SHARED) --out "$$out" >"$${out%.npz}.json" \
+	&& echo "trained $$out (report: $${out%.npz}.json)"; fi
 
 # Faults injected into a bag through the live graph, plus a 10,000-frame core soak (about 1 minute).
 robustness: setup

@@ -15,7 +15,7 @@ import os
 import signal
 from pathlib import Path
 
-from ..core import config_io
+from ..core import config_io, model_store
 from ..core.data.mot import MotSequence
 from ..core.detection.detectors import BACKENDS, DetectorConfig
 from ..core.tracking.tracker import TrackerConfig
@@ -39,23 +39,45 @@ def add_tracker_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--components", default=None,
                         help="comma list of kalman,fct,cnn,pso,memory,cmc (default: as configured; kalman only)")
     parser.add_argument("--reid-model", default=None,
-                        help="appearance model for the cnn component: a re-ID .onnx (e.g. OSNet) or a "
+                        help="appearance model for the cnn component (default: the store's osnet_x0_25_msmt17): a "
+                             "store name, a re-ID .onnx (e.g. OSNet) or a "
                              "train-detector .npz with --set embedding.backend=cnn_svm")
     parser.add_argument("--detector", default="public", choices=BACKENDS,
                         help="detection backend (default: public, the sequence's det/det.txt)")
-    parser.add_argument("--model", default=None, help="model file for the onnx and darknet backends")
+    parser.add_argument("--model", default=None,
+                        help="model file or store name for the model backends (onnx, darknet, cnn_svm*; "
+                             "cnn_svm_pretrained: default the store's cnn_svm_pretrained, `make models` trains it)")
     parser.add_argument("--detector-set", action="append", metavar="NAME=VALUE",
                         help="override one detector parameter, e.g. --detector-set score_threshold=0.2")
 
 
 def tracker_config(args: argparse.Namespace) -> TrackerConfig:
-    """Return the tracker config of :func:`add_tracker_options`' options."""
-    return config_io.tracker_config_from(args.config, args.components, args.reid_model, args.set or [])
+    """Return the tracker config of :func:`add_tracker_options`' options.
+
+    The cnn component with an ``onnx`` re-ID network and no model given anywhere uses the store's
+    (:data:`model_store.DEFAULT_REID_MODEL`); one not installed is refused naming the install command.
+    """
+    config = config_io.tracker_config_from(args.config, args.components, args.reid_model, args.set or [])
+    if config.use_cnn and config.embedding.backend == "onnx" and not config.embedding.model_path:
+        config = config_io.tracker_config_from(args.config, args.components, model_store.DEFAULT_REID_MODEL,
+                                               args.set or [])
+    return config
 
 
 def detector_config(args: argparse.Namespace) -> DetectorConfig:
-    """Return the detector config of :func:`add_tracker_options`' options."""
-    return config_io.detector_config_from(args.config, args.detector, args.model, args.detector_set or [])
+    """Return the detector config of :func:`add_tracker_options`' options.
+
+    A backend with a store default (:data:`model_store.DEFAULT_DETECTOR_MODELS`: ``cnn_svm_pretrained``) and no model
+    given anywhere (``--model``, ``--detector-set model_path=``, the params file) uses the store's.
+    """
+    model = args.model
+    overrides = args.detector_set or []
+    if model is None and args.detector in model_store.DEFAULT_DETECTOR_MODELS \
+            and not any(item.split("=", 1)[0].strip() == "model_path" for item in overrides) \
+            and not (args.config and config_io.params_file_values(args.config, DetectorConfig, "detection_node")
+                     .get("model_path")):
+        model = model_store.DEFAULT_DETECTOR_MODELS[args.detector]
+    return config_io.detector_config_from(args.config, args.detector, model, overrides)
 
 
 def add_domain_option(parser: argparse.ArgumentParser) -> None:

@@ -7,6 +7,10 @@ there. Every model parameter and flag of the package takes a store name (``yolox
 resolve names through :func:`resolve_model` (via :func:`..model_files.readable_model`), and a name that is not
 installed is one error naming the command that installs it, never a silent fallback to another model.
 
+Some models are trained here, not downloaded (:data:`TRAINED_MODELS`): ``cnn_svm_pretrained`` is the deployable
+CNN + SVM that ``make models`` trains into the store (``cnn-fct train-detector --network yolox_nano --all``). It has
+no pinned checksum (it is not a published file); its header records what it was trained and calibrated on.
+
 The store is ``$CNN_FCT_MODELS`` if set, else ``$XDG_CACHE_HOME/cnn_fct_tracker/models``, else
 ``~/.cache/cnn_fct_tracker/models``. Model weights never live in the repository.
 """
@@ -74,6 +78,38 @@ KNOWN_MODELS: dict[str, KnownModel] = {model.name: model for model in (
                           "2021f0b8d6426fbf9a2f0126f1e8a7d3b1d7027c871b9979fa2543b9557000c4"))),
 )}
 
+
+
+@dataclass(frozen=True)
+class TrainedModel:
+    """A model the package trains into the store (not downloaded, so not pinned).
+
+    Attributes
+    ----------
+    name : the store name, what parameters and flags accept
+    description : what it is, for ``cnn-fct models list``
+    file : its file in the store
+    command : the command that trains it into the store (``{out}``: the file's path)
+    """
+
+    name: str
+    description: str
+    file: str
+    command: str
+
+
+TRAINED_MODELS: dict[str, TrainedModel] = {model.name: model for model in (
+    TrainedModel("cnn_svm_pretrained", "the deployable CNN + SVM (a linear SVM on YOLOX-nano's features, every "
+                 "labelled sequence, Platt out of fold); backend cnn_svm_pretrained",
+                 "cnn_svm_pretrained.npz",
+                 "make models (or cnn-fct train-detector --network yolox_nano --all --out {out})"),
+)}
+
+#: The store model a detector backend uses when none is given (``cnn-fct track``; the nodes' defaults are theirs).
+DEFAULT_DETECTOR_MODELS = {"cnn_svm_pretrained": "cnn_svm_pretrained"}
+#: The store's re-ID network for the cnn component when none is given (``cnn-fct track``).
+DEFAULT_REID_MODEL = "osnet_x0_25_msmt17"
+
 _NAME = re.compile(r"[a-z][a-z0-9_]*")
 
 
@@ -92,7 +128,13 @@ def store_dir() -> Path:
 
 def install_hint() -> str:
     """Return the command that installs the known models, for error messages."""
-    return f"cnn-fct models install --from DIR|URL (into {store_dir()}; {STORE_ENV} sets the folder)"
+    return (f"cnn-fct models install --from DIR|URL (into {store_dir()}; {STORE_ENV} sets the folder), or make models "
+            "in a source checkout")
+
+
+def trained_path(name: str) -> Path:
+    """Return where trained model ``name`` (:data:`TRAINED_MODELS`) lives in the store, whether or not it is there."""
+    return store_dir() / TRAINED_MODELS[name].file
 
 
 def is_model_name(text: str) -> bool:
@@ -119,9 +161,16 @@ def resolve_model(text: str) -> Path:
     """
     if not is_model_name(text) or Path(text).exists():  # a path (a file of that name here wins)
         return Path(text)
+    if text in TRAINED_MODELS:
+        path = trained_path(text)
+        if not path.is_file():
+            raise FileNotFoundError(f"model {text!r} is not in the store; train it into {path} with "
+                                    + TRAINED_MODELS[text].command.format(out=path))
+        return path
     if text not in KNOWN_MODELS:
         raise FileNotFoundError(f"model {text!r} is neither a file nor a known model name "
-                                f"({', '.join(sorted(KNOWN_MODELS))}); give a path or one of those names")
+                                f"({', '.join(sorted({**KNOWN_MODELS, **TRAINED_MODELS}))}); give a path or one of "
+                                "those names")
     path = installed_path(text)
     if path is None:
         raise FileNotFoundError(f"model {text!r} is not installed; install it with {install_hint()}")
@@ -185,6 +234,10 @@ def install(source: str, names: list[str] | None = None) -> list[Path]:
         download that failed.
     """
     names = list(KNOWN_MODELS) if not names else names
+    trained = [name for name in names if name in TRAINED_MODELS]
+    if trained:
+        raise ModelStoreError(f"{trained[0]} is trained, not downloaded: "
+                              + TRAINED_MODELS[trained[0]].command.format(out=trained_path(trained[0])))
     unknown = [name for name in names if name not in KNOWN_MODELS]
     if unknown:
         raise ModelStoreError(f"unknown model {', '.join(unknown)}; known: {', '.join(sorted(KNOWN_MODELS))}")
@@ -216,11 +269,15 @@ def install(source: str, names: list[str] | None = None) -> list[Path]:
 
 
 def listing() -> list[dict]:
-    """Return one row per known model: ``name``, ``installed`` (bool), ``path`` (or None), ``description``."""
+    """Return one row per known and trained model: ``name``, ``installed``, ``path`` (or None), ``description``."""
     rows = []
     for name, model in KNOWN_MODELS.items():
         path = installed_path(name)
         ok = path is not None and all(sha256_of(store_dir() / item.name) == item.sha256 for item in model.files)
         rows.append({"name": name, "installed": ok, "path": str(path) if ok else None,
                      "description": model.description})
+    for name, trained in TRAINED_MODELS.items():  # no pin to check: there when its file is
+        path = trained_path(name)
+        rows.append({"name": name, "installed": path.is_file(), "path": str(path) if path.is_file() else None,
+                     "description": trained.description})
     return rows

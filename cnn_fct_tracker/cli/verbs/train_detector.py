@@ -33,6 +33,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="with --hold-out: train backend cnn_svm_pretrained instead, a linear SVM on the hidden "
                              "features of this pretrained YOLOX network (e.g. ../shared/models/yolox_nano.onnx; the "
                              "model file holds a copy of it)")
+    parser.add_argument("--all", action="store_true",
+                        help="with --network (a path or a store name such as yolox_nano): the deployable "
+                             "cnn_svm_pretrained, trained on every labelled sequence given (default: all of --shared), "
+                             "its Platt scaling fitted on out-of-fold margins pooled across --folds; nothing held out")
+    parser.add_argument("--folds", choices=("sequence", "dataset"), default=None,
+                        help="with --all: leave one sequence out (default) or one dataset out (MOT17's together)")
     parser.add_argument("--shared", default=os.environ.get("CNN_FCT_SHARED", "../shared"),
                         help="where the labelled sequences are found for --hold-out (data/mot15, data/mot17)")
     parser.add_argument("--eval-frames", type=int, default=None, help="with --hold-out: score only the first frames")
@@ -54,8 +60,10 @@ def run(args: argparse.Namespace) -> int:
 
     given = [MotSequence(p) for p in args.sequences]
     check_output(args.out, [path for s in given for path in sequence_inputs(s)])
+    if args.all or args.folds is not None:
+        return _train_deployable(args, given)
     if args.network is not None and args.hold_out is None:
-        raise ValueError("--network: trains the cnn_svm_pretrained detector, which needs --hold-out SEQ")
+        raise ValueError("--network: trains the cnn_svm_pretrained detector, which needs --hold-out SEQ or --all")
     if args.hold_out is not None:
         return _train_dense_detector(args, cnn_svm, given)
     if not given:
@@ -105,5 +113,35 @@ def _train_pretrained_detector(args: argparse.Namespace, paths: list[Path]) -> i
     with progress(None, f"train-detector --hold-out {args.hold_out} --network", unit="step") as bar:
         report = training.train_cross_dataset(paths, args.hold_out, args.network, args.out, config,
                                               eval_frames=args.eval_frames, on_step=bar.update_to)
+    print(json.dumps(report, indent=2))
+    return 0
+
+
+def _train_deployable(args: argparse.Namespace, given: list[MotSequence]) -> int:
+    """``train-detector --network NET --all``: the SVM on every labelled sequence given, Platt out of fold."""
+    from ...core.tracking.tracker_config import TrackerConfig
+    from ...core.training import deployable_svm, pretrained_svm_training
+    from ...core.training.hold_out import labelled_sequences
+
+    if not args.all:
+        raise ValueError("--folds: only with --all (the hold-out mode calibrates on its training datasets)")
+    if args.hold_out is not None:
+        raise ValueError("--all and --hold-out: --all trains on every sequence, --hold-out on all but one; give one")
+    if args.network is None:
+        raise ValueError("--all: trains the deployable cnn_svm_pretrained, which needs --network NET.onnx "
+                         "(a path or a store name such as yolox_nano)")
+    for option in ("--eval-frames", "--epochs"):
+        if getattr(args, option[2:].replace("-", "_")) is not None:
+            raise ValueError(f"{option}: not used with --all (out-of-fold scores are reported for every sequence)")
+    paths = [Path(s.root) for s in given] or (labelled_sequences(args.shared) if args.shared else [])
+    if not paths:
+        raise ValueError(f"--all: no labelled sequences found under --shared {args.shared} and none given")
+    defaults = pretrained_svm_training.PretrainedSvmTrainingConfig()
+    config = pretrained_svm_training.PretrainedSvmTrainingConfig(
+        frames_per_sequence=defaults.frames_per_sequence if args.frames_per_sequence is None
+        else args.frames_per_sequence, seed=args.seed, threads=args.threads)
+    with progress(None, "train-detector --all --network", unit="step") as bar:
+        report = deployable_svm.train_deployable(paths, args.network, args.out, config, args.folds or "sequence",
+                                                 deployable_svm.tracker_thresholds(TrackerConfig()), bar.update_to)
     print(json.dumps(report, indent=2))
     return 0

@@ -31,6 +31,7 @@ import numpy as np
 
 from ..detections import Detections
 from ..model_files import ModelLoadError, load_npz, npz_field, npz_json_header, open_onnx_session, save_npz
+from ..model_store import resolve_model
 from ..numeric import logistic
 from ..validation import check_range
 from .onnx_graph import with_outputs
@@ -109,20 +110,24 @@ class PretrainedSvmModel:
 
     @classmethod
     def load(cls, path: os.PathLike | str) -> "PretrainedSvmModel":
-        """Read and check a model written by :meth:`save`.
+        """Read and check a model written by :meth:`save`; ``path`` may be a store name (``cnn_svm_pretrained``).
 
         Raises
         ------
         ModelLoadError
             Naming the file and the field: not an ``.npz``, another format, a network whose bytes do
-            not match the recorded SHA-256, a field missing or of the wrong dtype, shape or value.
+            not match the recorded SHA-256, a field missing or of the wrong dtype, shape or value; a store
+            name whose model is not in the store, naming the command that puts it there.
         """
-        path = Path(path)
+        try:  # a store name means its file in the store; anything else is a path
+            path = resolve_model(str(path))
+        except FileNotFoundError as error:
+            raise ModelLoadError(str(error)) from None
         arrays = load_npz(path)
         header = npz_json_header(path, arrays)
         if header.get("format") != FORMAT:
             raise ModelLoadError(f"{path}: not a {FORMAT} model (field 'header': format {header.get('format')!r}; "
-                                 "`cnn-fct train-detector --hold-out SEQ --network NET.onnx` writes one)")
+                                 "`cnn-fct train-detector --network NET.onnx --hold-out SEQ` or `--all` writes one)")
         unknown = sorted(set(arrays) - {"network", "svm_weights", "svm_bias", "platt", "header"})
         if unknown:
             raise ModelLoadError(f"{path}: field {unknown[0]!r} is not part of a {FORMAT} model")
@@ -257,8 +262,9 @@ class PretrainedCnnSvmDetector:
     Parameters
     ----------
     config : DetectorConfig
-        ``model_path`` (the ``.npz`` of ``cnn-fct train-detector --hold-out SEQ --network NET.onnx``),
-        ``threads`` and the post-processing fields; the input size is the model's.
+        ``model_path`` (the ``.npz`` of ``cnn-fct train-detector --network NET.onnx --hold-out SEQ`` or
+        ``--all``, or the store name ``cnn_svm_pretrained``), ``threads`` and the post-processing fields; the
+        input size is the model's.
     """
 
     def __init__(self, config) -> None:
