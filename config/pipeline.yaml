@@ -31,6 +31,8 @@
     second_match_iou: 0.5
     tentative_match_iou: 0.3
     fuse_score: true
+    score_scale: auto
+    score_max: 1.0
     consensus_shift: false
     min_hits: 2
     max_age_seconds: 2.4

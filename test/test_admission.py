@@ -169,7 +169,7 @@ def test_nan_and_outside_detections_are_dropped_and_counted():
                       [10.0, 10.0, 0.5, 40.0], [30.0, 10.0, 20.0, 40.0]])
     scores = np.array([0.9, 0.9, 0.9, 0.9, 1.7])
     decision = admission.admit(stamp(0), Detections.from_tlwh(boxes, scores), SIZE)
-    assert len(decision.detections) == 2 and decision.detections.scores.tolist() == [0.9, 1.0]
+    assert len(decision.detections) == 2 and decision.detections.scores.tolist() == [0.9, 1.7]  # counted, not clipped
     assert decision.report == SanitizeReport(non_finite=1, too_small=1, outside_image=1, score_clipped=1)
     assert counters(admission) == {"invalid_detections": 3, "scores_clipped": 1}
 

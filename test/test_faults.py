@@ -18,7 +18,7 @@ def test_sanitize_counts_every_kind_of_bad_detection():
     clean, report = sanitize(Detections.from_tlwh(boxes, np.array([0.5, 0.5, 0.5, 1.7, 0.4])), (640, 480), 1)
     assert (report.non_finite, report.too_small, report.outside_image, report.over_limit) == (1, 1, 1, 1)
     assert report.invalid == 3 and report.dropped == 4
-    assert report.score_clipped == 1 and len(clean) == 1 and clean.scores.tolist() == [1.0]
+    assert report.score_clipped == 1 and len(clean) == 1 and clean.scores.tolist() == [1.7]  # counted, not clipped
 
 
 @settings(max_examples=40, deadline=None)

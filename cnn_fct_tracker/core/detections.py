@@ -21,7 +21,8 @@ class Detections:
     boxes_tlwh : (N, 4) float array
         Left, top, width, height in pixels.
     scores : (N,) float array
-        Detector confidences (usually in [0, 1]).
+        Detector confidences: calibrated in [0, 1], or on the detector's own scale (ACF's 0-140, logits),
+        which the tracker maps onto [0, 1] (``TrackerConfig.score_scale``).
     class_ids : (N,) int array
         Class of each detection; 0 is "person" throughout the package.
     """
@@ -158,7 +159,12 @@ class TrackKinematics:
 
 @dataclass(frozen=True)
 class SanitizeReport:
-    """What :func:`sanitize` removed or changed (counts)."""
+    """What :func:`sanitize` removed or found (counts).
+
+    ``score_clipped`` counts finite scores outside [0, 1]. They are no longer clipped (the name is the
+    counter's, kept for the nodes' diagnostics): they pass unchanged, and the tracker maps an uncalibrated
+    detector's scores onto [0, 1] (``TrackerConfig.score_scale``) instead of losing their order at 1.
+    """
 
     non_finite: int = 0
     too_small: int = 0
@@ -180,6 +186,9 @@ def sanitize(detections: Detections, image_size: tuple[int, int] | None = None,
              max_count: int | None = None) -> tuple[Detections, SanitizeReport]:
     """Drop unusable detections and bound the rest; returns the clean detections and the counts.
 
+    Scores are not changed: one outside [0, 1] is counted (``score_clipped``) and passed on for the tracker's
+    score scale (a silent clip to 1 would make every ACF detection equally, and fully, confident).
+
     Parameters
     ----------
     detections : Detections
@@ -198,13 +207,11 @@ def sanitize(detections: Detections, image_size: tuple[int, int] | None = None,
                           | (b[:, 0] >= width) | (b[:, 1] >= height))
         keep &= ~outside
     clean = detections.subset(keep)
-    clipped_scores = np.clip(clean.scores, 0.0, 1.0)
-    clipped = int(np.sum(clipped_scores != clean.scores))
-    clean = Detections(clean.boxes_tlwh, clipped_scores, clean.class_ids)
+    outside_unit = int(np.sum((clean.scores < 0.0) | (clean.scores > 1.0)))
     over = 0
     if max_count is not None and len(clean) > max_count:
         order = np.argsort(-clean.scores, kind="stable")[:max_count]
         over = len(clean) - max_count
         clean = clean.subset(np.sort(order))
     return clean, SanitizeReport(non_finite=int((~finite).sum()), too_small=int((finite & ~sized).sum()),
-                                 outside_image=int(outside.sum()), score_clipped=clipped, over_limit=over)
+                                 outside_image=int(outside.sum()), score_clipped=outside_unit, over_limit=over)

@@ -16,6 +16,7 @@ from ..detections import Detections, TrackKinematics, TrackOutputs
 from ..numeric import DEFAULT_FRAME_RATE, check_frame_rate, seconds_to_frames
 from .association import PredictedTracks, match_pass
 from .kalman import KalmanFilter
+from .score_scale import ScoreScale
 from .stage_factory import Assembly, Embedder, assemble
 from .stages import DeferredLearner, Frame, Matched, Stage
 from .track_table import CONFIRMED, LOST, REMOVED, TENTATIVE, IdCounter, TrackState, TrackTable
@@ -88,6 +89,9 @@ class Tracker:
         for stage in self._deferrers:
             stage.defer_learning = self._defer_learning
         self.kalman = KalmanFilter(self.config.kalman)
+        # The detector's scores on the thresholds' scale; what it learned is kept unless its settings change.
+        self.score_scale = ScoreScale.carried(getattr(self, "score_scale", None), self.config.score_scale,
+                                              self.config.score_max)
         self.max_age_frames = max(1, seconds_to_frames(self.config.max_age_seconds, self._frame_rate))
 
     @property
@@ -149,7 +153,8 @@ class Tracker:
         Parameters
         ----------
         detections : Detections
-            This frame's detections; invalid rows (NaN, non-positive size) are ignored.
+            This frame's detections; invalid rows (NaN, non-positive size) are ignored. Scores on any scale
+            (``config.score_scale``); the tracks carry them mapped onto [0, 1].
         dt : float
             Frames elapsed since the previous call (> 0); a gap coasts tracks by the whole gap.
         image : (H, W, 3) uint8 BGR array, optional
@@ -164,7 +169,7 @@ class Tracker:
             raise ValueError(f"Tracker.update: dt must be a positive finite number of frames, got {dt!r}")
         self.catch_up()
         self.frame_count += 1
-        frame = Frame.of(self.frame_count, detections.subset(detections.valid_mask()), image, dt,
+        frame = Frame.of(self.frame_count, self.score_scale(detections.subset(detections.valid_mask())), image, dt,
                          self.config.high_score_threshold, self.config.low_score_threshold)
         self.table.predict(self.kalman, dt)
         for stage in self.stages:

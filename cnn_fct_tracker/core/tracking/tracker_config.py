@@ -11,11 +11,12 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 from ..appearance.embedding import EmbeddingConfig
-from ..validation import MAX_SECONDS, check_range
+from ..validation import MAX_SECONDS, check_choice, check_range
 from .camera_motion import CameraMotionConfig
 from .fct import FctConfig
 from .kalman import KalmanConfig
 from .memory import MemoryConfig
+from .score_scale import SCORE_SCALES
 
 __all__ = ["MAX_SECONDS", "RETIRED_KEYS", "TrackerConfig"]
 
@@ -55,6 +56,16 @@ class TrackerConfig:
         Minimum IoU for matching a tentative track.
     fuse_score : bool
         Multiply IoU by the detection score in the first stage, so that confident detections win ties.
+    score_scale : str
+        What the detector's scores are, so that the score thresholds mean the same for any detector
+        (:mod:`.score_scale`): ``auto`` (scores in [0, 1] are used as they are; from the first score outside
+        [0, 1] the detector is taken as uncalibrated, with one warning naming the range found, and each score
+        is mapped to its quantile among the scores seen so far on a calibrated detector's distribution),
+        ``rank`` (that map from the first frame, for an uncalibrated detector whose scores lie in [0, 1]),
+        ``calibrated`` (used as they are, clipped to [0, 1] with a warning), ``logit`` (the logistic
+        function of the score) or ``max`` (divided by ``score_max``).
+    score_max : float
+        The detector's top score for ``score_scale: max`` (100 for percentages).
     consensus_shift : bool
         Camera motion from the detections alone: after the confident pass, the confirmed and lost
         tracks left are moved by the median offset of the matched pairs (when at least three matched
@@ -111,6 +122,8 @@ class TrackerConfig:
     second_match_iou: float = 0.5
     tentative_match_iou: float = 0.3
     fuse_score: bool = True
+    score_scale: str = "auto"
+    score_max: float = 1.0
     consensus_shift: bool = False
     min_hits: int = 2
     max_age_seconds: float = 2.4
@@ -134,6 +147,8 @@ class TrackerConfig:
         check_range(owner, "new_track_score_threshold", self.new_track_score_threshold)
         check_range(owner, "low_score_threshold", self.low_score_threshold, high=self.high_score_threshold,
                     high_name="high_score_threshold")
+        check_choice(owner, "score_scale", self.score_scale, SCORE_SCALES)
+        check_range(owner, "score_max", self.score_max, low=0.0, low_open=True)
         for name in ("first_match_iou", "second_match_iou", "tentative_match_iou"):
             check_range(owner, name, getattr(self, name), low=0.0, high=1.0)
         # The track table and the association are sized by these two.
