@@ -230,18 +230,183 @@ def sections_missing_the_node(document: dict, fully_qualified: str, source: str 
     return [] if applying & set(named) else named
 
 
-def read_params_document(path: os.PathLike | str) -> dict:
-    """Read a ROS 2 params file as ``{node key: {"ros__parameters": {...}}}``; errors name the file."""
+def _close_to(word: str, target: str, cutoff: float = 0.75) -> bool:
+    return word != target and difflib.SequenceMatcher(None, word.lower(), target).ratio() >= cutoff
+
+
+def _merge(into: dict, values: dict) -> None:
+    """Merge nested ``values`` into ``into`` (as rcl merges two sections of one node key: key by key)."""
+    for key, value in values.items():
+        if isinstance(value, dict) and isinstance(into.get(key), dict):
+            _merge(into[key], value)
+        else:
+            into[key] = value
+
+
+def params_sections(document: Any, source: str) -> dict[str, dict]:
+    """Return ``{node key: {"ros__parameters": {...}}}`` of a parsed params file, refusing what rcl refuses or drops.
+
+    Node names may nest (``cam0: tracker_node: ros__parameters: ...`` is ``cam0/tracker_node``, as rcl reads it).
+    Refused, naming ``source`` and the key: a document that is not a mapping; a key close to ``ros__parameters``
+    (``ros__parameter``: rcl refuses the file, and its parameters would be ignored); a value before any
+    ``ros__parameters``; ``ros__parameters`` that is not a mapping.
+    """
+    if document is None:
+        return {}
+    if not isinstance(document, dict):
+        raise ValueError(f"{source}: expected node sections (`<node>: ros__parameters: ...`), got {document!r}")
+    sections: dict[str, dict] = {}
+
+    def walk(mapping: dict, prefix: str) -> None:
+        for key, value in mapping.items():
+            if not isinstance(key, str):
+                raise ValueError(f"{source}: {key!r} is not a node name a params file can have "
+                                 "(name tokens, '*' or '**', separated by '/')")
+            if key == "ros__parameters" and prefix:
+                if not isinstance(value, dict):
+                    raise ValueError(f"{source}: section {prefix!r} must be `ros__parameters:` followed by parameters")
+                _merge(sections.setdefault(prefix, {"ros__parameters": {}})["ros__parameters"], value)
+            elif key == "ros__parameters":
+                raise ValueError(f"{source}: ros__parameters needs a node name above it "
+                                 "(`/**/tracker_node: ros__parameters: ...`)")
+            elif _close_to(key, "ros__parameters"):
+                where = f"section {prefix!r}" if prefix else "the top level"
+                raise ValueError(f"{source}: {where} has {key!r}, not a node name: did you mean ros__parameters? "
+                                 "(rcl refuses the file, and the parameters under it would be ignored)")
+            elif isinstance(value, dict):
+                walk(value, f"{prefix}/{key.lstrip('/')}" if prefix else key)
+            elif not prefix:
+                raise ValueError(f"{source}: section {key!r} must be `ros__parameters:` followed by parameters")
+            else:
+                raise ValueError(f"{source}: {key!r} in section {prefix!r} is a value before any ros__parameters "
+                                 f"(write `{prefix}: ros__parameters: {{{key}: ...}}`)")
+
+    walk(document, "")
+    return sections
+
+
+def read_params_document(path: os.PathLike | str, allow_repeated: bool = False,
+                         repeated: list | None = None) -> dict:
+    """Read a ROS 2 params file as ``{node key: {"ros__parameters": {...}}}`` (:func:`params_sections`).
+
+    Read with :func:`~cnn_fct_tracker.core.strict_yaml.load_yaml`: a key repeated in one mapping (YAML would keep
+    its last value without a word) is refused naming it and its lines, unless ``allow_repeated`` (a node, which
+    warns instead; the repeats are then appended to ``repeated`` if given). Errors name the file.
+    """
+    from .strict_yaml import load_yaml
+
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"parameters file not found: {path}")
-    with open(path, encoding="utf-8") as handle:
-        try:
-            document = yaml.safe_load(handle) or {}
-        except yaml.YAMLError as error:
-            raise ValueError(f"{path}: not valid YAML ({error})") from error
-    if not isinstance(document, dict):
-        raise ValueError(f"{path}: expected node sections (`<node>: ros__parameters: ...`), got {document!r}")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as error:
+        raise ValueError(f"{path}: not a YAML params file (not UTF-8 text: {error.reason} at byte {error.start})") \
+            from None
+    document, found = load_yaml(text, str(path))
+    if found and not allow_repeated:
+        more = f" ({len(found) - 1} more)" if len(found) > 1 else ""
+        raise ValueError(f"{path}: {found[0].describe()}{more}; YAML would keep only its last value: write it once")
+    if repeated is not None:
+        repeated.extend(found)
+    return params_sections(document, str(path))
+
+
+def misspelled_sections(document: dict) -> list[tuple[str, str]]:
+    """Return ``(node key, node it probably means)`` for the sections whose node name is a near miss of one of ours.
+
+    ``/**/trackr_node`` applies to no node of the package and is ignored without a word by rcl (it may be another
+    package's node, so only a name close to one of ours, and not ours plus a suffix, counts).
+    """
+    from ..node_parameters import NODE_TABLES
+
+    found = []
+    for key in document:
+        name = str(key).rstrip("/").rsplit("/", 1)[-1]
+        if name in NODE_TABLES or name in ("*", "**") or name.startswith(tuple(NODE_TABLES)):
+            continue
+        close = difflib.get_close_matches(name, NODE_TABLES, n=1, cutoff=0.8)
+        if close:
+            found.append((str(key), close[0]))
+    return found
+
+
+def misspelled_sections_message(path: os.PathLike | str, found: list[tuple[str, str]]) -> str:
+    """``<path>: section '/**/trackr_node' names no node (did you mean tracker_node?); its parameters ...``."""
+    named = ", ".join(f"{key!r} names no node of cnn_fct_tracker (did you mean {meant}?)" for key, meant in found)
+    return f"{path}: section {named}; its parameters would be ignored"
+
+
+#: QoS policies a ``qos_overrides.<topic>.<publisher|subscription>.<policy>`` parameter may set, and their values.
+QOS_CHOICES = {"history": ("keep_last", "keep_all", "system_default"),
+               "reliability": ("reliable", "best_effort", "system_default", "best_available"),
+               "durability": ("volatile", "transient_local", "system_default", "best_available"),
+               "liveliness": ("automatic", "manual_by_topic", "system_default", "best_available")}
+#: QoS policies whose value is a number: depth (a DDS history holds at most 2**31 - 1) and the durations (ns).
+QOS_NUMBERS = {"depth": (1, 2 ** 31 - 1), "deadline": (0, 2 ** 63 - 1), "lifespan": (0, 2 ** 63 - 1),
+               "liveliness_lease_duration": (0, 2 ** 63 - 1)}
+
+
+def qos_override_problem(name: str, value: Any) -> str | None:
+    """Return why a ``qos_overrides.*`` parameter would make the node fail (rclpy raises, rmw refuses), or None.
+
+    ``qos_overrides./x/detections.subscription.depth: -3`` ends in an rcl error when the endpoint is made;
+    a policy rclpy does not know (``dept``) is ignored without a word: both are named here.
+    """
+    parts = name[len("qos_overrides."):].rsplit(".", 2)
+    if not name.startswith("qos_overrides.") or len(parts) != 3 or not parts[0].startswith("/"):
+        return f"{name}: expected qos_overrides.<absolute topic>.<publisher|subscription>.<policy>"
+    topic, entity, policy = parts
+    if entity.split("_", 1)[0] not in ("publisher", "subscription"):
+        return f"{name}: {entity!r} is neither publisher nor subscription"
+    policies = [*QOS_CHOICES, *QOS_NUMBERS, "avoid_ros_namespace_conventions"]
+    if policy not in policies:
+        close = difflib.get_close_matches(policy, policies, n=1)
+        return f"{name}: no QoS policy {policy!r}" + (f" (did you mean {close[0]}?)" if close else "")
+    if policy in QOS_CHOICES:
+        if not isinstance(value, str) or value.lower() not in QOS_CHOICES[policy]:
+            return f"{name} must be one of {', '.join(QOS_CHOICES[policy])}, got {value!r}"
+    elif policy in QOS_NUMBERS:
+        low, high = QOS_NUMBERS[policy]
+        if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+            return f"{name} must be an integer in [{low}, {high}], got {value!r}"
+    elif not isinstance(value, bool):
+        return f"{name} must be true or false, got {value!r}"
+    return None
+
+
+def check_qos_overrides(document: dict, source: str) -> None:
+    """Refuse, naming ``source`` and the key, a ``qos_overrides`` value of any section a node could not use."""
+    for key, section in document.items():
+        values = dict(_walk_flat(section["ros__parameters"]))
+        for name, value in values.items():
+            if name.startswith("qos_overrides."):
+                problem = qos_override_problem(name, value)
+                if problem:
+                    raise ValueError(f"{source}: section {key!r}: {problem}")
+
+
+def _walk_flat(params: dict, prefix: str = ""):
+    """``(dotted name, value)`` of nested ``ros__parameters``."""
+    for key, value in params.items():
+        if isinstance(value, dict):
+            yield from _walk_flat(value, f"{prefix}{key}.")
+        else:
+            yield prefix + str(key), value
+
+
+def check_params_file(path: os.PathLike | str) -> dict:
+    """Refuse a params file a graph's nodes could not start with, or would read differently than meant; return it.
+
+    Not YAML, a repeated key, ``ros__parameters`` misspelled, a section whose node name is a near miss of one of
+    ours (:func:`misspelled_sections`), a QoS override out of range (:func:`qos_override_problem`): a
+    ``ValueError`` naming the file and the key.
+    """
+    document = read_params_document(path)
+    found = misspelled_sections(document)
+    if found:
+        raise ValueError(misspelled_sections_message(path, found))
+    check_qos_overrides(document, str(path))
     return document
 
 
@@ -274,20 +439,8 @@ def load_yaml_parameters(path: os.PathLike | str, node_name: str, namespace: str
                          f"matched against the fully qualified name; '/**/{fqn.rsplit('/', 1)[-1]}' applies in every "
                          "namespace): give the node's namespace")
     flat: dict[str, Any] = {}
-
-    def walk(node: Any, prefix: str) -> None:
-        for key, value in node.items():
-            if isinstance(value, dict):
-                walk(value, f"{prefix}{key}.")
-            else:
-                flat[prefix + str(key)] = value
-
     for key in matching_sections(document, fqn, str(path)):
-        section = document[key]
-        params = section.get("ros__parameters", {}) if isinstance(section, dict) else None
-        if not isinstance(params, dict):
-            raise ValueError(f"{path}: section {key!r} must be `ros__parameters:` followed by parameters")
-        walk(params, "")
+        flat.update(_walk_flat(document[key]["ros__parameters"]))
     return flat
 
 
@@ -324,10 +477,14 @@ def params_file_values(path: os.PathLike | str, config_type: type, node_name: st
     Raises
     ------
     ValueError
-        Naming the file, the section and every other key (with its close matches): a typo rcl would ignore.
+        Naming the file, the section and every other key (with its close matches): a typo rcl would ignore; a
+        section whose node name is a near miss of one of ours (``trackr_node``, :func:`misspelled_sections`).
     """
     from ..node_parameters import NODE_PREFIXES, node_only_names
 
+    misspelled = misspelled_sections(read_params_document(path))
+    if misspelled:
+        raise ValueError(misspelled_sections_message(path, misspelled))
     values = load_yaml_parameters(path, node_name)
     known = set(flatten(config_type()))
     allowed = known | node_only_names(node_name)

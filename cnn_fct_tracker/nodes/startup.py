@@ -1,8 +1,10 @@
 # SPDX-License-Identifier: Apache-2.0
 """A node's process: :func:`run` (init, spin, one line and exit 2 when it cannot start) and the start-up checks.
 
-At start every parameter override the node does not declare is warned about with the closest declared names
-(:func:`warn_unknown_parameters`), and so is a params-file section that names the node but does not apply to it.
+Before rcl reads them, the params files and QoS overrides are checked (:func:`check_params_files`): what would end
+in an rcl traceback is one line and exit 2. At start every parameter override the node does not declare is warned
+about with the closest declared names (:func:`warn_unknown_parameters`), and so is a params-file section that names
+the node but does not apply to it, one whose name is a near miss of the node's, and a key repeated for it.
 """
 
 from __future__ import annotations
@@ -19,40 +21,40 @@ from ..core import config_io
 from ..core.config_io import retired_reasons
 from ..core.tracking.tracker_config import TrackerConfig
 from ..node_parameters import IMPLICIT
+from .arguments import check_params_files, params_files
 from .lifecycle import ConfigureFailed
 
 
-def params_files(args: list[str] | None = None) -> list[str]:
-    """Return the ``--params-file`` paths among the ROS arguments of ``args`` (``sys.argv`` by default)."""
-    args = sys.argv if args is None else args
-    files, ros = [], False
-    for index, arg in enumerate(args):
-        if arg in ("--ros-args", "--"):
-            ros = arg == "--ros-args"
-        elif ros and arg == "--params-file" and index + 1 < len(args):
-            files.append(args[index + 1])
-    return files
-
-
 def warn_unmatched_sections(node: Node, files: Sequence[str]) -> list[str]:
-    """Warn about params-file sections meant for ``node`` by name that do not apply to it; return their keys.
+    """Warn about params-file sections meant for ``node`` that do not apply to it, and keys repeated for it.
 
-    rcl matches a section's key against the fully qualified name, so ``tracker_node:`` is silently
-    dropped for ``/cam0/tracker_node``: see :func:`~cnn_fct_tracker.core.config_io.sections_missing_the_node`.
+    rcl matches a section's key against the fully qualified name, so ``tracker_node:`` is silently dropped for
+    ``/cam0/tracker_node`` (:func:`~cnn_fct_tracker.core.config_io.sections_missing_the_node`); a section whose
+    node name is a near miss of this node's (``trackr_node``) applies to no node; a key repeated in a section
+    that applies to it keeps its last value only. One warning each; returns the section keys warned about.
     """
     fqn, name = node.get_fully_qualified_name(), node.get_name()
-    unmatched = []
+    unmatched, log = [], node.get_logger()
     for path in files:
+        repeated = []
         try:
-            named = config_io.sections_missing_the_node(config_io.read_params_document(path), fqn, path)
-        except (OSError, ValueError):  # rcl read it at init; what it could not read is its error to report
+            document = config_io.read_params_document(path, allow_repeated=True, repeated=repeated)
+            named = config_io.sections_missing_the_node(document, fqn, path)
+        except (OSError, ValueError):  # checked before rcl read it (check_params_files): not for this node to say
             continue
         if named:
             unmatched += named
-            node.get_logger().warning(
-                f"{path}: section(s) {', '.join(map(repr, named))} name {name} but none applies to {fqn} "
-                f"(rcl matches keys against the fully qualified name), so their parameters are ignored; "
-                f"write '/**/{name}' for every namespace or '{fqn}' for this one")
+            log.warning(f"{path}: section(s) {', '.join(map(repr, named))} name {name} but none applies to {fqn} "
+                        f"(rcl matches keys against the fully qualified name), so their parameters are ignored; "
+                        f"write '/**/{name}' for every namespace or '{fqn}' for this one")
+        for key, meant in config_io.misspelled_sections(document):
+            if meant == name:
+                unmatched.append(key)
+                log.warning(f"{path}: section {key!r} names no node (did you mean {name}?), so its parameters are "
+                            f"ignored; write '/**/{name}'")
+        for repeat in repeated:
+            if config_io.node_key_matches(repeat.section, fqn):
+                log.warning(f"{path}: {repeat.describe()}; only the last value is used")
     return unmatched
 
 
@@ -78,17 +80,29 @@ def warn_unknown_parameters(node: Node, files: Sequence[str] = ()) -> list[str]:
     return unknown
 
 
+def _process_name(node_factory: Callable[[], Node]) -> str:
+    module = sys.modules.get(getattr(node_factory, "__module__", ""))  # under ``python -m``: __main__
+    spec = getattr(module, "__spec__", None)
+    return (spec.name if spec is not None else getattr(node_factory, "__module__", "node")).rsplit(".", 1)[-1]
+
+
 def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None:
     """Run a node the ros2/examples way: init, spin, always destroy the node and shut down.
 
     A node that cannot start (a parameter out of bounds, of the wrong type, a required one missing, a
-    configure that fails with ``exit_on_configure_failure``) logs one error line and the process exits
-    with code 2, without a traceback.
+    configure that fails with ``exit_on_configure_failure``, a params file that is not YAML or sets a QoS
+    override out of range: :func:`check_params_files`) logs one error line and the process exits with code 2,
+    without a traceback.
     """
     from rclpy.exceptions import ParameterException
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
-    rclpy.init(args=args)
+    try:
+        check_params_files(args)
+        rclpy.init(args=args)
+    except (OSError, ValueError, _rclpy.RCLError) as error:  # RCLError: what rcl still refuses in the arguments
+        rclpy.logging.get_logger(_process_name(node_factory)).fatal(f"cannot start: {' '.join(str(error).split())}")
+        sys.exit(2)
     node, code = None, 0
     try:
         node = node_factory()
@@ -102,10 +116,7 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None
         if rclpy.ok():
             raise
     except (ValueError, ParameterException, ConfigureFailed) as error:
-        module = sys.modules.get(getattr(node_factory, "__module__", ""))  # under ``python -m``: __main__
-        spec = getattr(module, "__spec__", None)
-        name = (spec.name if spec is not None else getattr(node_factory, "__module__", "node")).rsplit(".", 1)[-1]
-        rclpy.logging.get_logger(name).fatal(f"cannot start: {error}")
+        rclpy.logging.get_logger(_process_name(node_factory)).fatal(f"cannot start: {error}")
         code = 2
     finally:
         if node is not None:
