@@ -98,6 +98,42 @@ def check_destination(path: Path) -> None:
         raise GraphError(f"--out {path}: its folder {parent} is not writable")
 
 
+#: The nodes that write a ``report_path`` of the user's (the recorder's is the run's own).
+REPORTING_NODES = ("detection_node", "tracker_node")
+
+
+def report_paths(config: GraphConfig) -> dict[str, Path]:
+    """Return ``{node: report_path}`` of the nodes given one (their node parameter, else the params file's)."""
+    from .core import config_io
+
+    paths = {}
+    for name in REPORTING_NODES:
+        value = config.node_parameters.get(name, {}).get("report_path")
+        if value is None and config.params_file is not None:
+            try:
+                value = config_io.load_yaml_parameters(config.params_file, name, config.namespace).get("report_path")
+            except ValueError:  # no section applies to the node here: it warns, and writes no report
+                value = None
+        if value:
+            paths[name] = Path(str(value))
+    return paths
+
+
+def check_report_path(name: str, path: Path) -> None:
+    """Refuse a node's ``report_path`` it could not write: a folder, or under something that is not a writable folder.
+
+    The node makes missing folders; the first folder of the path that exists must be writable.
+    """
+    if path.is_dir():
+        raise GraphError(f"{name} report_path {path} is a folder; give a file name")
+    folder = path.parent if str(path.parent) else Path(".")
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+        raise GraphError(f"{name} report_path {path}: {folder} is not a writable folder, so {name} could not "
+                         "write its report")
+
+
 def _last_error(log: Path) -> str:
     """Return the last error line of a node's log ('' if none)."""
     try:
@@ -151,6 +187,8 @@ class _Pipeline:
     expected: list[int]
     work: Path | None = None
     graph: Graph | None = None
+    reports: dict[str, Path] = field(default_factory=dict)
+    started: float = 0.0
 
     @property
     def report(self) -> Path:
@@ -205,6 +243,23 @@ class _Pipeline:
             first = ", ".join(f"{stamp / 1e9:.3f}" for stamp in missing[:5])
             problems.insert(0, f"no tracks for {len(missing)} of {len(self.expected)} frames (stamps {first}"
                                f"{', ...' if len(missing) > 5 else ''} s)")
+        return problems or self.unwritten_reports()  # a report lost: said once the rest is fine
+
+    def unwritten_reports(self) -> list[str]:
+        """Return a problem per node that did not write its ``report_path`` during the run (it logs why)."""
+        problems = []
+        for name, path in self.reports.items():
+            try:
+                written = path.stat().st_mtime >= self.started
+            except OSError:
+                written = False
+            if not written:
+                try:
+                    lines = (self.log_dir / f"{name}.log").read_text(errors="replace").splitlines()
+                except OSError:
+                    lines = []
+                why = next((line.split("]: ", 1)[-1] for line in lines if "cannot write report_path" in line), "")
+                problems.append(f"{name} did not write its report_path {path}" + (f" ({why})" if why else ""))
         return problems
 
 
@@ -240,6 +295,13 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
             raise GraphError(f"{len(configs)} pipelines need distinct {what} values, got {', '.join(values)}")
     for output in outputs:
         check_destination(output)
+    from .core import config_io
+
+    for params_file in dict.fromkeys(c.params_file for c in configs if c.params_file is not None):
+        try:  # what every node would refuse, or read otherwise than meant: before anything starts
+            config_io.check_params_file(params_file)
+        except ValueError as error:
+            raise GraphError(f"--params-file {error}") from None
     pipelines = []
     for config in configs:
         transport, topic = image_input(Path(config.bag_path), config.image_topic, config.image_transport)
@@ -247,7 +309,10 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
         expected = bag_frame_stamps(Path(config.bag_path), topic)
         if not expected:
             raise GraphError(f"{config.bag_path} has no messages on {topic}: nothing to track")
-        pipelines.append(_Pipeline(config, expected))
+        reports = report_paths(config)
+        for name, path in reports.items():
+            check_report_path(name, path)
+        pipelines.append(_Pipeline(config, expected, reports=reports))
     env = env or ros_environment()
     deployed, profiles = False, Path(tempfile.mkdtemp(prefix="cnn-fct-dds-"))
     started = time.monotonic()
@@ -261,6 +326,7 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
         for pipeline, output in zip(pipelines, outputs):
             pipeline.work = Path(tempfile.mkdtemp(prefix=f".{output.name}.", suffix=".partial",
                                                   dir=output.parent or "."))
+            pipeline.started = time.time() - 1.0  # file times: a report written during the run is newer
             pipeline.start_graph(env, placement)
         player_codes, failed, timed_out = [None] * len(pipelines), [{} for _ in pipelines], False
         total = sum(len(p.expected) for p in pipelines)

@@ -126,6 +126,36 @@ def test_a_graph_run_that_tracked_nothing_exits_2_naming_the_cause(bag, tmp_path
     assert _leftovers(work) == []
 
 
+def _report_params(tmp_path: Path) -> tuple[Path, Path]:
+    """Return a params file giving tracker_node a report_path under a regular file (unwritable, root or not)."""
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder\n")
+    report = blocker / "report.json"
+    params = tmp_path / "report.yaml"
+    params.write_text(f"/**/tracker_node:\n  ros__parameters:\n    report_path: {report}\n")
+    return params, report
+
+
+def test_a_tracker_report_path_that_cannot_be_written_is_refused_before_the_run(bag, tmp_path, capsys, monkeypatch):
+    params, report = _report_params(tmp_path)
+    monkeypatch.setattr(graph.Graph, "start_nodes", lambda self: pytest.fail("the nodes started"))
+    out = tmp_path / "res.txt"
+    refused(capsys, _graph_argv(bag, out, "--params-file", params), "tracker_node report_path", report,
+            "is not a writable folder", outputs=(out,))
+
+
+def test_a_tracker_that_could_not_write_its_report_during_the_run_fails_it_saying_so(bag, tmp_path, capsys,
+                                                                                      monkeypatch):
+    params, report = _report_params(tmp_path)
+    monkeypatch.setattr(graph, "check_report_path", lambda name, path: None)  # as if it failed only while running
+    out = tmp_path / "res.txt"
+    line = refused(capsys, _graph_argv(bag, out, "--params-file", params), f"tracker_node did not write its "
+                   f"report_path {report} (cannot write report_path {report}", "not written", outputs=(out,),
+                   own=(tmp_path / "logs",))
+    assert "written: all" not in capsys.readouterr().out and "no tracks" not in line, line
+    assert _leftovers(tmp_path) == []
+
+
 @pytest.mark.parametrize("old_result", [False, True], ids=["no earlier result", "an earlier result at --out"])
 def test_an_interrupted_graph_run_leaves_no_partial_result(bag, tmp_path, old_result):
     out = tmp_path / "res.txt"
