@@ -400,3 +400,27 @@ def test_a_really_unwritable_folder_is_refused_before_the_work(seq, result, tmp_
     suffix = {"overlay": ".mp4", "eval": ".json", "params": ".yaml"}.get(command, ".txt")
     argv = _command(command, seq, result, locked_folder / f"out{suffix}", monkeypatch)
     refused(capsys, argv, locked_folder, "not writable", trees=(tmp_path,))
+
+
+@pytest.mark.parametrize("options, named", [
+    (["--epochs", "-1"], "--epochs must be an integer in [1, 10000], got -1"),  # was: 'progress total: -1 ...'
+    (["--epochs", "0"], "--epochs must be an integer in [1, 10000], got 0"),
+    (["--frames-per-sequence", "-1"], "--frames-per-sequence must be an integer in [1, 100000], got -1"),
+    (["--holdout", "1.5"], "--holdout must be a fraction in [0, 1), got 1.5"),
+    (["--holdout", "nan"], "--holdout must be a fraction in [0, 1), got nan"),
+    (["--seed", "-1"], "--seed must be an integer in [0, 4294967295], got -1"),
+    (["--hold-out", "X", "--mining-rounds", "-1"], "--mining-rounds must be an integer in [0, 100], got -1"),
+    (["--hold-out", "X", "--threads", "0"], "--threads must be an integer in [1, 8], got 0"),
+    (["--hold-out", "X", "--eval-frames", "0"], "--eval-frames must be an integer in [1, 10000000], got 0"),
+])
+def test_train_detector_names_the_option_out_of_bounds_before_any_work(tmp_path, capsys, monkeypatch, options,
+                                                                        named):
+    import cnn_fct_tracker.core.training.detector_training as training
+
+    monkeypatch.setattr(train_verb, "generate", _no_work)
+    monkeypatch.setattr(training, "train_on_sequences", _no_work)
+    monkeypatch.setattr(training, "labelled_sequences", _no_work)
+    out = tmp_path / "model.npz"
+    line = refused(capsys, ["train-detector", "--out", out, "--work-dir", tmp_path / "work", *options], named,
+                   trees=(tmp_path,), outputs=(out,))
+    assert "progress" not in line

@@ -54,10 +54,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--work-dir", type=Path, default=Path("train_output"), help="where synthetic data goes")
 
 
+#: Integer option -> its bounds (both included).
+NUMERIC_OPTIONS = {"--epochs": (1, 10_000), "--frames-per-sequence": (1, 100_000), "--mining-rounds": (0, 100),
+                   "--threads": (1, 8), "--eval-frames": (1, 10_000_000), "--seed": (0, 2 ** 32 - 1)}
+
+
+def check_options(args: argparse.Namespace) -> None:
+    """Refuse a numeric option out of its bounds, naming it, before anything is read, generated or trained.
+
+    The bounds are those of the training configs (``DenseTrainingConfig``, ``PretrainedSvmTrainingConfig``: at most
+    8 threads); ``--holdout`` is a fraction in [0, 1); ``--seed`` seeds numpy, torch and scikit-learn (32 bits).
+    """
+    for option, (low, high) in NUMERIC_OPTIONS.items():
+        value = getattr(args, option[2:].replace("-", "_"))
+        if value is not None and not low <= value <= high:
+            raise ValueError(f"{option} must be an integer in [{low}, {high}], got {value}")
+    if not 0.0 <= args.holdout < 1.0:  # NaN too
+        raise ValueError(f"--holdout must be a fraction in [0, 1), got {args.holdout}")
+
+
 def run(args: argparse.Namespace) -> int:
     """Train a CNN + SVM detector; report its quality on frames (or, with --hold-out, a sequence) it never saw."""
     from ...core.training import detector_training as cnn_svm
 
+    check_options(args)
     given = [MotSequence(p) for p in args.sequences]
     check_output(args.out, [path for s in given for path in sequence_inputs(s)])
     if args.all or args.folds is not None:
