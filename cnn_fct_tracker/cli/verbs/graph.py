@@ -8,8 +8,10 @@ One bag: one pipeline in the root namespace. Several cameras (``--cameras K`` or
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
+from ...core.data.mot import check_output
 from ..options import add_domain_option, terminate_as_exit
 
 HELP = "run the node graph on a bag as processes, record the tracks"
@@ -36,6 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--drain", type=float, default=10.0,
                         help="at most this many seconds to wait, after the last message, for the last frames")
     parser.add_argument("--log-dir", type=Path, default=Path("graph_logs"))
+    parser.add_argument("--json", type=Path, default=None, metavar="FILE",
+                        help="also write the run's live_graph block there (as make demo prints it): frames "
+                             "published and answered, latency and tracker p50/p95 in ms, the tracker's counters")
     add_domain_option(parser)
 
 
@@ -77,12 +82,18 @@ def run_pipelines(args: argparse.Namespace, deployment=None) -> list:
             image_input(bag, args.image_topic, args.image_transport)
         except GraphError as error:
             raise ValueError(str(error)) from error
+    json_path = getattr(args, "json", None)
+    if json_path is not None:
+        check_output(json_path, list(args.bag) + [args.out, args.params_file], what="--json")
     outputs, namespaces = graph_outputs(list(args.bag), args.cameras, args.out)
     bags = list(args.bag) * len(outputs) if len(args.bag) == 1 else list(args.bag)
     configs = [GraphConfig(bag_path=bag, output_path=output, params_file=args.params_file,
                            image_topic=args.image_topic, frame_rate=args.fps, start_time=args.start_time,
                            rate=args.rate, namespace=namespace, image_transport=args.image_transport,
-                           log_dir=Path(args.log_dir) / namespace.strip("/") if namespace else args.log_dir)
+                           log_dir=Path(args.log_dir) / namespace.strip("/") if namespace else args.log_dir,
+                           node_parameters=timing_parameters(
+                               Path(args.log_dir) / namespace.strip("/") if namespace else Path(args.log_dir))
+                           if json_path is not None else {})
                 for bag, output, namespace in zip(bags, outputs, namespaces)]
     # Succeeds only if every frame of every bag was answered; the results are renamed into place only then.
     with terminate_as_exit():
@@ -91,7 +102,33 @@ def run_pipelines(args: argparse.Namespace, deployment=None) -> list:
     for graph_run in runs:
         print(f"{graph_run.output_path} written: all {graph_run.frames} frames answered in "
               f"{graph_run.seconds:.1f} s; logs in {args.log_dir}")
+    if json_path is not None:
+        write_live_graph(json_path, configs, runs)
+        print(f"{json_path} written: the live_graph block")
     return runs
+
+
+def timing_parameters(log_dir: Path) -> dict[str, dict[str, str]]:
+    """Return the node parameters that make a run's timing readable: the player's publish log, the tracker's report."""
+    return {"bag_player": {"publish_log_path": str(log_dir / "player_publish_times.json")},
+            "tracker_node": {"report_path": str(log_dir / "tracker_report.json")}}
+
+
+def write_live_graph(path: Path, configs: list, runs: list) -> None:
+    """Write the ``live_graph`` block of every pipeline (one pipeline: the block itself; several: by namespace)."""
+    from ...core.data.mot import atomic_write_text
+    from ...graph import image_input
+    from ...run_outputs import latency_summary
+
+    blocks = {}
+    for config, graph_run in zip(configs, runs):
+        log_dir = Path(config.log_dir)
+        _, topic = image_input(Path(config.bag_path), config.image_topic, config.image_transport)
+        block = latency_summary(log_dir / "player_publish_times.json", log_dir / "tracker_report.json", topic)
+        block.update(frames=graph_run.frames, seconds=graph_run.seconds)
+        blocks[config.namespace.strip("/") or "root"] = block
+    document = {"live_graph": blocks["root"] if list(blocks) == ["root"] else blocks}
+    atomic_write_text(path, json.dumps(document, indent=2) + "\n")
 
 
 def run(args: argparse.Namespace) -> int:
