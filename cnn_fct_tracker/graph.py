@@ -230,9 +230,11 @@ class _Pipeline:
         if player_code is None and not failed:
             problems.append(unfinished)
         stopped_badly = {n: c for n, c in codes.items() if c != 0}
-        if not failed and not missing and "track_recorder" not in stopped_badly:
-            # Every frame is recorded and the recorder closed its file: a node that was slow to stop
-            # afterwards (killed on a loaded machine) changed nothing in the result.
+        if not failed and not missing and ("track_recorder" not in stopped_badly or self.partial.is_file()):
+            # Every frame is recorded: a node that was slow to stop afterwards (killed on a loaded machine)
+            # changed nothing in the result. That holds for the recorder too: it rewrites its result file
+            # atomically and writes its report only after it, so a report holding every frame vouches for a
+            # result file holding them, even when the recorder then hung in its shutdown and was killed.
             for name, code in stopped_badly.items():
                 LOGGER.warning("%s exited with code %s after the run was complete; the result stands", name, code)
             stopped_badly = {}

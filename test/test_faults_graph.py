@@ -67,9 +67,10 @@ def test_a_graph_run_that_answers_every_frame_writes_the_result_and_keeps_its_mo
     assert frames and max(frames) <= FRAMES and _leftovers(tmp_path) == []
 
 
-@pytest.mark.parametrize("slow_node, succeeds", [("segmentation_node", True), ("track_recorder", False)])
-def test_a_node_slow_to_stop_after_a_complete_run_spoils_the_result_only_if_it_is_the_recorder(
-        bag, tmp_path, capsys, monkeypatch, slow_node, succeeds):
+@pytest.mark.parametrize("slow_node", ["segmentation_node", "track_recorder"])
+def test_a_node_slow_to_stop_after_a_complete_run_leaves_the_result_standing(bag, tmp_path, capsys, caplog,
+                                                                              monkeypatch, slow_node):
+    # The recorder too: its report, written after its atomically rewritten result file, holds every frame.
     stop = graph.Graph.stop
 
     def stop_with_a_kill(self, timeout=20.0):
@@ -81,10 +82,9 @@ def test_a_node_slow_to_stop_after_a_complete_run_spoils_the_result_only_if_it_i
     out = tmp_path / "res.txt"
     code = main(_graph_argv(bag, out))
     error = capsys.readouterr().err
-    if succeeds:
-        assert code == 0 and out.is_file(), error
-    else:
-        assert code == 2 and "track_recorder exited with code -9" in error and not out.exists()
+    assert code == 0 and out.is_file(), error
+    assert f"{slow_node} exited with code -9 after the run was complete; the result stands" in caplog.text
+    assert len(out.read_text().splitlines()) > 0
 
 
 def _bad_params(tmp_path: Path, kind: str) -> tuple[Path, str]:
