@@ -82,19 +82,18 @@ def run_pipelines(args: argparse.Namespace, deployment=None) -> list:
             image_input(bag, args.image_topic, args.image_transport)
         except GraphError as error:
             raise ValueError(str(error)) from error
-    json_path = getattr(args, "json", None)
+    json_path = args.json
     if json_path is not None:
         check_output(json_path, list(args.bag) + [args.out, args.params_file], what="--json")
     outputs, namespaces = graph_outputs(list(args.bag), args.cameras, args.out)
     bags = list(args.bag) * len(outputs) if len(args.bag) == 1 else list(args.bag)
+    log_dirs = [Path(args.log_dir) / namespace.strip("/") if namespace else Path(args.log_dir)
+                for namespace in namespaces]
     configs = [GraphConfig(bag_path=bag, output_path=output, params_file=args.params_file,
                            image_topic=args.image_topic, frame_rate=args.fps, start_time=args.start_time,
                            rate=args.rate, namespace=namespace, image_transport=args.image_transport,
-                           log_dir=Path(args.log_dir) / namespace.strip("/") if namespace else args.log_dir,
-                           node_parameters=timing_parameters(
-                               Path(args.log_dir) / namespace.strip("/") if namespace else Path(args.log_dir))
-                           if json_path is not None else {})
-                for bag, output, namespace in zip(bags, outputs, namespaces)]
+                           log_dir=log_dir, node_parameters=timing_parameters(log_dir) if json_path is not None else {})
+                for bag, output, namespace, log_dir in zip(bags, outputs, namespaces, log_dirs)]
     # Succeeds only if every frame of every bag was answered; the results are renamed into place only then.
     with terminate_as_exit():
         runs = run_graphs(configs, ros_environment(args.domain_id), timeout=args.timeout, drain=args.drain,
