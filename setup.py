@@ -50,6 +50,7 @@ setup(
             "tracker_node = cnn_fct_tracker.nodes.tracker_node:main",
             "bag_player = cnn_fct_tracker.nodes.bag_player:main",
             "track_recorder = cnn_fct_tracker.nodes.track_recorder:main",
+            "pipeline_process = cnn_fct_tracker.nodes.pipeline_process:main",
         ],
     },
 )

@@ -32,7 +32,10 @@ NODES = {
     "detection_node": "cnn_fct_tracker.nodes.detection_node",
     "tracker_node": "cnn_fct_tracker.nodes.tracker_node",
     "track_recorder": "cnn_fct_tracker.nodes.track_recorder",
+    "pipeline_process": "cnn_fct_tracker.nodes.pipeline_process",
 }
+#: The nodes ``pipeline_process`` runs in one process (with ``GraphConfig.one_process``).
+PIPELINE_NODES = ("segmentation_node", "detection_node", "tracker_node")
 
 
 class GraphError(ValueError):
@@ -58,6 +61,11 @@ class GraphConfig:
     image_transport : ``auto`` (``raw`` if the bag has ``sensor_msgs/Image`` on ``image_topic``, else
         ``compressed`` if it has ``CompressedImage`` on ``image_topic/compressed``), ``raw`` or ``compressed``:
         what the image nodes subscribe (their ``image_transport`` parameter); see :func:`image_input`.
+    one_process : run segmentation_node, detection_node and tracker_node as one ``pipeline_process`` (in-memory
+        hand-off between the stages) instead of a process each; the same topics and results.
+    live : ``drop_when_busy:=true`` on detection_node and tracker_node (the newest frame wins, drops counted), as
+        for a camera; false (the default, a replay meant for scoring): ``drop_when_busy:=false``, every frame
+        answered. A ``drop_when_busy`` in ``node_parameters`` wins over both.
     """
 
     bag_path: Path
@@ -71,6 +79,8 @@ class GraphConfig:
     log_dir: Path | None = None
     namespace: str = ""
     image_transport: str = "auto"
+    one_process: bool = False
+    live: bool = False
 
     def __post_init__(self) -> None:
         if self.image_transport not in ("auto", *IMAGE_TYPES):
@@ -162,6 +172,16 @@ def _command(executable: str, parameters: dict[str, str], remaps: dict[str, str]
     return command
 
 
+def _pipeline_command(parameters: dict[str, dict[str, str]], remaps: dict[str, str],
+                      params_file: Path | None) -> list[str]:
+    """Return ``pipeline_process``'s command line: each node's parameters as ``-p NODE:NAME:=VALUE``."""
+    command = _command("pipeline_process", {}, remaps, params_file)
+    for node, values in parameters.items():
+        for name, value in values.items():
+            command += ["-p", f"{node}:{name}:={value}"]
+    return command
+
+
 def _latched(topic: str, side: str, depth: int = 300) -> dict[str, str]:
     """QoS overrides making one side of a frame link transient-local with a deep history.
 
@@ -177,6 +197,8 @@ def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
     # Reliable images on every hop of the replay; auto (unresolved) means raw, as run_graphs resolves it first.
     transport = "raw" if config.image_transport == "auto" else config.image_transport
     reliable = {"image_reliability": "reliable", "image_depth": "100", "image_transport": transport}
+    # Scoring replays answer every frame; a live run drops what comes while busy (newest frame wins, counted).
+    dropping = {"drop_when_busy": "true" if config.live else "false"}
     namespace = config.namespace
     regions, detections, tracks = (f"{namespace}/segmentation_node/regions", f"{namespace}/detection_node/detections",
                                    f"{namespace}/tracker_node/tracks")
@@ -200,6 +222,8 @@ def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
     # second would hold the player for the full 30 s.
     busiest = "1" if backend == "public" else "2"
     wait_for = tuple(namespace + w for w in WAIT_FOR if segmenting or not w.startswith(WAIT_FOR[0]))
+    if config.one_process:  # regions and detections are handed over in the process: only the recorder subscribes
+        busiest, wait_for = "1", (namespace + WAIT_FOR[-1],)
     for name, values in links.items():
         extra.setdefault(name, values)
     # Relative names, resolved in the pipeline's namespace; the player's recorded (absolute) topics and every
@@ -214,10 +238,10 @@ def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
                                                       "start_time": str(config.start_time),
                                                       **extra.get("track_recorder", {})},
                                    {**scoped, "tracks": "tracker_node/tracks"}, config.params_file),
-        "tracker_node": _command("tracker_node", {**reliable, **extra.get("tracker_node", {})},
+        "tracker_node": _command("tracker_node", {**reliable, **dropping, **extra.get("tracker_node", {})},
                                  {**scoped, "detections": "detection_node/detections", "image": image},
                                  config.params_file),
-        "detection_node": _command("detection_node", {**reliable, **extra.get("detection_node", {})},
+        "detection_node": _command("detection_node", {**reliable, **dropping, **extra.get("detection_node", {})},
                                    {**scoped, "regions": "segmentation_node/regions", "image": image,
                                     "detections_in": "mot/detections"},
                                    config.params_file),
@@ -231,6 +255,17 @@ def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
     }
     if not segmenting:
         del commands["segmentation_node"]
+    if config.one_process:
+        per_node = {"segmentation_node": {**reliable, **extra.get("segmentation_node", {})},
+                    "detection_node": {**reliable, **dropping, **extra.get("detection_node", {})},
+                    "tracker_node": {**reliable, **dropping, **extra.get("tracker_node", {})}}
+        if not segmenting:
+            del per_node["segmentation_node"]
+        remaps = {**scoped, "image": image, "regions": "segmentation_node/regions",
+                  "detections": "detection_node/detections", "detections_in": "mot/detections"}
+        for name in PIPELINE_NODES:
+            commands.pop(name, None)
+        commands["pipeline_process"] = _pipeline_command(per_node, remaps, config.params_file)
     return commands
 
 

@@ -20,6 +20,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CompressedImage, Image
 
 from ..node_parameters import IMAGE_INPUT
+from . import in_process
 from .decoding import ImageDecoder
 from .parameters import declare_table
 from .qos import image_qos, subscription_events
@@ -63,10 +64,17 @@ class ImageInput(ImageDecoder):
         node.create_timer(WATCH_PERIOD, self.check_publishers)
 
     def subscribe(self, callback: Callable[[Any], None]):
-        """Subscribe ``callback`` to the images (``Image`` or ``CompressedImage``, see ``msg_type``); return it."""
-        self.subscription = self.node.create_subscription(
-            self.msg_type, self.topic, callback, self.qos,
-            event_callbacks=subscription_events(self.node, self.topic, self.counters))
+        """Subscribe ``callback`` to the images (``Image`` or ``CompressedImage``, see ``msg_type``); return it.
+
+        With an active ``in_process.Handoff`` the nodes of the process share one subscription of the topic.
+        """
+        def create(receive: Callable[[Any], None]):
+            return self.node.create_subscription(self.msg_type, self.topic, receive, self.qos,
+                                                 event_callbacks=subscription_events(self.node, self.topic,
+                                                                                     self.counters))
+        handoff = in_process.active()
+        self.subscription = create(callback) if handoff is None else \
+            handoff.shared_input(self.node, self.topic, create, callback)
         return self.subscription
 
     def check_publishers(self) -> list[str]:
@@ -75,7 +83,8 @@ class ImageInput(ImageDecoder):
         Only while nothing of the node's own type is published on its topic: a camera publishing every
         transport (as image_transport's publisher does) needs no warning.
         """
-        if not any(subscription is self.subscription for subscription in self.node.subscriptions):
+        mine = getattr(self.subscription, "dds", self.subscription)  # shared in process: the DDS one, on one node
+        if mine is None or not any(subscription is mine for subscription in self.node.subscriptions):
             return []  # not subscribed (yet, or a lifecycle node's inactive: destroyed)
         own = self.node.get_publishers_info_by_topic(self.topic)
         if any(info.topic_type == TYPE_NAMES[self.transport] for info in own):

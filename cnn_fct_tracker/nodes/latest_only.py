@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import threading
+from collections import deque
 from typing import Any, Callable
 
 
@@ -35,37 +36,43 @@ class LatestOnly:
     on_drop : callable(item)
         Called (from :meth:`put`'s thread) for an item replaced before the worker took it.
     on_error : callable(exception)
+    keep_all : bool
+        Drop nothing: every item is worked on, in the order put (:class:`InOrder`).
     """
 
     def __init__(self, work: Callable[[Any], None], on_drop: Callable[[Any], None],
-                 on_error: Callable[[Exception], None]) -> None:
+                 on_error: Callable[[Exception], None], keep_all: bool = False) -> None:
         self._work, self._on_drop, self._on_error = work, on_drop, on_error
         self._condition = threading.Condition()
-        self._item: Any = None
-        self._has_item = self._busy = self._closed = False
+        self._items: deque = deque()
+        self._keep_all = keep_all
+        self._busy = self._closed = False
         self._thread = threading.Thread(target=self._run, name="latest-only", daemon=True)
         self._thread.start()
 
     def put(self, item: Any) -> None:
-        """Hand over ``item``; an older one still waiting is dropped."""
+        """Hand over ``item``; an older one still waiting is dropped (unless ``keep_all``)."""
         with self._condition:
             if self._closed:
                 return
-            dropped, had = self._item, self._has_item
-            self._item, self._has_item = item, True
+            dropped = [] if self._keep_all else list(self._items)
+            if not self._keep_all:
+                self._items.clear()
+            self._items.append(item)
             self._condition.notify()
-        if had:
-            self._on_drop(dropped)
+        for each in dropped:
+            self._on_drop(each)
 
     def wait_idle(self, timeout: float = 5.0) -> bool:
         """Wait until nothing waits and nothing runs (tests, shutdown); True if so."""
         with self._condition:
-            return self._condition.wait_for(lambda: not self._has_item and not self._busy, timeout)
+            return self._condition.wait_for(lambda: not self._items and not self._busy, timeout)
 
     def close(self, timeout: float = 5.0) -> None:
         """Stop the worker after the item it is working on; what waits is not processed."""
         with self._condition:
-            self._closed, self._has_item, self._item = True, False, None
+            self._closed = True
+            self._items.clear()
             self._condition.notify_all()
         if self._thread is not threading.current_thread():
             self._thread.join(timeout)
@@ -73,10 +80,10 @@ class LatestOnly:
     def _run(self) -> None:
         while True:
             with self._condition:
-                self._condition.wait_for(lambda: self._has_item or self._closed)
+                self._condition.wait_for(lambda: self._items or self._closed)
                 if self._closed:
                     return
-                item, self._item, self._has_item, self._busy = self._item, None, False, True
+                item, self._busy = self._items.popleft(), True
             try:
                 self._work(item)
             except Exception as error:  # one bad frame must not end the worker
@@ -85,3 +92,15 @@ class LatestOnly:
                 with self._condition:
                     self._busy = False
                     self._condition.notify_all()
+
+
+class InOrder(LatestOnly):
+    """Run ``work(item)`` on a worker thread for every item put, in order: a stage beside its caller, dropping nothing.
+
+    ``pipeline_process`` runs its tracker stage so when frames are not dropped: the next frame's detection (in
+    the executor's thread) then overlaps this frame's tracking, as in separate processes (onnxruntime releases
+    the GIL while it runs a network).
+    """
+
+    def __init__(self, work: Callable[[Any], None], on_error: Callable[[Exception], None]) -> None:
+        super().__init__(work, lambda item: None, on_error, keep_all=True)

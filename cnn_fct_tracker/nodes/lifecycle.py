@@ -18,6 +18,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 
 from ..core.runtime.frame_stats import FrameStats
 from ..node_parameters import LIFECYCLE
+from .in_process import DirectSubscription
 from .latest_only import LatestOnly
 from .parameters import declare_table
 from .reports import counters_status, diagnostics_monitor, watch_input
@@ -100,7 +101,10 @@ class LifecycleAdapter(LifecycleNode):
     def _unsubscribe(self) -> None:
         diagnostics_monitor(self).unwatch()  # not listening: its input is not stale
         for subscription in self.inputs:
-            self.destroy_subscription(subscription)
+            if isinstance(subscription, DirectSubscription):  # fed in process: not the node's to destroy
+                subscription.destroy()
+            else:
+                self.destroy_subscription(subscription)
         self.inputs = []
 
     def destroy_node(self) -> None:

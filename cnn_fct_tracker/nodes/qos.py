@@ -11,6 +11,7 @@ from rclpy.qos import HistoryPolicy, QoSPolicyKind, QoSProfile, ReliabilityPolic
 from rclpy.qos_overriding_options import QoSOverridingOptions
 
 from ..core.runtime.frame_stats import SequenceGaps
+from . import in_process
 
 
 def output_qos() -> QoSProfile:
@@ -40,10 +41,13 @@ def link_publisher(node, msg_type: type, topic: str, lifecycle: bool = False):
     """Create a publisher of a frame link (reliable :func:`output_qos`, :data:`LINK_OVERRIDES`, QoS events logged).
 
     With ``lifecycle``, a lifecycle publisher of ``node`` (an ``rclpy.lifecycle.LifecycleNode``): silent until active.
+    With an active ``in_process.Handoff`` it also hands each message to the process's own subscribers of the topic.
     """
     create = node.create_lifecycle_publisher if lifecycle else node.create_publisher
-    return create(msg_type, topic, output_qos(), qos_overriding_options=LINK_OVERRIDES,
-                  event_callbacks=publisher_events(node, topic))
+    publisher = create(msg_type, topic, output_qos(), qos_overriding_options=LINK_OVERRIDES,
+                       event_callbacks=publisher_events(node, topic))
+    handoff = in_process.active()
+    return publisher if handoff is None else handoff.tee(publisher)
 
 
 def link_subscription(node: Node, msg_type: type, topic: str, callback: Callable[[Any], None],
@@ -53,7 +57,13 @@ def link_subscription(node: Node, msg_type: type, topic: str, callback: Callable
     With ``counters``, messages that never reached the callback (a burst beyond the history depth, lost
     in transport) are counted in ``counters["lost_messages"]``, from gaps in the publisher's sequence numbers
     (a link has one publisher; a restarted one starts a new count, see ``core.runtime.frame_stats.SequenceGaps``).
+    A link published by a node of this process (an active ``in_process.Handoff``) is fed in memory instead, as an
+    ``in_process.DirectSubscription``: nothing is lost there.
     """
+    handoff = in_process.active()
+    direct = None if handoff is None else handoff.link(node, topic, callback)
+    if direct is not None:
+        return direct
     if counters is None:
         receive = callback
     else:

@@ -94,6 +94,16 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None
     override out of range: :func:`check_params_files`) logs one error line and the process exits with code 2,
     without a traceback.
     """
+    run_nodes(lambda made: made.append(node_factory()), args, _process_name(node_factory))
+
+
+def run_nodes(build: Callable[[list], None], args: list[str] | None, name: str,
+              spin: Callable[[list], None] | None = None, before_destroy: Callable[[], None] | None = None) -> None:
+    """Run the nodes ``build(made)`` appends to ``made`` in one process, as :func:`run` runs one.
+
+    ``spin(made)`` spins them (default: ``rclpy.spin`` of the one node); ``before_destroy()`` runs before they are
+    destroyed. Each one made is destroyed at the end, also when a later one could not start (exit 2, one line).
+    """
     from rclpy.exceptions import ParameterException
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
@@ -101,13 +111,15 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None
         check_params_files(args)
         rclpy.init(args=args)
     except (OSError, ValueError, _rclpy.RCLError) as error:  # RCLError: what rcl still refuses in the arguments
-        rclpy.logging.get_logger(_process_name(node_factory)).fatal(f"cannot start: {' '.join(str(error).split())}")
+        rclpy.logging.get_logger(name).fatal(f"cannot start: {' '.join(str(error).split())}")
         sys.exit(2)
-    node, code = None, 0
+    made: list = []
+    code = 0
     try:
-        node = node_factory()
-        warn_unknown_parameters(node, params_files(args))
-        rclpy.spin(node)
+        build(made)
+        for node in made:
+            warn_unknown_parameters(node, params_files(args))
+        (spin or (lambda nodes: rclpy.spin(nodes[0])))(made)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except _rclpy.RCLError:
@@ -116,10 +128,12 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None
         if rclpy.ok():
             raise
     except (ValueError, ParameterException, ConfigureFailed) as error:
-        rclpy.logging.get_logger(_process_name(node_factory)).fatal(f"cannot start: {error}")
+        rclpy.logging.get_logger(name).fatal(f"cannot start: {error}")
         code = 2
     finally:
-        if node is not None:
+        if before_destroy is not None:
+            before_destroy()
+        for node in reversed(made):
             node.destroy_node()
         rclpy.try_shutdown()
     if code:

@@ -41,6 +41,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", type=Path, default=None, metavar="FILE",
                         help="also write the run's live_graph block there (as make demo prints it): frames "
                              "published and answered, latency and tracker p50/p95 in ms, the tracker's counters")
+    parser.add_argument("--one-process", action="store_true",
+                        help="segmentation, detection and tracking in one process (pipeline_process), handing "
+                             "over in memory; the same topics and tracks")
+    parser.add_argument("--live", action="store_true",
+                        help="as a camera: detection_node and tracker_node drop what comes while busy (newest frame "
+                             "wins, drops counted; a dropped frame is not answered, so the run fails); default: "
+                             "drop_when_busy:=false, every frame answered")
     add_domain_option(parser)
 
 
@@ -92,7 +99,8 @@ def run_pipelines(args: argparse.Namespace, deployment=None) -> list:
     configs = [GraphConfig(bag_path=bag, output_path=output, params_file=args.params_file,
                            image_topic=args.image_topic, frame_rate=args.fps, start_time=args.start_time,
                            rate=args.rate, namespace=namespace, image_transport=args.image_transport,
-                           log_dir=log_dir, node_parameters=timing_parameters(log_dir) if json_path is not None else {})
+                           log_dir=log_dir, node_parameters=timing_parameters(log_dir) if json_path is not None else {},
+                           one_process=args.one_process, live=args.live)
                 for bag, output, namespace, log_dir in zip(bags, outputs, namespaces, log_dirs)]
     # Succeeds only if every frame of every bag was answered; the results are renamed into place only then.
     with terminate_as_exit():
