@@ -1,5 +1,6 @@
 # Defaults of every stage, one section per node, written by `cnn-fct params` from the config
-# dataclasses (a test checks they agree). Used by `ros2 launch`, `cnn-fct graph` and `make demo`.
+# dataclasses (a test checks they agree): the skeleton (Otsu regions, Kalman only, no model).
+# Used by `cnn-fct graph` and `make demo`; `ros2 launch` reads config/method.yaml.
 /**/segmentation_node:
   ros__parameters:
     background_model: approx_median

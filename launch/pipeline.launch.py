@@ -8,7 +8,9 @@
     ros2 launch cnn_fct_tracker pipeline.launch.py discovery_range:=SUBNET domain_id:=7   # RViz on another machine
 
 Every argument that sets a node parameter is empty by default, and an empty one leaves the params file's value
-(``params_file``, default the installed ``config/pipeline.yaml``); a value given overrides it on that node:
+(``params_file``, default the installed ``config/method.yaml``: the paper's pipeline on the model store's CNN + SVM
+and re-ID network, ``make models``; ``config/pipeline.yaml`` is the skeleton without models); a value given
+overrides it on that node:
 
 =================  ==========================================================================
 argument           node parameter
@@ -95,7 +97,7 @@ NODE_ARGUMENTS = {
 ARGUMENTS = (
     ("image", "/camera/image_raw", "camera image topic", None),
     ("namespace", "", "namespace of the nodes", None),
-    ("params_file", None, "ROS 2 params file (default: the installed config/pipeline.yaml)", None),
+    ("params_file", None, "ROS 2 params file (default: the installed config/method.yaml, the method)", None),
     ("bag", "", "rosbag2 folder to play with ros2 bag play --clock (optional; implies use_sim_time)", None),
     ("use_sim_time", "", "use /clock: true | false; empty: true when bag is given", ("", "true", "false")),
     ("backend", "", "detection_node backend (regions, public, onnx, darknet, hog, cnn_svm, ...); empty: params "
@@ -238,7 +240,7 @@ def _rviz_config_file(arguments: dict[str, str]) -> str:
 
 
 def default_params_file() -> str:
-    return os.path.join(get_package_share_directory(PACKAGE), "config", "pipeline.yaml")
+    return os.path.join(get_package_share_directory(PACKAGE), "config", "method.yaml")
 
 
 def default_rviz_config() -> str:

@@ -43,10 +43,31 @@ def test_every_field_is_documented(node, config_type):
 
 
 def test_params_file_is_the_generated_one():
-    from cnn_fct_tracker.cli.verbs.params import default_params_text
+    from cnn_fct_tracker.cli.verbs.params import default_params_text, method_params_text
 
     assert (REPO / "config" / "pipeline.yaml").read_text() == default_params_text(), \
         "regenerate with: cnn-fct params --out config/pipeline.yaml"
+    assert (REPO / "config" / "method.yaml").read_text() == method_params_text(), \
+        "regenerate with: cnn-fct params --method --out config/method.yaml"
+
+
+def test_the_method_file_is_the_papers_pipeline_on_the_store_at_camera_rate():
+    """What ros2 launch runs by default: the store's CNN + SVM, every tracker component, OSNet at 192 x 96."""
+    method = REPO / "config" / "method.yaml"
+    detector = config_io.build(DetectorConfig, config_io.load_yaml_parameters(method, "detection_node"))
+    assert (detector.backend, detector.model_path, detector.threads) == ("cnn_svm_pretrained", "cnn_svm_pretrained", 1)
+    tracker = config_io.build(TrackerConfig, config_io.load_yaml_parameters(method, "tracker_node"))
+    assert tracker.use_fct and tracker.use_memory and tracker.use_cnn and tracker.fct.search == "pso"
+    assert not tracker.use_cmc  # a static camera is the default; cmc is for moving ones
+    embedding = tracker.embedding
+    assert (embedding.backend, embedding.model_path) == ("onnx", "osnet_x0_25_msmt17")
+    assert (embedding.input_height, embedding.input_width, embedding.threads, embedding.parallel_sessions) == \
+        (192, 96, 1, 0)
+    # Everything else is the skeleton's: only the listed fields differ.
+    skeleton, flat = config_io.flatten(TrackerConfig()), config_io.flatten(tracker)
+    assert {k for k in flat if flat[k] != skeleton[k]} == {
+        "use_fct", "use_memory", "use_cnn", "fct.search", "embedding.model_path", "embedding.input_height",
+        "embedding.input_width", "embedding.threads", "embedding.parallel_sessions"}
 
 
 @pytest.mark.parametrize("values, named", [

@@ -58,11 +58,23 @@ def test_cosine_distance_of_unit_rows():
     ({"weight": 1.5}, "weight"), ({"refresh_interval": 0}, "refresh_interval"), ({"gate_threshold": 0.0},
                                                                                 "gate_threshold"),
     ({"threads": 0}, "threads"), ({"max_batch": 0}, "max_batch"), ({"clean_iou": -0.1}, "clean_iou"),
-    ({"max_crops_per_frame": -1}, "max_crops_per_frame"), ({"parallel_sessions": 0}, "parallel_sessions"),
+    ({"max_crops_per_frame": -1}, "max_crops_per_frame"), ({"parallel_sessions": -1}, "parallel_sessions"),
     ({"parallel_sessions": 1.5}, "parallel_sessions"), ({"parallel_sessions": 17}, "parallel_sessions")])
 def test_config_errors_name_the_field(kwargs, field):
     with pytest.raises(ValueError, match=f"EmbeddingConfig.{field}"):
         EmbeddingConfig(**kwargs)
+
+
+def test_parallel_sessions_zero_follows_the_cores_this_process_may_use(monkeypatch):
+    import cnn_fct_tracker.core.appearance.embedding as embedding
+
+    assert embedding.sessions_for_cores(3) == 3  # given: as given, whatever the cores
+    for cores, sessions in ((1, 1), (2, 2), (3, 3), (64, embedding.MAX_AUTO_SESSIONS)):
+        monkeypatch.setattr(embedding.os, "sched_getaffinity", lambda pid, n=cores: set(range(n)), raising=False)
+        assert embedding.sessions_for_cores(0) == sessions
+    monkeypatch.delattr(embedding.os, "sched_getaffinity", raising=False)  # an OS without affinity: cpu_count
+    monkeypatch.setattr(embedding.os, "cpu_count", lambda: None)
+    assert embedding.sessions_for_cores(0) == 1
 
 
 def test_missing_or_wrong_model_files_name_the_file(tmp_path):

@@ -129,7 +129,8 @@ def test_launch_file_starts_the_installed_executables_on_the_params_file(pipelin
     assert set(started) == set(NODES)
     assert all(node["package"] == "cnn_fct_tracker" and node["executable"] == name for name, node in started.items())
     assert set(NODES) <= console_scripts() and {"bag_player", "track_recorder", "cnn-fct"} <= console_scripts()
-    assert all(node["parameters"][0] == str(REPO / "config" / "pipeline.yaml") for node in started.values())
+    # By default the method (config/method.yaml: the store's CNN + SVM, the full tracker), not the skeleton.
+    assert all(node["parameters"][0] == str(REPO / "config" / "method.yaml") for node in started.values())
     assert started["tracker_node"]["remappings"] == [("image", "/camera/image_raw"),
                                                      ("detections", "detection_node/detections")]
 
@@ -277,7 +278,7 @@ def test_setup_installs_launch_config_and_rviz_files(monkeypatch):
     runpy.run_path(str(REPO / "setup.py"), run_name="__main__")
     data_files = dict(captured["data_files"])
     assert data_files["share/cnn_fct_tracker/launch"] == ["launch/pipeline.launch.py"]
-    assert "config/pipeline.yaml" in data_files["share/cnn_fct_tracker/config"]
+    assert {"config/pipeline.yaml", "config/method.yaml"} <= set(data_files["share/cnn_fct_tracker/config"])
     assert data_files["share/cnn_fct_tracker/rviz"] == ["rviz/cnn_fct_tracker.rviz"]
     assert data_files["share/ament_index/resource_index/packages"] == ["resource/cnn_fct_tracker"]
     assert (REPO / "resource" / "cnn_fct_tracker").is_file()
@@ -315,9 +316,10 @@ def test_params_file_and_launch_arguments_name_only_declared_parameters(pipeline
         extra = [Parameter("autostart", value=False)] if cls != "SegmentationNode" else []
         node = node_type(context=context, parameter_overrides=extra + [Parameter(name, value=value)
                                                                        for name, value in launched.items()])
-        names = config_io.load_yaml_parameters(REPO / "config" / "pipeline.yaml", section)
-        assert names and all(node.has_parameter(name) for name in names), \
-            [n for n in names if not node.has_parameter(n)]
+        for params_file in ("pipeline.yaml", "method.yaml"):
+            names = config_io.load_yaml_parameters(REPO / "config" / params_file, section)
+            assert names and all(node.has_parameter(name) for name in names), \
+                [n for n in names if not node.has_parameter(n)]
         assert node.get_name() == section
         undeclared = sorted(name for name in launched if not node.has_parameter(name))
         values = {name: node.get_parameter(name).value for name in launched if node.has_parameter(name)}

@@ -66,7 +66,8 @@ def test_a_file_whose_checksum_is_not_the_pinned_one_is_refused_and_the_store_le
 def test_install_from_the_folder_then_every_loader_takes_the_name(store, capsys):
     assert main(["models", "install", "--from", str(SHARED_MODELS)]) == 0
     assert {row["name"]: row["installed"] for row in model_store.listing()} == \
-        {"yolox_nano": True, "osnet_x0_25_msmt17": True, "yolo_fastest": True, "cnn_svm_pretrained": False}
+        {"yolox_nano": True, "osnet_x0_25_msmt17": True, "yolo_fastest": True, "cnn_svm_pretrained": False,
+         "cnn_svm_synthetic": False}
     assert readable_model("yolox_nano", (".onnx",)) == store / "yolox_nano.onnx"
     detector = create_detector(DetectorConfig(backend="onnx", model_path="yolox_nano"))
     assert detector is not None

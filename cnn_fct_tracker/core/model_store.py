@@ -8,8 +8,10 @@ resolve names through :func:`resolve_model` (via :func:`..model_files.readable_m
 installed is one error naming the command that installs it, never a silent fallback to another model.
 
 Some models are trained here, not downloaded (:data:`TRAINED_MODELS`): ``cnn_svm_pretrained`` is the deployable
-CNN + SVM that ``make models`` trains into the store (``cnn-fct train-detector --network yolox_nano --all``). It has
-no pinned checksum (it is not a published file); its header records what it was trained and calibrated on.
+CNN + SVM that ``make models`` trains into the store (``cnn-fct train-detector --network yolox_nano --all``);
+``cnn_svm_synthetic`` is the package's own CNN + SVM trained on synthetic scenes, which ``cnn-fct demo`` trains on
+its first run (no download, no ``../shared``). They have no pinned checksum (they are not published files); their
+headers record what they were trained and calibrated on.
 
 The store is ``$CNN_FCT_MODELS`` if set, else ``$XDG_CACHE_HOME/cnn_fct_tracker/models``, else
 ``~/.cache/cnn_fct_tracker/models``. Model weights never live in the repository.
@@ -103,6 +105,9 @@ TRAINED_MODELS: dict[str, TrainedModel] = {model.name: model for model in (
                  "labelled sequence, Platt out of fold); backend cnn_svm_pretrained",
                  "cnn_svm_pretrained.npz",
                  "make models (or cnn-fct train-detector --network yolox_nano --all --out {out})"),
+    TrainedModel("cnn_svm_synthetic", "the package's own dense CNN + SVM trained on synthetic scenes (not the demo "
+                 "scene's seed); backend cnn_svm_dense, what make demo detects with",
+                 "cnn_svm_synthetic.npz", "cnn-fct demo (it trains the model on its first run, into {out})"),
 )}
 
 #: The store model a detector backend uses when none is given (``cnn-fct track``; the nodes' defaults are theirs).

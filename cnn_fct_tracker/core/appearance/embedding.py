@@ -21,6 +21,7 @@ Two backends:
 from __future__ import annotations
 
 import logging
+import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Protocol
@@ -34,9 +35,26 @@ from ..validation import check_choice, check_range
 
 LOGGER = logging.getLogger(__name__)
 EMBEDDING_BACKENDS = ("onnx", "cnn_svm")
+#: ``parallel_sessions: 0`` uses at most this many sessions however many cores there are (a frame has 2-3 crops).
+MAX_AUTO_SESSIONS = 4
 _IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 _IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
 _SCALE, _OFFSET = 1.0 / (255.0 * _IMAGENET_STD), _IMAGENET_MEAN / _IMAGENET_STD
+
+
+def sessions_for_cores(parallel_sessions: int) -> int:
+    """Return the sessions ``parallel_sessions`` means: itself, or for 0 the cores this process may use (1..4).
+
+    The cores are the process's CPU affinity where the OS has one (a container's or ``taskset``'s limit), else
+    ``os.cpu_count()``; each session runs on its own thread with one onnxruntime thread.
+    """
+    if parallel_sessions:
+        return parallel_sessions
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # no affinity on this OS
+        cores = os.cpu_count() or 1
+    return max(1, min(MAX_AUTO_SESSIONS, cores))
 
 
 @dataclass(frozen=True)
@@ -54,8 +72,9 @@ class EmbeddingConfig:
     parallel_sessions : int
         ``onnx``: the crops of one call are split over this many sessions of the network, each run on its
         own thread (onnxruntime releases the GIL), so a frame's crops use several cores; 1 runs them all on
-        the calling thread. Each crop's feature is the same bits either way (the network treats the crops
-        of a batch independently); docs/realtime.md measures 2 with ``threads`` 1 in the live graph.
+        the calling thread; 0 chooses from the cores this process may use (:func:`sessions_for_cores`). Each
+        crop's feature is the same bits either way (the network treats the crops of a batch independently);
+        docs/realtime.md measures 2 with ``threads`` 1 in the live graph on 2 cores.
     input_height, input_width : int
         Run an ``onnx`` network at this crop size instead of the one its file declares (0, 0: the file's).
         A fully convolutional re-ID network (OSNet) runs at any size: OSNet x0.25 at 192x96 costs half of
@@ -107,9 +126,10 @@ class EmbeddingConfig:
         owner = "EmbeddingConfig"
         check_choice(owner, "backend", self.backend, EMBEDDING_BACKENDS)
         # Threads and batches are allocated up front; crops per frame bound the cost of a frame.
-        for name, high in (("threads", 256), ("parallel_sessions", 16), ("refresh_interval", 1_000_000),
-                           ("max_batch", 4096)):
+        for name, high in (("threads", 256), ("refresh_interval", 1_000_000), ("max_batch", 4096)):
             check_range(owner, name, getattr(self, name), low=1, high=high, integer=True)
+        check_range(owner, "parallel_sessions", self.parallel_sessions, low=0, high=16, integer=True,
+                    unit=" (0: from the cores)")
         check_range(owner, "max_crops_per_frame", self.max_crops_per_frame, low=0, high=10_000, integer=True,
                     unit=" (0: no limit)")
         for name in ("input_height", "input_width"):
@@ -173,7 +193,7 @@ class OnnxReidEmbedder:
         self.session = open_onnx_session(model, config.threads, content, layout_optimisation=False)
         # The other sessions and one worker thread for each; the calling thread runs the first session.
         self._sessions = [self.session] + [open_onnx_session(model, config.threads, content, layout_optimisation=False)
-                                           for _ in range(config.parallel_sessions - 1)]
+                                           for _ in range(sessions_for_cores(config.parallel_sessions) - 1)]
         self._workers = (ThreadPoolExecutor(len(self._sessions) - 1, thread_name_prefix="reid")
                          if len(self._sessions) > 1 else None)
         inputs = self.session.get_inputs()
