@@ -11,8 +11,11 @@ here to every test of a module that imports ROS (found from its source, see :fun
 from __future__ import annotations
 
 import ast
+import atexit
 import os
 import random
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -21,6 +24,11 @@ import pytest
 # runs on one machine never see each other's nodes.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randint(1, 100)))
+# An empty model store of the session's own (tests that need models install them into theirs): what the user's
+# store holds (make models, a cnn-fct demo) changes no test, here and in every process a test starts.
+_STORE = tempfile.mkdtemp(prefix="cnn-fct-test-models-")
+atexit.register(shutil.rmtree, _STORE, True)
+os.environ["CNN_FCT_MODELS"] = _STORE
 
 REPO = Path(__file__).resolve().parent.parent
 
