@@ -64,9 +64,9 @@ MOTION_ONLY = {"use_fct": False, "use_memory": False, "use_cnn": False}
 NEEDS_CNN = {name for name, overrides in ABLATION.items() if overrides.get("use_cnn")}
 TABLE_METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW", "FP", "FN")
 #: The parts of the report, in order (``cnn-fct-lab bench --only scale,speed`` runs a subset).
-SECTIONS = ("mot17", "cv", "images", "detectors", "speed", "pso", "scale", "cmc")
+SECTIONS = ("mot17", "mot15", "cv", "images", "detectors", "speed", "pso", "scale", "cmc")
 #: The order the sections run in, and appear in the report.
-RUN_ORDER = ("mot17", "cv", "images", "detectors", "speed", "pso", "cmc", "scale")
+RUN_ORDER = ("mot17", "mot15", "cv", "images", "detectors", "speed", "pso", "cmc", "scale")
 #: The ``cmc`` section: each variant without and with camera-motion compensation, on moving-camera scenes.
 CMC_ABLATION = {"skeleton": {}, "+consensus shift": {"consensus_shift": True}, "+cmc": {"use_cmc": True},
                 "+fct+pso+memory": ABLATION["+fct+pso+memory"],
@@ -76,7 +76,7 @@ CMC_ABLATION = {"skeleton": {}, "+consensus shift": {"consensus_shift": True}, "
 PUBLIC_PRESET = REPO / "config" / "mot17_public.yaml"
 #: Seeds of the synthetic moving-camera scenes (``cnn-fct synth --scenarios moving_camera --walkers 10``).
 MOVING_CAMERA_SEEDS = (1, 2, 3)
-NEEDS_SHARED = {"mot17", "cv", "images", "detectors"}
+NEEDS_SHARED = {"mot17", "mot15", "cv", "images", "detectors"}
 
 
 def with_overrides(config: TrackerConfig, overrides: dict) -> TrackerConfig:
@@ -215,6 +215,50 @@ def detections_only(shared: Path, out: Path, config: TrackerConfig, bench_python
     for seq in [MotSequence(d).name for d in eval_dirs]:
         text += "\n" + _table(seq, metrics, seq)
     return text, {"metrics": metrics, "tracker_ms_median": medians}
+
+
+def mot15_public(shared: Path, out: Path, config: TrackerConfig, bench_python: Path | None, frames: int | None,
+                 reid: Path | None) -> tuple[str, dict]:
+    """MOT15's public ACF detections (scores 0..140) on :data:`MOT15`: ours given them raw, the peers rescaled.
+
+    The boxmot trackers refuse scores above 1, so every peer gets them min-max scaled into [0, 1]
+    (:func:`normalised_public_detections`); ours gets the file as it is (``score_scale: auto`` finds the scale)
+    and, as a check, the rescaled file too. Detections only (no images) for every tracker; then, with ``reid``,
+    the full method and the peers that look at the images, all with that re-ID network.
+    """
+    variants = {"cnn_fct (ours, defaults, raw scores)": ({**MOTION_ONLY}, "raw"),
+                "cnn_fct (ours, defaults, rescaled scores)": ({**MOTION_ONLY}, "rescaled")}
+    if reid is not None:
+        variants["cnn_fct (ours, full +fct+pso+memory+cnn, raw scores)"] = (
+            {**FULL, "embedding.backend": "onnx", "embedding.model_path": str(reid)}, "raw")
+    dirs, files, timings, errors = [], {}, {}, {}
+    for name in MOT15:
+        seq_dir = shared / "data" / "mot15" / "train" / name
+        sequence = MotSequence(seq_dir)
+        n = sequence.available_frames() if frames is None else min(frames, sequence.available_frames())
+        dirs.append(seq_dir if n == sequence.info.length else _truncated_gt(sequence, n, out / "mot15" / "gt"))
+        inputs = {"raw": sequence.det_path,
+                  "rescaled": normalised_public_detections(sequence, out / "mot15" / name / "det_rescaled.txt", n)}
+        for label, (overrides, source) in variants.items():
+            result = out / "mot15" / _folder_name(label) / f"{name}.txt"
+            ms = run_ours(SequenceWithDetections(seq_dir, inputs[source]), with_overrides(config, overrides), result,
+                          n)["tracker_ms_median"]
+            files.setdefault(label, []).append(result)
+            timings.setdefault(label, []).append(ms)
+        if bench_python is not None:  # with reid: the motion-only peers and those with the re-ID network
+            peers_out = out / "mot15" / name / "peers"
+            for peer, ms in run_peers(bench_python, seq_dir, peers_out, inputs["rescaled"], n, reid,
+                                      errors).items():
+                files.setdefault(f"{peer} (rescaled scores)", []).append(peers_out / peer / f"{name}.txt")
+                timings.setdefault(f"{peer} (rescaled scores)", []).append(ms)
+    labels = [label for label, found in files.items() if len(found) == len(dirs)]
+    metrics = {label: evaluate(dirs, files[label]).metrics for label in labels}
+    medians = {label: float(np.median(timings[label])) for label in labels}
+    text = _table(f"MOT15 public ACF detections, {' + '.join(MOT15)} combined (peers: scores rescaled into [0, 1]; "
+                  "ms/frame: median of the sequences')", metrics, COMBINED, medians)
+    for seq_dir in dirs:
+        text += "\n" + _table(MotSequence(seq_dir).name, metrics, MotSequence(seq_dir).name)
+    return text + _failures(errors), {"metrics": metrics, "tracker_ms_median": medians, "peer_errors": errors}
 
 
 def image_pipeline(shared: Path, out: Path, config: TrackerConfig, bench_python: Path | None,
@@ -823,6 +867,8 @@ def _run_section(section: str, parts: dict[str, tuple[str, dict]], shared: Path,
     reid = models / "osnet_x0_25_msmt17.onnx" if (models / "osnet_x0_25_msmt17.onnx").is_file() else None
     if section == "mot17":
         parts["detections_only"] = detections_only(shared, out, config, bench_python, frames)
+    elif section == "mot15":
+        parts["mot15_public"] = mot15_public(shared, out, config, bench_python, image_frames, reid)
     elif section == "cv":
         parts["cross_validation"] = cross_validation(shared, out, config, command)
     elif section == "images":

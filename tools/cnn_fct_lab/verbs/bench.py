@@ -24,8 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", type=int, default=None, help="only the first frames of the MOT17 sequences")
     parser.add_argument("--image-frames", type=int, default=None, help="only the first frames of image sequences")
     parser.add_argument("--only", default=None, metavar="SECTIONS",
-                        help="comma-separated subset of mot17,cv,images,detectors,speed,pso,scale,cmc (default: all); "
-                             "e.g. --only scale for the tracker scale curve alone")
+                        help="comma-separated subset of mot17,mot15,cv,images,detectors,speed,pso,scale,cmc "
+                             "(default: all); e.g. --only scale for the tracker scale curve alone")
     parser.add_argument("--plots-from", type=Path, default=None, metavar="REPORT.json",
                         help="run nothing: draw the headline plots (HOTA/IDF1/IDSW, ours vs the peers) of a saved "
                              "report.json beside it and link them from the report .md of the same name")
