@@ -5,8 +5,10 @@
 
 bag_player -> segmentation_node -> detection_node -> tracker_node -> track_recorder, each a
 separate process with the same params file, topics remapped to one another, stopped cleanly
-with SIGINT (each node's main() then destroys the node and shuts rclpy down). :mod:`.graph` runs a graph on a
-bag and checks every frame was answered.
+with SIGINT (each node's main() then destroys the node and shuts rclpy down); with ``GraphConfig.one_process``
+the three middle nodes are one ``pipeline_process``. Replays answer every frame: detection_node and tracker_node
+get ``drop_when_busy:=false`` unless ``GraphConfig.live``. :mod:`.graph` runs a graph on a bag and checks every
+frame was answered.
 """
 
 from __future__ import annotations

@@ -79,9 +79,9 @@ TRACKER_NODE = _table(
                   0.0, 3600.0),
     ParameterSpec("classes", "", "comma list of detection labels to track (e.g. person,car); empty tracks every "
                   "class, each within itself"),
-    ParameterSpec("drop_when_busy", False, "track only the newest detections: a message arriving while a frame is "
-                  "tracked waits alone, a newer one drops it (counted in frames_dropped_busy); off: every frame "
-                  "queues"),
+    ParameterSpec("drop_when_busy", True, "track only the newest detections, as for a live camera: a message arriving "
+                  "while a frame is tracked waits alone, a newer one drops it (counted in frames_dropped_busy); "
+                  "false: every frame queues and is answered (a replay to score; cnn-fct graph sets it)"),
     ParameterSpec("defer_learning", True, "publish a frame's tracks before its FCT model updates (done right after, "
                   "the same tracks either way): answers 2-3 ms earlier"),
 )
@@ -105,8 +105,9 @@ GROUND_INPUT = _table(
 
 DETECTION_NODE = _table(
     ParameterSpec("report_path", "", "if set, write the counters there as JSON when the node stops"),
-    ParameterSpec("drop_when_busy", False, "detect only the newest image: one that arrives while another is "
-                  "detected waits alone, a newer one drops it (counted); off: every frame queues"),
+    ParameterSpec("drop_when_busy", True, "detect only the newest image, as for a live camera: one that arrives while "
+                  "another is detected waits alone, a newer one drops it (counted in frames_dropped_busy); false: "
+                  "every frame queues and is answered (a replay to score; cnn-fct graph sets it)"),
 )
 
 BAG_PLAYER = _table(

@@ -29,7 +29,9 @@ target_frame       tracker_node ``ground.target_frame`` (e.g. odom, map: ground 
 use_sim_time       ``use_sim_time`` of every node; empty: true when ``bag`` is given, else unset
 =================  ==========================================================================
 
-``log_level`` (debug, info, warn, error, fatal) is every node's ``--log-level``. With ``bag`` set, ``ros2 bag
+``one_process:=true`` runs the three nodes as one ``pipeline_process`` (the same nodes, names, parameters and
+topics; the stages hand over in memory). ``log_level`` (debug, info, warn, error, fatal) is every node's
+``--log-level``. With ``bag`` set, ``ros2 bag
 play`` replays it (looping off, publishing /clock) and every node runs on the bag's clock unless
 ``use_sim_time:=false``. ``rviz:=true`` starts rviz2 with ``rviz_config`` (default the installed
 ``rviz/cnn_fct_tracker.rviz``: the tracker's ``~/debug_image`` with boxes, IDs and trails drawn on it, and
@@ -121,6 +123,8 @@ ARGUMENTS = (
     ("discovery_range", "", "ROS_AUTOMATIC_DISCOVERY_RANGE of the launched processes (LOCALHOST, SUBNET, OFF, "
                             "SYSTEM_DEFAULT); overrides localhost_only", ("", *DISCOVERY_RANGES)),
     ("domain_id", "", "ROS_DOMAIN_ID of the launched processes (empty: the environment's)", None),
+    ("one_process", "false", "run the three nodes in one process (pipeline_process: in-memory hand-off, the same "
+                             "topics and parameters)", ("true", "false")),
     ("rviz", "false", "start rviz2 with rviz_config", ("true", "false")),
     ("rviz_config", None, "RViz config (default: the installed rviz/cnn_fct_tracker.rviz)", None),
 )
@@ -239,6 +243,22 @@ def _rviz_config_file(arguments: dict[str, str]) -> str:
     return adjusted
 
 
+def one_process_parameters(parameters: dict[str, dict]) -> dict:
+    """Return the params-file document giving each node of ``pipeline_process`` what the arguments set on it.
+
+    One process takes one set of arguments for its three nodes, so the values are keyed by node, as in a params
+    file (``/**/tracker_node``: in any namespace); empty when the arguments set nothing.
+    """
+    return {f"/**/{node}": {"ros__parameters": values} for node, values in parameters.items() if values}
+
+
+def _params_file(document: dict) -> str:
+    handle, path = tempfile.mkstemp(prefix="cnn_fct_tracker_", suffix=".yaml")
+    with os.fdopen(handle, "w", encoding="utf-8") as out:
+        yaml.safe_dump(document, out, sort_keys=False)
+    return path
+
+
 def default_params_file() -> str:
     return os.path.join(get_package_share_directory(PACKAGE), "config", "method.yaml")
 
@@ -266,11 +286,19 @@ def pipeline_actions(context, *_args, **_kwargs):
         "detection_node": [("image", image), ("regions", "segmentation_node/regions")],
         "tracker_node": [("image", image), ("detections", "detection_node/detections")],
     }
-    for node in NODES:
-        # The params file first, what the arguments set after it (a later file wins); nothing set, no second file.
-        files = [arguments["params_file"], parameters[node]] if parameters[node] else [arguments["params_file"]]
-        actions.append(Node(package=PACKAGE, executable=node, name=node, namespace=namespace, parameters=files,
-                            remappings=remappings[node], ros_arguments=log, output="screen"))
+    if _boolean("one_process", arguments.get("one_process", "false")):
+        # No name: it would rename all three nodes. The remaps are the three nodes' (each name is one node's).
+        document = one_process_parameters(parameters)
+        files = [arguments["params_file"], *([_params_file(document)] if document else [])]
+        actions.append(Node(package=PACKAGE, executable="pipeline_process", namespace=namespace, parameters=files,
+                            remappings=list(dict(sum(remappings.values(), [])).items()), ros_arguments=log,
+                            output="screen"))
+    else:
+        for node in NODES:
+            # The params file first, what the arguments set after it (a later file wins); nothing set, no second file.
+            files = [arguments["params_file"], parameters[node]] if parameters[node] else [arguments["params_file"]]
+            actions.append(Node(package=PACKAGE, executable=node, name=node, namespace=namespace, parameters=files,
+                                remappings=remappings[node], ros_arguments=log, output="screen"))
     if _boolean("rviz", arguments.get("rviz", "false")):
         sim_time = use_sim_time(arguments)
         actions.append(Node(package="rviz2", executable="rviz2", name="rviz2", namespace=namespace,

@@ -153,7 +153,8 @@ def test_tracker_node_tracks_on_compressed_jpeg_decoding_each_frame_once(graph, 
     real = conv.compressed_image_to_bgr
     monkeypatch.setattr(conv, "compressed_image_to_bgr", lambda msg, *a: decoded.append(msg) or real(msg, *a))
     tracker = graph.add(TrackerNode(context=graph.context, parameter_overrides=[
-        *COMPRESSED, Parameter("min_hits", value=1), Parameter("use_fct", value=True)]))  # FCT needs the pixels
+        *COMPRESSED, Parameter("min_hits", value=1), Parameter("use_fct", value=True),  # FCT needs the pixels
+        Parameter("drop_when_busy", value=False)]))  # a replay: every frame answered
     assert tracker.tracker.needs_image
     tracks, debug = graph.collect(Detection2DArray, "/tracker_node/tracks"), graph.collect(
         Image, "/tracker_node/debug_image")

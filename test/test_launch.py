@@ -365,3 +365,19 @@ def test_the_launch_file_compiles_without_launch_installed():
 
     py_compile.compile(str(LAUNCH), doraise=True)
     assert os.access(LAUNCH, os.R_OK)
+
+
+def test_one_process_runs_the_three_nodes_as_pipeline_process_each_with_its_own_values(pipeline):
+    actions = launch(pipeline, one_process="true", backend="onnx", classes="person", namespace="cam0")
+    started = [action.kwargs for action in actions if type(action).__name__ == "Node"]
+    assert len(started) == 1 and started[0]["executable"] == "pipeline_process" and "name" not in started[0]
+    assert "pipeline_process" in console_scripts() and started[0]["namespace"] == "cam0"
+    params_file, values = started[0]["parameters"]
+    assert params_file == str(REPO / "config" / "method.yaml")
+    assert yaml.safe_load(Path(values).read_text()) == {"/**/detection_node": {"ros__parameters": {"backend": "onnx"}},
+                                                        "/**/tracker_node": {"ros__parameters": {"classes": "person"}}}
+    os.unlink(values)
+    assert dict(started[0]["remappings"]) == {"image": "/camera/image_raw", "regions": "segmentation_node/regions",
+                                              "detections": "detection_node/detections"}
+    (alone,) = [action.kwargs for action in launch(pipeline, one_process="true") if type(action).__name__ == "Node"]
+    assert alone["parameters"] == [str(REPO / "config" / "method.yaml")]  # nothing set: no second file

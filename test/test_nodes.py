@@ -30,8 +30,9 @@ def header(frame, fps=25.0):
 
 def detections_only_tracker(ros, *parameters):
     """Start a tracker node on detections alone (min_hits 1, plus ``parameters``): client, publisher, tracks."""
-    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
-        Parameter("use_image", value=False), Parameter("min_hits", value=1), *parameters]))
+    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[  # a replay: every frame answered
+        Parameter("use_image", value=False), Parameter("min_hits", value=1), Parameter("drop_when_busy", value=False),
+        *parameters]))
     client = ros.node("client")
     received = []
     client.create_subscription(Detection2DArray, "/tracker_node/tracks", received.append, RELIABLE)
@@ -46,8 +47,8 @@ def paired_tracker(ros, *parameters):
 
     A client publishes both and collects tracks; returns the node, both publishers and the received list.
     """
-    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
-        Parameter("image_reliability", value="reliable"), *parameters]))
+    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[  # a replay: every frame answered
+        Parameter("image_reliability", value="reliable"), Parameter("drop_when_busy", value=False), *parameters]))
     client = ros.node("client")
     received = []
     client.create_subscription(Detection2DArray, "/tracker_node/tracks", received.append, RELIABLE)

@@ -38,7 +38,8 @@ def labelled(boxes_tlwh, labels, frame, score=0.9):
 
 
 def start(ros, *parameters):
-    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=list(parameters)))
+    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[  # a replay: every frame answered
+        Parameter("drop_when_busy", value=False), *parameters]))
     client = ros.node("planner")
     got = {"objects": [], "tracks": [], "markers": []}
     client.create_subscription(msgs.TrackedObjectArray, "/tracker_node/tracked_objects", got["objects"].append,

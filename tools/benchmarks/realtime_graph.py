@@ -9,7 +9,11 @@ it to ``OUT_DIR/results.jsonl``::
 
     .venv/bin/python tools/benchmarks/realtime_graph.py --seq TUD-Stadtmitte --fps-out 30 \
         --set tracker_node:embedding.input_height=192 --set tracker_node:embedding.input_width=96 \
-        --set tracker_node:drop_when_busy=true --set detection_node:drop_when_busy=true
+        [--one-process] [--live]
+
+``--one-process`` runs the three stages as one ``pipeline_process`` (in-memory hand-off); ``--live`` lets
+detection_node and tracker_node drop what comes while they are busy (``drop_when_busy``, newest frame wins,
+drops counted) as for a camera; without it nothing is dropped (a replay scored).
 """
 
 from __future__ import annotations
@@ -48,6 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fps-out", type=float, default=0.0, help="replay rate in frames/s (0: the native one)")
     parser.add_argument("--set", action="append", default=[], metavar="NODE:NAME=VALUE",
                         help="a node parameter, e.g. tracker_node:drop_when_busy=true (repeatable)")
+    parser.add_argument("--one-process", action="store_true", help="the stages in one process (pipeline_process)")
+    parser.add_argument("--live", action="store_true", help="drop_when_busy on detection_node and tracker_node")
     parser.add_argument("--tag", default="run")
     parser.add_argument("--out-dir", type=Path, default=Path("realtime_output"))
     args = parser.parse_args(argv)
@@ -97,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     config = GraphConfig(bag_path=bag, output_path=out / f"{args.seq}.txt",
                          params_file=REPO / "config" / "pipeline.yaml",
                          frame_rate=fps, start_time=1.0, rate=args.fps_out / fps if args.fps_out else 1.0,
-                         log_dir=out / "logs", node_parameters={
+                         log_dir=out / "logs", one_process=args.one_process, live=args.live, node_parameters={
                              **parameters, "bag_player": {"publish_log_path": str(out / "published.json")},
                              "track_recorder": {"bag_path": str(out / "tracks_bag")}})
     error = ""
@@ -110,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     detector = detector.get("counters", detector)
     keep = ("unpaired_detections", "lost_messages", "gaps", "images_in", "detections_in", "image_timeouts",
             "frames_dropped_busy")
-    result = {"seq": args.seq, "fps_out": args.fps_out or fps, "set": args.set,
+    result = {"seq": args.seq, "fps_out": args.fps_out or fps, "set": args.set, "one_process": args.one_process,
+              "live": args.live,
               "published": summary["frames_published"],
               "answered": summary["tracks_messages"], "latency_p50": summary["latency_ms_median"],
               "latency_p95": summary["latency_ms_p95"], "tracker_p50": summary["tracker_processing_ms_median"],
