@@ -187,3 +187,27 @@ def test_sections_for_other_namespaces_are_fine_when_one_applies(tmp_path):
     assert config_io.sections_missing_the_node(config_io.read_params_document(path), "/cam0/tracker_node") == []
     assert config_io.sections_missing_the_node(config_io.read_params_document(path), "/cam2/tracker_node") == \
         ["/cam0/tracker_node", "/cam1/tracker_node"]
+
+
+@pytest.mark.parametrize("module, named", [
+    ("detection_node", ["'cnn_svm_pretrained' is not in the store", "make models"]),
+    ("tracker_node", ["'osnet_x0_25_msmt17' is not installed", "cnn-fct models install --from DIR|URL"]),
+])
+def test_the_method_without_the_store_stops_a_node_naming_the_command_that_installs_it(module, named, tmp_path):
+    """What a robot without `make models` gets from ros2 launch: exit 2, the install command, no traceback."""
+    pytest.importorskip("rclpy")
+    pytest.importorskip("vision_msgs.msg")
+    import subprocess
+    import sys
+
+    from test.conftest import private_domain_environment
+
+    env = {**private_domain_environment(), "CNN_FCT_MODELS": str(tmp_path / "empty-store")}
+    completed = subprocess.run(
+        [sys.executable, "-m", f"cnn_fct_tracker.nodes.{module}", "--ros-args", "--params-file",
+         str(REPO / "config" / "method.yaml"), "-p", "exit_on_configure_failure:=true"],
+        env=env, capture_output=True, text=True, timeout=60)
+    output = completed.stdout + completed.stderr
+    assert completed.returncode == 2, output
+    assert all(text in output for text in named), output
+    assert "Traceback" not in output
