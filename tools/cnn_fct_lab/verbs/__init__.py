@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """The verbs of ``cnn-fct-lab``, one module each: ``HELP``, ``add_arguments(parser)`` and ``run(args) -> int``."""
 
-from . import bench, graph, net_faults, robustness, soak, tune
+from . import bench, graph, net_faults, robustness, soak, switches, tune
 
 #: Verb name -> its module, in ``--help`` order.
 VERBS = {
@@ -11,4 +11,5 @@ VERBS = {
     "robustness": robustness,
     "net-faults": net_faults,
     "graph": graph,
+    "switches": switches,
 }
