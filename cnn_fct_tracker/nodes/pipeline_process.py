@@ -98,7 +98,11 @@ def build(common: list[str], own: dict[str, list[str]], handoff: in_process.Hand
 
 
 def spin_each(nodes: list) -> None:
-    """Spin every node with an executor of its own, the first on this thread; a node's failure ends all of them."""
+    """Spin every node with an executor of its own, the first on this thread; a node's failure ends all of them.
+
+    Each executor is shut down only once its thread has ended (rclpy's ``shutdown`` destroys the guard condition
+    a spinning thread waits on): the threads end with the context, which SIGINT shuts down, and so does a failure.
+    """
     executors, errors = [SingleThreadedExecutor() for _ in nodes], []
     for executor, node in zip(executors, nodes):
         executor.add_node(node)
@@ -108,19 +112,19 @@ def spin_each(nodes: list) -> None:
             executor.spin()
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
-        except BaseException as error:  # what would end the node's own process: ends this one (re-raised below)
-            errors.append(error)
-            executors[0].shutdown(timeout_sec=0)
+        except BaseException as error:  # what would end the node's own process ends this one (re-raised below)
+            if rclpy.ok():  # not the "context is not valid" of a SIGINT between two waits
+                errors.append(error)
+            rclpy.try_shutdown()
     threads = [threading.Thread(target=spin, args=(executor,), daemon=True) for executor in executors[1:]]
     for thread in threads:
         thread.start()
-    try:
-        spin(executors[0])
-    finally:
-        for executor in executors:
-            executor.shutdown(timeout_sec=0)
-        for thread in threads:
-            thread.join(5.0)
+    spin(executors[0])
+    rclpy.try_shutdown()  # the main spin ended (SIGINT, a failure): so do the others
+    for thread in threads:
+        thread.join(10.0)
+    for executor in executors:
+        executor.shutdown(timeout_sec=0)
     if errors:
         raise errors[0]
 
