@@ -55,7 +55,10 @@ def test_round_trip_is_pickle_free_and_exact(model_file):
 @pytest.mark.parametrize("change, field", [
     (header_change(format="cnn_fct_tracker.cnn_svm.v1"), "format"),
     (header_change(window=[64, 32]), "window"),
-    (header_change(channels=[16, 32, 64, 128]), "channels"),
+    (header_change(channels=[16, 32, 64]), "channels"),
+    (header_change(channels=[8, 16, 0, 64]), "channels"),
+    (header_change(channels=None), "channels"),
+    (header_change(channels=[16, 32, 64, 128]), "svm_weights"),  # weights of another width than the header's
     (header_change(stride=4), "stride"),
     (header_change(min_height="small"), "min_height"),
     (header_change(min_height=0.5, max_height=0.2), "max_height"),
@@ -89,6 +92,50 @@ def test_window_model_and_dense_model_refuse_each_other(model_file, tmp_path):
     path = old.save(tmp_path / "window.npz")
     with pytest.raises(ModelLoadError, match="format .*cnn_svm.v1.*backend cnn_svm"):
         dd.DenseModel.load(path)
+
+
+def test_a_wider_model_round_trips_with_its_channels(tmp_path):
+    """``channels`` in the header: a model of another width loads as that width and scores frames."""
+    import torch
+
+    channels = (16, 24, 32, 48)
+    torch.manual_seed(1)
+    state = {k: v.numpy().copy() for k, v in dd.build_dense_cnn(channels).state_dict().items()}
+    rng = np.random.default_rng(1)
+    model = dd.DenseModel(state, rng.normal(0, 0.5, 48).astype(np.float32), 0.1, np.array([-1.0, 0.0]),
+                          np.zeros((4, 49), np.float32), channels=channels, scale_step=1.2)
+    path = model.save(tmp_path / "wide.npz")
+    again = dd.DenseModel.load(path)
+    assert again.channels == channels and again.scale_step == 1.2 and again.header()["channels"] == list(channels)
+    np.testing.assert_array_equal(again.svm_weights, model.svm_weights)
+    assert dd.DenseScorer(again).maps(np.zeros((48, 24, 3), np.uint8)).shape == (5, 2, 2)
+    with pytest.raises(ValueError, match="DenseModel.channels"):
+        dd.DenseModel(state, model.svm_weights, 0.0, model.platt, model.box_regression, channels=(16, 24))
+
+
+def test_a_v1_file_of_the_default_width_still_loads(model_file):
+    """Files written before ``channels`` was an option (always [8, 16, 32, 64]) load as the default width."""
+    with np.load(model_file, allow_pickle=False) as data:
+        assert json.loads(str(data["header"]))["channels"] == [8, 16, 32, 64]
+    assert dd.DenseModel.load(model_file).channels == dd.CHANNELS == (8, 16, 32, 64)
+
+
+def test_training_options_default_to_the_hold_out_settings_and_are_recorded():
+    """The new options keep ``train-detector --hold-out``'s behaviour unless set."""
+    config = detector_training.DenseTrainingConfig()
+    assert (config.channels, config.scale_step, config.box_loss_weight, config.calibration_nms_iou,
+            config.colour_augment) == ((8, 16, 32, 64), 2 ** 0.5, 0.0, 0.6, False)
+    assert detector_training.DenseTrainingConfig(channels=[16, 32, 48, 64]).channels == (16, 32, 48, 64)
+
+
+def test_ignored_people_are_never_negatives():
+    rng = np.random.default_rng(0)
+    image = np.zeros((240, 320, 3), np.uint8)
+    gt, ignore = np.array([[40.0, 40, 30, 80]]), np.array([[200.0, 60, 30, 80]])
+    _, _, negatives = detector_training.dense_training_windows(image, gt, rng, 400, ignore)
+    from cnn_fct_tracker.core.boxes import iou_matrix, tlwh_to_xyxy
+
+    assert len(negatives) and iou_matrix(tlwh_to_xyxy(negatives), tlwh_to_xyxy(ignore)).max() < 0.3
 
 
 # -- dense scoring is the sliding window -----------------------------------------------------------
@@ -211,7 +258,11 @@ def test_train_detector_hold_out_trains_only_on_the_others(two_sequences, tmp_pa
 
 
 @pytest.mark.parametrize("field, value", [("epochs", 0), ("mining_rounds", -1), ("threads", 9), ("svm_c", 0.0),
-                                          ("frames_per_sequence", 1.5), ("mined_per_frame", True)])
+                                          ("frames_per_sequence", 1.5), ("mined_per_frame", True),
+                                          ("channels", (8, 16, 32)), ("channels", (8, 16, 32, 0)),
+                                          ("channels", "wide"), ("scale_step", 1.0), ("box_loss_weight", -1.0),
+                                          ("calibration_nms_iou", 0.0), ("calibration_nms_iou", 1.5),
+                                          ("colour_augment", 1)])
 def test_training_config_names_the_bad_field(field, value):
     with pytest.raises(ValueError, match=f"DenseTrainingConfig.{field}"):
         detector_training.DenseTrainingConfig(**{field: value})

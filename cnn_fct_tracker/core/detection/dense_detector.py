@@ -39,9 +39,12 @@ FORMAT = "cnn_fct_tracker.cnn_svm_dense.v1"
 WINDOW = (40, 16)
 #: Stride of the feature map in pixels of a pyramid level.
 STRIDE = 8
-#: Channels of the three strided convolutions and of the window convolution (= the feature size).
+#: Channels of the three strided convolutions and of the window convolution (= the feature size): the
+#: default, and what every model file without another ``channels`` in its header was trained with.
 CHANNELS = (8, 16, 32, 64)
 FEATURE_DIM = CHANNELS[-1]
+#: A model's ``channels`` are 4 integers in [1, MAX_CHANNELS].
+MAX_CHANNELS = 512
 #: A window of a level is ``WINDOW`` wide and high; its box in the frame has this width / height.
 WINDOW_ASPECT = WINDOW[1] / WINDOW[0]
 #: Levels are never enlarged beyond this factor (a frame too small for the window at it answers empty).
@@ -140,6 +143,7 @@ class DenseModel:
     box_regression : (4, D + 1) float32, (dx, dy, log dw, log dh) of the box from [feature, 1]
     min_height, max_height : person heights covered, fractions of the frame height
     scale_step : ratio of two neighbouring pyramid levels (> 1)
+    channels : the CNN's 4 channel counts (:func:`build_dense_cnn`); the feature size D is the last
     metadata : JSON-serialisable training record (sequences trained on, held out, counts)
     """
 
@@ -152,8 +156,10 @@ class DenseModel:
     max_height: float = 0.7
     scale_step: float = 2 ** 0.5
     metadata: dict = field(default_factory=dict)
+    channels: tuple[int, ...] = CHANNELS
 
     def __post_init__(self) -> None:
+        self.channels = check_channels("DenseModel", self.channels)
         check_range("DenseModel", "max_height", self.max_height, low=0.0, high=2.0, low_open=True)
         check_range("DenseModel", "min_height", self.min_height, low=0.0, high=self.max_height, low_open=True,
                     high_name="max_height")
@@ -161,7 +167,7 @@ class DenseModel:
 
     def header(self) -> dict:
         """Return the JSON header: format, geometry and pyramid range, then the metadata."""
-        return {"format": FORMAT, "window": list(WINDOW), "stride": STRIDE, "channels": list(CHANNELS),
+        return {"format": FORMAT, "window": list(WINDOW), "stride": STRIDE, "channels": list(self.channels),
                 "min_height": self.min_height, "max_height": self.max_height, "scale_step": self.scale_step,
                 **self.metadata}
 
@@ -191,10 +197,15 @@ class DenseModel:
         if header.get("format") != FORMAT:
             raise ModelLoadError(f"{path}: not a {FORMAT} model (field 'header': format {header.get('format')!r}; "
                                  "window models of `cnn-fct train-detector` without --hold-out are backend cnn_svm)")
-        for key, expected in (("window", list(WINDOW)), ("stride", STRIDE), ("channels", list(CHANNELS))):
+        for key, expected in (("window", list(WINDOW)), ("stride", STRIDE)):
             if header.get(key) != expected:
                 raise ModelLoadError(f"{path}: field 'header': {key} is {header.get(key)!r}, this detector needs "
                                      f"{expected!r}")
+        try:
+            channels = check_channels("header", header.get("channels"))
+        except ValueError as error:
+            raise ModelLoadError(f"{path}: field 'header': {error}") from error
+        dim = channels[-1]
         pyramid = {}
         for key, low, high in (("min_height", 1e-3, 2.0), ("max_height", 1e-3, 2.0), ("scale_step", 1.05, 4.0)):
             value = header.get(key)
@@ -205,11 +216,11 @@ class DenseModel:
         if pyramid["min_height"] > pyramid["max_height"]:
             raise ModelLoadError(f"{path}: field 'header': min_height {pyramid['min_height']} exceeds max_height "
                                  f"{pyramid['max_height']}")
-        weights = npz_field(path, arrays, "svm_weights", shape=(FEATURE_DIM,))
+        weights = npz_field(path, arrays, "svm_weights", shape=(dim,))
         bias = npz_field(path, arrays, "svm_bias", shape=())
         platt = npz_field(path, arrays, "platt", shape=(2,))
-        regression = npz_field(path, arrays, "box_regression", shape=(4, FEATURE_DIM + 1))
-        expected = {k: tuple(v.shape) for k, v in build_dense_cnn().state_dict().items()}
+        regression = npz_field(path, arrays, "box_regression", shape=(4, dim + 1))
+        expected = {k: tuple(v.shape) for k, v in build_dense_cnn(channels).state_dict().items()}
         state = {}
         for name, shape in expected.items():
             state[name] = npz_field(path, arrays, f"cnn.{name}", shape=shape)
@@ -222,7 +233,17 @@ class DenseModel:
             raise ModelLoadError(f"{path}: field {unknown[0]!r} is not part of a {FORMAT} model")
         metadata = {k: v for k, v in header.items()
                     if k not in ("format", "window", "stride", "channels", "min_height", "max_height", "scale_step")}
-        return cls(state, weights, float(bias), platt.astype(np.float64), regression, metadata=metadata, **pyramid)
+        return cls(state, weights, float(bias), platt.astype(np.float64), regression, metadata=metadata,
+                   channels=channels, **pyramid)
+
+
+def check_channels(owner: str, channels) -> tuple[int, ...]:
+    """Return ``channels`` as 4 integers in [1, :data:`MAX_CHANNELS`]; ValueError naming ``owner.channels``."""
+    values = list(channels) if isinstance(channels, (list, tuple)) else None
+    if values is None or len(values) != 4 or any(
+            isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= MAX_CHANNELS for v in values):
+        raise ValueError(f"{owner}.channels must be 4 integers in [1, {MAX_CHANNELS}], got {channels!r}")
+    return tuple(int(v) for v in values)
 
 
 def _regressed_boxes(windows_tlwh: np.ndarray, deltas: np.ndarray) -> np.ndarray:
@@ -242,14 +263,15 @@ class DenseScorer:
         torch = _torch()
         torch.set_num_threads(threads)
         self.model = model
-        self.features = build_dense_cnn()
+        self.features = build_dense_cnn(model.channels)
         self.features.load_state_dict({k: torch.from_numpy(np.array(v, np.float32))
                                        for k, v in model.cnn_state.items()})
         self.features.eval()
-        head = torch.nn.Conv2d(FEATURE_DIM, 5, 1)
+        dim = model.channels[-1]
+        head = torch.nn.Conv2d(dim, 5, 1)
         weight = np.concatenate([np.asarray(model.svm_weights, np.float32)[None],
-                                 np.asarray(model.box_regression, np.float32)[:, :FEATURE_DIM]])
-        bias = np.concatenate([[model.svm_bias], np.asarray(model.box_regression)[:, FEATURE_DIM]]).astype(np.float32)
+                                 np.asarray(model.box_regression, np.float32)[:, :dim]])
+        bias = np.concatenate([[model.svm_bias], np.asarray(model.box_regression)[:, dim]]).astype(np.float32)
         with torch.no_grad():
             head.weight.copy_(torch.from_numpy(weight[:, :, None, None]))
             head.bias.copy_(torch.from_numpy(bias))
@@ -288,7 +310,7 @@ class DenseScorer:
         with torch.no_grad():
             for start in range(0, len(crops_bgr), 1024):
                 out.append(self.features(torch.from_numpy(to_input(crops_bgr[start:start + 1024]))).numpy()[:, :, 0, 0])
-        return np.concatenate(out) if out else np.zeros((0, FEATURE_DIM), np.float32)
+        return np.concatenate(out) if out else np.zeros((0, self.model.channels[-1]), np.float32)
 
     def score(self, margins: np.ndarray) -> np.ndarray:
         """Platt score in [0, 1] of SVM margins."""

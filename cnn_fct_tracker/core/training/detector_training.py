@@ -20,6 +20,7 @@ import numpy as np
 from ..boxes import iou_matrix, tlwh_to_xyxy
 from ..detection.detectors import DetectorConfig
 from ..model_files import check_npz_output
+from ..validation import check_range
 from .cnn_svm_training import train_on_sequences  # noqa: F401 (``train-detector`` without --hold-out)
 from .hold_out import (  # noqa: F401 (labelled_sequences: re-exported for train-detector)
     dataset_group,
@@ -60,6 +61,19 @@ class DenseTrainingConfig:
     seed : int
     threads : int
         torch threads, 1..8.
+    channels : tuple of 4 int
+        The CNN's channels (:func:`~..detection.dense_detector.build_dense_cnn`), recorded in the model's header.
+    scale_step : float
+        The model's pyramid step (ratio of two neighbouring levels), in [1.05, 4].
+    box_loss_weight : float
+        Weight of a smooth-L1 box-delta head trained with the CNN on the positives (0: the CNN learns only
+        person / background, the box regression is the ridge alone), >= 0.
+    colour_augment : bool
+        Also shuffle the colour channels of each training crop at random and scale each by 0.8..1.2 (people
+        of any colour; synthetic sprites are painted in random colours), off by default.
+    calibration_nms_iou : float
+        NMS IoU of the boxes the Platt scaling is fitted on, in (0, 1]: the ``nms_iou`` the detector is meant to
+        run at (recorded in the header as ``calibration_nms_iou``).
     """
 
     frames_per_sequence: int = 120
@@ -71,8 +85,22 @@ class DenseTrainingConfig:
     svm_c: float = 0.05
     seed: int = 0
     threads: int = 1
+    channels: tuple[int, ...] = (8, 16, 32, 64)
+    scale_step: float = 2 ** 0.5
+    box_loss_weight: float = 0.0
+    calibration_nms_iou: float = 0.6
+    colour_augment: bool = False
 
     def __post_init__(self) -> None:
+        from ..detection.dense_detector import check_channels
+
+        object.__setattr__(self, "channels", check_channels("DenseTrainingConfig", self.channels))
+        check_range("DenseTrainingConfig", "scale_step", self.scale_step, low=1.05, high=4.0)
+        check_range("DenseTrainingConfig", "box_loss_weight", self.box_loss_weight, low=0.0, high=100.0)
+        if not isinstance(self.colour_augment, bool):
+            raise ValueError(f"DenseTrainingConfig.colour_augment must be true or false, got {self.colour_augment!r}")
+        check_range("DenseTrainingConfig", "calibration_nms_iou", self.calibration_nms_iou, low=0.0, high=1.0,
+                    low_open=True)
         for name, low in (("frames_per_sequence", 1), ("epochs", 1), ("finetune_epochs", 0), ("mining_rounds", 0),
                           ("mined_per_frame", 1), ("negatives_per_frame", 1), ("threads", 1)):
             value = getattr(self, name)
@@ -102,13 +130,15 @@ def _deltas(windows: np.ndarray, targets: np.ndarray) -> np.ndarray:
 
 
 def dense_training_windows(image_bgr: np.ndarray, gt_tlwh: np.ndarray, rng: np.random.Generator,
-                           negatives_per_frame: int = 40) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                           negatives_per_frame: int = 40, ignore_tlwh: np.ndarray | None = None
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Positive windows (with their box targets) and negative windows of one frame, for the dense detector.
 
     Positives: each gt box's window (person aspect 0.4), shifted by up to half a pyramid cell and
     rescaled by up to half a pyramid step (what the dense grid will offer), IoU > 0.5 to it.
     Negatives: random windows and near misses (a body width or more off, or 2x / 0.5x the size),
-    IoU < 0.3 to every gt box.
+    IoU < 0.3 to every gt box and every ``ignore_tlwh`` box (people too occluded to be positives, who are
+    not background either).
 
     Returns
     -------
@@ -117,12 +147,13 @@ def dense_training_windows(image_bgr: np.ndarray, gt_tlwh: np.ndarray, rng: np.r
     height, width = image_bgr.shape[:2]
     gt = np.asarray(gt_tlwh, float).reshape(-1, 4)
     gt = gt[(gt[:, 2] > 4) & (gt[:, 3] > 8)]
-    gt_xyxy = tlwh_to_xyxy(gt)
+    people = gt if ignore_tlwh is None else np.concatenate([gt, np.asarray(ignore_tlwh, float).reshape(-1, 4)])
+    people_xyxy = tlwh_to_xyxy(people)
 
     def best_iou(boxes):
-        if not len(gt) or not len(boxes):
+        if not len(people) or not len(boxes):
             return np.zeros(len(boxes))
-        return iou_matrix(tlwh_to_xyxy(boxes), gt_xyxy).max(axis=1)
+        return iou_matrix(tlwh_to_xyxy(boxes), people_xyxy).max(axis=1)
 
     base = _window_box(gt)
     positives, targets = [base], [gt]
@@ -161,16 +192,32 @@ def dense_training_windows(image_bgr: np.ndarray, gt_tlwh: np.ndarray, rng: np.r
 
 
 def _fit_cnn(cnn, crops_x: np.ndarray, labels: np.ndarray, epochs: int, rng: np.random.Generator, lr: float,
-             on_epoch: Callable[[], None] | None = None):
-    """Train ``cnn`` with a 2-class linear head (cross-entropy) on (N, 40, 16, 3) crops, mirror-augmented."""
+             on_epoch: Callable[[], None] | None = None, deltas: np.ndarray | None = None, box_weight: float = 0.0,
+             colour_augment: bool = False):
+    """Train ``cnn`` with a 2-class linear head (cross-entropy) on (N, 40, 16, 3) crops, mirror-augmented.
+
+    With ``box_weight`` > 0 a linear box head learns the (P, 4) ``deltas`` of the first P crops (the
+    positives) too, with a smooth-L1 loss of that weight, so the features carry the box. ``colour_augment``:
+    each crop's colour channels in a random order, each scaled by 0.8..1.2.
+    """
     import torch
 
-    from ..detection.dense_detector import FEATURE_DIM, to_input
+    from ..detection.dense_detector import to_input
 
-    head = torch.nn.Linear(FEATURE_DIM, 2)
-    optimiser = torch.optim.Adam(list(cnn.parameters()) + list(head.parameters()), lr=lr)
+    dim = cnn[-2].out_channels
+    head = torch.nn.Linear(dim, 2)
+    box_head = torch.nn.Linear(dim, 4)
+    use_box = box_weight > 0 and deltas is not None and len(deltas) > 0
+    optimiser = torch.optim.Adam(list(cnn.parameters()) + list(head.parameters())
+                                 + (list(box_head.parameters()) if use_box else []), lr=lr)
     x = torch.from_numpy(to_input(crops_x))
     y = torch.from_numpy(labels.astype(np.int64))
+    if use_box:
+        targets = torch.zeros(len(x), 4)
+        targets[:len(deltas)] = torch.from_numpy(np.asarray(deltas, np.float32))
+        has_box = torch.zeros(len(x), dtype=torch.bool)
+        has_box[:len(deltas)] = True
+        mirror = torch.tensor([-1.0, 1.0, 1.0, 1.0])
     weight = torch.tensor([1.0, max(1.0, float((labels == 0).sum()) / max(1.0, float(labels.sum())))])
     cnn.train()
     for epoch in range(epochs):
@@ -182,8 +229,18 @@ def _fit_cnn(cnn, crops_x: np.ndarray, labels: np.ndarray, epochs: int, rng: np.
             batch = x[index]
             batch = torch.where(flips[index][:, None, None, None], batch.flip(3), batch)
             batch = batch * torch.empty(len(index), 1, 1, 1).uniform_(0.7, 1.3)  # contrast
-            logits = head(cnn(batch)[:, :, 0, 0])
-            loss = torch.nn.functional.cross_entropy(logits, y[index], weight=weight)
+            if colour_augment:
+                order_c = torch.from_numpy(np.argsort(rng.random((len(index), 3)), axis=1))
+                batch = torch.gather(batch, 1, order_c[:, :, None, None].expand_as(batch))
+                batch = batch * torch.empty(len(index), 3, 1, 1).uniform_(0.8, 1.2)
+            feature = cnn(batch)[:, :, 0, 0]
+            loss = torch.nn.functional.cross_entropy(head(feature), y[index], weight=weight)
+            if use_box:
+                boxed = has_box[index]
+                if boxed.any():
+                    target = torch.where(flips[index][:, None], targets[index] * mirror, targets[index])[boxed]
+                    loss = loss + box_weight * torch.nn.functional.smooth_l1_loss(
+                        box_head(feature[boxed]), target, beta=0.05)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
@@ -201,7 +258,8 @@ def _mine(scorer, frames: list[tuple[np.ndarray, np.ndarray]], per_frame: int) -
 
     out = []
     model = scorer.model
-    for image, gt in frames:
+    for frame in frames:
+        image, gt = frame[0], _people(frame)
         height, width = image.shape[:2]
         levels = pyramid_levels(image, pyramid_scales(height, width, model.min_height, model.max_height,
                                                       model.scale_step))
@@ -221,25 +279,35 @@ def _mine(scorer, frames: list[tuple[np.ndarray, np.ndarray]], per_frame: int) -
     return np.asarray(out, np.uint8).reshape(-1, WINDOW[0], WINDOW[1], 3)
 
 
+def _people(frame: tuple) -> np.ndarray:
+    """(G, 4) every person box of a training frame ``(image, gt)`` or ``(image, gt, ignore)``: gt and ignore boxes."""
+    gt = np.asarray(frame[1], float).reshape(-1, 4)
+    if len(frame) < 3 or frame[2] is None:
+        return gt
+    return np.concatenate([gt, np.asarray(frame[2], float).reshape(-1, 4)])
+
+
 def _calibrate(scorer, frames: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator,
-               limit: int = 60) -> tuple[float, float]:
+               limit: int = 60, nms_iou: float = 0.6) -> tuple[float, float]:
     """Platt pair (a, b) fitted where the scores are used: the detector's boxes after NMS on training frames.
 
-    Each box kept by NMS (IoU 0.6) is labelled by whether it matches a gt box at IoU 0.5 (greedy, best
-    first), so that a score is the chance of a true positive among what the detector outputs, not
-    among the balanced training windows (where it would be far too high).
+    Each box kept by NMS (IoU ``nms_iou``, the detector's) is labelled by whether it matches a person box
+    (gt and ignore) at IoU 0.5 (greedy, best first), so that a score is the chance of a true positive
+    among what the detector outputs, not among the balanced training windows (where it would be far too
+    high). Calibrated at a looser NMS than the detector runs with, the duplicates NMS would have removed
+    count as misses and every score comes out too low.
     """
     from ..data.detection_metrics import greedy_matches
     from ..detection.postprocess import non_max_suppression
 
     margins, hits = [], []
     for index in rng.permutation(len(frames))[:limit]:
-        image, gt = frames[index]
+        image, gt = frames[index][0], _people(frames[index])
         _, boxes, margin, _ = scorer.windows(image, min_margin=-1.5)
         if len(margin) > 500:
             best = np.argpartition(-margin, 500)[:500]
             boxes, margin = boxes[best], margin[best]
-        keep = non_max_suppression(boxes, margin, 0.6, 300)
+        keep = non_max_suppression(boxes, margin, nms_iou, 300)
         margins.append(margin[keep])
         hits.append(greedy_matches(boxes[keep], margin[keep], np.asarray(gt, float).reshape(-1, 4), 0.5))
     return fit_platt(np.concatenate(margins), np.concatenate(hits), (-2.0, 0.0))  # fallback: the window default
@@ -263,7 +331,9 @@ def train_dense(frames: list[tuple[np.ndarray, np.ndarray]], config: DenseTraini
 
     Parameters
     ----------
-    frames : list of ``(image_bgr (H, W, 3) uint8, gt_boxes_tlwh (G, 4))``
+    frames : list of ``(image_bgr (H, W, 3) uint8, gt_boxes_tlwh (G, 4))``, or of
+        ``(image, gt_boxes_tlwh, ignore_tlwh (I, 4))``: people never used as positives, nor as negatives
+        (e.g. too occluded), who count as hits in the calibration
     config : DenseTrainingConfig
     metadata : extra header fields (e.g. the sequences trained on)
     on_step : called after each step with (steps done, :func:`dense_training_steps`): a progress bar's hook
@@ -282,8 +352,10 @@ def train_dense(frames: list[tuple[np.ndarray, np.ndarray]], config: DenseTraini
     torch.set_num_threads(config.threads)
     rng = np.random.default_rng(config.seed)
     pos_crops, neg_crops, pos_windows, pos_targets = [], [], [], []
-    for image, gt in frames:
-        positives, targets, negatives = dense_training_windows(image, gt, rng, config.negatives_per_frame)
+    for frame in frames:
+        image, gt = frame[0], frame[1]
+        ignore = frame[2] if len(frame) > 2 else None
+        positives, targets, negatives = dense_training_windows(image, gt, rng, config.negatives_per_frame, ignore)
         pos_crops.append(window_crops(image, positives))
         neg_crops.append(window_crops(image, negatives))
         pos_windows.append(positives)
@@ -292,7 +364,7 @@ def train_dense(frames: list[tuple[np.ndarray, np.ndarray]], config: DenseTraini
     if not len(pos_crops) or not len(neg_crops):
         raise ValueError("train_dense: need both positive and negative windows (frames without people?)")
     deltas = _deltas(np.concatenate(pos_windows), np.concatenate(pos_targets))
-    cnn = build_dense_cnn()
+    cnn = build_dense_cnn(config.channels)
     crops_x = np.concatenate([pos_crops, neg_crops])
     labels = np.concatenate([np.ones(len(pos_crops)), np.zeros(len(neg_crops))])
     steps_done, total_steps = 0, dense_training_steps(config)
@@ -303,14 +375,16 @@ def train_dense(frames: list[tuple[np.ndarray, np.ndarray]], config: DenseTraini
         if on_step is not None:
             on_step(steps_done, total_steps)
 
-    _fit_cnn(cnn, crops_x, labels, config.epochs, rng, lr=3e-3, on_epoch=step)
+    _fit_cnn(cnn, crops_x, labels, config.epochs, rng, lr=3e-3, on_epoch=step, deltas=deltas,
+             box_weight=config.box_loss_weight, colour_augment=config.colour_augment)
 
     def model_of(weights, bias, platt=(-1.0, 0.0), regression=None):
         state = {k: v.detach().numpy().copy() for k, v in cnn.state_dict().items()}
         regression = np.zeros((4, weights.shape[0] + 1), np.float32) if regression is None else regression
-        return DenseModel(state, weights, bias, np.asarray(platt, float), regression, metadata=dict(metadata or {}))
+        return DenseModel(state, weights, bias, np.asarray(platt, float), regression, metadata=dict(metadata or {}),
+                          scale_step=config.scale_step, channels=config.channels)
 
-    scorer = DenseScorer(model_of(np.zeros(64, np.float32), 0.0), config.threads)
+    scorer = DenseScorer(model_of(np.zeros(config.channels[-1], np.float32), 0.0), config.threads)
     features = scorer.window_features(crops_x)
     weights, bias = fit_linear_svm(features, labels, config.svm_c, config.seed)
     mined_counts = []
@@ -324,15 +398,18 @@ def train_dense(frames: list[tuple[np.ndarray, np.ndarray]], config: DenseTraini
             crops_x = np.concatenate([crops_x, mined])
             labels = np.concatenate([labels, np.zeros(len(mined))])
         if config.finetune_epochs:
-            _fit_cnn(cnn, crops_x, labels, config.finetune_epochs, rng, lr=1e-3, on_epoch=step)
+            _fit_cnn(cnn, crops_x, labels, config.finetune_epochs, rng, lr=1e-3, on_epoch=step, deltas=deltas,
+                     box_weight=config.box_loss_weight, colour_augment=config.colour_augment)
             scorer = DenseScorer(model_of(weights, bias), config.threads)
         features = scorer.window_features(crops_x)
         weights, bias = fit_linear_svm(features, labels, config.svm_c, config.seed)
-    platt = _calibrate(DenseScorer(model_of(weights, bias), config.threads), frames, rng)
+    platt = _calibrate(DenseScorer(model_of(weights, bias), config.threads), frames, rng,
+                       nms_iou=config.calibration_nms_iou)
     design = np.concatenate([features[:len(pos_crops)], np.ones((len(pos_crops), 1), np.float32)], axis=1)
     regression = np.linalg.solve(design.T @ design + 1.0 * np.eye(design.shape[1]), design.T @ deltas).T
     record = {"windows": int(len(labels)), "positives": int(labels.sum()), "mined_negatives": mined_counts,
-              "training_frames": len(frames), "config": dataclasses.asdict(config), **(metadata or {})}
+              "training_frames": len(frames), "config": dataclasses.asdict(config),
+              "calibration_nms_iou": config.calibration_nms_iou, **(metadata or {})}
     model = model_of(weights, bias, platt, regression.astype(np.float32))
     model.metadata = record
     return model
@@ -391,7 +468,8 @@ def train_cross_dataset(sequence_paths: list, hold_out: str, out: os.PathLike | 
 
         model.platt = np.asarray(_calibrate(DenseScorer(sub, config.threads),
                                             [f for sequence in by_group[calibration] for f in sequence],
-                                            np.random.default_rng(config.seed)), float)
+                                            np.random.default_rng(config.seed), nms_iou=config.calibration_nms_iou),
+                                 float)
         model.metadata["platt_calibrated_on"] = calibration
         model.metadata["platt_model_trained_on"] = rest
     path = model.save(out)
