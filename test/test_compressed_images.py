@@ -132,7 +132,8 @@ def test_detection_node_on_compressed_png_gives_the_detections_of_the_raw_frame(
                             threads=1, score_threshold=0.0)
     node = graph.add(DetectionNode(context=graph.context, parameter_overrides=[
         *COMPRESSED, Parameter("backend", value=config.backend), Parameter("model_path", value=config.model_path),
-        Parameter("threads", value=1), Parameter("score_threshold", value=0.0)]))
+        Parameter("threads", value=1), Parameter("score_threshold", value=0.0),
+        Parameter("drop_when_busy", value=False)]))  # a replay: both frames answered
     received = graph.collect(Detection2DArray, "/detection_node/detections")
     images = graph.publisher(CompressedImage, "image/compressed", node.detections_pub)
     frame = person_frame(0, 240, 320)

@@ -209,7 +209,8 @@ class DiagnosticsHarness:
         from cnn_fct_tracker.nodes.qos import output_qos
         from cnn_fct_tracker.nodes.tracker_node import TrackerNode
 
-        values = {"use_image": False, "diagnostics.window_seconds": 1.0, **parameters}
+        values = {"use_image": False, "diagnostics.window_seconds": 1.0, "drop_when_busy": False,  # only what is sent
+                  **parameters}
         self.tracker = TrackerNode(context=context, parameter_overrides=[Parameter(k, value=v)
                                                                           for k, v in values.items()])
         self.client = rclpy.create_node("diagnostics_client", context=context)

@@ -85,7 +85,7 @@ def write_robot_bag(path, scene: tf_scene.MovingScene):
 
 def tracker(ros, name, *parameters):
     common = [Parameter("use_image", value=False), Parameter("ground.enabled", value=True),
-              Parameter("frame_rate", value=30.0)]
+              Parameter("frame_rate", value=30.0), Parameter("drop_when_busy", value=False)]  # every frame tracked
     return ros.add(TrackerNode(context=ros.context, parameter_overrides=common + list(parameters),
                                cli_args=["--ros-args", "-r", f"__node:={name}", "-r", "image:=/camera/image_raw"]))
 

@@ -73,8 +73,9 @@ def test_tracker_node_one_output_per_input_and_stable_ids(ros):
 
 
 def test_tracker_node_pairs_images_by_stamp_and_publishes_debug_image(ros):
-    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
-        Parameter("image_reliability", value="reliable"), Parameter("image_depth", value=10)]))
+    tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[  # a replay: every frame answered
+        Parameter("image_reliability", value="reliable"), Parameter("image_depth", value=10),
+        Parameter("drop_when_busy", value=False)]))
     client = ros.node("client")
     debug = []
     client.create_subscription(Image, "/tracker_node/debug_image", debug.append, RELIABLE)
