@@ -69,7 +69,7 @@ def test_parallel_sessions_zero_follows_the_cores_this_process_may_use(monkeypat
     import cnn_fct_tracker.core.appearance.embedding as embedding
 
     assert embedding.sessions_for_cores(3) == 3  # given: as given, whatever the cores
-    for cores, sessions in ((1, 1), (2, 2), (3, 3), (64, embedding.MAX_AUTO_SESSIONS)):
+    for cores, sessions in ((1, 1), (2, 1), (3, 2), (64, embedding.MAX_AUTO_SESSIONS)):  # one core left
         monkeypatch.setattr(embedding.os, "sched_getaffinity", lambda pid, n=cores: set(range(n)), raising=False)
         assert embedding.sessions_for_cores(0) == sessions
     monkeypatch.delattr(embedding.os, "sched_getaffinity", raising=False)  # an OS without affinity: cpu_count

@@ -1,20 +1,42 @@
 # SPDX-License-Identifier: Apache-2.0
-"""``cnn-fct demo``: synth -> mot2bag -> the live node graph (separate processes over DDS) -> eval -> overlay."""
+"""``cnn-fct demo``: synth -> mot2bag -> the live node graph (separate processes over DDS) -> eval -> overlay.
+
+By default detection_node runs the package's own CNN + SVM (backend :data:`DEMO_BACKEND`, the store's
+``cnn_svm_synthetic``), trained on synthetic scenes of other seeds than the demo's on the first run and cached in the
+model store; ``--detector public`` replays the scene's own detections instead.
+"""
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
+import logging
+import tempfile
 import time
 from pathlib import Path
 
+from ...core import model_store
 from ...core.data.mot import MotSequence
 from ...core.data.synth import SynthConfig, generate
 from ...core.tracking.components import components_overrides
+from ...progress import progress
 from ..options import add_domain_option, default_config, terminate_as_exit
 from .overlay import tracks_by_frame
 
+LOGGER = logging.getLogger(__name__)
+
 HELP = "synth -> track -> eval -> overlay on the default synthetic scene"
+#: The store model the demo detects with (trained on its first run), and the backend that runs it.
+DEMO_MODEL = "cnn_svm_synthetic"
+DEMO_BACKEND = "cnn_svm_dense"
+#: What the demo's last lines suggest next.
+NEXT_STEPS = (
+    "next: install the known networks and train the deployable CNN + SVM: make models (or cnn-fct models install "
+    "--from DIR|URL)",
+    "next: track a real sequence or bag: cnn-fct mot2bag SEQ --out BAG && cnn-fct graph BAG --out tracks.txt "
+    "--fps 25 (or ros2 launch cnn_fct_tracker pipeline.launch.py bag:=BAG)",
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -22,20 +44,61 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out-dir", type=Path, default=Path("demo_output"))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--config", type=Path, default=default_config(), help="ROS 2 params file for every node")
-    parser.add_argument("--detector", default="public", choices=("public", "regions", "hog"),
-                        help="detection_node backend without a model file: public relays the scene's own "
-                             "detections from the bag (default), regions detects from the Otsu segmentation")
+    parser.add_argument("--detector", default="cnn_svm", choices=("cnn_svm", "public", "regions", "hog"),
+                        help="what detection_node runs without --model: cnn_svm, the package's CNN + SVM trained on "
+                             "synthetic scenes of other seeds (default; trained into the model store on the first "
+                             "run, about a minute), public relays the scene's own detections from the bag, regions "
+                             "detects from the Otsu segmentation")
     parser.add_argument("--model", default=None,
-                        help="detector model for detection_node instead (.onnx YOLOX, .cfg Darknet, .npz cnn_svm)")
+                        help="detector model for detection_node instead: a store name (yolox_nano, yolo_fastest) or a "
+                             "file (.onnx YOLOX, .cfg Darknet, .npz cnn_svm)")
     parser.add_argument("--components", default="kalman,fct,pso,memory",
                         help="tracker components, comma list of kalman,fct,pso,memory")
     add_domain_option(parser)
 
 
+def demo_detector_model() -> tuple[Path, dict | None]:
+    """Return the store's :data:`DEMO_MODEL`, training it there first if it is missing (with its report, else None).
+
+    Raises
+    ------
+    ValueError
+        The store cannot be written, or torch (the training tier) is not installed: naming what to do.
+    """
+    path = model_store.trained_path(DEMO_MODEL)
+    if path.is_file():
+        return path, None
+    if importlib.util.find_spec("torch") is None:  # the training tier, not the runtime's
+        raise ValueError(f"the demo's CNN + SVM ({path}) is not trained yet and training needs torch: pip install -r "
+                         "requirements/training.txt (make setup does), or run the demo with --detector public")
+    from ...core.training.synthetic_detector import train_synthetic_detector
+
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ValueError(f"model store {path.parent}: cannot be created ({error.strerror}); set "
+                         f"{model_store.STORE_ENV} to a writable folder") from error
+    LOGGER.info("training the demo's CNN + SVM on synthetic scenes (once; cached at %s)", path)
+    with progress(None, "demo: training the CNN + SVM on synthetic scenes", unit="step") as bar:
+        with tempfile.TemporaryDirectory(prefix="cnn-fct-demo-training-") as work:
+            report = train_synthetic_detector(path, Path(work), on_step=bar.update_to)
+    return path, report
+
+
 def detection_parameters(detector: str, model: str | None) -> dict[str, str]:
-    """Return the detection_node parameters of ``--detector`` / ``--model`` (the backend from the model's suffix)."""
+    """Return the detection_node parameters of ``--detector`` / ``--model`` (the backend from the model's suffix).
+
+    ``cnn_svm`` without ``--model`` is :data:`DEMO_BACKEND` on the store's :data:`DEMO_MODEL` (trained if missing).
+    """
+    if not model and detector == "cnn_svm":
+        from ...core.training.synthetic_detector import DEMO_DETECTOR_OVERRIDES
+
+        path, _ = demo_detector_model()  # the first run trains it
+        return {"backend": DEMO_BACKEND, "model_path": str(path), **DEMO_DETECTOR_OVERRIDES}
     if not model:
         return {"backend": detector}
+    if model_store.is_model_name(model) and not Path(model).exists():  # a store name: its file says the backend
+        model = str(model_store.resolve_model(model))  # not installed: FileNotFoundError naming the command
     backend = {".onnx": "onnx", ".cfg": "darknet", ".npz": "cnn_svm"}.get(Path(model).suffix.lower())
     if backend is None:
         raise ValueError(f"--model {model}: expected a .onnx, .cfg (Darknet) or .npz (cnn_svm) file")
@@ -57,9 +120,12 @@ def run(args: argparse.Namespace) -> int:
     )
 
     # A folder this command did not write is refused whole; in its own, it replaces its earlier outputs.
+    started = time.perf_counter()
+    trained = not args.model and args.detector == "cnn_svm" and not model_store.trained_path(DEMO_MODEL).is_file()
+    detection = detection_parameters(args.detector, args.model)  # a bad --model fails before anything is written
+    training_seconds = round(time.perf_counter() - started, 1) if trained else None
     out = claim_output_dir(Path(args.out_dir), "demo")
     env = ros_environment(args.domain_id)
-    started = time.perf_counter()
     root = generate(SynthConfig(seed=args.seed), out / "data")
     sequence = MotSequence(root)
     bag = out / "bag"
@@ -70,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
     player_log, tracker_report = out / "player_publish_times.json", out / "tracker_report.json"
     node_parameters = {"bag_player": {"publish_log_path": str(player_log)},
                        "tracker_node": {"report_path": str(tracker_report)},
-                       "detection_node": detection_parameters(args.detector, args.model)}
+                       "detection_node": detection}
     components = components_overrides(args.components)
     node_parameters["tracker_node"].update(dict(c.split("=", 1) for c in components))
     config = GraphConfig(bag_path=bag, output_path=result_path, params_file=args.config,
@@ -88,6 +154,9 @@ def run(args: argparse.Namespace) -> int:
     print(json.dumps({
         "sequence": str(root), "bag": str(bag), "tracks": str(result_path),
         "metrics_json": str(out / "metrics.json"), "metrics_markdown": str(out / "metrics.md"),
-        "overlay_video": str(video), "node_logs": str(out / "logs"), "live_graph": latency,
+        "overlay_video": str(video), "node_logs": str(out / "logs"),
+        "detector": {"backend": detection["backend"], "model": detection.get("model_path"),
+                     "trained_this_run_seconds": training_seconds}, "live_graph": latency,
         "seconds": round(time.perf_counter() - started, 1)}, indent=2))
+    print("\n".join(NEXT_STEPS))
     return 0

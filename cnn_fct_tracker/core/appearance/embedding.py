@@ -43,10 +43,12 @@ _SCALE, _OFFSET = 1.0 / (255.0 * _IMAGENET_STD), _IMAGENET_MEAN / _IMAGENET_STD
 
 
 def sessions_for_cores(parallel_sessions: int) -> int:
-    """Return the sessions ``parallel_sessions`` means: itself, or for 0 the cores this process may use (1..4).
+    """Return the sessions ``parallel_sessions`` means: itself, or for 0 one per core but one (1..4).
 
     The cores are the process's CPU affinity where the OS has one (a container's or ``taskset``'s limit), else
-    ``os.cpu_count()``; each session runs on its own thread with one onnxruntime thread.
+    ``os.cpu_count()``; each session runs on its own thread with one onnxruntime thread. One core is left to the
+    detector: on 2 cores two sessions beside YOLOX-nano built up backlogs of seconds at 30 FPS, one never did
+    (docs/realtime.md).
     """
     if parallel_sessions:
         return parallel_sessions
@@ -54,7 +56,7 @@ def sessions_for_cores(parallel_sessions: int) -> int:
         cores = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):  # no affinity on this OS
         cores = os.cpu_count() or 1
-    return max(1, min(MAX_AUTO_SESSIONS, cores))
+    return max(1, min(MAX_AUTO_SESSIONS, cores - 1))
 
 
 @dataclass(frozen=True)
@@ -72,7 +74,7 @@ class EmbeddingConfig:
     parallel_sessions : int
         ``onnx``: the crops of one call are split over this many sessions of the network, each run on its
         own thread (onnxruntime releases the GIL), so a frame's crops use several cores; 1 runs them all on
-        the calling thread; 0 chooses from the cores this process may use (:func:`sessions_for_cores`). Each
+        the calling thread; 0 is one per core this process may use but one (:func:`sessions_for_cores`). Each
         crop's feature is the same bits either way (the network treats the crops of a batch independently);
         docs/realtime.md measures 2 with ``threads`` 1 in the live graph on 2 cores.
     input_height, input_width : int

@@ -399,6 +399,9 @@ class DenseCnnSvmDetector:
         self.config = config
         self.use_prior = use_prior
         self.scorer = load_scorer(config.model_path, min(config.threads, MAX_TORCH_THREADS))
+        # Trace and freeze now (about 0.8 s): done on the first frame instead, it held a live graph's first frame
+        # 1.8 s and every later one queued behind it (make demo: latency median 956 ms while the backlog drained).
+        self.scorer._inference_net()
 
     def detect(self, image_bgr: np.ndarray, regions_tlwh: np.ndarray | None = None) -> Detections:
         """Detect people in one (H, W, 3) uint8 frame; frames smaller than the window give none."""

@@ -10,9 +10,9 @@
   and the re-ID network made the processes fight over 2 cores: docs/realtime.md).
 - **tracker_node**: the full method, Kalman + FCT with the PSO search + identity memory + the CNN appearance cue
   on the store's re-ID network (``osnet_x0_25_msmt17``), at camera rate: crops at 192 x 96 (half the cost of
-  256 x 128 for the same scores), one onnxruntime thread per session and as many sessions as the process has cores
-  (``parallel_sessions: 0``, at most 4), FCT learning after the tracks are published (``defer_learning``, a node
-  parameter, already its default).
+  256 x 128 for the same scores), one onnxruntime thread per session and one session per core but one, the
+  detector's (``parallel_sessions: 0``, at most 4; 1 on 2 cores), FCT learning after the tracks are published
+  (``defer_learning``, a node parameter, already its default).
 
 A model that is not in the store stops the node's configure with one line naming the command that installs it
 (never another backend in its place); ``params_file:=.../pipeline.yaml`` runs the skeleton without models.

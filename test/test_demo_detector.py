@@ -1,0 +1,54 @@
+# SPDX-License-Identifier: Apache-2.0
+"""``cnn-fct demo``'s detector: trained into the store once, reused after, refusals named (no node graph here)."""
+
+from __future__ import annotations
+
+import pytest
+
+from cnn_fct_tracker.cli import main
+from cnn_fct_tracker.cli.verbs import demo
+from cnn_fct_tracker.core import model_store
+from cnn_fct_tracker.core.training import synthetic_detector
+from test.test_model_store import store  # noqa: F401 - the fixture: an empty store of the test's own
+
+
+def test_the_demo_trains_its_detector_once_into_the_store_then_reuses_it(store, monkeypatch):  # noqa: F811
+    calls = []
+
+    def fake_training(out, work_dir, seeds=synthetic_detector.TRAINING_SEEDS, on_step=None, **kwargs):
+        assert work_dir.is_dir() and synthetic_detector.DEMO_SEED not in seeds  # never the scene it tracks
+        calls.append(out)
+        out.write_bytes(b"model")
+        return {"model": str(out)}
+
+    monkeypatch.setattr(synthetic_detector, "train_synthetic_detector", fake_training)
+    first = demo.detection_parameters("cnn_svm", None)
+    assert first == {"backend": "cnn_svm_dense", "model_path": str(store / "cnn_svm_synthetic.npz"),
+                     **synthetic_detector.DEMO_DETECTOR_OVERRIDES}
+    assert demo.detection_parameters("cnn_svm", None) == first and len(calls) == 1  # cached: trained once
+    assert model_store.resolve_model("cnn_svm_synthetic") == store / "cnn_svm_synthetic.npz"
+    assert {row["name"]: row["installed"] for row in model_store.listing()}["cnn_svm_synthetic"]
+    assert demo.detection_parameters("public", None) == {"backend": "public"}  # the old demo, no model
+
+
+def test_a_store_name_as_model_gives_its_backend_and_a_missing_one_names_the_install_command(store):  # noqa: F811
+    with pytest.raises(FileNotFoundError, match="'yolox_nano' is not installed; install it with cnn-fct models"):
+        demo.detection_parameters("cnn_svm", "yolox_nano")
+    store.mkdir()
+    (store / "yolox_nano.onnx").write_bytes(b"x")  # present (the loader checks the file later)
+    assert demo.detection_parameters("cnn_svm", "yolox_nano") == {"backend": "onnx",
+                                                                  "model_path": str(store / "yolox_nano.onnx")}
+    with pytest.raises(ValueError, match="expected a .onnx, .cfg"):
+        demo.detection_parameters("cnn_svm", "model.bin")
+
+
+def test_refusals_exit_2_before_anything_is_written(store, tmp_path, capsys):  # noqa: F811
+    store.parent.mkdir(exist_ok=True)
+    store.write_text("a file where the store folder should be")
+    out = tmp_path / "demo_output"
+    assert main(["--no-progress", "demo", "--out-dir", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"model store {store}" in err and model_store.STORE_ENV in err
+    assert main(["--no-progress", "demo", "--out-dir", str(out), "--model", "yolo_fastest"]) == 2
+    assert "'yolo_fastest' is not installed" in capsys.readouterr().err
+    assert not out.exists()  # refused before the output folder was made
