@@ -52,3 +52,19 @@ def test_refusals_exit_2_before_anything_is_written(store, tmp_path, capsys):  #
     assert main(["--no-progress", "demo", "--out-dir", str(out), "--model", "yolo_fastest"]) == 2
     assert "'yolo_fastest' is not installed" in capsys.readouterr().err
     assert not out.exists()  # refused before the output folder was made
+
+
+def test_the_commands_the_demo_suggests_last_parse_as_written():
+    """Its last lines are what a new user types next: each ``cnn-fct`` command in them must be a valid one."""
+    import re
+    import shlex
+
+    from cnn_fct_tracker.cli import VERBS, build_parser
+
+    parser = build_parser("cnn-fct", "", VERBS)
+    commands = [c for line in demo.NEXT_STEPS for c in re.findall(r"cnn-fct [^()&]+", line)]
+    runnable = [shlex.split(c.replace("DIR|URL", "DIR")) for c in commands]
+    assert [words[1] for words in runnable] == ["models", "mot2bag", "graph"]
+    for words in runnable:
+        parser.parse_args(words[1:])  # argparse exits (SystemExit) on a wrong one
+    assert any("make models" in line for line in demo.NEXT_STEPS)

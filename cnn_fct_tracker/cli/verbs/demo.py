@@ -34,8 +34,8 @@ DEMO_BACKEND = "cnn_svm_dense"
 NEXT_STEPS = (
     "next: install the known networks and train the deployable CNN + SVM: make models (or cnn-fct models install "
     "--from DIR|URL)",
-    "next: track a real sequence or bag: cnn-fct mot2bag SEQ --out BAG && cnn-fct graph BAG --out tracks.txt "
-    "--fps 25 (or ros2 launch cnn_fct_tracker pipeline.launch.py bag:=BAG)",
+    "next: track a real sequence or bag: cnn-fct mot2bag SEQ BAG && cnn-fct graph BAG --out tracks.txt --fps 25 "
+    "(or ros2 launch cnn_fct_tracker pipeline.launch.py bag:=BAG)",
 )
 
 
@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--detector", default="cnn_svm", choices=("cnn_svm", "public", "regions", "hog"),
                         help="what detection_node runs without --model: cnn_svm, the package's CNN + SVM trained on "
                              "synthetic scenes of other seeds (default; trained into the model store on the first "
-                             "run, about a minute), public relays the scene's own detections from the bag, regions "
+                             "run, about 1.5 minutes), public relays the scene's own detections from the bag, regions "
                              "detects from the Otsu segmentation")
     parser.add_argument("--model", default=None,
                         help="detector model for detection_node instead: a store name (yolox_nano, yolo_fastest) or a "
@@ -119,11 +119,11 @@ def run(args: argparse.Namespace) -> int:
         run_graph,
     )
 
-    # A folder this command did not write is refused whole; in its own, it replaces its earlier outputs.
     started = time.perf_counter()
     trained = not args.model and args.detector == "cnn_svm" and not model_store.trained_path(DEMO_MODEL).is_file()
     detection = detection_parameters(args.detector, args.model)  # a bad --model fails before anything is written
     training_seconds = round(time.perf_counter() - started, 1) if trained else None
+    # A folder this command did not write is refused whole; in its own, it replaces its earlier outputs.
     out = claim_output_dir(Path(args.out_dir), "demo")
     env = ros_environment(args.domain_id)
     root = generate(SynthConfig(seed=args.seed), out / "data")
