@@ -234,40 +234,33 @@ def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
     scoped = {"__ns": namespace, "/clock": "clock"} if namespace else {}
     player_remaps = {**scoped, **({topic: topic.lstrip("/") for topic in _bag_topic_names(config.bag_path)}
                                   if namespace else {})}
-    commands = {
-        "track_recorder": _command("track_recorder", {"output_path": str(config.output_path),
-                                                      "frame_rate": str(config.frame_rate),
-                                                      "start_time": str(config.start_time),
-                                                      **extra.get("track_recorder", {})},
-                                   {**scoped, "tracks": "tracker_node/tracks"}, config.params_file),
-        "tracker_node": _command("tracker_node", {**reliable, **dropping, **extra.get("tracker_node", {})},
-                                 {**scoped, "detections": "detection_node/detections", "image": image},
-                                 config.params_file),
-        "detection_node": _command("detection_node", {**reliable, **dropping, **extra.get("detection_node", {})},
-                                   {**scoped, "regions": "segmentation_node/regions", "image": image,
-                                    "detections_in": "mot/detections"},
-                                   config.params_file),
-        "segmentation_node": _command("segmentation_node", {**reliable, **extra.get("segmentation_node", {})},
-                                      {**scoped, "image": image}, config.params_file),
-        "bag_player": _command("bag_player", {"bag_path": str(config.bag_path), "rate": str(config.rate),
-                                              "exit_when_done": "true", "wait_for_subscribers": busiest,
-                                              "qos_reliability": "reliable",  # a best-effort camera bag too
-                                              "wait_for": ",".join(wait_for),
-                                              **extra.get("bag_player", {})}, player_remaps, config.params_file),
-    }
+    # The three stages' parameters and remaps, whether each runs in a process of its own or all in one.
+    stages = {"tracker_node": ({**reliable, **dropping, **extra.get("tracker_node", {})},
+                               {"detections": "detection_node/detections", "image": image}),
+              "detection_node": ({**reliable, **dropping, **extra.get("detection_node", {})},
+                                 {"regions": "segmentation_node/regions", "image": image,
+                                  "detections_in": "mot/detections"}),
+              "segmentation_node": ({**reliable, **extra.get("segmentation_node", {})}, {"image": image})}
     if not segmenting:
-        del commands["segmentation_node"]
+        del stages["segmentation_node"]
+    commands = {"track_recorder": _command("track_recorder", {"output_path": str(config.output_path),
+                                                              "frame_rate": str(config.frame_rate),
+                                                              "start_time": str(config.start_time),
+                                                              **extra.get("track_recorder", {})},
+                                           {**scoped, "tracks": "tracker_node/tracks"}, config.params_file)}
+    if not config.one_process:
+        for name, (values, stage_remaps) in stages.items():
+            commands[name] = _command(name, values, {**scoped, **stage_remaps}, config.params_file)
+    commands["bag_player"] = _command("bag_player", {"bag_path": str(config.bag_path), "rate": str(config.rate),
+                                                     "exit_when_done": "true", "wait_for_subscribers": busiest,
+                                                     "qos_reliability": "reliable",  # a best-effort camera bag too
+                                                     "wait_for": ",".join(wait_for),
+                                                     **extra.get("bag_player", {})}, player_remaps, config.params_file)
     if config.one_process:
-        per_node = {"segmentation_node": {**reliable, **extra.get("segmentation_node", {})},
-                    "detection_node": {**reliable, **dropping, **extra.get("detection_node", {})},
-                    "tracker_node": {**reliable, **dropping, **extra.get("tracker_node", {})}}
-        if not segmenting:
-            del per_node["segmentation_node"]
         remaps = {**scoped, "image": image, "regions": "segmentation_node/regions",
                   "detections": "detection_node/detections", "detections_in": "mot/detections"}
-        for name in PIPELINE_NODES:
-            commands.pop(name, None)
-        commands["pipeline_process"] = _pipeline_command(per_node, remaps, config.params_file)
+        commands["pipeline_process"] = _pipeline_command(
+            {name: stages[name][0] for name in PIPELINE_NODES if name in stages}, remaps, config.params_file)
     return commands
 
 

@@ -57,8 +57,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_domain_option(parser)
 
 
-def demo_detector_model() -> tuple[Path, dict | None]:
-    """Return the store's :data:`DEMO_MODEL`, training it there first if it is missing (with its report, else None).
+def demo_detector_model() -> Path:
+    """Return the store's :data:`DEMO_MODEL`, training it there first if it is missing.
 
     Raises
     ------
@@ -67,7 +67,7 @@ def demo_detector_model() -> tuple[Path, dict | None]:
     """
     path = model_store.trained_path(DEMO_MODEL)
     if path.is_file():
-        return path, None
+        return path
     if importlib.util.find_spec("torch") is None:  # the training tier, not the runtime's
         raise ValueError(f"the demo's CNN + SVM ({path}) is not trained yet and training needs torch: pip install -r "
                          "requirements/training.txt (make setup does), or run the demo with --detector public")
@@ -81,8 +81,8 @@ def demo_detector_model() -> tuple[Path, dict | None]:
     LOGGER.info("training the demo's CNN + SVM on synthetic scenes (once; cached at %s)", path)
     with progress(None, "demo: training the CNN + SVM on synthetic scenes", unit="step") as bar:
         with tempfile.TemporaryDirectory(prefix="cnn-fct-demo-training-") as work:
-            report = train_synthetic_detector(path, Path(work), on_step=bar.update_to)
-    return path, report
+            train_synthetic_detector(path, Path(work), on_step=bar.update_to)
+    return path
 
 
 def detection_parameters(detector: str, model: str | None) -> dict[str, str]:
@@ -93,8 +93,8 @@ def detection_parameters(detector: str, model: str | None) -> dict[str, str]:
     if not model and detector == "cnn_svm":
         from ...core.training.synthetic_detector import DEMO_DETECTOR_OVERRIDES
 
-        path, _ = demo_detector_model()  # the first run trains it
-        return {"backend": DEMO_BACKEND, "model_path": str(path), **DEMO_DETECTOR_OVERRIDES}
+        return {"backend": DEMO_BACKEND, "model_path": str(demo_detector_model()),  # the first run trains it
+                **DEMO_DETECTOR_OVERRIDES}
     if not model:
         return {"backend": detector}
     if model_store.is_model_name(model) and not Path(model).exists():  # a store name: its file says the backend

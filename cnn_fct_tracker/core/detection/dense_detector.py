@@ -291,6 +291,10 @@ class DenseScorer:
                 self._frozen = self.net
         return self._frozen
 
+    def prepare(self) -> None:
+        """Trace and freeze the inference network now (about 0.8 s) rather than on the first frame scored."""
+        self._inference_net()
+
     def feature_map(self, level_bgr: np.ndarray) -> np.ndarray:
         """(D, h, w) CNN features of every window of one (H, W, 3) uint8 level, h = (H - 40) // 8 + 1."""
         torch = _torch()
@@ -401,7 +405,7 @@ class DenseCnnSvmDetector:
         self.scorer = load_scorer(config.model_path, min(config.threads, MAX_TORCH_THREADS))
         # Trace and freeze now (about 0.8 s): done on the first frame instead, it held a live graph's first frame
         # 1.8 s and every later one queued behind it (make demo: latency median 956 ms while the backlog drained).
-        self.scorer._inference_net()
+        self.scorer.prepare()
 
     def detect(self, image_bgr: np.ndarray, regions_tlwh: np.ndarray | None = None) -> Detections:
         """Detect people in one (H, W, 3) uint8 frame; frames smaller than the window give none."""

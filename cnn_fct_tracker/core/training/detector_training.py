@@ -18,6 +18,7 @@ from typing import Callable
 import numpy as np
 
 from ..boxes import iou_matrix, tlwh_to_xyxy
+from ..detection.dense_detector import CHANNELS, check_channels
 from ..detection.detectors import DetectorConfig
 from ..model_files import check_npz_output
 from ..validation import check_range
@@ -85,15 +86,13 @@ class DenseTrainingConfig:
     svm_c: float = 0.05
     seed: int = 0
     threads: int = 1
-    channels: tuple[int, ...] = (8, 16, 32, 64)
+    channels: tuple[int, ...] = CHANNELS
     scale_step: float = 2 ** 0.5
     box_loss_weight: float = 0.0
     calibration_nms_iou: float = 0.6
     colour_augment: bool = False
 
     def __post_init__(self) -> None:
-        from ..detection.dense_detector import check_channels
-
         object.__setattr__(self, "channels", check_channels("DenseTrainingConfig", self.channels))
         check_range("DenseTrainingConfig", "scale_step", self.scale_step, low=1.05, high=4.0)
         check_range("DenseTrainingConfig", "box_loss_weight", self.box_loss_weight, low=0.0, high=100.0)

@@ -62,10 +62,13 @@ def split_hold_out(paths: list[Path], hold_out: str) -> tuple[list[Path], list[P
     return train, held
 
 
-def person_boxes(gt, frame: int, min_visibility: float = 0.0) -> np.ndarray:
-    """(G, 4) gt boxes of pedestrians of one frame (MOT17 class 1 with consider = 1; every MOT15 row)."""
+def person_boxes(gt, frame: int, min_visibility: float = 0.0, less_visible: bool = False) -> np.ndarray:
+    """(G, 4) gt boxes of pedestrians of one frame (MOT17 class 1 with consider = 1; every MOT15 row).
+
+    Those at least ``min_visibility`` visible; with ``less_visible``, the others instead.
+    """
     rows = (gt.frames == frame) & gt.consider & ((gt.class_ids == 1) | (gt.class_ids == -1))
-    rows &= gt.visibility >= min_visibility
+    rows &= (gt.visibility < min_visibility) if less_visible else (gt.visibility >= min_visibility)
     return gt.boxes_tlwh[rows]
 
 
@@ -86,13 +89,20 @@ def frames_with_images(sequence) -> int:
     return available
 
 
-def load_frames(sequence, limit: int, min_visibility: float) -> list[tuple[np.ndarray, np.ndarray]]:
+def load_frames(sequence, limit: int, min_visibility: float, with_ignored: bool = False) -> list[tuple]:
+    """``(image, gt (G, 4))`` of at most ``limit`` evenly spaced frames: the people at least ``min_visibility`` visible.
+
+    With ``with_ignored``, ``(image, gt, ignore (I, 4))``: the less visible people too, to be neither positives nor
+    background (:func:`..detector_training.train_dense`).
+    """
     gt = sequence.ground_truth()
     wanted = set(frame_indices(frames_with_images(sequence), limit).tolist())
     if not wanted:
         raise ValueError(f"{sequence.root}: no images to train on")
     last = max(wanted)
-    return [(image, person_boxes(gt, k, min_visibility)) for k, image in sequence.frames(1, last) if k in wanted]
+    return [(image, person_boxes(gt, k, min_visibility))
+            + ((person_boxes(gt, k, min_visibility, less_visible=True),) if with_ignored else ())
+            for k, image in sequence.frames(1, last) if k in wanted]
 
 
 

@@ -17,7 +17,7 @@ from typing import Callable
 
 from ..model_files import check_npz_output
 from .detector_training import DenseTrainingConfig, dense_training_steps, train_dense
-from .hold_out import frame_indices, frames_with_images
+from .hold_out import load_frames
 
 #: The synthetic seed ``make demo`` tracks: never a training seed.
 DEMO_SEED = 0
@@ -41,17 +41,7 @@ def synthetic_frames(sequence, limit: int, min_visibility: float = POSITIVE_MIN_
 
     ``gt``: the people at least ``min_visibility`` visible (positives); ``ignore``: the others.
     """
-    gt = sequence.ground_truth()
-    wanted = set(frame_indices(frames_with_images(sequence), limit).tolist())
-    if not wanted:
-        raise ValueError(f"{sequence.root}: no images to train on")
-    out = []
-    for k, image in sequence.frames(1, max(wanted)):
-        if k in wanted:
-            rows = (gt.frames == k) & gt.consider
-            visible = rows & (gt.visibility >= min_visibility)
-            out.append((image, gt.boxes_tlwh[visible], gt.boxes_tlwh[rows & ~visible]))
-    return out
+    return load_frames(sequence, limit, min_visibility, with_ignored=True)
 
 
 def train_synthetic_detector(out: Path, work_dir: Path, seeds: tuple[int, ...] = TRAINING_SEEDS,
