@@ -9,7 +9,8 @@ from test.conftest import REPO
 
 PACKAGE = REPO / "cnn_fct_tracker"
 #: The lab's modules: they live in tools/cnn_fct_lab, never in the package a robot installs.
-LAB_MODULES = ("hosts", "impair_switch", "net_faults", "benchmark", "scale_bench", "tuning", "soak", "robustness")
+LAB_MODULES = ("hosts", "impair_switch", "net_faults", "benchmark", "scale_bench", "tuning", "soak", "robustness",
+               "per_detector")
 #: Modules that may import the training-only dependencies (torch, scikit-learn), lazily.
 TRAINING_ONLY = {"torch", "sklearn"}
 MAY_IMPORT_TRAINING = ("core/training/", "core/detection/cnn_svm.py", "core/detection/dense_detector.py")
