@@ -2,8 +2,9 @@
 """``cnn-fct-lab bench``: our tracker against ByteTrack, OC-SORT and SORT on the same detections.
 
 Also the component ablation, detector quality, speed, the tracker scale curve (10 to 1000
-objects, :mod:`cnn_fct_lab.scale_bench`) and camera-motion compensation on synthetic
-moving-camera scenes; writes ``report.md`` and ``report.json``. ``--only``
+objects, :mod:`cnn_fct_lab.scale_bench`), camera-motion compensation on synthetic
+moving-camera scenes and the defaults against the cross-validated best per detector
+(:mod:`cnn_fct_lab.per_detector`); writes ``report.md`` and ``report.json``. ``--only``
 runs a subset of :data:`SECTIONS`, e.g. ``cnn-fct-lab bench --only scale`` for the scale curve alone.
 
 Peers run in a separate Python environment (``make bench`` creates ``.venv-bench``) through
@@ -45,6 +46,7 @@ from cnn_fct_tracker.core.tracking.fct import FctConfig
 from cnn_fct_tracker.core.tracking.tracker import Tracker, TrackerConfig
 from cnn_fct_tracker.progress import progress
 
+from .per_detector import DEFAULT_BUDGET, DEFAULT_SEED, per_detector
 from .scale_bench import machine_info, run_scale
 
 LOGGER = logging.getLogger(__name__)
@@ -64,9 +66,9 @@ MOTION_ONLY = {"use_fct": False, "use_memory": False, "use_cnn": False}
 NEEDS_CNN = {name for name, overrides in ABLATION.items() if overrides.get("use_cnn")}
 TABLE_METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW", "FP", "FN")
 #: The parts of the report, in order (``cnn-fct-lab bench --only scale,speed`` runs a subset).
-SECTIONS = ("mot17", "mot15", "cv", "images", "detectors", "speed", "pso", "scale", "cmc")
+SECTIONS = ("mot17", "mot15", "cv", "per_detector", "images", "detectors", "speed", "pso", "scale", "cmc")
 #: The order the sections run in, and appear in the report.
-RUN_ORDER = ("mot17", "mot15", "cv", "images", "detectors", "speed", "pso", "cmc", "scale")
+RUN_ORDER = ("mot17", "mot15", "cv", "per_detector", "images", "detectors", "speed", "pso", "cmc", "scale")
 #: The ``cmc`` section: each variant without and with camera-motion compensation, on moving-camera scenes.
 CMC_ABLATION = {"skeleton": {}, "+consensus shift": {"consensus_shift": True}, "+cmc": {"use_cmc": True},
                 "+fct+pso+memory": ABLATION["+fct+pso+memory"],
@@ -822,8 +824,12 @@ def cross_validation(shared: Path, out: Path, config: TrackerConfig, command: st
 
 def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: TrackerConfig,
                   frames: int | None = None, image_frames: int | None = None, command: str = "",
-                  sections: tuple[str, ...] = SECTIONS) -> Path:
-    """Run the chosen parts (default: all of :data:`SECTIONS`) and write ``out/report.md`` and ``out/report.json``."""
+                  sections: tuple[str, ...] = SECTIONS, budget: int = DEFAULT_BUDGET,
+                  seed: int = DEFAULT_SEED) -> Path:
+    """Run the chosen parts (default: all of :data:`SECTIONS`) and write ``out/report.md`` and ``out/report.json``.
+
+    ``budget`` and ``seed`` are the ``per_detector`` section's tuning protocol (see :mod:`cnn_fct_lab.per_detector`).
+    """
     unknown = set(sections) - set(SECTIONS)
     if unknown:
         raise ValueError(f"unknown bench section(s) {sorted(unknown)}; choose from {', '.join(SECTIONS)}")
@@ -842,7 +848,7 @@ def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: Tr
         for section in (s for s in RUN_ORDER if s in sections):
             bar.set_postfix(section=section)
             _run_section(section, parts, shared, out, bench_python, config, frames, image_frames, command, models,
-                         cnn_svm, training)
+                         cnn_svm, training, (budget, seed))
             bar.update()
     header = (f"# cnn_fct_tracker benchmark\n\nCommand: `{command}`\n\nMachine: {json.dumps(machine())}\n\n"
               f"Tracker parameters: {json.dumps(config_io.flatten(config))}\n\n"
@@ -860,8 +866,12 @@ def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: Tr
 
 def _run_section(section: str, parts: dict[str, tuple[str, dict]], shared: Path, out: Path,
                  bench_python: Path | None, config: TrackerConfig, frames: int | None, image_frames: int | None,
-                 command: str, models: Path, cnn_svm: Path | None, training: dict) -> None:
-    """Run one section of :func:`run_benchmark`, adding its (markdown, data) to ``parts``."""
+                 command: str, models: Path, cnn_svm: Path | None, training: dict,
+                 tuning_protocol: tuple[int, int] = (DEFAULT_BUDGET, DEFAULT_SEED)) -> None:
+    """Run one section of :func:`run_benchmark`, adding its (markdown, data) to ``parts``.
+
+    ``tuning_protocol`` is the ``per_detector`` section's (budget, seed).
+    """
     yolox = models / "yolox_nano.onnx" if (models / "yolox_nano.onnx").is_file() else None
     darknet = models / "yolo-fastest-1.1_body.cfg" if (models / "yolo-fastest-1.1_body.cfg").is_file() else None
     reid = models / "osnet_x0_25_msmt17.onnx" if (models / "osnet_x0_25_msmt17.onnx").is_file() else None
@@ -871,6 +881,8 @@ def _run_section(section: str, parts: dict[str, tuple[str, dict]], shared: Path,
         parts["mot15_public"] = mot15_public(shared, out, config, bench_python, image_frames, reid)
     elif section == "cv":
         parts["cross_validation"] = cross_validation(shared, out, config, command)
+    elif section == "per_detector":
+        parts["per_detector"] = per_detector(shared, out, config, *tuning_protocol)
     elif section == "images":
         parts["image_pipeline"] = image_pipeline(shared, out, config, bench_python, image_frames, yolox, reid,
                                                  cnn_svm)
@@ -920,7 +932,7 @@ def parse_sections(value: str | None) -> tuple[str, ...]:
 
 def bench(shared: Path, out_dir: Path, *, bench_python: Path | None = None, params_file: Path | None = None,
           frames: int | None = None, image_frames: int | None = None, only: str | None = None,
-          command: str = "cnn-fct-lab bench") -> Path:
+          command: str = "cnn-fct-lab bench", budget: int = DEFAULT_BUDGET, seed: int = DEFAULT_SEED) -> Path:
     """Run the benchmark (``cnn-fct-lab bench``); return the path of its ``report.md``.
 
     Parameters
@@ -932,11 +944,14 @@ def bench(shared: Path, out_dir: Path, *, bench_python: Path | None = None, para
     frames, image_frames : only the first frames of the MOT17 and of the image sequences (None: all)
     only : comma list of :data:`SECTIONS` (None: all of them)
     command : the command line, recorded in the report
+    budget, seed : the ``per_detector`` section's grid points tried besides the defaults (0: the whole grid) and
+        the seed of their sample
 
     Raises
     ------
     ValueError
-        An unknown section, missing shared data or bench python, a bad params file; before any work.
+        An unknown section, missing shared data or bench python, a bad params file, a negative budget; before
+        any work.
     """
     shared = Path(shared)
     sections = parse_sections(only)
@@ -945,6 +960,8 @@ def bench(shared: Path, out_dir: Path, *, bench_python: Path | None = None, para
     bench_python = Path(bench_python) if bench_python else None
     if bench_python is not None and not bench_python.is_file():
         raise ValueError(f"bench python {bench_python} not found (make bench creates .venv-bench)")
+    if budget < 0:
+        raise ValueError(f"--budget: must be >= 0 (0: the whole grid), got {budget}")
     config = config_io.tracker_config_from(params_file)
     return run_benchmark(shared, Path(out_dir), bench_python, config, frames, image_frames, command=command,
-                         sections=sections)
+                         sections=sections, budget=budget, seed=seed)

@@ -24,8 +24,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", type=int, default=None, help="only the first frames of the MOT17 sequences")
     parser.add_argument("--image-frames", type=int, default=None, help="only the first frames of image sequences")
     parser.add_argument("--only", default=None, metavar="SECTIONS",
-                        help="comma-separated subset of mot17,mot15,cv,images,detectors,speed,pso,scale,cmc "
-                             "(default: all); e.g. --only scale for the tracker scale curve alone")
+                        help="comma-separated subset of " + ",".join(benchmark.SECTIONS)
+                             + " (default: all); e.g. --only scale for the tracker scale curve alone")
+    parser.add_argument("--budget", type=int, default=benchmark.DEFAULT_BUDGET,
+                        help="per_detector: grid points tried besides the defaults (0: the whole grid)")
+    parser.add_argument("--seed", type=int, default=benchmark.DEFAULT_SEED,
+                        help="per_detector: seed of the sample of grid points")
     parser.add_argument("--plots-from", type=Path, default=None, metavar="REPORT.json",
                         help="run nothing: draw the headline plots (HOTA/IDF1/IDSW, ours vs the peers) of a saved "
                              "report.json beside it and link them from the report .md of the same name")
@@ -39,5 +43,5 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print(benchmark.bench(Path(args.shared), args.out_dir, bench_python=args.bench_python, params_file=args.config,
                           frames=args.frames, image_frames=args.image_frames, only=args.only,
-                          command=" ".join(["cnn-fct-lab"] + sys.argv[1:])))
+                          command=" ".join(["cnn-fct-lab"] + sys.argv[1:]), budget=args.budget, seed=args.seed))
     return 0
