@@ -51,7 +51,7 @@ def test_console_script_runs():
 
 
 RUNTIME_VERBS = ("synth", "track", "eval", "overlay", "mot2bag", "graph", "train-detector", "params", "models", "demo")
-LAB_VERBS = ("bench", "tune", "soak", "robustness", "net-faults", "graph", "switches")
+LAB_VERBS = ("bench", "tune", "soak", "robustness", "net-faults", "graph", "switches", "egomotion")
 
 
 def _verbs_in_help(module: str) -> list[str]:

@@ -14,6 +14,10 @@ legs) walk over a textured background. Switchable scenarios reproduce the paper'
                       a wider world that pans fast, zooms and bounces with its steps; ground truth and
                       detections are in the moving camera's pixels
 
+The robot motions of issue 23 (driving forward, turning on the spot, pan/tilt shake, at 25-30 FPS, with
+FRCNN-like detections and no images) are :mod:`.ego_motion`'s scenes (:data:`EGO_MOTIONS`, re-exported here):
+a pinhole camera over a ground plane rather than a window over a flat world, for detections-only tracking.
+
 Ground truth is exact (boxes of the full sprite, visibility from the rendered depth order); the
 detections (``det/det.txt``) are derived from it with configurable noise, misses and false
 positives. The same configuration and seed give the same bytes.
@@ -33,6 +37,7 @@ import cv2
 import numpy as np
 
 from ..validation import check_range
+from .ego_motion import EGO_MOTIONS, EgoMotionConfig, generate_ego_motion  # noqa: F401  (the robot motions)
 from .mot import SEQUENCE_NAME, SequenceInfo, atomic_write_text, write_seqinfo
 
 SCENARIOS = ("person_occlusion", "occluder", "appear_disappear", "illumination", "shake", "scale_rotation")
