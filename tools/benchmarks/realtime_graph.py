@@ -1,15 +1,19 @@
 # SPDX-License-Identifier: Apache-2.0
-r"""The live graph at camera rate with a real detector: YOLOX-nano in detection_node, the full tracker with OSNet.
+r"""The live graph at camera rate with a real detector and the full tracker (OSNet re-ID).
 
 One run: a MOTChallenge sequence of ../shared as a bag, played at its native rate or at ``--fps-out``, through
-bag_player -> detection_node (onnx) -> tracker_node (FCT + PSO + memory + CNN) -> track_recorder. Prints one
+bag_player -> detection_node -> tracker_node (FCT + PSO + memory + CNN) -> track_recorder. Prints one
 JSON line (frames published / answered, latency image published -> tracks published p50/p95, tracker
 processing p50/p95, counters incl. frames dropped on purpose, HOTA when every frame was answered) and appends
 it to ``OUT_DIR/results.jsonl``::
 
-    .venv/bin/python tools/benchmarks/realtime_graph.py --seq TUD-Stadtmitte --fps-out 30 \
-        --set tracker_node:embedding.input_height=192 --set tracker_node:embedding.input_width=96 \
-        [--one-process] [--live]
+    .venv/bin/python tools/benchmarks/realtime_graph.py --seq TUD-Stadtmitte --fps-out 30 [--one-process] [--live]
+
+``--preset method`` (the default) runs what ``ros2 launch cnn_fct_tracker pipeline.launch.py`` runs:
+``config/method.yaml`` as shipped, its models from the store (``make models``; ``$CNN_FCT_MODELS``), nothing
+overridden but the report paths. ``--preset yolox`` is the earlier benchmark: ``config/pipeline.yaml`` with
+YOLOX-nano and OSNet from ``--shared``'s models, two OSNet sessions, crops at the file's 256x128 (add
+``--set tracker_node:embedding.input_height=192 --set tracker_node:embedding.input_width=96`` for camera rate).
 
 ``--one-process`` runs the three stages as one ``pipeline_process`` (in-memory hand-off); ``--live`` lets
 detection_node and tracker_node drop what comes while they are busy (``drop_when_busy``, newest frame wins,
@@ -26,6 +30,32 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
+PRESETS = ("method", "yolox")
+
+
+def preset_parameters(preset: str, models: Path) -> tuple[Path, dict[str, dict[str, str]], list[Path]]:
+    """Return the params file, the node parameters over it and the model files ``preset`` needs.
+
+    ``method``: ``config/method.yaml`` unchanged (its store names resolve in the nodes). ``yolox``: the skeleton
+    file with YOLOX-nano and the full tracker on OSNet, the models from ``models`` (a folder of ../shared).
+    """
+    if preset == "method":
+        from cnn_fct_tracker.core import model_store
+        from cnn_fct_tracker.core.runtime.method import METHOD_DETECTOR
+
+        needed = [model_store.trained_path(METHOD_DETECTOR["model_path"])]
+        reid = model_store.KNOWN_MODELS[model_store.DEFAULT_REID_MODEL]
+        needed.append(model_store.installed_path(model_store.DEFAULT_REID_MODEL)
+                      or model_store.store_dir() / reid.main_file)
+        return REPO / "config" / "method.yaml", {"detection_node": {}, "tracker_node": {}}, needed
+    yolox, osnet = models / "yolox_nano.onnx", models / "osnet_x0_25_msmt17.onnx"
+    return REPO / "config" / "pipeline.yaml", {
+        "detection_node": {"backend": "onnx", "model_path": str(yolox), "threads": "1"},
+        "tracker_node": {"use_fct": "true", "fct.search": "pso", "use_memory": "true", "use_cnn": "true",
+                         # One thread a session, the crops split over two sessions (the same
+                         # features; the network's half of a frame on both cores: docs/realtime.md).
+                         "embedding.backend": "onnx", "embedding.threads": "1",
+                         "embedding.parallel_sessions": "2", "embedding.model_path": str(osnet)}}, [yolox, osnet]
 
 
 def tracks_from_bag(bag: Path, fps: float, result: Path) -> Path | None:
@@ -50,6 +80,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--shared", type=Path, default=Path(os.environ.get("CNN_FCT_SHARED", REPO.parent / "shared")))
     parser.add_argument("--seq", default="TUD-Stadtmitte", help="a sequence of shared/data/mot15/train")
     parser.add_argument("--fps-out", type=float, default=0.0, help="replay rate in frames/s (0: the native one)")
+    parser.add_argument("--preset", choices=PRESETS, default="method",
+                        help="method: config/method.yaml on the store's models (the launch default); yolox: the "
+                             "skeleton file with YOLOX-nano and OSNet from --shared")
     parser.add_argument("--set", action="append", default=[], metavar="NODE:NAME=VALUE",
                         help="a node parameter, e.g. tracker_node:drop_when_busy=true (repeatable)")
     parser.add_argument("--one-process", action="store_true", help="the stages in one process (pipeline_process)")
@@ -64,17 +97,12 @@ def main(argv: list[str] | None = None) -> int:
     from cnn_fct_tracker.run_outputs import claim_output_dir
 
     seq_dir = args.shared / "data" / "mot15" / "train" / args.seq
-    models = args.shared / "models"
-    if not seq_dir.is_dir() or not (models / "yolox_nano.onnx").is_file():
-        print(f"realtime_graph: {seq_dir} or {models / 'yolox_nano.onnx'} not found (--shared)", file=sys.stderr)
+    params_file, parameters, needed = preset_parameters(args.preset, args.shared / "models")
+    missing = [str(path) for path in [seq_dir, *needed] if not path.exists()]
+    if missing:
+        hint = "make models (or cnn-fct models install --from DIR|URL)" if args.preset == "method" else "--shared"
+        print(f"realtime_graph: {', '.join(missing)} not found ({hint})", file=sys.stderr)
         return 2
-    parameters = {"detection_node": {"backend": "onnx", "model_path": str(models / "yolox_nano.onnx"), "threads": "1"},
-                  "tracker_node": {"use_fct": "true", "fct.search": "pso", "use_memory": "true", "use_cnn": "true",
-                                   # One thread a session, the crops split over two sessions (the same
-                                   # features; the network's half of a frame on both cores: docs/realtime.md).
-                                   "embedding.backend": "onnx", "embedding.threads": "1",
-                                   "embedding.parallel_sessions": "2",
-                                   "embedding.model_path": str(models / "osnet_x0_25_msmt17.onnx")}}
     for item in args.set:
         node, _, assignment = item.partition(":")
         name, sep, value = assignment.partition("=")
@@ -101,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     parameters["tracker_node"]["report_path"] = str(out / "tracker.json")
     parameters["detection_node"]["report_path"] = str(out / "detector.json")
     config = GraphConfig(bag_path=bag, output_path=out / f"{args.seq}.txt",
-                         params_file=REPO / "config" / "pipeline.yaml",
+                         params_file=params_file,
                          frame_rate=fps, start_time=1.0, rate=args.fps_out / fps if args.fps_out else 1.0,
                          log_dir=out / "logs", one_process=args.one_process, live=args.live, node_parameters={
                              **parameters, "bag_player": {"publish_log_path": str(out / "published.json")},
@@ -116,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     detector = detector.get("counters", detector)
     keep = ("unpaired_detections", "lost_messages", "gaps", "images_in", "detections_in", "image_timeouts",
             "frames_dropped_busy")
-    result = {"seq": args.seq, "fps_out": args.fps_out or fps, "set": args.set, "one_process": args.one_process,
+    result = {"seq": args.seq, "preset": args.preset, "fps_out": args.fps_out or fps, "set": args.set,
+              "one_process": args.one_process,
               "live": args.live,
               "published": summary["frames_published"],
               "answered": summary["tracks_messages"], "latency_p50": summary["latency_ms_median"],

@@ -8,6 +8,10 @@ mean ms/frame of each part and the md5 of the result file (equal md5 = byte-iden
 
     .venv/bin/python tools/benchmarks/tracker_profile.py --seq TUD-Stadtmitte \
         [--set embedding.input_height=192 --set embedding.input_width=96]
+
+``--preset method`` profiles what ``config/method.yaml`` runs instead: the store's CNN + SVM detections
+(``cnn_svm_pretrained``, computed once into ``OUT_DIR/SEQ_method.txt``) and the method's tracker (OSNet from the
+store at 192x96); ``--set`` still applies on top.
 """
 
 from __future__ import annotations
@@ -44,6 +48,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seq", default="TUD-Stadtmitte", help="a sequence of shared/data/mot15/train")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a tracker parameter")
     parser.add_argument("--out-dir", type=Path, default=Path("profile_output"))
+    parser.add_argument("--preset", choices=("yolox", "method"), default="yolox",
+                        help="yolox: YOLOX-nano detections and OSNet from --shared; method: config/method.yaml's "
+                             "detector and tracker on the store's models")
     parser.add_argument("--defer-learning", action="store_true",
                         help="Tracker.defer_learning (the FCT updates at the next frame's start; same md5 expected)")
     args = parser.parse_args(argv)
@@ -56,12 +63,15 @@ def main(argv: list[str] | None = None) -> int:
     from cnn_fct_lab.benchmark import FULL, with_overrides, write_detections, write_results
 
     from cnn_fct_tracker.core.data.mot import MotSequence, SequenceWithDetections
+    from cnn_fct_tracker.core.detection.detection_routing import FrameDetector
     from cnn_fct_tracker.core.detection.detectors import DetectorConfig, create_detector
+    from cnn_fct_tracker.core.runtime.method import method_stages
     from cnn_fct_tracker.core.runtime.pipeline import track_sequence
     from cnn_fct_tracker.core.tracking.tracker import Tracker, TrackerConfig
 
-    overrides = {**FULL, "embedding.backend": "onnx", "embedding.model_path": str(models / "osnet_x0_25_msmt17.onnx"),
-                 "embedding.threads": 1}
+    method = method_stages() if args.preset == "method" else None
+    overrides = {} if method else {**FULL, "embedding.backend": "onnx", "embedding.threads": 1,
+                                   "embedding.model_path": str(models / "osnet_x0_25_msmt17.onnx")}
     for item in args.set:
         name, sep, value = item.partition("=")
         if not sep:
@@ -69,22 +79,25 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         overrides[name] = value  # converted (and checked, naming the field) by the config's own coercion
     try:
-        config = with_overrides(TrackerConfig(), overrides)
+        config = with_overrides(method["tracker_node"] if method else TrackerConfig(), overrides)
     except ValueError as error:
         print(f"tracker_profile: {error}", file=sys.stderr)
         return 2
     args.out_dir.mkdir(parents=True, exist_ok=True)
-    detections = args.out_dir / f"{args.seq}_yolox.txt"
+    detections = args.out_dir / f"{args.seq}_{args.preset}.txt"
     if not detections.is_file():
         sequence = MotSequence(seq_dir)
-        detector = create_detector(DetectorConfig(backend="onnx", model_path=str(models / "yolox_nano.onnx")))
+        if method:  # FrameDetector resolves the store name, as detection_node does
+            detect = FrameDetector(method["detection_node"])
+        else:
+            detect = create_detector(DetectorConfig(backend="onnx", model_path=str(models / "yolox_nano.onnx"))).detect
         frames = sequence.frames(1, sequence.info.length)
-        write_detections(detections, [(f, detector.detect(image)) for f, image in frames])
+        write_detections(detections, [(f, detect(image)) for f, image in frames])
     totals: dict[str, float] = collections.defaultdict(float)
     build = Tracker._build
 
-    def build_timed(tracker: Tracker, *args, **kwargs) -> None:
-        build(tracker, *args, **kwargs)
+    def build_timed(tracker: Tracker, *build_args, **kwargs) -> None:
+        build(tracker, *build_args, **kwargs)
         if args.defer_learning:
             tracker.defer_learning = True
         for stage in tracker.stages:
