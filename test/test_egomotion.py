@@ -103,9 +103,12 @@ def test_detection_noise_is_proportional_to_size_and_misses_rise_with_occlusion_
     again = noisy_detections(np.random.default_rng(0), noise, boxes, np.ones(len(boxes)), 1920, 1080)
     np.testing.assert_array_equal(found, again)
     small, large = found[found[:, 3] < 200], found[found[:, 3] >= 200]
-    error_small = np.std(small[:, 1] + small[:, 3] / 2 - 150) / 100
-    error_large = np.std(large[:, 1] + large[:, 3] / 2 - 300) / 400
-    assert error_small == pytest.approx(0.04, rel=0.15) and error_large == pytest.approx(0.04, rel=0.15)
+    for found_boxes, (x, y, w, h) in ((small, boxes[0]), (large, boxes[-1])):  # the jitter scales with the box
+        error_x = np.std(found_boxes[:, 0] + found_boxes[:, 2] / 2 - x - w / 2) / w
+        error_y = np.std(found_boxes[:, 1] + found_boxes[:, 3] / 2 - y - h / 2) / h
+        assert error_x == pytest.approx(noise.centre_noise_x, rel=0.15)
+        assert error_y == pytest.approx(noise.centre_noise_y, rel=0.15)
+        assert np.std(np.log(found_boxes[:, 3] / h)) == pytest.approx(noise.size_noise, rel=0.15)
     assert ((found[:, 4] >= 0.05) & (found[:, 4] <= 1.0)).all()
     rng = np.random.default_rng(1)
     big = np.array([[500.0, 100.0, 160.0, 400.0]]).repeat(4000, axis=0)

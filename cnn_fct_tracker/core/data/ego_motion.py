@@ -13,9 +13,9 @@ mobile robot makes (:data:`EGO_MOTIONS`):
 
 Ground truth is the bounding box of each person's projected body cuboid in the image (MOTChallenge
 9 columns, class 1, consider 1, visibility from the depth order and the image border); the
-detections are derived from it with :class:`DetectionNoise`, a model of public FRCNN detections: box
-jitter proportional to box size, misses that rise with occlusion and small size, false positives,
-scores in [0.05, 1]. Every random draw comes from generators seeded by ``EgoMotionConfig.seed``; the
+detections are derived from it with :class:`DetectionNoise`, a model of public FRCNN detections measured
+on MOT17: box jitter proportional to box size, misses that rise with occlusion and small size, false
+positives, scores in [0.05, 1]. Every random draw comes from generators seeded by ``EgoMotionConfig.seed``; the
 same configuration gives the same bytes. No images are written (``img1/`` is absent): the scenes are
 for the ``public`` detections route, the one the unseen MOT17 sequences are judged on.
 """
@@ -46,15 +46,22 @@ MIN_GT_HEIGHT = 12.0
 class DetectionNoise:
     """A public-FRCNN-like detector: what it does to the ground-truth boxes.
 
+    The defaults are measured on the MOT17 training sequences' public FRCNN detections against their
+    ground truth (IoU >= 0.5 matches; docs/ego_motion.md): centre jitter 0.02-0.04 of the width in x and
+    0.01-0.02 of the height in y, log height jitter 0.02-0.045; recall about 0.05-0.15 below visibility
+    0.5, 0.55-0.8 at 0.5-0.7, 0.95-1 above 0.7, and lower for people under 100 px; true detections score
+    about 1 (10th percentile 0.91-1), false positives 0.05-0.3 a frame scoring about 0.3-0.5.
+
     Attributes
     ----------
-    box_noise : float
-        Standard deviation of the centre jitter as a fraction of the box's width (x) and height (y),
-        and of the log size jitter.
+    centre_noise_x, centre_noise_y : float
+        Standard deviation of the centre jitter, as a fraction of the box's width (x) and height (y).
+    size_noise : float
+        Standard deviation of the log width and log height jitter.
     miss_rate : float
         Probability that a fully visible, large person is missed.
-    occlusion_miss : float
-        Added miss probability at visibility 0, scaled by ``(1 - visibility) ** 1.5``.
+    half_visibility, visibility_width : float
+        Visibility at which half the people are detected, and the width of that logistic step.
     min_visibility : float
         People less visible than this are never detected.
     small_height : float
@@ -63,22 +70,30 @@ class DetectionNoise:
     false_positives : float
         Mean number of false positives per frame (Poisson), person-shaped, scored low mostly.
     score_noise : float
-        Standard deviation of the score's drop below its visibility-given value.
+        Standard deviation of a true detection's score drop below 1.
+    occlusion_score_drop : float
+        Score lost per unit of visibility below 0.7.
     """
 
-    box_noise: float = 0.04
-    miss_rate: float = 0.08
-    occlusion_miss: float = 0.7
+    centre_noise_x: float = 0.03
+    centre_noise_y: float = 0.015
+    size_noise: float = 0.03
+    miss_rate: float = 0.02
+    half_visibility: float = 0.55
+    visibility_width: float = 0.06
     min_visibility: float = 0.1
-    small_height: float = 50.0
-    small_miss: float = 0.5
-    false_positives: float = 1.5
-    score_noise: float = 0.1
+    small_height: float = 100.0
+    small_miss: float = 0.8
+    false_positives: float = 0.3
+    score_noise: float = 0.03
+    occlusion_score_drop: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("miss_rate", "occlusion_miss", "min_visibility", "small_miss"):
+        for name in ("miss_rate", "half_visibility", "min_visibility", "small_miss"):
             check_range("DetectionNoise", name, getattr(self, name), low=0.0, high=1.0)
-        for name in ("box_noise", "small_height", "false_positives", "score_noise"):
+        check_range("DetectionNoise", "visibility_width", self.visibility_width, low=0.0, low_open=True, high=1.0)
+        for name in ("centre_noise_x", "centre_noise_y", "size_noise", "small_height", "false_positives",
+                     "score_noise", "occlusion_score_drop"):
             check_range("DetectionNoise", name, getattr(self, name), low=0.0, high=1000.0)
 
 
@@ -301,17 +316,19 @@ def noisy_detections(rng: np.random.Generator, noise: DetectionNoise, boxes_tlwh
     miss_draw, jitter, score_draw = rng.random(count), rng.normal(size=(count, 4)), np.abs(rng.normal(size=count))
     boxes = np.asarray(boxes_tlwh, dtype=float).reshape(-1, 4)
     small = np.clip(1.0 - boxes[:, 3] / max(noise.small_height, 1e-9), 0.0, 1.0)
-    miss = noise.miss_rate + noise.occlusion_miss * (1.0 - visibility) ** 1.5 + noise.small_miss * small
-    keep = (visibility >= noise.min_visibility) & (miss_draw >= miss)
-    centre = boxes[:, :2] + boxes[:, 2:] / 2 + jitter[:, :2] * noise.box_noise * boxes[:, 2:]
-    size = boxes[:, 2:] * np.exp(jitter[:, 2:] * noise.box_noise)
-    score = 1.0 - 0.5 * (1.0 - visibility) - 0.2 * small - noise.score_noise * score_draw
+    seen = 1.0 / (1.0 + np.exp(-(visibility - noise.half_visibility) / noise.visibility_width))
+    detected = (1.0 - noise.miss_rate) * seen * (1.0 - noise.small_miss * small)
+    keep = (visibility >= noise.min_visibility) & (miss_draw < detected)
+    spread = np.array([noise.centre_noise_x, noise.centre_noise_y])
+    centre = boxes[:, :2] + boxes[:, 2:] / 2 + jitter[:, :2] * spread * boxes[:, 2:]
+    size = boxes[:, 2:] * np.exp(jitter[:, 2:] * noise.size_noise)
+    score = 1.0 - noise.score_noise * score_draw - noise.occlusion_score_drop * np.maximum(0.0, 0.7 - visibility)
     found = np.column_stack([centre - size / 2, size, np.clip(score, 0.05, 1.0)])[keep]
     fp_count = rng.poisson(noise.false_positives)
     fp_height = rng.uniform(0.04, 0.3, fp_count) * height
     fp_width = fp_height * rng.uniform(0.3, 0.5, fp_count)
     fp = np.column_stack([rng.uniform(0, 1, fp_count) * (width - fp_width), rng.uniform(0, 1, fp_count)
-                          * (height - fp_height), fp_width, fp_height, 0.05 + 0.9 * rng.random(fp_count) ** 3])
+                          * (height - fp_height), fp_width, fp_height, 0.05 + 0.9 * rng.random(fp_count) ** 1.5])
     found = np.vstack([found, fp])
     x0, y0 = np.clip(found[:, 0], 0, width), np.clip(found[:, 1], 0, height)
     x1 = np.clip(found[:, 0] + found[:, 2], 0, width)

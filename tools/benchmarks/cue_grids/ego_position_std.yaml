@@ -1,0 +1,1 @@
+kalman.position_std: [0.025, 0.1]
