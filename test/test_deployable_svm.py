@@ -241,3 +241,24 @@ def test_cli_trains_into_the_store_and_track_uses_it_by_name(store, tmp_path):
     assert main(["--no-progress", "track", str(SMALL[2]), "--detector", "cnn_svm_pretrained", "--components",
                  "kalman,cnn", "--max-frames", "3", "--out", str(results)]) == 0
     assert results.is_file()
+
+
+def test_a_model_trained_with_the_head_logits_records_them_and_scores_as_it_was_fitted(tmp_path):
+    from cnn_fct_tracker.core.data.mot import MotSequence
+    from cnn_fct_tracker.core.detection.detectors import DetectorConfig, create_detector
+    from cnn_fct_tracker.core.training.pretrained_svm_training import open_network
+
+    needs_shared()
+    config = PretrainedSvmTrainingConfig(frames_per_sequence=2, threads=1, head_logits=True)
+    report = deployable.train_deployable(SMALL, YOLOX, tmp_path / "h.npz", config, "sequence")
+    model = PretrainedSvmModel.load(report["model"])
+    assert model.head_logits is True and model.score_feature is False and len(model.svm_weights) == 64 + 64 + 3 + 2
+    _, network = open_network(YOLOX, config)  # the training side's features of a frame
+    image = next(iter(MotSequence(SMALL[2]).frames(1, 1)))[1]
+    boxes, features = network.candidates(image, model.proposal_floor)
+    detector = create_detector(DetectorConfig(backend="cnn_svm_pretrained", model_path=report["model"], threads=1))
+    found_boxes, margins = detector.margins(image)
+    np.testing.assert_array_equal(found_boxes, boxes)
+    np.testing.assert_allclose(margins, features.astype(np.float64) @ model.svm_weights + model.svm_bias, rtol=1e-5,
+                               atol=1e-5)
+    assert len(margins) > 0

@@ -106,6 +106,37 @@ def test_round_trip_is_pickle_free_and_exact(tmp_path):
     np.testing.assert_array_equal(again.platt, model.platt)
     assert (again.svm_bias, again.input_size, again.proposal_floor, again.score_feature, again.metadata) == (
         0.5, 416, 0.01, True, {"trained_on": ["X"]})
+    assert again.head_logits is False and header["head_logits"] is False
+
+
+def test_the_head_logits_and_network_nms_flags_round_trip_and_files_without_them_load_without(tmp_path):
+    model = random_model(two_step_model(), dim=134)
+    model.head_logits = True
+    model.network_nms = True
+    again = PretrainedSvmModel.load(model.save(tmp_path / "h.npz"))
+    assert again.head_logits is True and again.network_nms is True
+
+    def drop(arrays):  # a file written before the options: neither key in its header
+        header = json.loads(str(arrays["header"]))
+        del header["head_logits"], header["network_nms"]
+        arrays["header"] = np.array(json.dumps(header))
+
+    old = PretrainedSvmModel.load(rewrite(random_model(two_step_model()).save(tmp_path / "old.npz"), drop))
+    assert old.head_logits is False and old.network_nms is False
+
+
+def test_network_ranked_nms_keeps_the_networks_best_placed_box_with_the_best_svm_score_of_its_cluster():
+    from cnn_fct_tracker.core.detection.pretrained_svm import network_ranked_nms
+
+    boxes = np.array([[0, 0, 20, 50], [2, 1, 20, 50], [100, 0, 20, 50], [200, 0, 20, 50], [300, 0, 20, 50.0]])
+    svm = np.array([0.5, 0.9, 0.3, 0.05, 0.8])  # box 3 is below the floor
+    network = np.array([0.8, 0.4, 0.2, 0.99, 0.1])
+    found = network_ranked_nms(boxes, svm, network, 0.1, 0.6, 300)
+    np.testing.assert_array_equal(found.boxes_tlwh, boxes[[0, 4, 2]])  # the network's box 0 over box 1
+    np.testing.assert_allclose(found.scores, [0.9, 0.8, 0.3])  # box 0 carries box 1's SVM score, best first
+    assert len(network_ranked_nms(boxes, svm, network, 0.1, 0.6, 2)) == 2
+    assert len(network_ranked_nms(boxes, svm, network, 0.95, 0.6, 300)) == 0
+    assert len(network_ranked_nms(np.zeros((0, 4)), np.zeros(0), np.zeros(0), 0.1, 0.6, 300)) == 0
 
 
 @pytest.mark.parametrize("change, field", [
@@ -113,6 +144,8 @@ def test_round_trip_is_pickle_free_and_exact(tmp_path):
     (header_change(input_size=100), "input_size"),
     (header_change(proposal_floor=1.5), "proposal_floor"),
     (header_change(score_feature="yes"), "score_feature"),
+    (header_change(head_logits=1), "head_logits"),
+    (header_change(network_nms="true"), "network_nms"),
     (header_change(classification_layers=["a"]), "classification_layers"),
     (lambda a: a.update(network=np.frombuffer(b"tampered", np.uint8)), "network"),
     (lambda a: a.update(svm_weights=np.zeros((2, 2), np.float32)), "svm_weights"),
@@ -252,6 +285,29 @@ def test_the_score_feature_is_the_logit_of_the_networks_person_score(tud_frames)
     expected = np.sort(person[person >= 0.05])
     np.testing.assert_allclose(np.sort(1 / (1 + np.exp(-with_score[:, -1]))), expected, rtol=1e-5)
     assert (features[:, -3:].sum(axis=1) == 1).all()  # each candidate on exactly one level
+
+
+def test_the_head_logits_are_the_objectness_and_class_logits_at_the_candidate_cells(tud_frames):
+    from cnn_fct_tracker.core.detection.pretrained_svm import FeatureNetwork
+    from cnn_fct_tracker.core.detection.yolox_decode import letterbox, network_input
+
+    network = YOLOX.read_bytes()
+    classification, regression = onnx_graph.yolox_feature_layers(network)
+    plain = FeatureNetwork(network, classification, regression, 416, 1, "yolox")
+    both = FeatureNetwork(network, classification, regression, 416, 1, "yolox", score_feature=True, head_logits=True)
+    image = tud_frames[0].image_bgr
+    boxes, features = plain.candidates(image, 0.05)
+    boxes_too, extended = both.candidates(image, 0.05)
+    assert both.feature_dim == plain.feature_dim + 3 == 64 + 64 + 3 + 3 and len(boxes) > 0
+    np.testing.assert_array_equal(boxes, boxes_too)
+    np.testing.assert_array_equal(extended[:, :-3], features)  # the hidden maps and level one-hot unchanged
+    output = plain.session.run(None, {plain.input_name: network_input(letterbox(image, 416)[0])})[0][0]
+    cells = np.flatnonzero(output[:, 4] * output[:, 5] >= 0.05)  # the candidates, in cell order
+    assert len(cells) == len(boxes)
+    sigmoid = 1 / (1 + np.exp(-extended[:, -3:]))
+    np.testing.assert_allclose(sigmoid[:, 0], output[cells, 4] * output[cells, 5], rtol=1e-5)  # score, then
+    np.testing.assert_allclose(sigmoid[:, 1], output[cells, 4], rtol=1e-5)  # objectness, then
+    np.testing.assert_allclose(sigmoid[:, 2], output[cells, 5], rtol=1e-5)  # the person class
 
 
 def test_train_detector_with_a_network_trains_without_the_held_out_sequence(tud_frames, tmp_path):

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..boxes import iou_matrix, tlwh_to_xyxy
 from ..detections import Detections
 from ..model_files import ModelLoadError, load_npz, npz_field, npz_json_header, open_onnx_session, save_npz
 from ..model_store import resolve_model
@@ -44,8 +45,8 @@ FORMAT = "cnn_fct_tracker.cnn_svm_pretrained.v1"
 MIN_SIDE = STRIDES[0]
 #: At most this many candidates (the best by the network's score) are scored per frame.
 MAX_CANDIDATES = 2000
-_HEADER_KEYS = ("format", "input_size", "proposal_floor", "score_feature", "classification_layers",
-                "regression_layers", "network_sha256")
+_HEADER_KEYS = ("format", "input_size", "proposal_floor", "score_feature", "head_logits", "network_nms",
+                "classification_layers", "regression_layers", "network_sha256")
 
 
 def _sha256(data: bytes) -> str:
@@ -66,6 +67,11 @@ class PretrainedSvmModel:
     input_size : network input side in pixels
     proposal_floor : cells whose network score is below this are not scored
     score_feature : the network's person score (its logit) is one more feature of a cell, D + 1
+    head_logits : the head's objectness and person-class logits are two more features of a cell, D + 2 (after the
+        score's); absent from files written before the option: false
+    network_nms : NMS ranks the candidates by the network's own person score (its boxes' localisation) and each kept
+        box takes the best SVM score of the boxes it suppresses (:func:`network_ranked_nms`); false: ranked by the
+        SVM's score. Absent from files written before the option: false
     metadata : JSON-serialisable training record
     """
 
@@ -79,6 +85,8 @@ class PretrainedSvmModel:
     proposal_floor: float = 0.01
     score_feature: bool = False
     metadata: dict = field(default_factory=dict)
+    head_logits: bool = False
+    network_nms: bool = False
 
     def __post_init__(self) -> None:
         levels = len(STRIDES)
@@ -95,7 +103,8 @@ class PretrainedSvmModel:
     def header(self) -> dict:
         """Return the JSON header: format, input, layers, the network's SHA-256, then the metadata."""
         return {"format": FORMAT, "input_size": self.input_size, "proposal_floor": self.proposal_floor,
-                "score_feature": bool(self.score_feature),
+                "score_feature": bool(self.score_feature), "head_logits": bool(self.head_logits),
+                "network_nms": bool(self.network_nms),
                 "classification_layers": list(self.classification_layers),
                 "regression_layers": list(self.regression_layers), "network_sha256": _sha256(self.network),
                 **self.metadata}
@@ -147,15 +156,18 @@ class PretrainedSvmModel:
                                  f"got {size!r}")
         if isinstance(floor, bool) or not isinstance(floor, (int, float)) or not 0.0 <= floor < 1.0:
             raise ModelLoadError(f"{path}: field 'header': proposal_floor must be a number in [0, 1), got {floor!r}")
-        score_feature = header.get("score_feature", False)
-        if not isinstance(score_feature, bool):
-            raise ModelLoadError(f"{path}: field 'header': score_feature must be true or false, got {score_feature!r}")
+        flags = {}
+        for key in ("score_feature", "head_logits", "network_nms"):  # absent: a file written before the option, false
+            flags[key] = header.get(key, False)
+            if not isinstance(flags[key], bool):
+                raise ModelLoadError(f"{path}: field 'header': {key} must be true or false, got {flags[key]!r}")
         weights = npz_field(path, arrays, "svm_weights", shape=(None,))
         bias = npz_field(path, arrays, "svm_bias", shape=())
         platt = npz_field(path, arrays, "platt", shape=(2,))
         metadata = {k: v for k, v in header.items() if k not in _HEADER_KEYS}
         return cls(network, layers["classification_layers"], layers["regression_layers"], weights.astype(np.float32),
-                   float(bias), platt.astype(np.float64), int(size), float(floor), score_feature, metadata)
+                   float(bias), platt.astype(np.float64), int(size), float(floor), flags["score_feature"], metadata,
+                   flags["head_logits"], flags["network_nms"])
 
 
 class FeatureNetwork:
@@ -169,10 +181,13 @@ class FeatureNetwork:
     threads : onnxruntime intra-op threads
     label : names the model in errors (a path)
     score_feature : append the logit of the network's person score to each cell's feature
+    head_logits : append the head's objectness logit and person-class logit (the 1x1 convolutions of the
+        regression and classification maps that YOLOX's own score is made of) after it
     """
 
     def __init__(self, network: bytes, classification_layers: list[str], regression_layers: list[str],
-                 input_size: int, threads: int, label: str, score_feature: bool = False) -> None:
+                 input_size: int, threads: int, label: str, score_feature: bool = False,
+                 head_logits: bool = False) -> None:
         try:
             content = with_outputs(network, list(classification_layers) + list(regression_layers))
         except OnnxFormatError as error:
@@ -184,6 +199,7 @@ class FeatureNetwork:
         self.cells, self.strides = grid(input_size)
         self.label = label
         self.score_feature = score_feature
+        self.head_logits = head_logits
         # Row offset of each level in the network's output (finest first), for gathering a cell's features.
         self.offsets = np.cumsum([0] + [(input_size // stride) ** 2 for stride in STRIDES])
         try:
@@ -191,7 +207,8 @@ class FeatureNetwork:
         except Exception as error:  # onnxruntime's own exception types: the network does not run on a frame
             raise ModelLoadError(f"model file {label}: its network does not run on a {input_size} x {input_size} "
                                  f"frame: {error}") from error
-        self.feature_dim = self._check(outputs) + int(score_feature)
+        self.extra_features = int(score_feature) + 2 * int(head_logits)
+        self.feature_dim = self._check(outputs) + self.extra_features
 
     def _forward(self, image_bgr: np.ndarray) -> tuple[list[np.ndarray], float]:
         canvas, ratio = letterbox(image_bgr, self.input_size)
@@ -223,6 +240,11 @@ class FeatureNetwork:
         The network's person score (objectness x class 0) only selects the cells; the features of those
         cells alone are gathered (about 50 of 3549 at 416), level by level.
         """
+        boxes, features, _ = self.scored_candidates(image_bgr, floor)
+        return boxes, features
+
+    def scored_candidates(self, image_bgr: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """As :meth:`candidates`, plus the network's own person scores (N,) of the candidates."""
         outputs, ratio = self._forward(image_bgr)
         output = outputs[0][0]
         scores = output[:, 4] * output[:, 5]
@@ -231,7 +253,7 @@ class FeatureNetwork:
             keep = np.sort(keep[np.argpartition(-scores[keep], MAX_CANDIDATES)[:MAX_CANDIDATES]])
         levels = len(STRIDES)
         features = np.zeros((len(keep), self.feature_dim), np.float32)
-        one_hot = self.feature_dim - levels - int(self.score_feature)  # first column of the level one-hot
+        one_hot = self.feature_dim - levels - self.extra_features  # first column of the level one-hot
         level_of = np.searchsorted(self.offsets, keep, side="right") - 1
         for index in range(levels):
             rows = np.flatnonzero(level_of == index)
@@ -243,10 +265,12 @@ class FeatureNetwork:
             features[rows, :split] = classification.reshape(split, -1)[:, cells].T
             features[rows, split:one_hot] = regression.reshape(regression.shape[0], -1)[:, cells].T
             features[rows, one_hot + index] = 1.0
-        if self.score_feature:
-            chosen = np.clip(scores[keep], 1e-6, 1 - 1e-6)
-            features[:, -1] = np.log(chosen / (1 - chosen))
-        return decode_boxes(output[keep], self.cells[keep], self.strides[keep], ratio), features
+        extra = [scores[keep]] if self.score_feature else []
+        extra += [output[keep, 4], output[keep, 5]] if self.head_logits else []
+        for column, probability in enumerate(extra, start=self.feature_dim - self.extra_features):
+            chosen = np.clip(probability, 1e-6, 1 - 1e-6)
+            features[:, column] = np.log(chosen / (1 - chosen))
+        return decode_boxes(output[keep], self.cells[keep], self.strides[keep], ratio), features, scores[keep]
 
 
 def svm_margins(network: FeatureNetwork, model: PretrainedSvmModel, image_bgr: np.ndarray
@@ -254,6 +278,47 @@ def svm_margins(network: FeatureNetwork, model: PretrainedSvmModel, image_bgr: n
     """Return ``network``'s candidate boxes (N, 4) tlwh in frame pixels and ``model``'s SVM margins (N,) of them."""
     boxes, features = network.candidates(image_bgr, model.proposal_floor)
     return boxes, (features @ model.svm_weights + model.svm_bias).astype(np.float64)
+
+
+def network_ranked_nms(boxes_tlwh: np.ndarray, scores: np.ndarray, network_scores: np.ndarray,
+                       score_threshold: float, nms_iou: float, max_detections: int) -> Detections:
+    """NMS ranked by the network's score, each kept box scored by the best of the boxes it suppresses.
+
+    IoU-guided NMS (Jiang et al., ECCV 2018) with the network's person score as the localisation
+    confidence: YOLOX trains its class score on the IoU of its box, so among overlapping candidates
+    the one it scores highest is the best placed; whether it is a person is the SVM's (Platt) score,
+    the best in its cluster.
+
+    Parameters
+    ----------
+    boxes_tlwh : (N, 4) float array, pixels
+    scores : (N,) SVM scores in [0, 1]; boxes below ``score_threshold`` take no part
+    network_scores : (N,) the network's person scores of the same boxes (the NMS order)
+    score_threshold, nms_iou, max_detections : the ``DetectorConfig`` fields
+
+    Returns
+    -------
+    Detections, best SVM score first
+    """
+    keep = np.flatnonzero(np.asarray(scores) >= score_threshold)
+    boxes, scores, rank = np.asarray(boxes_tlwh, float)[keep], np.asarray(scores, float)[keep], \
+        np.asarray(network_scores, float)[keep]
+    if not len(boxes):
+        return Detections.empty()
+    overlap = iou_matrix(tlwh_to_xyxy(boxes), tlwh_to_xyxy(boxes))
+    alive = np.ones(len(boxes), bool)
+    kept, best = [], []
+    for index in np.argsort(-rank, kind="stable"):
+        if not alive[index]:
+            continue
+        cluster = alive & (overlap[index] > nms_iou)
+        cluster[index] = True
+        kept.append(index)
+        best.append(scores[cluster].max())
+        alive &= ~cluster
+    kept, best = np.asarray(kept), np.asarray(best)
+    order = np.argsort(-best, kind="stable")[:max_detections]
+    return Detections.from_tlwh(boxes[kept[order]], best[order])
 
 
 class PretrainedCnnSvmDetector:
@@ -272,7 +337,8 @@ class PretrainedCnnSvmDetector:
         self.model = PretrainedSvmModel.load(config.model_path)
         model = self.model
         self.network = FeatureNetwork(model.network, model.classification_layers, model.regression_layers,
-                                      model.input_size, config.threads, str(config.model_path), model.score_feature)
+                                      model.input_size, config.threads, str(config.model_path), model.score_feature,
+                                      model.head_logits)
         if self.network.feature_dim != len(model.svm_weights):
             raise ModelLoadError(f"{config.model_path}: field 'svm_weights' has {len(model.svm_weights)} values, "
                                  f"its network gives {self.network.feature_dim} features a cell")
@@ -280,6 +346,11 @@ class PretrainedCnnSvmDetector:
     def margins(self, image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Candidate boxes (N, 4) tlwh in frame pixels and their SVM margins (N,)."""
         return svm_margins(self.network, self.model, image_bgr)
+
+    def scored_margins(self, image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """As :meth:`margins`, plus the network's own person scores (N,) of the candidates."""
+        boxes, features, network_scores = self.network.scored_candidates(image_bgr, self.model.proposal_floor)
+        return boxes, (features @ self.model.svm_weights + self.model.svm_bias).astype(np.float64), network_scores
 
     def score(self, margins: np.ndarray) -> np.ndarray:
         """Platt-scaled scores in [0, 1] of SVM margins."""
@@ -290,7 +361,10 @@ class PretrainedCnnSvmDetector:
         """Detect people in one (H, W, 3) uint8 frame; frames under :data:`MIN_SIDE` px on a side give none."""
         if not frame_holds(image_bgr, MIN_SIDE, MIN_SIDE, "cnn_svm_pretrained"):
             return Detections.empty()
-        boxes, margins = self.margins(image_bgr)
+        boxes, margins, network_scores = self.scored_margins(image_bgr)
         config = self.config
+        if self.model.network_nms:
+            return network_ranked_nms(boxes, self.score(margins), network_scores, config.score_threshold,
+                                      config.nms_iou, config.max_detections)
         return finish_detections(boxes, self.score(margins), config.score_threshold, config.nms_iou,
                                  config.max_detections)

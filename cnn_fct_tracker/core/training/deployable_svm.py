@@ -360,7 +360,7 @@ def train_deployable(sequence_paths: list, network_path: os.PathLike | str, out:
     layers = feature_network.output_names[1:]
     model = PretrainedSvmModel(network, layers[:3], layers[3:], weights, bias, np.asarray(platt, float),
                                feature_network.input_size, config.proposal_floor, feature_network.score_feature,
-                               metadata)
+                               metadata, feature_network.head_logits)
     path = model.save(out)
     LOGGER.info("deployable cnn_svm_pretrained: %d sequences, %d folds, Platt %s", len(samples), len(groups), platt)
     return {"model": str(path), "backend": "cnn_svm_pretrained", "mode": "deployable", "network": str(network_path),

@@ -68,6 +68,8 @@ class PretrainedSvmTrainingConfig:
         Also train on each frame mirrored left-right.
     score_feature : bool
         Give the SVM the network's own person score (its logit) as one more feature.
+    head_logits : bool
+        Give the SVM the head's objectness and person-class logits as two more features.
     zoom_views, zoom : int, float
         Also train on this many crops of each frame around one of its people, 1/zoom of the frame
         resized to its size (people ``zoom`` times taller: a closer camera), >= 0 and in [1, 8].
@@ -86,6 +88,7 @@ class PretrainedSvmTrainingConfig:
     min_visibility: float = 0.4
     mirror: bool = True
     score_feature: bool = False
+    head_logits: bool = False
     zoom_views: int = 0
     zoom: float = 2.0
     input_size: int = 416
@@ -247,7 +250,7 @@ def open_network(network_path: os.PathLike | str, config: PretrainedSvmTrainingC
     if len(classification) != 3:
         raise ModelLoadError(f"model file {path}: a YOLOX head of {len(classification)} levels, expected 3")
     return network, FeatureNetwork(network, classification, regression, config.input_size, config.threads, str(path),
-                                   config.score_feature)
+                                   config.score_feature, config.head_logits)
 
 
 def train_pretrained_svm(frames: list[LabelledFrame], network: bytes, feature_network: FeatureNetwork,
@@ -262,7 +265,7 @@ def train_pretrained_svm(frames: list[LabelledFrame], network: bytes, feature_ne
                                {**(metadata or {}), "candidates": int(len(labels)), "positives": int(labels.sum()),
                                 "svm_c": config.svm_c, "mirror": config.mirror, "zoom_views": config.zoom_views,
                                 "zoom": config.zoom,
-                                "frames_per_sequence": config.frames_per_sequence})
+                                "frames_per_sequence": config.frames_per_sequence}, feature_network.head_logits)
     model.platt = np.asarray(calibrate(partial(svm_margins, feature_network, model), frames), float)
     return model
 
