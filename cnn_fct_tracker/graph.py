@@ -2,7 +2,8 @@
 """Run the node graph on a bag as processes (what launch/pipeline.launch.py does, for installs without ros2launch).
 
 The processes are :mod:`.graph_processes`' (player, segmentation, detection, tracker, recorder); a run succeeds,
-and writes its result, only when every frame of the bag was answered.
+and writes its result, only when every frame of the bag was answered (a live run: answered, or dropped while busy
+and counted by the node that dropped it; the result then has no rows for those frames).
 
 Several cameras: one such pipeline per ROS namespace (``/cam0``, ``/cam1``, ...; every remap is relative,
 so the pipelines never see each other's topics). Where the processes run is a :class:`Deployment`: this machine
@@ -53,16 +54,17 @@ LOGGER = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class GraphRun:
-    """A graph run that answered every frame of its bag.
+    """A graph run that accounted for every frame of its bag: answered, or (live) dropped while busy and counted.
 
     Attributes
     ----------
     output_path : the result file, written (renamed into place) only now
-    frames : frames of the bag, every one answered
+    frames : frames of the bag; every one answered, except those ``dropped`` counts
     seconds : wall time of the run
     exit_codes : of every process (all 0)
     link_bytes : on a run with a :class:`Deployment`, what its ``traffic()`` returned (e.g. bytes per host link,
         the same for every camera of the run); empty on this machine
+    dropped : a live run's frames dropped while busy, by node (``frames_dropped_busy``); empty otherwise
     """
 
     output_path: Path
@@ -70,6 +72,12 @@ class GraphRun:
     seconds: float
     exit_codes: dict[str, int]
     link_bytes: dict = field(default_factory=dict)
+    dropped: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def answered(self) -> int:
+        """Return the frames answered: all of them but the dropped ones."""
+        return self.frames - sum(self.dropped.values())
 
 
 def header_stamp_ns(cdr: bytes) -> int:
@@ -202,9 +210,33 @@ class _Pipeline:
     def log_dir(self) -> Path:
         return Path(self.config.log_dir) if self.config.log_dir is not None else self.work / "logs"
 
+    @property
+    def drop_reports(self) -> dict[str, Path]:
+        """Return the reports a live run reads its drops from: the nodes' own ``report_path``, else one of its own."""
+        if not self.config.live:
+            return {}
+        return {name: self.reports.get(name, self.work / f"{name}_report.json") for name in REPORTING_NODES}
+
+    def dropped(self) -> dict[str, int]:
+        """Return the frames each node counted as dropped while busy so far (its report, rewritten as it runs)."""
+        counts = {}
+        for name, path in self.drop_reports.items():
+            try:
+                value = json.loads(path.read_text()).get("counters", {}).get("frames_dropped_busy", 0)
+            except (OSError, ValueError, AttributeError):  # not written yet, or being replaced
+                value = 0
+            counts[name] = int(value) if isinstance(value, int) else 0
+        return counts
+
+    def accounted(self) -> int:
+        """Return the frames answered so far plus, in a live run, those counted as dropped."""
+        return self.answered() + sum(self.dropped().values())
+
     def start_graph(self, env: dict[str, str], placement: Placement | None) -> Graph:
         """Make the graph of this pipeline, writing into its private folder (nothing started yet)."""
         parameters = {name: dict(values) for name, values in self.config.node_parameters.items()}
+        for name, path in self.drop_reports.items():  # a live run counts its drops from the nodes' reports
+            parameters.setdefault(name, {}).setdefault("report_path", str(path))
         parameters.setdefault("track_recorder", {}).update(report_path=str(self.report))
         parameters["track_recorder"].setdefault("flush_period", "0.5")
         for name in ("detection_node", "tracker_node"):  # a node that cannot configure ends the run at once
@@ -226,6 +258,9 @@ class _Pipeline:
         """
         recorded = _recorded_stamps(self.report)
         missing = [stamp for stamp in self.expected if stamp not in recorded]
+        dropped = sum(self.dropped().values())
+        if missing and self.config.live and len(missing) <= dropped:
+            missing = []  # a live run's frames dropped while busy are counted, not lost
         problems = []
         if player_code is None and not failed:
             problems.append(unfinished)
@@ -243,8 +278,9 @@ class _Pipeline:
             problems.append(f"{name} exited with code {code}" + (f": {last}" if last else ""))
         if missing:
             first = ", ".join(f"{stamp / 1e9:.3f}" for stamp in missing[:5])
+            counted = f"; {dropped} counted as dropped while busy" if self.config.live else ""
             problems.insert(0, f"no tracks for {len(missing)} of {len(self.expected)} frames (stamps {first}"
-                               f"{', ...' if len(missing) > 5 else ''} s)")
+                               f"{', ...' if len(missing) > 5 else ''} s{counted})")
         return problems or self.unwritten_reports()  # a report lost: said once the rest is fine
 
     def unwritten_reports(self) -> list[str]:
@@ -358,7 +394,7 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
                     bar.update_to(answered)
                     if deployment is not None:
                         deployment.tick(answered)
-                    if answered >= total:
+                    if sum(p.accounted() for p in pipelines) >= total:
                         break
                     time.sleep(0.2)
             failed = [p.graph.failed() for p in pipelines]  # what failed by itself, before being stopped
@@ -384,7 +420,7 @@ def run_graphs(configs: Sequence[GraphConfig], env: dict[str, str] | None = None
             mode = stat.S_IMODE(output.stat().st_mode) if output.is_file() else 0o666 & ~umask()
             os.chmod(pipeline.partial, mode)
             os.replace(pipeline.partial, output)
-            runs.append(GraphRun(output, len(pipeline.expected), seconds, stopped, link_bytes))
+            runs.append(GraphRun(output, len(pipeline.expected), seconds, stopped, link_bytes, pipeline.dropped()))
         return runs
     finally:
         for pipeline in pipelines:

@@ -40,3 +40,31 @@ def test_a_json_path_that_is_an_input_is_refused_before_the_run(bag, tmp_path, c
     assert main(["graph", str(bag), "--fps", "25", "--out", str(tmp_path / "r.txt"), "--json", str(inside)]) == 2
     error = capsys.readouterr().err
     assert "--json" in error and "one of the command's inputs" in error and not (tmp_path / "r.txt").exists()
+
+
+def test_a_live_run_accounts_for_every_frame_answered_or_dropped(bag, tmp_path, capsys):
+    """``--live`` at 20x the bag's rate: whatever the machine drops, answered + dropped is every frame; it passes."""
+    params = tmp_path / "public.yaml"
+    params.write_text("/**/detection_node:\n  ros__parameters:\n    backend: public\n")
+    out, report = tmp_path / "r.txt", tmp_path / "live.json"
+    assert main(["graph", str(bag), "--fps", "25", "--rate", "20", "--live", "--out", str(out), "--params-file",
+                 str(params), "--log-dir", str(tmp_path / "logs"), "--json", str(report)]) == 0
+    block = json.loads(report.read_text())["live_graph"]
+    dropped = block["frames_dropped_busy"]
+    assert set(dropped) == {"detection_node", "tracker_node"}
+    assert block["frames"] == FRAMES and block["tracks_messages"] + sum(dropped.values()) == FRAMES
+    answered_frames = {int(line.split(",")[0]) for line in out.read_text().splitlines()}
+    assert len(answered_frames) <= block["tracks_messages"]  # a frame with no track has no row
+    printed = capsys.readouterr().out
+    assert f"{out} written: " in printed and ("all 20 frames answered" in printed
+                                               or "dropped while busy (detection_node" in printed)
+
+
+def test_a_replay_played_twenty_times_faster_still_answers_every_frame(bag, tmp_path):
+    """The player exits only once its readers acknowledged every sample (a fixed 1 s linger lost 13 of 20)."""
+    params = tmp_path / "public.yaml"
+    params.write_text("/**/detection_node:\n  ros__parameters:\n    backend: public\n")
+    out = tmp_path / "r.txt"
+    assert main(["graph", str(bag), "--fps", "25", "--rate", "20", "--out", str(out), "--params-file", str(params),
+                 "--log-dir", str(tmp_path / "logs")]) == 0
+    assert {int(line.split(",")[0]) for line in out.read_text().splitlines()} == set(range(1, FRAMES + 1))

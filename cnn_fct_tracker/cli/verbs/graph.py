@@ -46,8 +46,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "over in memory; the same topics and tracks")
     parser.add_argument("--live", action="store_true",
                         help="as a camera: detection_node and tracker_node drop what comes while busy (newest frame "
-                             "wins, drops counted; a dropped frame is not answered, so the run fails); default: "
-                             "drop_when_busy:=false, every frame answered")
+                             "wins); the run succeeds when every frame is answered or counted as dropped, and the "
+                             "result has no rows for the dropped ones; default: drop_when_busy:=false, every frame "
+                             "answered")
     add_domain_option(parser)
 
 
@@ -107,8 +108,13 @@ def run_pipelines(args: argparse.Namespace, deployment=None) -> list:
         runs = run_graphs(configs, ros_environment(args.domain_id), timeout=args.timeout, drain=args.drain,
                           deployment=deployment, show_progress=True)
     for graph_run in runs:
-        print(f"{graph_run.output_path} written: all {graph_run.frames} frames answered in "
-              f"{graph_run.seconds:.1f} s; logs in {args.log_dir}")
+        if graph_run.answered < graph_run.frames:
+            drops = ", ".join(f"{name} {count}" for name, count in graph_run.dropped.items())
+            answered = f"{graph_run.answered} of {graph_run.frames} frames answered, the others dropped while busy " \
+                       f"({drops})"
+        else:
+            answered = f"all {graph_run.frames} frames answered"
+        print(f"{graph_run.output_path} written: {answered} in {graph_run.seconds:.1f} s; logs in {args.log_dir}")
     if json_path is not None:
         write_live_graph(json_path, configs, runs)
         print(f"{json_path} written: the live_graph block")
@@ -132,7 +138,8 @@ def write_live_graph(path: Path, configs: list, runs: list) -> None:
         log_dir = Path(config.log_dir)
         _, topic = image_input(Path(config.bag_path), config.image_topic, config.image_transport)
         block = latency_summary(log_dir / "player_publish_times.json", log_dir / "tracker_report.json", topic)
-        block.update(frames=graph_run.frames, seconds=graph_run.seconds)
+        block.update(frames=graph_run.frames, seconds=graph_run.seconds,
+                     frames_dropped_busy=dict(graph_run.dropped))
         blocks[config.namespace.strip("/") or "root"] = block
     document = {"live_graph": blocks["root"] if list(blocks) == ["root"] else blocks}
     atomic_write_text(path, json.dumps(document, indent=2) + "\n")
