@@ -53,7 +53,10 @@ REPORTED = ("HOTA", "AssA", "DetA", "IDF1", "IDSW")
 
 @dataclass
 class EgoMotionReport:
-    """Outcome of :func:`run_egomotion`: ``rows[candidate][motion]`` -> metrics and switch counts."""
+    """Outcome of :func:`run_egomotion`: ``rows[candidate][motion]`` -> metrics and switch counts.
+
+    ``candidates[name]`` holds the base, the overrides and ``runs``, the folder of its result files.
+    """
 
     motions: list[str]
     sequences: dict[str, list[str]]
@@ -134,7 +137,8 @@ def run_egomotion(out_dir: Path, motions: list[str], seeds: list[int], num_frame
     started = time.perf_counter()
     roots = {m: [generate_ego_motion(c, out_dir / "scenes") for c in configs if c.motion == m] for m in motions}
     report = EgoMotionReport(motions, {m: [r.name for r in rs] for m, rs in roots.items()},
-                             {n: {"base": b, "overrides": list(o)} for n, (b, o) in candidates.items()},
+                             {n: {"base": b, "overrides": list(o), "runs": f"runs/{i:03d}"}
+                              for i, (n, (b, o)) in enumerate(candidates.items())},
                              command=command)
     for index, (name, tracker) in enumerate(trackers.items()):
         raw, per_motion = [], {}

@@ -1,0 +1,1 @@
+max_age_seconds: [3.0]
