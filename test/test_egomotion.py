@@ -161,3 +161,17 @@ def test_lab_verb_refuses_bad_input_with_exit_2(tmp_path, capsys, argv, message)
     assert main(["egomotion", "--out-dir", str(tmp_path), "--frames", "5", *argv]) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "report.md").exists()
+
+
+def test_measuring_a_scene_recovers_its_detection_noise(tmp_path, capsys):
+    from cnn_fct_lab.cli import main
+
+    root = generate_ego_motion(EgoMotionConfig(motion="pan_tilt_shake", seed=2, num_frames=60), tmp_path)
+    assert main(["egomotion", "--measure-noise", str(root)]) == 0
+    header, _, row = capsys.readouterr().out.strip().splitlines()
+    measured = dict(zip(header.strip("| ").split(" | ")[1:], (float(v) for v in row.strip("| ").split(" | ")[1:])))
+    noise = DetectionNoise()
+    assert measured["centre_x"] == pytest.approx(noise.centre_noise_x, rel=0.2)
+    assert measured["centre_y"] == pytest.approx(noise.centre_noise_y, rel=0.2)
+    assert measured["recall 0.7-1"] > 0.9 > 0.1 > measured["recall 0-0.5"]
+    assert main(["egomotion", "--measure-noise", str(tmp_path / "nowhere")]) == 2

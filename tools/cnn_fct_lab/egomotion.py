@@ -16,7 +16,11 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
 from cnn_fct_tracker.core import config_io
+from cnn_fct_tracker.core.boxes import iou_matrix, tlwh_to_xyxy
 from cnn_fct_tracker.core.data.ego_motion import EGO_MOTIONS, EgoMotionConfig, generate_ego_motion
 from cnn_fct_tracker.core.data.evaluation import combine, evaluate
 from cnn_fct_tracker.core.data.mot import MotSequence, atomic_write_text, write_results
@@ -166,3 +170,62 @@ def run_egomotion(out_dir: Path, motions: list[str], seeds: list[int], num_frame
 
 def _pick(metrics: dict[str, float]) -> dict[str, float]:
     return {m: float(metrics[m]) for m in REPORTED}
+
+
+#: Visibility bins of :func:`measure_detection_noise`'s recall.
+VISIBILITY_BINS = ((0.0, 0.5), (0.5, 0.7), (0.7, 1.01))
+
+
+def measure_detection_noise(sequence_dir: Path) -> dict[str, float]:
+    """Measure a sequence's detections against its ground truth, as :class:`DetectionNoise` models them.
+
+    Matches are one to one per frame (Hungarian) at IoU >= 0.5, over the ground truth that counts;
+    jitter is a robust standard deviation (1.4826 x the median absolute deviation).
+
+    Returns
+    -------
+    dict with ``centre_x`` (of the width), ``centre_y`` (of the height), ``log_height``, ``recall <lo>-<hi>``
+    per :data:`VISIBILITY_BINS`, ``tp_score_p10``, ``fp_per_frame``, ``fp_score_median``
+    """
+    sequence = MotSequence(sequence_dir)
+    gt, detections = sequence.ground_truth(), sequence.detections()
+    counted = gt.consider & (gt.class_ids == 1)
+    frames, boxes, visibility = gt.frames[counted], gt.boxes_tlwh[counted], gt.visibility[counted]
+    errors, tp_scores, fp_scores, found = [], [], [], np.zeros(len(frames), bool)
+    for frame in np.unique(frames):
+        rows = np.flatnonzero(frames == frame)
+        in_frame = detections.frames == frame
+        det_boxes, det_scores = detections.boxes_tlwh[in_frame], detections.scores[in_frame]
+        matched = np.zeros(len(det_boxes), bool)
+        if len(det_boxes):
+            iou = iou_matrix(tlwh_to_xyxy(boxes[rows]), tlwh_to_xyxy(det_boxes))
+            for i, j in zip(*linear_sum_assignment(-iou)):
+                if iou[i, j] >= 0.5:
+                    truth, seen = boxes[rows[i]], det_boxes[j]
+                    errors.append([(seen[0] + seen[2] / 2 - truth[0] - truth[2] / 2) / truth[2],
+                                   (seen[1] + seen[3] / 2 - truth[1] - truth[3] / 2) / truth[3],
+                                   np.log(seen[3] / truth[3])])
+                    found[rows[i]], matched[j] = True, True
+                    tp_scores.append(det_scores[j])
+        fp_scores += det_scores[~matched].tolist()
+    if not errors:
+        raise ValueError(f"--measure-noise {sequence_dir}: no detection matches its ground truth at IoU 0.5")
+    errors_array = np.array(errors)
+    spread = 1.4826 * np.median(np.abs(errors_array - np.median(errors_array, axis=0)), axis=0)
+    result = {"centre_x": float(spread[0]), "centre_y": float(spread[1]), "log_height": float(spread[2])}
+    for low, high in VISIBILITY_BINS:
+        in_bin = (visibility >= low) & (visibility < high)
+        result[f"recall {low:g}-{min(high, 1.0):g}"] = float(found[in_bin].mean()) if in_bin.any() else float("nan")
+    result.update(tp_score_p10=float(np.percentile(tp_scores, 10)),
+                  fp_per_frame=len(fp_scores) / len(np.unique(frames)),
+                  fp_score_median=float(np.median(fp_scores)) if fp_scores else float("nan"))
+    return result
+
+
+def noise_table(sequence_dirs: list[Path]) -> str:
+    """Return :func:`measure_detection_noise` of each sequence as a markdown table."""
+    rows = {Path(d).name: measure_detection_noise(Path(d)) for d in sequence_dirs}
+    columns = list(next(iter(rows.values())))
+    return "\n".join(["| sequence | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
+                     + [f"| {name} | " + " | ".join(f"{row[c]:.3f}" for c in columns) + " |"
+                        for name, row in rows.items()])

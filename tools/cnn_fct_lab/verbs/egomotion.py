@@ -23,12 +23,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", type=int, default=300, help="frames per scene")
     parser.add_argument("--preset", type=Path, default=None,
                         help="params file a 'preset' candidate starts from (default config/mot17_public.yaml)")
+    parser.add_argument("--measure-noise", nargs="+", type=Path, default=None, metavar="SEQ",
+                        help="only measure these sequences' detections against their ground truth (jitter, "
+                             "recall by visibility, scores), as the scenes' detection noise models them")
     parser.add_argument("--candidate", action="append", default=None, metavar="NAME:BASE[:KEY=VALUE,...]",
                         help="a candidate (BASE defaults or preset); repeat; default: the built-in list")
 
 
 def run(args: argparse.Namespace) -> int:
-    """Generate, track and print the per-motion tables."""
+    """Generate, track and print the per-motion tables (or, with --measure-noise, the noise table)."""
+    if args.measure_noise:
+        missing = [str(p) for p in args.measure_noise if not (p / "gt" / "gt.txt").is_file()]
+        if missing:
+            raise ValueError(f"--measure-noise: no gt/gt.txt in {', '.join(missing)}")
+        print(egomotion.noise_table(args.measure_noise))
+        return 0
     try:
         seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     except ValueError:
