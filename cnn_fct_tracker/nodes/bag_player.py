@@ -15,7 +15,6 @@ import importlib
 import json
 import time
 
-from rclpy.duration import Duration
 from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -26,10 +25,8 @@ from .. import ros_conversions as conv
 from ..core.data.mot import atomic_write_text
 from ..node_parameters import BAG_PLAYER
 from .parameters import declare_table
+from .qos import may_exit
 from .startup import run
-
-#: Seconds a finished player (``exit_when_done``) waits at most for its readers' acknowledgements.
-ACK_TIMEOUT = 30.0
 
 
 def message_class(type_name: str):
@@ -107,17 +104,9 @@ class BagPlayer(Node):
 
     def _tick(self) -> None:
         if self.finished:
-            # Linger before exiting: DDS sends reliable samples asynchronously, and a process that exits
-            # before its readers acknowledged them takes them with it. Played faster than the readers take
-            # them, that is seconds of samples (a bag at --rate 10 lost 13 of 20 frames' detections after a
-            # fixed 1 s linger), so the player waits for every acknowledgement, up to ACK_TIMEOUT.
-            if self.p["exit_when_done"]:
-                lingered = time.monotonic() - self._finished_at
-                if lingered > ACK_TIMEOUT:
-                    self.get_logger().warning(f"exiting with samples not acknowledged after {ACK_TIMEOUT:g} s")
-                    raise SystemExit(0)
-                if lingered > 0.2 and self._all_acknowledged():
-                    raise SystemExit(0)
+            publishers = [*self.publishers_by_topic.values(), *([self.clock_pub] if self.clock_pub else [])]
+            if self.p["exit_when_done"] and may_exit(self, publishers, time.monotonic() - self._finished_at):
+                raise SystemExit(0)
             return
         if self._start_wall is None:
             if not self.gate.open(self._graph_ready(), time.monotonic()):
@@ -144,11 +133,6 @@ class BagPlayer(Node):
             self.finished = True
             self._finished_at = time.monotonic()
             self.get_logger().info(f"finished: {self.published} messages published")
-
-    def _all_acknowledged(self) -> bool:
-        """Return whether every reliable reader acknowledged every sample published (a check, no wait)."""
-        publishers = [*self.publishers_by_topic.values(), *([self.clock_pub] if self.clock_pub else [])]
-        return all(publisher.wait_for_all_acked(Duration(nanoseconds=0)) for publisher in publishers)
 
     def destroy_node(self) -> None:
         if self.playback is not None:

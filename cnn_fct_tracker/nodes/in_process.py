@@ -49,23 +49,28 @@ class DirectSubscription:
     Parameters
     ----------
     topic_name : the resolved topic
-    callbacks : the topic's in-process callbacks (shared, appended to here)
+    callbacks : the topic's in-process callbacks (shared, appended to here; the caller holds ``lock``)
     callback : this subscription's
-    on_empty : called when the last callback of ``callbacks`` is removed (e.g. destroy the DDS subscription)
+    lock : the hand-off's, held while ``callbacks`` changes
+    on_empty : called, holding ``lock``, when the last of ``callbacks`` leaves (e.g. destroy the DDS subscription)
     """
 
-    def __init__(self, topic_name: str, callbacks: list, callback: Callable[[Any], None],
+    def __init__(self, topic_name: str, callbacks: list, callback: Callable[[Any], None], lock: threading.Lock,
                  on_empty: Callable[[], None] | None = None) -> None:
         self.topic_name, self._callbacks, self._callback, self._on_empty = topic_name, callbacks, callback, on_empty
+        self._lock = lock
         self.dds = None  # a shared input's DDS subscription
         callbacks.append(callback)
 
     def destroy(self) -> None:
-        """Stop receiving (idempotent)."""
-        if self._callback in self._callbacks:
-            self._callbacks.remove(self._callback)
-            if not self._callbacks and self._on_empty is not None:
-                self._on_empty()
+        """Stop receiving (idempotent, any thread)."""
+        # Under the hand-off's lock: a node joining on another thread joins before the last one leaves (keeping
+        # the DDS subscription) or after it was dropped (making a new one), never in between.
+        with self._lock:
+            if self._callback in self._callbacks:
+                self._callbacks.remove(self._callback)
+                if not self._callbacks and self._on_empty is not None:
+                    self._on_empty()
 
 
 class TeePublisher:
@@ -117,7 +122,7 @@ class Handoff:
             callbacks = self._links.get(resolved)
             if callbacks is None:
                 return None
-            return DirectSubscription(resolved, callbacks, self._delivery(node, callback))
+            return DirectSubscription(resolved, callbacks, self._delivery(node, callback), self._lock)
 
     def shared_input(self, node, topic: str, create: Callable[[Callable[[Any], None]], Any],
                      callback: Callable[[Any], None]) -> DirectSubscription:
@@ -135,11 +140,11 @@ class Handoff:
                         each(msg)
                 self._shared[topic] = (node, create(receive), fan_out)
             _, subscription, fan_out = self._shared[topic]
-            direct = DirectSubscription(topic, fan_out, self._delivery(node, callback),
+            direct = DirectSubscription(topic, fan_out, self._delivery(node, callback), self._lock,
                                         lambda: self._drop_shared(topic))
             direct.dds = subscription  # what the owner's graph checks look for among its subscriptions
             return direct
 
-    def _drop_shared(self, topic: str) -> None:
+    def _drop_shared(self, topic: str) -> None:  # called holding the lock, by the last DirectSubscription leaving
         owner, subscription, _ = self._shared.pop(topic)
         owner.destroy_subscription(subscription)

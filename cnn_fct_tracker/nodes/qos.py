@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
+from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSPolicyKind, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -102,3 +103,21 @@ def publisher_events(node: Node, topic: str) -> PublisherEventCallbacks:
             f"incompatible QoS on publisher '{topic}': last policy {event.last_policy_kind.name}, "
             f"{event.total_count} subscriber(s) cannot connect")
     return PublisherEventCallbacks(incompatible_qos=incompatible)
+
+
+#: Seconds a finished publisher process waits at most for its readers' acknowledgements (:func:`may_exit`).
+ACK_TIMEOUT = 30.0
+
+
+def may_exit(node: Node, publishers: list, lingered_s: float) -> bool:
+    """Return whether a process done publishing may exit, ``lingered_s`` seconds after its last publish.
+
+    DDS sends reliable samples asynchronously, and a process that exits before its readers acknowledged them
+    takes them with it: played faster than the readers take them, that is seconds of samples (a bag at
+    ``--rate 10`` lost 13 of 20 frames' detections after a fixed 1 s linger). So: once every reader acknowledged
+    every sample (checked, not waited for), or after :data:`ACK_TIMEOUT` with a warning.
+    """
+    if lingered_s > ACK_TIMEOUT:
+        node.get_logger().warning(f"exiting with samples not acknowledged after {ACK_TIMEOUT:g} s")
+        return True
+    return lingered_s > 0.2 and all(publisher.wait_for_all_acked(Duration(nanoseconds=0)) for publisher in publishers)
