@@ -23,7 +23,7 @@ LINT_PATHS := cnn_fct_tracker test tools scripts launch setup.py
 # Folders the commands write by default (the verbs' --out-dir/--work-dir/--log-dir in cnn_fct_tracker/cli/verbs and
 # tools/cnn_fct_lab/verbs, pytest, ruff, builds).
 OUTPUTS := demo_output bench_output robustness_output soak_output train_output tune_output graph_logs \
-	net_faults_output camera_scale_output \
+	net_faults_output camera_scale_output egomotion_output \
 	.pytest_cache .ruff_cache .hypothesis build install log *.egg-info
 
 .PHONY: setup demo test test-quick lint models bench bench-setup robustness net-faults clean
