@@ -74,7 +74,8 @@ def test_the_method_file_is_the_papers_pipeline_on_the_store_at_camera_rate():
     ({"max_age_seconds": [3]}, "TrackerConfig.max_age_seconds: expected a number"),
     ({"max_age_seconds": None}, "TrackerConfig.max_age_seconds: expected a number"),
     ({"max_age": 60}, "'max_age' (did you mean max_age_seconds"),  # a params file from before times were seconds
-    ({"gate_threshold": float("inf")}, "TrackerConfig.gate_threshold: inf is not a finite number"),
+    ({"max_age_seconds": float("inf")}, "TrackerConfig.max_age_seconds: inf is not a finite number"),
+    ({"kalman.position_std": "inf"}, "TrackerConfig.kalman.position_std: 'inf' is not a finite number"),
     ({"kalman.aspect_std": float("nan")}, "TrackerConfig.kalman.aspect_std: NaN"),
     ({"fct.num_featurs": 8}, "'fct.num_featurs' (did you mean fct.num_features"),
     ({"fct.num_features": 10 ** 8}, "TrackerConfig.fct.num_features must be <= 4096"),
@@ -89,6 +90,12 @@ def test_build_names_the_key_of_a_wrong_value_or_an_unknown_nested_key(values, n
 def test_build_keeps_an_infinite_default_and_integral_floats():
     config = config_io.build(TrackerConfig, {"embedding.gate_threshold": float("inf"), "min_hits": 12.0})
     assert config.embedding.gate_threshold == float("inf") and config.min_hits == 12 and type(config.min_hits) is int
+
+
+@pytest.mark.parametrize("value", [float("inf"), "inf", "Infinity"])
+def test_the_gate_takes_an_infinity_as_its_docstring_says_no_gate(value):
+    """gate_threshold's default is finite, but its field allows inf (``--set gate_threshold=inf``, YAML ``.inf``)."""
+    assert config_io.build(TrackerConfig, {"gate_threshold": value}).gate_threshold == float("inf")
 
 
 TWO_CAMERAS = """\

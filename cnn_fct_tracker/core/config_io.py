@@ -77,12 +77,12 @@ def unknown_keys_message(owner: str, unknown: list[str], known: list[str]) -> st
     return f"{owner}: unknown parameter(s) {', '.join(hints)}"
 
 
-def coerce(owner: str, key: str, field_type: Any, value: Any, default: Any = None) -> Any:
+def coerce(owner: str, key: str, field_type: Any, value: Any, default: Any = None, allow_inf: bool = False) -> Any:
     """Convert ``value`` (YAML, a ``--set`` string or a ROS parameter) to ``field_type``, or say why not.
 
     A list, null, a boolean where a number belongs, a non-integer where an integer belongs, NaN, and an
-    infinity (where the default is finite: ``1e400`` in YAML is one) are refused with a ``ValueError`` naming
-    ``owner.key``.
+    infinity (where the default is finite and the field does not say ``allow_inf`` in its metadata: ``1e400``
+    in YAML is one) are refused with a ``ValueError`` naming ``owner.key``.
     """
     where = f"{owner}.{key}"
     origin = typing.get_origin(field_type)
@@ -118,7 +118,7 @@ def coerce(owner: str, key: str, field_type: Any, value: Any, default: Any = Non
             raise ValueError(f"{where}: expected a number, got {value!r}")
         if math.isnan(number):
             raise ValueError(f"{where}: NaN is not a valid value")
-        if math.isinf(number) and not (isinstance(default, float) and math.isinf(default)):
+        if math.isinf(number) and not allow_inf and not (isinstance(default, float) and math.isinf(default)):
             raise ValueError(f"{where}: {value!r} is not a finite number")
         if field_type is int:
             if isinstance(number, float) and not number.is_integer():
@@ -168,7 +168,8 @@ def build(config_type: type, values: dict[str, Any], prefix: str = "", owner: st
             kwargs[item.name] = build(field_type, nested, key + ".", owner)
         elif key in values:
             default = item.default if item.default is not dataclasses.MISSING else None
-            kwargs[item.name] = coerce(owner, key, field_type, values[key], default)
+            kwargs[item.name] = coerce(owner, key, field_type, values[key], default,
+                                       bool(item.metadata.get("allow_inf", False)))
     try:
         return config_type(**kwargs)
     except ValueError as error:

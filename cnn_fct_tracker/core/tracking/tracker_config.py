@@ -127,7 +127,7 @@ class TrackerConfig:
     consensus_shift: bool = False
     min_hits: int = 2
     max_age_seconds: float = 2.4
-    gate_threshold: float = 6.0
+    gate_threshold: float = field(default=6.0, metadata={"allow_inf": True})  # inf: no gate
     max_tracks: int = 1000
     report_detection_box: bool = True
     use_fct: bool = False
