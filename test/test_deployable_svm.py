@@ -234,6 +234,7 @@ def test_cli_trains_into_the_store_and_track_uses_it_by_name(store, tmp_path):
     assert {v["threshold"] for v in thresholds.values()} == {0.3, TrackerConfig().low_score_threshold,
                                                              TrackerConfig().high_score_threshold,
                                                              TrackerConfig().new_track_score_threshold}
+    assert PretrainedSvmModel.load(out).network_nms is True and report["network_nms"] is True
     header = PretrainedSvmModel.load(out).metadata
     assert header["calibration"]["folds"] == "dataset" and header["trained_on"] == sorted(p.name for p in SMALL)
     shutil.copy(OSNET, store / OSNET.name)
@@ -243,16 +244,18 @@ def test_cli_trains_into_the_store_and_track_uses_it_by_name(store, tmp_path):
     assert results.is_file()
 
 
-def test_a_model_trained_with_the_head_logits_records_them_and_scores_as_it_was_fitted(tmp_path):
+def test_a_model_trained_with_the_head_logits_and_network_nms_records_them_and_scores_as_it_was_fitted(tmp_path):
     from cnn_fct_tracker.core.data.mot import MotSequence
     from cnn_fct_tracker.core.detection.detectors import DetectorConfig, create_detector
+    from cnn_fct_tracker.core.detection.pretrained_svm import network_ranked_nms
     from cnn_fct_tracker.core.training.pretrained_svm_training import open_network
 
     needs_shared()
-    config = PretrainedSvmTrainingConfig(frames_per_sequence=2, threads=1, head_logits=True)
+    config = PretrainedSvmTrainingConfig(frames_per_sequence=2, threads=1, head_logits=True, network_nms=True)
     report = deployable.train_deployable(SMALL, YOLOX, tmp_path / "h.npz", config, "sequence")
     model = PretrainedSvmModel.load(report["model"])
     assert model.head_logits is True and model.score_feature is False and len(model.svm_weights) == 64 + 64 + 3 + 2
+    assert model.network_nms is True and report["network_nms"] is True
     _, network = open_network(YOLOX, config)  # the training side's features of a frame
     image = next(iter(MotSequence(SMALL[2]).frames(1, 1)))[1]
     boxes, features = network.candidates(image, model.proposal_floor)
@@ -262,3 +265,28 @@ def test_a_model_trained_with_the_head_logits_records_them_and_scores_as_it_was_
     np.testing.assert_allclose(margins, features.astype(np.float64) @ model.svm_weights + model.svm_bias, rtol=1e-5,
                                atol=1e-5)
     assert len(margins) > 0
+    _, _, network_scores = network.scored_candidates(image, model.proposal_floor)
+    expected = network_ranked_nms(boxes, detector.score(margins), network_scores, 0.1, 0.6, 300)
+    found = detector.detect(image)  # the detector's NMS is the network-ranked one
+    np.testing.assert_array_equal(found.boxes_tlwh, expected.boxes_tlwh)
+    np.testing.assert_allclose(found.scores, expected.scores)
+
+
+def test_network_nms_calibrates_on_the_networks_best_placed_box_with_its_clusters_best_margin():
+    person = np.array([[100.0, 100.0, 40.0, 100.0]])
+    boxes = np.array([[101.0, 101.0, 40.0, 100.0], [100.0, 140.0, 40.0, 100.0]])  # IoU 0.96 and 0.43 with gt
+    features = np.array([[1.0], [3.0]], np.float32)  # the SVM prefers the badly placed box
+    frame = deployable.FrameSamples(boxes, features, ((features, np.array([1, 0])),), person, person,
+                                    np.array([0.9, 0.2]))  # the network prefers the well placed one
+    weights = np.ones(1, np.float32)
+    margins, hits = deployable.calibration_pairs((frame,), weights, 0.0, nms_iou=0.3)
+    np.testing.assert_array_equal(margins, [3.0])
+    np.testing.assert_array_equal(hits, [False])
+    margins, hits = deployable.calibration_pairs((frame,), weights, 0.0, nms_iou=0.3, network_nms=True)
+    np.testing.assert_array_equal(margins, [3.0])
+    np.testing.assert_array_equal(hits, [True])
+
+
+def test_the_cli_trains_the_deployable_configuration():
+    assert deployable.DEPLOYABLE_CONFIG.network_nms is True
+    assert deployable.DEPLOYABLE_CONFIG.head_logits is False  # measured, not kept (docs/benchmark_report.md)

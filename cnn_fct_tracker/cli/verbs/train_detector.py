@@ -9,6 +9,7 @@ features) on every labelled sequence but SEQ, scored on SEQ.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -140,7 +141,7 @@ def _train_pretrained_detector(args: argparse.Namespace, paths: list[Path]) -> i
 def _train_deployable(args: argparse.Namespace, given: list[MotSequence]) -> int:
     """``train-detector --network NET --all``: the SVM on every labelled sequence given, Platt out of fold."""
     from ...core.tracking.tracker_config import TrackerConfig
-    from ...core.training import deployable_svm, pretrained_svm_training
+    from ...core.training import deployable_svm
     from ...core.training.hold_out import labelled_sequences
 
     if not args.all:
@@ -156,9 +157,9 @@ def _train_deployable(args: argparse.Namespace, given: list[MotSequence]) -> int
     paths = [Path(s.root) for s in given] or (labelled_sequences(args.shared) if args.shared else [])
     if not paths:
         raise ValueError(f"--all: no labelled sequences found under --shared {args.shared} and none given")
-    defaults = pretrained_svm_training.PretrainedSvmTrainingConfig()
-    config = pretrained_svm_training.PretrainedSvmTrainingConfig(
-        frames_per_sequence=defaults.frames_per_sequence if args.frames_per_sequence is None
+    defaults = deployable_svm.DEPLOYABLE_CONFIG
+    config = dataclasses.replace(
+        defaults, frames_per_sequence=defaults.frames_per_sequence if args.frames_per_sequence is None
         else args.frames_per_sequence, seed=args.seed, threads=args.threads)
     with progress(None, "train-detector --all --network", unit="step") as bar:
         report = deployable_svm.train_deployable(paths, args.network, args.out, config, args.folds or "sequence",

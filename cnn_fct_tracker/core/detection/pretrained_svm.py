@@ -10,9 +10,11 @@ on our labelled people (hinge loss, scikit-learn; :mod:`pretrained_svm_training`
 cell's feature ``[classification, regression, level one-hot]``, i.e. a 1x1 convolution over the
 feature maps; Platt scaling maps the margin to a score in [0, 1]; NMS keeps the best boxes.
 
-The network's own person score (objectness x class) is used only as a proposal gate: cells below
+The network's own person score (objectness x class) is used as a proposal gate: cells below
 ``proposal_floor`` (0.01) are not scored, which keeps about 50 candidates of the 3549 cells of a
-416 x 416 input. Whether the SVM says person or not is the SVM's alone.
+416 x 416 input. With ``network_nms`` (what the deployable model is trained with) it also orders the NMS:
+YOLOX trains its class score on its box's IoU, so among overlapping candidates it ranks the best placed
+first (:func:`network_ranked_nms`). Whether the SVM says person or not is the SVM's alone.
 
 The model file is an ``.npz`` of plain arrays and a JSON header (:data:`FORMAT`): the SVM, the Platt
 pair, the layer names and the network itself (its ONNX bytes, so that a model is always used with
@@ -280,6 +282,31 @@ def svm_margins(network: FeatureNetwork, model: PretrainedSvmModel, image_bgr: n
     return boxes, (features @ model.svm_weights + model.svm_bias).astype(np.float64)
 
 
+def network_ranked_clusters(boxes_tlwh: np.ndarray, values: np.ndarray, network_scores: np.ndarray, nms_iou: float
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """Greedy NMS of (N, 4) tlwh boxes in the order of their (N,) ``network_scores``.
+
+    Returns
+    -------
+    (K,) kept indices in the network's order, and (K,) the best of ``values`` (N,) over the boxes each one
+    suppresses (IoU > ``nms_iou``; itself included)
+    """
+    boxes = np.asarray(boxes_tlwh, float).reshape(-1, 4)
+    values = np.asarray(values, float)
+    overlap = iou_matrix(tlwh_to_xyxy(boxes), tlwh_to_xyxy(boxes))
+    alive = np.ones(len(boxes), bool)
+    kept, best = [], []
+    for index in np.argsort(-np.asarray(network_scores, float), kind="stable"):
+        if not alive[index]:
+            continue
+        cluster = alive & (overlap[index] > nms_iou)
+        cluster[index] = True
+        kept.append(index)
+        best.append(values[cluster].max())
+        alive &= ~cluster
+    return np.asarray(kept, np.int64), np.asarray(best, float)
+
+
 def network_ranked_nms(boxes_tlwh: np.ndarray, scores: np.ndarray, network_scores: np.ndarray,
                        score_threshold: float, nms_iou: float, max_detections: int) -> Detections:
     """NMS ranked by the network's score, each kept box scored by the best of the boxes it suppresses.
@@ -301,22 +328,11 @@ def network_ranked_nms(boxes_tlwh: np.ndarray, scores: np.ndarray, network_score
     Detections, best SVM score first
     """
     keep = np.flatnonzero(np.asarray(scores) >= score_threshold)
-    boxes, scores, rank = np.asarray(boxes_tlwh, float)[keep], np.asarray(scores, float)[keep], \
-        np.asarray(network_scores, float)[keep]
-    if not len(boxes):
+    if not len(keep):
         return Detections.empty()
-    overlap = iou_matrix(tlwh_to_xyxy(boxes), tlwh_to_xyxy(boxes))
-    alive = np.ones(len(boxes), bool)
-    kept, best = [], []
-    for index in np.argsort(-rank, kind="stable"):
-        if not alive[index]:
-            continue
-        cluster = alive & (overlap[index] > nms_iou)
-        cluster[index] = True
-        kept.append(index)
-        best.append(scores[cluster].max())
-        alive &= ~cluster
-    kept, best = np.asarray(kept), np.asarray(best)
+    boxes = np.asarray(boxes_tlwh, float)[keep]
+    kept, best = network_ranked_clusters(boxes, np.asarray(scores, float)[keep], np.asarray(network_scores)[keep],
+                                         nms_iou)
     order = np.argsort(-best, kind="stable")[:max_detections]
     return Detections.from_tlwh(boxes[kept[order]], best[order])
 

@@ -33,7 +33,12 @@ import numpy as np
 from ..data.detection_metrics import detection_quality, greedy_matches
 from ..detection.detectors import DetectorConfig
 from ..detection.postprocess import finish_detections, non_max_suppression
-from ..detection.pretrained_svm import FeatureNetwork, PretrainedSvmModel
+from ..detection.pretrained_svm import (
+    FeatureNetwork,
+    PretrainedSvmModel,
+    network_ranked_clusters,
+    network_ranked_nms,
+)
 from ..model_files import check_npz_output
 from ..numeric import logistic
 from .hold_out import dataset_group, fit_platt, frame_indices, frames_with_images, person_boxes
@@ -55,6 +60,10 @@ RELIABILITY_EDGES = (0.1, 0.3, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 CALIBRATION_NMS_IOU = 0.6
 #: How the pooled Platt pair is recorded in a model's header.
 METHOD = "platt on out-of-fold margins pooled across folds"
+#: What ``train-detector --network NET --all`` (and ``make models``) trains: the NMS ranked by the network's own
+#: score (out of fold, full method: HOTA 55.3 / 58.7 on PETS09-S2L1 / TUD-Stadtmitte against 55.3 / 55.7 ranked by
+#: the SVM; docs/benchmark_report.md, "The deployable CNN + SVM").
+DEPLOYABLE_CONFIG = PretrainedSvmTrainingConfig(network_nms=True)
 
 
 @dataclass(frozen=True)
@@ -68,6 +77,8 @@ class FrameSamples:
     training : per view trained on (the frame, its mirror, zoomed crops): (M, D) features and (M,) 0/1 labels
     people : (G, 4) tlwh, the gt people at least ``min_visibility`` visible (the calibration's hits)
     ground_truth : (G', 4) tlwh, every gt person of the frame (the report's hits, as ``evaluate_detector``)
+    network_scores : (N,) the network's own person scores of the candidates (the order of ``network_nms``), or
+        None: the NMS is ranked by the SVM
     """
 
     boxes: np.ndarray
@@ -75,6 +86,7 @@ class FrameSamples:
     training: tuple[tuple[np.ndarray, np.ndarray], ...]
     people: np.ndarray
     ground_truth: np.ndarray
+    network_scores: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -98,13 +110,13 @@ def frame_samples(network: FeatureNetwork, image_bgr: np.ndarray, people: np.nda
     views += [views[k % len(views)].zoomed(rng, config.zoom) for k in range(config.zoom_views)]
     training, own = [], None
     for view in views:
-        boxes, features = network.candidates(view.image_bgr, config.proposal_floor)
+        boxes, features, network_scores = network.scored_candidates(view.image_bgr, config.proposal_floor)
         label = candidate_labels(boxes, view, config)
         training.append((features[label >= 0], label[label >= 0]))
         if own is None:
-            own = (np.asarray(boxes, float).reshape(-1, 4), features)
+            own = (np.asarray(boxes, float).reshape(-1, 4), features, np.asarray(network_scores, float))
     return FrameSamples(own[0], own[1], tuple(training), frame.people_tlwh,
-                        np.asarray(ground_truth, float).reshape(-1, 4))
+                        np.asarray(ground_truth, float).reshape(-1, 4), own[2])
 
 
 def sequence_samples(network: FeatureNetwork, path: os.PathLike | str, config: PretrainedSvmTrainingConfig
@@ -159,8 +171,12 @@ def frame_margins(frame: FrameSamples, weights: np.ndarray, bias: float) -> np.n
 
 
 def calibration_pairs(frames: tuple[FrameSamples, ...], weights: np.ndarray, bias: float,
-                      nms_iou: float = CALIBRATION_NMS_IOU) -> tuple[np.ndarray, np.ndarray]:
+                      nms_iou: float = CALIBRATION_NMS_IOU, network_nms: bool = False
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """(K,) margins and (K,) hits of the post-NMS boxes of ``frames`` (a hit matches a gt person at IoU 0.5).
+
+    With ``network_nms`` the NMS is the detector's of that option (ranked by the network's score, each kept box
+    with the best margin of its cluster, :func:`..detection.pretrained_svm.network_ranked_clusters`).
 
     Only boxes the SVM calls a person (margin > 0) are calibrated on, as in the hold-out mode (whose NMS drops the
     others): the detector's score floor (0.1) lies at a positive margin with the pairs these fits give, so the
@@ -170,9 +186,15 @@ def calibration_pairs(frames: tuple[FrameSamples, ...], weights: np.ndarray, bia
     for frame in frames:
         margin = frame_margins(frame, weights, bias)
         positive = np.flatnonzero(margin > 0)
-        keep = positive[non_max_suppression(frame.boxes[positive], margin[positive], nms_iou, 300)]
-        margins.append(margin[keep])
-        hits.append(greedy_matches(frame.boxes[keep], margin[keep], frame.people, 0.5))
+        if network_nms and frame.network_scores is not None:
+            kept, best = network_ranked_clusters(frame.boxes[positive], margin[positive],
+                                                 frame.network_scores[positive], nms_iou)
+            boxes = frame.boxes[positive[kept]]
+        else:
+            keep = positive[non_max_suppression(frame.boxes[positive], margin[positive], nms_iou, 300)]
+            boxes, best = frame.boxes[keep], margin[keep]
+        margins.append(best)
+        hits.append(greedy_matches(boxes, best, frame.people, 0.5))
     return np.concatenate(margins), np.concatenate(hits)
 
 
@@ -191,12 +213,17 @@ def platt_scores(margins: np.ndarray, platt: tuple[float, float]) -> np.ndarray:
 
 
 def scored_rows(frames: tuple[FrameSamples, ...], weights: np.ndarray, bias: float, platt: tuple[float, float],
-                detector: DetectorConfig) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+                detector: DetectorConfig, network_nms: bool = False) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Per frame, the detections the backend would output (floor, NMS, cap of ``detector``) and the gt people."""
     rows = []
     for frame in frames:
-        found = finish_detections(frame.boxes, platt_scores(frame_margins(frame, weights, bias), platt),
-                                  detector.score_threshold, detector.nms_iou, detector.max_detections)
+        scores = platt_scores(frame_margins(frame, weights, bias), platt)
+        if network_nms and frame.network_scores is not None:
+            found = network_ranked_nms(frame.boxes, scores, frame.network_scores, detector.score_threshold,
+                                       detector.nms_iou, detector.max_detections)
+        else:
+            found = finish_detections(frame.boxes, scores, detector.score_threshold, detector.nms_iou,
+                                      detector.max_detections)
         rows.append((found.boxes_tlwh, found.scores, frame.ground_truth))
     return rows
 
@@ -248,13 +275,14 @@ def out_of_fold(samples: Mapping[str, SequenceSamples], groups: Mapping[str, lis
 
 
 def calibrate_out_of_fold(samples: Mapping[str, SequenceSamples], groups: Mapping[str, list[str]],
-                          fitted: Mapping[str, tuple[np.ndarray, float]]
+                          fitted: Mapping[str, tuple[np.ndarray, float]], network_nms: bool = False
                           ) -> tuple[tuple[float, float], dict[str, tuple[np.ndarray, np.ndarray]]]:
-    """Return the pooled Platt pair and each fold's out-of-fold (margins, hits)."""
+    """Return the pooled Platt pair and each fold's out-of-fold (margins, hits), after the detector's NMS."""
     pairs = {}
     for fold in sorted(groups):
         weights, bias = fitted[fold]
-        parts = [calibration_pairs(samples[name].frames, weights, bias) for name in groups[fold]]
+        parts = [calibration_pairs(samples[name].frames, weights, bias, network_nms=network_nms)
+                 for name in groups[fold]]
         pairs[fold] = (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
     return pooled_platt(pairs), pairs
 
@@ -262,9 +290,9 @@ def calibrate_out_of_fold(samples: Mapping[str, SequenceSamples], groups: Mappin
 def out_of_fold_report(samples: Mapping[str, SequenceSamples], groups: Mapping[str, list[str]],
                        fitted: Mapping[str, tuple[np.ndarray, float]], platt: tuple[float, float],
                        pairs: Mapping[str, tuple[np.ndarray, np.ndarray]], thresholds: Mapping[str, float],
-                       detector: DetectorConfig = DetectorConfig(backend="cnn_svm_pretrained", model_path="-")
-                       ) -> dict[str, dict]:
-    """Per sequence, out of fold: AP@0.5, P/R at ``thresholds``, the reliability bins.
+                       detector: DetectorConfig = DetectorConfig(backend="cnn_svm_pretrained", model_path="-"),
+                       network_nms: bool = False) -> dict[str, dict]:
+    """Per sequence, out of fold: AP@0.5, P/R at ``thresholds``, the reliability bins (after the model's NMS).
 
     Scored by its fold's SVM with the pooled Platt pair (``at_thresholds``, what the model's scores are on a camera
     its SVM never saw) and with a pair fitted on the other folds' margins alone
@@ -277,19 +305,19 @@ def out_of_fold_report(samples: Mapping[str, SequenceSamples], groups: Mapping[s
         nested = pooled_platt(others) if others else platt
         for name in groups[fold]:
             frames = samples[name].frames
-            rows = scored_rows(frames, weights, bias, platt, detector)
+            rows = scored_rows(frames, weights, bias, platt, detector, network_nms)
             quality = detection_quality(rows)
             report[name] = {"fold": fold, "frames": len(frames), "ground_truth": quality.ground_truth,
                             "average_precision": round(quality.average_precision, 4),
                             "at_thresholds": at_thresholds(rows, thresholds),
                             "at_thresholds_platt_without_fold": at_thresholds(
-                                scored_rows(frames, weights, bias, nested, detector), thresholds),
+                                scored_rows(frames, weights, bias, nested, detector, network_nms), thresholds),
                             "reliability": reliability(rows)}
     return report
 
 
 def train_deployable(sequence_paths: list, network_path: os.PathLike | str, out: os.PathLike | str,
-                     config: PretrainedSvmTrainingConfig = PretrainedSvmTrainingConfig(), folds: str = "sequence",
+                     config: PretrainedSvmTrainingConfig = DEPLOYABLE_CONFIG, folds: str = "sequence",
                      thresholds: Mapping[str, float] | None = None,
                      on_step: Callable[[int, int], None] | None = None) -> dict:
     """Train the deployable model on every sequence of ``sequence_paths``, calibrated out of fold; write ``out``.
@@ -299,7 +327,7 @@ def train_deployable(sequence_paths: list, network_path: os.PathLike | str, out:
     sequence_paths : labelled MOTChallenge sequence folders (:func:`.hold_out.labelled_sequences`), any order
     network_path : the YOLOX ONNX file (or store name) whose features the SVM classifies
     out : path of the ``.npz`` model
-    config : PretrainedSvmTrainingConfig
+    config : PretrainedSvmTrainingConfig (default :data:`DEPLOYABLE_CONFIG`)
     folds : ``sequence`` (leave one sequence out) or ``dataset`` (leave one dataset out)
     thresholds : named score thresholds of the calibration check (:func:`tracker_thresholds`; default 0.3)
     on_step : called with (steps done, steps in all) after each sequence read and each SVM fitted
@@ -333,10 +361,10 @@ def train_deployable(sequence_paths: list, network_path: os.PathLike | str, out:
         samples[path.name] = SequenceSamples(path.name, found.frames)  # the folder's name, as the folds have it
         step()
     fitted = out_of_fold(samples, groups, config, step)
-    platt, pairs = calibrate_out_of_fold(samples, groups, fitted)
+    platt, pairs = calibrate_out_of_fold(samples, groups, fitted, config.network_nms)
     weights, bias = fit_svm(list(samples.values()), config)
     step()
-    quality = out_of_fold_report(samples, groups, fitted, platt, pairs, thresholds)
+    quality = out_of_fold_report(samples, groups, fitted, platt, pairs, thresholds, network_nms=config.network_nms)
     labels = [samples[n].training_arrays()[1] for n in sorted(samples)]
     calibration = {"method": METHOD, "folds": folds, "fold_groups": groups, "calibrated_on": sorted(samples),
                    "boxes": int(sum(len(p[0]) for p in pairs.values())),
@@ -360,10 +388,11 @@ def train_deployable(sequence_paths: list, network_path: os.PathLike | str, out:
     layers = feature_network.output_names[1:]
     model = PretrainedSvmModel(network, layers[:3], layers[3:], weights, bias, np.asarray(platt, float),
                                feature_network.input_size, config.proposal_floor, feature_network.score_feature,
-                               metadata, feature_network.head_logits)
+                               metadata, feature_network.head_logits, config.network_nms)
     path = model.save(out)
     LOGGER.info("deployable cnn_svm_pretrained: %d sequences, %d folds, Platt %s", len(samples), len(groups), platt)
     return {"model": str(path), "backend": "cnn_svm_pretrained", "mode": "deployable", "network": str(network_path),
             "trained_on": metadata["trained_on"], "frames": metadata["frames"], "candidates": metadata["candidates"],
             "positives": metadata["positives"], "platt": [round(float(v), 4) for v in platt],
+            "head_logits": config.head_logits, "network_nms": config.network_nms,
             "calibration": calibration, "out_of_fold": quality}

@@ -70,6 +70,9 @@ class PretrainedSvmTrainingConfig:
         Give the SVM the network's own person score (its logit) as one more feature.
     head_logits : bool
         Give the SVM the head's objectness and person-class logits as two more features.
+    network_nms : bool
+        The model's NMS is ranked by the network's own score (``PretrainedSvmModel.network_nms``); the deployable
+        mode calibrates and reports after that NMS.
     zoom_views, zoom : int, float
         Also train on this many crops of each frame around one of its people, 1/zoom of the frame
         resized to its size (people ``zoom`` times taller: a closer camera), >= 0 and in [1, 8].
@@ -89,6 +92,7 @@ class PretrainedSvmTrainingConfig:
     mirror: bool = True
     score_feature: bool = False
     head_logits: bool = False
+    network_nms: bool = False
     zoom_views: int = 0
     zoom: float = 2.0
     input_size: int = 416
