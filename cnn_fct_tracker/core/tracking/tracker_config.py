@@ -17,6 +17,7 @@ from .fct import FctConfig
 from .kalman import KalmanConfig
 from .memory import MemoryConfig
 from .score_scale import SCORE_SCALES
+from .swap_guard_stage import SwapGuardConfig
 
 __all__ = ["MAX_SECONDS", "RETIRED_KEYS", "TrackerConfig"]
 
@@ -94,6 +95,11 @@ class TrackerConfig:
         CNN appearance on crop pairs: the cosine distance between a track's feature and each
         confident detection's enters the first matching stage and the identity memory
         (needs images and ``embedding.model_path``).
+    use_swap_guard : bool
+        Swap guard (issue 23 §4, docs/switches.md): after the confident pass, two tracks matched in the
+        previous frame whose detections each lie nearer the other's last box (their summed steps shorter
+        by ``swap_guard.margin`` box heights, the frame's common offset taken out) get them back, unless
+        the CNN features (``use_cnn``) favour the exchange. Needs no images.
     use_cmc : bool
         Camera-motion compensation: the frame-to-frame camera motion, estimated from the images
         (sparse corners, optical flow, a RANSAC affine), moves every track's Kalman state before
@@ -110,6 +116,8 @@ class TrackerConfig:
         CNN appearance parameters.
     cmc : CameraMotionConfig
         Camera-motion estimate parameters.
+    swap_guard : SwapGuardConfig
+        Swap guard parameters.
     """
 
     #: Keys of earlier parameter sets, refused by :func:`.config_io.build` with what to write instead.
@@ -134,12 +142,14 @@ class TrackerConfig:
     use_memory: bool = False
     use_cnn: bool = False
     use_cmc: bool = False
+    use_swap_guard: bool = False
     seed: int = 0
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
     fct: FctConfig = field(default_factory=FctConfig)
     memory: MemoryConfig = field(default_factory=MemoryConfig)
     embedding: EmbeddingConfig = field(default_factory=EmbeddingConfig)
     cmc: CameraMotionConfig = field(default_factory=CameraMotionConfig)
+    swap_guard: SwapGuardConfig = field(default_factory=SwapGuardConfig)
 
     def __post_init__(self) -> None:
         owner = "TrackerConfig"
