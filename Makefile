@@ -61,13 +61,17 @@ lint: setup
 # The known networks (YOLOX-nano, OSNet x0.25, Yolo-Fastest; pinned SHA-256) into the model store
 # (CNN_FCT_MODELS, default ~/.cache/cnn_fct_tracker/models) from ../shared/models (SHARED=DIR to change), then the
 # deployable CNN + SVM (store name cnn_svm_pretrained) trained on every labelled sequence of $(SHARED), its Platt
-# scaling out of fold (about a minute on 2 cores); kept if already there (delete the file to retrain).
+# scaling out of fold (about a minute on 2 cores); kept if already there and trained by today's recipe (delete the
+# file to retrain anyway), retrained if an older recipe (deployable_svm.stale_reason) made it or it does not load.
 SHARED ?= ../shared
 models: setup
 	$(BIN)/cnn-fct models install --from $(SHARED)/models
 	@out="$$($(BIN)/python -c 'from cnn_fct_tracker.core.model_store import trained_path; \
 	print(trained_path("cnn_svm_pretrained"))')"; \
-	if [ -f "$$out" ]; then echo "kept $$out (delete it to retrain)"; else \
+	stale="$$($(BIN)/python -c 'import sys; from cnn_fct_tracker.core.training.deployable_svm import stale_reason; \
+	print(stale_reason(sys.argv[1]))' "$$out" 2>/dev/null || echo "$$out does not load")"; \
+	if [ -f "$$out" ] && [ -z "$$stale" ]; then echo "kept $$out (delete it to retrain)"; else \
+	if [ -f "$$out" ]; then echo "$$stale: retraining"; fi; \
 	$(BIN)/cnn-fct train-detector --network yolox_nano --all --shared $(SHARED) --out "$$out" >"$${out%.npz}.json" \
 	&& echo "trained $$out (report: $${out%.npz}.json)"; fi
 

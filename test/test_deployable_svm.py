@@ -290,3 +290,22 @@ def test_network_nms_calibrates_on_the_networks_best_placed_box_with_its_cluster
 def test_the_cli_trains_the_deployable_configuration():
     assert deployable.DEPLOYABLE_CONFIG.network_nms is True
     assert deployable.DEPLOYABLE_CONFIG.head_logits is False  # measured, not kept (docs/benchmark_report.md)
+
+
+def test_a_model_of_an_older_recipe_is_stale_and_one_of_todays_is_not(tmp_path):
+    """What make models asks before keeping the store's model (deployable_svm.stale_reason)."""
+    import dataclasses
+
+    from cnn_fct_tracker.core.model_files import ModelLoadError
+    from test.test_pretrained_svm import random_model, two_step_model
+
+    older = random_model(two_step_model())  # score_feature on, network_nms off: not today's recipe
+    assert older.network_nms is False
+    reason = deployable.stale_reason(older.save(tmp_path / "old.npz"))
+    assert "old.npz was trained by an older recipe" in reason
+    assert "network_nms False (now True)" in reason and "score_feature True (now False)" in reason
+    today = dataclasses.replace(older, svm_weights=older.svm_weights[:130], score_feature=False, network_nms=True)
+    assert deployable.stale_reason(today.save(tmp_path / "new.npz")) == ""
+    (tmp_path / "broken.npz").write_bytes(b"not a model")
+    with pytest.raises(ModelLoadError):
+        deployable.stale_reason(tmp_path / "broken.npz")

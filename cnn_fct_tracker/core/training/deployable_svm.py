@@ -64,6 +64,22 @@ METHOD = "platt on out-of-fold margins pooled across folds"
 #: score (out of fold, full method: HOTA 55.3 / 58.7 on PETS09-S2L1 / TUD-Stadtmitte against 55.3 / 55.7 ranked by
 #: the SVM; docs/benchmark_report.md, "The deployable CNN + SVM").
 DEPLOYABLE_CONFIG = PretrainedSvmTrainingConfig(network_nms=True)
+#: The recipe's choices a model file records (its header); a file that differs was trained by an older recipe.
+RECORDED_CHOICES = ("score_feature", "head_logits", "network_nms")
+
+
+def stale_reason(path: os.PathLike | str) -> str:
+    """Return why the model at ``path`` is not what :data:`DEPLOYABLE_CONFIG` trains now ("" when it is).
+
+    Raises
+    ------
+    ModelLoadError
+        ``path`` is not a readable ``cnn_svm_pretrained`` model.
+    """
+    model = PretrainedSvmModel.load(path)
+    differs = [f"{name} {getattr(model, name)} (now {getattr(DEPLOYABLE_CONFIG, name)})"
+               for name in RECORDED_CHOICES if getattr(model, name) != getattr(DEPLOYABLE_CONFIG, name)]
+    return f"{path} was trained by an older recipe: {', '.join(differs)}" if differs else ""
 
 
 @dataclass(frozen=True)
