@@ -114,3 +114,4 @@
     swap_guard:
       margin: 0.3
       appearance_margin: 0.05
+      takeovers: true

@@ -283,7 +283,7 @@ def test_stages_keep_the_per_frame_hooks_only_and_count_for_themselves():
                      "identify", "on_birth", "end_frame", "reset", "counters"}
     tracker = Tracker(TrackerConfig(min_hits=1))
     assert tracker.stats == {"cmc_estimated": 0, "cmc_identity": 0, "recovered": 0, "swaps_undone": 0, "swaps_kept": 0,
-                             "recalled": 0}
+                             "takeovers_undone": 0, "takeovers_kept": 0, "recalled": 0}
     counted = Tracker(TrackerConfig(use_memory=True, min_hits=1, max_age_seconds=1 / 30))
     counted.stage("memory").recalled = 2
     counted.frame_rate = 10.0  # a rebuild: the new stages start again, the totals go on

@@ -101,9 +101,33 @@ def test_the_stage_undoes_a_swap_of_recent_tracks_only_and_follows_the_camera():
     swapped = np.array([[0, 1], [1, 0], [2, 2]])
     stage = SwapGuardStage(SwapGuardConfig())
     assert stage.revise_matches(frame, table, confident, swapped).tolist() == [[0, 0], [1, 1], [2, 2]]
-    assert stage.counters() == {"swaps_undone": 1, "swaps_kept": 0}
+    assert stage.counters() == {"swaps_undone": 1, "swaps_kept": 0, "takeovers_undone": 0, "takeovers_kept": 0}
     table.time_since_update[1] = 3.0  # a track back from two missed frames: its last box is too old to judge
     assert stage.revise_matches(frame, table, confident, swapped).tolist() == swapped.tolist()
+
+
+def test_a_track_back_from_misses_gives_the_detection_back_to_the_one_that_held_it():
+    # Row 0 followed the person in the previous frame; row 1 (lost for two frames, on someone now behind
+    # them) took the detection. Row 2 is far away, on its own person.
+    table = table_of([[0, 0, 40, 100], [10, 0, 40, 100], [300, 0, 40, 100]], [TrackState.CONFIRMED,
+                                                                                 TrackState.LOST,
+                                                                                 TrackState.CONFIRMED])
+    table.detection_box[:] = [[0, 0, 40, 100], [10, 0, 40, 100], [300, 0, 40, 100]]
+    table.time_since_update[:] = [1.0, 3.0, 1.0]
+    confident = default_passes(0.2, 0.5, 0.3, True)[0]
+    frame = frame_of([[5, 0, 40, 100], [300, 0, 40, 100]], [0.9] * 2)
+    stage = SwapGuardStage(SwapGuardConfig())
+    taken = np.array([[1, 0], [2, 1]])
+    assert stage.revise_matches(frame, table, confident, taken).tolist() == [[0, 0], [2, 1]]
+    assert stage.counters()["takeovers_undone"] == 1
+    assert SwapGuardStage(SwapGuardConfig(takeovers=False)).revise_matches(
+        frame, table, confident, taken).tolist() == taken.tolist()
+    # the person moved on by more than the margin (0.4 box heights): the lost track may have them
+    far = frame_of([[40, 0, 40, 100], [300, 0, 40, 100]], [0.9] * 2)
+    assert stage.revise_matches(far, table, confident, taken).tolist() == taken.tolist()
+    # a taker matched in the previous frame keeps a detection that is not clearly nearer the other track
+    table.time_since_update[1] = 1.0
+    assert stage.revise_matches(frame, table, confident, taken).tolist() == taken.tolist()
 
 
 def test_the_guard_is_off_by_default_sits_after_the_cnn_and_refuses_bad_margins():

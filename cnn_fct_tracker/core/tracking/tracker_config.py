@@ -96,10 +96,11 @@ class TrackerConfig:
         confident detection's enters the first matching stage and the identity memory
         (needs images and ``embedding.model_path``).
     use_swap_guard : bool
-        Swap guard (issue 23 §4, docs/switches.md): after the confident pass, two tracks matched in the
-        previous frame whose detections each lie nearer the other's last box (their summed steps shorter
-        by ``swap_guard.margin`` box heights, the frame's common offset taken out) get them back, unless
-        the CNN features (``use_cnn``) favour the exchange. Needs no images.
+        Swap guard (issue 23 §4, docs/switches.md): after the confident pass, a detection handed to another
+        track than the one that held that person in the previous frame goes back to it (two tracks
+        exchanged: each detection nearer the other's last box by ``swap_guard.margin`` box heights; a
+        track back from misses took it: within the margin of the holder's last box; the frame's common
+        offset taken out), unless the CNN features (``use_cnn``) favour the pass. Needs no images.
     use_cmc : bool
         Camera-motion compensation: the frame-to-frame camera motion, estimated from the images
         (sparse corners, optical flow, a RANSAC affine), moves every track's Kalman state before
