@@ -44,7 +44,6 @@
     use_memory: false
     use_cnn: false
     use_cmc: false
-    use_swap_guard: false
     seed: 0
     kalman:
       position_std: 0.05
@@ -111,7 +110,3 @@
       max_scale_change: 0.3
       mask_detections: true
       border: 0.02
-    swap_guard:
-      margin: 0.3
-      appearance_margin: 0.05
-      takeovers: true

@@ -243,14 +243,13 @@ def test_the_factory_builds_only_the_switched_on_stages_and_pso_lives_inside_fct
     assert again[0].store is stages[1].store  # a reconfigured tracker keeps its memory
 
 
-EVERY_STAGE = TrackerConfig(use_cmc=True, consensus_shift=True, use_fct=True, use_cnn=True, use_swap_guard=True,
-                            use_memory=True)
+EVERY_STAGE = TrackerConfig(use_cmc=True, consensus_shift=True, use_fct=True, use_cnn=True, use_memory=True)
 
 
 def test_the_tracker_runs_its_stages_in_the_declared_order():
     tracker = Tracker(EVERY_STAGE, embedder=CountingEmbedder())
     assert [type(stage) for stage in tracker.stages] == list(STAGE_ORDER)  # every kind, each once, in that order
-    assert [s.name for s in tracker.stages] == ["cmc", "consensus_shift", "fct", "cnn", "swap_guard", "memory"]
+    assert [s.name for s in tracker.stages] == ["cmc", "consensus_shift", "fct", "cnn", "memory"]
     calls = []
     for stage in tracker.stages:
         stage.prepare = lambda frame, table, name=stage.name: calls.append(name)
@@ -266,24 +265,22 @@ def test_the_memory_is_handed_the_reid_cues_and_only_fct_defers_learning():
     by_name = {stage.name: stage for stage in tracker.stages}
     memory = by_name["memory"]
     assert memory.cues == [by_name["fct"], by_name["cnn"]]  # REID_CUES, in that order; not the camera or the shift
-    assert by_name["swap_guard"].appearance is by_name["cnn"]  # the guard asks the CNN's features
     assert [type(cue) for cue in memory.cues] == list(REID_CUES) and memory.motion is by_name["cmc"]
     for cue in memory.cues:  # the ReidCue protocol
         assert callable(cue.keep) and callable(cue.reid_score) and callable(cue.reid_veto)
     assert LEARNING_DEFERRERS == (FctStage,) and tracker._deferrers == (by_name["fct"],)
     tracker.defer_learning = True
     assert by_name["fct"].defer_learning and not hasattr(by_name["memory"], "defer_learning")
-    for name in ("cmc", "consensus_shift", "cnn", "swap_guard", "memory"):
+    for name in ("cmc", "consensus_shift", "cnn", "memory"):
         assert not hasattr(by_name[name], "catch_up")
 
 
 def test_stages_keep_the_per_frame_hooks_only_and_count_for_themselves():
     hooks = {name for name, value in vars(Stage).items() if callable(value) and not name.startswith("_")}
-    assert hooks == {"attach", "prepare", "pair_costs", "after_pass", "revise_matches", "learn", "recover", "on_lost",
-                     "identify", "on_birth", "end_frame", "reset", "counters"}
+    assert hooks == {"attach", "prepare", "pair_costs", "after_pass", "learn", "recover", "on_lost", "identify",
+                     "on_birth", "end_frame", "reset", "counters"}
     tracker = Tracker(TrackerConfig(min_hits=1))
-    assert tracker.stats == {"cmc_estimated": 0, "cmc_identity": 0, "recovered": 0, "swaps_undone": 0, "swaps_kept": 0,
-                             "takeovers_undone": 0, "takeovers_kept": 0, "recalled": 0}
+    assert tracker.stats == {"cmc_estimated": 0, "cmc_identity": 0, "recovered": 0, "recalled": 0}
     counted = Tracker(TrackerConfig(use_memory=True, min_hits=1, max_age_seconds=1 / 30))
     counted.stage("memory").recalled = 2
     counted.frame_rate = 10.0  # a rebuild: the new stages start again, the totals go on

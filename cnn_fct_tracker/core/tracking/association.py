@@ -171,7 +171,7 @@ def match_pass(frame: Frame, table: TrackTable, association: Pass, rows: np.ndar
     gate_threshold : float
         Squared Mahalanobis distance above which a pair is forbidden (stages may relax it).
     stages : sequence of Stage
-        Asked for their costs, and to revise the matches, when ``association.stage_costs``.
+        Asked for their costs when ``association.stage_costs``.
 
     Returns
     -------
@@ -197,7 +197,4 @@ def match_pass(frame: Frame, table: TrackTable, association: Pass, rows: np.ndar
     matches = assign_pairs(pair_rows, pair_cols, pairs.cost, len(rows), len(candidates), max_cost=1.0)
     found = np.empty_like(matches.pairs)
     found[:, 0], found[:, 1] = rows[matches.pairs[:, 0]], candidates[matches.pairs[:, 1]]
-    if association.stage_costs and len(found) > 1:
-        for stage in stages:
-            found = stage.revise_matches(frame, table, association, found)
     return found

@@ -21,7 +21,6 @@ from .embedding_stage import EmbeddingStage
 from .fct_stage import FctStage, search_for
 from .memory_stage import MemoryStage
 from .stages import DeferredLearner, Pass, ReidCue, Stage, default_passes
-from .swap_guard_stage import SwapGuardStage
 from .track_table import TrackTable
 from .tracker_config import TrackerConfig
 
@@ -32,7 +31,7 @@ __all__ = ["Assembly", "Embedder", "LEARNING_DEFERRERS", "REID_CUES", "STAGE_ORD
 #: comes first, so that the others' ``prepare`` see the tracks moved into the current frame; the memory last,
 #: after the appearance stages whose cues it asks.
 STAGE_ORDER: tuple[type[Stage], ...] = (CameraMotionStage, ConsensusShiftStage, FctStage, EmbeddingStage,
-                                        SwapGuardStage, MemoryStage)
+                                        MemoryStage)
 #: The stages that judge a newborn against a lost identity for the memory (:class:`.ReidCue`), in this order.
 REID_CUES: tuple[type[Stage], ...] = (FctStage, EmbeddingStage)
 #: The stages whose learning ``Tracker.defer_learning`` puts off (:class:`.DeferredLearner`).
@@ -66,8 +65,6 @@ def build_stages(config: TrackerConfig, embedder: Embedder | None = None, previo
                                    seconds_to_frames(config.fct.max_coast_seconds, frame_rate))
     if config.use_cnn:
         built[EmbeddingStage] = EmbeddingStage(config.embedding, embedder, config.first_match_iou)
-    if config.use_swap_guard:  # after the CNN stage, whose features judge a swap
-        built[SwapGuardStage] = SwapGuardStage(config.swap_guard, built.get(EmbeddingStage))
     if config.use_memory:
         kept = earlier.get(MemoryStage)
         cues: list[ReidCue] = [built[kind] for kind in REID_CUES if kind in built]

@@ -162,13 +162,6 @@ class Stage:
         """
         return False
 
-    def revise_matches(self, frame: Frame, table: TrackTable, association: Pass, pairs: np.ndarray) -> np.ndarray:
-        """Return the (K, 2) ``(row, detection index)`` pairs of a pass with ``stage_costs``, revised (same rows).
-
-        Called after the assignment; a stage may exchange the detections of matched rows (the swap guard).
-        """
-        return pairs
-
     def learn(self, frame: Frame, table: TrackTable, matched: Matched) -> None:
         """Learn from this frame's matched pairs (after the Kalman update)."""
 

@@ -17,7 +17,6 @@ from .fct import FctConfig
 from .kalman import KalmanConfig
 from .memory import MemoryConfig
 from .score_scale import SCORE_SCALES
-from .swap_guard_stage import SwapGuardConfig
 
 __all__ = ["MAX_SECONDS", "RETIRED_KEYS", "TrackerConfig"]
 
@@ -34,6 +33,9 @@ RETIRED_KEYS: dict[str, str] = {
     **{key: f"{key} {_NOT_KEPT}" for key in (
         "iou_buffer", "height_iou", "observation_pass", "direction_weight", "reupdate_after_gap",
         "confidence_boost_iou", "gate_growth", "score_aware_age", "kalman.reference_frame_rate")},
+    **{key: f"{name} was removed: the swap guard was judged and not kept (docs/switches.md; the code is commit "
+            "17128c0 in the git history)" for key, name in (("use_swap_guard", "use_swap_guard"),
+                                                            ("swap_guard.", "the swap_guard section"))},
 }
 
 
@@ -95,12 +97,6 @@ class TrackerConfig:
         CNN appearance on crop pairs: the cosine distance between a track's feature and each
         confident detection's enters the first matching stage and the identity memory
         (needs images and ``embedding.model_path``).
-    use_swap_guard : bool
-        Swap guard (issue 23 §4, docs/switches.md): after the confident pass, a detection handed to another
-        track than the one that held that person in the previous frame goes back to it (two tracks
-        exchanged: each detection nearer the other's last box by ``swap_guard.margin`` box heights; a
-        track back from misses took it: within the margin of the holder's last box; the frame's common
-        offset taken out), unless the CNN features (``use_cnn``) favour the pass. Needs no images.
     use_cmc : bool
         Camera-motion compensation: the frame-to-frame camera motion, estimated from the images
         (sparse corners, optical flow, a RANSAC affine), moves every track's Kalman state before
@@ -117,8 +113,6 @@ class TrackerConfig:
         CNN appearance parameters.
     cmc : CameraMotionConfig
         Camera-motion estimate parameters.
-    swap_guard : SwapGuardConfig
-        Swap guard parameters.
     """
 
     #: Keys of earlier parameter sets, refused by :func:`.config_io.build` with what to write instead.
@@ -143,14 +137,12 @@ class TrackerConfig:
     use_memory: bool = False
     use_cnn: bool = False
     use_cmc: bool = False
-    use_swap_guard: bool = False
     seed: int = 0
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
     fct: FctConfig = field(default_factory=FctConfig)
     memory: MemoryConfig = field(default_factory=MemoryConfig)
     embedding: EmbeddingConfig = field(default_factory=EmbeddingConfig)
     cmc: CameraMotionConfig = field(default_factory=CameraMotionConfig)
-    swap_guard: SwapGuardConfig = field(default_factory=SwapGuardConfig)
 
     def __post_init__(self) -> None:
         owner = "TrackerConfig"
