@@ -258,7 +258,7 @@ def test_synth_name_is_a_name(tmp_path, capsys, name):
 @pytest.mark.parametrize("document, named", [
     ({"max_age_seconds": [1, 2]}, ["max_age_seconds", "[1, 2]"]),
     ({"max_age_seconds": None}, ["max_age_seconds", "None"]),
-    ({"gate_threshold": 1e400}, ["gate_threshold", "inf"]),
+    ({"max_age_seconds": 1e400}, ["max_age_seconds", "inf"]),  # YAML's 1e400 is an infinity (the gate takes one)
     ({"max_age_seconds": float("nan")}, ["max_age_seconds", "NaN"]),
     ({"max_age_seconds": True}, ["max_age_seconds", "True"]),
     ({"min_hits": 2.5}, ["min_hits", "2.5"]),
@@ -337,7 +337,7 @@ def test_config_file_fuzz_either_a_valid_config_or_an_error_naming_a_key(tmp_pat
         assert any(key.split(".")[-1] in str(error) for key in values), (values, error)
     else:
         for key, value in config_io.flatten(config).items():
-            if isinstance(value, float) and key != "embedding.gate_threshold":
+            if isinstance(value, float) and key not in ("gate_threshold", "embedding.gate_threshold"):  # inf: no gate
                 assert math.isfinite(value), key
 
 
