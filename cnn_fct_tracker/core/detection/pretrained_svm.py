@@ -278,8 +278,15 @@ class FeatureNetwork:
 def svm_margins(network: FeatureNetwork, model: PretrainedSvmModel, image_bgr: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Return ``network``'s candidate boxes (N, 4) tlwh in frame pixels and ``model``'s SVM margins (N,) of them."""
-    boxes, features = network.candidates(image_bgr, model.proposal_floor)
-    return boxes, (features @ model.svm_weights + model.svm_bias).astype(np.float64)
+    boxes, margins, _ = scored_svm_margins(network, model, image_bgr)
+    return boxes, margins
+
+
+def scored_svm_margins(network: FeatureNetwork, model: PretrainedSvmModel, image_bgr: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """As :func:`svm_margins`, plus the network's own person scores (N,) of the candidates."""
+    boxes, features, network_scores = network.scored_candidates(image_bgr, model.proposal_floor)
+    return boxes, (features @ model.svm_weights + model.svm_bias).astype(np.float64), network_scores
 
 
 def network_ranked_clusters(boxes_tlwh: np.ndarray, values: np.ndarray, network_scores: np.ndarray, nms_iou: float
@@ -365,8 +372,7 @@ class PretrainedCnnSvmDetector:
 
     def scored_margins(self, image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """As :meth:`margins`, plus the network's own person scores (N,) of the candidates."""
-        boxes, features, network_scores = self.network.scored_candidates(image_bgr, self.model.proposal_floor)
-        return boxes, (features @ self.model.svm_weights + self.model.svm_bias).astype(np.float64), network_scores
+        return scored_svm_margins(self.network, self.model, image_bgr)
 
     def score(self, margins: np.ndarray) -> np.ndarray:
         """Platt-scaled scores in [0, 1] of SVM margins."""
