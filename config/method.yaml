@@ -100,6 +100,7 @@
       max_crops_per_frame: 6
       max_batch: 32
       clean_iou: 0.3
+      graph_optimisation: auto
     cmc:
       downscale: 4.0
       max_corners: 200

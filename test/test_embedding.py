@@ -59,7 +59,8 @@ def test_cosine_distance_of_unit_rows():
                                                                                 "gate_threshold"),
     ({"threads": 0}, "threads"), ({"max_batch": 0}, "max_batch"), ({"clean_iou": -0.1}, "clean_iou"),
     ({"max_crops_per_frame": -1}, "max_crops_per_frame"), ({"parallel_sessions": -1}, "parallel_sessions"),
-    ({"parallel_sessions": 1.5}, "parallel_sessions"), ({"parallel_sessions": 17}, "parallel_sessions")])
+    ({"parallel_sessions": 1.5}, "parallel_sessions"), ({"parallel_sessions": 17}, "parallel_sessions"),
+    ({"graph_optimisation": "fast"}, "graph_optimisation"), ({"graph_optimisation": ""}, "graph_optimisation")])
 def test_config_errors_name_the_field(kwargs, field):
     with pytest.raises(ValueError, match=f"EmbeddingConfig.{field}"):
         EmbeddingConfig(**kwargs)
@@ -232,20 +233,101 @@ def test_osnet_tells_people_apart_on_real_frames(shared_dir, osnet):
     assert np.mean(same < EmbeddingConfig().max_distance) > 0.6
 
 
-def test_osnet_session_without_layout_transforms_gives_the_fully_optimised_features(shared_dir, osnet):
-    """The embedder skips onnxruntime's NCHWc layout pass (faster for OSNet); the features stay the same network's."""
+def test_osnet_with_and_without_layout_transforms_gives_the_same_features(shared_dir):
+    """``graph_optimisation`` all / extended: the session runs at that level, and the features agree within 1e-5."""
     import onnxruntime
 
-    from cnn_fct_tracker.core.model_files import open_onnx_session
+    path = shared_dir / "models" / "osnet_x0_25_msmt17.onnx"
+    if not path.is_file():
+        pytest.skip(f"{path} not found")
+    levels = {"all": onnxruntime.GraphOptimizationLevel.ORT_ENABLE_ALL,
+              "extended": onnxruntime.GraphOptimizationLevel.ORT_ENABLE_EXTENDED}
+    embedders = {level: OnnxReidEmbedder(EmbeddingConfig(model_path=str(path), graph_optimisation=level,
+                                                         input_height=192, input_width=96, threads=1))
+                 for level in levels}
+    blob = np.random.default_rng(3).normal(size=(3, 3, 192, 96)).astype(np.float32)
+    features = {}
+    for level, embedder in embedders.items():
+        assert embedder.graph_optimisation == level and embedder.probe_ms == {}
+        assert embedder.session.get_session_options().graph_optimization_level == levels[level]
+        features[level] = normalise_rows(embedder.session.run(None, {embedder.input_name: blob})[0])
+    np.testing.assert_allclose(features["all"], features["extended"], atol=1e-5)
 
-    assert osnet.session.get_session_options().graph_optimization_level == \
-        onnxruntime.GraphOptimizationLevel.ORT_ENABLE_EXTENDED
-    full = open_onnx_session(shared_dir / "models" / "osnet_x0_25_msmt17.onnx", 1)
-    assert full.get_session_options().graph_optimization_level == onnxruntime.GraphOptimizationLevel.ORT_ENABLE_ALL
-    blob = np.random.default_rng(3).normal(size=(3, 3, osnet.height, osnet.width)).astype(np.float32)
-    ours = normalise_rows(osnet.session.run(None, {osnet.input_name: blob})[0])
-    reference = normalise_rows(full.run(None, {full.get_inputs()[0].name: blob})[0])
-    np.testing.assert_allclose(ours, reference, atol=1e-5)
+
+class _TimedSession:
+    """Stands in for an onnxruntime session whose run takes ``seconds``; counts its runs."""
+
+    def __init__(self, seconds: float) -> None:
+        self.seconds, self.runs = seconds, 0
+
+    def run(self, names, feed):
+        import time
+
+        self.runs += 1
+        time.sleep(self.seconds)
+        return [np.zeros((len(feed["x"]), 4), np.float32)]
+
+
+def test_fastest_session_keeps_the_faster_and_times_each_after_a_warm_up():
+    from cnn_fct_tracker.core.model_files import fastest_session
+
+    slow, fast = _TimedSession(0.03), _TimedSession(0.0)
+    name, medians = fastest_session({"slow": slow, "fast": fast}, {"x": np.zeros((2, 3), np.float32)}, runs=3)
+    assert name == "fast" and set(medians) == {"slow", "fast"}
+    assert medians["slow"] >= 30.0 > medians["fast"]
+    assert slow.runs == fast.runs == 4  # one warm-up, three timed
+    with pytest.raises(ValueError, match="at least one session"):
+        fastest_session({}, {"x": np.zeros(1)})
+
+
+def _tiny_reid_network(path):
+    """A one-node re-ID network: N x 3 x 16 x 8 crops -> their N x 3 channel means (ReduceMean over H, W)."""
+    from test.test_detectors import _field, onnx_model
+
+    axes = _field(1, "axes") + _field(8, 2) + _field(8, 3) + _field(20, 7)  # ints [2, 3], type INTS
+    keepdims = _field(1, "keepdims") + _field(3, 0) + _field(20, 2)  # i 0, type INT
+    return onnx_model(path, ["n", 3, 16, 8], ["n", 3], "ReduceMean", _field(5, axes) + _field(5, keepdims))
+
+
+def test_auto_graph_optimisation_opens_the_faster_level_and_logs_both_times(tmp_path, monkeypatch, caplog):
+    """``auto`` runs both levels on a probe and keeps the one ``fastest_session`` names; every session uses it."""
+    pytest.importorskip("onnxruntime")
+    import logging
+
+    import onnxruntime
+
+    import cnn_fct_tracker.core.appearance.embedding as embedding
+
+    path = _tiny_reid_network(tmp_path / "reid.onnx")
+    for chosen, level in (("extended", onnxruntime.GraphOptimizationLevel.ORT_ENABLE_EXTENDED),
+                          ("all", onnxruntime.GraphOptimizationLevel.ORT_ENABLE_ALL)):
+        probes = []
+
+        def pick(sessions, feed, chosen=chosen):
+            probes.append({name: feed_value.shape for name, feed_value in feed.items()})
+            assert set(sessions) == {"all", "extended"}
+            return chosen, {"all": 1.0, "extended": 2.0}
+
+        monkeypatch.setattr(embedding, "fastest_session", pick)
+        with caplog.at_level(logging.INFO, logger=embedding.LOGGER.name):
+            embedder = OnnxReidEmbedder(EmbeddingConfig(model_path=str(path), parallel_sessions=2, threads=1))
+        assert probes == [{"x": (embedding.PROBE_CROPS, 3, 16, 8)}]
+        assert embedder.graph_optimisation == chosen and embedder.probe_ms == {"all": 1.0, "extended": 2.0}
+        assert [s.get_session_options().graph_optimization_level for s in embedder._sessions] == [level, level]
+        assert f"graph optimisation {chosen!r}" in caplog.text and str(path) in caplog.text
+        image = np.full((40, 30, 3), 200, np.uint8)
+        features = embedder.embed(image, np.array([[0.0, 0.0, 10.0, 20.0], [5.0, 5.0, 10.0, 20.0]]))
+        grey = (200 / 255 - np.array([0.485, 0.456, 0.406])) / np.array([0.229, 0.224, 0.225])  # ImageNet, RGB
+        np.testing.assert_allclose(features, np.tile(grey / np.linalg.norm(grey), (2, 1)), atol=1e-5)
+        caplog.clear()
+
+
+def test_auto_graph_optimisation_really_times_both_levels(tmp_path):
+    pytest.importorskip("onnxruntime")
+    embedder = OnnxReidEmbedder(EmbeddingConfig(model_path=str(_tiny_reid_network(tmp_path / "reid.onnx"))))
+    assert embedder.graph_optimisation in ("all", "extended")
+    assert set(embedder.probe_ms) == {"all", "extended"} and all(v > 0 for v in embedder.probe_ms.values())
+    assert embedder.probe_ms[embedder.graph_optimisation] == min(embedder.probe_ms.values())
 
 
 @pytest.mark.parametrize("max_batch, worker_calls", [(32, 6), (2, 7)])

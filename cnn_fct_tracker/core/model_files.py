@@ -13,9 +13,10 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import time
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -79,6 +80,27 @@ def open_onnx_session(model: Path, threads: int, content: bytes | None = None, l
                                             providers=["CPUExecutionProvider"])
     except Exception as error:  # onnxruntime raises its own exception types for bad files
         raise ModelLoadError(f"model file {model} is not a loadable ONNX model: {error}") from error
+
+
+def fastest_session(sessions: Mapping[str, Any], feed: Mapping[str, np.ndarray], runs: int = 5
+                    ) -> tuple[str, dict[str, float]]:
+    """Return the name of the session of ``sessions`` that runs ``feed`` fastest, and each one's median in ms.
+
+    Each session runs ``feed`` once untimed (its first run allocates), then ``runs`` times, the sessions taking
+    turns so that a burst of other load falls on all of them alike. Ties go to the first name.
+    """
+    if not sessions or runs < 1:
+        raise ValueError(f"fastest_session needs at least one session and one run, got {len(sessions)} and {runs}")
+    for session in sessions.values():
+        session.run(None, dict(feed))
+    times: dict[str, list[float]] = {name: [] for name in sessions}
+    for _ in range(runs):
+        for name, session in sessions.items():
+            start = time.perf_counter()
+            session.run(None, dict(feed))
+            times[name].append(time.perf_counter() - start)
+    medians = {name: 1000.0 * float(np.median(values)) for name, values in times.items()}
+    return min(medians, key=lambda name: (medians[name], list(sessions).index(name))), medians
 
 
 def onnx_shape(model: Path, session, which: str) -> list[Any]:

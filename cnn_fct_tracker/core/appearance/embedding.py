@@ -30,11 +30,16 @@ import numpy as np
 
 from ..crops import crop_boxes
 from ..detection.onnx_input import OnnxFormatError, with_input_size
-from ..model_files import ModelLoadError, open_onnx_session, readable_model
+from ..model_files import ModelLoadError, fastest_session, open_onnx_session, readable_model
 from ..validation import check_choice, check_range
 
 LOGGER = logging.getLogger(__name__)
 EMBEDDING_BACKENDS = ("onnx", "cnn_svm")
+#: ``graph_optimisation`` values: onnxruntime's full optimisation (with its NCHWc layout transforms), its extended
+#: level (without them), or whichever of the two runs a probe batch faster on this CPU.
+GRAPH_OPTIMISATIONS = ("auto", "all", "extended")
+#: Crops in the probe batch ``graph_optimisation: auto`` times (a frame has 2-4 crops).
+PROBE_CROPS = 2
 #: ``parallel_sessions: 0`` uses at most this many sessions however many cores there are (a frame has 2-3 crops).
 MAX_AUTO_SESSIONS = 4
 _IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
@@ -107,6 +112,11 @@ class EmbeddingConfig:
     clean_iou : float
         A matched crop overlapping another detection by more than this IoU is not learned
         (it shows two people).
+    graph_optimisation : str
+        ``onnx``: how onnxruntime optimises the network: ``all`` (with its NCHWc layout transforms),
+        ``extended`` (without them) or ``auto``, which opens both, times them on a probe batch at load and
+        keeps the faster. Which is faster depends on the CPU: for OSNet x0.25 the layout pass was 2.5x faster
+        on an AVX2 EPYC and 1.6x slower on an AVX-512 Xeon (docs/realtime.md). The features agree within 1e-5.
     """
 
     backend: str = "onnx"
@@ -123,10 +133,12 @@ class EmbeddingConfig:
     max_crops_per_frame: int = 6
     max_batch: int = 32
     clean_iou: float = 0.3
+    graph_optimisation: str = "auto"
 
     def __post_init__(self) -> None:
         owner = "EmbeddingConfig"
         check_choice(owner, "backend", self.backend, EMBEDDING_BACKENDS)
+        check_choice(owner, "graph_optimisation", self.graph_optimisation, GRAPH_OPTIMISATIONS)
         # Threads and batches are allocated up front; crops per frame bound the cost of a frame.
         for name, high in (("threads", 256), ("refresh_interval", 1_000_000), ("max_batch", 4096)):
             check_range(owner, name, getattr(self, name), low=1, high=high, integer=True)
@@ -190,11 +202,10 @@ class OnnxReidEmbedder:
             except (OSError, OnnxFormatError) as error:
                 raise ModelLoadError(f"model file {model}: cannot set its input to {config.input_height}x"
                                      f"{config.input_width}: {error}") from error
-        # Without the NCHWc layout transforms OSNet x0.25 runs in 8 instead of 13 ms a crop at 256x128 on one
-        # AVX-512 thread (outputs equal within 3e-5; docs/realtime.md); YOLOX-nano is the other way round.
-        self.session = open_onnx_session(model, config.threads, content, layout_optimisation=False)
+        self.session, self.graph_optimisation, self.probe_ms = self._open_first(model, content)
+        layout = self.graph_optimisation == "all"
         # The other sessions and one worker thread for each; the calling thread runs the first session.
-        self._sessions = [self.session] + [open_onnx_session(model, config.threads, content, layout_optimisation=False)
+        self._sessions = [self.session] + [open_onnx_session(model, config.threads, content, layout_optimisation=layout)
                                            for _ in range(sessions_for_cores(config.parallel_sessions) - 1)]
         self._workers = (ThreadPoolExecutor(len(self._sessions) - 1, thread_name_prefix="reid")
                          if len(self._sessions) > 1 else None)
@@ -219,6 +230,33 @@ class OnnxReidEmbedder:
             except Exception as error:  # onnxruntime's own exception types
                 raise ModelLoadError(f"model file {model} does not run at {self.height}x{self.width}: "
                                      f"{error}") from error
+
+    def _open_first(self, model, content: bytes | None) -> tuple[object, str, dict[str, float]]:
+        """Open the first session at ``config.graph_optimisation``; for ``auto`` the faster of both on a probe.
+
+        Returns the session, the level it runs at (``all`` or ``extended``) and the probe's medians in ms
+        (empty unless ``auto``).
+        """
+        config = self.config
+        if config.graph_optimisation != "auto":
+            level = config.graph_optimisation
+            return open_onnx_session(model, config.threads, content, layout_optimisation=level == "all"), level, {}
+        sessions = {level: open_onnx_session(model, config.threads, content, layout_optimisation=level == "all")
+                    for level in ("all", "extended")}
+        shape = sessions["all"].get_inputs()[0].shape
+        if len(shape) != 4 or not all(isinstance(side, int) for side in shape[1:]):
+            return sessions["all"], "all", {}  # the input checks below refuse this network, naming it
+        batch = shape[0] if isinstance(shape[0], int) else PROBE_CROPS
+        # A fixed, frame-like ramp (the cost of a convolution does not depend on its values).
+        probe = np.linspace(-2.0, 2.0, batch * int(np.prod(shape[1:])), dtype=np.float32).reshape(batch, *shape[1:])
+        try:
+            level, medians = fastest_session(sessions, {sessions["all"].get_inputs()[0].name: probe})
+        except Exception as error:  # onnxruntime's own exception types: the network does not run at this size
+            raise ModelLoadError(f"model file {model} does not run on a {'x'.join(map(str, shape[1:]))} probe: "
+                                 f"{error}") from error
+        LOGGER.info("re-ID network %s: graph optimisation %r (probe of %d crops: all %.1f ms, extended %.1f ms)",
+                    model, level, batch, medians["all"], medians["extended"])
+        return sessions[level], level, medians
 
     def embed(self, image_bgr: np.ndarray, boxes_tlwh: np.ndarray) -> np.ndarray:
         """Return (N, D) float32 unit features of the (N, 4) ``boxes_tlwh`` crops of ``image_bgr``."""
