@@ -25,6 +25,7 @@
     nms_iou: 0.6
     max_detections: 300
     threads: 1
+    letterbox: fit
 /**/tracker_node:
   ros__parameters:
     high_score_threshold: 0.6

@@ -304,8 +304,12 @@ def test_a_model_of_an_older_recipe_is_stale_and_one_of_todays_is_not(tmp_path):
     reason = deployable.stale_reason(older.save(tmp_path / "old.npz"))
     assert "old.npz was trained by an older recipe" in reason
     assert "network_nms False (now True)" in reason and "score_feature True (now False)" in reason
-    today = dataclasses.replace(older, svm_weights=older.svm_weights[:130], score_feature=False, network_nms=True)
+    assert "letterbox square (now fit)" in reason  # trained on the square canvas (every file before the option)
+    today = dataclasses.replace(older, svm_weights=older.svm_weights[:130], score_feature=False, network_nms=True,
+                                letterbox="fit")
     assert deployable.stale_reason(today.save(tmp_path / "new.npz")) == ""
+    square = dataclasses.replace(today, letterbox="square")
+    assert deployable.stale_reason(square.save(tmp_path / "square.npz")).endswith("letterbox square (now fit)")
     (tmp_path / "broken.npz").write_bytes(b"not a model")
     with pytest.raises(ModelLoadError):
         deployable.stale_reason(tmp_path / "broken.npz")

@@ -272,7 +272,99 @@ def test_a_darknet_model_of_another_kind_is_refused_with_the_file_named(tmp_path
 
 @pytest.mark.parametrize("field, value", [("input_size", 100_000), ("input_size", 0), ("input_size", 100),
                                           ("max_detections", -1), ("max_detections", 10**9), ("threads", 0),
-                                          ("threads", 10**6), ("nms_iou", 0.0), ("score_threshold", 1.5)])
+                                          ("threads", 10**6), ("nms_iou", 0.0), ("score_threshold", 1.5),
+                                          ("letterbox", "rect"), ("letterbox", "")])
 def test_detector_settings_out_of_bounds_are_refused_by_name(field, value):
     with pytest.raises(ValueError, match=field):
         DetectorConfig(**{field: value})
+
+
+# -- the canvas of the frame's aspect (letterbox: fit) ------------------------------------------
+
+
+@pytest.mark.parametrize("frame, size, mode, expected", [
+    ((480, 640), 416, "fit", (320, 416)),     # 4:3: 416 x 312 of picture, rounded up to 320 rows
+    ((576, 768), 416, "fit", (320, 416)),     # PETS09
+    ((1080, 1920), 416, "fit", (256, 416)),   # 16:9: 234 rows -> 256
+    ((640, 480), 416, "fit", (416, 320)),     # portrait
+    ((416, 416), 416, "fit", (416, 416)),
+    ((100, 100), 416, "fit", (416, 416)),     # a small frame is resized up to fit, as YOLOX's letterbox
+    ((1, 4000), 416, "fit", (32, 416)),       # at least one coarsest cell
+    ((480, 640), 416, "square", (416, 416)),
+    ((480, 640), 320, "fit", (256, 320))])
+def test_canvas_shape_is_the_resized_frame_rounded_up_to_the_coarsest_stride(frame, size, mode, expected):
+    from cnn_fct_tracker.core.detection.yolox_decode import canvas_shape, grid, letterbox
+
+    assert canvas_shape(*frame, size, mode) == expected
+    cells, strides = grid(*expected)
+    rows, columns = expected
+    assert len(cells) == sum((rows // s) * (columns // s) for s in (8, 16, 32)) == len(strides)
+    canvas, ratio = letterbox(np.zeros((*frame, 3), np.uint8), size, expected)
+    assert canvas.shape == (*expected, 3) and ratio == min(size / frame[0], size / frame[1])
+
+
+def test_grid_of_a_rectangle_lists_cells_row_by_row_finest_level_first():
+    from cnn_fct_tracker.core.detection.yolox_decode import grid
+
+    cells, strides = grid(64, 96)  # 8 x 12, 4 x 6, 2 x 3 cells
+    assert len(cells) == 96 + 24 + 6
+    np.testing.assert_array_equal(cells[:13], [[x, 0] for x in range(12)] + [[0, 1]])
+    np.testing.assert_array_equal(cells[96:98], [[0, 0], [1, 0]])
+    np.testing.assert_array_equal(cells[-1], [2, 1])
+    assert (strides[:96] == 8).all() and (strides[96:120] == 16).all() and (strides[120:] == 32).all()
+
+
+def test_yolox_on_the_frames_canvas_finds_the_people_the_square_canvas_finds():
+    """``fit`` runs a 416 x 320 canvas on TUD's 640 x 480 frames.
+
+    The confident boxes are within IoU 0.9 of the square canvas's, and one session serves each frame size.
+    """
+    import cv2
+
+    frame = MODELS.parent / "data" / "mot15" / "train" / "TUD-Stadtmitte" / "img1" / "000001.jpg"
+    if not YOLOX.is_file() or not frame.is_file():
+        pytest.skip(f"{YOLOX} or {frame} not found (../shared)")
+    from cnn_fct_tracker.core.boxes import iou_matrix, tlwh_to_xyxy
+
+    tud_frame = cv2.imread(str(frame))
+
+    fit = create_detector(DetectorConfig(backend="onnx", model_path=str(YOLOX), threads=1))
+    square = create_detector(DetectorConfig(backend="onnx", model_path=str(YOLOX), threads=1, letterbox="square"))
+    found, reference = fit.detect(tud_frame), square.detect(tud_frame)
+    assert fit.canvases.for_frame(*tud_frame.shape[:2]).shape == (320, 416)
+    assert square.canvases.for_frame(*tud_frame.shape[:2]).shape == (416, 416)
+    confident = reference.scores >= 0.5
+    assert confident.sum() >= 3
+    overlap = iou_matrix(tlwh_to_xyxy(reference.boxes_tlwh[confident]), tlwh_to_xyxy(found.boxes_tlwh))
+    assert (overlap.max(axis=1) > 0.9).all()
+    assert fit.canvases.for_frame(480, 640) is fit.canvases.for_frame(480, 640)  # opened once
+
+
+def _square_only_model(path: Path) -> Path:
+    """Write a network that runs only on 1 x 3 x 64 x 64: a Reshape to the fixed 1 x 4096 x 3."""
+    target = np.array([1, 4096, 3], "<i8")
+    initializer = _field(1, 3) + _field(2, 7) + _field(8, "s") + _field(9, target.tobytes())  # dims [3], INT64
+    node = _field(1, "x") + _field(1, "s") + _field(2, "y") + _field(3, "n") + _field(4, "Reshape")
+    graph = _field(1, node) + _field(2, "g") + _field(5, initializer) + _field(11, _value_info("x", [1, 3, 64, 64])) \
+        + _field(12, _value_info("y", [1, 4096, 3]))
+    path.write_bytes(_field(1, 8) + _field(7, graph) + _field(8, _field(1, "") + _field(2, 13)))
+    return path
+
+
+def test_a_network_that_runs_only_square_keeps_the_square_canvas_with_a_warning(tmp_path, caplog):
+    """A network whose other input sizes fail at run time is used at its square size; the warning names it, once."""
+    pytest.importorskip("onnxruntime")
+    import logging
+
+    from cnn_fct_tracker.core.detection.canvas_sessions import CanvasSessions
+    from cnn_fct_tracker.core.model_files import open_onnx_session
+
+    path = _square_only_model(tmp_path / "square_only.onnx")
+    session = open_onnx_session(path, 1)
+    assert session.run(None, {"x": np.zeros((1, 3, 64, 64), np.float32)})[0].shape == (1, 4096, 3)
+    canvases = CanvasSessions(session, path.read_bytes(), str(path), 1, 64, "fit")
+    with caplog.at_level(logging.WARNING, logger="cnn_fct_tracker.core.detection.canvas_sessions"):
+        first, second = canvases.for_frame(30, 64), canvases.for_frame(30, 64)  # a 32 x 64 canvas
+        assert canvases.for_frame(64, 64) is canvases.square
+    assert first is canvases.square and second is canvases.square
+    assert caplog.text.count("does not run on a 32 x 64 canvas") == 1 and str(path) in caplog.text

@@ -281,7 +281,7 @@ def test_fastest_session_keeps_the_faster_and_times_each_after_a_warm_up():
 
 
 def _tiny_reid_network(path):
-    """A one-node re-ID network: N x 3 x 16 x 8 crops -> their N x 3 channel means (ReduceMean over H, W)."""
+    """Write a one-node re-ID network: N x 3 x 16 x 8 crops -> their N x 3 channel means (ReduceMean over H, W)."""
     from test.test_detectors import _field, onnx_model
 
     axes = _field(1, "axes") + _field(8, 2) + _field(8, 3) + _field(20, 7)  # ints [2, 3], type INTS

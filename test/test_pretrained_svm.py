@@ -113,16 +113,18 @@ def test_the_head_logits_and_network_nms_flags_round_trip_and_files_without_them
     model = random_model(two_step_model(), dim=134)
     model.head_logits = True
     model.network_nms = True
+    model.letterbox = "fit"
     again = PretrainedSvmModel.load(model.save(tmp_path / "h.npz"))
-    assert again.head_logits is True and again.network_nms is True
+    assert again.head_logits is True and again.network_nms is True and again.letterbox == "fit"
+    assert "letterbox" not in again.metadata
 
-    def drop(arrays):  # a file written before the options: neither key in its header
+    def drop(arrays):  # a file written before the options: none of the keys in its header
         header = json.loads(str(arrays["header"]))
-        del header["head_logits"], header["network_nms"]
+        del header["head_logits"], header["network_nms"], header["letterbox"]
         arrays["header"] = np.array(json.dumps(header))
 
     old = PretrainedSvmModel.load(rewrite(random_model(two_step_model()).save(tmp_path / "old.npz"), drop))
-    assert old.head_logits is False and old.network_nms is False
+    assert old.head_logits is False and old.network_nms is False and old.letterbox == "square"
 
 
 def test_network_ranked_nms_keeps_the_networks_best_placed_box_with_the_best_svm_score_of_its_cluster():
@@ -146,6 +148,8 @@ def test_network_ranked_nms_keeps_the_networks_best_placed_box_with_the_best_svm
     (header_change(score_feature="yes"), "score_feature"),
     (header_change(head_logits=1), "head_logits"),
     (header_change(network_nms="true"), "network_nms"),
+    (header_change(letterbox="rect"), "letterbox"),
+    (header_change(letterbox=None), "letterbox"),
     (header_change(classification_layers=["a"]), "classification_layers"),
     (lambda a: a.update(network=np.frombuffer(b"tampered", np.uint8)), "network"),
     (lambda a: a.update(svm_weights=np.zeros((2, 2), np.float32)), "svm_weights"),
@@ -231,7 +235,8 @@ def test_the_folded_svm_scores_raw_features_as_the_fitted_one_scores_standardise
 
 @pytest.mark.parametrize("field, value", [("svm_c", 0.0), ("proposal_floor", 1.0), ("input_size", 100),
                                           ("threads", 0), ("frames_per_sequence", 2.5), ("min_visibility", 2.0),
-                                          ("negative_iou", 0.9), ("zoom", 0.5), ("zoom_views", -1)])
+                                          ("negative_iou", 0.9), ("zoom", 0.5), ("zoom_views", -1),
+                                          ("letterbox", "rect")])
 def test_training_config_names_the_bad_field(field, value):
     with pytest.raises(ValueError, match=field):
         training.PretrainedSvmTrainingConfig(**{field: value})
@@ -268,7 +273,6 @@ def test_a_model_trained_on_some_frames_finds_the_people_of_others(tud_frames, t
 
 def test_the_score_feature_is_the_logit_of_the_networks_person_score(tud_frames):
     from cnn_fct_tracker.core.detection.pretrained_svm import FeatureNetwork
-    from cnn_fct_tracker.core.detection.yolox_decode import letterbox, network_input
 
     network = YOLOX.read_bytes()
     classification, regression = onnx_graph.yolox_feature_layers(network)
@@ -280,7 +284,8 @@ def test_the_score_feature_is_the_logit_of_the_networks_person_score(tud_frames)
     assert scored.feature_dim == plain.feature_dim + 1 == 64 + 64 + 3 + 1 and len(boxes) > 0
     np.testing.assert_array_equal(boxes, boxes_too)
     np.testing.assert_array_equal(with_score[:, :-1], features)
-    output = plain.session.run(None, {plain.input_name: network_input(letterbox(image, 416)[0])})[0][0]
+    output = plain.canvases.run(image)[0][0][0]  # the run at the frame's canvas (416 x 320 for TUD's 640 x 480)
+    assert output.shape[0] == 52 * 40 + 26 * 20 + 13 * 10
     person = output[:, 4] * output[:, 5]
     expected = np.sort(person[person >= 0.05])
     np.testing.assert_allclose(np.sort(1 / (1 + np.exp(-with_score[:, -1]))), expected, rtol=1e-5)
@@ -289,7 +294,6 @@ def test_the_score_feature_is_the_logit_of_the_networks_person_score(tud_frames)
 
 def test_the_head_logits_are_the_objectness_and_class_logits_at_the_candidate_cells(tud_frames):
     from cnn_fct_tracker.core.detection.pretrained_svm import FeatureNetwork
-    from cnn_fct_tracker.core.detection.yolox_decode import letterbox, network_input
 
     network = YOLOX.read_bytes()
     classification, regression = onnx_graph.yolox_feature_layers(network)
@@ -301,7 +305,7 @@ def test_the_head_logits_are_the_objectness_and_class_logits_at_the_candidate_ce
     assert both.feature_dim == plain.feature_dim + 3 == 64 + 64 + 3 + 3 and len(boxes) > 0
     np.testing.assert_array_equal(boxes, boxes_too)
     np.testing.assert_array_equal(extended[:, :-3], features)  # the hidden maps and level one-hot unchanged
-    output = plain.session.run(None, {plain.input_name: network_input(letterbox(image, 416)[0])})[0][0]
+    output = plain.canvases.run(image)[0][0][0]
     cells = np.flatnonzero(output[:, 4] * output[:, 5] >= 0.05)  # the candidates, in cell order
     assert len(cells) == len(boxes)
     sigmoid = 1 / (1 + np.exp(-extended[:, -3:]))

@@ -33,11 +33,12 @@ import numpy as np
 from ..detections import Detections
 from ..model_files import ModelLoadError, onnx_shape, open_onnx_session, readable_model
 from ..validation import check_choice, check_range
+from .canvas_sessions import CanvasSessions
 from .cnn_svm import CnnSvmDetector
 from .dense_detector import DenseCnnSvmDetector, dense_with_prior
 from .postprocess import finish_detections, frame_holds, non_max_suppression
 from .pretrained_svm import PretrainedCnnSvmDetector
-from .yolox_decode import decode_boxes, grid, letterbox, network_input
+from .yolox_decode import LETTERBOX_MODES, decode_boxes, grid
 
 __all__ = ["BACKENDS", "DETECTOR_FACTORIES", "DarknetDetector", "Detector", "DetectorConfig", "HogDetector",
            "ModelLoadError", "RegionDetector", "YoloxOnnxDetector", "create_detector", "non_max_suppression"]
@@ -81,6 +82,11 @@ class DetectorConfig:
         Keep at most this many detections per frame, best first.
     threads : int
         Inference threads (onnxruntime intra-op; torch for the CNN + SVM backends).
+    letterbox : str
+        ``onnx`` and ``cnn_svm_pretrained``: the network's input is the frame resized to fit ``input_size`` x
+        ``input_size``, on a canvas of the frame's aspect with each side rounded up to a multiple of 32 (``fit``:
+        416 x 320 for a 4:3 frame, a quarter less work; docs/realtime.md) or on the square canvas YOLOX was
+        trained with (``square``). A network that runs only at its square size keeps it, with a warning.
     """
 
     backend: str = "regions"
@@ -90,10 +96,12 @@ class DetectorConfig:
     nms_iou: float = 0.6
     max_detections: int = 300
     threads: int = 2
+    letterbox: str = "fit"
 
     def __post_init__(self) -> None:
         owner = "DetectorConfig"
         check_choice(owner, "backend", self.backend, BACKENDS)
+        check_choice(owner, "letterbox", self.letterbox, LETTERBOX_MODES)
         if self.backend in MODEL_BACKENDS and not self.model_path:
             raise ValueError(f"DetectorConfig.model_path is required for backend {self.backend!r}")
         check_range(owner, "input_size", self.input_size, low=32, high=MAX_INPUT_SIZE, integer=True,
@@ -159,6 +167,8 @@ class YoloxOnnxDetector:
                         config.input_size)
         self._grid = grid(self.input_size)
         self._check_output(model, onnx_shape(model, self.session, "output"))
+        self.canvases = CanvasSessions(self.session, model.read_bytes(), str(model), config.threads, self.input_size,
+                                       config.letterbox)
 
     def _check_output(self, model, declared: list) -> None:
         """Check that the declared output shape and one trial run agree with the grid decode."""
@@ -181,12 +191,11 @@ class YoloxOnnxDetector:
         """Letterbox, run, decode; frames under :data:`MIN_NETWORK_SIDE` px on a side give none."""
         if not frame_holds(image_bgr, MIN_NETWORK_SIDE, MIN_NETWORK_SIDE, "onnx"):
             return Detections.empty()
-        canvas, ratio = letterbox(image_bgr, self.input_size)
-        output = self.session.run(None, {self.input_name: network_input(canvas)})[0][0]
+        outputs, ratio, at = self.canvases.run(image_bgr)
+        output = outputs[0][0]
         scores = output[:, 4] * output[:, 5]  # objectness x person
         keep = scores >= self.config.score_threshold
-        cells, strides = self._grid
-        boxes_tlwh = decode_boxes(output[keep], cells[keep], strides[keep], ratio)
+        boxes_tlwh = decode_boxes(output[keep], at.cells[keep], at.strides[keep], ratio)
         return _finish(self.config, boxes_tlwh, scores[keep].astype(np.float64))
 
 

@@ -37,17 +37,18 @@ from ..model_files import ModelLoadError, load_npz, npz_field, npz_json_header, 
 from ..model_store import resolve_model
 from ..numeric import logistic
 from ..validation import check_range
+from .canvas_sessions import CanvasGeometry, CanvasSessions
 from .onnx_graph import with_outputs
 from .onnx_input import OnnxFormatError
 from .postprocess import finish_detections, frame_holds
-from .yolox_decode import STRIDES, decode_boxes, grid, letterbox, network_input
+from .yolox_decode import LETTERBOX_MODES, STRIDES, decode_boxes
 
 FORMAT = "cnn_fct_tracker.cnn_svm_pretrained.v1"
 #: Frames smaller than the finest grid cell on a side give no detections (as the ``onnx`` backend).
 MIN_SIDE = STRIDES[0]
 #: At most this many candidates (the best by the network's score) are scored per frame.
 MAX_CANDIDATES = 2000
-_HEADER_KEYS = ("format", "input_size", "proposal_floor", "score_feature", "head_logits", "network_nms",
+_HEADER_KEYS = ("format", "input_size", "proposal_floor", "score_feature", "head_logits", "network_nms", "letterbox",
                 "classification_layers", "regression_layers", "network_sha256")
 
 
@@ -74,6 +75,8 @@ class PretrainedSvmModel:
     network_nms : NMS ranks the candidates by the network's own person score (its boxes' localisation) and each kept
         box takes the best SVM score of the boxes it suppresses (:func:`network_ranked_nms`); false: ranked by the
         SVM's score. Absent from files written before the option: false
+    letterbox : the canvas it was trained on (``fit``: the frame's aspect, or ``square``); a record, the detector
+        runs at its ``DetectorConfig.letterbox``. Absent from files written before the option: square
     metadata : JSON-serialisable training record
     """
 
@@ -89,6 +92,7 @@ class PretrainedSvmModel:
     metadata: dict = field(default_factory=dict)
     head_logits: bool = False
     network_nms: bool = False
+    letterbox: str = "square"
 
     def __post_init__(self) -> None:
         levels = len(STRIDES)
@@ -106,7 +110,7 @@ class PretrainedSvmModel:
         """Return the JSON header: format, input, layers, the network's SHA-256, then the metadata."""
         return {"format": FORMAT, "input_size": self.input_size, "proposal_floor": self.proposal_floor,
                 "score_feature": bool(self.score_feature), "head_logits": bool(self.head_logits),
-                "network_nms": bool(self.network_nms),
+                "network_nms": bool(self.network_nms), "letterbox": self.letterbox,
                 "classification_layers": list(self.classification_layers),
                 "regression_layers": list(self.regression_layers), "network_sha256": _sha256(self.network),
                 **self.metadata}
@@ -163,13 +167,17 @@ class PretrainedSvmModel:
             flags[key] = header.get(key, False)
             if not isinstance(flags[key], bool):
                 raise ModelLoadError(f"{path}: field 'header': {key} must be true or false, got {flags[key]!r}")
+        letterbox = header.get("letterbox", "square")  # absent: a file written before the option
+        if letterbox not in LETTERBOX_MODES:
+            raise ModelLoadError(f"{path}: field 'header': letterbox must be one of {', '.join(LETTERBOX_MODES)}, "
+                                 f"got {letterbox!r}")
         weights = npz_field(path, arrays, "svm_weights", shape=(None,))
         bias = npz_field(path, arrays, "svm_bias", shape=())
         platt = npz_field(path, arrays, "platt", shape=(2,))
         metadata = {k: v for k, v in header.items() if k not in _HEADER_KEYS}
         return cls(network, layers["classification_layers"], layers["regression_layers"], weights.astype(np.float32),
                    float(bias), platt.astype(np.float64), int(size), float(floor), flags["score_feature"], metadata,
-                   flags["head_logits"], flags["network_nms"])
+                   flags["head_logits"], flags["network_nms"], letterbox)
 
 
 class FeatureNetwork:
@@ -185,11 +193,13 @@ class FeatureNetwork:
     score_feature : append the logit of the network's person score to each cell's feature
     head_logits : append the head's objectness logit and person-class logit (the 1x1 convolutions of the
         regression and classification maps that YOLOX's own score is made of) after it
+    letterbox_mode : ``fit`` (a canvas of the frame's aspect, :func:`yolox_decode.canvas_shape`; a session per
+        frame size, opened on its first frame) or ``square`` (``input_size`` x ``input_size``)
     """
 
     def __init__(self, network: bytes, classification_layers: list[str], regression_layers: list[str],
                  input_size: int, threads: int, label: str, score_feature: bool = False,
-                 head_logits: bool = False) -> None:
+                 head_logits: bool = False, letterbox_mode: str = "fit") -> None:
         try:
             content = with_outputs(network, list(classification_layers) + list(regression_layers))
         except OnnxFormatError as error:
@@ -198,12 +208,12 @@ class FeatureNetwork:
         self.input_name = self.session.get_inputs()[0].name
         self.output_names = [self.session.get_outputs()[0].name, *classification_layers, *regression_layers]
         self.input_size = input_size
-        self.cells, self.strides = grid(input_size)
         self.label = label
         self.score_feature = score_feature
         self.head_logits = head_logits
-        # Row offset of each level in the network's output (finest first), for gathering a cell's features.
-        self.offsets = np.cumsum([0] + [(input_size // stride) ** 2 for stride in STRIDES])
+        self.canvases = CanvasSessions(self.session, content, label, threads, input_size, letterbox_mode)
+        self.letterbox_mode = letterbox_mode
+        self.cells = self.canvases.square.cells
         try:
             outputs = self._forward(np.full((input_size, input_size, 3), 114, np.uint8))[0]
         except Exception as error:  # onnxruntime's own exception types: the network does not run on a frame
@@ -212,9 +222,9 @@ class FeatureNetwork:
         self.extra_features = int(score_feature) + 2 * int(head_logits)
         self.feature_dim = self._check(outputs) + self.extra_features
 
-    def _forward(self, image_bgr: np.ndarray) -> tuple[list[np.ndarray], float]:
-        canvas, ratio = letterbox(image_bgr, self.input_size)
-        return self.session.run(self.output_names, {self.input_name: network_input(canvas)}), ratio
+    def _forward(self, image_bgr: np.ndarray) -> tuple[list[np.ndarray], float, CanvasGeometry]:
+        """Run the network on the letterboxed frame: its outputs, the resize ratio and the canvas geometry."""
+        return self.canvases.run(image_bgr, self.output_names)
 
     def _check(self, outputs: list[np.ndarray]) -> int:
         """Check the shapes of one run's outputs (once, at load); return the feature size D."""
@@ -247,7 +257,7 @@ class FeatureNetwork:
 
     def scored_candidates(self, image_bgr: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """As :meth:`candidates`, plus the network's own person scores (N,) of the candidates."""
-        outputs, ratio = self._forward(image_bgr)
+        outputs, ratio, (_, cells, strides, offsets, _) = self._forward(image_bgr)
         output = outputs[0][0]
         scores = output[:, 4] * output[:, 5]
         keep = np.flatnonzero(scores >= floor)
@@ -256,23 +266,23 @@ class FeatureNetwork:
         levels = len(STRIDES)
         features = np.zeros((len(keep), self.feature_dim), np.float32)
         one_hot = self.feature_dim - levels - self.extra_features  # first column of the level one-hot
-        level_of = np.searchsorted(self.offsets, keep, side="right") - 1
+        level_of = np.searchsorted(offsets, keep, side="right") - 1
         for index in range(levels):
             rows = np.flatnonzero(level_of == index)
             if not len(rows):
                 continue
-            cells = keep[rows] - self.offsets[index]
+            at = keep[rows] - offsets[index]
             classification, regression = outputs[1 + index][0], outputs[1 + levels + index][0]
             split = classification.shape[0]
-            features[rows, :split] = classification.reshape(split, -1)[:, cells].T
-            features[rows, split:one_hot] = regression.reshape(regression.shape[0], -1)[:, cells].T
+            features[rows, :split] = classification.reshape(split, -1)[:, at].T
+            features[rows, split:one_hot] = regression.reshape(regression.shape[0], -1)[:, at].T
             features[rows, one_hot + index] = 1.0
         extra = [scores[keep]] if self.score_feature else []
         extra += [output[keep, 4], output[keep, 5]] if self.head_logits else []
         for column, probability in enumerate(extra, start=self.feature_dim - self.extra_features):
             chosen = np.clip(probability, 1e-6, 1 - 1e-6)
             features[:, column] = np.log(chosen / (1 - chosen))
-        return decode_boxes(output[keep], self.cells[keep], self.strides[keep], ratio), features, scores[keep]
+        return decode_boxes(output[keep], cells[keep], strides[keep], ratio), features, scores[keep]
 
 
 def svm_margins(network: FeatureNetwork, model: PretrainedSvmModel, image_bgr: np.ndarray
@@ -361,7 +371,7 @@ class PretrainedCnnSvmDetector:
         model = self.model
         self.network = FeatureNetwork(model.network, model.classification_layers, model.regression_layers,
                                       model.input_size, config.threads, str(config.model_path), model.score_feature,
-                                      model.head_logits)
+                                      model.head_logits, config.letterbox)
         if self.network.feature_dim != len(model.svm_weights):
             raise ModelLoadError(f"{config.model_path}: field 'svm_weights' has {len(model.svm_weights)} values, "
                                  f"its network gives {self.network.feature_dim} features a cell")

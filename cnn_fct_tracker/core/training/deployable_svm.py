@@ -65,7 +65,7 @@ METHOD = "platt on out-of-fold margins pooled across folds"
 #: the SVM; docs/benchmark_report.md, "The deployable CNN + SVM").
 DEPLOYABLE_CONFIG = PretrainedSvmTrainingConfig(network_nms=True)
 #: The recipe's choices a model file records (its header); a file that differs was trained by an older recipe.
-RECORDED_CHOICES = ("score_feature", "head_logits", "network_nms")
+RECORDED_CHOICES = ("score_feature", "head_logits", "network_nms", "letterbox")
 
 
 def stale_reason(path: os.PathLike | str) -> str:
@@ -404,7 +404,8 @@ def train_deployable(sequence_paths: list, network_path: os.PathLike | str, out:
     layers = feature_network.output_names[1:]
     model = PretrainedSvmModel(network, layers[:3], layers[3:], weights, bias, np.asarray(platt, float),
                                feature_network.input_size, config.proposal_floor, feature_network.score_feature,
-                               metadata, feature_network.head_logits, config.network_nms)
+                               metadata, feature_network.head_logits, config.network_nms,
+                               feature_network.letterbox_mode)
     path = model.save(out)
     LOGGER.info("deployable cnn_svm_pretrained: %d sequences, %d folds, Platt %s", len(samples), len(groups), platt)
     return {"model": str(path), "backend": "cnn_svm_pretrained", "mode": "deployable", "network": str(network_path),

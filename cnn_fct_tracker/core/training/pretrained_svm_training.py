@@ -29,6 +29,7 @@ from ..detection.onnx_graph import yolox_feature_layers
 from ..detection.onnx_input import OnnxFormatError
 from ..detection.postprocess import non_max_suppression
 from ..detection.pretrained_svm import FeatureNetwork, PretrainedSvmModel, svm_margins
+from ..detection.yolox_decode import LETTERBOX_MODES
 from ..model_files import ModelLoadError, check_npz_output, readable_model
 from .hold_out import (
     dataset_group,
@@ -78,6 +79,9 @@ class PretrainedSvmTrainingConfig:
         resized to its size (people ``zoom`` times taller: a closer camera), >= 0 and in [1, 8].
     input_size : int
         Network input side in pixels (a multiple of 32; the network's own if it fixes one).
+    letterbox : str
+        The canvas the frames are trained on (``DetectorConfig.letterbox``): ``fit`` (the frame's aspect, as the
+        detector runs by default) or ``square``; the model records it.
     seed : int
     threads : int
         onnxruntime threads, 1..8.
@@ -96,10 +100,14 @@ class PretrainedSvmTrainingConfig:
     zoom_views: int = 0
     zoom: float = 2.0
     input_size: int = 416
+    letterbox: str = "fit"
     seed: int = 0
     threads: int = 1
 
     def __post_init__(self) -> None:
+        if self.letterbox not in LETTERBOX_MODES:
+            raise ValueError(f"PretrainedSvmTrainingConfig.letterbox must be one of {', '.join(LETTERBOX_MODES)}, "
+                             f"got {self.letterbox!r}")
         for name, low, high in (("frames_per_sequence", 1, 100_000), ("threads", 1, 8), ("input_size", 32, 2048),
                                 ("zoom_views", 0, 16)):
             value = getattr(self, name)
@@ -253,8 +261,9 @@ def open_network(network_path: os.PathLike | str, config: PretrainedSvmTrainingC
                              ) from error
     if len(classification) != 3:
         raise ModelLoadError(f"model file {path}: a YOLOX head of {len(classification)} levels, expected 3")
+    # The views (mirrors, zoomed crops) keep their frame's size, so ``fit`` opens one session per frame size.
     return network, FeatureNetwork(network, classification, regression, config.input_size, config.threads, str(path),
-                                   config.score_feature, config.head_logits)
+                                   config.score_feature, config.head_logits, config.letterbox)
 
 
 def train_pretrained_svm(frames: list[LabelledFrame], network: bytes, feature_network: FeatureNetwork,
@@ -269,7 +278,8 @@ def train_pretrained_svm(frames: list[LabelledFrame], network: bytes, feature_ne
                                {**(metadata or {}), "candidates": int(len(labels)), "positives": int(labels.sum()),
                                 "svm_c": config.svm_c, "mirror": config.mirror, "zoom_views": config.zoom_views,
                                 "zoom": config.zoom,
-                                "frames_per_sequence": config.frames_per_sequence}, feature_network.head_logits)
+                                "frames_per_sequence": config.frames_per_sequence}, feature_network.head_logits,
+                               letterbox=feature_network.letterbox_mode)
     model.platt = np.asarray(calibrate(partial(svm_margins, feature_network, model), frames), float)
     return model
 
