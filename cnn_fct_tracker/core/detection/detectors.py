@@ -73,7 +73,8 @@ class DetectorConfig:
         from ``cnn-fct train-detector --hold-out SEQ``) and ``cnn_svm_pretrained`` (``.npz`` from
         ``cnn-fct train-detector --hold-out SEQ --network NET.onnx``; it holds its network).
     input_size : int
-        Network input side in pixels (square, letterboxed; ``cnn_svm_pretrained`` uses its model's).
+        Network input side in pixels: the frame is resized to fit this square (``letterbox``;
+        ``cnn_svm_pretrained`` uses its model's).
     score_threshold : float
         Detections scoring below this are dropped (keep it low: the tracker uses low scores).
     nms_iou : float
