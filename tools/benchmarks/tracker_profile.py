@@ -65,6 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     from cnn_fct_tracker.core.data.mot import MotSequence, SequenceWithDetections
     from cnn_fct_tracker.core.detection.detection_routing import FrameDetector
     from cnn_fct_tracker.core.detection.detectors import DetectorConfig, create_detector
+    from cnn_fct_tracker.core.model_store import resolve_model
     from cnn_fct_tracker.core.runtime.method import method_stages
     from cnn_fct_tracker.core.runtime.pipeline import track_sequence
     from cnn_fct_tracker.core.tracking.tracker import Tracker, TrackerConfig
@@ -84,13 +85,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tracker_profile: {error}", file=sys.stderr)
         return 2
     args.out_dir.mkdir(parents=True, exist_ok=True)
-    detections = args.out_dir / f"{args.seq}_{args.preset}.txt"
+    detector_config = method["detection_node"] if method else DetectorConfig(
+        backend="onnx", model_path=str(models / "yolox_nano.onnx"))
+    # The cache is named by the detector's settings and its model file's bytes: a retrained store model or another
+    # letterbox computes the detections again instead of profiling the tracker on a stale file.
+    model_file = resolve_model(detector_config.model_path)
+    key = hashlib.sha256(repr(detector_config).encode() + (model_file.read_bytes() if model_file.is_file() else b""))
+    detections = args.out_dir / f"{args.seq}_{args.preset}_{key.hexdigest()[:12]}.txt"
     if not detections.is_file():
         sequence = MotSequence(seq_dir)
         if method:  # FrameDetector resolves the store name, as detection_node does
-            detect = FrameDetector(method["detection_node"])
+            detect = FrameDetector(detector_config)
         else:
-            detect = create_detector(DetectorConfig(backend="onnx", model_path=str(models / "yolox_nano.onnx"))).detect
+            detect = create_detector(detector_config).detect
         frames = sequence.frames(1, sequence.info.length)
         write_detections(detections, [(f, detect(image)) for f, image in frames])
     totals: dict[str, float] = collections.defaultdict(float)
@@ -122,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
 
     frames = len(run.rows)
     print(f"{args.seq} {' '.join(args.set) or 'defaults'}: {frames} frames, tracker median "
-          f"{np.median(run.tracker_ms):.1f} ms/frame (mean {np.mean(run.tracker_ms):.1f}), result md5 "
+          f"{np.median(run.tracker_ms):.1f} ms/frame (mean {np.mean(run.tracker_ms):.1f}, p95 "
+          f"{np.percentile(run.tracker_ms, 95):.1f}, max {np.max(run.tracker_ms):.1f}), result md5 "
           f"{hashlib.md5(result.read_bytes()).hexdigest()}")
     for key, seconds in sorted(totals.items(), key=lambda item: -item[1]):
         if seconds * 1e3 / frames >= 0.05:
