@@ -363,8 +363,29 @@ def test_a_network_that_runs_only_square_keeps_the_square_canvas_with_a_warning(
     session = open_onnx_session(path, 1)
     assert session.run(None, {"x": np.zeros((1, 3, 64, 64), np.float32)})[0].shape == (1, 4096, 3)
     canvases = CanvasSessions(session, path.read_bytes(), str(path), 1, 64, "fit")
+    frame = np.zeros((30, 64, 3), np.uint8)  # a 32 x 64 canvas
     with caplog.at_level(logging.WARNING, logger="cnn_fct_tracker.core.detection.canvas_sessions"):
-        first, second = canvases.for_frame(30, 64), canvases.for_frame(30, 64)  # a 32 x 64 canvas
-        assert canvases.for_frame(64, 64) is canvases.square
-    assert first is canvases.square and second is canvases.square
+        (first,), _, at_first = canvases.run(frame)
+        (second,), _, at_second = canvases.run(frame)
+    assert at_first is canvases.square and at_second is canvases.square and first.shape == (1, 4096, 3)
+    assert canvases.for_frame(30, 64) is canvases.square
     assert caplog.text.count("does not run on a 32 x 64 canvas") == 1 and str(path) in caplog.text
+
+
+def test_one_session_runs_every_canvas_shape_and_a_new_frame_size_opens_nothing(tmp_path, monkeypatch):
+    """``fit`` opens its any-size session at load; frames of new sizes only add their cell layout."""
+    pytest.importorskip("onnxruntime")
+    import cnn_fct_tracker.core.detection.canvas_sessions as canvas_sessions
+    from cnn_fct_tracker.core.model_files import open_onnx_session
+
+    path = onnx_model(tmp_path / "conv.onnx", [1, 3, 64, 64], [1, 3, 64, 64], "Identity")
+    session = open_onnx_session(path, 1)
+    canvases = canvas_sessions.CanvasSessions(session, path.read_bytes(), str(path), 1, 64, "fit")
+    opened = []
+    monkeypatch.setattr(canvas_sessions, "open_onnx_session", lambda *a, **k: opened.append(a))
+    shapes = [canvases.for_frame(*frame).shape for frame in ((30, 64), (64, 30), (48, 64), (64, 64), (30, 64))]
+    assert shapes == [(32, 64), (64, 32), (64, 64), (64, 64), (32, 64)] and opened == []
+    assert canvases.for_frame(64, 64) is canvases.square
+    assert canvases.for_frame(30, 64).session is canvases.for_frame(64, 30).session is not session
+    square = canvas_sessions.CanvasSessions(session, path.read_bytes(), str(path), 1, 64, "square")
+    assert square.for_frame(30, 64) is square.square

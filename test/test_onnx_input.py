@@ -5,7 +5,12 @@ import numpy as np
 import pytest
 
 from cnn_fct_tracker.core.appearance.embedding import EmbeddingConfig
-from cnn_fct_tracker.core.detection.onnx_input import OnnxFormatError, encode_varint, with_input_size
+from cnn_fct_tracker.core.detection.onnx_input import (
+    OnnxFormatError,
+    encode_varint,
+    with_input_size,
+    with_symbolic_input_size,
+)
 
 
 def field(number: int, payload: bytes) -> bytes:
@@ -30,6 +35,26 @@ def test_only_the_first_inputs_height_and_width_change():
     assert with_input_size(original, 256, 128) == original  # the same size: the same bytes
     assert with_input_size(original, 192, 96) == model([1, 3, 192, 96], second)
     assert with_input_size(original, 300, 1000) == model([1, 3, 300, 1000], second)  # 2-byte varints: lengths grow
+
+
+def test_the_symbolic_size_names_height_and_width_and_a_fixed_size_returns():
+    original = model([1, 3, 256, 128])
+    symbolic = with_symbolic_input_size(original)
+    assert field(1, field(2, b"height")) + field(1, field(2, b"width")) in symbolic  # dim_param records
+    assert with_input_size(symbolic, 256, 128) == original  # back to fixed: the same bytes
+
+
+def test_a_session_of_the_symbolic_size_runs_at_any_size(tmp_path):
+    pytest.importorskip("onnxruntime")
+    from cnn_fct_tracker.core.model_files import open_onnx_session
+    from test.test_detectors import onnx_model
+
+    path = onnx_model(tmp_path / "identity.onnx", [1, 3, 64, 64], [1, 3, 64, 64])
+    session = open_onnx_session(path, 1, with_symbolic_input_size(path.read_bytes()))
+    assert session.get_inputs()[0].shape == [1, 3, "height", "width"]
+    for height, width in ((64, 64), (32, 96), (320, 416)):
+        blob = np.arange(3 * height * width, dtype=np.float32).reshape(1, 3, height, width)
+        np.testing.assert_array_equal(session.run(None, {"x": blob})[0], blob)
 
 
 @pytest.mark.parametrize("data, message", [(model([1, 3, 8]), "3 dimensions"), (b"\x08", "truncated"),

@@ -23,6 +23,7 @@ from .protobuf_wire import (
 
 # Field numbers of onnx.proto3 (stable since IR version 3).
 MODEL_GRAPH, _GRAPH_INPUT, _VALUE_INFO_TYPE, _TYPE_TENSOR, _TENSOR_SHAPE, _SHAPE_DIM, _DIM_VALUE = 7, 11, 2, 1, 2, 1, 1
+_DIM_PARAM = 2
 
 
 def with_input_size(model: bytes, height: int, width: int) -> bytes:
@@ -33,13 +34,32 @@ def with_input_size(model: bytes, height: int, width: int) -> bytes:
     OnnxFormatError
         The bytes are not an ONNX model with a 4-dimensional first input.
     """
+    return _with_input_dims(model, encode_varint(_DIM_VALUE << 3 | VARINT) + encode_varint(height),
+                            encode_varint(_DIM_VALUE << 3 | VARINT) + encode_varint(width))
+
+
+def with_symbolic_input_size(model: bytes) -> bytes:
+    """Return the model with its first graph input's height and width symbolic (``height``, ``width``).
+
+    One onnxruntime session then runs a fully convolutional network at any input size, with no session to open
+    per size.
+
+    Raises
+    ------
+    OnnxFormatError
+        The bytes are not an ONNX model with a 4-dimensional first input.
+    """
+    return _with_input_dims(model, length_field(_DIM_PARAM, b"height"), length_field(_DIM_PARAM, b"width"))
+
+
+def _with_input_dims(model: bytes, height_dim: bytes, width_dim: bytes) -> bytes:
+    """Return the model with the Dimension payloads of its first input's dimensions 2 and 3 replaced."""
     def shape(data: bytes) -> bytes:
         out, index = bytearray(), 0
         for number, wire, start, _, end in message_fields(data):
             if number == _SHAPE_DIM and wire == LENGTH_DELIMITED:
                 if index in (2, 3):
-                    value = height if index == 2 else width
-                    out += length_field(_SHAPE_DIM, encode_varint(_DIM_VALUE << 3 | VARINT) + encode_varint(value))
+                    out += length_field(_SHAPE_DIM, height_dim if index == 2 else width_dim)
                 else:
                     out += data[start:end]
                 index += 1
