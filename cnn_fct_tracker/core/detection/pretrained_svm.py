@@ -193,8 +193,9 @@ class FeatureNetwork:
     score_feature : append the logit of the network's person score to each cell's feature
     head_logits : append the head's objectness logit and person-class logit (the 1x1 convolutions of the
         regression and classification maps that YOLOX's own score is made of) after it
-    letterbox_mode : ``fit`` (a canvas of the frame's aspect, :func:`yolox_decode.canvas_shape`; a session per
-        frame size, opened on its first frame) or ``square`` (``input_size`` x ``input_size``)
+    letterbox_mode : ``fit`` (a canvas of the frame's aspect, :func:`yolox_decode.canvas_shape`, run by one more
+        session of symbolic input size: :class:`canvas_sessions.CanvasSessions`) or ``square`` (``input_size`` x
+        ``input_size``)
     """
 
     def __init__(self, network: bytes, classification_layers: list[str], regression_layers: list[str],

@@ -261,7 +261,6 @@ def open_network(network_path: os.PathLike | str, config: PretrainedSvmTrainingC
                              ) from error
     if len(classification) != 3:
         raise ModelLoadError(f"model file {path}: a YOLOX head of {len(classification)} levels, expected 3")
-    # The views (mirrors, zoomed crops) keep their frame's size, so ``fit`` opens one session per frame size.
     return network, FeatureNetwork(network, classification, regression, config.input_size, config.threads, str(path),
                                    config.score_feature, config.head_logits, config.letterbox)
 
