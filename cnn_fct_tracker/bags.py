@@ -541,6 +541,14 @@ class Playback:
         """Tell whether every message has been handed out (until :meth:`rewind`)."""
         return self._peek() is None
 
+    def wait_ns(self, elapsed_ns: float) -> float | None:
+        """Return the playback time (ns) from ``elapsed_ns`` until the next message is due (<= 0: due now).
+
+        None once every message has been handed out.
+        """
+        message = self._peek()
+        return None if message is None else message.timestamp_ns - self.start_ns - elapsed_ns
+
     def due(self, elapsed_ns: float) -> Iterator[BagMessage]:
         """Yield, in order, the messages not yet handed out whose time has come at ``elapsed_ns`` of playback."""
         while (message := self._peek()) is not None and message.timestamp_ns - self.start_ns <= elapsed_ns:

@@ -94,6 +94,25 @@ def test_topic_filter_and_remap(context, tmp_path):
     assert [m.data for m in renamed] == [f"hello {k}" for k in range(5)] and original == []
 
 
+def test_the_player_sleeps_until_each_message_is_due(context, tmp_path):
+    """Between messages it does not poll: about one wake-up per message time, each message on its schedule."""
+    bag = bag_tools.write_bag(tmp_path / "bag", count=5, topics=(bag_tools.CHATTER,))
+    listener = rclpy.create_node("listener", context=context)
+    arrivals = []
+    listener.create_subscription(String, bag_tools.CHATTER, lambda m: arrivals.append(time.monotonic()), RELIABLE)
+    node = player(context, bag, wait_for=f"{bag_tools.CHATTER}=1", exit_when_done=False)
+    try:
+        assert spin_until(context, [node, listener], lambda: node.finished and len(arrivals) == 5)
+    finally:
+        node.destroy_node()
+        listener.destroy_node()
+    step = bag_tools.STEP_NS / 1e9
+    gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
+    assert all(abs(gap - step) < 0.5 * step for gap in gaps), gaps  # on the bag's schedule
+    # Polling every 2 ms would be about 2 * step / 0.002 wake-ups a message; sleeping, 1-3 (the cap is 0.1 s).
+    assert 5 <= node.playing_wakeups <= 5 * (2 + int(step / 0.1)), node.playing_wakeups
+
+
 def test_loop_plays_the_bag_again_on_its_schedule(context, tmp_path):
     bag = bag_tools.write_bag(tmp_path / "bag", count=3, topics=(bag_tools.CHATTER,))
     listener = rclpy.create_node("listener", context=context)

@@ -28,6 +28,12 @@ from .parameters import declare_table
 from .qos import may_exit
 from .startup import run
 
+#: Wake-up period (s) while waiting for the graph before playing, and for the readers' acks after the last message.
+POLL_S = 0.002
+#: Between messages the player sleeps until the next one is due, for at most MAX_SLEEP_S and at least MIN_SLEEP_S
+#: (s): an rclpy timer polling every 2 ms costs about a sixth of a core by itself.
+MAX_SLEEP_S, MIN_SLEEP_S = 0.1, 0.0002
+
 
 def message_class(type_name: str):
     """``pkg/msg/Name`` to its Python class; ImportError when it is not installed (or not such a name)."""
@@ -55,7 +61,8 @@ class BagPlayer(Node):
         self.publish_times: dict[str, dict[int, int]] = {}
         self._load(topics, remaps, p["start_offset"])
         self.gate, self._start_wall = bags.StartGate(self.p["settle"], time.monotonic()), None
-        self.create_timer(0.002, self._tick)
+        self.playing_wakeups = 0  # timer callbacks while playing: about one per message time, as it sleeps between
+        self.timer = self.create_timer(POLL_S, self._tick)
 
     def _graph_ready(self) -> bool:
         wanted = self.p["wait_for_subscribers"]
@@ -102,6 +109,11 @@ class BagPlayer(Node):
                                f"{qos.durability.short_key}, depth {qos.depth} (recorded QoS: {recorded})")
         return publisher
 
+    def _sleep(self, seconds: float) -> None:
+        """Make the next wake-up ``seconds`` from now (the timer restarts with that period)."""
+        self.timer.timer_period_ns = int(min(MAX_SLEEP_S, max(MIN_SLEEP_S, seconds)) * 1e9)
+        self.timer.reset()
+
     def _tick(self) -> None:
         if self.finished:
             publishers = [*self.publishers_by_topic.values(), *([self.clock_pub] if self.clock_pub else [])]
@@ -114,6 +126,7 @@ class BagPlayer(Node):
             if self.gate.timed_out:
                 self.get_logger().warning("graph not connected after 30 s; playing anyway")
             self._start_wall = time.monotonic()
+        self.playing_wakeups += 1
         elapsed_bag_ns = (time.monotonic() - self._start_wall) * self.p["rate"] * 1e9
         try:
             for message in self.playback.due(elapsed_bag_ns):
@@ -133,6 +146,10 @@ class BagPlayer(Node):
             self.finished = True
             self._finished_at = time.monotonic()
             self.get_logger().info(f"finished: {self.published} messages published")
+            self._sleep(POLL_S)
+            return
+        wait_ns = self.playback.wait_ns((time.monotonic() - self._start_wall) * self.p["rate"] * 1e9)
+        self._sleep(0.0 if wait_ns is None else wait_ns / self.p["rate"] / 1e9)
 
     def destroy_node(self) -> None:
         if self.playback is not None:
