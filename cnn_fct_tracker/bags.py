@@ -492,6 +492,10 @@ class StartGate:
         return now_s - self._ready_since >= self.settle_s
 
 
+#: Shortest and longest sleep (s) of a player between messages (:meth:`Playback.sleep_s`).
+PLAYER_SLEEP_S = (0.0002, 0.1)
+
+
 class Playback:
     """Some topics of a bag on their recorded schedule, read lazily: only the next message is held.
 
@@ -541,13 +545,15 @@ class Playback:
         """Tell whether every message has been handed out (until :meth:`rewind`)."""
         return self._peek() is None
 
-    def wait_ns(self, elapsed_ns: float) -> float | None:
-        """Return the playback time (ns) from ``elapsed_ns`` until the next message is due (<= 0: due now).
+    def sleep_s(self, elapsed_ns: float, rate: float) -> float:
+        """Return the wall seconds until the next message is due at ``elapsed_ns`` of playback played at ``rate``.
 
-        None once every message has been handed out.
+        Within :data:`PLAYER_SLEEP_S` (the shortest while one is due now or none is left): a player sleeps this
+        long instead of polling (an rclpy timer every 2 ms costs about a sixth of a core by itself).
         """
         message = self._peek()
-        return None if message is None else message.timestamp_ns - self.start_ns - elapsed_ns
+        wait = 0.0 if message is None else (message.timestamp_ns - self.start_ns - elapsed_ns) / rate / 1e9
+        return min(PLAYER_SLEEP_S[1], max(PLAYER_SLEEP_S[0], wait))
 
     def due(self, elapsed_ns: float) -> Iterator[BagMessage]:
         """Yield, in order, the messages not yet handed out whose time has come at ``elapsed_ns`` of playback."""

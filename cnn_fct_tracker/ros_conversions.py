@@ -9,6 +9,7 @@ message declares, without per-pixel Python loops. Anything unsupported or incons
 from __future__ import annotations
 
 import array
+import importlib
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -559,3 +560,12 @@ def markers_msg(kinematics: TrackKinematics, header: Header, trails: dict[int, n
                        points=[Point(x=float(a), y=float(b)) for a, b in path])
             line.scale.x = 0.05
     return MarkerArray(markers=markers)
+
+
+def message_class(type_name: str):
+    """``pkg/msg/Name`` to its Python class; ImportError when it is not installed (or not such a name)."""
+    package, kind, name = (type_name.split("/") + ["", ""])[:3]
+    try:
+        return getattr(importlib.import_module(f"{package}.{kind}"), name)
+    except (ImportError, AttributeError, ValueError, TypeError) as error:
+        raise ImportError(f"message type {type_name!r} is not installed") from error

@@ -165,6 +165,22 @@ def test_reading_holds_a_chunk_not_the_bag(tmp_path):
     assert peak < size / 4, (peak, size)  # measured ~6.5 MB: one chunk (~2 frames) and its copies, of 37 MB
 
 
+def test_playback_sleep_is_the_wall_time_to_the_next_message_within_its_bounds(tmp_path):
+    from cnn_fct_tracker.bags import PLAYER_SLEEP_S
+
+    bag = bag_tools.write_bag(tmp_path / "bag", count=3, topics=(bag_tools.CHATTER,))  # 100 ms apart
+    playback = Playback(bag, [bag_tools.CHATTER])
+    assert playback.sleep_s(0, 1.0) == PLAYER_SLEEP_S[0]  # the first is due now
+    assert len(list(playback.due(0))) == 1
+    assert playback.sleep_s(40_000_000, 1.0) == pytest.approx(0.06)  # 60 ms of bag time left, at rate 1
+    assert playback.sleep_s(40_000_000, 4.0) == pytest.approx(0.015)  # ... at rate 4
+    assert playback.sleep_s(0, 0.5) == PLAYER_SLEEP_S[1]  # 200 ms of wall time: woken at the cap, to look again
+    assert playback.sleep_s(150_000_000, 1.0) == PLAYER_SLEEP_S[0]  # overdue
+    list(playback.due(1e12))
+    assert playback.exhausted and playback.sleep_s(1e12, 1.0) == PLAYER_SLEEP_S[0]
+    playback.close()
+
+
 def test_playback_schedule_offset_and_rewind(tmp_path):
     bag = bag_tools.write_bag(tmp_path / "bag", topics=(bag_tools.CHATTER, bag_tools.MADE_UP))
     playback = Playback(bag, [bag_tools.CHATTER], start_offset_ns=150_000_000)

@@ -11,7 +11,6 @@ published with the reliability and durability its recorded publishers offered, e
 
 from __future__ import annotations
 
-import importlib
 import json
 import time
 
@@ -28,20 +27,9 @@ from .parameters import declare_table
 from .qos import may_exit
 from .startup import run
 
-#: Wake-up period (s) while waiting for the graph before playing, and for the readers' acks after the last message.
+#: Wake-up period (s) while waiting for the graph before playing, and for the readers' acks after the last message;
+#: in between, it sleeps until the next message is due (``Playback.sleep_s``).
 POLL_S = 0.002
-#: Between messages the player sleeps until the next one is due, for at most MAX_SLEEP_S and at least MIN_SLEEP_S
-#: (s): an rclpy timer polling every 2 ms costs about a sixth of a core by itself.
-MAX_SLEEP_S, MIN_SLEEP_S = 0.1, 0.0002
-
-
-def message_class(type_name: str):
-    """``pkg/msg/Name`` to its Python class; ImportError when it is not installed (or not such a name)."""
-    package, kind, name = (type_name.split("/") + ["", ""])[:3]
-    try:
-        return getattr(importlib.import_module(f"{package}.{kind}"), name)
-    except (ImportError, AttributeError, ValueError, TypeError) as error:
-        raise ImportError(f"message type {type_name!r} is not installed") from error
 
 
 class BagPlayer(Node):
@@ -61,7 +49,7 @@ class BagPlayer(Node):
         self.publish_times: dict[str, dict[int, int]] = {}
         self._load(topics, remaps, p["start_offset"])
         self.gate, self._start_wall = bags.StartGate(self.p["settle"], time.monotonic()), None
-        self.playing_wakeups = 0  # timer callbacks while playing: about one per message time, as it sleeps between
+        self.playing_wakeups = 0  # timer callbacks while playing: about one per message time
         self.timer = self.create_timer(POLL_S, self._tick)
 
     def _graph_ready(self) -> bool:
@@ -76,7 +64,7 @@ class BagPlayer(Node):
             info = bags.bag_info(self.bag_path)
             for name, target in bags.select_topics(info, topics, remaps).items():
                 try:
-                    msg_class = message_class(info[name].msgtype)
+                    msg_class = conv.message_class(info[name].msgtype)
                 except ImportError:
                     self.skipped[name] = info[name].msgtype
                     self.get_logger().warning(f"skipping topic {name}: its type {info[name].msgtype} is not "
@@ -108,11 +96,6 @@ class BagPlayer(Node):
         self.get_logger().info(f"{topic.name} -> {target} ({topic.msgtype}): {qos.reliability.short_key}, "
                                f"{qos.durability.short_key}, depth {qos.depth} (recorded QoS: {recorded})")
         return publisher
-
-    def _sleep(self, seconds: float) -> None:
-        """Make the next wake-up ``seconds`` from now (the timer restarts with that period)."""
-        self.timer.timer_period_ns = int(min(MAX_SLEEP_S, max(MIN_SLEEP_S, seconds)) * 1e9)
-        self.timer.reset()
 
     def _tick(self) -> None:
         if self.finished:
@@ -146,10 +129,9 @@ class BagPlayer(Node):
             self.finished = True
             self._finished_at = time.monotonic()
             self.get_logger().info(f"finished: {self.published} messages published")
-            self._sleep(POLL_S)
-            return
-        wait_ns = self.playback.wait_ns((time.monotonic() - self._start_wall) * self.p["rate"] * 1e9)
-        self._sleep(0.0 if wait_ns is None else wait_ns / self.p["rate"] / 1e9)
+        self.timer.timer_period_ns = int(1e9 * (POLL_S if self.finished else self.playback.sleep_s(
+            (time.monotonic() - self._start_wall) * self.p["rate"] * 1e9, self.p["rate"])))
+        self.timer.reset()  # the next wake-up that long from now
 
     def destroy_node(self) -> None:
         if self.playback is not None:
