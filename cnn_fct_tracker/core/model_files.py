@@ -87,20 +87,21 @@ def fastest_session(sessions: Mapping[str, Any], feed: Mapping[str, np.ndarray],
     """Return the name of the session of ``sessions`` that runs ``feed`` fastest, and each one's median in ms.
 
     Each session runs ``feed`` once untimed (its first run allocates), then ``runs`` times, the sessions taking
-    turns so that a burst of other load falls on all of them alike. Ties go to the first name.
+    turns so that a burst of other load falls on all of them alike. Ties go to the first name (``min`` keeps it).
     """
     if not sessions or runs < 1:
         raise ValueError(f"fastest_session needs at least one session and one run, got {len(sessions)} and {runs}")
+    feed = dict(feed)
     for session in sessions.values():
-        session.run(None, dict(feed))
+        session.run(None, feed)
     times: dict[str, list[float]] = {name: [] for name in sessions}
     for _ in range(runs):
         for name, session in sessions.items():
             start = time.perf_counter()
-            session.run(None, dict(feed))
+            session.run(None, feed)
             times[name].append(time.perf_counter() - start)
     medians = {name: 1000.0 * float(np.median(values)) for name, values in times.items()}
-    return min(medians, key=lambda name: (medians[name], list(sessions).index(name))), medians
+    return min(medians, key=medians.__getitem__), medians
 
 
 def onnx_shape(model: Path, session, which: str) -> list[Any]:

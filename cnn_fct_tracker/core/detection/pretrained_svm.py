@@ -213,7 +213,6 @@ class FeatureNetwork:
         self.score_feature = score_feature
         self.head_logits = head_logits
         self.canvases = CanvasSessions(self.session, content, label, threads, input_size, letterbox_mode)
-        self.letterbox_mode = letterbox_mode
         self.cells = self.canvases.square.cells
         try:
             outputs = self._forward(np.full((input_size, input_size, 3), 114, np.uint8))[0]

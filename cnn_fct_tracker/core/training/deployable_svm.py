@@ -405,7 +405,7 @@ def train_deployable(sequence_paths: list, network_path: os.PathLike | str, out:
     model = PretrainedSvmModel(network, layers[:3], layers[3:], weights, bias, np.asarray(platt, float),
                                feature_network.input_size, config.proposal_floor, feature_network.score_feature,
                                metadata, feature_network.head_logits, config.network_nms,
-                               feature_network.letterbox_mode)
+                               feature_network.canvases.letterbox_mode)
     path = model.save(out)
     LOGGER.info("deployable cnn_svm_pretrained: %d sequences, %d folds, Platt %s", len(samples), len(groups), platt)
     return {"model": str(path), "backend": "cnn_svm_pretrained", "mode": "deployable", "network": str(network_path),

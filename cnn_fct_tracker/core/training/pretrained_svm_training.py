@@ -278,7 +278,7 @@ def train_pretrained_svm(frames: list[LabelledFrame], network: bytes, feature_ne
                                 "svm_c": config.svm_c, "mirror": config.mirror, "zoom_views": config.zoom_views,
                                 "zoom": config.zoom,
                                 "frames_per_sequence": config.frames_per_sequence}, feature_network.head_logits,
-                               letterbox=feature_network.letterbox_mode)
+                               letterbox=feature_network.canvases.letterbox_mode)
     model.platt = np.asarray(calibrate(partial(svm_margins, feature_network, model), frames), float)
     return model
 
