@@ -61,17 +61,29 @@ def remove_earlier_output(path: Path, folder: Path, command: str) -> None:
         shutil.rmtree(path)
 
 
-def latency_summary(player_log: Path, tracker_report: Path, image_topic: str) -> dict:
-    """Median and p95 of frame-in (player publishes the image) to tracks-published latency, in ms."""
+def latency_summary(player_log: Path, tracker_report: Path, image_topic: str,
+                    detector_report: Path | None = None) -> dict:
+    """Median and p95 of frame-in (player publishes the image) to tracks-published latency, in ms.
+
+    With ``detector_report`` (detection_node's ``report_path``) also the image-to-detections latency and the
+    detector's processing per frame, so that the two stages' shares of the latency can be told apart.
+    """
     published = {int(k): v for k, v in json.loads(player_log.read_text()).get(image_topic, {}).items()}
     report = json.loads(tracker_report.read_text())
     latencies = [(wall - published[stamp]) / 1e6 for stamp, wall, _ in report["frames"] if stamp in published]
     processing = [ms for _, _, ms in report["frames"]]
     if not latencies:
         raise ValueError(f"no frame of {tracker_report} matches a published image in {player_log}")
-    return {"frames_published": len(published), "tracks_messages": len(report["frames"]),
-            "latency_ms_median": round(float(np.median(latencies)), 2),
-            "latency_ms_p95": round(float(np.percentile(latencies, 95)), 2),
-            "tracker_processing_ms_median": round(float(np.median(processing)), 3),
-            "tracker_processing_ms_p95": round(float(np.percentile(processing, 95)), 3),
-            "counters": report["counters"]}
+    summary = {"frames_published": len(published), "tracks_messages": len(report["frames"]),
+               "latency_ms_median": round(float(np.median(latencies)), 2),
+               "latency_ms_p95": round(float(np.percentile(latencies, 95)), 2),
+               "tracker_processing_ms_median": round(float(np.median(processing)), 3),
+               "tracker_processing_ms_p95": round(float(np.percentile(processing, 95)), 3)}
+    frames = json.loads(detector_report.read_text()).get("frames", []) if detector_report is not None else []
+    detected = [(wall - published[stamp]) / 1e6 for stamp, wall, _ in frames if stamp in published]
+    if detected:
+        summary.update({"detections_latency_ms_median": round(float(np.median(detected)), 2),
+                        "detections_latency_ms_p95": round(float(np.percentile(detected, 95)), 2),
+                        "detector_processing_ms_median": round(float(np.median([f[2] for f in frames])), 3),
+                        "detector_processing_ms_p95": round(float(np.percentile([f[2] for f in frames], 95)), 3)})
+    return {**summary, "counters": report["counters"]}

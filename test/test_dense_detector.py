@@ -284,3 +284,50 @@ def test_training_on_a_sequence_with_missing_images_says_so(tmp_path, caplog):
         assert _frames_with_images(sequence) == 4
     assert "first 4 of 6 frames" in caplog.text
     shutil.rmtree(root)
+
+
+# -- detection runs in onnxruntime, the same network as torch's ----------------------------------------
+def test_the_onnx_network_has_the_torch_cnn_weights_shapes():
+    """The model file is checked against :func:`dense_cnn_shapes` (no torch at load): the same as torch's layers."""
+    for channels in (dd.CHANNELS, (16, 24, 32, 48)):
+        torch_shapes = {k: tuple(v.shape) for k, v in dd.build_dense_cnn(channels).state_dict().items()}
+        assert dd.dense_cnn_shapes(channels) == torch_shapes
+
+
+@pytest.mark.parametrize("height, width", [(40, 16), (56, 40), (97, 61), (480, 640), (203, 155)])
+def test_onnx_maps_equal_the_torch_network_on_any_level_size(height, width):
+    """The onnxruntime session of :func:`dense_network_onnx` gives torch's CNN + head maps (float32 rounding)."""
+    import torch
+
+    model = random_model(7)
+    scorer = dd.DenseScorer(model)
+    features = scorer._torch_features()
+    weight, bias = dd.head_weights(model)
+    image = np.random.default_rng(height).integers(0, 256, (height, width, 3), dtype=np.uint8)
+    with torch.no_grad():
+        maps = torch.nn.functional.conv2d(features(torch.from_numpy(dd.to_input(image))),
+                                          torch.from_numpy(weight[:, :, None, None]), torch.from_numpy(bias))[0]
+    found = scorer.maps(image)
+    assert found.shape == tuple(maps.shape) == (5, (height - 40) // 8 + 1, (width - 16) // 8 + 1)
+    np.testing.assert_allclose(found, maps.numpy(), rtol=1e-4, atol=1e-5)
+
+
+def test_detection_needs_no_torch(model_file, tmp_path):
+    """The runtime tier has onnxruntime and no torch: the backend loads and detects with torch unimportable."""
+    import subprocess
+    import sys
+
+    script = f"""
+import sys
+sys.modules["torch"] = None  # import torch now raises ImportError
+import numpy as np
+from cnn_fct_tracker.core.detection.detectors import DetectorConfig, create_detector
+detector = create_detector(DetectorConfig(backend="cnn_svm_dense", model_path={str(model_file)!r}, score_threshold=0.0))
+found = detector.detect(np.random.default_rng(0).integers(0, 256, (120, 160, 3), dtype=np.uint8))
+print(len(found), "torch" in sys.modules and sys.modules["torch"] is not None)
+"""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                          cwd=Path(__file__).resolve().parents[1])
+    assert done.returncode == 0, done.stderr[-2000:]
+    count, imported = done.stdout.split()
+    assert int(count) > 0 and imported == "False"

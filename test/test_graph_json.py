@@ -32,7 +32,26 @@ def test_graph_writes_the_live_graph_block_of_its_run(bag, tmp_path, capsys):
     assert 0 < block["latency_ms_median"] <= block["latency_ms_p95"]
     assert 0 < block["tracker_processing_ms_median"] <= block["tracker_processing_ms_p95"]
     assert block["counters"]["detections_in"] == FRAMES
+    # detection_node's share: published before the tracks, so its latency is below theirs frame by frame
+    assert 0 < block["detections_latency_ms_median"] <= block["latency_ms_median"]
+    assert 0 < block["detector_processing_ms_median"] <= block["detector_processing_ms_p95"]
     assert f"{report} written" in capsys.readouterr().out
+
+
+def test_latency_summary_splits_the_detector_share_by_hand(tmp_path):
+    """Images out at 0 / 100 ms; detections at +10 / +30 ms (4 / 8 ms processing); tracks at +15 / +45 ms."""
+    from cnn_fct_tracker.run_outputs import latency_summary
+
+    ms = 1_000_000
+    player, tracker, detector = tmp_path / "player.json", tmp_path / "tracker.json", tmp_path / "detector.json"
+    player.write_text(json.dumps({"/image": {"1": 0, "2": 100 * ms}}))
+    tracker.write_text(json.dumps({"counters": {}, "frames": [[1, 15 * ms, 2.0], [2, 145 * ms, 6.0]]}))
+    detector.write_text(json.dumps({"counters": {}, "frames": [[1, 10 * ms, 4.0], [2, 130 * ms, 8.0]]}))
+    summary = latency_summary(player, tracker, "/image", detector)
+    assert summary["latency_ms_median"] == 30.0 and summary["latency_ms_p95"] == 43.5  # 15 + 0.95 * 30
+    assert summary["detections_latency_ms_median"] == 20.0 and summary["detections_latency_ms_p95"] == 29.0
+    assert summary["detector_processing_ms_median"] == 6.0 and summary["tracker_processing_ms_median"] == 4.0
+    assert "detections_latency_ms_median" not in latency_summary(player, tracker, "/image")
 
 
 def test_a_json_path_that_is_an_input_is_refused_before_the_run(bag, tmp_path, capsys):

@@ -110,7 +110,9 @@ class DetectionNode(LifecycleAdapter):
         self.detections_pub.publish(Detection2DArray(header=header) if detections is None
                                     else conv.detections_to_msg(detections, header))
         self.counters["outputs"] += 1
-        self.stats.record_frame((time.perf_counter() - started) * 1e3)
+        elapsed_ms = (time.perf_counter() - started) * 1e3
+        self.stats.record_frame(elapsed_ms)
+        self.report.frame(conv.stamp_to_ns(header.stamp), elapsed_ms)
 
     def _checked(self, msg: Detection2DArray, class_ids: dict | None = None, max_count: int | None = None):
         """Read the boxes of ``msg``, dropping (and counting) what is unusable: NaN, negative sizes."""
@@ -138,7 +140,6 @@ class DetectionNode(LifecycleAdapter):
             regions = self._checked(msg, {"foreground": 0})
             return self.detector.from_proposals(Proposals(regions.boxes_tlwh, regions.scores))
         self._answer(msg.header, score)
-
 
 
 def main(args: list[str] | None = None) -> None:

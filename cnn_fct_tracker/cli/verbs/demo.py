@@ -52,6 +52,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", default=None,
                         help="detector model for detection_node instead: a store name (yolox_nano, yolo_fastest) or a "
                              "file (.onnx YOLOX, .cfg Darknet, .npz cnn_svm)")
+    parser.add_argument("--one-process", action="store_true",
+                        help="detection and tracking in one process (pipeline_process), handing over in memory")
     parser.add_argument("--components", default="kalman,fct,pso,memory",
                         help="tracker components, comma list of kalman,fct,pso,memory")
     add_domain_option(parser)
@@ -134,14 +136,15 @@ def run(args: argparse.Namespace) -> int:
     mot2bag(root, bag, BagOptions(start_time=1.0))
     result_path = out / "results" / f"{sequence.name}.txt"
     player_log, tracker_report = out / "player_publish_times.json", out / "tracker_report.json"
+    detector_report = out / "detector_report.json"
     node_parameters = {"bag_player": {"publish_log_path": str(player_log)},
                        "tracker_node": {"report_path": str(tracker_report)},
-                       "detection_node": detection}
+                       "detection_node": {**detection, "report_path": str(detector_report)}}
     components = components_overrides(args.components)
     node_parameters["tracker_node"].update(dict(c.split("=", 1) for c in components))
     config = GraphConfig(bag_path=bag, output_path=result_path, params_file=args.config,
                          frame_rate=sequence.info.frame_rate, start_time=1.0, log_dir=out / "logs",
-                         node_parameters=node_parameters)
+                         node_parameters=node_parameters, one_process=args.one_process)
     result_path.parent.mkdir(exist_ok=True)
     with terminate_as_exit():
         run_graph(config, env, timeout=300)  # every frame answered, or an error naming what was not
@@ -149,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
     write_evaluation(evaluation, out / "metrics.json", out / "metrics.md")
     by_frame = tracks_by_frame(result_path)
     video = write_overlay_video(out / "overlay.mp4", sequence.frames(), by_frame, sequence.info.frame_rate)
-    latency = latency_summary(player_log, tracker_report, config.image_topic)
+    latency = latency_summary(player_log, tracker_report, config.image_topic, detector_report)
     print(evaluation.to_markdown(), end="")
     print(json.dumps({
         "sequence": str(root), "bag": str(bag), "tracks": str(result_path),

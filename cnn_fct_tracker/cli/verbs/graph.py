@@ -122,8 +122,9 @@ def run_pipelines(args: argparse.Namespace, deployment=None) -> list:
 
 
 def timing_parameters(log_dir: Path) -> dict[str, dict[str, str]]:
-    """Return the node parameters that make a run's timing readable: the player's publish log, the tracker's report."""
+    """Return the node parameters that make a run's timing readable: the player's publish log, the nodes' reports."""
     return {"bag_player": {"publish_log_path": str(log_dir / "player_publish_times.json")},
+            "detection_node": {"report_path": str(log_dir / "detector_report.json")},
             "tracker_node": {"report_path": str(log_dir / "tracker_report.json")}}
 
 
@@ -137,7 +138,8 @@ def write_live_graph(path: Path, configs: list, runs: list) -> None:
     for config, graph_run in zip(configs, runs):
         log_dir = Path(config.log_dir)
         _, topic = image_input(Path(config.bag_path), config.image_topic, config.image_transport)
-        block = latency_summary(log_dir / "player_publish_times.json", log_dir / "tracker_report.json", topic)
+        block = latency_summary(log_dir / "player_publish_times.json", log_dir / "tracker_report.json", topic,
+                                log_dir / "detector_report.json")
         block.update(frames=graph_run.frames, seconds=graph_run.seconds,
                      frames_dropped_busy=dict(graph_run.dropped))
         blocks[config.namespace.strip("/") or "root"] = block

@@ -9,9 +9,10 @@ whole image it gives that feature for every window at a stride of :data:`STRIDE`
 linear SVM (hinge loss, scikit-learn) and a linear box regression are applied to that feature map
 as 1x1 convolutions, in the same pass; one pass per level of an image pyramid covers people from
 ``min_height`` to ``max_height`` of the frame height. Platt scaling maps the SVM margin to a score
-in [0, 1]; NMS (:mod:`postprocess`) keeps the best boxes. Nothing depends on foreground
-segmentation; the ``cnn_svm_dense_fg`` backend adds the Otsu proposals as a prior (a margin bonus
-for windows centred in a foreground region), for static cameras.
+in [0, 1]; NMS (:mod:`postprocess`) keeps the best boxes. Detection runs that network in onnxruntime
+(:func:`dense_network_onnx` writes it from the model's weights); torch is needed only to train. Nothing
+depends on foreground segmentation; the ``cnn_svm_dense_fg`` backend adds the Otsu proposals as a prior
+(a margin bonus for windows centred in a foreground region), for static cameras.
 
 The model file is an ``.npz`` of plain arrays and a JSON header (:data:`FORMAT`), loaded with
 ``allow_pickle=False`` and checked field by field (:mod:`model_files`). Training is in
@@ -22,7 +23,6 @@ from __future__ import annotations
 
 import json
 import os
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,8 +30,9 @@ import cv2
 import numpy as np
 
 from ..detections import Detections
-from ..model_files import ModelLoadError, load_npz, npz_field, npz_json_header, save_npz
+from ..model_files import ModelLoadError, load_npz, npz_field, npz_json_header, open_onnx_session, save_npz
 from ..validation import check_range
+from . import onnx_writer
 from .postprocess import finish_detections, frame_holds
 
 FORMAT = "cnn_fct_tracker.cnn_svm_dense.v1"
@@ -43,6 +44,8 @@ STRIDE = 8
 #: default, and what every model file without another ``channels`` in its header was trained with.
 CHANNELS = (8, 16, 32, 64)
 FEATURE_DIM = CHANNELS[-1]
+#: The CNN's convolutions: state-dict prefix (torch's Sequential index), kernel (rows, columns), stride.
+LAYERS = (("0", (4, 4), 2), ("2", (3, 3), 2), ("4", (3, 3), 2), ("6", (4, 1), 1))
 #: A model's ``channels`` are 4 integers in [1, MAX_CHANNELS].
 MAX_CHANNELS = 512
 #: A window of a level is ``WINDOW`` wide and high; its box in the frame has this width / height.
@@ -51,8 +54,8 @@ WINDOW_ASPECT = WINDOW[1] / WINDOW[0]
 MAX_UPSCALE = 1.25
 #: Margin added to windows centred inside a foreground region (``cnn_svm_dense_fg``).
 PRIOR_MARGIN = 0.5
-#: torch threads of the backend, whatever ``DetectorConfig.threads`` says (more spin-wait on shared cores).
-MAX_TORCH_THREADS = 1
+#: Threads of the backend, whatever ``DetectorConfig.threads`` says (more spin-wait on shared cores).
+MAX_THREADS = 1
 #: At most this many pyramid levels.
 MAX_LEVELS = 16
 #: At most this many windows (the best by margin) go to NMS per frame.
@@ -70,12 +73,62 @@ def build_dense_cnn(channels: tuple[int, ...] = CHANNELS):
 
     Valid convolutions: 4x4/2, 3x3/2, 3x3/2 (receptive field 16 px, stride 8), then a 4x1 window
     convolution (receptive field 40 x 16 = :data:`WINDOW`); ReLU after each. A 40 x 16 crop gives
-    a 1 x 1 map.
+    a 1 x 1 map. The layers are :data:`LAYERS`'s (:func:`dense_cnn_shapes`, :func:`dense_network_onnx`).
     """
     nn = _torch().nn
-    c1, c2, c3, d = channels
-    return nn.Sequential(nn.Conv2d(3, c1, 4, 2), nn.ReLU(), nn.Conv2d(c1, c2, 3, 2), nn.ReLU(),
-                         nn.Conv2d(c2, c3, 3, 2), nn.ReLU(), nn.Conv2d(c3, d, (4, 1)), nn.ReLU())
+    layers = []
+    for _, kernel, stride, (outputs, inputs, _, _) in _layer_shapes(channels):
+        layers += [nn.Conv2d(inputs, outputs, kernel, stride), nn.ReLU()]
+    return nn.Sequential(*layers)
+
+
+def _layer_shapes(channels: tuple[int, ...]) -> list[tuple[str, tuple[int, int], int, tuple[int, int, int, int]]]:
+    """(state-dict prefix, kernel, stride, weight shape) of each convolution of :func:`build_dense_cnn`."""
+    inputs, out = 3, []
+    for (name, kernel, stride), outputs in zip(LAYERS, channels):
+        out.append((name, kernel, stride, (outputs, inputs, *kernel)))
+        inputs = outputs
+    return out
+
+
+def dense_cnn_shapes(channels: tuple[int, ...] = CHANNELS) -> dict[str, tuple[int, ...]]:
+    """Return the shape of each weight of :func:`build_dense_cnn` by its state-dict name (no torch needed)."""
+    shapes = {}
+    for name, _, _, weight in _layer_shapes(channels):
+        shapes[f"{name}.weight"], shapes[f"{name}.bias"] = weight, weight[:1]
+    return shapes
+
+
+def head_weights(model: "DenseModel") -> tuple[np.ndarray, np.ndarray]:
+    """Return the SVM then the four box-regression rows as one 1x1 convolution: weight (5, D), bias (5,)."""
+    dim = model.channels[-1]
+    weight = np.concatenate([np.asarray(model.svm_weights, np.float32)[None],
+                             np.asarray(model.box_regression, np.float32)[:, :dim]])
+    bias = np.concatenate([[model.svm_bias], np.asarray(model.box_regression)[:, dim]]).astype(np.float32)
+    return weight, bias
+
+
+def dense_network_onnx(model: "DenseModel") -> bytes:
+    """Return the CNN + SVM + box regression of ``model`` as an ONNX network of any input height and width.
+
+    Input ``level`` (1, 3, H, W) as :func:`to_input` makes it; output ``maps`` (1, 5, h, w) as
+    :meth:`DenseScorer.maps` returns them: the same convolutions as :func:`build_dense_cnn` then the head.
+    """
+    nodes, weights, previous = [], [], "level"
+    for name, kernel, stride, _ in _layer_shapes(model.channels):
+        weights += [onnx_writer.float_tensor(f"{name}.weight", model.cnn_state[f"{name}.weight"]),
+                    onnx_writer.float_tensor(f"{name}.bias", model.cnn_state[f"{name}.bias"])]
+        nodes.append(onnx_writer.node("Conv", [previous, f"{name}.weight", f"{name}.bias"], [f"conv{name}"],
+                                      kernel_shape=list(kernel), strides=[stride, stride]))
+        nodes.append(onnx_writer.node("Relu", [f"conv{name}"], [f"relu{name}"]))
+        previous = f"relu{name}"
+    weight, bias = head_weights(model)
+    weights += [onnx_writer.float_tensor("head.weight", weight[:, :, None, None]),
+                onnx_writer.float_tensor("head.bias", bias)]
+    nodes.append(onnx_writer.node("Conv", [previous, "head.weight", "head.bias"], ["maps"], kernel_shape=[1, 1]))
+    return onnx_writer.model("cnn_svm_dense", nodes, weights, [onnx_writer.float_value("level", [1, 3, "height",
+                                                                                               "width"])],
+                             [onnx_writer.float_value("maps", [1, 5, None, None])])
 
 
 def to_input(image_bgr: np.ndarray) -> np.ndarray:
@@ -220,7 +273,7 @@ class DenseModel:
         bias = npz_field(path, arrays, "svm_bias", shape=())
         platt = npz_field(path, arrays, "platt", shape=(2,))
         regression = npz_field(path, arrays, "box_regression", shape=(4, dim + 1))
-        expected = {k: tuple(v.shape) for k, v in build_dense_cnn(channels).state_dict().items()}
+        expected = dense_cnn_shapes(channels)
         state = {}
         for name, shape in expected.items():
             state[name] = npz_field(path, arrays, f"cnn.{name}", shape=shape)
@@ -257,63 +310,54 @@ def _regressed_boxes(windows_tlwh: np.ndarray, deltas: np.ndarray) -> np.ndarray
 
 
 class DenseScorer:
-    """The CNN with the SVM and the box regression appended as 1x1 convolutions (torch CPU, ``threads``)."""
+    """The CNN with the SVM and the box regression appended as 1x1 convolutions.
 
-    def __init__(self, model: DenseModel, threads: int = 1) -> None:
-        torch = _torch()
-        torch.set_num_threads(threads)
+    :meth:`maps` (what detection runs) is onnxruntime on :func:`dense_network_onnx` (``threads`` intra-op
+    threads); :meth:`feature_map` and :meth:`window_features` (what training needs) are torch, imported only then.
+    """
+
+    def __init__(self, model: DenseModel, threads: int = 1, label: str = "cnn_svm_dense model") -> None:
         self.model = model
-        self.features = build_dense_cnn(model.channels)
-        self.features.load_state_dict({k: torch.from_numpy(np.array(v, np.float32))
-                                       for k, v in model.cnn_state.items()})
-        self.features.eval()
-        dim = model.channels[-1]
-        head = torch.nn.Conv2d(dim, 5, 1)
-        weight = np.concatenate([np.asarray(model.svm_weights, np.float32)[None],
-                                 np.asarray(model.box_regression, np.float32)[:, :dim]])
-        bias = np.concatenate([[model.svm_bias], np.asarray(model.box_regression)[:, dim]]).astype(np.float32)
-        with torch.no_grad():
-            head.weight.copy_(torch.from_numpy(weight[:, :, None, None]))
-            head.bias.copy_(torch.from_numpy(bias))
-        self.net = torch.nn.Sequential(self.features, head).eval()
-        self._frozen = None
+        self.threads, self.label = threads, label
+        self._session = None
+        self._features = None
 
-    def _inference_net(self):
-        """Return the CNN + SVM + regression traced and frozen by torch.jit (faster on CPU); eager if that fails."""
-        if self._frozen is None:
+    def _torch_features(self):
+        """Return the torch feature extractor with the model's weights (training only)."""
+        if self._features is None:
             torch = _torch()
-            try:
-                with torch.no_grad(), warnings.catch_warnings():
-                    warnings.simplefilter("ignore", DeprecationWarning)  # torch.jit: measured faster than eager
-                    traced = torch.jit.trace(self.net, torch.zeros(1, 3, WINDOW[0] * 2, WINDOW[1] * 2))
-                    self._frozen = torch.jit.optimize_for_inference(torch.jit.freeze(traced))
-            except Exception:  # noqa: BLE001 - torch.jit's errors vary by version; the eager net gives the same maps
-                self._frozen = self.net
-        return self._frozen
+            torch.set_num_threads(self.threads)
+            features = build_dense_cnn(self.model.channels)
+            features.load_state_dict({k: torch.from_numpy(np.array(v, np.float32))
+                                      for k, v in self.model.cnn_state.items()})
+            self._features = features.eval()
+        return self._features
 
     def prepare(self) -> None:
-        """Trace and freeze the inference network now (about 0.8 s) rather than on the first frame scored."""
-        self._inference_net()
+        """Open the onnxruntime session now (tens of ms) rather than on the first frame scored."""
+        if self._session is None:
+            self._session = open_onnx_session(Path(self.label), self.threads, dense_network_onnx(self.model))
+            self._session.run(None, {"level": np.zeros((1, 3, WINDOW[0], WINDOW[1]), np.float32)})
 
     def feature_map(self, level_bgr: np.ndarray) -> np.ndarray:
-        """(D, h, w) CNN features of every window of one (H, W, 3) uint8 level, h = (H - 40) // 8 + 1."""
+        """(D, h, w) CNN features of every window of one (H, W, 3) uint8 level, h = (H - 40) // 8 + 1 (torch)."""
         torch = _torch()
         with torch.no_grad():
-            return self.features(torch.from_numpy(to_input(level_bgr))).numpy()[0]
+            return self._torch_features()(torch.from_numpy(to_input(level_bgr))).numpy()[0]
 
     def maps(self, level_bgr: np.ndarray) -> np.ndarray:
-        """(5, h, w): SVM margin, then the four box deltas, of every window of one level."""
-        torch = _torch()
-        with torch.no_grad():
-            return self._inference_net()(torch.from_numpy(to_input(level_bgr))).numpy()[0]
+        """(5, h, w): SVM margin, then the four box deltas, of every window of one level (onnxruntime)."""
+        self.prepare()
+        return self._session.run(None, {"level": to_input(level_bgr)})[0][0]
 
     def window_features(self, crops_bgr: np.ndarray) -> np.ndarray:
-        """(N, D) features of (N, 40, 16, 3) uint8 window crops."""
+        """(N, D) features of (N, 40, 16, 3) uint8 window crops (torch)."""
         torch = _torch()
         out = []
         with torch.no_grad():
             for start in range(0, len(crops_bgr), 1024):
-                out.append(self.features(torch.from_numpy(to_input(crops_bgr[start:start + 1024]))).numpy()[:, :, 0, 0])
+                out.append(self._torch_features()(torch.from_numpy(to_input(crops_bgr[start:start + 1024])))
+                           .numpy()[:, :, 0, 0])
         return np.concatenate(out) if out else np.zeros((0, self.model.channels[-1]), np.float32)
 
     def score(self, margins: np.ndarray) -> np.ndarray:
@@ -378,11 +422,7 @@ def _inside_regions(shape: tuple[int, int], sx: float, sy: float, regions_tlwh: 
 
 def load_scorer(path: os.PathLike | str, threads: int = 1) -> DenseScorer:
     """Load a :class:`DenseScorer` from the model file ``path``; :class:`ModelLoadError` naming it otherwise."""
-    model = DenseModel.load(path)
-    try:
-        return DenseScorer(model, threads)
-    except RuntimeError as error:  # torch: weights that do not fit although their shapes were checked
-        raise ModelLoadError(f"{path}: CNN weights do not fit ({error})") from error
+    return DenseScorer(DenseModel.load(path), threads, str(path))
 
 
 class DenseCnnSvmDetector:
@@ -392,7 +432,7 @@ class DenseCnnSvmDetector:
     ----------
     config : DetectorConfig
         ``model_path`` (the ``.npz`` of ``cnn-fct train-detector --hold-out``) and the post-processing
-        fields. ``threads`` is capped at :data:`MAX_TORCH_THREADS` (1): on 2 loaded cores, 2 torch
+        fields. ``threads`` is capped at :data:`MAX_THREADS` (1): on 2 loaded cores, 2 torch
         threads took 647 ms a 640 x 480 frame against 10.3 ms for 1 (docs/benchmark_report.md).
     use_prior : bool
         Add :data:`PRIOR_MARGIN` to windows centred in the given foreground regions
@@ -402,9 +442,9 @@ class DenseCnnSvmDetector:
     def __init__(self, config, use_prior: bool = False) -> None:
         self.config = config
         self.use_prior = use_prior
-        self.scorer = load_scorer(config.model_path, min(config.threads, MAX_TORCH_THREADS))
-        # Trace and freeze now (about 0.8 s): done on the first frame instead, it held a live graph's first frame
-        # 1.8 s and every later one queued behind it (make demo: latency median 956 ms while the backlog drained).
+        self.scorer = load_scorer(config.model_path, min(config.threads, MAX_THREADS))
+        # Open the session now: done on the first frame instead, a slow start (torch's tracing took 0.8 s) held a live
+        # graph's first frame and every later one queued behind it (make demo: latency median 956 ms then).
         self.scorer.prepare()
 
     def detect(self, image_bgr: np.ndarray, regions_tlwh: np.ndarray | None = None) -> Detections:

@@ -82,7 +82,7 @@ class DetectorConfig:
     max_detections : int
         Keep at most this many detections per frame, best first.
     threads : int
-        Inference threads (onnxruntime intra-op; torch for the CNN + SVM backends).
+        Inference threads (onnxruntime intra-op; torch for the ``cnn_svm`` backend).
     letterbox : str
         ``onnx`` and ``cnn_svm_pretrained``: the network's input is the frame resized to fit ``input_size`` x
         ``input_size``, on a canvas of the frame's aspect with each side rounded up to a multiple of 32 (``fit``:
