@@ -41,6 +41,11 @@ DDS discovery stays on this machine by default (``localhost_only:=true`` sets RO
 for every launched process); ``discovery_range`` (LOCALHOST, SUBNET, OFF, SYSTEM_DEFAULT) sets that variable
 instead, e.g. SUBNET for an RViz on another machine; ``localhost_only:=false`` leaves the environment's (Jazzy's
 default: the subnet). ``domain_id`` sets ROS_DOMAIN_ID for them (default: the environment's, 0 if unset).
+Every launched process (``ros2 bag play`` too) gets the shipped Fast DDS profile, whose 8 MB shared-memory
+segment carries a camera image in one piece (Fast DDS's 512 KB default sends a 640 x 480 image as UDP
+fragments, 10 ms slower a hop), unless the environment names a profile; ``dds_profile:=FILE`` gives another,
+``dds_profile:=off`` none. A camera driver launched elsewhere needs it too: ``export
+FASTRTPS_DEFAULT_PROFILES_FILE=$(python3 -c "import cnn_fct_tracker.dds as d; print(d.LARGE_DATA_PROFILE)")``.
 
 Two cameras: one launch per camera, each in its namespace, sharing one params file::
 
@@ -123,6 +128,9 @@ ARGUMENTS = (
     ("discovery_range", "", "ROS_AUTOMATIC_DISCOVERY_RANGE of the launched processes (LOCALHOST, SUBNET, OFF, "
                             "SYSTEM_DEFAULT); overrides localhost_only", ("", *DISCOVERY_RANGES)),
     ("domain_id", "", "ROS_DOMAIN_ID of the launched processes (empty: the environment's)", None),
+    ("dds_profile", "", "Fast DDS XML profile of the launched processes (empty: the shipped one with an 8 MB shared-"
+                        "memory segment for images, unless the environment names a profile; off: Fast DDS's "
+                        "defaults)", None),
     ("one_process", "false", "run the three nodes in one process (pipeline_process: in-memory hand-off, the same "
                              "topics and parameters)", ("true", "false")),
     ("rviz", "false", "start rviz2 with rviz_config", ("true", "false")),
@@ -193,6 +201,24 @@ def discovery_environment(arguments: dict[str, str]) -> dict[str, str]:
             raise ValueError(f"launch argument domain_id:={domain!r} must be a ROS domain id, 0 to 232")
         environment["ROS_DOMAIN_ID"] = domain
     return environment
+
+
+def profile_environment(arguments: dict[str, str], environ: dict[str, str] | None = None) -> dict[str, str]:
+    """Return the Fast DDS profile variables of the launched processes (``dds_profile``; ``dds.LARGE_DATA_PROFILE``).
+
+    A path given is used as it is; ``off`` sets nothing; empty sets the shipped profile where
+    ``dds.large_data_environment`` would (no profile named in the environment, Fast DDS the middleware).
+    """
+    from cnn_fct_tracker import dds
+
+    given = arguments.get("dds_profile", "").strip()
+    if given.lower() == "off":
+        return {}
+    if given:
+        if not os.path.isfile(given):
+            raise ValueError(f"launch argument dds_profile:={given!r}: no such file (a Fast DDS XML profile, or off)")
+        return {name: os.path.abspath(given) for name in dds.PROFILE_VARIABLES}
+    return dds.large_data_environment(dict(os.environ) if environ is None else environ)
 
 
 def ros_arguments(arguments: dict[str, str]) -> list[str]:
@@ -277,7 +303,8 @@ def pipeline_actions(context, *_args, **_kwargs):
     log = ros_arguments(arguments)
     namespace = arguments.get("namespace", "")
     image = arguments.get("image", "/camera/image_raw")
-    actions = [SetEnvironmentVariable(name, value) for name, value in discovery_environment(arguments).items()]
+    environment = {**discovery_environment(arguments), **profile_environment(arguments)}
+    actions = [SetEnvironmentVariable(name, value) for name, value in environment.items()]
     bag = arguments.get("bag", "").strip()
     if bag:
         actions.append(ExecuteProcess(cmd=["ros2", "bag", "play", bag, "--clock"], output="screen"))

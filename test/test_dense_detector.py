@@ -331,3 +331,17 @@ print(len(found), "torch" in sys.modules and sys.modules["torch"] is not None)
     assert done.returncode == 0, done.stderr[-2000:]
     count, imported = done.stdout.split()
     assert int(count) > 0 and imported == "False"
+
+
+def test_levels_shared_among_sessions_give_the_same_windows_bit_for_bit():
+    """``threads`` > 1 runs the pyramid's levels on several single-thread sessions: nothing about the result changes."""
+    model = random_model(5, min_height=0.1, max_height=0.9)
+    image = np.random.default_rng(5).integers(0, 256, (240, 320, 3), dtype=np.uint8)
+    one, three = dd.DenseScorer(model, threads=1), dd.DenseScorer(model, threads=3)
+    levels = dd.pyramid_levels(image, dd.pyramid_scales(240, 320, 0.1, 0.9, model.scale_step))
+    assert len(levels) >= 4  # more levels than sessions, of different sizes
+    for a, b in zip(one.level_maps(levels), three.level_maps(levels)):
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(one.windows(image), three.windows(image)):
+        np.testing.assert_array_equal(a, b)
+    assert len(three._sessions) == 3 and len(one._sessions) == 1

@@ -196,15 +196,34 @@ def test_log_level_reaches_every_node(pipeline):
 
 
 def test_discovery_stays_on_this_machine_by_default_and_takes_a_range_and_a_domain(pipeline):
-    assert environment(launch(pipeline)) == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    assert environment(launch(pipeline, localhost_only="false")) == {}
+    off = {"dds_profile": "off"}
+    assert environment(launch(pipeline, **off)) == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    assert environment(launch(pipeline, localhost_only="false", **off)) == {}
     for value in ("SUBNET", "OFF", "SYSTEM_DEFAULT", "LOCALHOST"):
-        assert environment(launch(pipeline, discovery_range=value)) == {"ROS_AUTOMATIC_DISCOVERY_RANGE": value}
-    assert environment(launch(pipeline, discovery_range="SUBNET", domain_id="7")) == {
+        assert environment(launch(pipeline, discovery_range=value, **off)) == {"ROS_AUTOMATIC_DISCOVERY_RANGE": value}
+    assert environment(launch(pipeline, discovery_range="SUBNET", domain_id="7", **off)) == {
         "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_DOMAIN_ID": "7"}
     # Set before the processes they are meant for: launch passes the environment on to what it starts later.
-    kinds = [type(action).__name__ for action in launch(pipeline, bag="/b", domain_id="3", rviz="true")]
+    kinds = [type(action).__name__ for action in launch(pipeline, bag="/b", domain_id="3", rviz="true", **off)]
     assert kinds == ["SetEnvironmentVariable"] * 2 + ["ExecuteProcess"] + ["Node"] * 4
+
+
+def test_every_launched_process_gets_the_image_profile_unless_told_otherwise(pipeline, monkeypatch, tmp_path):
+    from cnn_fct_tracker import dds
+
+    for name in dds.PROFILE_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.chdir(tmp_path)
+    shipped = {name: str(dds.LARGE_DATA_PROFILE) for name in dds.PROFILE_VARIABLES}
+    assert environment(launch(pipeline)) == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", **shipped}
+    mine = tmp_path / "mine.xml"
+    mine.write_text("<profiles/>")
+    given = environment(launch(pipeline, dds_profile=str(mine)))
+    assert [given[name] for name in dds.PROFILE_VARIABLES] == [str(mine)] * 2
+    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(mine))  # the user's own, in the environment: kept
+    assert environment(launch(pipeline)) == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    with pytest.raises(ValueError, match="dds_profile"):
+        launch(pipeline, dds_profile=str(tmp_path / "missing.xml"))
 
 
 @pytest.mark.parametrize("argument, value, words", [

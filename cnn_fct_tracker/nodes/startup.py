@@ -20,6 +20,7 @@ from rclpy.node import Node
 from ..core import config_io
 from ..core.config_io import retired_reasons
 from ..core.tracking.tracker_config import TrackerConfig
+from ..dds import use_large_data_profile
 from ..node_parameters import IMPLICIT
 from .arguments import check_params_files, params_files
 from .lifecycle import ConfigureFailed
@@ -109,6 +110,7 @@ def run_nodes(build: Callable[[list], None], args: list[str] | None, name: str,
 
     try:
         check_params_files(args)
+        use_large_data_profile()  # images through shared memory (dds.LARGE_DATA_PROFILE), unless the user chose
         rclpy.init(args=args)
     except (OSError, ValueError, _rclpy.RCLError) as error:  # RCLError: what rcl still refuses in the arguments
         rclpy.logging.get_logger(name).fatal(f"cannot start: {' '.join(str(error).split())}")

@@ -12,6 +12,7 @@ import argparse
 import importlib.util
 import json
 import logging
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -87,6 +88,16 @@ def demo_detector_model() -> Path:
     return path
 
 
+def demo_detector_threads(cores: int | None = None) -> int:
+    """Return the sessions the demo's detector shares its pyramid levels among: 2 with 2 cores or more, else 1.
+
+    The demo at 25 FPS leaves a core idle half the time; two single-thread sessions side by side cut the
+    detector's time a frame without spin-waiting (docs/realtime.md, "The demo's detector").
+    """
+    cores = (os.cpu_count() or 1) if cores is None else cores
+    return 2 if cores >= 2 else 1
+
+
 def detection_parameters(detector: str, model: str | None) -> dict[str, str]:
     """Return the detection_node parameters of ``--detector`` / ``--model`` (the backend from the model's suffix).
 
@@ -96,7 +107,7 @@ def detection_parameters(detector: str, model: str | None) -> dict[str, str]:
         from ...core.training.synthetic_detector import DEMO_DETECTOR_OVERRIDES
 
         return {"backend": DEMO_BACKEND, "model_path": str(demo_detector_model()),  # the first run trains it
-                **DEMO_DETECTOR_OVERRIDES}
+                "threads": str(demo_detector_threads()), **DEMO_DETECTOR_OVERRIDES}
     if not model:
         return {"backend": detector}
     if model_store.is_model_name(model) and not Path(model).exists():  # a store name: its file says the backend

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -54,8 +55,8 @@ WINDOW_ASPECT = WINDOW[1] / WINDOW[0]
 MAX_UPSCALE = 1.25
 #: Margin added to windows centred inside a foreground region (``cnn_svm_dense_fg``).
 PRIOR_MARGIN = 0.5
-#: Threads of the backend, whatever ``DetectorConfig.threads`` says (more spin-wait on shared cores).
-MAX_THREADS = 1
+#: Sessions of the backend side by side (:class:`DenseScorer` ``threads``), whatever ``DetectorConfig.threads`` says.
+MAX_THREADS = 4
 #: At most this many pyramid levels.
 MAX_LEVELS = 16
 #: At most this many windows (the best by margin) go to NMS per frame.
@@ -312,14 +313,19 @@ def _regressed_boxes(windows_tlwh: np.ndarray, deltas: np.ndarray) -> np.ndarray
 class DenseScorer:
     """The CNN with the SVM and the box regression appended as 1x1 convolutions.
 
-    :meth:`maps` (what detection runs) is onnxruntime on :func:`dense_network_onnx` (``threads`` intra-op
-    threads); :meth:`feature_map` and :meth:`window_features` (what training needs) are torch, imported only then.
+    :meth:`maps` / :meth:`level_maps` (what detection runs) are onnxruntime on :func:`dense_network_onnx`;
+    :meth:`feature_map` and :meth:`window_features` (what training needs) are torch, imported only then.
+
+    ``threads``: the pyramid's levels are shared among this many single-thread sessions, run side by side
+    (onnxruntime releases the GIL); each level is computed the same way whichever runs it, so the maps do not
+    depend on it. Single-thread sessions never spin-wait for work, unlike one session of several threads.
     """
 
     def __init__(self, model: DenseModel, threads: int = 1, label: str = "cnn_svm_dense model") -> None:
         self.model = model
-        self.threads, self.label = threads, label
-        self._session = None
+        self.threads, self.label = max(1, int(threads)), label
+        self._sessions: list = []
+        self._pool = None
         self._features = None
 
     def _torch_features(self):
@@ -334,21 +340,43 @@ class DenseScorer:
         return self._features
 
     def prepare(self) -> None:
-        """Open the onnxruntime session now (tens of ms) rather than on the first frame scored."""
-        if self._session is None:
-            self._session = open_onnx_session(Path(self.label), self.threads, dense_network_onnx(self.model))
-            self._session.run(None, {"level": np.zeros((1, 3, WINDOW[0], WINDOW[1]), np.float32)})
+        """Open the onnxruntime sessions now (tens of ms) rather than on the first frame scored."""
+        if not self._sessions:
+            content = dense_network_onnx(self.model)
+            sessions = [open_onnx_session(Path(self.label), 1, content) for _ in range(self.threads)]
+            for session in sessions:  # the first run allocates
+                session.run(None, {"level": np.zeros((1, 3, WINDOW[0], WINDOW[1]), np.float32)})
+            if self.threads > 1:
+                self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="cnn_svm_dense")
+            self._sessions = sessions
+
+    def maps(self, level_bgr: np.ndarray) -> np.ndarray:
+        """(5, h, w): SVM margin, then the four box deltas, of every window of one level (onnxruntime)."""
+        return self.level_maps([level_bgr])[0]
+
+    def level_maps(self, levels_bgr: list[np.ndarray]) -> list[np.ndarray]:
+        """:meth:`maps` of each level; with ``threads`` > 1 the levels are shared out by size, the largest first."""
+        self.prepare()
+        loads, shares = [0] * len(self._sessions), [[] for _ in self._sessions]
+        for index in sorted(range(len(levels_bgr)), key=lambda i: -levels_bgr[i].size):
+            worker = loads.index(min(loads))
+            loads[worker] += levels_bgr[index].size
+            shares[worker].append(index)
+
+        def run(worker: int) -> list[tuple[int, np.ndarray]]:
+            session = self._sessions[worker]
+            return [(i, session.run(None, {"level": to_input(levels_bgr[i])})[0][0]) for i in shares[worker]]
+        others = [self._pool.submit(run, worker) for worker in range(1, len(shares)) if shares[worker]]
+        found = dict(run(0))
+        for future in others:
+            found.update(future.result())
+        return [found[i] for i in range(len(levels_bgr))]
 
     def feature_map(self, level_bgr: np.ndarray) -> np.ndarray:
         """(D, h, w) CNN features of every window of one (H, W, 3) uint8 level, h = (H - 40) // 8 + 1 (torch)."""
         torch = _torch()
         with torch.no_grad():
             return self._torch_features()(torch.from_numpy(to_input(level_bgr))).numpy()[0]
-
-    def maps(self, level_bgr: np.ndarray) -> np.ndarray:
-        """(5, h, w): SVM margin, then the four box deltas, of every window of one level (onnxruntime)."""
-        self.prepare()
-        return self._session.run(None, {"level": to_input(level_bgr)})[0][0]
 
     def window_features(self, crops_bgr: np.ndarray) -> np.ndarray:
         """(N, D) features of (N, 40, 16, 3) uint8 window crops (torch)."""
@@ -388,8 +416,8 @@ class DenseScorer:
         model = self.model
         out_windows, out_deltas, out_margins, out_cells = [], [], [], []
         scales = pyramid_scales(height, width, model.min_height, model.max_height, model.scale_step)
-        for index, level in enumerate(pyramid_levels(image_bgr, scales)):
-            maps = self.maps(level)
+        levels = pyramid_levels(image_bgr, scales)
+        for index, (level, maps) in enumerate(zip(levels, self.level_maps(levels))):
             sx, sy = level.shape[1] / width, level.shape[0] / height
             margins = maps[0]
             if prior_tlwh is not None and len(prior_tlwh):
@@ -432,8 +460,9 @@ class DenseCnnSvmDetector:
     ----------
     config : DetectorConfig
         ``model_path`` (the ``.npz`` of ``cnn-fct train-detector --hold-out``) and the post-processing
-        fields. ``threads`` is capped at :data:`MAX_THREADS` (1): on 2 loaded cores, 2 torch
-        threads took 647 ms a 640 x 480 frame against 10.3 ms for 1 (docs/benchmark_report.md).
+        fields. ``threads`` (at most :data:`MAX_THREADS`) single-thread sessions share the pyramid's levels
+        (:class:`DenseScorer`); one session of several threads spin-waits instead (with torch, 2 threads took
+        647 ms a 640 x 480 frame on 2 loaded cores against 10.3 ms for 1: docs/benchmark_report.md).
     use_prior : bool
         Add :data:`PRIOR_MARGIN` to windows centred in the given foreground regions
         (``cnn_svm_dense_fg``; the regions come from :mod:`detection_routing`).
