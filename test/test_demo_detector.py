@@ -24,11 +24,15 @@ def test_the_demo_trains_its_detector_once_into_the_store_then_reuses_it(store, 
     monkeypatch.setattr(synthetic_detector, "train_synthetic_detector", fake_training)
     first = demo.detection_parameters("cnn_svm", None)
     assert first == {"backend": "cnn_svm_dense", "model_path": str(store / "cnn_svm_synthetic.npz"),
-                     **synthetic_detector.DEMO_DETECTOR_OVERRIDES}
+                     "threads": str(demo.demo_detector_threads()), **synthetic_detector.DEMO_DETECTOR_OVERRIDES}
     assert demo.detection_parameters("cnn_svm", None) == first and len(calls) == 1  # cached: trained once
     assert model_store.resolve_model("cnn_svm_synthetic") == store / "cnn_svm_synthetic.npz"
     assert {row["name"]: row["installed"] for row in model_store.listing()}["cnn_svm_synthetic"]
     assert demo.detection_parameters("public", None) == {"backend": "public"}  # the old demo, no model
+
+
+def test_the_demo_detector_shares_its_levels_between_two_sessions_where_there_are_two_cores():
+    assert [demo.demo_detector_threads(cores) for cores in (1, 2, 3, 64)] == [1, 2, 2, 2]
 
 
 def test_a_store_name_as_model_gives_its_backend_and_a_missing_one_names_the_install_command(store):  # noqa: F811
