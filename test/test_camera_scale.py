@@ -142,13 +142,16 @@ def test_a_raised_discovery_range_is_its_own_row(cs, tmp_path):
 
     profile = ElementTree.parse(loopback_peers_profile(tmp_path / "p.xml", 64)).getroot()
     ns = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
-    transport = profile.find("f:transport_descriptors/f:transport_descriptor", ns)
-    assert transport.find("f:maxInitialPeersRange", ns).text == "64"
-    assert [a.text for a in transport.findall("f:interfaceWhiteList/f:address", ns)] == ["127.0.0.1"]
+    descriptors = profile.findall("f:transport_descriptors/f:transport_descriptor", ns)
+    transports = {t.find("f:type", ns).text: t for t in descriptors}
+    assert set(transports) == {"UDPv4", "SHM"}  # loopback UDP for discovery, shared memory for the images
+    udp = transports["UDPv4"]
+    assert udp.find("f:maxInitialPeersRange", ns).text == "64"
+    assert [a.text for a in udp.findall("f:interfaceWhiteList/f:address", ns)] == ["127.0.0.1"]
     participant = profile.find("f:participant", ns)
     assert participant.get("is_default_profile") == "true"
-    assert participant.find("f:rtps/f:userTransports/f:transport_id", ns).text == transport.find(
-        "f:transport_id", ns).text
+    assert [t.text for t in participant.findall("f:rtps/f:userTransports/f:transport_id", ns)] == [
+        transports[kind].find("f:transport_id", ns).text for kind in ("SHM", "UDPv4")]
 
 
 def test_outputs_the_plot_and_a_report_section_replaced_on_every_run(cs, tmp_path):

@@ -115,7 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     (args.out_dir / "results.json").write_text(json.dumps({"machine": machine, "command": command,
                                                            "rows": rows_out}, indent=2) + "\n")
     lines = [f"# Image latency through Fast DDS\n\n`{command}` on {machine}\n",
-             "| image (640 wide, bgr8) | bytes | profile | received | p50 (ms) | p95 (ms) |", "|---|---|---|---|---|---|"]
+             "| image (640 wide, bgr8) | bytes | profile | received | p50 (ms) | p95 (ms) |",
+             "|---|---|---|---|---|---|"]
     lines += [f"| {r['rows']} rows | {r['bytes']} | {r['profile']} | {r['received']} | {r['p50_ms']} | {r['p95_ms']} |"
               for r in rows_out]
     (args.out_dir / "report.md").write_text("\n".join(lines) + "\n")
