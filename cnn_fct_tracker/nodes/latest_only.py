@@ -16,6 +16,8 @@ import threading
 from collections import deque
 from typing import Any, Callable
 
+from ..core.runtime.overlap_gate import OverlapGate
+
 
 def locked(method: Callable) -> Callable:
     """Run a node's ``method`` holding its ``lock``: with a :class:`LatestOnly` worker, callbacks run on two threads."""
@@ -47,6 +49,9 @@ class LatestOnly:
         self._items: deque = deque()
         self._keep_all = keep_all
         self._busy = self._closed = False
+        #: Asked before each item is taken and told after its work (``core.runtime.overlap_gate.OverlapGate``);
+        #: None: take at once.
+        self.gate = None
         self._thread = threading.Thread(target=self._run, name="latest-only", daemon=True)
         self._thread.start()
 
@@ -81,6 +86,9 @@ class LatestOnly:
         while True:
             with self._condition:
                 self._condition.wait_for(lambda: self._items or self._closed)
+            if self.gate is not None:  # outside the lock: newer items replace this one (dropped, counted) meanwhile
+                self.gate.before(GATE_TIMEOUT_S)
+            with self._condition:
                 if self._closed:
                     return
                 item, self._busy = self._items.popleft(), True
@@ -89,9 +97,22 @@ class LatestOnly:
             except Exception as error:  # one bad frame must not end the worker
                 self._on_error(error)
             finally:
+                if self.gate is not None:
+                    self.gate.after()
                 with self._condition:
                     self._busy = False
                     self._condition.notify_all()
+
+
+#: Longest a gated worker waits for the stage after it before taking its next item anyway (never stuck on a frame
+#: the next stage will not finish: its detections unpaired, its node deactivated).
+GATE_TIMEOUT_S = 0.25
+
+
+def one_frame_in_flight(upstream: LatestOnly, downstream: list[LatestOnly | None]) -> OverlapGate:
+    """Gate ``upstream`` on ``downstream`` (:class:`OverlapGate`: live mode in one process); return the gate."""
+    upstream.gate = OverlapGate([worker for worker in downstream if worker is not None])
+    return upstream.gate
 
 
 class InOrder(LatestOnly):
