@@ -344,4 +344,9 @@ def test_levels_shared_among_sessions_give_the_same_windows_bit_for_bit():
         np.testing.assert_array_equal(a, b)
     for a, b in zip(one.windows(image), three.windows(image)):
         np.testing.assert_array_equal(a, b)
+    # Each session resizing its own levels (what detection runs) gives the levels of the one pyramid, bit for bit.
+    scales = dd.pyramid_scales(240, 320, 0.1, 0.9, model.scale_step)
+    for (shape, maps), level, expected in zip(three.pyramid_maps(image, scales), levels, one.level_maps(levels)):
+        assert shape == level.shape
+        np.testing.assert_array_equal(maps, expected)
     assert len(three._sessions) == 3 and len(one._sessions) == 1

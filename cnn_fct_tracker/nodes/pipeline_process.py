@@ -12,8 +12,8 @@ graph`` starts it; ``public`` relays the recorded ``detections_in``, a model bac
 Each node is spun by an executor on a thread of its own, as in a process of its own; the tracker's inputs from
 the other stages are handed to it on one more thread (``latest_only.InOrder``, in order), so that the detection of
 the next frame overlaps the tracking of this one (onnxruntime releases the GIL while it runs a network; the
-Python parts share it). ``drop_when_busy`` is honoured as in separate processes, and then detection_node takes
-the newest frame only once the tracker is done with the one before (``latest_only.one_frame_in_flight``).
+Python parts share it). ``drop_when_busy`` is honoured as in separate processes; then detection_node holds its
+next frame while the tracker is busy when overlapping the two is measured to slow it down (``OverlapGate``).
 
 A node's own value: ``-p detection_node:backend:=onnx`` (rcl reads a node-name prefix only in the root
 namespace, so those are handed to the node as its own arguments). A node that cannot start (e.g. a model that
@@ -95,7 +95,7 @@ def build(common: list[str], own: dict[str, list[str]], handoff: in_process.Hand
     for name in NODE_NAMES:
         if name != "segmentation_node" or segmenting:
             made.append(classes[name](cli_args=own[name] or None))
-    if made[-2].latest is not None:  # live: the next frame is detected once this one is tracked
+    if made[-2].latest is not None:  # live: hold the next frame while tracking, where that is measured to pay
         one_frame_in_flight(made[-2].latest, [worker, made[-1].latest])
     return worker
 

@@ -135,8 +135,9 @@ def dense_network_onnx(model: "DenseModel") -> bytes:
 def to_input(image_bgr: np.ndarray) -> np.ndarray:
     """(1, 3, H, W) float32 BGR in [-0.5, 0.5] of one (H, W, 3) uint8 BGR image (or (N, 3, H, W) of (N, H, W, 3))."""
     batch = image_bgr[None] if image_bgr.ndim == 3 else image_bgr
-    out = np.empty((batch.shape[0], 3, batch.shape[1], batch.shape[2]), np.float32)
-    np.multiply(batch.transpose(0, 3, 1, 2), np.float32(1.0 / 255.0), out=out, dtype=np.float32)
+    # Channels first on the bytes, then to float: the same values as converting first, a third faster.
+    out = np.ascontiguousarray(batch.transpose(0, 3, 1, 2)).astype(np.float32)
+    out *= np.float32(1.0 / 255.0)
     out -= np.float32(0.5)
     return out
 
@@ -172,16 +173,19 @@ def pyramid_levels(image_bgr: np.ndarray, scales: list[float]) -> list[np.ndarra
     so a bilinear resize does not alias; 30 times faster than ``INTER_AREA`` on 640 x 480.
     Sizes are ``round(W s) x round(H s)``, at least the window.
     """
-    height, width = image_bgr.shape[:2]
-    octaves, out = [image_bgr], []
-    for scale in scales:
-        octave = max(0, int(np.floor(np.log2(1.0 / scale) + 1e-9)))
-        while len(octaves) <= octave:
-            octaves.append(cv2.pyrDown(octaves[-1]))
-        size = (max(WINDOW[1], int(round(width * scale))), max(WINDOW[0], int(round(height * scale))))
-        base = octaves[octave]
-        out.append(base if base.shape[1::-1] == size else cv2.resize(base, size, interpolation=cv2.INTER_LINEAR))
-    return out
+    octaves = [image_bgr]
+    return [pyramid_level(octaves, scale) for scale in scales]
+
+
+def pyramid_level(octaves: list[np.ndarray], scale: float) -> np.ndarray:
+    """One level of :func:`pyramid_levels` from ``octaves`` (the frame first; octaves it needs are appended)."""
+    height, width = octaves[0].shape[:2]
+    octave = max(0, int(np.floor(np.log2(1.0 / scale) + 1e-9)))
+    while len(octaves) <= octave:
+        octaves.append(cv2.pyrDown(octaves[-1]))
+    size = (max(WINDOW[1], int(round(width * scale))), max(WINDOW[0], int(round(height * scale))))
+    base = octaves[octave]
+    return base if base.shape[1::-1] == size else cv2.resize(base, size, interpolation=cv2.INTER_LINEAR)
 
 
 @dataclass
@@ -356,21 +360,36 @@ class DenseScorer:
 
     def level_maps(self, levels_bgr: list[np.ndarray]) -> list[np.ndarray]:
         """:meth:`maps` of each level; with ``threads`` > 1 the levels are shared out by size, the largest first."""
+        return [maps for _, maps in self._run_shared([level.size for level in levels_bgr],
+                                                     lambda index, octaves: levels_bgr[index])]
+
+    def pyramid_maps(self, image_bgr: np.ndarray, scales: list[float]) -> list[tuple[tuple[int, ...], np.ndarray]]:
+        """(level shape, :meth:`maps`) of each of ``scales``; each session resizes the levels it runs itself."""
+        height, width = image_bgr.shape[:2]
+        return self._run_shared([scale * scale * height * width for scale in scales],
+                                lambda index, octaves: pyramid_level(octaves, scales[index]), image_bgr)
+
+    def _run_shared(self, sizes: list[float], level_of, image_bgr: np.ndarray | None = None
+                    ) -> list[tuple[tuple[int, ...], np.ndarray]]:
+        """Run ``level_of(index, octaves)`` then the network for every index, shared among the sessions by size."""
         self.prepare()
-        loads, shares = [0] * len(self._sessions), [[] for _ in self._sessions]
-        for index in sorted(range(len(levels_bgr)), key=lambda i: -levels_bgr[i].size):
+        loads, shares = [0.0] * len(self._sessions), [[] for _ in self._sessions]
+        for index in sorted(range(len(sizes)), key=lambda i: -sizes[i]):
             worker = loads.index(min(loads))
-            loads[worker] += levels_bgr[index].size
+            loads[worker] += sizes[index]
             shares[worker].append(index)
 
-        def run(worker: int) -> list[tuple[int, np.ndarray]]:
-            session = self._sessions[worker]
-            return [(i, session.run(None, {"level": to_input(levels_bgr[i])})[0][0]) for i in shares[worker]]
+        def run(worker: int) -> list[tuple[int, tuple[int, ...], np.ndarray]]:
+            session, octaves, out = self._sessions[worker], [image_bgr], []
+            for index in shares[worker]:
+                level = level_of(index, octaves)
+                out.append((index, level.shape, session.run(None, {"level": to_input(level)})[0][0]))
+            return out
         others = [self._pool.submit(run, worker) for worker in range(1, len(shares)) if shares[worker]]
-        found = dict(run(0))
+        found = {index: (shape, maps) for index, shape, maps in run(0)}
         for future in others:
-            found.update(future.result())
-        return [found[i] for i in range(len(levels_bgr))]
+            found.update({index: (shape, maps) for index, shape, maps in future.result()})
+        return [found[index] for index in range(len(sizes))]
 
     def feature_map(self, level_bgr: np.ndarray) -> np.ndarray:
         """(D, h, w) CNN features of every window of one (H, W, 3) uint8 level, h = (H - 40) // 8 + 1 (torch)."""
@@ -416,9 +435,8 @@ class DenseScorer:
         model = self.model
         out_windows, out_deltas, out_margins, out_cells = [], [], [], []
         scales = pyramid_scales(height, width, model.min_height, model.max_height, model.scale_step)
-        levels = pyramid_levels(image_bgr, scales)
-        for index, (level, maps) in enumerate(zip(levels, self.level_maps(levels))):
-            sx, sy = level.shape[1] / width, level.shape[0] / height
+        for index, (shape, maps) in enumerate(self.pyramid_maps(image_bgr, scales)):
+            sx, sy = shape[1] / width, shape[0] / height
             margins = maps[0]
             if prior_tlwh is not None and len(prior_tlwh):
                 margins = margins + PRIOR_MARGIN * _inside_regions(margins.shape, sx, sy, prior_tlwh)
