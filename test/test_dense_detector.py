@@ -350,3 +350,26 @@ def test_levels_shared_among_sessions_give_the_same_windows_bit_for_bit():
         assert shape == level.shape
         np.testing.assert_array_equal(maps, expected)
     assert len(three._sessions) == 3 and len(one._sessions) == 1
+
+
+def test_training_scores_with_torch_drawing_its_rng_as_before_and_agreeing_with_onnxruntime():
+    """Training's scorer (runtime torch) builds its layers at construction, drawing torch's RNG there.
+
+    As it did before detection moved to onnxruntime: a training run then mines the same windows and trains the
+    same model (the demo's came out byte-identical; with onnxruntime's maps it mined 769 instead of 777 negatives
+    in its second round and scored 47.8 HOTA instead of 51.1).
+    """
+    import torch
+
+    model = random_model(11)
+    torch.manual_seed(0)
+    dd.build_dense_cnn(model.channels)
+    torch.nn.Conv2d(model.channels[-1], 5, 1)
+    expected = torch.rand(1)
+    torch.manual_seed(0)
+    scorer = dd.DenseScorer(model, runtime="torch")
+    assert torch.equal(torch.rand(1), expected)
+    image = np.random.default_rng(11).integers(0, 256, (97, 61, 3), dtype=np.uint8)
+    np.testing.assert_allclose(scorer.maps(image), dd.DenseScorer(model).maps(image), rtol=1e-4, atol=1e-5)
+    with pytest.raises(ValueError, match="DenseScorer.runtime"):
+        dd.DenseScorer(model, runtime="tensorflow")

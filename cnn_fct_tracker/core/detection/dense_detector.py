@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,6 +56,8 @@ WINDOW_ASPECT = WINDOW[1] / WINDOW[0]
 MAX_UPSCALE = 1.25
 #: Margin added to windows centred inside a foreground region (``cnn_svm_dense_fg``).
 PRIOR_MARGIN = 0.5
+#: What :class:`DenseScorer` computes its maps with: onnxruntime (detection) or torch (training).
+RUNTIMES = ("onnxruntime", "torch")
 #: Sessions of the backend side by side (:class:`DenseScorer` ``threads``), whatever ``DetectorConfig.threads`` says.
 MAX_THREADS = 4
 #: At most this many pyramid levels.
@@ -323,14 +326,22 @@ class DenseScorer:
     ``threads``: the pyramid's levels are shared among this many single-thread sessions, run side by side
     (onnxruntime releases the GIL); each level is computed the same way whichever runs it, so the maps do not
     depend on it. Single-thread sessions never spin-wait for work, unlike one session of several threads.
+    ``runtime="torch"`` computes the maps with torch instead (traced and frozen), as training does: its hard-negative
+    mining and calibration then pick the same windows as before detection moved to onnxruntime, whose maps differ
+    by about 1e-6 — enough to change which borderline windows are mined, and so the model trained.
     """
 
-    def __init__(self, model: DenseModel, threads: int = 1, label: str = "cnn_svm_dense model") -> None:
-        self.model = model
+    def __init__(self, model: DenseModel, threads: int = 1, label: str = "cnn_svm_dense model",
+                 runtime: str = "onnxruntime") -> None:
+        if runtime not in RUNTIMES:
+            raise ValueError(f"DenseScorer.runtime must be one of {', '.join(RUNTIMES)}, got {runtime!r}")
+        self.model, self.runtime = model, runtime
         self.threads, self.label = max(1, int(threads)), label
         self._sessions: list = []
         self._pool = None
-        self._features = None
+        self._features = self._net = self._frozen = None
+        if runtime == "torch":  # built now, as before onnxruntime: their random initialisation draws from torch's RNG
+            self._torch_net()  # at this point of a training run, so the training's later draws stay the same
 
     def _torch_features(self):
         """Return the torch feature extractor with the model's weights (training only)."""
@@ -343,8 +354,37 @@ class DenseScorer:
             self._features = features.eval()
         return self._features
 
+    def _torch_net(self):
+        """Return the torch CNN with the SVM + regression head (training only; built once)."""
+        if self._net is None:
+            torch = _torch()
+            features = self._torch_features()
+            weight, bias = head_weights(self.model)
+            head = torch.nn.Conv2d(weight.shape[1], 5, 1)
+            with torch.no_grad():
+                head.weight.copy_(torch.from_numpy(weight[:, :, None, None]))
+                head.bias.copy_(torch.from_numpy(bias))
+            self._net = torch.nn.Sequential(features, head).eval()
+        return self._net
+
+    def _torch_maps(self, level_bgr: np.ndarray) -> np.ndarray:
+        """:meth:`maps` by torch: the CNN + head traced and frozen by torch.jit (eager if that fails)."""
+        torch = _torch()
+        if self._frozen is None:
+            try:
+                with torch.no_grad(), warnings.catch_warnings():
+                    warnings.simplefilter("ignore", DeprecationWarning)
+                    traced = torch.jit.trace(self._torch_net(), torch.zeros(1, 3, WINDOW[0] * 2, WINDOW[1] * 2))
+                    self._frozen = torch.jit.optimize_for_inference(torch.jit.freeze(traced))
+            except Exception:  # noqa: BLE001 - torch.jit's errors vary by version; the eager net gives the same maps
+                self._frozen = self._torch_net()
+        with torch.no_grad():
+            return self._frozen(torch.from_numpy(to_input(level_bgr))).numpy()[0]
+
     def prepare(self) -> None:
         """Open the onnxruntime sessions now (tens of ms) rather than on the first frame scored."""
+        if self.runtime == "torch":
+            return
         if not self._sessions:
             content = dense_network_onnx(self.model)
             sessions = [open_onnx_session(Path(self.label), 1, content) for _ in range(self.threads)]
@@ -372,6 +412,10 @@ class DenseScorer:
     def _run_shared(self, sizes: list[float], level_of, image_bgr: np.ndarray | None = None
                     ) -> list[tuple[tuple[int, ...], np.ndarray]]:
         """Run ``level_of(index, octaves)`` then the network for every index, shared among the sessions by size."""
+        if self.runtime == "torch":
+            octaves = [image_bgr]
+            levels = [level_of(index, octaves) for index in range(len(sizes))]
+            return [(level.shape, self._torch_maps(level)) for level in levels]
         self.prepare()
         loads, shares = [0.0] * len(self._sessions), [[] for _ in self._sessions]
         for index in sorted(range(len(sizes)), key=lambda i: -sizes[i]):

@@ -383,12 +383,12 @@ def train_dense(frames: list[tuple[np.ndarray, np.ndarray]], config: DenseTraini
         return DenseModel(state, weights, bias, np.asarray(platt, float), regression, metadata=dict(metadata or {}),
                           scale_step=config.scale_step, channels=config.channels)
 
-    scorer = DenseScorer(model_of(np.zeros(config.channels[-1], np.float32), 0.0), config.threads)
+    scorer = DenseScorer(model_of(np.zeros(config.channels[-1], np.float32), 0.0), config.threads, runtime="torch")
     features = scorer.window_features(crops_x)
     weights, bias = fit_linear_svm(features, labels, config.svm_c, config.seed)
     mined_counts = []
     for _ in range(config.mining_rounds):
-        scorer = DenseScorer(model_of(weights, bias), config.threads)
+        scorer = DenseScorer(model_of(weights, bias), config.threads, runtime="torch")
         mined = _mine(scorer, frames, config.mined_per_frame)
         mined_counts.append(int(len(mined)))
         LOGGER.info("hard-negative mining: %d false positives", len(mined))
@@ -399,10 +399,10 @@ def train_dense(frames: list[tuple[np.ndarray, np.ndarray]], config: DenseTraini
         if config.finetune_epochs:
             _fit_cnn(cnn, crops_x, labels, config.finetune_epochs, rng, lr=1e-3, on_epoch=step, deltas=deltas,
                      box_weight=config.box_loss_weight, colour_augment=config.colour_augment)
-            scorer = DenseScorer(model_of(weights, bias), config.threads)
+            scorer = DenseScorer(model_of(weights, bias), config.threads, runtime="torch")
         features = scorer.window_features(crops_x)
         weights, bias = fit_linear_svm(features, labels, config.svm_c, config.seed)
-    platt = _calibrate(DenseScorer(model_of(weights, bias), config.threads), frames, rng,
+    platt = _calibrate(DenseScorer(model_of(weights, bias), config.threads, runtime="torch"), frames, rng,
                        nms_iou=config.calibration_nms_iou)
     design = np.concatenate([features[:len(pos_crops)], np.ones((len(pos_crops), 1), np.float32)], axis=1)
     regression = np.linalg.solve(design.T @ design + 1.0 * np.eye(design.shape[1]), design.T @ deltas).T
@@ -465,7 +465,7 @@ def train_cross_dataset(sequence_paths: list, hold_out: str, out: os.PathLike | 
                           on_step=report_step(per_model))
         from ..detection.dense_detector import DenseScorer
 
-        model.platt = np.asarray(_calibrate(DenseScorer(sub, config.threads),
+        model.platt = np.asarray(_calibrate(DenseScorer(sub, config.threads, runtime="torch"),
                                             [f for sequence in by_group[calibration] for f in sequence],
                                             np.random.default_rng(config.seed), nms_iou=config.calibration_nms_iou),
                                  float)
