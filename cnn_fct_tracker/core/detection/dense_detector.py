@@ -395,7 +395,7 @@ class DenseScorer:
             self._sessions = sessions
 
     def maps(self, level_bgr: np.ndarray) -> np.ndarray:
-        """(5, h, w): SVM margin, then the four box deltas, of every window of one level (onnxruntime)."""
+        """(5, h, w): SVM margin, then the four box deltas, of every window of one level (the scorer's runtime)."""
         return self.level_maps([level_bgr])[0]
 
     def level_maps(self, levels_bgr: list[np.ndarray]) -> list[np.ndarray]:
