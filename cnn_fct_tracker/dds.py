@@ -96,6 +96,11 @@ PROFILE_SWITCH = "CNN_FCT_DDS_PROFILE"
 WORKING_FOLDER_PROFILES = ("DEFAULT_FASTRTPS_PROFILES.xml", "DEFAULT_FASTDDS_PROFILES.xml")
 
 
+def profile_variables(path: Path | str) -> dict[str, str]:
+    """Return both :data:`PROFILE_VARIABLES` set to ``path`` (Fast DDS 2 reads one, Fast DDS 3 the other)."""
+    return {name: str(path) for name in PROFILE_VARIABLES}
+
+
 def large_data_environment(env: dict[str, str] | None = None) -> dict[str, str]:
     """Return the variables that give Fast DDS :data:`LARGE_DATA_PROFILE`, or nothing when the user chose otherwise.
 
@@ -110,7 +115,7 @@ def large_data_environment(env: dict[str, str] | None = None) -> dict[str, str]:
             or any(env.get(name, "").strip() for name in PROFILE_VARIABLES)
             or any(Path(name).is_file() for name in WORKING_FOLDER_PROFILES) or not LARGE_DATA_PROFILE.is_file()):
         return {}
-    return {name: str(LARGE_DATA_PROFILE) for name in PROFILE_VARIABLES}
+    return profile_variables(LARGE_DATA_PROFILE)
 
 
 def use_large_data_profile() -> None:
@@ -168,5 +173,4 @@ def many_process_environment(env: dict[str, str], processes: int, folder: Path) 
     chosen = [env.get(name, "").strip() for name in PROFILE_VARIABLES]
     if processes <= LOCALHOST_PEERS - 2 or any(path and path != str(LARGE_DATA_PROFILE) for path in chosen):
         return env  # 2: room for the user's own
-    profile = str(loopback_peers_profile(folder / "fastdds_loopback_peers.xml", processes + 8))
-    return {**env, **{name: profile for name in PROFILE_VARIABLES}}
+    return {**env, **profile_variables(loopback_peers_profile(folder / "fastdds_loopback_peers.xml", processes + 8))}

@@ -217,7 +217,7 @@ def profile_environment(arguments: dict[str, str], environ: dict[str, str] | Non
     if given:
         if not os.path.isfile(given):
             raise ValueError(f"launch argument dds_profile:={given!r}: no such file (a Fast DDS XML profile, or off)")
-        return {name: os.path.abspath(given) for name in dds.PROFILE_VARIABLES}
+        return dds.profile_variables(os.path.abspath(given))
     return dds.large_data_environment(dict(os.environ) if environ is None else environ)
 
 

@@ -83,7 +83,7 @@ def measure(bag: Path, cameras: int, out: Path, fps: float, hosts: list[str] | N
     timeout while the other 5 played, with the default 1.5 s). ``discovery_peers``: run with
     :func:`cnn_fct_tracker.graph.loopback_peers_profile` (one host only).
     """
-    from cnn_fct_tracker.dds import PROFILE_VARIABLES
+    from cnn_fct_tracker.dds import profile_variables
     from cnn_fct_tracker.graph import GraphConfig, GraphError, loopback_peers_profile, ros_environment, run_graphs
 
     out.mkdir(parents=True, exist_ok=True)
@@ -101,8 +101,7 @@ def measure(bag: Path, cameras: int, out: Path, fps: float, hosts: list[str] | N
     try:
         env = ros_environment()
         if discovery_peers:
-            peers_profile = str(loopback_peers_profile(out / "fastdds_peers.xml", discovery_peers))
-            env.update({name: peers_profile for name in PROFILE_VARIABLES})
+            env.update(profile_variables(loopback_peers_profile(out / "fastdds_peers.xml", discovery_peers)))
         deployment = None
         if hosts:
             from cnn_fct_lab.hosts import HostDeployment

@@ -12,22 +12,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .onnx_input import MODEL_GRAPH
+from .onnx_writer import float_value
 from .protobuf_wire import (
+    GRAPH_NODE,
+    GRAPH_OUTPUT,
     LENGTH_DELIMITED,
-    VARINT,
+    MODEL_GRAPH,
+    NODE_INPUT,
+    NODE_OP_TYPE,
+    NODE_OUTPUT,
+    VALUE_NAME,
     OnnxFormatError,
-    encode_varint,
     length_field,
     message_fields,
     rewrite_field,
 )
-
-# Field numbers of onnx.proto3: GraphProto.node / .output, NodeProto.input / .output / .op_type,
-# ValueInfoProto.name / .type, TypeProto.tensor_type, TypeProto.Tensor.elem_type; TensorProto FLOAT.
-_GRAPH_NODE, _GRAPH_OUTPUT = 1, 12
-_NODE_INPUT, _NODE_OUTPUT, _NODE_OP_TYPE = 1, 2, 4
-_VALUE_NAME, _VALUE_TYPE, _TYPE_TENSOR, _TENSOR_ELEM_TYPE, _FLOAT = 1, 2, 1, 1, 1
 
 
 @dataclass(frozen=True)
@@ -64,19 +63,19 @@ def graph_nodes(model: bytes) -> list[Node]:
     """
     graph, nodes = _graph(model), []
     for number, wire, _, payload, end in message_fields(graph):
-        if number == _GRAPH_NODE and wire == LENGTH_DELIMITED:
+        if number == GRAPH_NODE and wire == LENGTH_DELIMITED:
             body = graph[payload:end]
-            op_type = _strings(body, _NODE_OP_TYPE)
-            nodes.append(Node(op_type[0] if op_type else "", tuple(_strings(body, _NODE_INPUT)),
-                              tuple(_strings(body, _NODE_OUTPUT))))
+            op_type = _strings(body, NODE_OP_TYPE)
+            nodes.append(Node(op_type[0] if op_type else "", tuple(_strings(body, NODE_INPUT)),
+                              tuple(_strings(body, NODE_OUTPUT))))
     return nodes
 
 
 def graph_outputs(model: bytes) -> list[str]:
     """Return the names of the model's declared outputs."""
     graph = _graph(model)
-    return [_strings(graph[payload:end], _VALUE_NAME)[0] for number, wire, _, payload, end in message_fields(graph)
-            if number == _GRAPH_OUTPUT and wire == LENGTH_DELIMITED]
+    return [_strings(graph[payload:end], VALUE_NAME)[0] for number, wire, _, payload, end in message_fields(graph)
+            if number == GRAPH_OUTPUT and wire == LENGTH_DELIMITED]
 
 
 def with_outputs(model: bytes, names: list[str]) -> bytes:
@@ -92,10 +91,7 @@ def with_outputs(model: bytes, names: list[str]) -> bytes:
     if missing:
         raise OnnxFormatError(f"no node of the network outputs {missing}")
     declared = set(graph_outputs(model))
-    element = encode_varint(_TENSOR_ELEM_TYPE << 3 | VARINT) + encode_varint(_FLOAT)
-    value_type = length_field(_TYPE_TENSOR, element)
-    extra = b"".join(length_field(_GRAPH_OUTPUT, length_field(_VALUE_NAME, name.encode())
-                                   + length_field(_VALUE_TYPE, value_type))
+    extra = b"".join(length_field(GRAPH_OUTPUT, float_value(name, None))
                      for name in dict.fromkeys(names) if name not in declared)
     return rewrite_field(bytes(model), MODEL_GRAPH, lambda graph: graph + extra, "graph")
 

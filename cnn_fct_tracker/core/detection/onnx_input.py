@@ -11,8 +11,16 @@ TypeProto.Tensor.shape``, dimensions 2 and 3); every other byte of the file is c
 
 from __future__ import annotations
 
-from .protobuf_wire import (
+from .protobuf_wire import (  # noqa: F401 (MODEL_GRAPH, OnnxFormatError, encode_varint: also imported from here)
+    DIM_PARAM,
+    DIM_VALUE,
+    GRAPH_INPUT,
     LENGTH_DELIMITED,
+    MODEL_GRAPH,
+    SHAPE_DIM,
+    TENSOR_TYPE_SHAPE,
+    TYPE_TENSOR,
+    VALUE_TYPE,
     VARINT,
     OnnxFormatError,
     encode_varint,
@@ -20,10 +28,6 @@ from .protobuf_wire import (
     message_fields,
     rewrite_field,
 )
-
-# Field numbers of onnx.proto3 (stable since IR version 3).
-MODEL_GRAPH, _GRAPH_INPUT, _VALUE_INFO_TYPE, _TYPE_TENSOR, _TENSOR_SHAPE, _SHAPE_DIM, _DIM_VALUE = 7, 11, 2, 1, 2, 1, 1
-_DIM_PARAM = 2
 
 
 def with_input_size(model: bytes, height: int, width: int) -> bytes:
@@ -34,8 +38,8 @@ def with_input_size(model: bytes, height: int, width: int) -> bytes:
     OnnxFormatError
         The bytes are not an ONNX model with a 4-dimensional first input.
     """
-    return _with_input_dims(model, encode_varint(_DIM_VALUE << 3 | VARINT) + encode_varint(height),
-                            encode_varint(_DIM_VALUE << 3 | VARINT) + encode_varint(width))
+    return _with_input_dims(model, encode_varint(DIM_VALUE << 3 | VARINT) + encode_varint(height),
+                            encode_varint(DIM_VALUE << 3 | VARINT) + encode_varint(width))
 
 
 def with_symbolic_input_size(model: bytes) -> bytes:
@@ -49,7 +53,7 @@ def with_symbolic_input_size(model: bytes) -> bytes:
     OnnxFormatError
         The bytes are not an ONNX model with a 4-dimensional first input.
     """
-    return _with_input_dims(model, length_field(_DIM_PARAM, b"height"), length_field(_DIM_PARAM, b"width"))
+    return _with_input_dims(model, length_field(DIM_PARAM, b"height"), length_field(DIM_PARAM, b"width"))
 
 
 def _with_input_dims(model: bytes, height_dim: bytes, width_dim: bytes) -> bytes:
@@ -57,9 +61,9 @@ def _with_input_dims(model: bytes, height_dim: bytes, width_dim: bytes) -> bytes
     def shape(data: bytes) -> bytes:
         out, index = bytearray(), 0
         for number, wire, start, _, end in message_fields(data):
-            if number == _SHAPE_DIM and wire == LENGTH_DELIMITED:
+            if number == SHAPE_DIM and wire == LENGTH_DELIMITED:
                 if index in (2, 3):
-                    out += length_field(_SHAPE_DIM, height_dim if index == 2 else width_dim)
+                    out += length_field(SHAPE_DIM, height_dim if index == 2 else width_dim)
                 else:
                     out += data[start:end]
                 index += 1
@@ -70,15 +74,15 @@ def _with_input_dims(model: bytes, height_dim: bytes, width_dim: bytes) -> bytes
         return bytes(out)
 
     def tensor(data: bytes) -> bytes:
-        return rewrite_field(data, _TENSOR_SHAPE, shape, "input shape")
+        return rewrite_field(data, TENSOR_TYPE_SHAPE, shape, "input shape")
 
     def value_type(data: bytes) -> bytes:
-        return rewrite_field(data, _TYPE_TENSOR, tensor, "input tensor type")
+        return rewrite_field(data, TYPE_TENSOR, tensor, "input tensor type")
 
     def value_info(data: bytes) -> bytes:
-        return rewrite_field(data, _VALUE_INFO_TYPE, value_type, "input type")
+        return rewrite_field(data, VALUE_TYPE, value_type, "input type")
 
     def graph(data: bytes) -> bytes:
-        return rewrite_field(data, _GRAPH_INPUT, value_info, "graph input")
+        return rewrite_field(data, GRAPH_INPUT, value_info, "graph input")
 
     return rewrite_field(bytes(model), MODEL_GRAPH, graph, "graph")

@@ -2,8 +2,8 @@
 """The protobuf wire format, read and written field by field: what the ONNX rewrites need, without ``protobuf``.
 
 A message is a run of fields, each a key varint (``number << 3 | wire type``) then its payload. Only what
-:mod:`.onnx_input` and :mod:`.onnx_graph` use is here: walking a message's fields, writing a length-delimited
-field, and replacing one field's payload.
+:mod:`.onnx_input`, :mod:`.onnx_graph` and :mod:`.onnx_writer` use is here: walking a message's fields, writing
+a length-delimited field, replacing one field's payload, and the onnx.proto3 field numbers they share.
 """
 
 from __future__ import annotations
@@ -12,6 +12,20 @@ from collections.abc import Callable, Iterator
 
 #: Wire types of protobuf keys.
 VARINT, FIXED64, LENGTH_DELIMITED, FIXED32 = 0, 1, 2, 5
+
+# Field numbers of onnx.proto3 that the ONNX readers and writers here use (onnx_input, onnx_graph, onnx_writer):
+# ModelProto, OperatorSetIdProto, GraphProto, NodeProto, AttributeProto (and its type enum), TensorProto,
+# ValueInfoProto, TypeProto (.Tensor), TensorShapeProto (.Dimension); TensorProto.FLOAT.
+MODEL_IR_VERSION, MODEL_PRODUCER, MODEL_GRAPH, MODEL_OPSET = 1, 2, 7, 8
+OPSET_DOMAIN, OPSET_VERSION = 1, 2
+GRAPH_NODE, GRAPH_NAME, GRAPH_INITIALIZER, GRAPH_INPUT, GRAPH_OUTPUT = 1, 2, 5, 11, 12
+NODE_INPUT, NODE_OUTPUT, NODE_NAME, NODE_OP_TYPE, NODE_ATTRIBUTE = 1, 2, 3, 4, 5
+ATTRIBUTE_NAME, ATTRIBUTE_INT, ATTRIBUTE_INTS, ATTRIBUTE_TYPE = 1, 3, 8, 20
+ATTRIBUTE_TYPE_INT, ATTRIBUTE_TYPE_INTS = 2, 7
+TENSOR_DIMS, TENSOR_DATA_TYPE, TENSOR_NAME, TENSOR_RAW_DATA = 1, 2, 8, 9
+VALUE_NAME, VALUE_TYPE, TYPE_TENSOR, TENSOR_TYPE_ELEM, TENSOR_TYPE_SHAPE = 1, 2, 1, 1, 2
+SHAPE_DIM, DIM_VALUE, DIM_PARAM = 1, 1, 2
+FLOAT = 1
 
 
 class OnnxFormatError(ValueError):
