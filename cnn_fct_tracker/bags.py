@@ -25,7 +25,7 @@ import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Collection, Iterator
+from typing import Callable, Collection, Iterator
 
 import numpy as np
 
@@ -555,9 +555,13 @@ class Playback:
         wait = 0.0 if message is None else (message.timestamp_ns - self.start_ns - elapsed_ns) / rate / 1e9
         return min(PLAYER_SLEEP_S[1], max(PLAYER_SLEEP_S[0], wait))
 
-    def due(self, elapsed_ns: float) -> Iterator[BagMessage]:
-        """Yield, in order, the messages not yet handed out whose time has come at ``elapsed_ns`` of playback."""
-        while (message := self._peek()) is not None and message.timestamp_ns - self.start_ns <= elapsed_ns:
+    def due(self, elapsed_ns: float, hold: Callable[[BagMessage], bool] | None = None) -> Iterator[BagMessage]:
+        """Yield, in order, the messages not yet handed out whose time has come at ``elapsed_ns`` of playback.
+
+        ``hold(message)`` true stops at that message: it stays the next one (a paced player's frame that must wait).
+        """
+        while (message := self._peek()) is not None and message.timestamp_ns - self.start_ns <= elapsed_ns \
+                and not (hold is not None and hold(message)):
             self._next = None  # handed out: the next read waits until the caller asks again
             yield message
 

@@ -44,6 +44,11 @@ class GraphError(ValueError):
     """A graph run that did not answer every frame (or could not run); the text says what was missing and why."""
 
 
+#: A scoring replay's images in flight before the player waits (GraphConfig.max_unanswered): below the tracker's
+#: pairing cache (30 images waiting for their detections) and the image QoS depth (100), so none falls out of either.
+SCORING_MAX_UNANSWERED = 20
+
+
 @dataclass
 class GraphConfig:
     """What to run.
@@ -68,6 +73,9 @@ class GraphConfig:
     live : ``drop_when_busy:=true`` on detection_node and tracker_node (the newest frame wins, drops counted), as
         for a camera; false (the default, a replay meant for scoring): ``drop_when_busy:=false``, every frame
         answered. A ``drop_when_busy`` in ``node_parameters`` wins over both.
+    max_unanswered : a replay for scoring (not ``live``) holds its next image while this many are unanswered by
+        the tracks topic (bag_player's ``answer_topic``), so a graph slower than the bag's rate is never
+        overrun (its queues would drop frames); the holds are in the player's log. 0: never hold.
     """
 
     bag_path: Path
@@ -83,8 +91,12 @@ class GraphConfig:
     image_transport: str = "auto"
     one_process: bool = False
     live: bool = False
+    max_unanswered: int = SCORING_MAX_UNANSWERED
 
     def __post_init__(self) -> None:
+        if isinstance(self.max_unanswered, bool) or not isinstance(self.max_unanswered, int) \
+                or self.max_unanswered < 0:
+            raise ValueError(f"GraphConfig.max_unanswered must be an integer >= 0, got {self.max_unanswered!r}")
         if self.image_transport not in ("auto", *IMAGE_TYPES):
             raise ValueError(f"GraphConfig.image_transport must be auto, raw or compressed, "
                              f"got {self.image_transport!r}")
@@ -251,7 +263,14 @@ def graph_commands(config: GraphConfig) -> dict[str, list[str]]:
     if not config.one_process:
         for name, (values, stage_remaps) in stages.items():
             commands[name] = _command(name, values, {**scoped, **stage_remaps}, config.params_file)
+    from .bags import compressed_topic
+
+    # A scoring replay waits for the graph when it is behind, instead of overrunning its queues.
+    pacing = {} if config.live or not config.max_unanswered else {
+        "answer_topic": "tracker_node/tracks", "max_unanswered": str(config.max_unanswered),
+        "frame_topic": config.image_topic if transport == "raw" else compressed_topic(config.image_topic)}
     commands["bag_player"] = _command("bag_player", {"bag_path": str(config.bag_path), "rate": str(config.rate),
+                                                     **pacing,
                                                      "exit_when_done": "true", "wait_for_subscribers": busiest,
                                                      "qos_reliability": "reliable",  # a best-effort camera bag too
                                                      "wait_for": ",".join(wait_for),

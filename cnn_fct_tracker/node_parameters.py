@@ -132,6 +132,14 @@ BAG_PLAYER = _table(
                   choices=("recorded", "volatile", "transient_local")),
     ParameterSpec("topics", "", "comma list of the bag topics to play (empty: all)"),
     ParameterSpec("remap", "", "comma list of FROM:=TO: publish bag topic FROM on TO"),
+    ParameterSpec("answer_topic", "", "if set, a vision_msgs/Detection2DArray topic answering the frames (e.g. "
+                  "tracker_node/tracks): the next frame waits while max_unanswered frames are unanswered, and the "
+                  "replay's clock with it, so a replay never outruns its graph (holds logged)"),
+    ParameterSpec("frame_topic", "", "the played bag topic whose messages answer_topic answers (header first: "
+                  "images); required with answer_topic"),
+    ParameterSpec("max_unanswered", 20, "with answer_topic: frames in flight before the next one waits", 1, 100_000),
+    ParameterSpec("answer_timeout", 10.0, "with answer_topic: seconds a frame waits for an answer before the "
+                  "replay plays on without pacing (warned)", 0.1, 3600.0),
 )
 
 TRACK_RECORDER = _table(

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import array
 import importlib
+import struct
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -276,6 +277,19 @@ def stamp_to_ns(stamp: Time) -> int:
 def ns_to_stamp(nanoseconds: int) -> Time:
     """Integer nanoseconds as a ``builtin_interfaces/Time``."""
     return Time(sec=int(nanoseconds // 1_000_000_000), nanosec=int(nanoseconds % 1_000_000_000))
+
+
+def serialized_header_stamp_ns(data: bytes) -> int:
+    """Return the header stamp (ns) of a serialized message whose first field is a ``std_msgs/Header``.
+
+    Read from the CDR bytes (``raw=True`` subscriptions) without deserialising the rest: a 4-byte encapsulation
+    (its second byte 1 for little-endian), then the stamp's ``int32 sec`` and ``uint32 nanosec``.
+    :class:`ConversionError` for bytes too short to hold them.
+    """
+    if len(data) < 12:
+        raise ConversionError(f"serialized message of {len(data)} bytes is too short for a header stamp")
+    sec, nanosec = struct.unpack_from("<iI" if data[1] & 1 else ">iI", data, 4)
+    return sec * 1_000_000_000 + nanosec
 
 
 def _detection(header: Header, box_tlwh: np.ndarray, score: float, class_name: str, object_id: str) -> Detection2D:

@@ -66,9 +66,12 @@ def latency_summary(player_log: Path, tracker_report: Path, image_topic: str,
     """Median and p95 of frame-in (player publishes the image) to tracks-published latency, in ms.
 
     With ``detector_report`` (detection_node's ``report_path``) also the image-to-detections latency and the
-    detector's processing per frame, so that the two stages' shares of the latency can be told apart.
+    detector's processing per frame, so that the two stages' shares of the latency can be told apart. A paced
+    player's holds (``replay_holds``, ``replay_held_s``: images that waited for the graph to catch up, so the
+    replay ran slower than the bag) are reported too; latency counts from each image's actual publication.
     """
-    published = {int(k): v for k, v in json.loads(player_log.read_text()).get(image_topic, {}).items()}
+    log = json.loads(player_log.read_text())
+    published = {int(k): v for k, v in log.get(image_topic, {}).items()}
     report = json.loads(tracker_report.read_text())
     latencies = [(wall - published[stamp]) / 1e6 for stamp, wall, _ in report["frames"] if stamp in published]
     processing = [ms for _, _, ms in report["frames"]]
@@ -86,4 +89,6 @@ def latency_summary(player_log: Path, tracker_report: Path, image_topic: str,
                         "detections_latency_ms_p95": round(float(np.percentile(detected, 95)), 2),
                         "detector_processing_ms_median": round(float(np.median([f[2] for f in frames])), 3),
                         "detector_processing_ms_p95": round(float(np.percentile([f[2] for f in frames], 95)), 3)})
+    if "pacing" in log:
+        summary.update(replay_holds=log["pacing"]["holds"], replay_held_s=log["pacing"]["held_s"])
     return {**summary, "counters": report["counters"]}

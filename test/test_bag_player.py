@@ -21,6 +21,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
+from vision_msgs.msg import Detection2DArray  # noqa: E402
 
 from cnn_fct_tracker.nodes.bag_player import BagPlayer  # noqa: E402
 from test import bag_tools  # noqa: E402
@@ -169,6 +170,9 @@ def test_recorded_qos_is_offered_and_the_default_stays_reliable(context, tmp_pat
     (dict(topics=bag_tools.MADE_UP), "has no playable topic"),
     (dict(start_offset=5.0), "start offset 5 s lies beyond the last message"),
     (dict(qos_reliability="sometimes"), "parameter qos_reliability must be one of recorded, reliable, best_effort"),
+    (dict(answer_topic="/tracks", frame_topic="/nothing"), "frame_topic '/nothing' is not a played topic"),
+    (dict(answer_topic="/tracks"), "frame_topic '' is not a played topic"),
+    (dict(answer_topic="/tracks", frame_topic=bag_tools.IMAGE, max_unanswered=0), "max_unanswered"),
 ])
 def test_bad_parameters_are_one_error_naming_the_entry(context, tmp_path, parameters, named):
     bag = bag_tools.write_bag(tmp_path / "bag")
@@ -213,3 +217,92 @@ def test_player_process_plays_a_bare_mcap_and_stops_cleanly_at_damage(tmp_path):
     missing = run_player(tmp_path / "nope.mcap", tmp_path)
     assert missing.returncode == 2 and "Traceback" not in missing.stderr
     assert f"cannot start: {tmp_path / 'nope.mcap'}: no such bag" in missing.stderr
+
+
+class Answerer:
+    """A stand-in tracker: takes the images, answers (a Detection2DArray with the image's header) when told."""
+
+    def __init__(self, context, answer_all=False):
+        self.node = rclpy.create_node("answerer", context=context)
+        self.images, self.answer_all = [], answer_all
+        self.publisher = self.node.create_publisher(Detection2DArray, "/tracks", RELIABLE)
+        self.node.create_subscription(Image, bag_tools.IMAGE, self._image, RELIABLE)
+
+    def _image(self, msg):
+        self.images.append(msg)
+        if self.answer_all:
+            self.answer(msg)
+
+    def answer(self, image):
+        self.publisher.publish(Detection2DArray(header=image.header))
+
+
+def paced_player(context, bag, **parameters):
+    return player(context, bag, answer_topic="/tracks", frame_topic=bag_tools.IMAGE,
+                  wait_for=f"{bag_tools.IMAGE}=1", exit_when_done=False, **parameters)
+
+
+def test_a_paced_replay_holds_the_next_image_until_the_graph_answers(context, tmp_path):
+    bag = bag_tools.write_bag(tmp_path / "bag", count=12, topics=(bag_tools.IMAGE, bag_tools.CHATTER))
+    answerer = Answerer(context)
+    chatter = listen(answerer.node, String, bag_tools.CHATTER)
+    log = tmp_path / "published.json"
+    node = paced_player(context, bag, rate=10.0, max_unanswered=3, publish_log_path=str(log))
+    try:
+        assert spin_until(context, [node, answerer.node], lambda: len(answerer.images) == 3)
+        spin_until(context, [node, answerer.node], lambda: False, timeout=0.5)  # bag time would reach image 12
+        assert len(answerer.images) == 3 and node.pacing.holding
+        assert len(chatter) == 3  # the other topics wait in order behind the image
+        answerer.answer(answerer.images[1])  # answers images 1 and 2
+        assert spin_until(context, [node, answerer.node], lambda: len(answerer.images) == 5)
+        spin_until(context, [node, answerer.node], lambda: False, timeout=0.3)
+        assert len(answerer.images) == 5
+        answerer.answer_all = True
+        for image in answerer.images[2:]:
+            answerer.answer(image)
+        assert spin_until(context, [node, answerer.node], lambda: node.finished and len(answerer.images) == 12)
+    finally:
+        node.destroy_node()
+        answerer.node.destroy_node()
+    stamps = [conv_ns(image) for image in answerer.images]
+    assert stamps == [bag_tools.START_NS + k * bag_tools.STEP_NS for k in range(12)]  # every image, in order
+    pacing = json.loads(log.read_text())["pacing"]
+    assert pacing["holds"] >= 2 and pacing["held_s"] > 0.7 and not pacing["timed_out"]
+    assert pacing["max_unanswered"] == 3
+
+
+def conv_ns(image) -> int:
+    return image.header.stamp.sec * 1_000_000_000 + image.header.stamp.nanosec
+
+
+def test_a_paced_replay_that_gets_no_answer_plays_on_after_the_timeout(context, tmp_path, capfd):
+    bag = bag_tools.write_bag(tmp_path / "bag", count=6, topics=(bag_tools.IMAGE,))
+    answerer = Answerer(context)
+    node = paced_player(context, bag, rate=10.0, max_unanswered=2, answer_timeout=0.3)
+    try:
+        assert spin_until(context, [node, answerer.node], lambda: node.finished and len(answerer.images) == 6)
+    finally:
+        node.destroy_node()
+        answerer.node.destroy_node()
+    assert node.pacing.pacer.timed_out and node.pacing.pacer.holds == 1
+    assert "no answer on /tracks for 0.3 s with 2 frames unanswered: playing on without pacing" in \
+        capfd.readouterr().err
+
+
+def test_the_players_own_answer_subscription_does_not_count_as_the_graphs(context, tmp_path):
+    bag = bag_tools.write_bag(tmp_path / "bag", count=2, topics=(bag_tools.IMAGE,))
+    answerer = Answerer(context, answer_all=True)  # publishes /tracks; nobody but the player subscribes it yet
+    node = player(context, bag, answer_topic="/tracks", frame_topic=bag_tools.IMAGE, wait_for="/tracks=1",
+                  exit_when_done=False)
+    recorder = None
+    try:
+        spin_until(context, [node, answerer.node], lambda: False, timeout=1.0)
+        assert node._start_wall is None and not answerer.images
+        recorder = rclpy.create_node("recorder", context=context)
+        listen(recorder, Detection2DArray, "/tracks")
+        assert spin_until(context, [node, answerer.node, recorder], lambda: len(answerer.images) == 2)
+    finally:
+        node.destroy_node()
+        answerer.node.destroy_node()
+        if recorder is not None:
+            recorder.destroy_node()

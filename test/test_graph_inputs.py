@@ -130,3 +130,24 @@ def test_with_the_public_backend_the_player_waits_for_one_image_subscriber_not_t
         return next(arg.split(":=")[1] for arg in command if arg.startswith("wait_for_subscribers:="))
 
     assert waited("public") == "1" and waited("onnx") == "2" and waited("regions") == "2"
+
+
+def test_a_scoring_replay_paces_its_images_on_the_tracks_and_a_live_run_does_not(tmp_path):
+    from cnn_fct_tracker.graph_processes import SCORING_MAX_UNANSWERED, GraphConfig, graph_commands
+
+    bag = tmp_path / "bag"
+    bag.mkdir()
+
+    def player(**options) -> dict[str, str]:
+        command = graph_commands(GraphConfig(bag_path=bag, output_path=tmp_path / "r.txt", **options))["bag_player"]
+        return dict(arg.split(":=", 1) for arg in command if ":=" in arg)
+
+    scoring = player()
+    assert scoring["answer_topic"] == "tracker_node/tracks" and scoring["frame_topic"] == "/camera/image_raw"
+    assert scoring["max_unanswered"] == str(SCORING_MAX_UNANSWERED) and SCORING_MAX_UNANSWERED < 30  # pairing cache
+    assert player(image_transport="compressed")["frame_topic"] == "/camera/image_raw/compressed"
+    assert player(namespace="/cam1")["answer_topic"] == "tracker_node/tracks"  # relative: inside /cam1
+    assert "answer_topic" not in player(live=True) and "answer_topic" not in player(max_unanswered=0)
+    for bad in (-1, 2.5, True):
+        with pytest.raises(ValueError, match="GraphConfig.max_unanswered"):
+            GraphConfig(bag_path=bag, output_path=tmp_path / "r.txt", max_unanswered=bad)

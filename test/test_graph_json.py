@@ -32,6 +32,7 @@ def test_graph_writes_the_live_graph_block_of_its_run(bag, tmp_path, capsys):
     assert 0 < block["latency_ms_median"] <= block["latency_ms_p95"]
     assert 0 < block["tracker_processing_ms_median"] <= block["tracker_processing_ms_p95"]
     assert block["counters"]["detections_in"] == FRAMES
+    assert block["replay_holds"] >= 0 and block["replay_held_s"] >= 0  # a scoring replay is paced
     # detection_node's share: published before the tracks, so its latency is below theirs frame by frame
     assert 0 < block["detections_latency_ms_median"] <= block["latency_ms_median"]
     assert 0 < block["detector_processing_ms_median"] <= block["detector_processing_ms_p95"]
@@ -52,6 +53,11 @@ def test_latency_summary_splits_the_detector_share_by_hand(tmp_path):
     assert summary["detections_latency_ms_median"] == 20.0 and summary["detections_latency_ms_p95"] == 29.0
     assert summary["detector_processing_ms_median"] == 6.0 and summary["tracker_processing_ms_median"] == 4.0
     assert "detections_latency_ms_median" not in latency_summary(player, tracker, "/image")
+    assert "replay_holds" not in summary  # an unpaced player's log has no pacing entry
+    player.write_text(json.dumps({"/image": {"1": 0, "2": 100 * ms},
+                                  "pacing": {"holds": 2, "held_s": 0.25, "timed_out": False, "max_unanswered": 20}}))
+    paced = latency_summary(player, tracker, "/image")
+    assert paced["replay_holds"] == 2 and paced["replay_held_s"] == 0.25 and paced["latency_ms_median"] == 30.0
 
 
 def test_a_json_path_that_is_an_input_is_refused_before_the_run(bag, tmp_path, capsys):

@@ -1,6 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """Round trips for every encoding, padding and byte order (cv_bridge's test style), and detections."""
 
+import struct
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -276,3 +278,23 @@ def test_png_round_trip_property(height, width, mono, seed):
     pixels = random_pixels("mono8" if mono else "bgr8", height, width, seed)
     bgr = conv.compressed_image_to_bgr(conv.bgr_to_compressed(pixels, "png"))
     np.testing.assert_array_equal(bgr, np.dstack([pixels] * 3) if mono else pixels)
+
+
+@pytest.mark.parametrize("message_type", ["Detection2DArray", "Image", "CompressedImage"])
+@pytest.mark.parametrize("sec, nanosec", [(0, 0), (2, 100_000_000), (1_798_114_007, 999_999_999), (-1, 5)])
+def test_the_header_stamp_of_serialized_bytes_equals_the_message_stamp(message_type, sec, nanosec):
+    import sensor_msgs.msg
+    import vision_msgs.msg
+    from rclpy.serialization import serialize_message
+
+    msg = getattr(vision_msgs.msg if message_type == "Detection2DArray" else sensor_msgs.msg, message_type)()
+    msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = sec, nanosec, "camera"
+    data = serialize_message(msg)
+    assert conv.serialized_header_stamp_ns(data) == sec * 1_000_000_000 + nanosec
+    big_endian = b"\x00\x00\x00\x00" + struct.pack(">iI", sec, nanosec) + data[12:]
+    assert conv.serialized_header_stamp_ns(big_endian) == sec * 1_000_000_000 + nanosec
+
+
+def test_bytes_too_short_for_a_header_stamp_are_a_conversion_error():
+    with pytest.raises(conv.ConversionError, match="11 bytes is too short"):
+        conv.serialized_header_stamp_ns(b"\x00\x01\x00\x00" + b"\x00" * 7)

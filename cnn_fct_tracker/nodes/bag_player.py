@@ -6,7 +6,8 @@ published as the raw CDR bytes from the bag (no deserialisation) at the bag's ti
 ``rate``, optionally looping and starting ``start_offset`` seconds in; they are read as playback
 reaches them, so memory does not grow with the bag. ``topics`` keeps some topics, ``remap`` renames
 them; a topic whose message type is not installed is skipped with one warning. Each topic is
-published with the reliability and durability its recorded publishers offered, else reliable.
+published with the reliability and durability its recorded publishers offered, else reliable. With
+``answer_topic``, the next frame waits while the graph is ``max_unanswered`` frames behind (``replay_pacing``).
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ import time
 
 from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from .. import bags
@@ -24,7 +24,8 @@ from .. import ros_conversions as conv
 from ..core.data.mot import atomic_write_text
 from ..node_parameters import BAG_PLAYER
 from .parameters import declare_table
-from .qos import may_exit
+from .qos import may_exit, recorded_qos
+from .replay_pacing import HOLD_POLL_S, PacedReplay
 from .startup import run
 
 #: Wake-up period (s) while waiting for the graph before playing, and for the readers' acks after the last message;
@@ -48,6 +49,7 @@ class BagPlayer(Node):
         self.skipped: dict[str, str] = {}  # bag topic -> its type, not installed here
         self.publish_times: dict[str, dict[int, int]] = {}
         self._load(topics, remaps, p["start_offset"])
+        self.pacing = PacedReplay(self, p, list(self.publishers_by_topic), self._tick)  # off without answer_topic
         self.gate, self._start_wall = bags.StartGate(self.p["settle"], time.monotonic()), None
         self.playing_wakeups = 0  # timer callbacks while playing: about one per message time
         self.timer = self.create_timer(POLL_S, self._tick)
@@ -56,7 +58,8 @@ class BagPlayer(Node):
         wanted = self.p["wait_for_subscribers"]
         if wanted and max(pub.get_subscription_count() for pub in self.publishers_by_topic.values()) < wanted:
             return False
-        return all(self.count_subscribers(topic) >= n and self.count_publishers(topic) >= 1
+        own = self.pacing.answer_topic  # our own subscription there is not the graph's
+        return all(self.count_subscribers(topic) - (topic == own) >= n and self.count_publishers(topic) >= 1
                    for topic, n in self.wait_for.items())
 
     def _load(self, topics: list[str], remaps: dict[str, str], start_offset: float) -> None:
@@ -82,12 +85,7 @@ class BagPlayer(Node):
 
     def _publisher(self, msg_class, topic, target: str):
         """Publish with the recorded reliability/durability (unless overridden), else reliable + volatile."""
-        reliability, durability = self.p["qos_reliability"], self.p["qos_durability"]
-        reliability = topic.reliability or "reliable" if reliability == "recorded" else reliability
-        durability = topic.durability or "volatile" if durability == "recorded" else durability
-        qos = QoSProfile(depth=int(self.p["qos_depth"]), history=HistoryPolicy.KEEP_LAST,
-                         reliability=ReliabilityPolicy.get_from_short_key(reliability),
-                         durability=DurabilityPolicy.get_from_short_key(durability))
+        qos = recorded_qos(topic, self.p["qos_reliability"], self.p["qos_durability"], self.p["qos_depth"])
         try:
             publisher = self.create_publisher(msg_class, target, qos)
         except NameValidationException as error:
@@ -110,34 +108,37 @@ class BagPlayer(Node):
                 self.get_logger().warning("graph not connected after 30 s; playing anyway")
             self._start_wall = time.monotonic()
         self.playing_wakeups += 1
-        elapsed_bag_ns = (time.monotonic() - self._start_wall) * self.p["rate"] * 1e9
+        paused = self.pacing.paused_s()  # the replay's clock stands still while a frame waits for the graph
+        elapsed_bag_ns = (time.monotonic() - self._start_wall - paused) * self.p["rate"] * 1e9
         try:
-            for message in self.playback.due(elapsed_bag_ns):
+            for message in self.playback.due(elapsed_bag_ns, self.pacing.hold):
                 if self.clock_pub is not None:
                     self.clock_pub.publish(Clock(clock=conv.ns_to_stamp(message.timestamp_ns)))
                 self.publishers_by_topic[message.topic].publish(message.data)
+                self.pacing.sent(message)
                 if self.p["publish_log_path"]:
                     self.publish_times.setdefault(message.topic, {})[message.timestamp_ns] = time.time_ns()
                 self.published += 1
             if self.playback.exhausted and self.p["loop"]:
                 self.playback.rewind()
-                self._start_wall = time.monotonic()
+                self._start_wall = time.monotonic() - paused
+                self.pacing.restart()
         except bags.BagError as error:  # damage further into the bag than its start: found only now
             self.get_logger().fatal(f"stopped after {self.published} messages: {error}")
             raise SystemExit(2) from None
         if self.playback.exhausted and not self.p["loop"]:
-            self.finished = True
-            self._finished_at = time.monotonic()
-            self.get_logger().info(f"finished: {self.published} messages published")
-        self.timer.timer_period_ns = int(1e9 * (POLL_S if self.finished else self.playback.sleep_s(
-            (time.monotonic() - self._start_wall) * self.p["rate"] * 1e9, self.p["rate"])))
+            self.finished, self._finished_at = True, time.monotonic()
+            self.get_logger().info(f"finished: {self.published} messages published{self.pacing.described()}")
+        wait_s = POLL_S if self.finished else HOLD_POLL_S if self.pacing.holding else self.playback.sleep_s(
+            (time.monotonic() - self._start_wall - paused) * self.p["rate"] * 1e9, self.p["rate"])
+        self.timer.timer_period_ns = int(1e9 * wait_s)
         self.timer.reset()  # the next wake-up that long from now
 
     def destroy_node(self) -> None:
         if self.playback is not None:
             self.playback.close()
-        if self.p["publish_log_path"]:
-            atomic_write_text(self.p["publish_log_path"], json.dumps(self.publish_times))
+        if self.p["publish_log_path"]:  # topic -> stamp -> wall ns; with answer_topic also "pacing": its holds
+            atomic_write_text(self.p["publish_log_path"], json.dumps({**self.publish_times, **self.pacing.summary()}))
         super().destroy_node()
 
 

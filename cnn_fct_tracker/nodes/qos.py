@@ -8,7 +8,14 @@ from typing import Any, Callable
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSPolicyKind, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSPolicyKind,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
 from rclpy.qos_overriding_options import QoSOverridingOptions
 
 from ..core.runtime.frame_stats import SequenceGaps
@@ -29,6 +36,15 @@ def output_qos() -> QoSProfile:
 #: that a node matching its peer a moment late still gets the first frames.
 LINK_OVERRIDES = QoSOverridingOptions(policy_kinds=(QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH,
                                                     QoSPolicyKind.RELIABILITY, QoSPolicyKind.DURABILITY))
+
+
+def recorded_qos(topic, reliability: str, durability: str, depth: int) -> QoSProfile:
+    """Return a player's QoS for a bag ``topic``: ``recorded`` is what its publishers offered, else reliable."""
+    reliability = topic.reliability or "reliable" if reliability == "recorded" else reliability
+    durability = topic.durability or "volatile" if durability == "recorded" else durability
+    return QoSProfile(depth=int(depth), history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.get_from_short_key(reliability),
+                      durability=DurabilityPolicy.get_from_short_key(durability))
 
 
 def image_qos(reliability: str, depth: int) -> QoSProfile:

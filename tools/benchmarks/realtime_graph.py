@@ -153,6 +153,8 @@ def main(argv: list[str] | None = None) -> int:
               "tracker_p95": summary["tracker_processing_ms_p95"],
               "counters": {k: v for k, v in summary["counters"].items() if v and k in keep},
               "detector_dropped_busy": detector.get("frames_dropped_busy", 0),
+              # A replay whose player held (the graph max_unanswered frames behind) ran slower than --fps-out.
+              "replay_holds": summary.get("replay_holds", 0), "replay_held_s": summary.get("replay_held_s", 0.0),
               "load": round(os.getloadavg()[0], 2), "error": error}
     # Scored also when frames were dropped: the tracks recorded as they came (a dropped frame has none).
     scored = out / f"{args.seq}.txt" if not error else tracks_from_bag(out / "tracks_bag", fps, out / "recorded.txt")

@@ -132,8 +132,9 @@ def run_fault(fault: NetFault, bag: Path, sequence: Path, out: Path, fps: float,
 
     out.mkdir(parents=True, exist_ok=True)
     published, report, result = out / "published.json", out / "tracker.json", out / "tracks.txt"
+    # Unpaced (max_unanswered=0): what a fault loses is the measurement; a paced player would wait it out instead.
     config = GraphConfig(bag_path=bag, output_path=result, frame_rate=fps, log_dir=out / "logs",
-                         params_file=REPO / "config" / "pipeline.yaml",
+                         params_file=REPO / "config" / "pipeline.yaml", max_unanswered=0,
                          node_parameters={"bag_player": {"publish_log_path": str(published)},
                                           "tracker_node": {"report_path": str(report),
                                                            "image_reliability": "best_effort"}})
