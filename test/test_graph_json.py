@@ -93,3 +93,16 @@ def test_a_replay_played_twenty_times_faster_still_answers_every_frame(bag, tmp_
     assert main(["graph", str(bag), "--fps", "25", "--rate", "20", "--out", str(out), "--params-file", str(params),
                  "--log-dir", str(tmp_path / "logs")]) == 0
     assert {int(line.split(",")[0]) for line in out.read_text().splitlines()} == set(range(1, FRAMES + 1))
+
+
+@pytest.mark.parametrize("option, value, named", [
+    ("--rate", "0", "--rate must be a number in [0.001, 1000], got 0"), ("--rate", "nan", "--rate must be"),
+    ("--fps", "-1", "--fps must be a number in [0, 1000], got -1"), ("--timeout", "0", "--timeout must be"),
+    ("--drain", "inf", "--drain must be"), ("--start-time", "-2", "--start-time must be")])
+def test_a_number_the_nodes_would_refuse_is_refused_before_anything_starts(bag, tmp_path, capsys, option, value,
+                                                                           named):
+    arguments = {"--fps": "25", option: value}
+    command = ["graph", str(bag), "--out", str(tmp_path / "r.txt"), "--log-dir", str(tmp_path / "logs")]
+    assert main(command + [item for pair in arguments.items() for item in pair]) == 2
+    assert named in capsys.readouterr().err
+    assert not (tmp_path / "logs").exists()  # no process was started

@@ -65,6 +65,11 @@ def test_a_file_whose_checksum_is_not_the_pinned_one_is_refused_and_the_store_le
 @needs_models
 def test_install_from_the_folder_then_every_loader_takes_the_name(store, capsys):
     assert main(["models", "install", "--from", str(SHARED_MODELS)]) == 0
+    assert f"installed {store / 'yolox_nano.onnx'} from {SHARED_MODELS}" in capsys.readouterr().out
+    (store.parent / "empty").mkdir()  # a second install keeps the verified files: it does not read the source
+    assert main(["models", "install", "--from", str(store.parent / "empty"), "yolox_nano"]) == 0
+    assert capsys.readouterr().out == f"already installed {store / 'yolox_nano.onnx'} (SHA-256 as pinned; " \
+                                      f"{store.parent / 'empty'} not read)\n"
     assert {row["name"]: row["installed"] for row in model_store.listing()} == \
         {"yolox_nano": True, "osnet_x0_25_msmt17": True, "yolo_fastest": True, "cnn_svm_pretrained": False,
          "cnn_svm_synthetic": False}

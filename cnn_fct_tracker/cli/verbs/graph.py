@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 from ...core.data.mot import check_output
@@ -78,6 +79,19 @@ def graph_outputs(bags: list[Path], cameras: int | None, out: Path) -> tuple[lis
     return [out / f"cam{k}.txt" for k in range(cameras)], [f"/cam{k}" for k in range(cameras)]
 
 
+def check_numbers(args: argparse.Namespace) -> None:
+    """Refuse, naming the option, a number the nodes would refuse only once the graph was up (ValueError)."""
+    from ...node_parameters import BAG_PLAYER, TRACK_RECORDER
+
+    rate, fps = BAG_PLAYER["rate"], TRACK_RECORDER["frame_rate"]
+    for option, value, low, high in (("--rate", args.rate, rate.minimum, rate.maximum),
+                                     ("--fps", args.fps, fps.minimum, fps.maximum),
+                                     ("--start-time", args.start_time, 0.0, 2.0 ** 32),
+                                     ("--timeout", args.timeout, 1e-3, 1e7), ("--drain", args.drain, 0.0, 1e7)):
+        if not math.isfinite(value) or not low <= value <= high:
+            raise ValueError(f"{option} must be a number in [{low:g}, {high:g}], got {value:g}")
+
+
 def run_pipelines(args: argparse.Namespace, deployment=None) -> list:
     """Run the pipelines of :func:`add_arguments`' options where ``deployment`` places them (None: here).
 
@@ -85,6 +99,7 @@ def run_pipelines(args: argparse.Namespace, deployment=None) -> list:
     """
     from ...graph import GraphConfig, GraphError, image_input, ros_environment, run_graphs
 
+    check_numbers(args)
     for bag in args.bag:  # images there, of the transport asked, before anything starts
         try:
             image_input(bag, args.image_topic, args.image_transport)

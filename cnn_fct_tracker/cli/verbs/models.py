@@ -24,8 +24,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Install or list; print where the store is."""
     if args.models_command == "install":
-        for path in model_store.install(args.source, args.names):
-            print(f"installed {path}")
+        # Files already in the store with the pinned checksum are kept without reading the source: say so, or an
+        # empty folder or a dead address would seem to have installed them.
+        kept = {row["name"] for row in model_store.listing() if row["installed"]}
+        names = args.names or list(model_store.KNOWN_MODELS)
+        for name, path in zip(names, model_store.install(args.source, args.names)):
+            print(f"already installed {path} (SHA-256 as pinned; {args.source} not read)" if name in kept
+                  else f"installed {path} from {args.source}")
         return 0
     print(f"model store: {model_store.store_dir()} (set {model_store.STORE_ENV} to move it)")
     for row in model_store.listing():
