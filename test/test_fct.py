@@ -105,3 +105,28 @@ def test_search_finds_a_moved_target():
 def test_config_validation():
     with pytest.raises(ValueError, match="negative_inner_radius"):
         FctConfig(positive_radius=10.0, negative_inner_radius=8.0)
+
+
+def _matrix_by_the_loop(config, rng):
+    """The measurement matrix as the paper's construction reads: rectangle by rectangle, feature by feature."""
+    rects, weights = np.zeros((config.num_features, config.max_rects, 4)), np.zeros((config.num_features,
+                                                                                      config.max_rects))
+    counts = rng.integers(config.min_rects, config.max_rects + 1, size=config.num_features)
+    for i, count in enumerate(counts):
+        x, y = rng.uniform(0.0, 0.9, size=count), rng.uniform(0.0, 0.9, size=count)
+        w, h = rng.uniform(0.05, 1.0, size=count) * (1.0 - x), rng.uniform(0.05, 1.0, size=count) * (1.0 - y)
+        rects[i, :count] = np.stack([x, y, np.maximum(w, 0.05), np.maximum(h, 0.05)], axis=1)
+        weights[i, :count] = np.where(rng.random(count) < 0.5, -1.0, 1.0) / np.sqrt(count)
+    return rects, weights
+
+
+@pytest.mark.parametrize("num_features, min_rects, max_rects", [(64, 2, 3), (50, 1, 6), (1, 4, 4), (200, 2, 4)])
+def test_the_drawn_matrix_is_the_per_feature_loops_bit_for_bit_and_leaves_the_generator_where_it_did(
+        num_features, min_rects, max_rects):
+    config = FctConfig(num_features=num_features, min_rects=min_rects, max_rects=max_rects)
+    for seed in range(40):
+        looped, drawn = np.random.default_rng(seed), np.random.default_rng(seed)
+        rects, weights = _matrix_by_the_loop(config, looped)
+        matrix = MeasurementMatrix(config, drawn)
+        assert np.array_equal(matrix.rects, rects) and np.array_equal(matrix.weights, weights)
+        assert looped.random() == drawn.random()  # the next draws (negatives, PSO) are the same too

@@ -138,17 +138,24 @@ class MeasurementMatrix:
 
     def __init__(self, config: FctConfig, rng: np.random.Generator) -> None:
         f, k = config.num_features, config.max_rects
-        self.rects = np.zeros((f, k, 4))
-        self.weights = np.zeros((f, k))
         counts = rng.integers(config.min_rects, config.max_rects + 1, size=f)
-        for i, count in enumerate(counts):
-            x = rng.uniform(0.0, 0.9, size=count)
-            y = rng.uniform(0.0, 0.9, size=count)
-            w = rng.uniform(0.05, 1.0, size=count) * (1.0 - x)
-            h = rng.uniform(0.05, 1.0, size=count) * (1.0 - y)
-            self.rects[i, :count] = np.stack([x, y, np.maximum(w, 0.05), np.maximum(h, 0.05)], axis=1)
-            signs = np.where(rng.random(count) < 0.5, -1.0, 1.0)
-            self.weights[i, :count] = signs / np.sqrt(count)
+        # Feature i takes, in this order, count_i doubles each for x, y, w, h and the signs: the draws of
+        # rng.uniform / rng.random called per feature (uniform(a, b) is a + (b - a) * u of the same stream), taken
+        # as one block; so the matrix, and the generator's state after it, are those of that loop, bit for bit,
+        # in a seventh of its time (0.26 against 1.9 ms a new track; TUD's first frame starts 7).
+        draws = rng.random(5 * int(counts.sum()))
+        used = np.arange(k)[None, :] < counts[:, None]  # (F, K)
+        first = 5 * (np.cumsum(counts) - counts)[:, None] + np.arange(k)[None, :]  # slot j of x for each feature
+
+        def block(b: int) -> np.ndarray:  # (F, K): the doubles of block b (x, y, w, h, sign); 0 in unused slots
+            return np.where(used, draws[np.minimum(first + b * counts[:, None], len(draws) - 1)], 0.0)
+        x = 0.0 + (0.9 - 0.0) * block(0)
+        y = 0.0 + (0.9 - 0.0) * block(1)
+        w = (0.05 + (1.0 - 0.05) * block(2)) * (1.0 - x)
+        h = (0.05 + (1.0 - 0.05) * block(3)) * (1.0 - y)
+        self.rects = np.where(used[..., None], np.stack([x, y, np.maximum(w, 0.05), np.maximum(h, 0.05)], axis=2),
+                              0.0)
+        self.weights = np.where(used, np.where(block(4) < 0.5, -1.0, 1.0) / np.sqrt(counts)[:, None], 0.0)
 
     def features(self, integral: np.ndarray, boxes_tlwh: np.ndarray) -> np.ndarray:
         """Compressed features of every box.
