@@ -108,7 +108,7 @@ def test_config_validation():
 
 
 def _matrix_by_the_loop(config, rng):
-    """The measurement matrix as the paper's construction reads: rectangle by rectangle, feature by feature."""
+    """Draw the measurement matrix as the paper's construction reads: feature by feature, rectangle by rectangle."""
     rects, weights = np.zeros((config.num_features, config.max_rects, 4)), np.zeros((config.num_features,
                                                                                       config.max_rects))
     counts = rng.integers(config.min_rects, config.max_rects + 1, size=config.num_features)
