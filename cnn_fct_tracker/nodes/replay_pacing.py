@@ -78,8 +78,11 @@ class PacedReplay:
         if self.pacer is not None and message.topic == self.frame_topic:
             try:
                 self.pacer.sent(conv.serialized_header_stamp_ns(message.data))
-            except conv.ConversionError:
-                self.unreadable += 1  # not a header-first message: nothing to wait for
+            except conv.ConversionError:  # not a header-first message: nothing to wait for
+                self.unreadable += 1
+                if self.unreadable == 1:
+                    self.node.get_logger().warning(f"pacing: a {self.frame_topic} message has no header stamp; "
+                                                   "such frames are not waited for")
 
     def restart(self) -> None:
         """Forget the frames in flight: a looping replay starts its next pass (its stamps come again)."""
