@@ -30,7 +30,8 @@ use_sim_time       ``use_sim_time`` of every node; empty: true when ``bag`` is g
 =================  ==========================================================================
 
 ``one_process:=true`` runs the three nodes as one ``pipeline_process`` (the same nodes, names, parameters and
-topics; the stages hand over in memory). ``log_level`` (debug, info, warn, error, fatal) is every node's
+topics; the stages hand over in memory); the default ``auto`` does so on a machine of at most 2 cores, where it was
+measured faster (docs/realtime.md), and starts a process per node on more; ``false`` always a process each. ``log_level`` (debug, info, warn, error, fatal) is every node's
 ``--log-level``. With ``bag`` set, ``ros2 bag
 play`` replays it (looping off, publishing /clock) and every node runs on the bag's clock unless
 ``use_sim_time:=false``. ``rviz:=true`` starts rviz2 with ``rviz_config`` (default the installed
@@ -131,8 +132,9 @@ ARGUMENTS = (
     ("dds_profile", "", "Fast DDS XML profile of the launched processes (empty: the shipped one with an 8 MB shared-"
                         "memory segment for images, unless the environment names a profile; off: Fast DDS's "
                         "defaults)", None),
-    ("one_process", "false", "run the three nodes in one process (pipeline_process: in-memory hand-off, the same "
-                             "topics and parameters)", ("true", "false")),
+    ("one_process", "auto", "run the three nodes in one process (pipeline_process: in-memory hand-off, the same "
+                            "topics and parameters): true, false, or auto: one process on a machine of at most 2 "
+                            "cores, a process each on more", ("auto", "true", "false")),
     ("rviz", "false", "start rviz2 with rviz_config", ("true", "false")),
     ("rviz_config", None, "RViz config (default: the installed rviz/cnn_fct_tracker.rviz)", None),
 )
@@ -145,6 +147,26 @@ def _boolean(name: str, text: str) -> bool:
     if value in _TRUE or value in _FALSE:
         return value in _TRUE
     raise ValueError(f"launch argument {name}:={text!r} must be true or false")
+
+
+#: ``one_process:=auto`` runs one process on at most this many cores: on 2 cores it met 30 FPS at p95 <= 66 ms three
+#: runs in a row in 3 of 4 series, separate processes in none, and its live mode holds a frame while the tracker is
+#: busy when that pays (docs/realtime.md). More cores keep a process per node (not measured here: the isolation).
+AUTO_ONE_PROCESS_CORES = 2
+
+
+def available_cores() -> int:
+    """Return the cores this process may run on (its affinity, as a container sets it), else the machine's."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def one_process(arguments: dict[str, str]) -> bool:
+    """Tell whether ``one_process`` (true, false, or auto: at most :data:`AUTO_ONE_PROCESS_CORES` cores) is on."""
+    text = arguments.get("one_process", "auto").strip().lower()
+    return available_cores() <= AUTO_ONE_PROCESS_CORES if text == "auto" else _boolean("one_process", text)
 
 
 def _typed(name: str, text: str, kind: type):
@@ -313,7 +335,7 @@ def pipeline_actions(context, *_args, **_kwargs):
         "detection_node": [("image", image), ("regions", "segmentation_node/regions")],
         "tracker_node": [("image", image), ("detections", "detection_node/detections")],
     }
-    if _boolean("one_process", arguments.get("one_process", "false")):
+    if one_process(arguments):
         # No name: it would rename all three nodes. The remaps are the three nodes' (each name is one node's).
         document = one_process_parameters(parameters)
         files = [arguments["params_file"], *([_params_file(document)] if document else [])]

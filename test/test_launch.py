@@ -83,7 +83,12 @@ def declared(pipeline) -> dict[str, Recorded]:
 
 
 def launch(pipeline, **given: str) -> list[Recorded]:
-    """Return the actions the launch file starts for ``ros2 launch ... name:=value`` (``given``)."""
+    """Return the actions the launch file starts for ``ros2 launch ... name:=value`` (``given``).
+
+    A process per node unless ``one_process`` is given: the default ``auto`` depends on the machine's cores
+    (its own test below).
+    """
+    given = {"one_process": "false", **given}
     description = pipeline.generate_launch_description()
     arguments = declared(pipeline)
     unknown = set(given) - set(arguments)
@@ -400,3 +405,18 @@ def test_one_process_runs_the_three_nodes_as_pipeline_process_each_with_its_own_
                                               "detections": "detection_node/detections"}
     (alone,) = [action.kwargs for action in launch(pipeline, one_process="true") if type(action).__name__ == "Node"]
     assert alone["parameters"] == [str(REPO / "config" / "method.yaml")]  # nothing set: no second file
+
+
+def test_one_process_auto_is_one_process_on_two_cores_and_a_process_each_on_more(pipeline, monkeypatch):
+    assert declared(pipeline)["one_process"].kwargs["default_value"] == "auto"
+
+    def executables(cores: int, **given) -> set[str]:
+        monkeypatch.setattr(pipeline, "available_cores", lambda: cores)
+        return {action.kwargs["executable"] for action in launch(pipeline, **given)
+                if type(action).__name__ == "Node"}
+    assert executables(2, one_process="auto") == executables(1, one_process="auto") == {"pipeline_process"}
+    assert executables(3, one_process="auto") == executables(16, one_process="auto") == set(NODES)
+    assert executables(2, one_process="false") == set(NODES) and executables(8, one_process="true") == {
+        "pipeline_process"}
+    monkeypatch.undo()
+    assert pipeline.available_cores() >= 1
