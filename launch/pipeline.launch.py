@@ -31,8 +31,8 @@ use_sim_time       ``use_sim_time`` of every node; empty: true when ``bag`` is g
 
 ``one_process:=true`` runs the three nodes as one ``pipeline_process`` (the same nodes, names, parameters and
 topics; the stages hand over in memory); the default ``auto`` does so on a machine of at most 2 cores, where it was
-measured faster (docs/realtime.md), and starts a process per node on more; ``false`` always a process each. ``log_level`` (debug, info, warn, error, fatal) is every node's
-``--log-level``. With ``bag`` set, ``ros2 bag
+measured faster (docs/realtime.md), and starts a process per node on more; ``false`` always a process each.
+``log_level`` (debug, info, warn, error, fatal) is every node's ``--log-level``. With ``bag`` set, ``ros2 bag
 play`` replays it (looping off, publishing /clock) and every node runs on the bag's clock unless
 ``use_sim_time:=false``. ``rviz:=true`` starts rviz2 with ``rviz_config`` (default the installed
 ``rviz/cnn_fct_tracker.rviz``: the tracker's ``~/debug_image`` with boxes, IDs and trails drawn on it, and
