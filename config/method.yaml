@@ -26,6 +26,8 @@
     max_detections: 300
     threads: 1
     letterbox: fit
+    min_object_height: 0.0
+    max_object_height: 0.0
 /**/tracker_node:
   ros__parameters:
     high_score_threshold: 0.6

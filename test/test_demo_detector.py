@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from cnn_fct_tracker.cli import main
@@ -24,11 +25,25 @@ def test_the_demo_trains_its_detector_once_into_the_store_then_reuses_it(store, 
     monkeypatch.setattr(synthetic_detector, "train_synthetic_detector", fake_training)
     first = demo.detection_parameters("cnn_svm", None)
     assert first == {"backend": "cnn_svm_dense", "model_path": str(store / "cnn_svm_synthetic.npz"),
-                     "threads": str(demo.demo_detector_threads()), **synthetic_detector.DEMO_DETECTOR_OVERRIDES}
+                     "threads": str(demo.demo_detector_threads()), "min_object_height": "0.18",
+                     "max_object_height": "0.54", **synthetic_detector.DEMO_DETECTOR_OVERRIDES}
     assert demo.detection_parameters("cnn_svm", None) == first and len(calls) == 1  # cached: trained once
     assert model_store.resolve_model("cnn_svm_synthetic") == store / "cnn_svm_synthetic.npz"
     assert {row["name"]: row["installed"] for row in model_store.listing()}["cnn_svm_synthetic"]
     assert demo.detection_parameters("public", None) == {"backend": "public"}  # the old demo, no model
+
+
+def test_the_demo_searches_every_level_nearest_to_a_person_of_its_scene_and_no_finer_one(synth_sequence):
+    """The demo's height range (the synthetic scene's design) keeps, for every person's box, the level nearest to it."""
+    from cnn_fct_tracker.core.data.mot import MotSequence
+    from cnn_fct_tracker.core.detection import dense_detector as dd
+
+    smallest, largest = (float(demo_parameter) for demo_parameter in (demo.person_heights_parameters()))
+    scales = dd.pyramid_scales(480, 640, 0.09, 0.7, 2 ** 0.5)  # the demo model's pyramid (the dense default)
+    kept = dd.levels_for_heights(scales, 480, 2 ** 0.5, smallest, largest)
+    heights = MotSequence(synth_sequence).ground_truth().boxes_tlwh[:, 3]
+    nearest = {int(np.argmin(np.abs(np.log(dd.WINDOW[0] / np.array(scales) / h)))) for h in heights}
+    assert nearest <= set(kept) and kept == [2, 3, 4, 5]  # 43 and 61 px people: smaller than any it draws
 
 
 def test_the_demo_detector_shares_its_levels_between_two_sessions_where_there_are_two_cores():

@@ -173,6 +173,48 @@ def test_pyramid_covers_the_person_heights_and_skips_levels_smaller_than_the_win
     assert [lv.shape[:2] for lv in levels] == [(round(480 * s), round(640 * s)) for s in scales]
 
 
+
+def test_a_height_range_keeps_the_levels_whose_band_of_heights_meets_it():
+    # 480 px frames, the default range 0.09..0.7 of the height, step sqrt 2: six levels finding people of
+    # 43.2, 61.1, 86.4, 122.2, 172.8, 244.4 px (0.09, 0.127, 0.18, 0.255, 0.36, 0.509 of 480), each within
+    # a factor sqrt(sqrt 2) = 1.189.
+    step = 2 ** 0.5
+    scales = dd.pyramid_scales(480, 640, 0.09, 0.7, step)
+    assert [round(40 / s / 480, 3) for s in scales] == [0.09, 0.127, 0.18, 0.255, 0.36, 0.509]
+    assert dd.levels_for_heights(scales, 480, step) == [0, 1, 2, 3, 4, 5]  # no bound
+    assert dd.levels_for_heights(scales, 480, step, 0.18) == [2, 3, 4, 5]  # 0.127 * 1.189 = 0.151 < 0.18
+    assert dd.levels_for_heights(scales, 480, step, 0.15) == [1, 2, 3, 4, 5]  # 0.151 >= 0.15
+    assert dd.levels_for_heights(scales, 480, step, 0.18, 0.2) == [2]  # 0.255 / 1.189 = 0.214 > 0.2
+    assert dd.levels_for_heights(scales, 480, step, 0.5, 0.6) == [5]
+    assert dd.levels_for_heights(scales, 480, step, 0.0, 0.05) == []  # smaller than any level: nothing
+
+
+def test_a_height_range_computes_only_its_levels_and_their_windows_are_the_whole_pyramids(tmp_path):
+    # 240 px frames: levels of 0.18, 0.255, 0.36, 0.509 of the height (the two finer ones would enlarge the frame
+    # beyond MAX_UPSCALE); 0.25..0.4 keeps the middle two (0.18 * 1.189 < 0.25, 0.509 / 1.189 > 0.4).
+    model = random_model(7, min_height=0.09, max_height=0.7)
+    image = np.random.default_rng(7).integers(0, 256, (240, 320, 3), dtype=np.uint8)
+    scorer = dd.DenseScorer(model, threads=2)
+    whole = scorer.windows(image, min_margin=-np.inf)
+    shared = []
+    scorer_maps = scorer.pyramid_maps
+    scorer.pyramid_maps = lambda frame, scales: shared.append(len(scales)) or scorer_maps(frame, scales)
+    part = scorer.windows(image, min_margin=-np.inf, object_heights=(0.25, 0.4))
+    scales = dd.pyramid_scales(240, 320, 0.09, 0.7, model.scale_step)
+    assert [round(40 / s / 240, 3) for s in scales] == [0.18, 0.255, 0.36, 0.509]
+    kept = dd.levels_for_heights(scales, 240, model.scale_step, 0.25, 0.4)
+    assert kept == [1, 2] and shared == [2]  # two levels computed, the others not at all
+    mine = np.isin(whole[3][:, 0], kept)
+    assert 0 < mine.sum() < len(mine)
+    for a, b in zip(part, whole):
+        np.testing.assert_array_equal(a, b[mine])
+    path = str(model.save(tmp_path / "dense.npz"))
+    for heights, found in (((0.0, 0.0), True), ((0.25, 0.4), True), ((1.5, 2.0), False)):  # 1.5: beyond every level
+        config = DetectorConfig(backend="cnn_svm_dense", model_path=path, threads=1, score_threshold=0.0,
+                                min_object_height=heights[0], max_object_height=heights[1])
+        assert (len(create_detector(config).detect(image)) > 0) == found, heights
+
+
 # -- the backend on frames of any size -------------------------------------------------------------
 @pytest.mark.parametrize("backend", ["cnn_svm_dense", "cnn_svm_dense_fg"])
 def test_backend_answers_empty_on_small_frames_and_survives_odd_sizes(model_file, backend):

@@ -273,10 +273,25 @@ def test_a_darknet_model_of_another_kind_is_refused_with_the_file_named(tmp_path
 @pytest.mark.parametrize("field, value", [("input_size", 100_000), ("input_size", 0), ("input_size", 100),
                                           ("max_detections", -1), ("max_detections", 10**9), ("threads", 0),
                                           ("threads", 10**6), ("nms_iou", 0.0), ("score_threshold", 1.5),
-                                          ("letterbox", "rect"), ("letterbox", "")])
+                                          ("letterbox", "rect"), ("letterbox", ""), ("min_object_height", -0.1),
+                                          ("max_object_height", 2.5), ("min_object_height", float("nan"))])
 def test_detector_settings_out_of_bounds_are_refused_by_name(field, value):
     with pytest.raises(ValueError, match=field):
-        DetectorConfig(**{field: value})
+        DetectorConfig(**{field: value, "backend": "cnn_svm_dense", "model_path": "m.npz"})
+
+
+@pytest.mark.parametrize("backend", ["regions", "onnx", "cnn_svm_pretrained", "hog", "public"])
+def test_a_height_range_is_refused_by_backends_that_do_not_search_by_size(backend):
+    for field in ("min_object_height", "max_object_height"):
+        with pytest.raises(ValueError, match=f"DetectorConfig.{field} bounds the pyramid of cnn_svm_dense.*{backend}"):
+            DetectorConfig(backend=backend, model_path="m.onnx", **{field: 0.2})
+    assert DetectorConfig(backend=backend, model_path="m.onnx").min_object_height == 0.0
+
+
+def test_a_height_range_upside_down_is_refused():
+    with pytest.raises(ValueError, match="min_object_height 0.5 exceeds max_object_height 0.3"):
+        DetectorConfig(backend="cnn_svm_dense_fg", model_path="m.npz", min_object_height=0.5, max_object_height=0.3)
+    assert DetectorConfig(backend="cnn_svm_dense", model_path="m.npz", min_object_height=0.5).max_object_height == 0
 
 
 # -- the canvas of the frame's aspect (letterbox: fit) ------------------------------------------

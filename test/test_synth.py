@@ -4,6 +4,7 @@ import hashlib
 import numpy as np
 import pytest
 
+from cnn_fct_tracker.core.data import synth
 from cnn_fct_tracker.core.data.mot import MotSequence
 from cnn_fct_tracker.core.data.synth import SynthConfig, generate
 
@@ -67,3 +68,20 @@ def test_crossing_pair_occludes(tmp_path):
     back = [gt.visibility[gt.ids == i].min() for i in (1, 2)]
     assert min(back) < 0.2 and max(back) > 0.9
     assert np.isfinite(gt.boxes_tlwh).all()
+
+
+def test_person_heights_bound_every_person_of_any_seed(synth_sequence):
+    smallest, largest = synth.person_heights(SynthConfig())
+    assert (smallest, largest) == pytest.approx((0.3 * 0.6, 0.3 * 1.8))  # the growing person, first and last frame
+    for seed in range(40):
+        config = SynthConfig(seed=seed)
+        actors, _ = synth._plan_actors(config, np.random.default_rng(seed))
+        heights = [actor.pose(frame)[2] / config.height for actor in actors
+                   for frame in range(actor.first_frame, actor.last_frame + 1)]
+        assert smallest - 1e-9 <= min(heights) and max(heights) <= largest + 1e-9, seed
+    # The boxes are the whole sprite: a few pixels taller than the person when they lean.
+    boxes = MotSequence(synth_sequence).ground_truth()
+    assert smallest <= boxes.boxes_tlwh[:, 3].min() / 480 and boxes.boxes_tlwh[:, 3].max() / 480 <= largest * 1.05
+    assert synth.person_heights(SynthConfig(scenarios=(), num_walkers=3)) == pytest.approx((0.225, 0.375))
+    assert synth.person_heights(SynthConfig(scenarios=(), num_walkers=0)) == (0.0, 0.0)  # nobody: no bound
+    assert synth.person_heights(SynthConfig(scenarios=("moving_camera",))) == (0.0, 0.0)  # it zooms

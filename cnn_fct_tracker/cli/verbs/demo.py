@@ -98,16 +98,30 @@ def demo_detector_threads(cores: int | None = None) -> int:
     return 2 if cores >= 2 else 1
 
 
+def person_heights_parameters() -> tuple[str, str]:
+    """``min_object_height``, ``max_object_height`` of the demo's detector: the synthetic scene's people heights.
+
+    :func:`~...core.data.synth.person_heights` of the scene's design (the same for every seed), as parameter text.
+    """
+    from ...core.data.synth import person_heights
+
+    return tuple(repr(round(float(value), 6)) for value in person_heights(SynthConfig()))  # "0.0", not "0"
+
+
 def detection_parameters(detector: str, model: str | None) -> dict[str, str]:
     """Return the detection_node parameters of ``--detector`` / ``--model`` (the backend from the model's suffix).
 
-    ``cnn_svm`` without ``--model`` is :data:`DEMO_BACKEND` on the store's :data:`DEMO_MODEL` (trained if missing).
+    ``cnn_svm`` without ``--model`` is :data:`DEMO_BACKEND` on the store's :data:`DEMO_MODEL` (trained if missing),
+    searching only the people heights the synthetic scene can have (:func:`~...core.data.synth.person_heights`:
+    the pyramid's two finest levels, three quarters of its cost, find people smaller than any it draws).
     """
     if not model and detector == "cnn_svm":
         from ...core.training.synthetic_detector import DEMO_DETECTOR_OVERRIDES
 
+        smallest, largest = person_heights_parameters()
         return {"backend": DEMO_BACKEND, "model_path": str(demo_detector_model()),  # the first run trains it
-                "threads": str(demo_detector_threads()), **DEMO_DETECTOR_OVERRIDES}
+                "threads": str(demo_detector_threads()), "min_object_height": smallest, "max_object_height": largest,
+                **DEMO_DETECTOR_OVERRIDES}
     if not model:
         return {"backend": detector}
     if model_store.is_model_name(model) and not Path(model).exists():  # a store name: its file says the backend

@@ -114,6 +114,35 @@ class SynthConfig:
         check_range(owner, "jpeg_quality", self.jpeg_quality, low=1, high=100, integer=True)
 
 
+#: People's heights, as fractions of the frame height: every person is ``PERSON_HEIGHT`` times one of these factors
+#: (a walker's drawn uniformly from ``WALKER_HEIGHTS``; the two who cross; the one behind the post; the one who
+#: walks towards the camera, growing from the first to the second of ``GROWING_HEIGHTS``, to at most
+#: ``MAX_PERSON_HEIGHT`` of the frame height); the one who appears and vanishes is ``PERSON_HEIGHT`` tall.
+PERSON_HEIGHT = 0.3
+WALKER_HEIGHTS = (0.75, 1.25)
+CROSSING_HEIGHTS = (0.85, 1.2)
+OCCLUDED_HEIGHT = 0.9
+GROWING_HEIGHTS = (0.6, 1.8)
+MAX_PERSON_HEIGHT = 0.85
+
+
+def person_heights(config: SynthConfig) -> tuple[float, float]:
+    """(smallest, largest) height a person of ``config``'s scene can have, as fractions of the frame height.
+
+    From the scene's design (the constants above, whatever the seed), for what a detector need search
+    (``DetectorConfig.min_object_height`` / ``max_object_height``). A person's box is the whole sprite, a
+    few pixels taller when they lean. ``moving_camera`` zooms: (0, 0), no bound.
+    """
+    if "moving_camera" in config.scenarios:
+        return 0.0, 0.0
+    by_scenario = {"person_occlusion": CROSSING_HEIGHTS, "occluder": (OCCLUDED_HEIGHT,), "appear_disappear": (1.0,),
+                   "scale_rotation": (GROWING_HEIGHTS[0], min(GROWING_HEIGHTS[1], MAX_PERSON_HEIGHT / PERSON_HEIGHT))}
+    factors = list(WALKER_HEIGHTS) if config.num_walkers else []
+    for name in config.scenarios:
+        factors += by_scenario.get(name, ())
+    return (0.0, 0.0) if not factors else (PERSON_HEIGHT * min(factors), PERSON_HEIGHT * max(factors))
+
+
 @dataclass
 class _Actor:
     """One person: appearance plus a trajectory sampled per frame."""
@@ -165,7 +194,7 @@ def _plan_actors(config: SynthConfig, rng: np.random.Generator) -> tuple[list[_A
     actors: list[_Actor] = []
     scene: dict = {}
     next_id = 1
-    base_height = h * 0.3
+    base_height = h * PERSON_HEIGHT
 
     def add(**trajectory) -> _Actor:
         nonlocal next_id
@@ -175,7 +204,7 @@ def _plan_actors(config: SynthConfig, rng: np.random.Generator) -> tuple[list[_A
         return actor
 
     for _ in range(config.num_walkers):
-        height = base_height * rng.uniform(0.75, 1.25)
+        height = base_height * rng.uniform(*WALKER_HEIGHTS)
         direction = 1 if rng.random() < 0.5 else -1
         speed = rng.uniform(1.0, 3.0) * w / 640.0
         first = int(rng.integers(1, max(2, n // 2)))
@@ -189,7 +218,7 @@ def _plan_actors(config: SynthConfig, rng: np.random.Generator) -> tuple[list[_A
         meet_frame = n // 2
         speed = 2.0 * w / 640.0
         lane = 0.7 * h
-        for direction, dy, scale in ((1, 0.0, 0.85), (-1, 8.0, 1.2)):
+        for direction, dy, scale in ((1, 0.0, CROSSING_HEIGHTS[0]), (-1, 8.0, CROSSING_HEIGHTS[1])):
             x_meet = 0.5 * w
             add(first_frame=1, last_frame=n, foot_x0=x_meet - direction * speed * (meet_frame - 1),
                 foot_y0=lane + dy, velocity_x=direction * speed, velocity_y=0.0, height0=base_height * scale)
@@ -199,15 +228,15 @@ def _plan_actors(config: SynthConfig, rng: np.random.Generator) -> tuple[list[_A
         post_x = int(0.25 * w)
         scene["post"] = (post_x, 0, post_width, h)
         add(first_frame=1, last_frame=n, foot_x0=post_x - 0.6 * base_height, foot_y0=0.62 * h,
-            velocity_x=1.5 * w / 640.0, velocity_y=0.0, height0=base_height * 0.9)
+            velocity_x=1.5 * w / 640.0, velocity_y=0.0, height0=base_height * OCCLUDED_HEIGHT)
 
     if "appear_disappear" in config.scenarios:
         add(first_frame=max(1, n // 4), last_frame=max(1, 3 * n // 4), foot_x0=0.78 * w, foot_y0=0.6 * h,
             velocity_x=0.3, velocity_y=0.0, height0=base_height)
 
     if "scale_rotation" in config.scenarios:
-        start_height = base_height * 0.6
-        end_height = min(base_height * 1.8, 0.85 * h)
+        start_height = base_height * GROWING_HEIGHTS[0]
+        end_height = min(base_height * GROWING_HEIGHTS[1], MAX_PERSON_HEIGHT * h)
         rate = (end_height / start_height) ** (1.0 / max(1, n - 1)) - 1.0
         add(first_frame=1, last_frame=n, foot_x0=0.62 * w, foot_y0=0.45 * h,
             velocity_x=-0.2, velocity_y=(0.97 * h - 0.45 * h) / max(1, n - 1),

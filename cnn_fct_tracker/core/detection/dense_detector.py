@@ -169,6 +169,21 @@ def pyramid_scales(frame_height: int, frame_width: int, min_height: float, max_h
     return scales
 
 
+def levels_for_heights(scales: list[float], frame_height: int, step: float, min_object_height: float = 0.0,
+                       max_object_height: float = 0.0) -> list[int]:
+    """Return the indices of the ``scales`` whose level finds people between the two heights (of the frame height).
+
+    A level at scale ``s`` finds people of ``WINDOW[0] / s`` px within half a pyramid ``step``
+    (``h / sqrt(step)`` .. ``h * sqrt(step)``); it is kept when that band meets ``[min_object_height,
+    max_object_height]``. A bound of 0 does not bound: both 0 keep every level.
+    """
+    low = min_object_height * frame_height
+    high = max_object_height * frame_height if max_object_height else np.inf
+    half_step = float(np.sqrt(step))
+    return [index for index, scale in enumerate(scales)
+            if WINDOW[0] / scale * half_step >= low and WINDOW[0] / scale / half_step <= high]
+
+
 def pyramid_levels(image_bgr: np.ndarray, scales: list[float]) -> list[np.ndarray]:
     """Resize the frame to each of ``scales``: a Gaussian octave pyramid (``pyrDown``), then a bilinear resize.
 
@@ -464,22 +479,27 @@ class DenseScorer:
             return -np.inf
         return (np.log(1.0 / score - 1.0) - b) / a
 
-    def windows(self, image_bgr: np.ndarray, min_margin: float = -np.inf, prior_tlwh: np.ndarray | None = None
+    def windows(self, image_bgr: np.ndarray, min_margin: float = -np.inf, prior_tlwh: np.ndarray | None = None,
+                object_heights: tuple[float, float] = (0.0, 0.0)
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Every window of the pyramid scoring at least ``min_margin``.
+
+        ``object_heights``: (min, max) people heights as fractions of the frame height (0: no bound); only the
+        levels :func:`levels_for_heights` keeps are computed, their windows the same as in the whole pyramid.
 
         Returns
         -------
         windows_tlwh : (N, 4) the windows in frame pixels
         boxes_tlwh : (N, 4) the regressed boxes
         margins : (N,) SVM margins (with the foreground prior added when ``prior_tlwh`` is given)
-        levels : (N, 3) int: level index, row, column of each window in its level's feature map
+        levels : (N, 3) int: level index (in the whole pyramid), row, column of each window in its level's feature map
         """
         height, width = image_bgr.shape[:2]
         model = self.model
         out_windows, out_deltas, out_margins, out_cells = [], [], [], []
         scales = pyramid_scales(height, width, model.min_height, model.max_height, model.scale_step)
-        for index, (shape, maps) in enumerate(self.pyramid_maps(image_bgr, scales)):
+        kept = levels_for_heights(scales, height, model.scale_step, *object_heights)
+        for index, (shape, maps) in zip(kept, self.pyramid_maps(image_bgr, [scales[i] for i in kept])):
             sx, sy = shape[1] / width, shape[0] / height
             margins = maps[0]
             if prior_tlwh is not None and len(prior_tlwh):
@@ -545,7 +565,8 @@ class DenseCnnSvmDetector:
             return Detections.empty()
         config = self.config
         prior = regions_tlwh if self.use_prior else None
-        _, boxes, margins, _ = self.scorer.windows(image_bgr, self.scorer.margin_for(config.score_threshold), prior)
+        _, boxes, margins, _ = self.scorer.windows(image_bgr, self.scorer.margin_for(config.score_threshold), prior,
+                                                   (config.min_object_height, config.max_object_height))
         if len(margins) > MAX_CANDIDATES:
             best = np.argpartition(-margins, MAX_CANDIDATES)[:MAX_CANDIDATES]
             boxes, margins = boxes[best], margins[best]

@@ -49,6 +49,10 @@ LOGGER = logging.getLogger(__name__)
 MIN_NETWORK_SIDE = 8
 #: Upper bounds of the size parameters (a network input of 10^5 px a side would allocate 30 GB).
 MAX_INPUT_SIZE, MAX_DETECTIONS, MAX_THREADS = 2048, 100_000, 64
+#: ``min_object_height`` / ``max_object_height`` are fractions of the frame height up to this.
+MAX_OBJECT_HEIGHT = 2.0
+#: The backends that search an image pyramid, whose levels ``min_object_height`` / ``max_object_height`` select.
+SIZE_SEARCH_BACKENDS = ("cnn_svm_dense", "cnn_svm_dense_fg")
 
 
 class Detector(Protocol):
@@ -88,6 +92,12 @@ class DetectorConfig:
         ``input_size``, on a canvas of the frame's aspect with each side rounded up to a multiple of 32 (``fit``:
         416 x 320 for a 4:3 frame, a quarter less work; docs/realtime.md) or on the square canvas YOLOX was
         trained with (``square``). A network that runs only at its square size keeps it, with a warning.
+    min_object_height, max_object_height : float
+        ``cnn_svm_dense[_fg]``: the heights of the people the camera can see, as fractions of the frame height
+        (0: no bound, the model's own range). Only the pyramid levels that find people of those heights are
+        computed (each level finds people within half a pyramid step of its window height); the others cost
+        nothing. A fixed camera knows this range; the levels kept give the same windows as in the whole pyramid.
+        Other backends do not search by size: they refuse a bound.
     """
 
     backend: str = "regions"
@@ -98,6 +108,8 @@ class DetectorConfig:
     max_detections: int = 300
     threads: int = 2
     letterbox: str = "fit"
+    min_object_height: float = 0.0
+    max_object_height: float = 0.0
 
     def __post_init__(self) -> None:
         owner = "DetectorConfig"
@@ -114,6 +126,14 @@ class DetectorConfig:
         check_range(owner, "nms_iou", self.nms_iou, low=0.0, high=1.0, low_open=True)
         check_range(owner, "max_detections", self.max_detections, low=1, high=MAX_DETECTIONS, integer=True)
         check_range(owner, "threads", self.threads, low=1, high=MAX_THREADS, integer=True)
+        for name in ("min_object_height", "max_object_height"):
+            check_range(owner, name, getattr(self, name), low=0.0, high=MAX_OBJECT_HEIGHT)
+            if getattr(self, name) and self.backend not in SIZE_SEARCH_BACKENDS:
+                raise ValueError(f"DetectorConfig.{name} bounds the pyramid of {' and '.join(SIZE_SEARCH_BACKENDS)}; "
+                                 f"backend {self.backend!r} does not search by size: leave it 0")
+        if self.max_object_height and self.min_object_height > self.max_object_height:
+            raise ValueError(f"DetectorConfig.min_object_height {self.min_object_height:g} exceeds max_object_height "
+                             f"{self.max_object_height:g}")
 
 
 def _finish(config: DetectorConfig, boxes_tlwh: np.ndarray, scores: np.ndarray) -> Detections:
