@@ -94,6 +94,23 @@ def test_window_model_and_dense_model_refuse_each_other(model_file, tmp_path):
         dd.DenseModel.load(path)
 
 
+
+def test_the_store_name_of_the_demo_model_means_its_file_in_the_store(tmp_path, monkeypatch):
+    from cnn_fct_tracker.core import model_store
+
+    monkeypatch.setenv(model_store.STORE_ENV, str(tmp_path / "store"))
+    with pytest.raises(ModelLoadError, match=r"'cnn_svm_synthetic' is not in the store; train it into .* cnn-fct demo"):
+        dd.DenseModel.load("cnn_svm_synthetic")
+    (tmp_path / "store").mkdir()
+    random_model(3).save(tmp_path / "store" / "cnn_svm_synthetic.npz")
+    config = DetectorConfig(backend="cnn_svm_dense", model_path="cnn_svm_synthetic", threads=1)
+    assert create_detector(config).scorer.model.svm_bias == 0.25  # loaded from the store
+    with pytest.raises(ModelLoadError, match="'no_such_model' is neither a file nor a known model name"):
+        dd.DenseModel.load("no_such_model")
+    with pytest.raises(ModelLoadError, match="model file not found: .*missing.npz"):
+        dd.DenseModel.load(tmp_path / "missing.npz")
+
+
 def test_a_wider_model_round_trips_with_its_channels(tmp_path):
     """``channels`` in the header: a model of another width loads as that width and scores frames."""
     import torch

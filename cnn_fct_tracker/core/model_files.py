@@ -118,6 +118,21 @@ def onnx_shape(model: Path, session, which: str) -> list[Any]:
     return list(nodes[0].shape)
 
 
+def store_or_path(path: os.PathLike | str) -> Path:
+    """Return the file ``path`` means: a model store name's file in the store (``cnn_svm_synthetic``), else the path.
+
+    Raises
+    ------
+    ModelLoadError
+        A store name whose model is not in the store (naming the command that puts it there), or a bare name
+        that is neither a file nor a model's.
+    """
+    try:
+        return resolve_model(str(path))
+    except FileNotFoundError as error:
+        raise ModelLoadError(str(error)) from None
+
+
 def load_npz(path: os.PathLike | str) -> dict[str, np.ndarray]:
     """Read every array of an ``.npz`` file, without pickles.
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..crops import crop_boxes, to_network_input
 from ..detections import Detections
-from ..model_files import ModelLoadError, load_npz, npz_field, npz_json_header, save_npz
+from ..model_files import ModelLoadError, load_npz, npz_field, npz_json_header, save_npz, store_or_path
 from .postprocess import finish_detections, frame_holds
 
 CROP_HEIGHT, CROP_WIDTH = 64, 32
@@ -103,7 +103,7 @@ class CnnSvmModel:
             the wrong dtype or shape (e.g. a list header, a one-element Platt pair, an array bias,
             text weights) or with NaN/inf values.
         """
-        path = Path(path)
+        path = store_or_path(path)  # a store name means its file in the store; anything else is a path
         arrays = load_npz(path)
         header = npz_json_header(path, arrays)
         if header.get("format") != FORMAT:

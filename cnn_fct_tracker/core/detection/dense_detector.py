@@ -32,7 +32,15 @@ import cv2
 import numpy as np
 
 from ..detections import Detections
-from ..model_files import ModelLoadError, load_npz, npz_field, npz_json_header, open_onnx_session, save_npz
+from ..model_files import (
+    ModelLoadError,
+    load_npz,
+    npz_field,
+    npz_json_header,
+    open_onnx_session,
+    save_npz,
+    store_or_path,
+)
 from ..validation import check_range
 from . import onnx_writer
 from .postprocess import finish_detections, frame_holds
@@ -267,7 +275,7 @@ class DenseModel:
             window model included), a geometry other than this module's, a field of the wrong
             dtype or shape, NaN/inf values, CNN weights that are not :func:`build_dense_cnn`'s.
         """
-        path = Path(path)
+        path = store_or_path(path)  # a store name means its file in the store; anything else is a path
         arrays = load_npz(path)
         header = npz_json_header(path, arrays)
         if header.get("format") != FORMAT:

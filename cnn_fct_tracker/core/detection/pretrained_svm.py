@@ -33,8 +33,15 @@ import numpy as np
 
 from ..boxes import iou_matrix, tlwh_to_xyxy
 from ..detections import Detections
-from ..model_files import ModelLoadError, load_npz, npz_field, npz_json_header, open_onnx_session, save_npz
-from ..model_store import resolve_model
+from ..model_files import (
+    ModelLoadError,
+    load_npz,
+    npz_field,
+    npz_json_header,
+    open_onnx_session,
+    save_npz,
+    store_or_path,
+)
 from ..numeric import logistic
 from ..validation import check_range
 from .canvas_sessions import CanvasGeometry, CanvasSessions
@@ -134,10 +141,7 @@ class PretrainedSvmModel:
             not match the recorded SHA-256, a field missing or of the wrong dtype, shape or value; a store
             name whose model is not in the store, naming the command that puts it there.
         """
-        try:  # a store name means its file in the store; anything else is a path
-            path = resolve_model(str(path))
-        except FileNotFoundError as error:
-            raise ModelLoadError(str(error)) from None
+        path = store_or_path(path)  # a store name means its file in the store; anything else is a path
         arrays = load_npz(path)
         header = npz_json_header(path, arrays)
         if header.get("format") != FORMAT:
