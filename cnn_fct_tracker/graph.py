@@ -217,6 +217,19 @@ class _Pipeline:
             return {}
         return {name: self.reports.get(name, self.work / f"{name}_report.json") for name in REPORTING_NODES}
 
+    @property
+    def tracker_report(self) -> Path:
+        """Return the tracker's report (its ``report_path``, else the run's own): its counters say what it paired."""
+        return self.reports.get("tracker_node", self.work / "tracker_node_report.json")
+
+    def unpaired(self) -> int:
+        """Return the frames tracker_node tracked without their image (its ``unpaired_detections``; 0 unknown)."""
+        try:
+            value = json.loads(self.tracker_report.read_text()).get("counters", {}).get("unpaired_detections", 0)
+        except (OSError, ValueError, AttributeError):
+            return 0
+        return value if isinstance(value, int) and not isinstance(value, bool) else 0
+
     def dropped(self) -> dict[str, int]:
         """Return the frames each node counted as dropped while busy so far (its report, rewritten as it runs)."""
         counts = {}
@@ -237,6 +250,8 @@ class _Pipeline:
         parameters = {name: dict(values) for name, values in self.config.node_parameters.items()}
         for name, path in self.drop_reports.items():  # a live run counts its drops from the nodes' reports
             parameters.setdefault(name, {}).setdefault("report_path", str(path))
+        # Every run reads the frames the tracker had to track without their image from its report.
+        parameters.setdefault("tracker_node", {}).setdefault("report_path", str(self.tracker_report))
         parameters.setdefault("track_recorder", {}).update(report_path=str(self.report))
         parameters["track_recorder"].setdefault("flush_period", "0.5")
         for name in ("detection_node", "tracker_node"):  # a node that cannot configure ends the run at once
@@ -281,7 +296,25 @@ class _Pipeline:
             counted = f"; {dropped} counted as dropped while busy" if self.config.live else ""
             problems.insert(0, f"no tracks for {len(missing)} of {len(self.expected)} frames (stamps {first}"
                                f"{', ...' if len(missing) > 5 else ''} s{counted})")
-        return problems or self.unwritten_reports()  # a report lost: said once the rest is fine
+        return problems or self.unwritten_reports() or self.unpaired_problems()  # said once the rest is fine
+
+    def unpaired_problems(self) -> list[str]:
+        """Return the problem of a scoring replay whose tracker tracked frames without their image.
+
+        Such a frame was answered, but from the detections alone: the tracks are not what offline tracking gives,
+        so a paced replay (meant for scoring) fails on it. An unpaced one (``max_unanswered`` 0, a fault test
+        measuring what is lost) and a live run (which may lose frames) are only warned about.
+        """
+        unpaired = self.unpaired()
+        if not unpaired:
+            return []
+        text = (f"tracker_node tracked {unpaired} of {len(self.expected)} frames without their image "
+                "(unpaired_detections: it came too late or was lost), so the tracks are not what offline tracking "
+                "gives")
+        if self.config.live or not self.config.max_unanswered:
+            LOGGER.warning("%s", text)
+            return []
+        return [text]
 
     def unwritten_reports(self) -> list[str]:
         """Return a problem per node that did not write its ``report_path`` during the run (it logs why)."""

@@ -61,3 +61,37 @@ def test_graph_run_answered_is_the_frames_less_the_dropped():
     run = GraphRun(output_path=None, frames=10, seconds=1.0, exit_codes={}, dropped={"a": 2, "b": 1})
     assert run.answered == 7
     assert GraphRun(output_path=None, frames=10, seconds=1.0, exit_codes={}).answered == 10
+
+
+def test_a_scoring_replay_whose_tracker_tracked_frames_without_their_image_fails_naming_the_count(tmp_path, caplog):
+    run = pipeline(tmp_path, False, STAMPS, {})
+    assert run.problems(0, {}, {}, "unfinished") == []  # no tracker report yet: nothing known, nothing said
+    (run.work / "tracker_node_report.json").write_text(json.dumps({"counters": {"unpaired_detections": 2}}))
+    problems = run.problems(0, {}, {}, "unfinished")
+    assert problems == ["tracker_node tracked 2 of 5 frames without their image (unpaired_detections: it came too "
+                        "late or was lost), so the tracks are not what offline tracking gives"]
+    (run.work / "tracker_node_report.json").write_text(json.dumps({"counters": {"unpaired_detections": 0}}))
+    assert run.problems(0, {}, {}, "unfinished") == []
+
+
+def test_an_unpaced_replay_or_a_live_run_only_warns_of_frames_tracked_without_their_image(tmp_path, caplog):
+    for live, max_unanswered in ((False, 0), (True, 20)):
+        folder = tmp_path / f"{live}_{max_unanswered}"
+        folder.mkdir()
+        run = pipeline(folder, live, STAMPS, {})
+        run.config = GraphConfig(**{**run.config.__dict__, "max_unanswered": max_unanswered})
+        given = folder / "tracker.json"  # the node's own report_path is where the count is read
+        given.write_text(json.dumps({"counters": {"unpaired_detections": 3, "frames_dropped_busy": 0}}))
+        run.reports = {"tracker_node": given}
+        with caplog.at_level("WARNING", logger="cnn_fct_tracker.graph"):
+            assert run.problems(0, {}, {}, "unfinished") == []
+        assert "tracker_node tracked 3 of 5 frames without their image" in caplog.text
+        caplog.clear()
+
+
+def test_every_run_has_the_tracker_write_a_report_its_counters_are_read_from(tmp_path):
+    run = pipeline(tmp_path, False, STAMPS, {})
+    graph = run.start_graph({}, None)
+    assert graph.config.node_parameters["tracker_node"]["report_path"] == str(run.work / "tracker_node_report.json")
+    run.reports = {"tracker_node": tmp_path / "mine.json"}
+    assert run.start_graph({}, None).config.node_parameters["tracker_node"]["report_path"] == str(tmp_path / "mine.json")

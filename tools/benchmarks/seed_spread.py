@@ -34,17 +34,22 @@ def main(argv: list[str] | None = None) -> int:
                         help="the cnn_svm_pretrained model for SEQ (default: the store's)")
     parser.add_argument("--seeds", default="0,1,2,3,4")
     parser.add_argument("--detectors", default="svm,yolox")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="a tracker parameter on top of the method's, e.g. score_scale=rank")
     parser.add_argument("--out-dir", type=Path, default=Path("seed_spread"))
     args = parser.parse_args(argv)
     models = dict(item.split("=", 1) for item in args.svm)
     seeds = [int(s) for s in args.seeds.split(",")]
+    from cnn_fct_tracker.core.config_io import tracker_config_from
     from cnn_fct_tracker.core.data.evaluation import evaluate
     from cnn_fct_tracker.core.data.mot import MotSequence, write_results
     from cnn_fct_tracker.core.detection.detection_routing import FrameDetector
-    from cnn_fct_tracker.core.runtime.method import method_stages
+    from cnn_fct_tracker.core.runtime.method import METHOD_COMPONENTS, METHOD_TRACKER, method_stages
     from cnn_fct_tracker.core.tracking.tracker import Tracker
 
     stages = method_stages()
+    stages["tracker_node"] = tracker_config_from(None, METHOD_COMPONENTS, None,
+                                                 [f"{k}={v}" for k, v in METHOD_TRACKER.items()] + args.set)
     summary = {}
     for name in args.seq:
         root = args.shared / "data" / "mot15" / "train" / name
