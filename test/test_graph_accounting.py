@@ -94,4 +94,5 @@ def test_every_run_has_the_tracker_write_a_report_its_counters_are_read_from(tmp
     graph = run.start_graph({}, None)
     assert graph.config.node_parameters["tracker_node"]["report_path"] == str(run.work / "tracker_node_report.json")
     run.reports = {"tracker_node": tmp_path / "mine.json"}
-    assert run.start_graph({}, None).config.node_parameters["tracker_node"]["report_path"] == str(tmp_path / "mine.json")
+    parameters = run.start_graph({}, None).config.node_parameters
+    assert parameters["tracker_node"]["report_path"] == str(tmp_path / "mine.json")
