@@ -33,6 +33,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="the range to time (default: the scene's people heights)")
     parser.add_argument("--out", type=Path, default=None, help="also write the report here")
     args = parser.parse_args(argv)
+    if not 1 <= args.frames <= 1000:
+        parser.error(f"--frames must be 1..1000, got {args.frames}")
+    if args.heights and not 0 <= args.heights[0] <= args.heights[1] <= 2:
+        parser.error(f"--heights takes MIN MAX with 0 <= MIN <= MAX <= 2, got {args.heights}")
     from cnn_fct_tracker.core import model_store
     from cnn_fct_tracker.core.data.mot import MotSequence
     from cnn_fct_tracker.core.data.synth import SynthConfig, generate, person_heights
@@ -40,14 +44,18 @@ def main(argv: list[str] | None = None) -> int:
     from cnn_fct_tracker.core.detection.detectors import DetectorConfig, create_detector
 
     model_path = args.model or model_store.trained_path("cnn_svm_synthetic")
-    if not Path(model_path).is_file():
+    if args.model is None and not Path(model_path).is_file():
         print(f"dense_levels: {model_path} not found (make demo trains it, or pass --model)", file=sys.stderr)
         return 2
     scene = SynthConfig(seed=args.seed, num_frames=args.frames)
     heights = tuple(args.heights) if args.heights else person_heights(scene)
     with tempfile.TemporaryDirectory(prefix="dense-levels-") as work:
         frames = [image for _, image in MotSequence(generate(scene, Path(work))).frames()]
-    model = dd.DenseModel.load(model_path)
+    try:
+        model = dd.DenseModel.load(model_path)
+    except RuntimeError as error:  # ModelLoadError: naming the file and the field
+        print(f"dense_levels: {error}", file=sys.stderr)
+        return 2
     height, width = frames[0].shape[:2]
     scales = dd.pyramid_scales(height, width, model.min_height, model.max_height, model.scale_step)
     scorer = dd.DenseScorer(model, threads=1)

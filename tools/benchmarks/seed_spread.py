@@ -38,8 +38,16 @@ def main(argv: list[str] | None = None) -> int:
                         help="a tracker parameter on top of the method's, e.g. score_scale=rank")
     parser.add_argument("--out-dir", type=Path, default=Path("seed_spread"))
     args = parser.parse_args(argv)
+    if any("=" not in item for item in args.svm):
+        parser.error(f"--svm takes SEQ=MODEL, got {next(i for i in args.svm if '=' not in i)!r}")
     models = dict(item.split("=", 1) for item in args.svm)
-    seeds = [int(s) for s in args.seeds.split(",")]
+    try:
+        seeds = [int(s) for s in args.seeds.split(",")]
+    except ValueError:
+        parser.error(f"--seeds takes integers separated by commas, got {args.seeds!r}")
+    detectors = args.detectors.split(",")
+    if not set(detectors) <= {"svm", "yolox"}:
+        parser.error(f"--detectors takes svm and/or yolox, got {args.detectors!r}")
     from cnn_fct_tracker.core.config_io import tracker_config_from
     from cnn_fct_tracker.core.data.evaluation import evaluate
     from cnn_fct_tracker.core.data.mot import MotSequence, write_results
@@ -57,13 +65,17 @@ def main(argv: list[str] | None = None) -> int:
             print(f"seed_spread: {root} not found (--shared, --seq)", file=sys.stderr)
             return 2
         sequence = MotSequence(root)
-        for detector in args.detectors.split(","):
+        for detector in detectors:
             config = stages["detection_node"]
             if detector == "yolox":
                 config = dataclasses.replace(config, backend="onnx", model_path="yolox_nano")
             elif name in models:
                 config = dataclasses.replace(config, model_path=models[name])
-            frame_detector = FrameDetector(config, None)
+            try:
+                frame_detector = FrameDetector(config, None)
+            except (ValueError, RuntimeError) as error:  # ModelLoadError is a RuntimeError: it names the file
+                print(f"seed_spread: {detector} on {name}: {error}", file=sys.stderr)
+                return 2
             detections = [frame_detector(image) for _, image in sequence.frames(1, sequence.info.length)]
             scores = []
             for seed in seeds:
