@@ -154,6 +154,15 @@ def _last_error(log: Path) -> str:
     return re.sub(r"^\[\w+\] \[[\d.]+\] \[[^\]]*\]: ", "", errors[0])[-300:] if errors else ""
 
 
+def _report_counter(report: Path, name: str) -> int:
+    """Return counter ``name`` of a node's JSON report (0 while it is not written yet, or being replaced)."""
+    try:
+        value = json.loads(report.read_text()).get("counters", {}).get(name, 0)
+    except (OSError, ValueError, AttributeError):
+        return 0
+    return int(value) if isinstance(value, int) else 0
+
+
 def _recorded_stamps(report: Path) -> set[int]:
     try:
         return {int(frame[0]) for frame in json.loads(report.read_text())["frames"]}
@@ -224,22 +233,11 @@ class _Pipeline:
 
     def unpaired(self) -> int:
         """Return the frames tracker_node tracked without their image (its ``unpaired_detections``; 0 unknown)."""
-        try:
-            value = json.loads(self.tracker_report.read_text()).get("counters", {}).get("unpaired_detections", 0)
-        except (OSError, ValueError, AttributeError):
-            return 0
-        return value if isinstance(value, int) and not isinstance(value, bool) else 0
+        return _report_counter(self.tracker_report, "unpaired_detections")
 
     def dropped(self) -> dict[str, int]:
         """Return the frames each node counted as dropped while busy so far (its report, rewritten as it runs)."""
-        counts = {}
-        for name, path in self.drop_reports.items():
-            try:
-                value = json.loads(path.read_text()).get("counters", {}).get("frames_dropped_busy", 0)
-            except (OSError, ValueError, AttributeError):  # not written yet, or being replaced
-                value = 0
-            counts[name] = int(value) if isinstance(value, int) else 0
-        return counts
+        return {name: _report_counter(path, "frames_dropped_busy") for name, path in self.drop_reports.items()}
 
     def accounted(self) -> int:
         """Return the frames answered so far plus, in a live run, those counted as dropped."""

@@ -47,10 +47,7 @@ def readable_model(path: os.PathLike | str, suffixes: tuple[str, ...]) -> Path:
     ModelLoadError
         Naming the file: not found, wrong suffix or not readable.
     """
-    try:  # a store name (yolox_nano) means its installed file; anything else is a path
-        model = resolve_model(str(path))
-    except FileNotFoundError as error:
-        raise ModelLoadError(str(error)) from None
+    model = store_or_path(path)  # a store name (yolox_nano) means its installed file; anything else is a path
     if not model.is_file():
         raise ModelLoadError(f"model file not found: {model}")
     if model.suffix.lower() not in suffixes:
