@@ -141,3 +141,26 @@ def test_a_node_that_cannot_start_exits_2_with_one_line_naming_the_parameter(tmp
     assert result.returncode == 2, (result.stdout, result.stderr)
     assert "Traceback" not in result.stderr and named in result.stderr and "cannot start" in result.stderr
     assert set(tmp_path.iterdir()) == before  # nothing written
+
+
+@pytest.mark.parametrize("executable, name, value", [
+    ("track_recorder", "output_path", ""),  # refused after the node's own attributes: its destroy_node fails
+    ("tracker_node", "max_detections", -1),
+    ("detection_node", "max_image_pixels", -5),
+])
+def test_a_node_whose_constructor_fails_is_destroyed_before_the_error_reaches_the_caller(context, monkeypatch,
+                                                                                      executable, name, value):
+    from rclpy.exceptions import InvalidHandle
+
+    class_name, needed = NODES[executable]
+    node_type = getattr(importlib.import_module(f"cnn_fct_tracker.nodes.{executable}"), class_name)
+    destroyed = []
+    monkeypatch.setattr(startup, "_destroy_partly_made",
+                        lambda node, original=startup._destroy_partly_made: (destroyed.append(node), original(node)))
+    overrides = [Parameter(k, value=v) for k, v in {**needed, name: value}.items()]
+    with pytest.raises(ValueError, match=name):
+        startup.make_node(node_type, context=context, parameter_overrides=overrides)
+    assert len(destroyed) == 1 and isinstance(destroyed[0], node_type)
+    with pytest.raises(InvalidHandle):  # its rcl node is gone, not left to the interpreter's exit
+        with destroyed[0].handle:
+            pass

@@ -33,7 +33,7 @@ from ..core.detection.detectors import DetectorConfig
 from . import in_process
 from .arguments import params_files
 from .latest_only import InOrder, one_frame_in_flight
-from .startup import run_nodes
+from .startup import make_node, run_nodes
 
 #: The nodes of the process, in the order they are made (a stage's publisher exists before its consumer subscribes).
 NODE_NAMES = ("segmentation_node", "detection_node", "tracker_node")
@@ -94,7 +94,7 @@ def build(common: list[str], own: dict[str, list[str]], handoff: in_process.Hand
     segmenting = planned_backend(common, own["detection_node"]) == "regions"
     for name in NODE_NAMES:
         if name != "segmentation_node" or segmenting:
-            made.append(classes[name](cli_args=own[name] or None))
+            made.append(make_node(classes[name], cli_args=own[name] or None))
     if made[-2].latest is not None:  # live: hold the next frame while tracking, where that is measured to pay
         one_frame_in_flight(made[-2].latest, [worker, made[-1].latest])
     return worker

@@ -10,6 +10,7 @@ the node but does not apply to it, one whose name is a near miss of the node's, 
 from __future__ import annotations
 
 import difflib
+import os
 import sys
 from typing import Callable, Sequence
 
@@ -95,7 +96,33 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None
     override out of range: :func:`check_params_files`) logs one error line and the process exits with code 2,
     without a traceback.
     """
-    run_nodes(lambda made: made.append(node_factory()), args, _process_name(node_factory))
+    run_nodes(lambda made: made.append(make_node(node_factory)), args, _process_name(node_factory))
+
+
+def make_node(node_type: type, **kwargs) -> Node:
+    """Return ``node_type(**kwargs)``; when the constructor raises, the rcl node it already made is destroyed first.
+
+    A node whose constructor failed after ``Node.__init__`` (a parameter refused, a configure that failed) is no
+    one's to destroy: left to the interpreter's exit, after ``rclpy.shutdown``, it sometimes hung the process
+    (with other participants on the domain) after its one "cannot start" line.
+    """
+    node = node_type.__new__(node_type)
+    try:
+        node.__init__(**kwargs)
+    except BaseException:
+        _destroy_partly_made(node)
+        raise
+    return node
+
+
+def _destroy_partly_made(node: Node) -> None:
+    try:  # the node's own clean-up first (threads it started); it may need what the constructor did not make
+        type(node).destroy_node(node)
+    except Exception:  # noqa: BLE001 - the constructor's error is the one reported
+        try:
+            Node.destroy_node(node)
+        except Exception:  # noqa: BLE001 - the rcl node was never made, or is gone already
+            pass
 
 
 def run_nodes(build: Callable[[list], None], args: list[str] | None, name: str,
@@ -139,4 +166,8 @@ def run_nodes(build: Callable[[list], None], args: list[str] | None, name: str,
             node.destroy_node()
         rclpy.try_shutdown()
     if code:
-        sys.exit(code)
+        # A process that never ran has nothing left to finalise, and the interpreter's exit once hung one past its
+        # "cannot start" line (one thread spinning, no Python frame left: py-spy), so it ends here.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
