@@ -178,6 +178,9 @@ def test_track_with_the_store_empty_is_one_error_naming_the_command(store, synth
     (["--all", "--network", "yolox_nano", "--eval-frames", "3"], "--eval-frames"),
     (["--all", "--network", "yolox_nano", "--shared", "/nonexistent/shared"], "--shared"),
     (["--all", "--network", "yolox_nano", "--folds", "camera"], "--folds"),
+    (["--all", "--network", "yolox_nano", "--box-fusion-iou", "1.0"], "--box-fusion-iou"),
+    (["--all", "--network", "yolox_nano", "--box-fusion-iou", "nan"], "--box-fusion-iou"),
+    (["--hold-out", "TUD-Stadtmitte", "--network", "yolox_nano", "--box-fusion-iou", "0.9"], "--box-fusion-iou"),
 ])
 def test_refusals_exit_2_naming_the_option(extra, named, tmp_path, capsys):
     code = 0
@@ -244,18 +247,20 @@ def test_cli_trains_into_the_store_and_track_uses_it_by_name(store, tmp_path):
     assert results.is_file()
 
 
-def test_a_model_trained_with_the_head_logits_and_network_nms_records_them_and_scores_as_it_was_fitted(tmp_path):
+def test_a_model_trained_with_head_logits_network_nms_and_fusion_records_them_and_scores_as_fitted(tmp_path):
     from cnn_fct_tracker.core.data.mot import MotSequence
     from cnn_fct_tracker.core.detection.detectors import DetectorConfig, create_detector
     from cnn_fct_tracker.core.detection.pretrained_svm import network_ranked_nms
     from cnn_fct_tracker.core.training.pretrained_svm_training import open_network
 
     needs_shared()
-    config = PretrainedSvmTrainingConfig(frames_per_sequence=2, threads=1, head_logits=True, network_nms=True)
+    config = PretrainedSvmTrainingConfig(frames_per_sequence=2, threads=1, head_logits=True, network_nms=True,
+                                         box_fusion_iou=0.9)
     report = deployable.train_deployable(SMALL, YOLOX, tmp_path / "h.npz", config, "sequence")
     model = PretrainedSvmModel.load(report["model"])
     assert model.head_logits is True and model.score_feature is False and len(model.svm_weights) == 64 + 64 + 3 + 2
     assert model.network_nms is True and report["network_nms"] is True
+    assert model.box_fusion_iou == 0.9 and report["box_fusion_iou"] == 0.9
     _, network = open_network(YOLOX, config)  # the training side's features of a frame
     image = next(iter(MotSequence(SMALL[2]).frames(1, 1)))[1]
     boxes, features = network.candidates(image, model.proposal_floor)
@@ -266,8 +271,8 @@ def test_a_model_trained_with_the_head_logits_and_network_nms_records_them_and_s
                                atol=1e-5)
     assert len(margins) > 0
     _, _, network_scores = network.scored_candidates(image, model.proposal_floor)
-    expected = network_ranked_nms(boxes, detector.score(margins), network_scores, 0.1, 0.6, 300)
-    found = detector.detect(image)  # the detector's NMS is the network-ranked one
+    expected = network_ranked_nms(boxes, detector.score(margins), network_scores, 0.1, 0.6, 300, 0.9)
+    found = detector.detect(image)  # the detector's NMS is the network-ranked one, its boxes fused
     np.testing.assert_array_equal(found.boxes_tlwh, expected.boxes_tlwh)
     np.testing.assert_allclose(found.scores, expected.scores)
 
@@ -285,6 +290,30 @@ def test_network_nms_calibrates_on_the_networks_best_placed_box_with_its_cluster
     margins, hits = deployable.calibration_pairs((frame,), weights, 0.0, nms_iou=0.3, network_nms=True)
     np.testing.assert_array_equal(margins, [3.0])
     np.testing.assert_array_equal(hits, [True])
+
+
+def test_box_fusion_calibrates_on_the_boxes_as_the_detector_moves_them():
+    from cnn_fct_tracker.core.detection.detectors import DetectorConfig
+
+    person = np.array([[0.0, 0.0, 10.0, 20.0]])
+    # Two candidates 3.5 px either side of the person: IoU 6.5 / 13.5 = 0.48 with it each (a miss), 3 / 17 = 0.18
+    # with each other; the NMS at 0.1 keeps the network's first. Their mean is the person's box.
+    boxes = np.array([[3.5, 0.0, 10.0, 20.0], [-3.5, 0.0, 10.0, 20.0]])
+    features = np.array([[1.0], [1.0]], np.float32)
+    frame = deployable.FrameSamples(boxes, features, ((features, np.array([1, 0])),), person, person,
+                                    np.array([0.5, 0.5]))
+    weights = np.ones(1, np.float32)
+    margins, hits = deployable.calibration_pairs((frame,), weights, 0.0, nms_iou=0.1, network_nms=True)
+    np.testing.assert_array_equal(margins, [1.0])
+    np.testing.assert_array_equal(hits, [False])
+    margins, hits = deployable.calibration_pairs((frame,), weights, 0.0, nms_iou=0.1, network_nms=True,
+                                                 box_fusion_iou=0.15)
+    np.testing.assert_array_equal(margins, [1.0])
+    np.testing.assert_array_equal(hits, [True])
+    rows = deployable.scored_rows((frame,), weights, 0.0, (-1.0, 0.0),
+                                  DetectorConfig(backend="cnn_svm_pretrained", model_path="-", nms_iou=0.1),
+                                  network_nms=True, box_fusion_iou=0.15)
+    np.testing.assert_allclose(rows[0][0], person)  # the reported detection is the moved box: the person's
 
 
 def test_the_cli_trains_the_deployable_configuration():

@@ -141,6 +141,59 @@ def test_network_ranked_nms_keeps_the_networks_best_placed_box_with_the_best_svm
     assert len(network_ranked_nms(np.zeros((0, 4)), np.zeros(0), np.zeros(0), 0.1, 0.6, 300)) == 0
 
 
+def test_fused_boxes_average_the_corners_of_the_neighbours_weighted_by_the_network():
+    from cnn_fct_tracker.core.detection.pretrained_svm import fused_boxes
+
+    # A and B overlap at IoU 180 / 220 = 0.818; C is far from both.
+    boxes = np.array([[0, 0, 10, 20], [1, 0, 10, 20], [100, 0, 10, 20.0]])
+    weights = np.array([0.6, 0.2, 0.9])
+    moved = fused_boxes(boxes, weights, np.array([0, 2]), 0.8)
+    # x1 = (0.6 * 0 + 0.2 * 1) / 0.8 = 0.25, x2 = (0.6 * 10 + 0.2 * 11) / 0.8 = 10.25: width 10
+    np.testing.assert_allclose(moved, [[0.25, 0, 10, 20], [100, 0, 10, 20]])
+    np.testing.assert_allclose(fused_boxes(boxes, weights, np.array([0]), 0.85), [[0, 0, 10, 20]])  # B too far
+    np.testing.assert_allclose(fused_boxes(boxes, np.zeros(3), np.array([1]), 0.8), [[1, 0, 10, 20]])  # no weight
+
+
+def test_network_ranked_nms_with_box_fusion_moves_each_kept_box_and_keeps_its_score():
+    from cnn_fct_tracker.core.detection.pretrained_svm import network_ranked_nms
+
+    boxes = np.array([[0, 0, 10, 20], [1, 0, 10, 20], [100, 0, 10, 20], [2, 0, 10, 20.0]])
+    svm = np.array([0.5, 0.9, 0.3, 0.05])  # box 3 is below the floor: it takes no part in the mean either
+    network = np.array([0.6, 0.2, 0.9, 0.99])
+    plain = network_ranked_nms(boxes, svm, network, 0.1, 0.6, 300)
+    fused = network_ranked_nms(boxes, svm, network, 0.1, 0.6, 300, box_fusion_iou=0.8)
+    np.testing.assert_allclose(plain.boxes_tlwh, boxes[[0, 2]])
+    np.testing.assert_allclose(fused.boxes_tlwh, [[0.25, 0, 10, 20], [100, 0, 10, 20]])
+    np.testing.assert_allclose(fused.scores, plain.scores)  # [0.9, 0.3]: box 0 with box 1's SVM score
+
+
+def test_box_fusion_round_trips_needs_network_nms_and_files_without_it_do_not_fuse(tmp_path):
+    model = random_model(two_step_model())
+    with pytest.raises(ValueError, match="box_fusion_iou .*needs network_nms"):
+        PretrainedSvmModel(model.network, model.classification_layers, model.regression_layers, model.svm_weights,
+                           0.0, model.platt, box_fusion_iou=0.9)
+    with pytest.raises(ValueError, match="box_fusion_iou"):
+        training.PretrainedSvmTrainingConfig(box_fusion_iou=0.9)  # without network_nms
+    with pytest.raises(ValueError, match="box_fusion_iou"):
+        training.PretrainedSvmTrainingConfig(network_nms=True, box_fusion_iou=1.0)
+    model.network_nms, model.box_fusion_iou = True, 0.9
+    path = model.save(tmp_path / "f.npz")
+    assert PretrainedSvmModel.load(path).box_fusion_iou == 0.9
+
+    def drop(arrays):  # a file written before the option
+        header = json.loads(str(arrays["header"]))
+        del header["box_fusion_iou"]
+        arrays["header"] = np.array(json.dumps(header))
+
+    assert PretrainedSvmModel.load(rewrite(path, drop)).box_fusion_iou == 0.0
+    for bad in (1.5, "0.9", True):
+        with pytest.raises(ModelLoadError, match="box_fusion_iou"):
+            PretrainedSvmModel.load(rewrite(model.save(tmp_path / "b.npz"), header_change(box_fusion_iou=bad)))
+    without_nms = rewrite(model.save(tmp_path / "n.npz"), header_change(network_nms=False))
+    with pytest.raises(ModelLoadError, match="box_fusion_iou"):
+        PretrainedSvmModel.load(without_nms)
+
+
 @pytest.mark.parametrize("change, field", [
     (header_change(format="cnn_fct_tracker.cnn_svm_dense.v1"), "format"),
     (header_change(input_size=100), "input_size"),

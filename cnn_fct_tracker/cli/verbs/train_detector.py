@@ -42,6 +42,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="with --all: leave one sequence out (default) or one dataset out (MOT17's together)")
     parser.add_argument("--shared", default=os.environ.get("CNN_FCT_SHARED", "../shared"),
                         help="where the labelled sequences are found for --hold-out (data/mot15, data/mot17)")
+    parser.add_argument("--box-fusion-iou", type=float, default=None, metavar="IOU",
+                        help="with --all: each kept box moved to the network-score-weighted mean of the candidates at "
+                             "IoU >= this with it, calibrated after it (the model records it; default 0: not moved; "
+                             "measured, not the recipe: docs/benchmark_report.md)")
     parser.add_argument("--eval-frames", type=int, default=None, help="with --hold-out: score only the first frames")
     parser.add_argument("--mining-rounds", type=int, default=2, help="with --hold-out: hard-negative mining rounds")
     parser.add_argument("--threads", type=int, default=1,
@@ -72,6 +76,8 @@ def check_options(args: argparse.Namespace) -> None:
             raise ValueError(f"{option} must be an integer in [{low}, {high}], got {value}")
     if not 0.0 <= args.holdout < 1.0:  # NaN too
         raise ValueError(f"--holdout must be a fraction in [0, 1), got {args.holdout}")
+    if args.box_fusion_iou is not None and not 0.0 <= args.box_fusion_iou < 1.0:
+        raise ValueError(f"--box-fusion-iou must be an IoU in [0, 1), got {args.box_fusion_iou}")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -83,6 +89,8 @@ def run(args: argparse.Namespace) -> int:
     check_output(args.out, [path for s in given for path in sequence_inputs(s)])
     if args.all or args.folds is not None:
         return _train_deployable(args, given)
+    if args.box_fusion_iou is not None:
+        raise ValueError("--box-fusion-iou: only with --all (the deployable model's network-ranked NMS)")
     if args.network is not None and args.hold_out is None:
         raise ValueError("--network: trains the cnn_svm_pretrained detector, which needs --hold-out SEQ or --all")
     if args.hold_out is not None:
@@ -160,7 +168,8 @@ def _train_deployable(args: argparse.Namespace, given: list[MotSequence]) -> int
     defaults = deployable_svm.DEPLOYABLE_CONFIG
     config = dataclasses.replace(
         defaults, frames_per_sequence=defaults.frames_per_sequence if args.frames_per_sequence is None
-        else args.frames_per_sequence, seed=args.seed, threads=args.threads)
+        else args.frames_per_sequence, seed=args.seed, threads=args.threads,
+        box_fusion_iou=defaults.box_fusion_iou if args.box_fusion_iou is None else args.box_fusion_iou)
     with progress(None, "train-detector --all --network", unit="step") as bar:
         report = deployable_svm.train_deployable(paths, args.network, args.out, config, args.folds or "sequence",
                                                  deployable_svm.tracker_thresholds(TrackerConfig()), bar.update_to)

@@ -55,7 +55,8 @@ FORMAT = "cnn_fct_tracker.cnn_svm_pretrained.v1"
 MIN_SIDE = STRIDES[0]
 #: At most this many candidates (the best by the network's score) are scored per frame.
 MAX_CANDIDATES = 2000
-_HEADER_KEYS = ("format", "input_size", "proposal_floor", "score_feature", "head_logits", "network_nms", "letterbox",
+_HEADER_KEYS = ("format", "input_size", "proposal_floor", "score_feature", "head_logits", "network_nms",
+                "box_fusion_iou", "letterbox",
                 "classification_layers", "regression_layers", "network_sha256")
 
 
@@ -84,6 +85,9 @@ class PretrainedSvmModel:
         SVM's score. Absent from files written before the option: false
     letterbox : the canvas it was trained on (``fit``: the frame's aspect, or ``square``); a record, the detector
         runs at its ``DetectorConfig.letterbox``. Absent from files written before the option: square
+    box_fusion_iou : with ``network_nms``, each kept box is moved to the network-score-weighted mean of the
+        candidates at IoU >= this with it (:func:`fused_boxes`); 0: the kept box as it is, in [0, 1). Absent from
+        files written before the option: 0
     metadata : JSON-serialisable training record
     """
 
@@ -100,6 +104,7 @@ class PretrainedSvmModel:
     head_logits: bool = False
     network_nms: bool = False
     letterbox: str = "square"
+    box_fusion_iou: float = 0.0
 
     def __post_init__(self) -> None:
         levels = len(STRIDES)
@@ -112,13 +117,14 @@ class PretrainedSvmModel:
             raise ValueError(f"PretrainedSvmModel.input_size must be a multiple of 32 in [32, 2048], "
                              f"got {self.input_size}")
         check_range("PretrainedSvmModel", "proposal_floor", self.proposal_floor, low=0.0, high=1.0, high_open=True)
+        check_box_fusion("PretrainedSvmModel", self.box_fusion_iou, self.network_nms)
 
     def header(self) -> dict:
         """Return the JSON header: format, input, layers, the network's SHA-256, then the metadata."""
         return {"format": FORMAT, "input_size": self.input_size, "proposal_floor": self.proposal_floor,
                 "score_feature": bool(self.score_feature), "head_logits": bool(self.head_logits),
-                "network_nms": bool(self.network_nms), "letterbox": self.letterbox,
-                "classification_layers": list(self.classification_layers),
+                "network_nms": bool(self.network_nms), "box_fusion_iou": float(self.box_fusion_iou),
+                "letterbox": self.letterbox, "classification_layers": list(self.classification_layers),
                 "regression_layers": list(self.regression_layers), "network_sha256": _sha256(self.network),
                 **self.metadata}
 
@@ -175,13 +181,18 @@ class PretrainedSvmModel:
         if letterbox not in LETTERBOX_MODES:
             raise ModelLoadError(f"{path}: field 'header': letterbox must be one of {', '.join(LETTERBOX_MODES)}, "
                                  f"got {letterbox!r}")
+        fusion = header.get("box_fusion_iou", 0.0)  # absent: a file written before the option
+        if isinstance(fusion, bool) or not isinstance(fusion, (int, float)) or not 0.0 <= fusion < 1.0 or (
+                fusion and not flags["network_nms"]):
+            raise ModelLoadError(f"{path}: field 'header': box_fusion_iou must be a number in [0, 1), and 0 unless "
+                                 f"network_nms, got {fusion!r}")
         weights = npz_field(path, arrays, "svm_weights", shape=(None,))
         bias = npz_field(path, arrays, "svm_bias", shape=())
         platt = npz_field(path, arrays, "platt", shape=(2,))
         metadata = {k: v for k, v in header.items() if k not in _HEADER_KEYS}
         return cls(network, layers["classification_layers"], layers["regression_layers"], weights.astype(np.float32),
                    float(bias), platt.astype(np.float64), int(size), float(floor), flags["score_feature"], metadata,
-                   flags["head_logits"], flags["network_nms"], letterbox)
+                   flags["head_logits"], flags["network_nms"], letterbox, float(fusion))
 
 
 class FeatureNetwork:
@@ -328,8 +339,38 @@ def network_ranked_clusters(boxes_tlwh: np.ndarray, values: np.ndarray, network_
     return np.asarray(kept, np.int64), np.asarray(best, float)
 
 
+def check_box_fusion(owner: str, box_fusion_iou: float, network_nms: bool) -> None:
+    """Refuse a ``box_fusion_iou`` outside [0, 1), or one set without ``network_nms`` (ValueError naming ``owner``)."""
+    check_range(owner, "box_fusion_iou", box_fusion_iou, low=0.0, high=1.0, high_open=True)
+    if box_fusion_iou and not network_nms:
+        raise ValueError(f"{owner}.box_fusion_iou weighs the boxes by the network's score: it needs network_nms "
+                         f"(got box_fusion_iou {box_fusion_iou:g} without it)")
+
+
+def fused_boxes(boxes_tlwh: np.ndarray, weights: np.ndarray, kept: np.ndarray, fusion_iou: float) -> np.ndarray:
+    """(K, 4) tlwh: each kept box moved to the ``weights``-weighted mean of the boxes at IoU >= ``fusion_iou`` with it.
+
+    The corners are averaged (x1, y1, x2, y2). A kept box is one of its own neighbours, so a box with none keeps its
+    place; so does one whose neighbours all weigh 0.
+
+    Parameters
+    ----------
+    boxes_tlwh : (N, 4) candidates, pixels
+    weights : (N,) non-negative weights (the network's person scores: its localisation confidence)
+    kept : (K,) indices of the boxes to move
+    fusion_iou : in (0, 1]
+    """
+    corners = tlwh_to_xyxy(np.asarray(boxes_tlwh, float).reshape(-1, 4))
+    kept = np.asarray(kept, np.int64)
+    members = (iou_matrix(corners[kept], corners) >= fusion_iou) * np.asarray(weights, float)[None, :]
+    total = members.sum(axis=1, keepdims=True)
+    means = np.where(total > 0, members @ corners / np.where(total > 0, total, 1.0), corners[kept])
+    return np.c_[means[:, :2], means[:, 2:] - means[:, :2]]
+
+
 def network_ranked_nms(boxes_tlwh: np.ndarray, scores: np.ndarray, network_scores: np.ndarray,
-                       score_threshold: float, nms_iou: float, max_detections: int) -> Detections:
+                       score_threshold: float, nms_iou: float, max_detections: int,
+                       box_fusion_iou: float = 0.0) -> Detections:
     """NMS ranked by the network's score, each kept box scored by the best of the boxes it suppresses.
 
     IoU-guided NMS (Jiang et al., ECCV 2018) with the network's person score as the localisation
@@ -343,6 +384,8 @@ def network_ranked_nms(boxes_tlwh: np.ndarray, scores: np.ndarray, network_score
     scores : (N,) SVM scores in [0, 1]; boxes below ``score_threshold`` take no part
     network_scores : (N,) the network's person scores of the same boxes (the NMS order)
     score_threshold, nms_iou, max_detections : the ``DetectorConfig`` fields
+    box_fusion_iou : 0, or each kept box moved to the network-score-weighted mean of the candidates (above
+        ``score_threshold``) at IoU >= this with it (:func:`fused_boxes`; the model's ``box_fusion_iou``)
 
     Returns
     -------
@@ -355,6 +398,9 @@ def network_ranked_nms(boxes_tlwh: np.ndarray, scores: np.ndarray, network_score
     kept, best = network_ranked_clusters(boxes, np.asarray(scores, float)[keep], np.asarray(network_scores)[keep],
                                          nms_iou)
     order = np.argsort(-best, kind="stable")[:max_detections]
+    if box_fusion_iou:
+        return Detections.from_tlwh(fused_boxes(boxes, np.asarray(network_scores, float)[keep], kept[order],
+                                                box_fusion_iou), best[order])
     return Detections.from_tlwh(boxes[kept[order]], best[order])
 
 
@@ -401,6 +447,6 @@ class PretrainedCnnSvmDetector:
         config = self.config
         if self.model.network_nms:
             return network_ranked_nms(boxes, self.score(margins), network_scores, config.score_threshold,
-                                      config.nms_iou, config.max_detections)
+                                      config.nms_iou, config.max_detections, self.model.box_fusion_iou)
         return finish_detections(boxes, self.score(margins), config.score_threshold, config.nms_iou,
                                  config.max_detections)

@@ -36,6 +36,7 @@ from ..detection.postprocess import finish_detections, non_max_suppression
 from ..detection.pretrained_svm import (
     FeatureNetwork,
     PretrainedSvmModel,
+    fused_boxes,
     network_ranked_clusters,
     network_ranked_nms,
 )
@@ -65,7 +66,7 @@ METHOD = "platt on out-of-fold margins pooled across folds"
 #: the SVM; docs/benchmark_report.md, "The deployable CNN + SVM").
 DEPLOYABLE_CONFIG = PretrainedSvmTrainingConfig(network_nms=True)
 #: The recipe's choices a model file records (its header); a file that differs was trained by an older recipe.
-RECORDED_CHOICES = ("score_feature", "head_logits", "network_nms", "letterbox")
+RECORDED_CHOICES = ("score_feature", "head_logits", "network_nms", "box_fusion_iou", "letterbox")
 
 
 def stale_reason(path: os.PathLike | str) -> str:
@@ -187,12 +188,13 @@ def frame_margins(frame: FrameSamples, weights: np.ndarray, bias: float) -> np.n
 
 
 def calibration_pairs(frames: tuple[FrameSamples, ...], weights: np.ndarray, bias: float,
-                      nms_iou: float = CALIBRATION_NMS_IOU, network_nms: bool = False
+                      nms_iou: float = CALIBRATION_NMS_IOU, network_nms: bool = False, box_fusion_iou: float = 0.0
                       ) -> tuple[np.ndarray, np.ndarray]:
     """(K,) margins and (K,) hits of the post-NMS boxes of ``frames`` (a hit matches a gt person at IoU 0.5).
 
     With ``network_nms`` the NMS is the detector's of that option (ranked by the network's score, each kept box
-    with the best margin of its cluster, :func:`..detection.pretrained_svm.network_ranked_clusters`).
+    with the best margin of its cluster, :func:`..detection.pretrained_svm.network_ranked_clusters`), and with
+    ``box_fusion_iou`` the hits are those of the boxes moved as the detector moves them (``fused_boxes``).
 
     Only boxes the SVM calls a person (margin > 0) are calibrated on, as in the hold-out mode (whose NMS drops the
     others): the detector's score floor (0.1) lies at a positive margin with the pairs these fits give, so the
@@ -205,7 +207,8 @@ def calibration_pairs(frames: tuple[FrameSamples, ...], weights: np.ndarray, bia
         if network_nms and frame.network_scores is not None:
             kept, best = network_ranked_clusters(frame.boxes[positive], margin[positive],
                                                  frame.network_scores[positive], nms_iou)
-            boxes = frame.boxes[positive[kept]]
+            boxes = (fused_boxes(frame.boxes[positive], frame.network_scores[positive], kept, box_fusion_iou)
+                     if box_fusion_iou else frame.boxes[positive[kept]])
         else:
             keep = positive[non_max_suppression(frame.boxes[positive], margin[positive], nms_iou, 300)]
             boxes, best = frame.boxes[keep], margin[keep]
@@ -229,14 +232,15 @@ def platt_scores(margins: np.ndarray, platt: tuple[float, float]) -> np.ndarray:
 
 
 def scored_rows(frames: tuple[FrameSamples, ...], weights: np.ndarray, bias: float, platt: tuple[float, float],
-                detector: DetectorConfig, network_nms: bool = False) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Per frame, the detections the backend would output (floor, NMS, cap of ``detector``) and the gt people."""
+                detector: DetectorConfig, network_nms: bool = False, box_fusion_iou: float = 0.0
+                ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per frame, the detections the backend would output (floor, NMS, fusion, cap of ``detector``), the gt people."""
     rows = []
     for frame in frames:
         scores = platt_scores(frame_margins(frame, weights, bias), platt)
         if network_nms and frame.network_scores is not None:
             found = network_ranked_nms(frame.boxes, scores, frame.network_scores, detector.score_threshold,
-                                       detector.nms_iou, detector.max_detections)
+                                       detector.nms_iou, detector.max_detections, box_fusion_iou)
         else:
             found = finish_detections(frame.boxes, scores, detector.score_threshold, detector.nms_iou,
                                       detector.max_detections)
@@ -291,14 +295,15 @@ def out_of_fold(samples: Mapping[str, SequenceSamples], groups: Mapping[str, lis
 
 
 def calibrate_out_of_fold(samples: Mapping[str, SequenceSamples], groups: Mapping[str, list[str]],
-                          fitted: Mapping[str, tuple[np.ndarray, float]], network_nms: bool = False
+                          fitted: Mapping[str, tuple[np.ndarray, float]], network_nms: bool = False,
+                          box_fusion_iou: float = 0.0
                           ) -> tuple[tuple[float, float], dict[str, tuple[np.ndarray, np.ndarray]]]:
     """Return the pooled Platt pair and each fold's out-of-fold (margins, hits), after the detector's NMS."""
     pairs = {}
     for fold in sorted(groups):
         weights, bias = fitted[fold]
-        parts = [calibration_pairs(samples[name].frames, weights, bias, network_nms=network_nms)
-                 for name in groups[fold]]
+        parts = [calibration_pairs(samples[name].frames, weights, bias, network_nms=network_nms,
+                                   box_fusion_iou=box_fusion_iou) for name in groups[fold]]
         pairs[fold] = (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
     return pooled_platt(pairs), pairs
 
@@ -307,7 +312,7 @@ def out_of_fold_report(samples: Mapping[str, SequenceSamples], groups: Mapping[s
                        fitted: Mapping[str, tuple[np.ndarray, float]], platt: tuple[float, float],
                        pairs: Mapping[str, tuple[np.ndarray, np.ndarray]], thresholds: Mapping[str, float],
                        detector: DetectorConfig = DetectorConfig(backend="cnn_svm_pretrained", model_path="-"),
-                       network_nms: bool = False) -> dict[str, dict]:
+                       network_nms: bool = False, box_fusion_iou: float = 0.0) -> dict[str, dict]:
     """Per sequence, out of fold: AP@0.5, P/R at ``thresholds``, the reliability bins (after the model's NMS).
 
     Scored by its fold's SVM with the pooled Platt pair (``at_thresholds``, what the model's scores are on a camera
@@ -321,13 +326,14 @@ def out_of_fold_report(samples: Mapping[str, SequenceSamples], groups: Mapping[s
         nested = pooled_platt(others) if others else platt
         for name in groups[fold]:
             frames = samples[name].frames
-            rows = scored_rows(frames, weights, bias, platt, detector, network_nms)
+            rows = scored_rows(frames, weights, bias, platt, detector, network_nms, box_fusion_iou)
             quality = detection_quality(rows)
             report[name] = {"fold": fold, "frames": len(frames), "ground_truth": quality.ground_truth,
                             "average_precision": round(quality.average_precision, 4),
                             "at_thresholds": at_thresholds(rows, thresholds),
                             "at_thresholds_platt_without_fold": at_thresholds(
-                                scored_rows(frames, weights, bias, nested, detector, network_nms), thresholds),
+                                scored_rows(frames, weights, bias, nested, detector, network_nms, box_fusion_iou),
+                                thresholds),
                             "reliability": reliability(rows)}
     return report
 
@@ -377,10 +383,11 @@ def train_deployable(sequence_paths: list, network_path: os.PathLike | str, out:
         samples[path.name] = SequenceSamples(path.name, found.frames)  # the folder's name, as the folds have it
         step()
     fitted = out_of_fold(samples, groups, config, step)
-    platt, pairs = calibrate_out_of_fold(samples, groups, fitted, config.network_nms)
+    platt, pairs = calibrate_out_of_fold(samples, groups, fitted, config.network_nms, config.box_fusion_iou)
     weights, bias = fit_svm(list(samples.values()), config)
     step()
-    quality = out_of_fold_report(samples, groups, fitted, platt, pairs, thresholds, network_nms=config.network_nms)
+    quality = out_of_fold_report(samples, groups, fitted, platt, pairs, thresholds, network_nms=config.network_nms,
+                                 box_fusion_iou=config.box_fusion_iou)
     labels = [samples[n].training_arrays()[1] for n in sorted(samples)]
     calibration = {"method": METHOD, "folds": folds, "fold_groups": groups, "calibrated_on": sorted(samples),
                    "boxes": int(sum(len(p[0]) for p in pairs.values())),
@@ -405,11 +412,12 @@ def train_deployable(sequence_paths: list, network_path: os.PathLike | str, out:
     model = PretrainedSvmModel(network, layers[:3], layers[3:], weights, bias, np.asarray(platt, float),
                                feature_network.input_size, config.proposal_floor, feature_network.score_feature,
                                metadata, feature_network.head_logits, config.network_nms,
-                               feature_network.canvases.letterbox_mode)
+                               feature_network.canvases.letterbox_mode, config.box_fusion_iou)
     path = model.save(out)
     LOGGER.info("deployable cnn_svm_pretrained: %d sequences, %d folds, Platt %s", len(samples), len(groups), platt)
     return {"model": str(path), "backend": "cnn_svm_pretrained", "mode": "deployable", "network": str(network_path),
             "trained_on": metadata["trained_on"], "frames": metadata["frames"], "candidates": metadata["candidates"],
             "positives": metadata["positives"], "platt": [round(float(v), 4) for v in platt],
             "head_logits": config.head_logits, "network_nms": config.network_nms,
+            "box_fusion_iou": config.box_fusion_iou,
             "calibration": calibration, "out_of_fold": quality}

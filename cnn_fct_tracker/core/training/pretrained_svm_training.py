@@ -28,7 +28,7 @@ from ..detection.detectors import DetectorConfig
 from ..detection.onnx_graph import yolox_feature_layers
 from ..detection.onnx_input import OnnxFormatError
 from ..detection.postprocess import non_max_suppression
-from ..detection.pretrained_svm import FeatureNetwork, PretrainedSvmModel, svm_margins
+from ..detection.pretrained_svm import FeatureNetwork, PretrainedSvmModel, check_box_fusion, svm_margins
 from ..detection.yolox_decode import LETTERBOX_MODES
 from ..model_files import ModelLoadError, check_npz_output, readable_model
 from .hold_out import (
@@ -74,6 +74,9 @@ class PretrainedSvmTrainingConfig:
     network_nms : bool
         The model's NMS is ranked by the network's own score (``PretrainedSvmModel.network_nms``); the deployable
         mode calibrates and reports after that NMS.
+    box_fusion_iou : float
+        With ``network_nms``: each kept box moved to the network-score-weighted mean of the candidates at IoU >=
+        this with it (``PretrainedSvmModel.box_fusion_iou``); 0: not moved, in [0, 1).
     zoom_views, zoom : int, float
         Also train on this many crops of each frame around one of its people, 1/zoom of the frame
         resized to its size (people ``zoom`` times taller: a closer camera), >= 0 and in [1, 8].
@@ -97,6 +100,7 @@ class PretrainedSvmTrainingConfig:
     score_feature: bool = False
     head_logits: bool = False
     network_nms: bool = False
+    box_fusion_iou: float = 0.0
     zoom_views: int = 0
     zoom: float = 2.0
     input_size: int = 416
@@ -126,6 +130,7 @@ class PretrainedSvmTrainingConfig:
         if not 0.0 <= self.min_visibility <= 1.0:
             raise ValueError(f"PretrainedSvmTrainingConfig.min_visibility must lie in [0, 1], "
                              f"got {self.min_visibility!r}")
+        check_box_fusion("PretrainedSvmTrainingConfig", self.box_fusion_iou, self.network_nms)
         if not 0.0 < self.negative_iou <= self.positive_iou <= 1.0:
             raise ValueError(f"PretrainedSvmTrainingConfig: need 0 < negative_iou <= positive_iou <= 1, got "
                              f"{self.negative_iou!r} and {self.positive_iou!r}")
