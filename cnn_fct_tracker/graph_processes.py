@@ -14,6 +14,7 @@ frame was answered.
 from __future__ import annotations
 
 import logging
+import os
 import re
 import signal
 import subprocess
@@ -36,6 +37,35 @@ NODES = {
     "track_recorder": "cnn_fct_tracker.nodes.track_recorder",
     "pipeline_process": "cnn_fct_tracker.nodes.pipeline_process",
 }
+#: Where a command's ``auto`` placement runs the three stages (``pipeline.launch.py``'s ``one_process:=auto``, ``cnn-fct
+#: demo``): one process on at most this many cores. On 2 cores it met 30 FPS at p95 <= 66 ms three runs in a row in 3
+#: of 4 series, separate processes in none, and its live mode holds a frame while the tracker is busy when that pays
+#: (docs/realtime.md). More cores keep a process per node (not measured here: a node's crash stays its own).
+AUTO_ONE_PROCESS_CORES = 2
+#: The placements a command offers: ``auto`` (:func:`one_process_for`), ``one`` process, or a process per node.
+PLACEMENTS = ("auto", "one", "separate")
+
+
+def available_cores() -> int:
+    """Return the cores this process may run on (its affinity, as a container sets it), else the machine's."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def one_process_for(placement: str, cores: int | None = None) -> bool:
+    """Tell whether ``placement`` (one of :data:`PLACEMENTS`) runs the stages in one process on ``cores`` cores.
+
+    ``cores`` defaults to :func:`available_cores`; ``auto`` is one process on at most :data:`AUTO_ONE_PROCESS_CORES`.
+    """
+    if placement not in PLACEMENTS:
+        raise ValueError(f"placement must be one of {', '.join(PLACEMENTS)}, got {placement!r}")
+    if placement == "auto":
+        return (available_cores() if cores is None else cores) <= AUTO_ONE_PROCESS_CORES
+    return placement == "one"
+
+
 #: The nodes ``pipeline_process`` runs in one process (with ``GraphConfig.one_process``).
 PIPELINE_NODES = ("segmentation_node", "detection_node", "tracker_node")
 

@@ -149,24 +149,19 @@ def _boolean(name: str, text: str) -> bool:
     raise ValueError(f"launch argument {name}:={text!r} must be true or false")
 
 
-#: ``one_process:=auto`` runs one process on at most this many cores: on 2 cores it met 30 FPS at p95 <= 66 ms three
-#: runs in a row in 3 of 4 series, separate processes in none, and its live mode holds a frame while the tracker is
-#: busy when that pays (docs/realtime.md). More cores keep a process per node (not measured here: the isolation).
-AUTO_ONE_PROCESS_CORES = 2
-
-
 def available_cores() -> int:
-    """Return the cores this process may run on (its affinity, as a container sets it), else the machine's."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
+    """Return the cores this process may run on (``graph_processes.available_cores``)."""
+    from cnn_fct_tracker import graph_processes
+
+    return graph_processes.available_cores()
 
 
 def one_process(arguments: dict[str, str]) -> bool:
-    """Tell whether ``one_process`` (true, false, or auto: at most :data:`AUTO_ONE_PROCESS_CORES` cores) is on."""
+    """Tell whether ``one_process`` (true, false, or auto: ``graph_processes.one_process_for``) is on."""
+    from cnn_fct_tracker.graph_processes import one_process_for
+
     text = arguments.get("one_process", "auto").strip().lower()
-    return available_cores() <= AUTO_ONE_PROCESS_CORES if text == "auto" else _boolean("one_process", text)
+    return one_process_for("auto", available_cores()) if text == "auto" else _boolean("one_process", text)
 
 
 def _typed(name: str, text: str, kind: type):

@@ -50,6 +50,24 @@ def test_the_demo_detector_shares_its_levels_between_two_sessions_where_there_ar
     assert [demo.demo_detector_threads(cores) for cores in (1, 2, 3, 64)] == [1, 2, 2, 2]
 
 
+def test_the_demo_places_its_stages_as_the_launch_does_one_process_on_two_cores_or_fewer(monkeypatch):
+    import argparse
+
+    from cnn_fct_tracker import graph_processes
+
+    assert [graph_processes.one_process_for("auto", cores) for cores in (1, 2, 3, 16)] == [True, True, False, False]
+    assert graph_processes.one_process_for("one", 16) and not graph_processes.one_process_for("separate", 1)
+    with pytest.raises(ValueError, match="placement must be one of auto, one, separate, got 'two'"):
+        graph_processes.one_process_for("two")
+    monkeypatch.setattr(graph_processes, "available_cores", lambda: 2)
+    assert graph_processes.one_process_for("auto")  # the cores this process may use
+    parser = argparse.ArgumentParser()
+    demo.add_arguments(parser)
+    assert parser.parse_args([]).processes == "auto" and parser.parse_args(["--one-process"]).one_process
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--processes", "two"])
+
+
 def test_a_store_name_as_model_gives_its_backend_and_a_missing_one_names_the_install_command(store):  # noqa: F811
     with pytest.raises(FileNotFoundError, match="'yolox_nano' is not installed; install it with cnn-fct models"):
         demo.detection_parameters("cnn_svm", "yolox_nano")

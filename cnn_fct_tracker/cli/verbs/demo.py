@@ -21,6 +21,7 @@ from ...core import model_store
 from ...core.data.mot import MotSequence
 from ...core.data.synth import SynthConfig, generate
 from ...core.tracking.components import components_overrides
+from ...graph_processes import AUTO_ONE_PROCESS_CORES, PLACEMENTS, one_process_for
 from ...progress import progress
 from ..options import add_domain_option, default_config, terminate_as_exit
 from .overlay import tracks_by_frame
@@ -53,8 +54,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", default=None,
                         help="detector model for detection_node instead: a store name (yolox_nano, yolo_fastest) or a "
                              "file (.onnx YOLOX, .cfg Darknet, .npz cnn_svm)")
-    parser.add_argument("--one-process", action="store_true",
-                        help="detection and tracking in one process (pipeline_process), handing over in memory")
+    parser.add_argument("--processes", choices=PLACEMENTS, default="auto",
+                        help="where the stages run: one process (pipeline_process, handing over in memory), a process "
+                             f"per node (separate), or auto (default): one on at most {AUTO_ONE_PROCESS_CORES} cores, "
+                             "as pipeline.launch.py's one_process:=auto")
+    parser.add_argument("--one-process", action="store_true", help="the same as --processes one")
     parser.add_argument("--components", default="kalman,fct,pso,memory",
                         help="tracker components, comma list of kalman,fct,pso,memory")
     add_domain_option(parser)
@@ -169,7 +173,8 @@ def run(args: argparse.Namespace) -> int:
     node_parameters["tracker_node"].update(dict(c.split("=", 1) for c in components))
     config = GraphConfig(bag_path=bag, output_path=result_path, params_file=args.config,
                          frame_rate=sequence.info.frame_rate, start_time=1.0, log_dir=out / "logs",
-                         node_parameters=node_parameters, one_process=args.one_process)
+                         node_parameters=node_parameters,
+                         one_process=args.one_process or one_process_for(args.processes))
     result_path.parent.mkdir(exist_ok=True)
     with terminate_as_exit():
         run_graph(config, env, timeout=300)  # every frame answered, or an error naming what was not
@@ -184,7 +189,8 @@ def run(args: argparse.Namespace) -> int:
         "metrics_json": str(out / "metrics.json"), "metrics_markdown": str(out / "metrics.md"),
         "overlay_video": str(video), "node_logs": str(out / "logs"),
         "detector": {"backend": detection["backend"], "model": detection.get("model_path"),
-                     "trained_this_run_seconds": training_seconds}, "live_graph": latency,
+                     "trained_this_run_seconds": training_seconds},
+        "processes": "one" if config.one_process else "separate", "live_graph": latency,
         "seconds": round(time.perf_counter() - started, 1)}, indent=2))
     print("\n".join(NEXT_STEPS))
     return 0
