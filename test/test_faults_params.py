@@ -18,7 +18,7 @@ pytest.importorskip("vision_msgs.msg")
 
 from rclpy.parameter import Parameter  # noqa: E402
 
-from cnn_fct_tracker.nodes import startup  # noqa: E402
+from cnn_fct_tracker.nodes import startup, unknown_parameters  # noqa: E402
 from test.conftest import REPO  # noqa: E402
 
 NODES = {  # executable: (class, parameters it needs to start at all)
@@ -47,7 +47,7 @@ def test_a_parameter_no_node_declares_is_warned_about_with_the_close_match(conte
                                                                            meant):
     node = make(context, executable, **{typo: value})
     try:
-        assert startup.warn_unknown_parameters(node) == [typo]
+        assert unknown_parameters.warn_unknown_parameters(node) == [typo]
         log = capfd.readouterr().err
         assert typo in log and meant in log and "ignored" in log, log
     finally:

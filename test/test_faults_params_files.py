@@ -236,7 +236,7 @@ def test_only_the_node_whose_name_is_missed_warns(context, tmp_path, capfd):
     pytest.importorskip("rclpy")
     from rclpy.parameter import Parameter
 
-    from cnn_fct_tracker.nodes import startup
+    from cnn_fct_tracker.nodes import unknown_parameters
     from cnn_fct_tracker.nodes.detection_node import DetectionNode
     from cnn_fct_tracker.nodes.segmentation_node import SegmentationNode
 
@@ -245,8 +245,8 @@ def test_only_the_node_whose_name_is_missed_warns(context, tmp_path, capfd):
     segmentation = SegmentationNode(context=context)
     try:
         capfd.readouterr()
-        assert startup.warn_unmatched_sections(detection, [str(path)]) == ["/**/detecton_node"]
-        assert startup.warn_unmatched_sections(segmentation, [str(path)]) == []
+        assert unknown_parameters.warn_unmatched_sections(detection, [str(path)]) == ["/**/detecton_node"]
+        assert unknown_parameters.warn_unmatched_sections(segmentation, [str(path)]) == []
         log = capfd.readouterr().err
         assert log.count("detecton_node") == 1 and log.count("is repeated") == 1 and "[segmentation_node]" not in log
     finally:

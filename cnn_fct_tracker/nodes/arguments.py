@@ -47,7 +47,7 @@ def check_params_files(args: list[str] | None = None) -> None:
     A file that is not YAML (or not one rcl reads: ``ros__parameter:`` misspelled, a value before
     ``ros__parameters``) and a ``qos_overrides`` value out of range (``depth: -3``) or of an unknown policy:
     a ``ValueError`` naming the file (or the ``-p`` argument) and the key. Repeated keys are left for
-    ``startup.warn_unmatched_sections`` to warn about.
+    ``unknown_parameters.warn_unmatched_sections`` to warn about.
     """
     for path in params_files(args):
         config_io.check_qos_overrides(config_io.read_params_document(path, allow_repeated=True), path)
