@@ -88,6 +88,8 @@ def test_refusals_exit_2_before_anything_is_written(store, tmp_path, capsys):  #
     assert err.count("\n") == 1 and f"model store {store}" in err and model_store.STORE_ENV in err
     assert main(["--no-progress", "demo", "--out-dir", str(out), "--model", "yolo_fastest"]) == 2
     assert "'yolo_fastest' is not installed" in capsys.readouterr().err
+    assert main(["--no-progress", "demo", "--out-dir", str(out), "--one-process", "--processes", "separate"]) == 2
+    assert "give one" in capsys.readouterr().err
     assert not out.exists()  # refused before the output folder was made
 
 

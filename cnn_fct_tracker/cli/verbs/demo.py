@@ -150,6 +150,8 @@ def run(args: argparse.Namespace) -> int:
         run_graph,
     )
 
+    if args.one_process and args.processes == "separate":
+        raise ValueError("--one-process and --processes separate ask for both placements: give one")
     started = time.perf_counter()
     trained = not args.model and args.detector == "cnn_svm" and not model_store.trained_path(DEMO_MODEL).is_file()
     detection = detection_parameters(args.detector, args.model)  # a bad --model fails before anything is written

@@ -358,7 +358,7 @@ def fused_boxes(boxes_tlwh: np.ndarray, weights: np.ndarray, kept: np.ndarray, f
     boxes_tlwh : (N, 4) candidates, pixels
     weights : (N,) non-negative weights (the network's person scores: its localisation confidence)
     kept : (K,) indices of the boxes to move
-    fusion_iou : in (0, 1]
+    fusion_iou : in (0, 1)
     """
     corners = tlwh_to_xyxy(np.asarray(boxes_tlwh, float).reshape(-1, 4))
     kept = np.asarray(kept, np.int64)
