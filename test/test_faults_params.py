@@ -10,6 +10,7 @@ import importlib
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -141,6 +142,30 @@ def test_a_node_that_cannot_start_exits_2_with_one_line_naming_the_parameter(tmp
     assert result.returncode == 2, (result.stdout, result.stderr)
     assert "Traceback" not in result.stderr and named in result.stderr and "cannot start" in result.stderr
     assert set(tmp_path.iterdir()) == before  # nothing written
+
+
+STUCK_TEARDOWN = """
+import os, signal, sys, threading, time
+from rclpy.node import Node
+from cnn_fct_tracker.nodes import startup
+startup.TEARDOWN_SECONDS = 1.0
+class Stuck(Node):
+    def __init__(self):
+        super().__init__("stuck")
+    def destroy_node(self):  # a teardown that never ends (the middleware's, seen in CI)
+        time.sleep(120)
+threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+startup.run(Stuck, ["--ros-args"])
+"""
+
+
+def test_a_node_process_whose_teardown_hangs_ends_after_the_teardown_time_saying_so(tmp_path):
+    started = time.monotonic()
+    result = subprocess.run([sys.executable, "-c", STUCK_TEARDOWN], capture_output=True, text=True, timeout=60,
+                            cwd=tmp_path)
+    assert result.returncode == 0, result.stderr  # it had stopped normally: SIGINT
+    assert "took over 1 s" in result.stderr and "Traceback" not in result.stderr
+    assert time.monotonic() - started < 50  # not the 120 s its destroy_node sleeps
 
 
 @pytest.mark.parametrize("executable, name, value", [

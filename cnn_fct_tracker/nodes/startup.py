@@ -8,9 +8,11 @@ in an rcl traceback is one line and exit 2. At start, what is set for a node but
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import os
 import sys
+import threading
 from typing import Callable
 
 import rclpy
@@ -72,6 +74,8 @@ def run_nodes(build: Callable[[list], None], args: list[str] | None, name: str,
 
     ``spin(made)`` spins them (default: ``rclpy.spin`` of the one node); ``before_destroy()`` runs before they are
     destroyed. Each one made is destroyed at the end, also when a later one could not start (exit 2, one line).
+    Then the process ends (code 0, or 2), with the output flushed but without the interpreter's finalisation, and
+    at most :data:`TEARDOWN_SECONDS` after it stopped: an unexpected error is raised as it is.
     """
     from rclpy.exceptions import ParameterException
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -101,15 +105,38 @@ def run_nodes(build: Callable[[list], None], args: list[str] | None, name: str,
         rclpy.logging.get_logger(name).fatal(f"cannot start: {error}")
         code = 2
     finally:
+        watchdog = threading.Timer(TEARDOWN_SECONDS, _end_hung_teardown, (name, code))
+        watchdog.daemon = True
+        watchdog.start()
         if before_destroy is not None:
             before_destroy()
         for node in reversed(made):
             node.destroy_node()
         rclpy.try_shutdown()
-    if code:
-        # A process that never ran has nothing left to finalise, and the interpreter's exit once hung one past its
-        # "cannot start" line (one thread spinning, no Python frame left: py-spy), so it ends here.
-        logging.shutdown()
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
+        watchdog.cancel()
+    # Nodes destroyed and rclpy shut down, nothing is left to finalise: the interpreter's exit after that hung
+    # processes (one thread spinning, no Python frame left: py-spy; a track_recorder killed after 20 s in CI).
+    _end_process(code)
+
+
+#: Seconds a node process may take to destroy its nodes and shut rclpy down after it stops (SIGINT, or a node that
+#: could not start) before it ends anyway: the graph's stop waits 20 s before it kills a process.
+TEARDOWN_SECONDS = 10.0
+
+
+def _end_hung_teardown(name: str, code: int) -> None:
+    sys.stderr.write(f"[WARN] [{name}]: destroying the nodes and shutting rclpy down took over {TEARDOWN_SECONDS:g} s "
+                     "(results were written when the nodes were destroyed); ending the process\n")
+    _end_process(code)
+
+
+def _end_process(code: int) -> None:
+    """End the process with ``code`` after flushing Python's and C's output, without the interpreter's finalisation."""
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    try:
+        ctypes.CDLL(None).fflush(None)  # rcutils writes with C stdio
+    except (OSError, AttributeError):
+        pass
+    os._exit(code)
