@@ -114,8 +114,9 @@ def run_nodes(build: Callable[[list], None], args: list[str] | None, name: str,
             node.destroy_node()
         rclpy.try_shutdown()
         watchdog.cancel()
-    # Nodes destroyed and rclpy shut down, nothing is left to finalise: the interpreter's exit after that hung
-    # processes (one thread spinning, no Python frame left: py-spy; a track_recorder killed after 20 s in CI).
+    # Nodes destroyed and rclpy shut down, nothing is left to finalise, and the interpreter's exit after that once hung
+    # a process (one thread spinning, no Python frame left: py-spy). Where a track_recorder hung at its stop in CI
+    # (killed after 20 s) was not seen: the watchdog above bounds the rest of the teardown too.
     _end_process(code)
 
 
@@ -126,7 +127,7 @@ TEARDOWN_SECONDS = 10.0
 
 def _end_hung_teardown(name: str, code: int) -> None:
     sys.stderr.write(f"[WARN] [{name}]: destroying the nodes and shutting rclpy down took over {TEARDOWN_SECONDS:g} s "
-                     "(results were written when the nodes were destroyed); ending the process\n")
+                     "; ending the process\n")
     _end_process(code)
 
 
