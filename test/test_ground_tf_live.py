@@ -140,10 +140,12 @@ def test_a_standing_person_stays_put_in_odom_on_the_robot_bag(ros, tmp_path):
     in_base = standing_rows(got["base"], scene, frame_of)
     assert {m.ground_frame_id for m in got["base"][5:]} == {"base_link"}
     assert np.hypot(*(in_base[-1, 1:3] - in_base[0, 1:3])) > 1.5
-    # The standard 3-D output says the same, in odom at the image's stamps.
-    arrays = {conv.stamp_to_ns(a.header.stamp): a for a in got["3d"]}
+    # The standard 3-D output says the same, in odom at the image's stamps (its last array is published after the
+    # tracks of the same frame, so it may still be on its way).
     last = got["odom"][-1]
-    array = arrays[conv.stamp_to_ns(last.header.stamp)]
+    last_ns = conv.stamp_to_ns(last.header.stamp)
+    assert ros.spin_until(lambda: any(conv.stamp_to_ns(a.header.stamp) == last_ns for a in got["3d"]), timeout=10.0)
+    array = {conv.stamp_to_ns(a.header.stamp): a for a in got["3d"]}[last_ns]
     assert array.header.frame_id == "odom"
     positions = {d.id: d.results[0].pose.pose.position for d in array.detections}
     for obj in last.objects:
