@@ -145,26 +145,37 @@ def test_a_node_that_cannot_start_exits_2_with_one_line_naming_the_parameter(tmp
 
 
 STUCK_TEARDOWN = """
-import os, signal, sys, threading, time
+import os, signal, sys, time
 from rclpy.node import Node
-from cnn_fct_tracker.nodes import startup
-startup.TEARDOWN_SECONDS = 1.0
+from cnn_fct_tracker.nodes import process_end, startup
+process_end.TEARDOWN_SECONDS = 1.0
+WHEN = sys.argv[1]
 class Stuck(Node):
     def __init__(self):
         super().__init__("stuck")
+        if WHEN == "while_made":
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(5)  # the KeyboardInterrupt lands here, in the constructor
+        elif WHEN == "refused":
+            raise ValueError("stuck: a parameter refused")
+        else:  # once spinning: the SIGINT from the executor's first timer callback
+            self.timer = self.create_timer(0.01, lambda: os.kill(os.getpid(), signal.SIGINT))
     def destroy_node(self):  # a teardown that never ends (the middleware's, seen in CI)
         time.sleep(120)
-threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
 startup.run(Stuck, ["--ros-args"])
 """
 
 
-def test_a_node_process_whose_teardown_hangs_ends_after_the_teardown_time_saying_so(tmp_path):
+# CI at c3816c4 sent the SIGINT at a fixed 1 s: on a loaded machine it came while the node was being made, where the
+# partly made node's destroy_node was not bounded (the test hung past 60 s). Each moment is now its own case.
+@pytest.mark.parametrize("when, code", [("spinning", 0), ("while_made", 0), ("refused", 2)])
+def test_a_node_process_whose_teardown_hangs_ends_after_the_teardown_time_saying_so(tmp_path, when, code):
     started = time.monotonic()
-    result = subprocess.run([sys.executable, "-c", STUCK_TEARDOWN], capture_output=True, text=True, timeout=60,
+    result = subprocess.run([sys.executable, "-c", STUCK_TEARDOWN, when], capture_output=True, text=True, timeout=60,
                             cwd=tmp_path)
-    assert result.returncode == 0, result.stderr  # it had stopped normally: SIGINT
+    assert result.returncode == code, result.stderr  # 0: it had stopped normally (SIGINT); 2: it could not start
     assert "took over 1 s" in result.stderr and "Traceback" not in result.stderr
+    assert ("cannot start: stuck: a parameter refused" in result.stderr) == (when == "refused")
     assert time.monotonic() - started < 50  # not the 120 s its destroy_node sleeps
 
 

@@ -8,11 +8,7 @@ in an rcl traceback is one line and exit 2. At start, what is set for a node but
 
 from __future__ import annotations
 
-import ctypes
-import logging
-import os
 import sys
-import threading
 from typing import Callable
 
 import rclpy
@@ -22,6 +18,7 @@ from rclpy.node import Node
 from ..dds import use_large_data_profile
 from .arguments import check_params_files, params_files
 from .lifecycle import ConfigureFailed
+from .process_end import bounded_teardown, end_process
 from .unknown_parameters import warn_unknown_parameters
 
 
@@ -52,8 +49,10 @@ def make_node(node_type: type, **kwargs) -> Node:
     node = node_type.__new__(node_type)
     try:
         node.__init__(**kwargs)
-    except BaseException:
-        _destroy_partly_made(node)
+    except BaseException as error:  # a SIGINT while it was being made too: its destroy_node may hang as well
+        code = _exit_code(error)
+        with bounded_teardown(_process_name(node_type), code, str(error) if code == 2 else ""):
+            _destroy_partly_made(node)
         raise
     return node
 
@@ -75,7 +74,7 @@ def run_nodes(build: Callable[[list], None], args: list[str] | None, name: str,
     ``spin(made)`` spins them (default: ``rclpy.spin`` of the one node); ``before_destroy()`` runs before they are
     destroyed. Each one made is destroyed at the end, also when a later one could not start (exit 2, one line).
     Then the process ends (code 0, or 2), with the output flushed but without the interpreter's finalisation, and
-    at most :data:`TEARDOWN_SECONDS` after it stopped: an unexpected error is raised as it is.
+    at most :data:`.process_end.TEARDOWN_SECONDS` after it stopped: an unexpected error is raised as it is.
     """
     from rclpy.exceptions import ParameterException
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -105,39 +104,19 @@ def run_nodes(build: Callable[[list], None], args: list[str] | None, name: str,
         rclpy.logging.get_logger(name).fatal(f"cannot start: {error}")
         code = 2
     finally:
-        watchdog = threading.Timer(TEARDOWN_SECONDS, _end_hung_teardown, (name, code))
-        watchdog.daemon = True
-        watchdog.start()
-        if before_destroy is not None:
-            before_destroy()
-        for node in reversed(made):
-            node.destroy_node()
-        rclpy.try_shutdown()
-        watchdog.cancel()
-    # Nodes destroyed and rclpy shut down, nothing is left to finalise, and the interpreter's exit after that once hung
-    # a process (one thread spinning, no Python frame left: py-spy). Where a track_recorder hung at its stop in CI
-    # (killed after 20 s) was not seen: the watchdog above bounds the rest of the teardown too.
-    _end_process(code)
+        with bounded_teardown(name, code):
+            if before_destroy is not None:
+                before_destroy()
+            for node in reversed(made):
+                node.destroy_node()
+            rclpy.try_shutdown()
+    end_process(code)  # nodes destroyed, rclpy shut down: nothing left for the interpreter to finalise
 
 
-#: Seconds a node process may take to destroy its nodes and shut rclpy down after it stops (SIGINT, or a node that
-#: could not start) before it ends anyway: the graph's stop waits 20 s before it kills a process.
-TEARDOWN_SECONDS = 10.0
+def _exit_code(error: BaseException) -> int:
+    """Return the exit code of a process whose start ``error`` ended, as :func:`run_nodes` gives it (0, 2 or 1)."""
+    from rclpy.exceptions import ParameterException
 
-
-def _end_hung_teardown(name: str, code: int) -> None:
-    sys.stderr.write(f"[WARN] [{name}]: destroying the nodes and shutting rclpy down took over {TEARDOWN_SECONDS:g} s "
-                     "; ending the process\n")
-    _end_process(code)
-
-
-def _end_process(code: int) -> None:
-    """End the process with ``code`` after flushing Python's and C's output, without the interpreter's finalisation."""
-    logging.shutdown()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    try:
-        ctypes.CDLL(None).fflush(None)  # rcutils writes with C stdio
-    except (OSError, AttributeError):
-        pass
-    os._exit(code)
+    if isinstance(error, (ValueError, ParameterException, ConfigureFailed)):
+        return 2
+    return 0 if isinstance(error, (KeyboardInterrupt, ExternalShutdownException)) or not rclpy.ok() else 1
