@@ -19,6 +19,7 @@ from cnn_fct_tracker.bags import BagOptions, mot2bag  # noqa: E402
 from cnn_fct_tracker.cli import main  # noqa: E402
 from cnn_fct_tracker.core.data.synth import SynthConfig, generate  # noqa: E402
 from cnn_fct_tracker.graph import GraphConfig, GraphError, graph_commands, run_graph, run_graphs  # noqa: E402
+from cnn_fct_tracker.graph_processes import one_process_for  # noqa: E402
 from test.conftest import REPO, private_domain_environment  # noqa: E402
 
 FRAMES = 20
@@ -125,7 +126,9 @@ def test_two_cameras_from_one_bag_give_each_the_single_camera_result_with_parame
         # frames only: with the two pipelines crossed it would count twice as many.
         counters = json.loads(reports[camera].read_text())["counters"]
         assert counters["detections_in"] == FRAMES and counters["images_in"] == FRAMES, counters
-        assert (tmp_path / "logs" / camera / "tracker_node.log").is_file()
+        # one process per camera on at most 2 cores (--processes auto), a process per node on more
+        process = "pipeline_process" if one_process_for("auto") else "tracker_node"
+        assert (tmp_path / "logs" / camera / f"{process}.log").is_file()
 
 
 @pytest.mark.slow

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cnn_fct_tracker.cli import main
+from cnn_fct_tracker.cli import main, options
 from cnn_fct_tracker.cli.verbs import demo
 from cnn_fct_tracker.core import model_store
 from cnn_fct_tracker.core.training import synthetic_detector
@@ -61,11 +61,25 @@ def test_the_demo_places_its_stages_as_the_launch_does_one_process_on_two_cores_
         graph_processes.one_process_for("two")
     monkeypatch.setattr(graph_processes, "available_cores", lambda: 2)
     assert graph_processes.one_process_for("auto")  # the cores this process may use
-    parser = argparse.ArgumentParser()
-    demo.add_arguments(parser)
-    assert parser.parse_args([]).processes == "auto" and parser.parse_args(["--one-process"]).one_process
-    with pytest.raises(SystemExit):
-        parser.parse_args(["--processes", "two"])
+    from cnn_fct_tracker.cli.verbs import graph
+
+    for verb in (demo, graph):  # cnn-fct graph places them as the demo does
+        parser = argparse.ArgumentParser()
+        verb.add_arguments(parser)
+        parse = (lambda *words: parser.parse_args([*words, "BAG", "--fps", "25", "--out", "R"])) \
+            if verb is graph else (lambda *words: parser.parse_args(list(words)))
+        assert parse().processes == "auto" and parse("--one-process").one_process
+        assert [options.one_process(parse(*words)) for words in ([], ["--processes", "separate"], ["--one-process"],
+                                                                 ["--processes", "one"])] == [True, False, True, True]
+        with pytest.raises(ValueError, match="give one"):
+            options.one_process(parse("--one-process", "--processes", "separate"))
+        with pytest.raises(SystemExit):
+            parse("--processes", "two")
+    monkeypatch.setattr(graph_processes, "available_cores", lambda: 8)
+    assert not options.one_process(parse())
+    # on hosts of their own (cnn-fct-lab graph --hosts) auto keeps a process per node; one is asked for, so it stands
+    monkeypatch.setattr(graph_processes, "available_cores", lambda: 2)
+    assert not options.one_process(parse(), elsewhere=True) and options.one_process(parse("--one-process"), True)
 
 
 def test_a_store_name_as_model_gives_its_backend_and_a_missing_one_names_the_install_command(store):  # noqa: F811

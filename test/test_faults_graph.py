@@ -47,8 +47,9 @@ def bag(tmp_path_factory) -> Path:
 
 
 def _graph_argv(bag: Path, out: Path, *extra) -> list[str]:
+    # A process per node: the faults here are one node's (test_one_process has the one-process graph's).
     return ["graph", str(bag), "--fps", "25", "--out", str(out), "--log-dir", str(out.parent / "logs"),
-            "--drain", "15", *map(str, extra)]
+            "--drain", "15", "--processes", "separate", *map(str, extra)]
 
 
 def _leftovers(folder: Path) -> list[str]:

@@ -61,7 +61,7 @@ def bag(tmp_path_factory) -> Path:
 
 @pytest.mark.parametrize("names, expected", [
     (["solo"], {"bag_player": "solo", "segmentation_node": "solo", "detection_node": "solo",
-                "tracker_node": "solo", "track_recorder": "solo"}),
+                "tracker_node": "solo", "track_recorder": "solo", "pipeline_process": "solo"}),
     (["a", "b"], {"bag_player": "a", "segmentation_node": "a", "detection_node": "a",
                   "tracker_node": "b", "track_recorder": "b"}),
     (["camera", "compute", "consumer"], {"bag_player": "camera", "segmentation_node": "camera",
@@ -104,6 +104,18 @@ def test_host_processes_use_udp_only_and_keep_options_given_for_it():
     sized = network.environment({"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4?sockets_size=4194304"})
     assert sized["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4?sockets_size=4194304"
     assert sized["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
+
+
+@pytest.mark.parametrize("placement", [["--processes", "one"], ["--one-process"]])
+def test_one_process_across_two_hosts_is_refused_before_any_work(bag, tmp_path, capsys, placement):
+    # detection on the camera host, tracking on the compute host: a pipeline_process would have run on neither
+    # (the root namespace, where no image comes) before this was refused
+    out = tmp_path / "res.txt"
+    assert lab_main(["graph", str(bag), "--fps", "25", "--hosts", "camera,compute", "--out", str(out),
+                     *placement]) == 2
+    error = capsys.readouterr().err
+    assert "--hosts camera,compute puts detection and tracking on different hosts" in error
+    assert "Traceback" not in error and not out.exists()
 
 
 def test_the_cli_refuses_bad_host_names_before_any_work(bag, tmp_path, capsys):

@@ -87,6 +87,32 @@ def add_domain_option(parser: argparse.ArgumentParser) -> None:
                              "that concurrent runs never cross-talk); DDS stays on loopback either way")
 
 
+def add_processes_option(parser: argparse.ArgumentParser) -> None:
+    """Add ``--processes auto|one|separate`` (default auto) and ``--one-process``, its ``one`` (:func:`one_process`)."""
+    from ..graph_processes import AUTO_ONE_PROCESS_CORES, PLACEMENTS
+
+    parser.add_argument("--processes", choices=PLACEMENTS, default="auto",
+                        help="where the stages run: one process (pipeline_process, handing over in memory), a process "
+                             f"per node (separate), or auto (default): one on at most {AUTO_ONE_PROCESS_CORES} cores, "
+                             "as pipeline.launch.py's one_process:=auto")
+    parser.add_argument("--one-process", action="store_true", help="the same as --processes one")
+
+
+def one_process(args: argparse.Namespace, elsewhere: bool = False) -> bool:
+    """Tell whether :func:`add_processes_option`'s options run the stages in one process (ValueError: both asked).
+
+    ``elsewhere``: the processes run on hosts of their own (``cnn-fct-lab graph --hosts``), which place a process
+    per node: ``auto`` keeps that, ``one`` is the caller's to place or refuse.
+    """
+    from ..graph_processes import one_process_for
+
+    if args.one_process and args.processes == "separate":
+        raise ValueError("--one-process and --processes separate ask for both placements: give one")
+    if args.one_process:
+        return True
+    return False if elsewhere and args.processes == "auto" else one_process_for(args.processes)
+
+
 def sequence_inputs(sequence: MotSequence) -> list[Path]:
     """Return the files and folders a command reads from a sequence (an output must be none of them)."""
     return [sequence.root / "seqinfo.ini", sequence.det_path, sequence.gt_path, sequence.image_dir,

@@ -35,6 +35,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from cnn_fct_tracker.graph_processes import PIPELINE_NODES
+
 from .impair_switch import Impairment
 
 #: First part of the name of every namespace this module makes (how :func:`remove_stale` knows its own).
@@ -438,7 +440,7 @@ def place_nodes(hosts: Sequence[str]) -> dict[str, str]:
     """Return the host of every executable for the given host names, in role order (camera, compute, consumer).
 
     One host runs everything; two: the first is the camera host, the second runs the tracker and the
-    recorder; three: one role each.
+    recorder; three: one role each. ``pipeline_process`` is placed only where the three stages share a host.
 
     Raises
     ------
@@ -450,7 +452,11 @@ def place_nodes(hosts: Sequence[str]) -> dict[str, str]:
         raise HostsError(f"--hosts takes 1 to {len(ROLES)} distinct names (the {', '.join(ROLES)} hosts, in "
                          f"that order), got {','.join(hosts) or 'none'}")
     role_host = {role: hosts[min(index, len(hosts) - 1)] for index, role in enumerate(ROLES)}
-    return {executable: role_host[role] for role, executables in ROLES.items() for executable in executables}
+    placement = {executable: role_host[role] for role, executables in ROLES.items() for executable in executables}
+    stage_hosts = {placement[name] for name in PIPELINE_NODES}
+    if len(stage_hosts) == 1:  # the three stages on one host: so is their one process, when the graph runs one
+        placement["pipeline_process"] = stage_hosts.pop()
+    return placement
 
 
 class HostDeployment:

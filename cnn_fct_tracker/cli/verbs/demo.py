@@ -21,9 +21,8 @@ from ...core import model_store
 from ...core.data.mot import MotSequence
 from ...core.data.synth import SynthConfig, generate
 from ...core.tracking.components import components_overrides
-from ...graph_processes import AUTO_ONE_PROCESS_CORES, PLACEMENTS, one_process_for
 from ...progress import progress
-from ..options import add_domain_option, default_config, terminate_as_exit
+from ..options import add_domain_option, add_processes_option, default_config, one_process, terminate_as_exit
 from .overlay import tracks_by_frame
 
 LOGGER = logging.getLogger(__name__)
@@ -54,11 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", default=None,
                         help="detector model for detection_node instead: a store name (yolox_nano, yolo_fastest) or a "
                              "file (.onnx YOLOX, .cfg Darknet, .npz cnn_svm)")
-    parser.add_argument("--processes", choices=PLACEMENTS, default="auto",
-                        help="where the stages run: one process (pipeline_process, handing over in memory), a process "
-                             f"per node (separate), or auto (default): one on at most {AUTO_ONE_PROCESS_CORES} cores, "
-                             "as pipeline.launch.py's one_process:=auto")
-    parser.add_argument("--one-process", action="store_true", help="the same as --processes one")
+    add_processes_option(parser)
     parser.add_argument("--components", default="kalman,fct,pso,memory",
                         help="tracker components, comma list of kalman,fct,pso,memory")
     add_domain_option(parser)
@@ -150,8 +145,7 @@ def run(args: argparse.Namespace) -> int:
         run_graph,
     )
 
-    if args.one_process and args.processes == "separate":
-        raise ValueError("--one-process and --processes separate ask for both placements: give one")
+    in_one_process = one_process(args)  # both placements asked: refused before anything is written
     started = time.perf_counter()
     trained = not args.model and args.detector == "cnn_svm" and not model_store.trained_path(DEMO_MODEL).is_file()
     detection = detection_parameters(args.detector, args.model)  # a bad --model fails before anything is written
@@ -176,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
     config = GraphConfig(bag_path=bag, output_path=result_path, params_file=args.config,
                          frame_rate=sequence.info.frame_rate, start_time=1.0, log_dir=out / "logs",
                          node_parameters=node_parameters,
-                         one_process=args.one_process or one_process_for(args.processes))
+                         one_process=in_one_process)
     result_path.parent.mkdir(exist_ok=True)
     with terminate_as_exit():
         run_graph(config, env, timeout=300)  # every frame answered, or an error naming what was not

@@ -13,9 +13,9 @@ import math
 from pathlib import Path
 
 from ...core.data.mot import check_output
-from ..options import add_domain_option, terminate_as_exit
+from ..options import add_domain_option, add_processes_option, one_process, terminate_as_exit
 
-HELP = "run the node graph on a bag as processes, record the tracks"
+HELP = "run the node graph on a bag (one process, or one per node), record the tracks"
 
 #: Most camera pipelines ``cnn-fct graph --cameras`` runs at once (five processes each).
 MAX_CAMERAS = 16
@@ -42,9 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", type=Path, default=None, metavar="FILE",
                         help="also write the run's live_graph block there (as make demo prints it): frames "
                              "published and answered, latency and tracker p50/p95 in ms, the tracker's counters")
-    parser.add_argument("--one-process", action="store_true",
-                        help="segmentation, detection and tracking in one process (pipeline_process), handing "
-                             "over in memory; the same topics and tracks")
+    add_processes_option(parser)  # the same topics and tracks either way
     parser.add_argument("--live", action="store_true",
                         help="as a camera: detection_node and tracker_node drop what comes while busy (newest frame "
                              "wins); the run succeeds when every frame is answered or counted as dropped, and the "
@@ -100,6 +98,7 @@ def run_pipelines(args: argparse.Namespace, deployment=None) -> list:
     from ...graph import GraphConfig, GraphError, image_input, ros_environment, run_graphs
 
     check_numbers(args)
+    in_one_process = one_process(args, elsewhere=deployment is not None)
     for bag in args.bag:  # images there, of the transport asked, before anything starts
         try:
             image_input(bag, args.image_topic, args.image_transport)
@@ -116,7 +115,7 @@ def run_pipelines(args: argparse.Namespace, deployment=None) -> list:
                            image_topic=args.image_topic, frame_rate=args.fps, start_time=args.start_time,
                            rate=args.rate, namespace=namespace, image_transport=args.image_transport,
                            log_dir=log_dir, node_parameters=timing_parameters(log_dir) if json_path is not None else {},
-                           one_process=args.one_process, live=args.live)
+                           one_process=in_one_process, live=args.live)
                 for bag, output, namespace, log_dir in zip(bags, outputs, namespaces, log_dirs)]
     # Succeeds only if every frame of every bag was answered; the results are renamed into place only then.
     with terminate_as_exit():
