@@ -153,14 +153,15 @@ WHEN = sys.argv[1]
 class Stuck(Node):
     def __init__(self):
         super().__init__("stuck")
-        if WHEN == "while_made":
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(5)  # the KeyboardInterrupt lands here, in the constructor
+        if WHEN == "while_made":  # a SIGINT's KeyboardInterrupt raised here (os.kill's lands when Python next
+            raise KeyboardInterrupt  # checks, maybe after the constructor: CI saw it in rclpy's Executor.__init__)
         elif WHEN == "refused":
             raise ValueError("stuck: a parameter refused")
         else:  # once spinning: the SIGINT from the executor's first timer callback
             self.timer = self.create_timer(0.01, lambda: os.kill(os.getpid(), signal.SIGINT))
     def destroy_node(self):  # a teardown that never ends (the middleware's, seen in CI)
+        if WHEN == "twice":  # a second Ctrl-C while it hangs: ignored, it does not cut the teardown short
+            os.kill(os.getpid(), signal.SIGINT)
         time.sleep(120)
 startup.run(Stuck, ["--ros-args"])
 """
@@ -168,7 +169,7 @@ startup.run(Stuck, ["--ros-args"])
 
 # CI at c3816c4 sent the SIGINT at a fixed 1 s: on a loaded machine it came while the node was being made, where the
 # partly made node's destroy_node was not bounded (the test hung past 60 s). Each moment is now its own case.
-@pytest.mark.parametrize("when, code", [("spinning", 0), ("while_made", 0), ("refused", 2)])
+@pytest.mark.parametrize("when, code", [("spinning", 0), ("twice", 0), ("while_made", 0), ("refused", 2)])
 def test_a_node_process_whose_teardown_hangs_ends_after_the_teardown_time_saying_so(tmp_path, when, code):
     started = time.monotonic()
     result = subprocess.run([sys.executable, "-c", STUCK_TEARDOWN, when], capture_output=True, text=True, timeout=60,

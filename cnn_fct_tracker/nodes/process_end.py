@@ -12,6 +12,7 @@ import contextlib
 import ctypes
 import logging
 import os
+import signal
 import sys
 import threading
 from typing import Iterator
@@ -51,8 +52,19 @@ def _end_hung_teardown(name: str, code: int, cannot_start: str) -> None:
     end_process(code)
 
 
+def ignore_stop_signals() -> None:
+    """Ignore SIGINT and SIGTERM from now on (main thread only): the process is stopping, within its bound.
+
+    Also after ``rclpy.shutdown``, which puts back the handler it found (this one, when called before it).
+    """
+    if threading.current_thread() is threading.main_thread():
+        for number in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(number, signal.SIG_IGN)
+
+
 def end_process(code: int) -> None:
     """End the process with ``code`` after flushing Python's and C's output, without the interpreter's finalisation."""
+    ignore_stop_signals()
     logging.shutdown()
     sys.stdout.flush()
     sys.stderr.flush()

@@ -18,7 +18,7 @@ from rclpy.node import Node
 from ..dds import use_large_data_profile
 from .arguments import check_params_files, params_files
 from .lifecycle import ConfigureFailed
-from .process_end import bounded_teardown, end_process
+from .process_end import bounded_teardown, end_process, ignore_stop_signals
 from .unknown_parameters import warn_unknown_parameters
 
 
@@ -89,21 +89,27 @@ def run_nodes(build: Callable[[list], None], args: list[str] | None, name: str,
     made: list = []
     code = 0
     try:
-        build(made)
-        for node in made:
-            warn_unknown_parameters(node, params_files(args))
-        (spin or (lambda nodes: rclpy.spin(nodes[0])))(made)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        try:
+            build(made)
+            for node in made:
+                warn_unknown_parameters(node, params_files(args))
+            (spin or (lambda nodes: rclpy.spin(nodes[0])))(made)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except _rclpy.RCLError:
+            # SIGINT shuts the context down between two waits of the executor: rclpy then fails to make the next
+            # wait set ("the given context is not valid"). A normal stop, not a failure (exit 0); anything else is.
+            if rclpy.ok():
+                raise
+        except (ValueError, ParameterException, ConfigureFailed) as error:
+            rclpy.logging.get_logger(name).fatal(f"cannot start: {error}")
+            code = 2
+    except KeyboardInterrupt:
+        # A SIGINT's KeyboardInterrupt comes when the main thread next checks for signals, which may be after the
+        # stop it asked for was seen (CI: in rclpy's Executor.__init__, the constructor done): a stop all the same.
         pass
-    except _rclpy.RCLError:
-        # SIGINT shuts the context down between two waits of the executor: rclpy then fails to make the next wait
-        # set ("the given context is not valid"). That is a normal stop, not a failure (exit 0); anything else is.
-        if rclpy.ok():
-            raise
-    except (ValueError, ParameterException, ConfigureFailed) as error:
-        rclpy.logging.get_logger(name).fatal(f"cannot start: {error}")
-        code = 2
     finally:
+        ignore_stop_signals()  # a late or second SIGINT must not cut the teardown short: results are written there
         with bounded_teardown(name, code):
             if before_destroy is not None:
                 before_destroy()
