@@ -111,6 +111,33 @@ def test_missing_shared_skips_the_section_and_the_bench_writes_it(tmp_path):
     assert data["sections"] == ["per_detector"] and "shared data not found" in data["per_detector"]["skipped"]
 
 
+def test_the_bench_refuses_a_folder_it_did_not_write_and_reruns_into_its_own(tmp_path):
+    foreign = tmp_path / "notes"
+    foreign.mkdir()
+    (foreign / "report.md").write_text("someone's own report\n")
+    with pytest.raises(ValueError, match=r"notes: folder is not empty and was not written by cnn-fct bench"):
+        benchmark.bench(tmp_path / "no_shared", foreign, only="per_detector", budget=BUDGET)
+    assert [p.name for p in foreign.iterdir()] == ["report.md"]
+    assert (foreign / "report.md").read_text() == "someone's own report\n"  # nothing in it touched
+    for _ in range(2):  # its own folder: the second run replaces the first one's report
+        report = benchmark.bench(tmp_path / "no_shared", tmp_path / "bench", only="per_detector", budget=BUDGET)
+        assert report.is_file() and (tmp_path / "bench" / ".cnn-fct-bench").is_file()
+
+
+def test_without_shared_data_every_section_runs_but_those_that_need_it_which_are_named_as_skipped(tmp_path,
+                                                                                                  monkeypatch):
+    ran = []
+    monkeypatch.setattr(benchmark, "_run_section", lambda section, *args, **kwargs: ran.append(section))
+    report = benchmark.bench(tmp_path / "no_shared", tmp_path / "bench")
+    assert ran == [s for s in benchmark.RUN_ORDER if s not in benchmark.NEEDS_SHARED]
+    text = report.read_text()
+    assert "Skipped: mot17, mot15, cv, images, detectors (shared data not found at" in text
+    assert set(json.loads((tmp_path / "bench" / "report.json").read_text())["skipped_sections"]) == \
+        benchmark.NEEDS_SHARED
+    with pytest.raises(ValueError, match="shared data not found"):  # asked for by name: refused
+        benchmark.bench(tmp_path / "no_shared", tmp_path / "bench", only="speed,mot17")
+
+
 def test_the_shared_rows_are_the_five_detectors_and_a_missing_sequence_is_a_skip_row(tmp_path):
     rows = per_detector.shared_rows(tmp_path)
     assert [r.model for r in rows] == [None, None, "yolox_nano", "yolo_fastest", "cnn_svm_pretrained"]

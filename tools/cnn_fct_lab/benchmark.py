@@ -45,6 +45,7 @@ from cnn_fct_tracker.core.tracking.camera_motion import CameraMotionConfig, Came
 from cnn_fct_tracker.core.tracking.fct import FctConfig
 from cnn_fct_tracker.core.tracking.tracker import Tracker, TrackerConfig
 from cnn_fct_tracker.progress import progress
+from cnn_fct_tracker.run_outputs import claim_output_dir
 
 from .per_detector import DEFAULT_BUDGET, DEFAULT_SEED, per_detector
 from .scale_bench import machine_info, run_scale
@@ -825,11 +826,13 @@ def cross_validation(shared: Path, out: Path, config: TrackerConfig, command: st
 def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: TrackerConfig,
                   frames: int | None = None, image_frames: int | None = None, command: str = "",
                   sections: tuple[str, ...] = SECTIONS, budget: int = DEFAULT_BUDGET,
-                  seed: int = DEFAULT_SEED) -> Path:
+                  seed: int = DEFAULT_SEED, skipped: dict[str, str] | None = None) -> Path:
     """Run the chosen parts (default: all of :data:`SECTIONS`) and write ``out/report.md`` and ``out/report.json``.
 
-    ``budget`` and ``seed`` are the ``per_detector`` section's tuning protocol (see :mod:`cnn_fct_lab.per_detector`).
+    ``budget`` and ``seed`` are the ``per_detector`` section's tuning protocol (see :mod:`cnn_fct_lab.per_detector`);
+    ``skipped`` names the sections not run and why (in the report).
     """
+    skipped = dict(skipped or {})
     unknown = set(sections) - set(SECTIONS)
     if unknown:
         raise ValueError(f"unknown bench section(s) {sorted(unknown)}; choose from {', '.join(SECTIONS)}")
@@ -853,13 +856,16 @@ def run_benchmark(shared: Path, out: Path, bench_python: Path | None, config: Tr
     header = (f"# cnn_fct_tracker benchmark\n\nCommand: `{command}`\n\nMachine: {json.dumps(machine())}\n\n"
               f"Tracker parameters: {json.dumps(config_io.flatten(config))}\n\n"
               f"Sections: {', '.join(s for s in SECTIONS if s in sections)}. "
+              + "".join(f"Skipped: {', '.join(k for k in skipped if skipped[k] == why)} ({why}). "
+                        for why in dict.fromkeys(skipped.values())) +
               f"Peers: {'run with their documented defaults' if bench_python else 'not run (no bench environment)'}"
               f"; wall time {time.time() - started:.0f} s.\n\n")
     plots, _ = write_headline_plots({k: v[1] for k, v in parts.items()}, out)
     atomic_write_text(out / "report.md", header + plots + "\n".join(p[0] for p in parts.values()))
     atomic_write_text(out / "report.json", json.dumps({
         "command": command, "machine": machine(), "tracker_parameters": config_io.flatten(config),
-        "sections": [s for s in SECTIONS if s in sections], **{k: v[1] for k, v in parts.items()}},
+        "sections": [s for s in SECTIONS if s in sections], "skipped_sections": skipped,
+        **{k: v[1] for k, v in parts.items()}},
         indent=2, default=float))
     return out / "report.md"
 
@@ -950,18 +956,26 @@ def bench(shared: Path, out_dir: Path, *, bench_python: Path | None = None, para
     Raises
     ------
     ValueError
-        An unknown section, missing shared data or bench python, a bad params file, a negative budget; before
-        any work.
+        An unknown section, missing shared data or bench python, a bad params file, a negative budget, an
+        ``out_dir`` that is not empty and was not written by the bench (:func:`claim_output_dir`); before any work.
     """
     shared = Path(shared)
     sections = parse_sections(only)
+    skipped = {}
     if set(sections) & NEEDS_SHARED and not (shared / "data").is_dir():
-        raise ValueError(f"shared data not found at {shared} (pass --shared or set CNN_FCT_SHARED)")
+        if only is not None:  # asked for by name: refused
+            raise ValueError(f"shared data not found at {shared} (pass --shared or set CNN_FCT_SHARED)")
+        # all of them: the rest still run, and the report says which were skipped and why
+        skipped = {s: f"shared data not found at {shared} (pass --shared or set CNN_FCT_SHARED)"
+                   for s in sections if s in NEEDS_SHARED}
+        sections = tuple(s for s in sections if s not in NEEDS_SHARED)
+        LOGGER.warning("bench: %s skipped: %s", ", ".join(skipped), next(iter(skipped.values())))
     bench_python = Path(bench_python) if bench_python else None
     if bench_python is not None and not bench_python.is_file():
         raise ValueError(f"bench python {bench_python} not found (make bench creates .venv-bench)")
     if budget < 0:
         raise ValueError(f"--budget: must be >= 0 (0: the whole grid), got {budget}")
     config = config_io.tracker_config_from(params_file)
-    return run_benchmark(shared, Path(out_dir), bench_python, config, frames, image_frames, command=command,
-                         sections=sections, budget=budget, seed=seed)
+    out_dir = claim_output_dir(Path(out_dir), "bench")  # a folder of someone else's is refused, nothing in it touched
+    return run_benchmark(shared, out_dir, bench_python, config, frames, image_frames, command=command,
+                         sections=sections, budget=budget, seed=seed, skipped=skipped)

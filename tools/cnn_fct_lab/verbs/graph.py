@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 
+from cnn_fct_tracker.cli.options import one_process
 from cnn_fct_tracker.cli.verbs import graph as runtime_graph
 from cnn_fct_tracker.graph_processes import PIPELINE_NODES
 
@@ -29,12 +30,12 @@ def run(args: argparse.Namespace) -> int:
         hosts = [name.strip() for name in args.hosts.split(",")]
         HostsConfig(tuple(hosts))  # names checked before any work
         deployment = HostDeployment(hosts)
-        if runtime_graph.one_process(args, elsewhere=True) and "pipeline_process" not in deployment.placement:
+        if one_process(args, elsewhere=True) and "pipeline_process" not in deployment.placement:
             raise ValueError(f"--hosts {args.hosts} puts detection and tracking on different hosts: one process "
                              "cannot run on both (give one host, or --processes separate / auto)")
     runs = runtime_graph.run_pipelines(args, deployment)
     if deployment is not None:
-        idle = set(PIPELINE_NODES) if runtime_graph.one_process(args, elsewhere=True) else {"pipeline_process"}
+        idle = set(PIPELINE_NODES) if one_process(args, elsewhere=True) else {"pipeline_process"}
         where = {host: [name for name, on in deployment.placement.items() if on == host and name not in idle]
                  for host in deployment.hosts}
         for host, link in runs[0].link_bytes.items():
