@@ -64,7 +64,6 @@ def ignore_stop_signals() -> None:
 
 def end_process(code: int) -> None:
     """End the process with ``code`` after flushing Python's and C's output, without the interpreter's finalisation."""
-    ignore_stop_signals()
     logging.shutdown()
     sys.stdout.flush()
     sys.stderr.flush()

@@ -76,7 +76,6 @@ def run_nodes(build: Callable[[list], None], args: list[str] | None, name: str,
     Then the process ends (code 0, or 2), with the output flushed but without the interpreter's finalisation, and
     at most :data:`.process_end.TEARDOWN_SECONDS` after it stopped: an unexpected error is raised as it is.
     """
-    from rclpy.exceptions import ParameterException
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
     try:
@@ -94,16 +93,12 @@ def run_nodes(build: Callable[[list], None], args: list[str] | None, name: str,
             for node in made:
                 warn_unknown_parameters(node, params_files(args))
             (spin or (lambda nodes: rclpy.spin(nodes[0])))(made)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        except _rclpy.RCLError:
-            # SIGINT shuts the context down between two waits of the executor: rclpy then fails to make the next
-            # wait set ("the given context is not valid"). A normal stop, not a failure (exit 0); anything else is.
-            if rclpy.ok():
+        except BaseException as error:
+            if _exit_code(error) == 1:  # not a stop, not a node that cannot start: raised as it is
                 raise
-        except (ValueError, ParameterException, ConfigureFailed) as error:
-            rclpy.logging.get_logger(name).fatal(f"cannot start: {error}")
-            code = 2
+            code = _exit_code(error)
+            if code == 2:
+                rclpy.logging.get_logger(name).fatal(f"cannot start: {error}")
     except KeyboardInterrupt:
         # A SIGINT's KeyboardInterrupt comes when the main thread next checks for signals, which may be after the
         # stop it asked for was seen (CI: in rclpy's Executor.__init__, the constructor done): a stop all the same.
@@ -120,9 +115,14 @@ def run_nodes(build: Callable[[list], None], args: list[str] | None, name: str,
 
 
 def _exit_code(error: BaseException) -> int:
-    """Return the exit code of a process whose start ``error`` ended, as :func:`run_nodes` gives it (0, 2 or 1)."""
+    """Return the exit code of a process that ``error`` stopped: 0 a stop, 2 a node that cannot start, 1 otherwise."""
     from rclpy.exceptions import ParameterException
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
-    if isinstance(error, (ValueError, ParameterException, ConfigureFailed)):
-        return 2
-    return 0 if isinstance(error, (KeyboardInterrupt, ExternalShutdownException)) or not rclpy.ok() else 1
+    if isinstance(error, (KeyboardInterrupt, ExternalShutdownException)):
+        return 0
+    if isinstance(error, _rclpy.RCLError):
+        # SIGINT shuts the context down between two waits of the executor: rclpy then fails to make the next wait
+        # set ("the given context is not valid"). A normal stop, not a failure; with the context up it is one.
+        return 1 if rclpy.ok() else 0
+    return 2 if isinstance(error, (ValueError, ParameterException, ConfigureFailed)) else 1

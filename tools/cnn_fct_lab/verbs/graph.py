@@ -25,17 +25,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the pipelines (across the hosts, if given); print the results and the bytes each host's link carried."""
-    deployment = None
+    deployment, asked_one = None, one_process(args, elsewhere=True)  # one process only when asked for, on hosts
     if args.hosts is not None:
         hosts = [name.strip() for name in args.hosts.split(",")]
         HostsConfig(tuple(hosts))  # names checked before any work
         deployment = HostDeployment(hosts)
-        if one_process(args, elsewhere=True) and "pipeline_process" not in deployment.placement:
+        if asked_one and "pipeline_process" not in deployment.placement:
             raise ValueError(f"--hosts {args.hosts} puts detection and tracking on different hosts: one process "
                              "cannot run on both (give one host, or --processes separate / auto)")
     runs = runtime_graph.run_pipelines(args, deployment)
     if deployment is not None:
-        idle = set(PIPELINE_NODES) if one_process(args, elsewhere=True) else {"pipeline_process"}
+        idle = set(PIPELINE_NODES) if asked_one else {"pipeline_process"}
         where = {host: [name for name, on in deployment.placement.items() if on == host and name not in idle]
                  for host in deployment.hosts}
         for host, link in runs[0].link_bytes.items():
