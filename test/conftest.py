@@ -82,7 +82,8 @@ def context():
 def ros():
     """Give a test an rclpy context with a single-threaded executor and the nodes it adds (destroyed afterwards).
 
-    ``ros.add(node)``, ``ros.node(name)``, ``ros.spin_until(condition, timeout)``, ``ros.wait_connected(publisher)``.
+    ``ros.add(node)``, ``ros.node(name)``, ``ros.spin_until(condition, timeout)``, ``ros.wait_connected(publisher)``,
+    ``ros.ready_client(node, service_type, name)``.
     """
     import time
 
@@ -111,6 +112,19 @@ def ros():
 
         def wait_connected(self, publisher, count=1):
             assert self.spin_until(lambda: publisher.get_subscription_count() >= count), "no subscriber matched"
+
+        def ready_client(self, node, service_type, name, timeout=30.0):
+            """Create a client of ``name`` on ``node`` and wait until its service is matched.
+
+            A fresh client is made halfway: CI once saw a client in the same context stay unmatched for 10 s
+            (test_nodes' lifecycle test, 17978b7) while every topic matched, which a new client does not inherit.
+            """
+            client = node.create_client(service_type, name)
+            if not self.spin_until(client.service_is_ready, timeout=timeout / 2):
+                node.destroy_client(client)
+                client = node.create_client(service_type, name)
+                assert self.spin_until(client.service_is_ready, timeout=timeout / 2), f"{name} never matched"
+            return client
 
     harness = Harness()
     harness.context = context

@@ -78,8 +78,7 @@ def test_ids_are_never_reused_after_a_reset(ros, how):
     frames = [0, 1, 2, 100, 101] if how == "reset service" else [50, 51, 52, 0, 1]
     for k, frame in enumerate(frames):
         if how == "reset service" and k == 3:
-            reset = client.create_client(Trigger, "/tracker_node/reset")
-            assert ros.spin_until(reset.service_is_ready)
+            reset = ros.ready_client(client, Trigger, "/tracker_node/reset")
             future = reset.call_async(Trigger.Request())
             assert ros.spin_until(future.done) and future.result().success
         two = Detections.from_tlwh([[20.0, 10.0, 10.0, 20.0], [200.0, 10.0, 10.0, 20.0]], [0.9, 0.9])

@@ -145,8 +145,7 @@ def test_backward_jump_and_reset_service_reset_the_tracker(ros):
     assert ros.spin_until(lambda: len(received) == 3)
     assert tracker.counters["backward_jumps"] == 1 and tracker.counters["resets"] == 1
     assert received[2].detections[0].id == "2"  # a new ID: the old one is never handed to someone else
-    reset = client.create_client(Trigger, "/tracker_node/reset")
-    assert ros.spin_until(reset.service_is_ready)
+    reset = ros.ready_client(client, Trigger, "/tracker_node/reset")
     future = reset.call_async(Trigger.Request())
     assert ros.spin_until(future.done) and future.result().success
     assert tracker.counters["resets"] == 2 and tracker.tracker.track_count == 0
@@ -267,6 +266,7 @@ def test_tracker_node_lifecycle_cycle_and_reset_while_unconfigured(ros):
     from rclpy.lifecycle import TransitionCallbackReturn
 
     tracker, client, publisher, received = detections_only_tracker(ros)
+    reset = ros.ready_client(client, Trigger, "/tracker_node/reset")  # the service lives as long as the node
     one = conv.detections_to_msg(Detections.from_tlwh([[5, 5, 10, 20]], [0.9]), header(0))
     publisher.publish(one)
     assert ros.spin_until(lambda: len(received) == 1)
@@ -278,8 +278,7 @@ def test_tracker_node_lifecycle_cycle_and_reset_while_unconfigured(ros):
     ros.spin_until(lambda: False, timeout=0.3)
     assert tracker.counters["detections_in"] == 1 and len(received) == 1
     assert tracker.trigger_cleanup() == TransitionCallbackReturn.SUCCESS and tracker.tracker is None
-    reset = client.create_client(Trigger, "/tracker_node/reset")
-    assert ros.spin_until(reset.service_is_ready)
+    assert ros.spin_until(reset.service_is_ready)  # cleanup leaves the service as it was
     future = reset.call_async(Trigger.Request())
     assert ros.spin_until(future.done) and not future.result().success
     assert "not configured" in future.result().message
