@@ -22,12 +22,13 @@ def umask() -> int:
     return mask
 
 
-def claim_output_dir(path: Path, command: str) -> Path:
-    """Make ``path`` the output folder of ``cnn-fct COMMAND``, refusing a non-empty folder it did not write.
+def claim_output_dir(path: Path, command: str, program: str = "cnn-fct") -> Path:
+    """Make ``path`` the output folder of ``PROGRAM COMMAND``, refusing a non-empty folder it did not write.
 
     The command leaves a marker file ``.cnn-fct-COMMAND`` in the folder; a later run of the same command
     may then replace what is in it (its own earlier outputs). A folder that is not empty and has no marker
-    is someone else's: refused, nothing in it touched.
+    is someone else's: refused, nothing in it touched. ``program`` only names the command in messages
+    (``cnn-fct-lab``, a benchmark script); the marker is the command's alone.
 
     Raises
     ------
@@ -39,11 +40,11 @@ def claim_output_dir(path: Path, command: str) -> Path:
     if path.is_symlink() or (path.exists() and not path.is_dir()):
         raise ValueError(f"--out-dir {path}: exists and is not a folder")
     if path.is_dir() and any(path.iterdir()) and not marker.is_file():
-        raise ValueError(f"--out-dir {path}: folder is not empty and was not written by cnn-fct {command} "
+        raise ValueError(f"--out-dir {path}: folder is not empty and was not written by {program} {command} "
                          f"(no {marker.name} in it); nothing was changed, choose an empty or new folder")
     path.mkdir(parents=True, exist_ok=True)
     if not marker.is_file():
-        marker.write_text(f"written by cnn-fct {command}; a later run of it may replace this folder's contents\n")
+        marker.write_text(f"written by {program} {command}; a later run of it may replace this folder's contents\n")
     return path
 
 

@@ -115,7 +115,7 @@ def test_the_bench_refuses_a_folder_it_did_not_write_and_reruns_into_its_own(tmp
     foreign = tmp_path / "notes"
     foreign.mkdir()
     (foreign / "report.md").write_text("someone's own report\n")
-    with pytest.raises(ValueError, match=r"notes: folder is not empty and was not written by cnn-fct bench"):
+    with pytest.raises(ValueError, match=r"notes: folder is not empty and was not written by cnn-fct-lab bench"):
         benchmark.bench(tmp_path / "no_shared", foreign, only="per_detector", budget=BUDGET)
     assert [p.name for p in foreign.iterdir()] == ["report.md"]
     assert (foreign / "report.md").read_text() == "someone's own report\n"  # nothing in it touched

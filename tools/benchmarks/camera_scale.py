@@ -490,7 +490,7 @@ def main(argv: list[str] | None = None) -> int:
     hosts = args.hosts.split(",") if args.hosts else None
     prefix = ("hosts-" if hosts else "") + (f"peers{args.discovery_peers}-" if args.discovery_peers else "")
     try:
-        out = claim_output_dir(args.out_dir, "camera-scale")
+        out = claim_output_dir(args.out_dir, "camera-scale", program="benchmarks/camera_scale.py")
     except ValueError as error:
         print(f"camera_scale: {error}", file=sys.stderr)
         return 2

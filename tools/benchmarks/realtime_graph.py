@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     # The out-dir is this script's (a marker file); a run of the same tag replaces its earlier files, the bag is
     # reused, results.jsonl gathers every run. A folder someone else filled is refused whole.
     try:
-        root = claim_output_dir(args.out_dir, "realtime-graph")
+        root = claim_output_dir(args.out_dir, "realtime-graph", program="benchmarks/realtime_graph.py")
     except ValueError as refused:
         print(f"realtime_graph: {refused}", file=sys.stderr)
         return 2

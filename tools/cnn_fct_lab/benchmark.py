@@ -976,6 +976,7 @@ def bench(shared: Path, out_dir: Path, *, bench_python: Path | None = None, para
     if budget < 0:
         raise ValueError(f"--budget: must be >= 0 (0: the whole grid), got {budget}")
     config = config_io.tracker_config_from(params_file)
-    out_dir = claim_output_dir(Path(out_dir), "bench")  # a folder of someone else's is refused, nothing in it touched
+    # a folder of someone else's is refused, nothing in it touched
+    out_dir = claim_output_dir(Path(out_dir), "bench", program="cnn-fct-lab")
     return run_benchmark(shared, out_dir, bench_python, config, frames, image_frames, command=command,
                          sections=sections, budget=budget, seed=seed, skipped=skipped)

@@ -259,7 +259,7 @@ def run_net_faults(out_dir: Path, *, frames=100, fps=25.0, dds_socket_bytes=0) -
         raise ValueError(f"network namespaces unavailable: {reason}")
     if not 0 <= dds_socket_bytes <= 1 << 30:
         raise ValueError(f"--dds-socket-bytes must be in [0, 2**30], got {dds_socket_bytes}")
-    out = claim_output_dir(Path(out_dir), "net-faults")
+    out = claim_output_dir(Path(out_dir), "net-faults", program="cnn-fct-lab")
     for name in ("data", "bag", *(f"fault{k}" for k in range(len(FAULTS)))):
         if (out / name).exists():
             remove_earlier_output(out / name, out, "net-faults")

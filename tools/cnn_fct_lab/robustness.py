@@ -207,7 +207,7 @@ def live_fault_run(out: Path, plan: FaultPlan | None = None, frames: int = 100, 
     from cnn_fct_tracker.graph import Graph, GraphConfig, claim_output_dir, remove_earlier_output, ros_environment
 
     plan = plan or FaultPlan()
-    out = claim_output_dir(out, "robustness")
+    out = claim_output_dir(out, "robustness", program="cnn-fct-lab")
     root = generate(SynthConfig(name="FAULTS", num_frames=frames, frame_rate=fps, num_walkers=4, scenarios=()),
                     out / "data")
     clean = mot2bag(root, Path(tempfile.mkdtemp(dir=out)) / "bag", BagOptions(start_time=1.0))
@@ -303,7 +303,7 @@ def run_robustness(out_dir: Path, *, soak_frames: int = 10_000, live: bool = Tru
 
     from .soak import core_soak
 
-    out = claim_output_dir(Path(out_dir), "robustness")
+    out = claim_output_dir(Path(out_dir), "robustness", program="cnn-fct-lab")
     plan = FaultPlan()
     result: dict = {"plan": asdict(plan)}
     # Cases: the fault bag's (all played in one run, so they are done together) and the core soak.

@@ -113,7 +113,7 @@ def live_run(out: Path, frames: int, fps: float = 25.0, walkers: int = 5, loop_f
         ros_environment,
     )
 
-    out = claim_output_dir(out, "soak")
+    out = claim_output_dir(out, "soak", program="cnn-fct-lab")
     length = loop_frames or frames
     root = generate(SynthConfig(name="LIVE", num_frames=length, frame_rate=fps, num_walkers=walkers), out / "data")
     bag = out / "bag"
@@ -181,7 +181,7 @@ def run_soak(out_dir: Path, *, frames: int = 10_000, live_frames: int = 0, rate_
     """
     from cnn_fct_tracker.graph import claim_output_dir, ros_environment
 
-    out = claim_output_dir(Path(out_dir), "soak")
+    out = claim_output_dir(Path(out_dir), "soak", program="cnn-fct-lab")
     env = ros_environment(domain_id) if live_frames or rate_test else None
     with progress(frames, "soak core") as bar:
         result = {"core": core_soak(frames, on_frame=bar.update_to)}
