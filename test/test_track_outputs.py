@@ -200,12 +200,13 @@ def test_target_frame_without_tf_warns_naming_the_frames_and_stays_in_the_base_f
 
 def test_tracks_do_not_wait_for_images_that_never_come(ros):
     tracker, _, detections, got = start(ros, Parameter("image_reliability", value="reliable"),
-                                        Parameter("image_timeout", value=0.3), Parameter("min_hits", value=1))
+                                        Parameter("image_timeout", value=2.0), Parameter("min_hits", value=1))
     detections.publish(labelled([[100, 50, 20, 40]], ["person"], 0))
-    # Held while images may still come, then released when the timeout passes, and never held again.
-    assert ros.spin_until(lambda: len(got["tracks"]) == 1, timeout=5.0)
+    # Held while images may still come, then released when the timeout passes, and never held again: each later
+    # frame is answered well inside the timeout (half of it: room for a loaded machine, none for a hold).
+    assert ros.spin_until(lambda: len(got["tracks"]) == 1, timeout=10.0)
     assert tracker.counters["image_timeouts"] == 1
     for frame in range(1, 4):
         detections.publish(labelled([[100 + frame, 50, 20, 40]], ["person"], frame))
-        assert ros.spin_until(lambda: len(got["tracks"]) == frame + 1, timeout=0.25)
-    assert [m.detections[0].id for m in got["tracks"]] == ["1"] * 4
+        assert ros.spin_until(lambda: len(got["tracks"]) == frame + 1, timeout=1.0)
+    assert [m.detections[0].id for m in got["tracks"]] == ["1"] * 4 and tracker.counters["image_timeouts"] == 1
