@@ -241,6 +241,15 @@ def test_synth_refuses_a_foreign_folder_and_replaces_its_own_output_whole(tmp_pa
     assert max(int(line.split(",")[0]) for line in (root / "gt" / "gt.txt").read_text().splitlines()) <= 3
     assert sorted(p.name for p in own.iterdir()) == ["S"]  # no staging folder left
     assert (root.stat().st_mode & 0o777) == (0o777 & ~_umask())
+    # Its own output holding a file of the user's (a results file written into it, a bag): replacing the
+    # folder would delete it, so it is refused, every file left.
+    (root / "results.txt").write_text("mine")
+    refused(capsys, ["synth", own, "--name", "S", "--frames", "3", "--seed", "2"], root / "results.txt",
+            "which synth did not write", trees=(own,))
+    (root / "results.txt").unlink()
+    (root / "gt" / "notes").mkdir()
+    refused(capsys, ["synth", own, "--name", "S", "--frames", "3", "--seed", "2"], root / "gt" / "notes",
+            "which synth did not write", trees=(own,))
 
 
 def _umask() -> int:

@@ -41,3 +41,26 @@ def test_a_model_output_that_is_a_symlink_is_written_through(tmp_path):
     link.symlink_to(target)
     save_npz(link, {"weights": np.arange(3.0)})
     assert link.is_symlink() and list(load_npz(target)) == ["weights"]
+
+
+def test_a_fifo_output_is_refused_by_every_writer_and_left_as_it_was(tmp_path):
+    import os
+    import stat
+
+    import pytest
+
+    from cnn_fct_tracker.core.data.mot import check_output
+
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    link = tmp_path / "to_pipe.txt"
+    link.symlink_to(fifo)
+    for path in (fifo, link):
+        for write in (lambda p: check_output(p), lambda p: atomic_write_text(p, "x\n"),
+                      lambda p: save_npz(p, {"weights": np.zeros(1)})):
+            with pytest.raises(ValueError, match="is not a regular file") as error:
+                write(path)
+            assert str(path) in str(error.value)
+    # a rename onto it would have made it a regular file: it is still the FIFO, nothing beside it
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pipe", "to_pipe.txt"]

@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from ..detections import Detections, TrackOutputs
-from ..output_paths import write_destination
+from ..output_paths import check_special_file, write_destination
 
 VIDEO_EXTENSIONS = (".avi", ".mp4", ".mkv", ".mov", ".webm")
 LOGGER = logging.getLogger(__name__)
@@ -473,12 +473,14 @@ def check_output(path: os.PathLike | str, inputs: list[os.PathLike | str | None]
     """Check before any work that ``path`` can be written; return it.
 
     Refused, with a :class:`ValueError` naming ``path``: a directory where a file goes (or an existing
-    entry where a new folder goes, ``folder=True``), a parent that is a file, a parent folder that is not
-    writable, and a path that is one of the command's ``inputs`` (the same file, or inside an input folder).
+    entry where a new folder goes, ``folder=True``), a FIFO, device or socket, a parent that is a file, a parent
+    folder that is not writable, and a path that is one of the command's ``inputs`` (the same file, or inside an
+    input folder).
     """
     path = Path(path)
     if not folder and path.is_dir():
         raise ValueError(f"{what} {path}: is a directory (give a file name)")
+    check_special_file(path, what)
     ancestor = path.parent
     while not ancestor.exists():
         if ancestor.is_symlink() or ancestor == ancestor.parent:

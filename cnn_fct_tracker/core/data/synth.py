@@ -28,6 +28,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import shutil
 import tempfile
 from dataclasses import asdict, dataclass, field, replace
@@ -440,12 +441,37 @@ def _is_synth_output(root: Path, name: str) -> bool:
         return False
 
 
+#: What a rendered sequence holds (:func:`_render`): an earlier output may be replaced only if it holds nothing else.
+_SYNTH_FILES = frozenset({"gt/gt.txt", "det/det.txt", "seqinfo.ini", "synth.json"})
+_SYNTH_FOLDERS = frozenset({"img1", "gt", "det"})
+_SYNTH_FRAME = re.compile(r"img1/\d{6}\.jpg")
+
+
+def _foreign_entry(root: Path) -> Path | None:
+    """Return the first entry under ``root`` that :func:`_render` does not write (None: all are its own)."""
+    for entry in sorted(root.rglob("*")):
+        relative = entry.relative_to(root).as_posix()
+        if entry.is_symlink():
+            return entry
+        if entry.is_dir() and relative in _SYNTH_FOLDERS:
+            continue
+        if entry.is_file() and (relative in _SYNTH_FILES or _SYNTH_FRAME.fullmatch(relative)):
+            continue
+        return entry
+    return None
+
+
 def _check_replaceable(root: Path, name: str) -> None:
     if root.is_symlink() or (root.exists() and not root.is_dir()):
         raise ValueError(f"synth output {root}: exists and is not a folder")
-    if root.is_dir() and any(root.iterdir()) and not _is_synth_output(root, name):
-        raise ValueError(f"synth output {root}: folder is not empty and is not an earlier synth output of "
-                         f"{name!r} (no synth.json naming it); choose another folder")
+    if root.is_dir() and any(root.iterdir()):
+        if not _is_synth_output(root, name):
+            raise ValueError(f"synth output {root}: folder is not empty and is not an earlier synth output of "
+                             f"{name!r} (no synth.json naming it); choose another folder")
+        foreign = _foreign_entry(root)
+        if foreign is not None:  # replacing the folder would delete it
+            raise ValueError(f"synth output {root}: an earlier synth output, but it holds {foreign}, which synth "
+                             f"did not write; nothing was changed, move it out or choose another folder")
 
 
 def _swap_in(staging: Path, root: Path, name: str) -> None:
