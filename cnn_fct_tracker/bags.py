@@ -204,7 +204,10 @@ def mot2bag(sequence_dir: os.PathLike | str, out_path: os.PathLike | str, option
     if out_path.exists():
         raise BagError(f"{out_path} exists already; not overwriting")
     info = sequence.info
-    include_images = options.include_images and sequence.has_images
+    include_images = options.include_images
+    if include_images and not sequence.has_images:  # never a bag silently without the frames asked for
+        raise BagError(f"{sequence.root}: no images to write (no {info.image_dir}/ folder and no video); "
+                       f"give --no-images for a bag of detections and ground truth alone")
     last = info.length if options.max_frames is None else min(info.length, options.max_frames)
     if include_images:
         sequence.check_frames(last)  # a missing frame is an error, never a bag cut short at it
@@ -215,6 +218,13 @@ def mot2bag(sequence_dir: os.PathLike | str, out_path: os.PathLike | str, option
                        f"({options.start_time:g}) or check frameRate ({info.frame_rate:g}) in seqinfo.ini")
     detections = sequence.detections() if sequence.det_path.is_file() else None
     ground_truth = sequence.ground_truth() if sequence.gt_path.is_file() else None
+    if not include_images and detections is None and ground_truth is None:
+        raise BagError(f"{sequence.root}: nothing to write without images: no det/det.txt and no gt/gt.txt")
+    for path, topic, kept in ((sequence.det_path, DETECTIONS_TOPIC, detections),
+                              (sequence.gt_path, GROUND_TRUTH_TOPIC, ground_truth)):
+        if kept is None:  # a sequence may lack either (a test sequence has no gt); said, not silent
+            LOGGER.warning("%s: no %s, so the bag has no %s topic", sequence.root, path.relative_to(sequence.root),
+                           topic)
     store = typestore()
     out_path.parent.mkdir(parents=True, exist_ok=True)
     plugin = StoragePlugin.MCAP if options.storage == "mcap" else StoragePlugin.SQLITE3

@@ -89,6 +89,25 @@ def test_mot2bag_refuses_stamps_beyond_32_bit_seconds_and_missing_frames(synth_s
     assert mot2bag(copy, tmp_path / "bag", BagOptions(max_frames=9)).is_dir()
 
 
+def test_mot2bag_without_the_images_or_files_it_would_write_says_so(synth_sequence, tmp_path, caplog):
+    import shutil
+
+    copy = tmp_path / "SEQ"
+    shutil.copytree(synth_sequence, copy)
+    shutil.rmtree(copy / "img1")
+    with pytest.raises(BagError, match="no images to write .*--no-images"):
+        mot2bag(copy, tmp_path / "bag")  # asked for images: never a bag silently without them
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["SEQ"]
+    (copy / "det" / "det.txt").unlink()
+    bag = mot2bag(copy, tmp_path / "bag", BagOptions(include_images=False))
+    assert set(bag_topics(bag)) == {GROUND_TRUTH_TOPIC}
+    assert any(f"no det/det.txt, so the bag has no {DETECTIONS_TOPIC} topic" in r.getMessage() for r in caplog.records)
+    (copy / "gt" / "gt.txt").unlink()
+    with pytest.raises(BagError, match="nothing to write"):
+        mot2bag(copy, tmp_path / "bag2", BagOptions(include_images=False))
+    assert not (tmp_path / "bag2").exists()
+
+
 # --- reading what other tools write: bare files, recorded QoS, lazily -----------------------------------------
 
 def test_a_bare_mcap_reads_like_its_folder(tmp_path):
