@@ -59,6 +59,7 @@ def test_ground_truth_9_and_10_columns(tmp_path):
     ("1.5,-1,1,2,3,4,0.5\n", 1, "positive integer"),
     ("1,-1,1,2,-3,4,0.5\n", 1, "negative box size"),
     ("1,-1,nan,2,3,4,0.5\n", 1, "NaN"),
+    ("1,-1,1,2,3,4,0.5\n1,-1,1e308,2,1e308,4,0.5\n", 2, "beyond 1e+07 pixels"),  # finite, its right edge is not
     ("1,-1,1,2,3,4,0.5\n1,-1,1,2,3,4,0.5,1,1,1\n", 2, "earlier lines"),
 ])
 def test_malformed_detection_lines_name_file_line_and_reason(tmp_path, text, line, reason):
@@ -67,6 +68,13 @@ def test_malformed_detection_lines_name_file_line_and_reason(tmp_path, text, lin
         load_detections(path)
     assert info.value.line_number == line
     assert str(path) in str(info.value) and reason in str(info.value)
+
+
+def test_a_byte_order_mark_is_no_value_and_bad_ids_are_named_plainly(tmp_path):
+    table = load_detections(write(tmp_path / "det.txt", "\ufeff1,-1,1,2,3,4,0.5\r\n2,-1,1,2,3,4,0.5\r\n"))
+    assert table.frames.tolist() == [1, 2]  # as without the mark (Windows editors write one), CRLF too
+    with pytest.raises(MotFormatError, match=r"ID 1\.5 is not an integer"):
+        load_ground_truth(write(tmp_path / "gt.txt", "1,1.5,1,2,3,4,1,1,1\n"))
 
 
 def test_missing_file_is_an_error(tmp_path):
@@ -84,6 +92,17 @@ def test_seqinfo_round_trip_and_errors(tmp_path):
     write(tmp_path / "bad2.ini", "[Sequence]\nname=S\nframeRate=x\nseqLength=1\nimWidth=1\nimHeight=1\n")
     with pytest.raises(MotFormatError, match="frameRate"):
         read_seqinfo(tmp_path / "bad2.ini")
+    for key, value in (("frameRate", "0"), ("frameRate", "nan"), ("imWidth", "-3"), ("seqLength", "0")):
+        fields = {"name": "S", "frameRate": "25", "seqLength": "3", "imWidth": "64", "imHeight": "48", key: value}
+        write(tmp_path / "zero.ini", "[Sequence]\n" + "".join(f"{k}={v}\n" for k, v in fields.items()))
+        with pytest.raises(MotFormatError, match=f"key '{key}' = '{value}' is not positive"):
+            read_seqinfo(tmp_path / "zero.ini")
+    (tmp_path / "bom.ini").write_bytes(b"\xef\xbb\xbf" + (tmp_path / "seqinfo.ini").read_bytes())
+    assert read_seqinfo(tmp_path / "bom.ini") == info
+    (tmp_path / "binary.ini").write_bytes(b"[Sequence]\nname=\xf2\xff\n")
+    with pytest.raises(MotFormatError, match="not UTF-8 text") as error:
+        read_seqinfo(tmp_path / "binary.ini")
+    assert str(tmp_path / "binary.ini") in str(error.value)
 
 
 def _tiny_sequence(tmp_path, frames=3, video=False):

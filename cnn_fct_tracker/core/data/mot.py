@@ -73,9 +73,11 @@ def read_seqinfo(path: os.PathLike | str) -> SequenceInfo:
     # No interpolation: a '%' in a value is a character, not a reference to another key.
     parser = configparser.ConfigParser(interpolation=None)
     try:
-        parser.read(path, encoding="utf-8")
+        parser.read(path, encoding="utf-8-sig")  # -sig: a byte-order mark (Windows editors write one) is no key
     except configparser.Error as error:
         raise MotFormatError(path, f"not an ini file ({error.__class__.__name__})") from error
+    except UnicodeDecodeError as error:
+        raise MotFormatError(path, f"not UTF-8 text (byte {error.start})") from error
     if "Sequence" not in parser:
         raise MotFormatError(path, "no [Sequence] section")
     section = parser["Sequence"]
@@ -100,8 +102,10 @@ def read_seqinfo(path: os.PathLike | str) -> SequenceInfo:
         image_dir=field("imDir", str, "img1"),
         image_ext=field("imExt", str, ".jpg"),
     )
-    if info.length < 1 or info.width < 1 or info.height < 1 or not info.frame_rate > 0:
-        raise MotFormatError(path, f"non-positive seqLength, imWidth, imHeight or frameRate in {info}")
+    for key, value in (("seqLength", info.length), ("imWidth", info.width), ("imHeight", info.height),
+                       ("frameRate", info.frame_rate)):
+        if not value > 0:  # NaN too
+            raise MotFormatError(path, f"key {key!r} = {section[key]!r} is not positive")
     check_sequence_info(info, path)
     return info
 
@@ -145,6 +149,11 @@ def write_seqinfo(path: os.PathLike | str, info: SequenceInfo) -> None:
 
 
 # -- text tables -----------------------------------------------------------------------------
+#: Largest box coordinate or size a table may hold, in pixels: far beyond any camera's frame (a 100-megapixel one is
+#: about 12,000 pixels wide), and small enough that sums, areas and IoUs of boxes stay finite (1e308 overflowed).
+MAX_BOX_COORDINATE = 1e7
+
+
 def _parse_rows(path: Path, allowed_columns: tuple[int, ...], max_frame: int | None = None) -> np.ndarray:
     return parse_table(path, allowed_columns, max_frame)[0]
 
@@ -158,7 +167,7 @@ def parse_table(path: Path, allowed_columns: tuple[int, ...],
     line_numbers: list[int] = []
     width = None
     try:
-        with open(path, "r", encoding="utf-8", errors="strict") as handle:
+        with open(path, "r", encoding="utf-8-sig", errors="strict") as handle:  # -sig: a byte-order mark is no value
             lines = handle.readlines()
     except UnicodeDecodeError as error:
         raise MotFormatError(path, f"not UTF-8 text ({error.reason})") from error
@@ -189,6 +198,9 @@ def parse_table(path: Path, allowed_columns: tuple[int, ...],
             raise MotFormatError(path, f"frame {parts[0]} is beyond seqLength={max_frame} of seqinfo.ini", number)
         if values[4] < 0 or values[5] < 0:
             raise MotFormatError(path, f"negative box size w={parts[4]} h={parts[5]}", number)
+        if max(abs(v) for v in values[2:6]) > MAX_BOX_COORDINATE:
+            raise MotFormatError(path, f"box {','.join(parts[2:6])} lies beyond {MAX_BOX_COORDINATE:.0e} pixels, "
+                                       f"far outside any image", number)
         rows.append(values)
         line_numbers.append(number)
     if not rows:
@@ -203,7 +215,7 @@ def check_ids(path: Path, table: np.ndarray, line_numbers: np.ndarray) -> None:
     ids = table[:, 1]
     bad = np.flatnonzero((ids != np.round(ids)) | (np.abs(ids) > MAX_ID))
     if len(bad):
-        raise MotFormatError(path, f"ID {ids[bad[0]]!r} is not an integer in [-2**53, 2**53]",
+        raise MotFormatError(path, f"ID {float(ids[bad[0]])!r} is not an integer in [-2**53, 2**53]",
                              int(line_numbers[bad[0]]))
     order = np.lexsort((line_numbers, ids, table[:, 0]))
     same = (np.diff(table[order, 0]) == 0) & (np.diff(ids[order]) == 0)
