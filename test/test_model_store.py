@@ -54,12 +54,26 @@ def test_a_file_whose_checksum_is_not_the_pinned_one_is_refused_and_the_store_le
     source = _fake_source(tmp_path / "source")
     with pytest.raises(model_store.ModelStoreError, match="yolox_nano.onnx has SHA-256 .* not the pinned e8af0749"):
         model_store.install(str(source), ["yolox_nano"])
-    assert not any(store.iterdir())  # no partial file, nothing installed
+    assert not store.exists()  # no partial file, nothing installed, not even the folder it made
+    store.mkdir()
+    with pytest.raises(model_store.ModelStoreError, match="not the pinned"):
+        model_store.install(str(source), ["yolox_nano"])
+    assert store.is_dir() and not any(store.iterdir())  # a store that was there stays
     assert main(["models", "install", "--from", str(source), "yolox_nano"]) == 2
     with pytest.raises(model_store.ModelStoreError, match="unknown model nope"):
         model_store.install(str(source), ["nope"])
     with pytest.raises(model_store.ModelStoreError, match="not a folder or an http"):
         model_store.install(str(tmp_path / "missing"))
+
+
+def test_a_store_that_is_a_file_is_refused_naming_it_by_list_and_install(store, tmp_path, capsys):
+    store.write_text("not a folder")
+    for argv in (["models", "list"], ["models", "install", "--from", str(_fake_source(tmp_path / "source"))]):
+        assert main(argv) == 2
+        captured = capsys.readouterr()
+        assert captured.out == "" and f"model store {store} is not a folder" in captured.err
+        assert model_store.STORE_ENV in captured.err and "Traceback" not in captured.err
+    assert store.read_text() == "not a folder"
 
 
 @needs_models

@@ -248,8 +248,31 @@ def install(source: str, names: list[str] | None = None) -> list[Path]:
         raise ModelStoreError(f"unknown model {', '.join(unknown)}; known: {', '.join(sorted(KNOWN_MODELS))}")
     if not re.match(r"https?://", source) and not Path(source).is_dir():
         raise ModelStoreError(f"--from {source}: not a folder or an http(s) address")
-    folder = store_dir()
+    folder = checked_store_dir()
+    missing = [folder, *(parent for parent in folder.parents if not parent.exists())]
+    missing = [path for path in missing if not path.exists()]
     folder.mkdir(parents=True, exist_ok=True)
+    try:
+        return _install_files(source, names, folder)
+    except BaseException:
+        for made in missing:  # innermost first: a refused install leaves no folder it made, and nothing else
+            try:
+                made.rmdir()
+            except OSError:  # not empty (another install), or already gone
+                break
+        raise
+
+
+def checked_store_dir() -> Path:
+    """Return :func:`store_dir`, refusing one that exists and is not a folder (``ModelStoreError`` naming it)."""
+    folder = store_dir()
+    if folder.exists() and not folder.is_dir():
+        raise ModelStoreError(f"model store {folder} is not a folder (set {STORE_ENV} to a folder, or unset it for "
+                              "the XDG cache's)")
+    return folder
+
+
+def _install_files(source: str, names: list[str], folder: Path) -> list[Path]:
     installed = []
     for name in names:
         for item in KNOWN_MODELS[name].files:
@@ -274,7 +297,11 @@ def install(source: str, names: list[str] | None = None) -> list[Path]:
 
 
 def listing() -> list[dict]:
-    """Return one row per known and trained model: ``name``, ``installed``, ``path`` (or None), ``description``."""
+    """Return one row per known and trained model: ``name``, ``installed``, ``path`` (or None), ``description``.
+
+    Raises ``ModelStoreError`` when the store is not a folder (:func:`checked_store_dir`).
+    """
+    checked_store_dir()
     rows = []
     for name, model in KNOWN_MODELS.items():
         path = installed_path(name)

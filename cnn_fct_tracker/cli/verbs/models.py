@@ -32,8 +32,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"already installed {path} (SHA-256 as pinned; {args.source} not read)" if name in kept
                   else f"installed {path} from {args.source}")
         return 0
+    rows = model_store.listing()  # refused before a line is printed when the store is not a folder
     print(f"model store: {model_store.store_dir()} (set {model_store.STORE_ENV} to move it)")
-    for row in model_store.listing():
+    for row in rows:
         where = row["path"] if row["installed"] else "not installed"
         print(f"{row['name']:<20} {where}  -- {row['description']}")
     return 0
