@@ -301,6 +301,16 @@ def test_set_values_and_nested_keys_are_checked(seq, tmp_path, capsys, assignmen
     refused(capsys, ["track", seq, "--out", out, "--set", assignment], *named, trees=(tmp_path,), outputs=(out,))
 
 
+@pytest.mark.parametrize("options, named", [
+    (["--model", "garbage.onnx"], ["--model garbage.onnx", "detector public takes no model"]),
+    (["--detector", "regions", "--model", "yolox_nano"], ["--model yolox_nano", "detector regions"]),
+    (["--reid-model", "garbage.onnx"], ["--reid-model garbage.onnx", "the cnn component is off"]),
+])
+def test_a_model_the_run_would_not_use_is_refused(seq, tmp_path, capsys, options, named):
+    out = tmp_path / "r.txt"  # before, the option was neither checked nor used: exit 0 on a file never read
+    refused(capsys, ["track", seq, "--out", out, *options], *named, trees=(tmp_path,), outputs=(out,))
+
+
 def test_the_shipped_params_file_and_node_only_keys_are_accepted(seq, tmp_path):
     config = tmp_path / "params.yaml"
     document = yaml.safe_load((REPO / "config" / "pipeline.yaml").read_text())

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from ..core import config_io, model_store
 from ..core.data.mot import MotSequence
-from ..core.detection.detectors import BACKENDS, DetectorConfig
+from ..core.detection.detectors import BACKENDS, MODEL_BACKENDS, DetectorConfig
 from ..core.tracking.tracker import TrackerConfig
 from ..progress import PROGRESS_ENV, progress_enabled
 
@@ -56,8 +56,12 @@ def tracker_config(args: argparse.Namespace) -> TrackerConfig:
 
     The cnn component with an ``onnx`` re-ID network and no model given anywhere uses the store's
     (:data:`model_store.DEFAULT_REID_MODEL`); one not installed is refused naming the install command.
+    ``--reid-model`` without the cnn component is refused (``ValueError``): it would be ignored.
     """
     config = config_io.tracker_config_from(args.config, args.components, args.reid_model, args.set or [])
+    if args.reid_model is not None and not config.use_cnn:  # never checked, never used: a mistake, said
+        raise ValueError(f"--reid-model {args.reid_model}: the cnn component is off, so no re-ID network runs; "
+                         "add cnn to --components (e.g. kalman,fct,cnn,pso,memory) or leave --reid-model out")
     if config.use_cnn and config.embedding.backend == "onnx" and not config.embedding.model_path:
         config = config_io.tracker_config_from(args.config, args.components, model_store.DEFAULT_REID_MODEL,
                                                args.set or [])
@@ -68,9 +72,13 @@ def detector_config(args: argparse.Namespace) -> DetectorConfig:
     """Return the detector config of :func:`add_tracker_options`' options.
 
     A backend with a store default (:data:`model_store.DEFAULT_DETECTOR_MODELS`: ``cnn_svm_pretrained``) and no model
-    given anywhere (``--model``, ``--detector-set model_path=``, the params file) uses the store's.
+    given anywhere (``--model``, ``--detector-set model_path=``, the params file) uses the store's. ``--model``
+    with a backend that takes none is refused (``ValueError``): it would be ignored.
     """
     model = args.model
+    if model is not None and args.detector not in MODEL_BACKENDS:  # never checked, never used: a mistake, said
+        raise ValueError(f"--model {model}: detector {args.detector} takes no model; give --detector one of "
+                         f"{', '.join(sorted(MODEL_BACKENDS))} or leave --model out")
     overrides = args.detector_set or []
     if model is None and args.detector in model_store.DEFAULT_DETECTOR_MODELS \
             and not any(item.split("=", 1)[0].strip() == "model_path" for item in overrides) \
