@@ -85,3 +85,16 @@ def test_graph_takes_hosts_only_in_the_lab(tmp_path, capsys):
     assert lab_main(["graph", str(tmp_path), "--fps", "25", "--out", str(tmp_path / "r.txt"), "--hosts", "a,A"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("cnn-fct-lab graph: error: ") and "'A' is not a host name" in err
+
+
+def test_a_reader_that_goes_away_ends_the_command_quietly():
+    import os
+
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # `cnn-fct params | head -0`: nobody reads what it prints
+    try:
+        run = subprocess.run([sys.executable, "-c", "from cnn_fct_tracker.cli import main; raise SystemExit(main("
+                              "['params']))"], stdout=write_end, stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(write_end)
+    assert run.returncode == 141 and run.stderr == ""  # was exit 2, "error: [Errno 32] Broken pipe"

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from collections.abc import Mapping, Sequence
 from types import ModuleType
@@ -41,7 +42,8 @@ def run_verbs(prog: str, description: str, verbs: Mapping[str, ModuleType], argv
     """Parse ``argv`` and run its verb; a refused input is one line on stderr and exit code 2.
 
     Exit codes: the verb's; 2 for bad input (``ValueError``, a bad sequence, model or bag, a file that cannot be
-    read or written); 130 on Ctrl-C. Anything else is a bug and keeps its traceback.
+    read or written); 130 on Ctrl-C; 141, quietly, when the reader of standard output went away (``| head``), as
+    for a tool the shell's SIGPIPE ends. Anything else is a bug and keeps its traceback.
     """
     args = build_parser(prog, description, verbs).parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
@@ -50,7 +52,14 @@ def run_verbs(prog: str, description: str, verbs: Mapping[str, ModuleType], argv
 
     try:
         with progress_switch(args.no_progress):
-            return args.verb.run(args)
+            code = args.verb.run(args)
+        sys.stdout.flush()  # here, not in the interpreter's exit, where a closed pipe is an ignored exception
+        return code
+    except BrokenPipeError as error:
+        if not _stdout_closed():  # another pipe than standard output's: a file that cannot be written, said
+            print(f"{prog} {args.command}: error: {error}", file=sys.stderr)
+            return 2
+        return 141
     except (MotFormatError, ModelLoadError, ValueError, BagError, OSError) as error:
         # OSError: a file that cannot be read or written (permissions, read-only filesystem, disk full).
         print(f"{prog} {args.command}: error: {error}", file=sys.stderr)
@@ -58,6 +67,22 @@ def run_verbs(prog: str, description: str, verbs: Mapping[str, ModuleType], argv
     except KeyboardInterrupt:
         print(f"{prog} {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def _stdout_closed() -> bool:
+    """Whether standard output's reader has gone; if so, point it at the null device so that exit stays quiet."""
+    import select
+
+    try:
+        descriptor = sys.stdout.fileno()
+        poller = select.poll()
+        poller.register(descriptor, 0)  # a pipe's write end whose reader closed reports POLLERR
+        if not any(events & select.POLLERR for _, events in poller.poll(0)):
+            return False
+        os.dup2(os.open(os.devnull, os.O_WRONLY), descriptor)
+        return True
+    except (OSError, ValueError):  # not a real file (a test's capture): not what broke
+        return False
 
 
 def main(argv: Sequence[str] | None = None) -> int:
