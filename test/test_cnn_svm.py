@@ -63,17 +63,20 @@ def test_training_refuses_a_number_of_epochs_that_trains_nothing(epochs):
                                 epochs=epochs)
 
 
-@pytest.mark.parametrize("content, message", [(None, "not found"), (b"garbage", "not a readable"),
-                                              ("npz-wrong", "not a cnn_fct_tracker")])
+@pytest.mark.parametrize("content, message", [
+    (None, "not found"), (b"garbage", "neither a zip archive nor a numpy file"), ("folder", "is a folder"),
+    (b"PK\x03\x04 cut short", "not a readable"), ("npz-wrong", "not a cnn_fct_tracker")])
 def test_bad_model_files_fail_with_the_file_named(tmp_path, content, message):
     path = tmp_path / "model.npz"
     if content == "npz-wrong":
         np.savez(path, header=np.array('{"format": "something-else"}'))
+    elif content == "folder":
+        path.mkdir()
     elif content is not None:
         path.write_bytes(content)
     with pytest.raises(ModelLoadError, match=message) as info:
         create_detector(DetectorConfig(backend="cnn_svm", model_path=str(path)))
-    assert str(path) in str(info.value)
+    assert str(path) in str(info.value) and "allow_pickle" not in str(info.value)  # numpy's advice is not ours
 
 
 def _fields(path):

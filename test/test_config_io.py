@@ -173,6 +173,13 @@ def test_a_malformed_params_file_is_refused_naming_the_file_and_the_section(tmp_
     assert named in str(error.value) and str(path) in str(error.value)
 
 
+def test_a_params_file_that_is_missing_or_a_folder_is_named_as_such(tmp_path):
+    with pytest.raises(FileNotFoundError, match=f"parameters file not found: {tmp_path / 'none.yaml'}"):
+        config_io.load_yaml_parameters(tmp_path / "none.yaml", "tracker_node")
+    with pytest.raises(FileNotFoundError, match=f"parameters file {tmp_path} is a folder, not a file"):
+        config_io.load_yaml_parameters(tmp_path, "tracker_node")
+
+
 @pytest.mark.parametrize("text, node, namespace", [
     ("tracker_node:\n  ros__parameters: {min_hits: 3}\n", "tracker_node", "cam0"),  # what rcl drops silently
     ("/cam0/tracker_node:\n  ros__parameters: {min_hits: 3}\n/cam1/tracker_node:\n  ros__parameters: {min_hits: 4}\n",

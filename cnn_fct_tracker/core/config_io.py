@@ -298,7 +298,8 @@ def read_params_document(path: os.PathLike | str, allow_repeated: bool = False,
 
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"parameters file not found: {path}")
+        raise FileNotFoundError(f"parameters file {path} is a folder, not a file" if path.is_dir()
+                                else f"parameters file not found: {path}")
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as error:

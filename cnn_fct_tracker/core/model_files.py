@@ -49,7 +49,8 @@ def readable_model(path: os.PathLike | str, suffixes: tuple[str, ...]) -> Path:
     """
     model = store_or_path(path)  # a store name (yolox_nano) means its installed file; anything else is a path
     if not model.is_file():
-        raise ModelLoadError(f"model file not found: {model}")
+        raise ModelLoadError(f"model file {model} is a folder, not a file" if model.is_dir()
+                             else f"model file not found: {model}")
     if model.suffix.lower() not in suffixes:
         raise ModelLoadError(f"model file {model} is not a {' or '.join(suffixes)} file")
     if not os.access(model, os.R_OK):
@@ -140,8 +141,16 @@ def load_npz(path: os.PathLike | str) -> dict[str, np.ndarray]:
     """
     path = Path(path)
     if not path.is_file():
-        raise ModelLoadError(f"model file not found: {path}")
+        raise ModelLoadError(f"model file {path} is a folder, not a file" if path.is_dir()
+                             else f"model file not found: {path}")
     _check_inflated_size(path)
+    try:
+        with open(path, "rb") as stream:
+            magic = stream.read(6)
+    except OSError as error:
+        raise ModelLoadError(f"{path}: cannot be read ({error.strerror or error})") from error
+    if not magic.startswith((b"PK", b"\x93NUMPY")):  # else numpy takes it for a pickle, and says how to load one
+        raise ModelLoadError(f"{path}: not an .npz model (neither a zip archive nor a numpy file)")
     try:
         data = np.load(path, allow_pickle=False)
         if not hasattr(data, "files"):  # a bare .npy array, not an archive of named fields
