@@ -279,3 +279,15 @@ def test_the_overlay_writer_refuses_a_frame_of_another_size_and_leaves_nothing(t
     with pytest.raises(MotFormatError, match="frame 3 is 64x40, the first frame 64x48"):
         write_overlay_video(tmp_path / "o.mp4", iter(frames), {}, 10.0)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_video_that_cannot_be_opened_is_one_line_naming_it(seq, tmp_path, capfd):
+    import shutil
+
+    shutil.rmtree(seq / "img1")
+    (seq / "clip.mp4").write_bytes(np.random.default_rng(0).integers(0, 256, 3000, dtype=np.uint8).tobytes())
+    out = tmp_path / "r.txt"
+    assert main(["track", str(seq), "--out", str(out), "--detector", "regions"]) == 2
+    err = capfd.readouterr().err  # file-level: FFmpeg writes its own lines to the descriptor, not to sys.stderr
+    assert err.splitlines() == [f"cnn-fct track: error: {seq / 'clip.mp4'}: video cannot be opened"], err
+    assert not out.exists()

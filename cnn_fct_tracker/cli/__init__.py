@@ -46,6 +46,9 @@ def run_verbs(prog: str, description: str, verbs: Mapping[str, ModuleType], argv
     for a tool the shell's SIGPIPE ends. Anything else is a bug and keeps its traceback.
     """
     args = build_parser(prog, description, verbs).parse_args(argv)
+    # FFmpeg's own line on a video it cannot open ("moov atom not found") would come before the one error that
+    # names the file; set the variable to see them (OpenCV then prints them on standard output).
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     from ..bags import BagError
