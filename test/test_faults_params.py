@@ -10,6 +10,7 @@ import importlib
 import os
 import subprocess
 import sys
+import tempfile
 import time
 
 import pytest
@@ -26,7 +27,9 @@ NODES = {  # executable: (class, parameters it needs to start at all)
     "tracker_node": ("TrackerNode", {"use_image": False}),
     "detection_node": ("DetectionNode", {"backend": "public"}),
     "segmentation_node": ("SegmentationNode", {}),
-    "track_recorder": ("TrackRecorder", {"output_path": "/nonexistent/never_written.txt"}),
+    # a folder that does not exist under a writable one: checked at start, written only when tracks arrive (never)
+    "track_recorder": ("TrackRecorder", {"output_path": os.path.join(tempfile.gettempdir(), "cnn_fct_never_made",
+                                                                     "never_written.txt")}),
 }
 
 
@@ -133,6 +136,10 @@ def test_invalid_bag_player_parameters_are_refused_naming_them(context, tmp_path
     ("tracker_node", ["-p", "max_detections:=-1"], "max_detections"),
     ("tracker_node", ["-p", "max_age_seconds:=sixty"], "max_age_seconds"),  # the wrong type
     ("track_recorder", [], "output_path"),  # required
+    ("track_recorder", ["-p", "output_path:=."], "output_path .: is a directory"),  # at start, not at the first write
+    ("track_recorder", ["-p", "output_path:=x.txt", "-p", "bag_path:=."], "bag_path . exists already"),
+    ("bag_player", ["-p", "bag_path:=no_bag", "-p", "publish_log_path:=."], "publish_log_path .: is a directory"),
+    ("detection_node", ["--bogus"], "unknown ROS arguments ['--bogus']"),  # was rclpy's traceback, exit 1
 ])
 def test_a_node_that_cannot_start_exits_2_with_one_line_naming_the_parameter(tmp_path, executable, arguments,
                                                                              named):

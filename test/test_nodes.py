@@ -365,3 +365,26 @@ def bag_with_one_topic(tmp_path):
     from test import bag_tools
 
     return bag_tools.write_bag(tmp_path / "bag")
+
+
+def test_track_recorder_skips_tracks_its_frame_numbering_cannot_place_and_says_so(ros, tmp_path, capfd):
+    from cnn_fct_tracker.core.data.mot import load_results
+    from cnn_fct_tracker.nodes.track_recorder import TrackRecorder
+
+    out = tmp_path / "tracks.txt"
+    recorder = ros.add(TrackRecorder(context=ros.context, parameter_overrides=[
+        Parameter("output_path", value=str(out)), Parameter("frame_rate", value=25.0),
+        Parameter("start_time", value=1.04)]))  # frame 1 is stamped 1.04 s: header(0), 1.00 s, is before it
+    publisher = ros.node("client").create_publisher(Detection2DArray, "tracks", RELIABLE)
+    ros.wait_connected(publisher)
+    one = Detections.from_tlwh([[5, 5, 10, 20]], [0.9])
+    for frame in (0, 1, 2, 2):  # frame 0 of the bag is before start_time; frame 2 comes twice
+        message = conv.detections_to_msg(one, header(frame))
+        message.detections[0].id = "1"
+        publisher.publish(message)
+    assert ros.spin_until(lambda: recorder.messages == 4)
+    recorder.flush()
+    assert recorder.counters == {"lost_messages": 0, "before_start": 1, "frame_collisions": 1}
+    assert load_results(out)[0].tolist() == [1, 2]  # before: frame 0 written, and frame 2 replaced silently
+    err = capfd.readouterr().err
+    assert "before frame 1: start_time 1.04 / frame_rate 25 do not match the stamps; message skipped" in err

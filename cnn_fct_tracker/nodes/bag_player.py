@@ -21,7 +21,7 @@ from rosgraph_msgs.msg import Clock
 
 from .. import bags
 from .. import ros_conversions as conv
-from ..core.data.mot import atomic_write_text
+from ..core.data.mot import atomic_write_text, check_output
 from ..node_parameters import BAG_PLAYER
 from .parameters import declare_table
 from .qos import may_exit, recorded_qos
@@ -43,9 +43,10 @@ class BagPlayer(Node):
         topics, remaps = bags.parse_topic_list(p["topics"]), bags.parse_remaps(p["remap"])
         if not self.bag_path:
             raise ValueError("bag_player: parameter bag_path is required")
-        self.publishers_by_topic = {}
+        if p["publish_log_path"]:  # at start: the log is written at the end, after the whole replay
+            check_output(p["publish_log_path"], [self.bag_path], what="bag_player: publish_log_path")
         self.clock_pub = self.create_publisher(Clock, "/clock", 10) if p["publish_clock"] else None
-        self.published, self.finished, self.playback = 0, False, None
+        self.published, self.finished, self.playback, self.publishers_by_topic = 0, False, None, {}
         self.skipped: dict[str, str] = {}  # bag topic -> its type, not installed here
         self.publish_times: dict[str, dict[int, int]] = {}
         self._load(topics, remaps, p["start_offset"])
@@ -80,8 +81,7 @@ class BagPlayer(Node):
             self.playback = bags.Playback(self.bag_path, self.publishers_by_topic, int(round(start_offset * 1e9)))
         except bags.BagError as error:
             raise ValueError(str(error)) from error
-        self.get_logger().info(f"playing {sorted(self.publishers_by_topic)} from {self.bag_path} at rate "
-                               f"{self.p['rate']}")
+        self.get_logger().info(f"playing {sorted(self.publishers_by_topic)} from {self.bag_path} at {self.p['rate']}x")
 
     def _publisher(self, msg_class, topic, target: str):
         """Publish with the recorded reliability/durability (unless overridden), else reliable + volatile."""

@@ -82,6 +82,10 @@ def run_nodes(build: Callable[[list], None], args: list[str] | None, name: str,
         check_params_files(args)
         use_large_data_profile()  # images through shared memory (dds.LARGE_DATA_PROFILE), unless the user chose
         rclpy.init(args=args)
+    except _rclpy.UnknownROSArgsError as error:  # after --ros-args: a flag rcl does not know
+        rclpy.logging.get_logger(name).fatal(f"cannot start: unknown ROS arguments {error} (after --ros-args: "
+                                             "-p NAME:=VALUE, --params-file FILE, -r FROM:=TO, --log-level LEVEL)")
+        sys.exit(2)
     except (OSError, ValueError, _rclpy.RCLError) as error:  # RCLError: what rcl still refuses in the arguments
         rclpy.logging.get_logger(name).fatal(f"cannot start: {' '.join(str(error).split())}")
         sys.exit(2)
@@ -97,8 +101,8 @@ def run_nodes(build: Callable[[list], None], args: list[str] | None, name: str,
             if _exit_code(error) == 1:  # not a stop, not a node that cannot start: raised as it is
                 raise
             code = _exit_code(error)
-            if code == 2:
-                rclpy.logging.get_logger(name).fatal(f"cannot start: {error}")
+            if code == 2:  # one line: a YAML error's own line breaks are joined
+                rclpy.logging.get_logger(name).fatal(f"cannot start: {' '.join(str(error).split())}")
     except KeyboardInterrupt:
         # A SIGINT's KeyboardInterrupt comes when the main thread next checks for signals, which may be after the
         # stop it asked for was seen (CI: in rclpy's Executor.__init__, the constructor done): a stop all the same.

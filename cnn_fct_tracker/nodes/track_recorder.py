@@ -2,19 +2,23 @@
 """track_recorder: subscribes tracks and writes a MOTChallenge result file, safely, on shutdown.
 
 The frame index of a message is ``round((stamp - start_time) * frame_rate) + 1``, the inverse
-of ``cnn-fct mot2bag``'s stamps. The file is rewritten atomically every ``flush_period`` seconds
-and at shutdown, so a crash never leaves a truncated file. With ``bag_path`` set, the tracks
-messages are also recorded (CDR, as received) into a rosbag2 folder, closed at shutdown.
+of ``cnn-fct mot2bag``'s stamps; a message it puts before frame 1 or on a frame already recorded is skipped,
+counted and warned about (start_time or frame_rate do not match the stamps). ``output_path`` is checked at
+start; the file is rewritten atomically every ``flush_period`` seconds and at shutdown, so a crash never leaves
+a truncated file. With ``bag_path`` set, the tracks messages are also recorded (CDR, as received) into a rosbag2
+folder, closed at shutdown.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from vision_msgs.msg import Detection2DArray
 
 from .. import ros_conversions as conv
-from ..core.data.mot import write_results
+from ..core.data.mot import check_output, write_results
 from ..node_parameters import TRACK_RECORDER
 from .parameters import declare_table
 from .qos import link_subscription
@@ -33,6 +37,10 @@ class TrackRecorder(Node):
         self.counters: dict[str, int] = {}  # lost_messages: tracks that never reached the recorder
         if not self.output_path:
             raise ValueError("track_recorder: parameter output_path is required")
+        check_output(self.output_path, what="track_recorder: output_path")  # at start, not at the first write
+        if p["bag_path"] and (Path(p["bag_path"]).exists() or Path(p["bag_path"]).is_symlink()):
+            raise ValueError(f"track_recorder: bag_path {p['bag_path']} exists already; not overwriting")
+        self.write_failed = False
         self.bag = None
         if p["bag_path"]:
             from rosbags.rosbag2 import StoragePlugin, Writer
@@ -58,6 +66,17 @@ class TrackRecorder(Node):
         if self.frame_rate > 0:
             stamp = conv.stamp_to_ns(msg.header.stamp) / 1e9
             frame = int(round((stamp - self.start_time) * self.frame_rate)) + 1
+            # A frame below 1, or two messages on one frame, is a start_time / frame_rate that does not match the
+            # stamps: never a result file with frame -99 or a frame silently replaced. Said, counted, skipped.
+            problem = "before_start" if frame < 1 else "frame_collisions" if frame in self.rows else None
+            if problem is not None:
+                self.counters[problem] = self.counters.get(problem, 0) + 1
+                self.get_logger().warning(
+                    f"tracks stamped {stamp:.3f} s are frame {frame}, "
+                    f"{'before frame 1' if frame < 1 else 'a frame already recorded'}: start_time {self.start_time:g}"
+                    f" / frame_rate {self.frame_rate:g} do not match the stamps; message skipped",
+                    throttle_duration_sec=5.0)
+                return
         else:
             frame = self.messages
         try:
@@ -70,8 +89,14 @@ class TrackRecorder(Node):
     def flush(self) -> None:
         """Rewrite the result file if anything arrived since the last write."""
         if self._dirty:
-            write_results(self.output_path, sorted(self.rows.items()))
-            self._dirty = False
+            try:
+                write_results(self.output_path, sorted(self.rows.items()))
+                self._dirty, self.write_failed = False, False
+            except (OSError, ValueError) as error:  # full disk, a folder made there since: retried next flush
+                if not self.write_failed:
+                    self.get_logger().error(f"cannot write output_path {self.output_path}: {error} (retried at "
+                                            "every flush; further failures are not logged)")
+                self.write_failed = True
         self.report.write(only_if_new_frames=True)  # after the results: it vouches for what is in the file
 
     def destroy_node(self) -> None:
