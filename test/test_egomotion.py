@@ -147,6 +147,16 @@ def test_lab_verb_tracks_and_reports_per_motion(tmp_path, capsys):
     for part in ("## turning", "## pan_tilt_shake", "## all", "| base |", "| loose |", "take-over"):
         assert part in text
     assert "## driving_forward" not in text
+    assert main(["egomotion", "--out-dir", str(tmp_path), "--seeds", "1", "--frames", "5", "--motions", "turning",
+                 "--candidate", "base:preset"]) == 0  # its own folder: a rerun replaces the report
+    assert "## pan_tilt_shake" not in (tmp_path / "report.md").read_text()
+    foreign = tmp_path.parent / f"{tmp_path.name}_user"
+    foreign.mkdir()
+    (foreign / "report.md").write_text("mine")
+    capsys.readouterr()
+    assert main(["egomotion", "--out-dir", str(foreign), "--seeds", "1", "--frames", "5", "--motions", "turning"]) == 2
+    assert "not written by cnn-fct-lab egomotion" in capsys.readouterr().err
+    assert [p.name for p in foreign.iterdir()] == ["report.md"] and (foreign / "report.md").read_text() == "mine"
 
 
 @pytest.mark.parametrize("argv, message", [

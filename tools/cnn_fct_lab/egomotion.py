@@ -25,6 +25,7 @@ from cnn_fct_tracker.core.data.ego_motion import EGO_MOTIONS, EgoMotionConfig, g
 from cnn_fct_tracker.core.data.evaluation import combine, evaluate
 from cnn_fct_tracker.core.data.mot import MotSequence, atomic_write_text, write_results
 from cnn_fct_tracker.core.runtime.pipeline import track_sequence
+from cnn_fct_tracker.run_outputs import claim_output_dir
 
 from . import switches
 
@@ -138,6 +139,8 @@ def run_egomotion(out_dir: Path, motions: list[str], seeds: list[int], num_frame
     candidates = candidates or DEFAULT_CANDIDATES
     trackers = {name: config_io.tracker_config_from(preset if base == "preset" else None, overrides=overrides)
                 for name, (base, overrides) in candidates.items()}  # every candidate checked before any work
+    # a folder of someone else's is refused, nothing in it touched; a rerun replaces its own report
+    out_dir = claim_output_dir(Path(out_dir), "egomotion", program="cnn-fct-lab")
     started = time.perf_counter()
     roots = {m: [generate_ego_motion(c, out_dir / "scenes") for c in configs if c.motion == m] for m in motions}
     report = EgoMotionReport(motions, {m: [r.name for r in rs] for m, rs in roots.items()},
