@@ -270,6 +270,18 @@ def test_a_darknet_model_of_another_kind_is_refused_with_the_file_named(tmp_path
     assert str(cfg) in str(info.value)
 
 
+def test_a_darknet_model_whose_weights_are_cut_short_is_refused_not_silent(tmp_path):
+    if not DARKNET.is_file():
+        pytest.skip(f"{DARKNET} not found (../shared/models)")
+    cfg = tmp_path / "fastest.cfg"
+    cfg.write_bytes(DARKNET.read_bytes())
+    weights = DARKNET.with_suffix(".weights").read_bytes()
+    cfg.with_suffix(".weights").write_bytes(weights[:1000])  # OpenCV zero-fills the rest: NaN out, no detection
+    with pytest.raises(ModelLoadError, match="NaN or infinite outputs: the weights file is cut short") as info:
+        create_detector(DetectorConfig(backend="darknet", model_path=str(cfg), input_size=320))
+    assert str(cfg.with_suffix(".weights")) in str(info.value)
+
+
 @pytest.mark.parametrize("field, value", [("input_size", 100_000), ("input_size", 0), ("input_size", 100),
                                           ("max_detections", -1), ("max_detections", 10**9), ("threads", 0),
                                           ("threads", 10**6), ("nms_iou", 0.0), ("score_threshold", 1.5),

@@ -239,6 +239,9 @@ class DarknetDetector:
             raise ModelLoadError(f"{cfg}: not a YOLO detector: a trial frame gave outputs of shapes "
                                  f"{[o.shape for o in outputs]}, expected rows of one width >= 6 (box, objectness, "
                                  "person) per YOLO layer")
+        if not all(np.isfinite(o).all() for o in outputs):  # OpenCV fills weights missing from the file with zeros
+            raise ModelLoadError(f"{weights}: a trial frame gave NaN or infinite outputs: the weights file is cut "
+                                 f"short or is not {cfg.name}'s")
 
     @property
     def size(self) -> int:
