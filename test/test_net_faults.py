@@ -94,6 +94,9 @@ def test_a_socket_size_out_of_range_is_refused_naming_the_option(tmp_path, capsy
     assert net_faults.main(["--out-dir", str(tmp_path / "out"), "--dds-socket-bytes", "-1"]) == 2
     assert "--dds-socket-bytes must be in [0, 2**30], got -1" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+    for option, value in (("--frames", "0"), ("--fps", "-1")):  # refused before the folder is claimed
+        assert net_faults.main(["--out-dir", str(tmp_path / "out"), option, value]) == 2
+        assert f"{option} {value}" in capsys.readouterr().err and not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize("fields, name", [(dict(name=""), "NetFault.name"),

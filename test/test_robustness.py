@@ -51,3 +51,11 @@ def test_fault_bag_through_the_live_graph_is_survived_and_accounted_for(tmp_path
     assert result["checks"] == {name: True for name in result["checks"]}, result
     assert result["survived"], result
     assert result["tracks_out"] == result["detection_messages_in_bag"] == 80 - 5 + 1
+
+
+def test_a_negative_soak_is_refused_before_the_out_dir_is_claimed(tmp_path, capsys):
+    from cnn_fct_lab.cli import main
+
+    assert main(["robustness", "--out-dir", str(tmp_path / "out"), "--soak-frames", "-5", "--no-live"]) == 2
+    assert "--soak-frames must be >= 0 (0: no core soak), got -5" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()  # was: the folder made, holding only the marker

@@ -259,6 +259,8 @@ def run_net_faults(out_dir: Path, *, frames=100, fps=25.0, dds_socket_bytes=0) -
         raise ValueError(f"network namespaces unavailable: {reason}")
     if not 0 <= dds_socket_bytes <= 1 << 30:
         raise ValueError(f"--dds-socket-bytes must be in [0, 2**30], got {dds_socket_bytes}")
+    if frames < 1 or not fps > 0:  # before the folder is claimed: a refused run leaves nothing
+        raise ValueError(f"--frames must be >= 1 and --fps > 0, got --frames {frames} --fps {fps}")
     out = claim_output_dir(Path(out_dir), "net-faults", program="cnn-fct-lab")
     for name in ("data", "bag", *(f"fault{k}" for k in range(len(FAULTS)))):
         if (out / name).exists():

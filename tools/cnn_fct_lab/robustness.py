@@ -303,6 +303,8 @@ def run_robustness(out_dir: Path, *, soak_frames: int = 10_000, live: bool = Tru
 
     from .soak import core_soak
 
+    if soak_frames < 0:  # before the folder is claimed: a refused run leaves nothing
+        raise ValueError(f"--soak-frames must be >= 0 (0: no core soak), got {soak_frames}")
     out = claim_output_dir(Path(out_dir), "robustness", program="cnn-fct-lab")
     plan = FaultPlan()
     result: dict = {"plan": asdict(plan)}
