@@ -90,6 +90,7 @@ def test_nested_node_names_are_read_as_rcl_reads_them(tmp_path):
     ("qos_overrides./x/detections.publisher.history", 3, "must be one of keep_last"),
     ("qos_overrides./x/detections.publisher.dept", 5, "no QoS policy 'dept' (did you mean depth?)"),
     ("qos_overrides./x/detections.publish.depth", 5, "'publish' is neither publisher nor subscription"),
+    ("qos_overrides./x/detections.publisher.deadline.sec", -1, "deadline is one integer of nanoseconds"),  # rclcpp's
     ("qos_overrides./x/detections.subscription.depth", 300, None),
     ("qos_overrides./x/detections.subscription.durability", "TRANSIENT_LOCAL", None),
     ("qos_overrides./x/tracks.publisher_1.reliability", "best_effort", None),

@@ -359,6 +359,9 @@ def qos_override_problem(name: str, value: Any) -> str | None:
     if not name.startswith("qos_overrides.") or len(parts) != 3 or not parts[0].startswith("/"):
         return f"{name}: expected qos_overrides.<absolute topic>.<publisher|subscription>.<policy>"
     topic, entity, policy = parts
+    if entity in QOS_NUMBERS and entity != "depth":  # rclcpp's nested `deadline: {sec: 1, nsec: 0}`
+        return (f"{name}: {entity} is one integer of nanoseconds in rclpy's qos_overrides (e.g. "
+                f"qos_overrides.{topic}.<publisher|subscription>.{entity}: 1000000000), not a {policy!r} field")
     if entity.split("_", 1)[0] not in ("publisher", "subscription"):
         return f"{name}: {entity!r} is neither publisher nor subscription"
     policies = [*QOS_CHOICES, *QOS_NUMBERS, "avoid_ros_namespace_conventions"]
