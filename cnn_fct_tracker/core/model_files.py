@@ -49,8 +49,7 @@ def readable_model(path: os.PathLike | str, suffixes: tuple[str, ...]) -> Path:
     """
     model = store_or_path(path)  # a store name (yolox_nano) means its installed file; anything else is a path
     if not model.is_file():
-        raise ModelLoadError(f"model file {model} is a folder, not a file" if model.is_dir()
-                             else f"model file not found: {model}")
+        raise ModelLoadError(_not_a_file(model))
     if model.suffix.lower() not in suffixes:
         raise ModelLoadError(f"model file {model} is not a {' or '.join(suffixes)} file")
     if not os.access(model, os.R_OK):
@@ -141,8 +140,7 @@ def load_npz(path: os.PathLike | str) -> dict[str, np.ndarray]:
     """
     path = Path(path)
     if not path.is_file():
-        raise ModelLoadError(f"model file {path} is a folder, not a file" if path.is_dir()
-                             else f"model file not found: {path}")
+        raise ModelLoadError(_not_a_file(path))
     _check_inflated_size(path)
     try:
         with open(path, "rb") as stream:
@@ -162,6 +160,11 @@ def load_npz(path: os.PathLike | str) -> dict[str, np.ndarray]:
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as error:
         # ValueError is also what numpy raises for an object array when pickles are refused.
         raise ModelLoadError(f"{path}: not a readable .npz model ({error})") from error
+
+
+def _not_a_file(path: Path) -> str:
+    """Say why a model path that is not a regular file cannot be loaded."""
+    return f"model file {path} is a folder, not a file" if path.is_dir() else f"model file not found: {path}"
 
 
 def _check_inflated_size(path: Path) -> None:
