@@ -87,3 +87,8 @@ def test_the_verb_counts_what_trackeval_counts_on_a_written_sequence(tmp_path, c
     assert "| SEQ-01 | 4 | 2 | 0 | 2 | 2 | 4 |" in out and "person 1 track 10 -> 20 (take-over" in out
     assert evaluate([root], [result]).metrics["SEQ-01"]["IDSW"] == 4  # TrackEval's count, the same switches
     assert lab_main(["switches", str(root), "--results", str(result), str(result)]) == 2  # one file per sequence
+    beyond = tmp_path / "beyond.txt"
+    beyond.write_text(result.read_text() + "99,10,0,0,10,20,1,-1,-1,-1\n")  # frame 99 of a 5-frame sequence
+    capsys.readouterr()
+    assert lab_main(["switches", str(root), "--results", str(beyond)]) == 2  # refused as eval refuses it
+    assert "frame 99 is beyond seqLength=5" in capsys.readouterr().err

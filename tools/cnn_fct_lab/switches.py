@@ -109,8 +109,9 @@ def sequence_switches(sequence_dir, result_file, iou_threshold: float = 0.5, und
     """Return :func:`switch_events` of a MOTChallenge result file against its sequence's ground truth."""
     from cnn_fct_tracker.core.data.mot import MotSequence, load_results
 
-    gt = MotSequence(sequence_dir).ground_truth()
-    frames, ids, boxes, _ = load_results(result_file)
+    sequence = MotSequence(sequence_dir)
+    gt = sequence.ground_truth()
+    frames, ids, boxes, _ = load_results(result_file, max_frame=sequence.info.length)  # as eval reads it
     counted = gt.consider
     return switch_events(gt.frames[counted], gt.ids[counted], gt.boxes_tlwh[counted], frames, ids, boxes,
                          iou_threshold, undo_frames)
