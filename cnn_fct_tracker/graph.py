@@ -48,7 +48,13 @@ from .graph_processes import (  # noqa: F401 (re-exported)
     graph_commands,
     image_input,
 )
-from .run_outputs import claim_output_dir, latency_summary, remove_earlier_output, umask  # noqa: F401
+from .run_outputs import (  # noqa: F401
+    check_output_dir,
+    claim_output_dir,
+    latency_summary,
+    remove_earlier_output,
+    umask,
+)
 
 LOGGER = logging.getLogger(__name__)
 

@@ -35,6 +35,16 @@ def claim_output_dir(path: Path, command: str, program: str = "cnn-fct") -> Path
     ValueError
         Naming the folder and why (not a folder, or not empty without the marker).
     """
+    path = check_output_dir(path, command, program)
+    marker = path / f".cnn-fct-{command}"
+    path.mkdir(parents=True, exist_ok=True)
+    if not marker.is_file():
+        marker.write_text(f"written by {program} {command}; a later run of it may replace this folder's contents\n")
+    return path
+
+
+def check_output_dir(path: Path, command: str, program: str = "cnn-fct") -> Path:
+    """Refuse what :func:`claim_output_dir` refuses, changing nothing: for a check before long work (training)."""
     path = Path(path)
     marker = path / f".cnn-fct-{command}"
     if path.is_symlink() or (path.exists() and not path.is_dir()):
@@ -42,9 +52,6 @@ def claim_output_dir(path: Path, command: str, program: str = "cnn-fct") -> Path
     if path.is_dir() and any(path.iterdir()) and not marker.is_file():
         raise ValueError(f"--out-dir {path}: folder is not empty and was not written by {program} {command} "
                          f"(no {marker.name} in it); nothing was changed, choose an empty or new folder")
-    path.mkdir(parents=True, exist_ok=True)
-    if not marker.is_file():
-        marker.write_text(f"written by {program} {command}; a later run of it may replace this folder's contents\n")
     return path
 
 

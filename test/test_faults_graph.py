@@ -196,8 +196,14 @@ def _foreign_folder(tmp_path: Path, variant: str) -> Path:
 
 @pytest.mark.parametrize("variant", FOREIGN)
 @pytest.mark.parametrize("command", [["demo"], ["robustness", "--soak-frames", "0"], ["soak", "--frames", "10"]])
-def test_a_graph_command_refuses_an_out_dir_it_did_not_write_and_changes_nothing(tmp_path, capsys, command,
-                                                                                   variant):
+def test_a_graph_command_refuses_an_out_dir_it_did_not_write_and_changes_nothing(tmp_path, capsys, monkeypatch,
+                                                                                   command, variant):
+    from cnn_fct_tracker.cli.verbs import demo
+
+    def no_training(*_):  # the demo's first run trains its detector (90 s): refused before it, not after
+        raise AssertionError("the detector was prepared before the out-dir was checked")
+
+    monkeypatch.setattr(demo, "detection_parameters", no_training)
     folder = _foreign_folder(tmp_path, variant)
     refused(capsys, [*command, "--out-dir", folder], folder, trees=(tmp_path,),
             main=lab_main if command[0] in LAB_VERBS else main)

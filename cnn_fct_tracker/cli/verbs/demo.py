@@ -138,6 +138,7 @@ def run(args: argparse.Namespace) -> int:
     from ...core.data.overlay import write_overlay_video
     from ...graph import (
         GraphConfig,
+        check_output_dir,
         claim_output_dir,
         latency_summary,
         remove_earlier_output,
@@ -146,6 +147,7 @@ def run(args: argparse.Namespace) -> int:
     )
 
     in_one_process = one_process(args)  # both placements asked: refused before anything is written
+    check_output_dir(Path(args.out_dir), "demo")  # a folder of someone else's: refused before the training
     started = time.perf_counter()
     trained = not args.model and args.detector == "cnn_svm" and not model_store.trained_path(DEMO_MODEL).is_file()
     detection = detection_parameters(args.detector, args.model)  # a bad --model fails before anything is written
